@@ -1,0 +1,401 @@
+"""Forward kinematics of multi-joint constant-curvature continuum robots (the paper's recursion).
+
+Conventions (DESIGN.md section 1): joint i has a rigid base l_b, a spine of length l_s bent
+with curvature kappa (1/cm, 0 = straight) in the plane of its normal n_i, and a rigid top l_t.
+theta_i rotates the normal carried over from the previous joint (n~_i) about the tangent t_i,
+so bending planes are relative from joint to joint.
+
+The frame carried along the chain is (t, n~, w) with w = t x n~. Rotating n~ by theta gives
+n = cos(theta) n~ + sin(theta) w and b = t x n = cos(theta) w - sin(theta) n~; after the
+spine the new carried frame is (c t + s n, c n - s t, b), so no cross product is needed.
+
+A negative kappa bends towards -n; it is the same arc as (|kappa|, theta + pi) for this joint
+(with pi added to the next theta as well). IK uses that signed form internally because it
+removes the kappa = 0 bound; :func:`canonical` maps a signed configuration back.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from numba import njit
+
+# Below this |phi| = |kappa * l_s| the arc terms use their Taylor series; at phi = 0 they are
+# exactly (l_s, 0), the straight limit, with no division.
+_SERIES_PHI = 1e-3
+
+
+# sin/cos from Cephes' minimax polynomials after a Cody-Waite reduction to [-pi/4, pi/4]
+# (about 1 ulp). Written branch-light so the FK block loop stays fast; twice the speed of two
+# libm calls, which otherwise bound the FK loop.
+_TWO_OVER_PI = 0.63661977236758134308
+_PIO2_1 = 1.5707963267341256
+_PIO2_2 = 6.077100506506192e-11
+_PIO2_3 = 2.0222662487959506e-21
+
+
+@njit(cache=True, inline="always")
+def sincos(x: float) -> tuple[float, float]:
+    """(sin x, cos x) for |x| < 1e8, to about one ulp."""
+    jf = np.floor(x * _TWO_OVER_PI + 0.5)
+    z = ((x - jf * _PIO2_1) - jf * _PIO2_2) - jf * _PIO2_3
+    zz = z * z
+    ps = z + z * zz * (
+        -1.66666666666666307295e-1
+        + zz
+        * (
+            8.33333333332211858878e-3
+            + zz
+            * (
+                -1.98412698295895385996e-4
+                + zz
+                * (
+                    2.75573136213857245213e-6
+                    + zz * (-2.50507477628578072866e-8 + zz * 1.58962301576546568060e-10)
+                )
+            )
+        )
+    )
+    pc = (
+        1.0
+        - 0.5 * zz
+        + zz
+        * zz
+        * (
+            4.16666666666665929218e-2
+            + zz
+            * (
+                -1.38888888888730564116e-3
+                + zz
+                * (
+                    2.48015872888517045348e-5
+                    + zz
+                    * (
+                        -2.75573141792967388112e-7
+                        + zz * (2.08757008419747316778e-9 + zz * -1.13585365213876817300e-11)
+                    )
+                )
+            )
+        )
+    )
+    # quadrant of x in float arithmetic and selects: keeps the FK loop free of branches
+    q = jf - 4.0 * np.floor(jf * 0.25)
+    swap = q == 1.0 or q == 3.0
+    s0 = pc if swap else ps
+    c0 = ps if swap else pc
+    s = -s0 if q >= 2.0 else s0
+    c = -c0 if (q == 1.0 or q == 2.0) else c0
+    return s, c
+
+
+@njit(cache=True, inline="always")
+def arc_terms(kappa: float, ls: float) -> tuple[float, float, float, float]:
+    """cos(phi), sin(phi), sin(phi)/kappa, (1 - cos(phi))/kappa for phi = kappa * ls."""
+    phi = kappa * ls
+    # half-angle form: 1 - cos(phi) = 2 sin^2(phi / 2) has no cancellation anywhere, and one
+    # sincos and one division serve all four terms
+    sh, ch = sincos(0.5 * phi)
+    s = 2.0 * sh * ch
+    omc = 2.0 * sh * sh
+    c = 1.0 - omc
+    p2 = phi * phi
+    inv = 1.0 / kappa if kappa != 0.0 else 0.0
+    small = abs(phi) < _SERIES_PHI
+    sk = ls * (1.0 - p2 / 6.0 * (1.0 - p2 / 20.0)) if small else s * inv
+    ck = ls * phi * (0.5 - p2 / 24.0 * (1.0 - p2 / 30.0)) if small else omc * inv
+    return c, s, sk, ck
+
+
+@njit(cache=True, inline="always")
+def joint_step(lb, ls, lt, kappa, ct, st, rx, ry, rz, tx, ty, tz, ux, uy, uz, wx, wy, wz):
+    """One joint of the recursion on the carried state (r, t, n~, w); returns the next state."""
+    c, s, sk, ck = arc_terms(kappa, ls)
+    nx = ct * ux + st * wx
+    ny = ct * uy + st * wy
+    nz = ct * uz + st * wz
+    a = lb + sk + lt * c
+    d = ck + lt * s
+    return (
+        rx + a * tx + d * nx,
+        ry + a * ty + d * ny,
+        rz + a * tz + d * nz,
+        c * tx + s * nx,
+        c * ty + s * ny,
+        c * tz + s * nz,
+        c * nx - s * tx,
+        c * ny - s * ty,
+        c * nz - s * tz,
+        ct * wx - st * ux,
+        ct * wy - st * uy,
+        ct * wz - st * uz,
+    )
+
+
+@njit(cache=True, inline="always")
+def tip_of(m, lengths, kT, cT, sT, frame0, q):  # pragma: no cover - numba
+    """Tip (x, y, z) of sample q of joint-major (m, N) kappa / cos / sin theta arrays."""
+    rx, ry, rz = frame0[0, 0], frame0[0, 1], frame0[0, 2]
+    tx, ty, tz = frame0[1, 0], frame0[1, 1], frame0[1, 2]
+    ux, uy, uz = frame0[2, 0], frame0[2, 1], frame0[2, 2]
+    wx, wy, wz = frame0[3, 0], frame0[3, 1], frame0[3, 2]
+    for i in range(m):
+        rx, ry, rz, tx, ty, tz, ux, uy, uz, wx, wy, wz = joint_step(
+            lengths[i, 0], lengths[i, 1], lengths[i, 2], kT[i, q], cT[i, q], sT[i, q],
+            rx, ry, rz, tx, ty, tz, ux, uy, uz, wx, wy, wz,
+        )  # fmt: skip
+    return rx, ry, rz
+
+
+@lru_cache(maxsize=None)
+def chain_kernel(m: int):
+    """Compiled tip loop for robots of m joints.
+
+    The joint count is a compile-time constant, so the joint loop unrolls and the chain
+    state stays in registers (about 1.5x the speed of a loop over a runtime m).
+    Signature: (lengths (m, 3), kT, cT, sT (m, N), frame0 (4, 3), out (N, 3)).
+    """
+
+    @njit(cache=True)
+    def tips(lengths, kT, cT, sT, frame0, out):  # pragma: no cover - numba
+        for q in range(kT.shape[1]):
+            out[q, 0], out[q, 1], out[q, 2] = tip_of(m, lengths, kT, cT, sT, frame0, q)
+
+    return tips
+
+
+def tips_kernel(lengths, kT, cT, sT, frame0, out) -> None:
+    """Tips (N, 3) into out from joint-major (m, N) kappa, cos and sin theta."""
+    chain_kernel(lengths.shape[0])(lengths, kT, cT, sT, frame0, out)
+
+
+@njit(cache=True)
+def tip_and_jacobian(lengths, kappa, theta, frame0, tip, jac):  # pragma: no cover - numba
+    """Tip (3,) and its Jacobian (3, 2m) w.r.t. (kappa_1, theta_1, ..., kappa_m, theta_m).
+
+    Rotating theta_i turns everything past joint i's base about t_i through r_b,i; changing
+    kappa_i moves the spine's end point e_i and turns the distal chain about b_i at rate l_s,i.
+    Scalar code with one scratch array: this runs inside every IK iteration.
+    """
+    m = lengths.shape[0]
+    # per joint: r_b (0:3), t (3:6), b (6:9), e (9:12), de/dkappa (12:15)
+    sc = np.empty((m, 15))
+    rx, ry, rz = frame0[0, 0], frame0[0, 1], frame0[0, 2]
+    tx, ty, tz = frame0[1, 0], frame0[1, 1], frame0[1, 2]
+    ux, uy, uz = frame0[2, 0], frame0[2, 1], frame0[2, 2]
+    wx, wy, wz = frame0[3, 0], frame0[3, 1], frame0[3, 2]
+    for i in range(m):
+        lb, ls, lt = lengths[i, 0], lengths[i, 1], lengths[i, 2]
+        k = kappa[i]
+        c, s, sk, ck = arc_terms(k, ls)
+        phi = k * ls
+        if abs(phi) < _SERIES_PHI:
+            p2 = phi * phi
+            dsk = ls * ls * phi * (-1.0 / 3.0 + p2 / 30.0)
+            dck = ls * ls * (0.5 - p2 / 8.0 + p2 * p2 / 144.0)
+        else:
+            dsk = (ls * c - sk) / k
+            dck = (ls * s - ck) / k
+        st, ct = sincos(theta[i])
+        nx = ct * ux + st * wx
+        ny = ct * uy + st * wy
+        nz = ct * uz + st * wz
+        bx = ct * wx - st * ux
+        by = ct * wy - st * uy
+        bz = ct * wz - st * uz
+        sc[i, 0], sc[i, 1], sc[i, 2] = rx, ry, rz
+        sc[i, 3], sc[i, 4], sc[i, 5] = tx, ty, tz
+        sc[i, 6], sc[i, 7], sc[i, 8] = bx, by, bz
+        ex = rx + (lb + sk) * tx + ck * nx
+        ey = ry + (lb + sk) * ty + ck * ny
+        ez = rz + (lb + sk) * tz + ck * nz
+        sc[i, 9], sc[i, 10], sc[i, 11] = ex, ey, ez
+        sc[i, 12] = dsk * tx + dck * nx
+        sc[i, 13] = dsk * ty + dck * ny
+        sc[i, 14] = dsk * tz + dck * nz
+        t2x = c * tx + s * nx
+        t2y = c * ty + s * ny
+        t2z = c * tz + s * nz
+        rx = ex + lt * t2x
+        ry = ey + lt * t2y
+        rz = ez + lt * t2z
+        ux = c * nx - s * tx
+        uy = c * ny - s * ty
+        uz = c * nz - s * tz
+        tx, ty, tz = t2x, t2y, t2z
+        wx, wy, wz = bx, by, bz
+    tip[0] = rx
+    tip[1] = ry
+    tip[2] = rz
+    for i in range(m):
+        dx = rx - sc[i, 0]
+        dy = ry - sc[i, 1]
+        dz = rz - sc[i, 2]
+        t0, t1, t2 = sc[i, 3], sc[i, 4], sc[i, 5]
+        jac[0, 2 * i + 1] = t1 * dz - t2 * dy
+        jac[1, 2 * i + 1] = t2 * dx - t0 * dz
+        jac[2, 2 * i + 1] = t0 * dy - t1 * dx
+        ls = lengths[i, 1]
+        dx = rx - sc[i, 9]
+        dy = ry - sc[i, 10]
+        dz = rz - sc[i, 11]
+        b0, b1, b2 = sc[i, 6], sc[i, 7], sc[i, 8]
+        jac[0, 2 * i] = sc[i, 12] + ls * (b1 * dz - b2 * dy)
+        jac[1, 2 * i] = sc[i, 13] + ls * (b2 * dx - b0 * dz)
+        jac[2, 2 * i] = sc[i, 14] + ls * (b0 * dy - b1 * dx)
+
+
+def base_frame(base_position, base_tangent, base_normal) -> np.ndarray:
+    """(4, 3) array [r_b, t_b, n_b, t_b x n_b] from a base pose, validated and normalised.
+
+    The normal is made orthogonal to the tangent (Gram-Schmidt); zero, non-finite or
+    parallel vectors raise ValueError.
+    """
+    r = np.asarray(base_position, dtype=float)
+    t = np.asarray(base_tangent, dtype=float)
+    n = np.asarray(base_normal, dtype=float)
+    for name, v in (("base_position", r), ("base_tangent", t), ("base_normal", n)):
+        if v.shape != (3,):
+            raise ValueError(f"{name} must be a 3-vector, got shape {v.shape}")
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"{name} must be finite, got {v.tolist()}")
+    tn = np.linalg.norm(t)
+    nn = np.linalg.norm(n)
+    if tn == 0.0:
+        raise ValueError("base_tangent must be non-zero")
+    if nn == 0.0:
+        raise ValueError("base_normal must be non-zero")
+    t = t / tn
+    n = n / nn
+    n = n - np.dot(n, t) * t
+    if np.linalg.norm(n) < 1e-9:
+        raise ValueError("base_normal must not be parallel to base_tangent")
+    n = n / np.linalg.norm(n)
+    return np.stack([r, t, n, np.cross(t, n)])
+
+
+def check_lengths(lengths) -> np.ndarray:
+    """(m, 3) float array of [base, spine, top] lengths in cm, validated."""
+    arr = np.asarray(lengths, dtype=float)
+    if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] < 1:
+        raise ValueError(f"lengths must have shape (m, 3) [base, spine, top], got {arr.shape}")
+    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+        raise ValueError("lengths must be finite and non-negative")
+    return np.ascontiguousarray(arr)
+
+
+def forward(
+    *, lengths, kappa, theta, base_position, base_tangent, base_normal
+) -> np.ndarray:
+    """Tip positions of N configurations.
+
+    lengths : (m, 3) float, cm, rows [l_b, l_s, l_t]
+    kappa : (N, m) float, 1/cm (0 = straight)
+    theta : (N, m) float, rad
+    base_* : 3-vectors (normalised here)
+    returns : (N, 3) float, cm
+    """
+    lengths = check_lengths(lengths)
+    frame0 = base_frame(base_position, base_tangent, base_normal)
+    kappa = np.ascontiguousarray(kappa, dtype=float)
+    theta = np.asarray(theta, dtype=float)
+    m = lengths.shape[0]
+    if kappa.ndim != 2 or kappa.shape[1] != m:
+        raise ValueError(f"kappa must have shape (N, {m}), got {kappa.shape}")
+    if theta.shape != kappa.shape:
+        raise ValueError(f"theta must have shape {kappa.shape} like kappa, got {theta.shape}")
+    out = np.empty((kappa.shape[0], 3))
+    tips_kernel(
+        lengths,
+        np.ascontiguousarray(kappa.T),
+        np.ascontiguousarray(np.cos(theta).T),
+        np.ascontiguousarray(np.sin(theta).T),
+        frame0,
+        out,
+    )
+    return out
+
+
+def canonical(kappa, theta) -> tuple[np.ndarray, np.ndarray]:
+    """Map signed curvatures to kappa >= 0, theta in [0, 2 pi) with the same shape of robot.
+
+    Flipping joint i's normal (theta_i + pi) and its curvature's sign gives the same arc but
+    flips the normal carried to joint i + 1, which theta_{i+1} + pi undoes.
+    """
+    k = np.array(kappa, dtype=float, copy=True)
+    th = np.array(theta, dtype=float, copy=True)
+    squeeze = k.ndim == 1
+    k = np.atleast_2d(k)
+    th = np.atleast_2d(th)
+    m = k.shape[1]
+    for i in range(m):
+        neg = k[:, i] < 0
+        k[neg, i] = -k[neg, i]
+        th[neg, i] += np.pi
+        if i + 1 < m:
+            th[neg, i + 1] += np.pi
+    th = np.mod(th, 2 * np.pi)
+    th[th >= 2 * np.pi] = 0.0  # mod rounds tiny negative angles up to exactly 2 pi
+    if squeeze:
+        return k[0], th[0]
+    return k, th
+
+
+@dataclass
+class Centerline:
+    """One configuration drawn: points along the centre line and each joint's base frame.
+
+    points : (P, 3) float, cm, from the base to the tip
+    joint_start : (m + 1,) int, index in points where joint i begins (last = P)
+    frames : (m + 1, 4, 3) float, [r, t, n~, w] at each joint base and at the tip
+    """
+
+    points: np.ndarray
+    joint_start: np.ndarray
+    frames: np.ndarray
+
+    @property
+    def tip(self) -> np.ndarray:
+        return self.points[-1]
+
+
+def centerline(
+    *, lengths, kappa, theta, base_position, base_tangent, base_normal, samples_per_arc=16
+) -> Centerline:
+    """Centre-line points and frames of one configuration (kappa, theta : (m,))."""
+    lengths = check_lengths(lengths)
+    frame = base_frame(base_position, base_tangent, base_normal)
+    kappa = np.asarray(kappa, dtype=float).reshape(-1)
+    theta = np.asarray(theta, dtype=float).reshape(-1)
+    m = lengths.shape[0]
+    if kappa.shape != (m,) or theta.shape != (m,):
+        raise ValueError(f"kappa and theta must have shape ({m},) for one configuration")
+    r, t, u, w = (frame[j].copy() for j in range(4))
+    pts: list[np.ndarray] = []
+    starts = []
+    frames = []
+    for i in range(m):
+        lb, ls, lt = lengths[i]
+        frames.append(np.stack([r, t, u, w]))
+        starts.append(len(pts))
+        n = math.cos(theta[i]) * u + math.sin(theta[i]) * w
+        b = math.cos(theta[i]) * w - math.sin(theta[i]) * u
+        pts.append(r.copy())
+        a = r + lb * t
+        pts.append(a)
+        for s_ in np.linspace(0.0, ls, samples_per_arc + 1)[1:]:
+            _, _, sk, ck = arc_terms(kappa[i], s_)
+            pts.append(a + sk * t + ck * n)
+        c, s, sk, ck = arc_terms(kappa[i], ls)
+        e = a + sk * t + ck * n
+        t2 = c * t + s * n
+        r = e + lt * t2
+        pts.append(r.copy())
+        u = c * n - s * t
+        t = t2
+        w = b
+    frames.append(np.stack([r, t, u, w]))
+    starts.append(len(pts))
+    return Centerline(np.array(pts), np.array(starts), np.array(frames))
