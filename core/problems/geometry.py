@@ -1,0 +1,101 @@
+"""Recreated workspace geometry of the paper's application problems (DESIGN.md section 5)."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+DATA_DIR = Path(__file__).resolve().parent / "data"
+
+MOBILE_PLATFORM_STL = "mobile_platform.stl"
+DEEP_SEA_MINING_STL = "deep_sea_mining.stl"
+SPOT_WELDING_JSON = "spot_welding_points.json"
+
+# Spot-welding panel outline, cm, in the order the targets are laid out.
+SPOT_WELDING_CORNERS = np.array(
+    [
+        [37.7, 10.9, 0.0],
+        [37.7, 70.3, 0.0],
+        [13.7, 70.3, -120.8],
+        [13.7, 10.9, -120.8],
+    ]
+)
+SPOT_WELDING_N = 32
+
+# Same record layout as core.workspace's reader: normal, 3 vertices (float32), attribute.
+_STL_RECORD = np.dtype([("normal", "<f4", (3,)), ("vertices", "<f4", (3, 3)), ("attr", "<u2")])
+
+
+def mobile_platform_mesh() -> trimesh.Trimesh:
+    """Camera frustum, cm: convex hull of the near rectangle y = 8, x in [30, 60],
+    z in [-12, 12] and the far rectangle y = 32, x in [10, 80], z in [-25.5, 25.5]."""
+    near = [[x, 8.0, z] for x in (30.0, 60.0) for z in (-12.0, 12.0)]
+    far = [[x, 32.0, z] for x in (10.0, 80.0) for z in (-25.5, 25.5)]
+    return trimesh.convex.convex_hull(np.array(near + far, dtype=np.float64))
+
+
+def deep_sea_mining_mesh() -> trimesh.Trimesh:
+    """Two z-axis cylinders (2 bodies), cm: the floor zone r = 25.5, z in [51, 61], axis at
+    (0, 20); the collector r = 5, z in [10, 50], axis at (0, -35). 64-sided prisms."""
+    floor = trimesh.creation.cylinder(radius=25.5, height=10.0, sections=64)
+    floor.apply_translation((0.0, 20.0, 56.0))
+    collector = trimesh.creation.cylinder(radius=5.0, height=40.0, sections=64)
+    collector.apply_translation((0.0, -35.0, 30.0))
+    mesh = trimesh.util.concatenate([floor, collector])
+    assert isinstance(mesh, trimesh.Trimesh)
+    return mesh
+
+
+def spot_welding_points() -> np.ndarray:
+    """(32, 3) targets, cm, evenly spaced by arc length along the closed panel outline,
+    starting at its first corner and going in corner order."""
+    corners = SPOT_WELDING_CORNERS
+    ends = np.roll(corners, -1, axis=0)
+    lengths = np.linalg.norm(ends - corners, axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(lengths)])
+    s = np.arange(SPOT_WELDING_N) * (cum[-1] / SPOT_WELDING_N)
+    edge = np.searchsorted(cum, s, side="right") - 1
+    t = (s - cum[edge]) / lengths[edge]
+    return corners[edge] + t[:, None] * (ends[edge] - corners[edge])
+
+
+def stl_bytes(mesh: trimesh.Trimesh, name: str = "") -> bytes:
+    """Binary STL of mesh, byte-deterministic (fixed header, no timestamp or library tag)."""
+    tri = np.asarray(mesh.vertices, dtype=np.float64)[np.asarray(mesh.faces)]
+    rec = np.zeros(len(tri), dtype=_STL_RECORD)
+    rec["normal"] = np.asarray(mesh.face_normals, dtype=np.float64)
+    rec["vertices"] = tri
+    header = f"crdesign {name}".encode("ascii")[:80].ljust(80, b" ")
+    return header + np.uint32(len(tri)).astype("<u4").tobytes() + rec.tobytes()
+
+
+def _points_json(points: np.ndarray) -> str:
+    """JSON list of [x, y, z], one point per line (floats in shortest round-trip form)."""
+    return "[\n" + ",\n".join(" " + json.dumps(p) for p in points.tolist()) + "\n]\n"
+
+
+def write_all(directory: str | os.PathLike[str] = DATA_DIR) -> list[Path]:
+    """Write the built-in workspaces into directory; returns the paths written."""
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    files = {
+        MOBILE_PLATFORM_STL: stl_bytes(mobile_platform_mesh(), "mobile_platform"),
+        DEEP_SEA_MINING_STL: stl_bytes(deep_sea_mining_mesh(), "deep_sea_mining"),
+        SPOT_WELDING_JSON: _points_json(spot_welding_points()).encode(),
+    }
+    written = []
+    for name, data in files.items():
+        path = out / name
+        path.write_bytes(data)
+        written.append(path)
+    return written
+
+
+if __name__ == "__main__":
+    for p in write_all(sys.argv[1] if len(sys.argv) > 1 else DATA_DIR):
+        print(p)

@@ -1,0 +1,515 @@
+"""Tests of workspace construction: exact, deterministic voxelisation and input validation."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from core.problems import geometry
+from core.workspace import Workspace, from_mesh, from_points, from_stl, inside_grid
+
+PITCH = 3.0
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def box(lo, hi) -> trimesh.Trimesh:
+    """Axis-aligned box [lo, hi], outward normals."""
+    lo = np.asarray(lo, float)
+    hi = np.asarray(hi, float)
+    m = trimesh.creation.box(extents=hi - lo)
+    m.apply_translation((lo + hi) / 2)
+    return m
+
+
+def prism(poly, z0: float, z1: float, apex: int) -> trimesh.Trimesh:
+    """Extrude a CCW polygon (star-shaped from vertex apex) over [z0, z1]; caps fanned at apex."""
+    poly = np.asarray(poly, float)
+    n = len(poly)
+    verts = np.vstack([np.c_[poly, np.full(n, z0)], np.c_[poly, np.full(n, z1)]])
+    faces = []
+    for k in range(1, n - 1):
+        a, b, c = apex, (apex + k) % n, (apex + k + 1) % n
+        faces += [[n + a, n + b, n + c], [a, c, b]]
+    for i in range(n):
+        j = (i + 1) % n
+        faces += [[i, j, n + j], [i, n + j, n + i]]
+    m = trimesh.Trimesh(verts, np.array(faces), process=False)
+    assert m.is_watertight and m.is_winding_consistent and m.volume > 0
+    return m
+
+
+def union_mesh(*meshes) -> trimesh.Trimesh:
+    return trimesh.util.concatenate(list(meshes))
+
+
+def grid_centres(ws: Workspace) -> np.ndarray:
+    """(nx, ny, nz, 3) centres of every cell of ws's grid."""
+    axes = [ws.origin[d] + (np.arange(ws.shape[d]) + 0.5) * ws.pitch for d in range(3)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
+
+
+def half_open_mask(ws: Workspace, boxes) -> np.ndarray:
+    """(nx, ny, nz) bool: centre in the union of half-open boxes [lo, hi) (the rule's answer).
+
+    The 1e-9 cm slack absorbs float noise in shifted coordinates: a centre within it of a
+    face counts as on the face.
+    """
+    c = grid_centres(ws)
+    mask = np.zeros(ws.shape, bool)
+    for lo, hi in boxes:
+        lo, hi = np.asarray(lo, float) - 1e-9, np.asarray(hi, float) - 1e-9
+        mask |= np.all((c >= lo) & (c < hi), axis=-1)
+    return mask
+
+
+def target_mask(ws: Workspace) -> np.ndarray:
+    mask = np.zeros(ws.shape, bool)
+    mask[tuple(ws.index.T)] = True
+    return mask
+
+
+def inverted(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    return trimesh.Trimesh(mesh.vertices.copy(), mesh.faces[:, ::-1].copy(), process=False)
+
+
+# ----------------------------------------------------------------------------- boxes and ties
+
+
+def test_box_gives_1000_centres_on_the_grid():
+    lo = np.array([5.0, -7.0, 2.0])
+    ws = from_mesh(box(lo, lo + 30.0), PITCH)
+    assert ws.n_targets == 1000
+    assert ws.shape == (10, 10, 10)
+    np.testing.assert_array_equal(ws.origin, lo)
+    k = np.arange(10)
+    expected_idx = np.stack(np.meshgrid(k, k, k, indexing="ij"), -1).reshape(-1, 3)
+    np.testing.assert_array_equal(ws.index, expected_idx)  # C order over (ix, iy, iz)
+    np.testing.assert_array_equal(ws.points, lo + 1.5 + 3.0 * expected_idx)
+    np.testing.assert_array_equal(ws.bounds, [lo + 1.5, lo + 28.5])
+    assert ws.kind == "mesh" and ws.bodies == 1 and ws.volume == pytest.approx(27000.0)
+
+
+def test_max_faces_on_centres_are_outside():
+    # [0, 31.5]^3: grid 11^3, the last centre 31.5 lies on the max faces -> half-open: out.
+    ws = from_mesh(box([0, 0, 0], [31.5, 31.5, 31.5]), PITCH)
+    assert ws.shape == (11, 11, 11)
+    assert ws.n_targets == 1000
+    assert ws.index.max() == 9
+
+
+def test_min_faces_on_centres_are_inside():
+    # An anchor body at the origin puts the second box's min faces (4.5) and max faces
+    # (13.5) on grid centres: 4.5, 7.5, 10.5 in, 13.5 out -> 3^3 plus the anchor's 1.
+    boxes = [([0, 0, 0], [3, 3, 3]), ([4.5, 4.5, 4.5], [13.5, 13.5, 13.5])]
+    ws = from_mesh(union_mesh(*(box(*b) for b in boxes)), PITCH)
+    assert ws.bodies == 2
+    assert ws.n_targets == 28
+    np.testing.assert_array_equal(target_mask(ws), half_open_mask(ws, boxes))
+
+
+@pytest.mark.parametrize("offset", [(0.0, 0.0, 0.0), (13.7, -2.9, 0.3)])
+def test_mixed_ties_follow_the_half_open_rule(offset):
+    # Second body with some faces on centres and some not, per axis.
+    boxes = [([0, 0, 0], [2, 2, 2]), ([1.5, 6.2, 4.5], [10.5, 14.0, 7.0])]
+    off = np.asarray(offset)
+    shifted = [(np.add(lo, off), np.add(hi, off)) for lo, hi in boxes]
+    ws = from_mesh(union_mesh(*(box(*b) for b in shifted)), PITCH)
+    expected = half_open_mask(ws, shifted)
+    np.testing.assert_array_equal(target_mask(ws), expected)
+    assert ws.n_targets == 1 + 3 * 3 * 1  # x 1.5..7.5, y 7.5..13.5, z 4.5
+
+
+L_POLY = [(0, 0), (9, 0), (9, 4.5), (4.5, 4.5), (4.5, 9), (0, 9)]
+L_RECTS = [((0, 0), (9, 4.5)), ((0, 4.5), (4.5, 9))]
+
+
+@pytest.mark.parametrize("turns", [0, 1, 2, 3])
+@pytest.mark.parametrize("apex", [0, 3])
+@pytest.mark.parametrize("offset", [(0.0, 0.0), (13.7, -2.9)])
+def test_l_prism_columns_through_edges_and_vertices(turns, apex, offset):
+    # Columns run exactly through the reflex vertex (where the fan meets when apex == 3),
+    # through the diagonal fan edges and along the inner walls; each must be counted once
+    # per cap, in every orientation of the edges.
+    rot = np.array([[0.0, -1.0], [1.0, 0.0]])
+    r = np.linalg.matrix_power(rot, turns)
+    poly = np.asarray(L_POLY, float) @ r.T
+    shift = -poly.min(axis=0) + np.asarray(offset)
+    poly = poly + shift
+    boxes = []
+    for lo, hi in L_RECTS:
+        corners = np.array([lo, hi], float) @ r.T + shift
+        boxes.append((np.r_[corners.min(0), 0.0], np.r_[corners.max(0), 6.0]))
+    ws = from_mesh(prism(poly, 0.0, 6.0, apex), PITCH)
+    np.testing.assert_array_equal(target_mask(ws), half_open_mask(ws, boxes))
+    # Which boundary centres are in depends on the orientation ([min, max) per axis): the
+    # unrotated L keeps 5 of its 9 centres x 2 layers; the half-turned L, whose boundary
+    # centres lie on min faces, keeps 8 x 2.
+    assert ws.n_targets == {0: 10, 1: 14, 2: 16, 3: 14}[turns]
+
+
+@pytest.mark.parametrize("h", [4.5, 7.5])
+def test_octahedron_apex_on_a_column(h):
+    # All 8 faces meet in projection at the apex column; the reference has no 3D ties.
+    c = np.array([10.0, -4.0, 7.0])
+    v = c + np.array([[h, 0, 0], [-h, 0, 0], [0, h, 0], [0, -h, 0], [0, 0, h], [0, 0, -h]])
+    mesh = trimesh.convex.convex_hull(v)
+    ws = from_mesh(mesh, PITCH)
+    ref = np.abs(grid_centres(ws) - c).sum(axis=-1) < h
+    np.testing.assert_array_equal(target_mask(ws), ref)
+    assert ws.n_targets == {4.5: 7, 7.5: 25}[h]
+
+
+def test_two_disjoint_boxes_sum():
+    a, b = box([0, 0, 0], [9, 9, 9]), box([12, 0, 0], [21, 9, 9])
+    ws = from_mesh(union_mesh(a, b), PITCH)
+    wa, wb = from_mesh(a, PITCH), from_mesh(b, PITCH)
+    assert ws.bodies == 2
+    assert ws.n_targets == wa.n_targets + wb.n_targets == 54
+    assert ws.volume == pytest.approx(2 * 729.0)
+
+
+def test_repeat_runs_are_identical():
+    boxes = [([0, 0, 0], [3, 3, 3]), ([4.5, 4.5, 4.5], [13.5, 13.5, 13.5])]
+    mesh = union_mesh(*(box(*b) for b in boxes))
+    runs = [from_mesh(mesh, PITCH) for _ in range(2)]
+    np.testing.assert_array_equal(runs[0].points, runs[1].points)
+    np.testing.assert_array_equal(runs[0].index, runs[1].index)
+
+
+# ----------------------------------------------------------------------------- curved shapes
+
+
+def test_sphere_volume_and_brute_force():
+    r = 30.0
+    mesh = trimesh.creation.icosphere(subdivisions=4, radius=r)
+    ws = from_mesh(mesh, 1.5)
+    # Tolerance 2 %: voxel-count volume vs the mesh's own volume.
+    assert ws.n_targets * 1.5**3 == pytest.approx(mesh.volume, rel=0.02)
+    rng = np.random.default_rng(7)
+    cells = rng.integers(0, ws.shape, size=(400, 3))
+    d = np.linalg.norm(grid_centres(ws)[tuple(cells.T)], axis=1)
+    # The icosphere is inscribed: its faces sag below r by < 0.02 cm; skip that band.
+    sure_in, sure_out = d < r - 0.1, d > r
+    got = target_mask(ws)[tuple(cells.T)]
+    assert (sure_in | sure_out).sum() > 350
+    np.testing.assert_array_equal(got[sure_in | sure_out], sure_in[sure_in | sure_out])
+
+
+def test_rotated_cube_matches_analytic():
+    rot = trimesh.transformations.random_rotation_matrix(np.random.default_rng(3).random(3))
+    mesh = box([-10, -10, -10], [10, 10, 10])
+    mesh.apply_transform(rot)
+    ws = from_mesh(mesh, 1.0)
+    local = grid_centres(ws) @ rot[:3, :3]  # inverse rotation of the centres
+    dist = np.abs(local).max(axis=-1)
+    sure = np.abs(dist - 10.0) > 1e-6
+    np.testing.assert_array_equal(target_mask(ws)[sure], (dist < 10.0)[sure])
+    assert ws.n_targets == pytest.approx(8000, rel=0.01)
+
+
+def test_inverted_normals_give_the_same_targets():
+    meshes = [
+        trimesh.creation.icosphere(subdivisions=3, radius=12.0),
+        prism(L_POLY, 0.0, 6.0, 3),
+        geometry.deep_sea_mining_mesh(),
+    ]
+    for mesh in meshes:
+        a = from_mesh(mesh, 1.5)
+        b = from_mesh(inverted(mesh), 1.5)
+        assert a.n_targets > 0
+        np.testing.assert_array_equal(a.points, b.points)
+        assert b.volume == pytest.approx(a.volume)
+
+
+def test_inside_grid_shape_and_dtype():
+    mesh = box([0, 0, 0], [6, 3, 9])
+    inside = inside_grid(mesh.vertices, mesh.faces, np.zeros(3), 3.0, (2, 1, 3))
+    assert inside.shape == (2, 1, 3) and inside.dtype == bool and inside.all()
+
+
+# ----------------------------------------------------------------------------- built-ins
+
+
+def _timed(fn):
+    t = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t
+
+
+def test_mobile_platform():
+    path = geometry.DATA_DIR / geometry.MOBILE_PLATFORM_STL
+    mesh = trimesh.load(path, file_type="stl", force="mesh")
+    assert mesh.is_watertight
+    assert mesh.volume == pytest.approx(47160.0)  # prismatoid: h/6 (A1 + A2 + 4 Am)
+    ws, dt = _timed(lambda: from_stl(path, PITCH, label="mobile_platform"))
+    print(f"mobile_platform: {ws.n_targets} targets at pitch 3 in {dt * 1e3:.1f} ms")
+    assert ws.bodies == 1
+    assert ws.source == "mobile_platform"
+    assert ws.n_targets == 1758  # pinned: the determinism contract
+    # Tolerance 5 %: voxel-count volume vs mesh volume.
+    assert ws.n_targets * PITCH**3 == pytest.approx(ws.volume, rel=0.05)
+    np.testing.assert_array_equal(ws.origin, [10.0, 8.0, -25.5])
+    assert ws.shape == (24, 8, 17)
+
+
+def test_deep_sea_mining():
+    path = geometry.DATA_DIR / geometry.DEEP_SEA_MINING_STL
+    mesh = trimesh.load(path, file_type="stl", force="mesh")
+    assert mesh.is_watertight
+    ws, dt = _timed(lambda: from_stl(path, PITCH, label="deep_sea_mining"))
+    print(f"deep_sea_mining: {ws.n_targets} targets at pitch 3 in {dt * 1e3:.1f} ms")
+    assert ws.bodies == 2
+    assert ws.n_targets == 789  # pinned: the determinism contract
+    # Centres at x = 0 run through the caps' fan edges and the rims' vertices; compare
+    # with the 64-gon away from its boundary band (between inradius and circumradius).
+    rng_in = np.cos(np.pi / 64)
+    mask = target_mask(ws)
+    c = grid_centres(ws)
+    ref = np.zeros(ws.shape, bool)
+    sure = np.ones(ws.shape, bool)
+    for r, (cx, cy), (z0, z1) in [(25.5, (0, 20), (51, 61)), (5.0, (0, -35), (10, 50))]:
+        d = np.hypot(c[..., 0] - cx, c[..., 1] - cy)
+        inz = (c[..., 2] >= z0) & (c[..., 2] < z1)
+        ref |= inz & (d < r * rng_in)
+        sure &= ~(inz & (d >= r * rng_in) & (d <= r))
+    assert sure.sum() > 0.99 * sure.size
+    np.testing.assert_array_equal(mask[sure], ref[sure])
+    # At pitch 3 the 10 cm floor slab holds only 3 layers (9 cm): -10 % by construction.
+    # At pitch 1 every slab is a whole number of layers. Tolerance 5 %.
+    fine = from_stl(path, 1.0)
+    assert fine.n_targets * 1.0**3 == pytest.approx(fine.volume, rel=0.05)
+
+
+def test_builtin_files_are_up_to_date_and_deterministic():
+    for name, mesh in [
+        ("mobile_platform", geometry.mobile_platform_mesh()),
+        ("deep_sea_mining", geometry.deep_sea_mining_mesh()),
+    ]:
+        data = geometry.stl_bytes(mesh, name)
+        assert data == geometry.stl_bytes(mesh, name)
+        assert data == (geometry.DATA_DIR / f"{name}.stl").read_bytes()
+        # The float32 round trip through the file does not move any target.
+        a, b = from_mesh(mesh, PITCH), from_stl(data, PITCH)
+        np.testing.assert_array_equal(a.index, b.index)
+    assert geometry.deep_sea_mining_mesh().body_count == 2
+
+
+def test_write_all_is_byte_deterministic(tmp_path):
+    first = {p.name: p.read_bytes() for p in geometry.write_all(tmp_path / "a")}
+    second = {p.name: p.read_bytes() for p in geometry.write_all(tmp_path / "b")}
+    assert set(first) == {"mobile_platform.stl", "deep_sea_mining.stl", "spot_welding_points.json"}
+    assert first == second
+
+
+def test_spot_welding_points():
+    pts = geometry.spot_welding_points()
+    corners = geometry.SPOT_WELDING_CORNERS
+    assert pts.shape == (32, 3)
+    np.testing.assert_array_equal(pts[0], corners[0])
+    ends = np.roll(corners, -1, axis=0)
+    lengths = np.linalg.norm(ends - corners, axis=1)
+    perimeter = lengths.sum()
+    assert perimeter == pytest.approx(2 * 59.4 + 2 * np.hypot(24.0, 120.8))
+    # Arc-length position of each point: it lies on some edge (distance < 1e-9).
+    start = np.concatenate([[0.0], np.cumsum(lengths)[:-1]])
+    s = np.full(32, np.nan)
+    for i, p in enumerate(pts):
+        for j in range(4):
+            d = ends[j] - corners[j]
+            t = np.clip(np.dot(p - corners[j], d) / np.dot(d, d), 0.0, 1.0)
+            if np.linalg.norm(corners[j] + t * d - p) < 1e-9 and np.isnan(s[i]):
+                s[i] = start[j] + t * lengths[j]
+    assert not np.isnan(s).any()
+    gaps = np.diff(np.r_[s, perimeter])  # includes the closing gap back to the start
+    np.testing.assert_allclose(gaps, perimeter / 32, rtol=0, atol=1e-9)
+    stored = json.loads((geometry.DATA_DIR / geometry.SPOT_WELDING_JSON).read_text())
+    np.testing.assert_array_equal(np.array(stored), pts)
+    ws = from_points(stored, label="spot_welding")
+    assert ws.n_targets == 32 and ws.source == "spot_welding"
+
+
+# ----------------------------------------------------------------------------- sources
+
+
+def test_path_str_pathlib_and_bytes_agree(tmp_path):
+    mesh = geometry.deep_sea_mining_mesh()
+    data = geometry.stl_bytes(mesh)
+    path = tmp_path / "ws.stl"
+    path.write_bytes(data)
+    a = from_stl(str(path))
+    b = Workspace.from_stl(Path(path))
+    c = from_stl(data)
+    for other in (b, c):
+        np.testing.assert_array_equal(a.points, other.points)
+        np.testing.assert_array_equal(a.index, other.index)
+        assert other.shape == a.shape
+    assert a.source == str(path) and c.source == "bytes"
+    assert Workspace.from_stl(data, label="x").source == "x"
+
+
+def test_ascii_stl_matches_binary():
+    mesh = prism(L_POLY, 0.0, 6.0, 3)
+    text = trimesh.exchange.stl.export_stl_ascii(mesh).encode()
+    a = from_stl(text)
+    b = from_stl(geometry.stl_bytes(mesh))
+    np.testing.assert_array_equal(a.index, b.index)
+    assert a.n_targets == 10
+
+
+def test_workspace_is_immutable_and_summarises():
+    ws = from_mesh(box([0, 0, 0], [9, 9, 9]), PITCH, label="cube")
+    with pytest.raises(ValueError):
+        ws.points[0, 0] = 1.0
+    with pytest.raises(AttributeError):
+        ws.pitch = 1.0  # type: ignore[misc]
+    d = ws.to_dict()
+    assert json.loads(json.dumps(d)) == d
+    assert d == {
+        "kind": "mesh",
+        "source": "cube",
+        "n_targets": 27,
+        "pitch": 3.0,
+        "bounds": [[1.5, 1.5, 1.5], [7.5, 7.5, 7.5]],
+        "bodies": 1,
+        "volume": pytest.approx(729.0),
+    }
+
+
+def test_from_points():
+    pts = [[0.0, 0.0, 0.0], [3.0, 10.0, -1.0], [1.0, 2.0, 3.0]]
+    ws = Workspace.from_points(pts, pitch=2.0)
+    assert ws.kind == "points" and ws.source == "points" and ws.index is None
+    assert ws.bodies == 0 and ws.volume == 0.0
+    np.testing.assert_array_equal(ws.points, pts)
+    np.testing.assert_array_equal(ws.origin, [-1.0, -1.0, -2.0])
+    assert ws.shape == (3, 6, 3)
+    # Every point lies in a cell of the grid.
+    cell = np.floor((ws.points - ws.origin) / ws.pitch)
+    assert (cell >= 0).all() and (cell < ws.shape).all()
+    np.testing.assert_array_equal(ws.bounds, [[0, 0, -1], [3, 10, 3]])
+    assert from_points([[1.0, 2.0, 3.0]]).shape == (1, 1, 1)
+
+
+# ----------------------------------------------------------------------------- validation
+
+
+def _binary(tri: np.ndarray) -> bytes:
+    """Binary STL of (F, 3, 3) triangles."""
+    rec = np.zeros(len(tri), dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
+    rec["v"] = tri
+    return b"\0" * 80 + np.uint32(len(tri)).tobytes() + rec.tobytes()
+
+
+def _stl(mesh: trimesh.Trimesh) -> bytes:
+    return _binary(mesh.vertices[mesh.faces])
+
+
+@pytest.mark.parametrize(
+    "data",
+    [b"hello, this is not a mesh", b"", b"\x89PNG\r\n\x1a\n" + bytes(range(256)) * 3, b"solid x\n"],
+)
+def test_not_an_stl(data):
+    with pytest.raises(ValueError, match="not an STL file"):
+        from_stl(data)
+
+
+@pytest.mark.parametrize("data", [b"\0" * 80 + b"\0\0\0\0", b"solid empty\nendsolid empty\n"])
+def test_empty_mesh(data):
+    with pytest.raises(ValueError, match="mesh is empty"):
+        from_stl(data)
+
+
+def test_not_watertight():
+    mesh = box([0, 0, 0], [9, 9, 9])
+    holed = trimesh.Trimesh(mesh.vertices, mesh.faces[1:], process=False)
+    with pytest.raises(ValueError, match="mesh is not watertight"):
+        from_stl(_stl(holed))
+    with pytest.raises(ValueError, match="mesh is not watertight"):
+        from_mesh(holed)
+
+
+def test_inconsistent_winding():
+    mesh = box([0, 0, 0], [9, 9, 9])
+    faces = mesh.faces.copy()
+    faces[0] = faces[0, ::-1]
+    with pytest.raises(ValueError, match="not consistently oriented"):
+        from_stl(_stl(trimesh.Trimesh(mesh.vertices, faces, process=False)))
+
+
+def test_zero_volume():
+    # A tetrahedron with 4 coplanar vertices is closed and oriented, but flat.
+    v = np.array([[0, 0, 0], [10, 0, 0], [0, 10, 0], [3, 3, 0]], float)
+    f = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [2, 0, 3]])
+    flat = trimesh.Trimesh(v, f, process=False)
+    assert flat.is_watertight and flat.is_winding_consistent
+    with pytest.raises(ValueError, match="mesh has zero volume"):
+        from_stl(_stl(flat))
+    # A double-sided triangle too.
+    with pytest.raises(ValueError, match="mesh has zero volume"):
+        from_stl(_binary(np.array([v[[0, 1, 2]], v[[0, 2, 1]]])))
+
+
+def test_non_finite_vertices():
+    tri = box([0, 0, 0], [9, 9, 9]).triangles.copy()
+    tri[3, 1, 2] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        from_stl(_binary(tri))
+
+
+def test_too_many_voxels():
+    data = _stl(box([0, 0, 0], [30, 30, 30]))
+    with pytest.raises(ValueError, match="too many voxels"):
+        from_stl(data, 3.0, max_cells=999)
+    with pytest.raises(ValueError, match="too many voxels"):
+        from_stl(data, 3.0, max_voxels=999)
+    # An absurd grid is refused before allocating it.
+    with pytest.raises(ValueError, match="too many voxels"):
+        from_stl(data, 1e-6)
+    assert from_stl(data, 3.0, max_voxels=1000, max_cells=1000).n_targets == 1000
+
+
+def test_pitch_too_coarse():
+    with pytest.raises(ValueError, match="no voxel centre lies inside the mesh"):
+        from_stl(_stl(box([0, 0, 0], [1, 1, 1])), 3.0)
+
+
+@pytest.mark.parametrize("pitch", [0.0, -3.0, float("nan"), float("inf")])
+def test_bad_pitch(pitch):
+    data = _stl(box([0, 0, 0], [9, 9, 9]))
+    with pytest.raises(ValueError, match="pitch must be positive"):
+        from_stl(data, pitch)
+    with pytest.raises(ValueError, match="pitch must be positive"):
+        from_points([[0, 0, 0]], pitch)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(ValueError, match="cannot read STL file"):
+        from_stl(tmp_path / "nope.stl")
+
+
+@pytest.mark.parametrize(
+    "points",
+    [[1.0, 2.0, 3.0], [[1.0, 2.0]], np.zeros((0, 3)), np.zeros((2, 3, 1)), [["a", "b", "c"]]],
+)
+def test_bad_point_arrays(points):
+    with pytest.raises(ValueError, match=r"points must have shape \(K, 3\)"):
+        from_points(points)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_non_finite_points(bad):
+    with pytest.raises(ValueError, match="points must be finite"):
+        from_points([[0.0, 0.0, 0.0], [1.0, bad, 0.0]])
+
+
+def test_too_many_points():
+    with pytest.raises(ValueError, match="too many points"):
+        from_points(np.zeros((6, 3)), max_points=5)
+    assert from_points(np.zeros((5, 3)), max_points=5).n_targets == 5
