@@ -1,0 +1,211 @@
+"""Position inverse kinematics: batched damped least squares seeded from nearby FK samples.
+
+The solver works in the signed-curvature form (|kappa_i| <= 1/R_min,i, theta free; see
+core.kinematics), where a straight spine is an interior point rather than a bound, with the
+curvature scaled by 1/R_min so that both kinds of variable move a tip by tens of cm per unit.
+Steps are Levenberg-Marquardt-damped and clipped to the bounds; a seed stops when the tip is
+within the stop tolerance, when it stagnates, or after max_iter steps, and a target stops at
+its first successful seed. Results are returned in canonical form (kappa >= 0).
+
+The torque-minimising solvers live in core.torque_ik and are re-exported here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from core.kinematics import canonical, check_lengths, forward, tip_and_jacobian
+
+
+@dataclass
+class IKSolution:
+    """Batched IK result for P targets (robotics-toolbox style: failure is success=False).
+
+    kappa, theta : (P, m) canonical configuration (kappa >= 0, theta in [0, 2 pi))
+    tip : (P, 3) cm, residual : (P,) cm distance tip-target, success : (P,) residual <= eps
+    iterations : (P,) steps used over all seeds tried
+    """
+
+    kappa: np.ndarray
+    theta: np.ndarray
+    tip: np.ndarray
+    residual: np.ndarray
+    success: np.ndarray
+    iterations: np.ndarray
+
+    def to_dict(self) -> dict:
+        return {
+            "kappa": self.kappa.tolist(),
+            "theta": self.theta.tolist(),
+            "tip": self.tip.tolist(),
+            "residual": self.residual.tolist(),
+            "success": self.success.tolist(),
+            "iterations": self.iterations.tolist(),
+        }
+
+
+@njit(cache=True)
+def _dls_batch(
+    lengths, kmax, frame0, targets, seeds_k, seeds_t, stop_tol, max_iter, out_k, out_t, out_r, out_it
+):  # pragma: no cover - numba
+    m = lengths.shape[0]
+    n_dof = 2 * m
+    reach = 0.0
+    for i in range(m):
+        reach += lengths[i, 0] + lengths[i, 1] + lengths[i, 2]
+    tip = np.empty(3)
+    jac = np.empty((3, n_dof))
+    k = np.empty(m)
+    th = np.empty(m)
+    k2 = np.empty(m)
+    th2 = np.empty(m)
+    for p in range(targets.shape[0]):
+        px, py, pz = targets[p, 0], targets[p, 1], targets[p, 2]
+        best = np.inf
+        iters = 0
+        dist0 = math.sqrt(
+            (px - frame0[0, 0]) ** 2 + (py - frame0[0, 1]) ** 2 + (pz - frame0[0, 2]) ** 2
+        )
+        n_seeds = seeds_k.shape[1]
+        if dist0 > reach + stop_tol:
+            n_seeds = 0  # farther than the straight robot: no configuration reaches it
+            out_k[p, :] = 0.0
+            out_t[p, :] = 0.0
+        for s in range(n_seeds):
+            for i in range(m):
+                k[i] = seeds_k[p, s, i]
+                th[i] = seeds_t[p, s, i]
+            tip_and_jacobian(lengths, k, th, frame0, tip, jac)
+            ex, ey, ez = px - tip[0], py - tip[1], pz - tip[2]
+            err = math.sqrt(ex * ex + ey * ey + ez * ez)
+            lam2 = 1.0
+            last_check = err
+            for it in range(max_iter):
+                if err <= stop_tol:
+                    break
+                iters += 1
+                # scale kappa columns by kmax: the solver moves u = kappa / kmax in [-1, 1]
+                for i in range(m):
+                    for r in range(3):
+                        jac[r, 2 * i] *= kmax[i]
+                # (J J^T + lam^2 I) y = e, dq = J^T y ; 3x3 SPD solved by Cholesky
+                a00 = lam2
+                a01 = 0.0
+                a02 = 0.0
+                a11 = lam2
+                a12 = 0.0
+                a22 = lam2
+                for c in range(n_dof):
+                    j0, j1, j2 = jac[0, c], jac[1, c], jac[2, c]
+                    a00 += j0 * j0
+                    a01 += j0 * j1
+                    a02 += j0 * j2
+                    a11 += j1 * j1
+                    a12 += j1 * j2
+                    a22 += j2 * j2
+                l00 = math.sqrt(a00)
+                l10 = a01 / l00
+                l20 = a02 / l00
+                l11 = math.sqrt(a11 - l10 * l10)
+                l21 = (a12 - l20 * l10) / l11
+                l22 = math.sqrt(max(a22 - l20 * l20 - l21 * l21, 1e-300))
+                z0 = ex / l00
+                z1 = (ey - l10 * z0) / l11
+                z2 = (ez - l20 * z0 - l21 * z1) / l22
+                y2 = z2 / l22
+                y1 = (z1 - l21 * y2) / l11
+                y0 = (z0 - l10 * y1 - l20 * y2) / l00
+                for i in range(m):
+                    du = jac[0, 2 * i] * y0 + jac[1, 2 * i] * y1 + jac[2, 2 * i] * y2
+                    dth = jac[0, 2 * i + 1] * y0 + jac[1, 2 * i + 1] * y1 + jac[2, 2 * i + 1] * y2
+                    u = k[i] / kmax[i] + du
+                    u = min(1.0, max(-1.0, u))
+                    k2[i] = u * kmax[i]
+                    th2[i] = th[i] + dth
+                tip_and_jacobian(lengths, k2, th2, frame0, tip, jac)
+                fx, fy, fz = px - tip[0], py - tip[1], pz - tip[2]
+                err2 = math.sqrt(fx * fx + fy * fy + fz * fz)
+                if err2 < err:
+                    for i in range(m):
+                        k[i] = k2[i]
+                        th[i] = th2[i]
+                    ex, ey, ez, err = fx, fy, fz, err2
+                    lam2 = max(lam2 * 0.25, 1e-6)
+                else:
+                    lam2 *= 8.0
+                    # restore the Jacobian at the accepted point
+                    tip_and_jacobian(lengths, k, th, frame0, tip, jac)
+                    if lam2 > 1e8:
+                        break
+                # stagnation: less than 2 % progress over 8 steps is a local minimum or a miss
+                if it % 8 == 7:
+                    if err > 0.98 * last_check:
+                        break
+                    last_check = err
+            if err < best:
+                best = err
+                for i in range(m):
+                    out_k[p, i] = k[i]
+                    out_t[p, i] = th[i]
+            if best <= stop_tol:
+                break
+        out_r[p] = best
+        out_it[p] = iters
+
+
+def position_ik(
+    lengths,
+    r_min,
+    frame0: np.ndarray,
+    targets,
+    seeds_kappa,
+    seeds_theta,
+    *,
+    eps: float = 1.0,
+    stop_tol: float | None = None,
+    max_iter: int = 40,
+) -> IKSolution:
+    """Configurations that bring the tip within eps of each target.
+
+    lengths : (m, 3) cm; r_min : (m,) cm; frame0 : (4, 3) from kinematics.base_frame
+    targets : (P, 3) cm; seeds_kappa, seeds_theta : (P, S, m) starting configurations
+    eps : cm, success threshold; stop_tol : cm, where a seed stops (default eps / 20)
+    """
+    lengths = check_lengths(lengths)
+    m = lengths.shape[0]
+    targets = np.ascontiguousarray(targets, dtype=float).reshape(-1, 3)
+    sk = np.ascontiguousarray(seeds_kappa, dtype=float)
+    st = np.ascontiguousarray(seeds_theta, dtype=float)
+    n = targets.shape[0]
+    if sk.ndim != 3 or sk.shape[0] != n or sk.shape[2] != m or st.shape != sk.shape:
+        raise ValueError(f"seeds must have shape ({n}, S, {m}), got {sk.shape} and {st.shape}")
+    kmax = 1.0 / np.asarray(r_min, dtype=float)
+    tol = eps / 20.0 if stop_tol is None else stop_tol
+    out_k = np.zeros((n, m))
+    out_t = np.zeros((n, m))
+    out_r = np.full(n, np.inf)
+    out_it = np.zeros(n, dtype=np.int64)
+    if n:
+        _dls_batch(
+            lengths, kmax, frame0, targets, sk, st, tol, max_iter, out_k, out_t, out_r, out_it
+        )
+    kc, tc = canonical(out_k, out_t)
+    # the certificate is replayed through forward itself, so success means what it says
+    tip = (
+        forward(
+            lengths=lengths,
+            kappa=kc,
+            theta=tc,
+            base_position=frame0[0],
+            base_tangent=frame0[1],
+            base_normal=frame0[2],
+        )
+        if n
+        else np.zeros((0, 3))
+    )
+    residual = np.linalg.norm(tip - targets, axis=1) if n else np.zeros(0)
+    return IKSolution(kc, tc, tip, residual, residual <= eps, out_it)

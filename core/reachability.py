@@ -1,0 +1,291 @@
+"""Hybrid reachability estimate (DESIGN.md section 2): FK sampling, then IK on the misses.
+
+One compiled pass pushes the problem's common samples through the chain and bins each tip:
+a tip inside a target's cube reaches that target (its sample is the target's certificate),
+and the first sample to land in every cell of a padded grid around the workspace is kept
+as an IK seed. Every certificate is replayed through ``kinematics.forward`` before it counts.
+IK then tries the targets FK missed, seeded from the nearest recorded tips, and counts a
+target reached when the replayed tip is within epsilon of the target's centre.
+
+Modes:
+- ``paper``: 3,000,000 uniform samples; IK only when the FK fraction lies in
+  [ik_band_low, alpha), as the paper does.
+- ``fast``: 2**15 scrambled Sobol samples and IK on every miss (tuned by ``crdesign bench``).
+- ``reference``: the paper's samples extended to 30,000,000 and multi-start IK on every
+  remaining target; the ground truth the other two are measured against.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+from numba import njit
+from scipy.spatial import cKDTree
+
+from core.ik import position_ik
+from core.kinematics import check_lengths, forward, tip_of
+from core.sampling import Samples, iter_samples, samples
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from core.workspace import Workspace
+
+
+@dataclass(frozen=True)
+class ModeSettings:
+    """How one reachability mode spends its time."""
+
+    n_samples: int
+    sampler: str
+    ik_every_miss: bool
+    ik_seeds: int
+    ik_max_iter: int
+    cached: bool = True
+
+
+MODES: dict[str, ModeSettings] = {
+    "paper": ModeSettings(3_000_000, "uniform", False, 2, 40),
+    "fast": ModeSettings(2**15, "sobol", True, 3, 40),
+    "reference": ModeSettings(30_000_000, "uniform", True, 12, 80, cached=False),
+}
+
+MARGIN = 3  # padding cells around the workspace grid where tips are kept as IK seeds
+POOL = 512  # the first samples are always IK seed candidates, for targets far from any tip
+
+
+@dataclass
+class Reachability:
+    """Reachability of one design.
+
+    fraction : reached / targets; reached : (K,) bool aligned with workspace.points
+    kappa, theta : (K, m) the certificate configuration of each reached target (NaN if not)
+    n_fk, n_ik : targets reached by FK samples and by IK; fk_fraction : before IK
+    """
+
+    mode: str
+    fraction: float
+    reached: np.ndarray
+    kappa: np.ndarray
+    theta: np.ndarray
+    n_fk: int
+    n_ik: int
+    fk_fraction: float
+    ik_run: bool
+    n_samples: int
+    seconds: float
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self, mask: bool = True) -> dict:
+        d = {
+            "mode": self.mode,
+            "fraction": self.fraction,
+            "n_targets": int(self.reached.size),
+            "n_reached": int(self.reached.sum()),
+            "n_fk": self.n_fk,
+            "n_ik": self.n_ik,
+            "fk_fraction": self.fk_fraction,
+            "ik_run": self.ik_run,
+            "n_samples": self.n_samples,
+            "seconds": self.seconds,
+            "timings": self.timings,
+        }
+        if mask:
+            d["reached"] = self.reached.astype(int).tolist()
+        return d
+
+
+@lru_cache(maxsize=None)
+def hits_kernel(m: int):
+    """Compiled FK-and-bin pass for robots of m joints (see kinematics.chain_kernel).
+
+    (lengths, kT, cT, sT, frame0, origin, inv_pitch, lut, first_hit, cell_sample, offset):
+    lut : (gx, gy, gz) int32 target id per cell of the workspace grid padded by MARGIN
+    (-1: no target); first_hit : (K,) first sample whose tip is in each target's cube;
+    cell_sample : (gx, gy, gz) first sample whose tip is in each cell; -1 means none yet.
+    Sample q of this chunk has the global index offset + q.
+    """
+
+    @njit(cache=True)
+    def fk_hits(
+        lengths, kT, cT, sT, frame0, origin, inv_pitch, lut, first_hit, cell_sample, offset
+    ):  # pragma: no cover - numba
+        gx, gy, gz = lut.shape
+        lo = -float(MARGIN)
+        for q in range(kT.shape[1]):
+            x, y, z = tip_of(m, lengths, kT, cT, sT, frame0, q)
+            fx = (x - origin[0]) * inv_pitch
+            fy = (y - origin[1]) * inv_pitch
+            fz = (z - origin[2]) * inv_pitch
+            if fx < lo or fy < lo or fz < lo:
+                continue
+            ix = int(math.floor(fx)) + MARGIN
+            iy = int(math.floor(fy)) + MARGIN
+            iz = int(math.floor(fz)) + MARGIN
+            if ix >= gx or iy >= gy or iz >= gz:
+                continue
+            g = offset + q
+            if cell_sample[ix, iy, iz] < 0:
+                cell_sample[ix, iy, iz] = g
+            t = lut[ix, iy, iz]
+            if t >= 0 and first_hit[t] < 0:
+                first_hit[t] = g
+
+    return fk_hits
+
+
+def _lookup_table(ws: Workspace) -> np.ndarray:
+    shape = tuple(int(s) + 2 * MARGIN for s in ws.shape)
+    lut = np.full(shape, -1, dtype=np.int32)
+    if ws.index is not None:
+        idx = np.asarray(ws.index) + MARGIN
+        lut[idx[:, 0], idx[:, 1], idx[:, 2]] = np.arange(ws.n_targets, dtype=np.int32)
+    return lut
+
+
+def in_target(ws: Workspace, tips: np.ndarray, targets: np.ndarray, eps: float) -> np.ndarray:
+    """(P,) bool: each tip is inside its target's cube or within eps of its centre.
+
+    The cube test repeats the FK kernel's arithmetic exactly, so a replayed certificate
+    lands in the same cell it was binned to.
+    """
+    tips = np.asarray(tips, dtype=float).reshape(-1, 3)
+    ok = np.linalg.norm(tips - ws.points[targets], axis=1) <= eps
+    if ws.index is not None:
+        cell = np.floor((tips - ws.origin) * (1.0 / ws.pitch)).astype(np.int64)
+        ok |= np.all(cell == ws.index[targets], axis=1)
+    return ok
+
+
+def estimate(
+    lengths,
+    r_min,
+    frame0: np.ndarray,
+    ws: Workspace,
+    *,
+    mode: str = "paper",
+    seed: int = 0,
+    alpha: float = 0.95,
+    ik_band_low: float = 0.90,
+    eps: float = 1.0,
+    settings: ModeSettings | None = None,
+) -> Reachability:
+    """Hybrid reachability of the robot with these lengths over the workspace's targets.
+
+    lengths : (m, 3) cm; r_min : (m,) cm; frame0 : (4, 3) base frame; alpha, ik_band_low :
+    fractions (the paper band [0.90, 0.95)); eps : cm, IK tolerance; seed : the problem's
+    common-random-number seed.
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {sorted(MODES)}, got {mode!r}")
+    cfg = settings or MODES[mode]
+    t0 = time.perf_counter()
+    lengths = check_lengths(lengths)
+    r_min_t = tuple(float(r) for r in r_min)
+    m = lengths.shape[0]
+    if len(r_min_t) != m:
+        raise ValueError(f"r_min must have {m} entries, got {len(r_min_t)}")
+    k_targets = ws.n_targets
+    lut = _lookup_table(ws)
+    first_hit = np.full(k_targets, -1, dtype=np.int64)
+    cell_sample = np.full(lut.shape, -1, dtype=np.int64)
+    cert_k = np.full((k_targets, m), np.nan)
+    cert_t = np.full((k_targets, m), np.nan)
+    origin = np.asarray(ws.origin, dtype=float)
+    inv_pitch = 1.0 / float(ws.pitch)
+
+    # FK pass; configurations of new certificates and seed cells are copied out per chunk so
+    # that the reference mode never holds all of its samples at once
+    seed_k: list[np.ndarray] = []
+    seed_t: list[np.ndarray] = []
+    pool: Samples | None = None
+    chunks = (
+        [samples(seed, r_min_t, cfg.n_samples, cfg.sampler)]
+        if cfg.cached
+        else iter_samples(seed, r_min_t, cfg.n_samples, cfg.sampler)
+    )
+    seen_cells = 0
+    for chunk in chunks:
+        hits_kernel(m)(
+            lengths, chunk.kappa, chunk.cos, chunk.sin, frame0, origin, inv_pitch,
+            lut, first_hit, cell_sample, chunk.start,
+        )
+        lo, hi = chunk.start, chunk.start + chunk.n
+        new = np.flatnonzero((first_hit >= lo) & (first_hit < hi))
+        if new.size:
+            cert_k[new], cert_t[new] = chunk.config(first_hit[new] - lo)
+        flat = cell_sample.ravel()
+        fresh = np.flatnonzero((flat >= lo) & (flat < hi))
+        seen_cells += fresh.size
+        if fresh.size:
+            kk, tt = chunk.config(flat[fresh] - lo)
+            seed_k.append(kk)
+            seed_t.append(tt)
+        if pool is None:
+            pool = chunk
+    t_fk = time.perf_counter()
+
+    # replay every certificate through forward: only what forward confirms counts
+    hit = np.flatnonzero(first_hit >= 0)
+    reached = np.zeros(k_targets, dtype=bool)
+    if hit.size:
+        tips = forward(
+            lengths=lengths, kappa=cert_k[hit], theta=cert_t[hit],
+            base_position=frame0[0], base_tangent=frame0[1], base_normal=frame0[2],
+        )
+        reached[hit[in_target(ws, tips, hit, eps)]] = True
+    cert_k[~reached] = np.nan
+    cert_t[~reached] = np.nan
+    n_fk = int(reached.sum())
+    fk_fraction = n_fk / k_targets
+    t_verify = time.perf_counter()
+
+    run_ik = cfg.ik_every_miss or ws.kind == "points" or ik_band_low <= fk_fraction < alpha
+    n_ik = 0
+    missed = np.flatnonzero(~reached)
+    if run_ik and missed.size:
+        assert pool is not None
+        n_pool = min(POOL, pool.n)
+        pk, pt = pool.config(np.arange(n_pool))
+        cand_k = np.concatenate([*seed_k, pk])
+        cand_t = np.concatenate([*seed_t, pt])
+        cand_tips = forward(
+            lengths=lengths, kappa=cand_k, theta=cand_t,
+            base_position=frame0[0], base_tangent=frame0[1], base_normal=frame0[2],
+        )
+        n_seeds = min(cfg.ik_seeds, cand_k.shape[0])
+        _, nn = cKDTree(cand_tips).query(ws.points[missed], k=n_seeds)
+        nn = np.asarray(nn).reshape(missed.size, n_seeds)
+        sol = position_ik(
+            lengths, r_min_t, frame0, ws.points[missed], cand_k[nn], cand_t[nn],
+            eps=eps, max_iter=cfg.ik_max_iter,
+        )
+        ok = sol.success
+        got = missed[ok]
+        reached[got] = True
+        cert_k[got] = sol.kappa[ok]
+        cert_t[got] = sol.theta[ok]
+        n_ik = int(ok.sum())
+    t_ik = time.perf_counter()
+    return Reachability(
+        mode=mode,
+        fraction=float(reached.sum()) / k_targets,
+        reached=reached,
+        kappa=cert_k,
+        theta=cert_t,
+        n_fk=n_fk,
+        n_ik=n_ik,
+        fk_fraction=fk_fraction,
+        ik_run=bool(run_ik and missed.size > 0),
+        n_samples=cfg.n_samples,
+        seconds=t_ik - t0,
+        timings={
+            "fk": t_fk - t0,
+            "verify": t_verify - t_fk,
+            "ik": t_ik - t_verify,
+            "seed_cells": float(seen_cells),
+        },
+    )

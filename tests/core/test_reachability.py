@@ -1,0 +1,115 @@
+"""Hybrid reachability: certificates, modes, determinism, the paper's IK band."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import trimesh
+
+from core.kinematics import base_frame, forward
+from core.reachability import MODES, estimate, in_target
+from core.workspace import Workspace
+
+R_MIN = (10.22, 8.3, 8.3)
+LENGTHS = np.array([[10.0, 25.0, 0.0], [10.0, 20.0, 0.0], [10.0, 20.0, 45.0]])
+FRAME = base_frame([0.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0])
+SMALL = dataclasses.replace(MODES["paper"], n_samples=200_000)
+
+
+@pytest.fixture(scope="module")
+def box():
+    """A 60 x 30 x 48 cm box at the edge of the robot's 185 cm reach: partly reachable."""
+    mesh = trimesh.creation.box(extents=(60.0, 30.0, 48.0))
+    mesh.apply_translation((20.0, 150.0, 0.0))
+    return Workspace.from_mesh(mesh, pitch=3.0)
+
+
+def replay(k, t, lengths=LENGTHS):
+    return forward(
+        lengths=lengths, kappa=k, theta=t,
+        base_position=FRAME[0], base_tangent=FRAME[1], base_normal=FRAME[2],
+    )
+
+
+@pytest.mark.parametrize("mode", ["fast", "paper"])
+def test_every_certificate_reaches_its_target(box, mode):
+    r = estimate(LENGTHS, R_MIN, FRAME, box, mode=mode, settings=SMALL if mode == "paper" else None)
+    idx = np.flatnonzero(r.reached)
+    assert 0 < idx.size < box.n_targets
+    assert r.n_fk + r.n_ik == idx.size
+    assert r.fraction == idx.size / box.n_targets
+    tips = replay(r.kappa[idx], r.theta[idx])
+    assert np.all(in_target(box, tips, idx, 1.0))
+    assert np.all(np.isnan(r.kappa[~r.reached]))
+
+
+def test_fk_hits_are_in_the_targets_cube(box):
+    """Targets FK reached have certificates whose tips are in the cube itself (not IK's eps)."""
+    cfg = dataclasses.replace(SMALL, ik_every_miss=False)
+    r = estimate(LENGTHS, R_MIN, FRAME, box, settings=cfg, alpha=0.0)
+    assert not r.ik_run and r.n_ik == 0
+    idx = np.flatnonzero(r.reached)
+    tips = replay(r.kappa[idx], r.theta[idx])
+    cell = np.floor((tips - box.origin) / box.pitch).astype(int)
+    np.testing.assert_array_equal(cell, box.index[idx])
+
+
+def test_same_inputs_same_mask_and_certificates(box):
+    a = estimate(LENGTHS, R_MIN, FRAME, box, mode="fast", seed=3)
+    b = estimate(LENGTHS, R_MIN, FRAME, box, mode="fast", seed=3)
+    np.testing.assert_array_equal(a.reached, b.reached)
+    np.testing.assert_array_equal(a.kappa, b.kappa)
+
+
+def test_more_samples_only_add_fk_hits(box):
+    """Samples are a prefix of longer sequences, so FK hits grow monotonically with n."""
+    few = estimate(LENGTHS, R_MIN, FRAME, box, settings=dataclasses.replace(
+        SMALL, n_samples=100_000, ik_every_miss=False), alpha=0.0)
+    many = estimate(LENGTHS, R_MIN, FRAME, box, settings=dataclasses.replace(
+        SMALL, n_samples=1_200_000, ik_every_miss=False, cached=False), alpha=0.0)
+    assert many.n_fk > few.n_fk
+    assert np.all(many.reached[few.reached])
+
+
+def test_paper_band_decides_whether_ik_runs(box):
+    r0 = estimate(LENGTHS, R_MIN, FRAME, box, settings=SMALL, alpha=0.0)
+    fk = r0.fk_fraction
+    assert not r0.ik_run  # FK already above alpha
+    below = estimate(LENGTHS, R_MIN, FRAME, box, settings=SMALL, alpha=1.0, ik_band_low=fk + 0.01)
+    assert not below.ik_run  # FK below the band: the paper gives up on the design
+    inside = estimate(LENGTHS, R_MIN, FRAME, box, settings=SMALL, alpha=1.0, ik_band_low=fk - 0.01)
+    assert inside.ik_run and inside.n_ik > 0
+    assert inside.fraction > fk
+
+
+def test_point_lists_use_ik_for_every_point():
+    rng = np.random.default_rng(0)
+    k = rng.random((40, 3)) / np.array(R_MIN)
+    t = rng.random((40, 3)) * 2 * np.pi
+    pts = replay(k, t)
+    far = FRAME[0] + np.array([[0.0, 400.0, 0.0]])
+    ws = Workspace.from_points(np.vstack([pts, far]))
+    r = estimate(LENGTHS, R_MIN, FRAME, ws, mode="fast")
+    assert r.n_fk == 0 and r.ik_run
+    assert r.reached[:40].mean() >= 0.95
+    assert not r.reached[40]
+    np.testing.assert_array_less(
+        np.linalg.norm(replay(r.kappa[:40][r.reached[:40]], r.theta[:40][r.reached[:40]])
+                       - pts[r.reached[:40]], axis=1), 1.0)
+
+
+def test_out_of_reach_workspace_is_unreached_in_every_mode():
+    mesh = trimesh.creation.box(extents=(30.0, 30.0, 30.0))
+    mesh.apply_translation((0.0, 300.0, 0.0))
+    ws = Workspace.from_mesh(mesh, pitch=3.0)
+    for mode, cfg in (("fast", None), ("paper", SMALL)):
+        r = estimate(LENGTHS, R_MIN, FRAME, ws, mode=mode, settings=cfg)
+        assert r.fraction == 0.0 and not r.reached.any()
+
+
+def test_bad_mode_and_r_min():
+    ws = Workspace.from_points([[0.0, 50.0, 0.0]])
+    with pytest.raises(ValueError, match="mode must be one of"):
+        estimate(LENGTHS, R_MIN, FRAME, ws, mode="slow")
+    with pytest.raises(ValueError, match="r_min must have 3 entries"):
+        estimate(LENGTHS, (10.0,), FRAME, ws)
