@@ -7,6 +7,11 @@ Steps are Levenberg-Marquardt-damped and clipped to the bounds; a seed stops whe
 within the stop tolerance, when it stagnates, or after max_iter steps, and a target stops at
 its first successful seed. Results are returned in canonical form (kappa >= 0).
 
+A voxel target is a cube, not a point: with ``box_half`` > 0 the solver drives the tip into
+the cube (aiming at a slightly smaller one so that the tip ends strictly inside), which is
+what an FK sample landing in the cube shows too. A cube whose centre lies just beyond the
+robot's reach can then be reached by IK exactly as it can by sampling.
+
 The torque-minimising solvers live in core.torque_ik and are re-exported here.
 """
 
@@ -27,6 +32,7 @@ class IKSolution:
 
     kappa, theta : (P, m) canonical configuration (kappa >= 0, theta in [0, 2 pi))
     tip : (P, 3) cm, residual : (P,) cm distance tip-target, success : (P,) residual <= eps
+    (or, for cube targets, the tip inside the cube)
     iterations : (P,) steps used over all seeds tried
     """
 
@@ -48,9 +54,39 @@ class IKSolution:
         }
 
 
+@njit(cache=True, inline="always")
+def _box_gap(x, y, z, px, py, pz, half):  # pragma: no cover - numba
+    """Vector from (x, y, z) to the nearest point of the cube of half-width half around p."""
+    ex = min(max(x, px - half), px + half) - x
+    ey = min(max(y, py - half), py + half) - y
+    ez = min(max(z, pz - half), pz + half) - z
+    return ex, ey, ez, math.sqrt(ex * ex + ey * ey + ez * ez)
+
+
+@njit(cache=True, inline="always")
+def _done(tip, px, py, pz, box_ok, stop_tol):  # pragma: no cover - numba
+    dx, dy, dz = tip[0] - px, tip[1] - py, tip[2] - pz
+    if dx * dx + dy * dy + dz * dz <= stop_tol * stop_tol:
+        return True
+    return box_ok > 0.0 and abs(dx) < box_ok and abs(dy) < box_ok and abs(dz) < box_ok
+
+
 @njit(cache=True)
 def _dls_batch(
-    lengths, kmax, frame0, targets, seeds_k, seeds_t, stop_tol, max_iter, out_k, out_t, out_r, out_it
+    lengths,
+    kmax,
+    frame0,
+    targets,
+    seeds_k,
+    seeds_t,
+    stop_tol,
+    box_aim,
+    box_ok,
+    max_iter,
+    out_k,
+    out_t,
+    out_r,
+    out_it,
 ):  # pragma: no cover - numba
     m = lengths.shape[0]
     n_dof = 2 * m
@@ -67,9 +103,7 @@ def _dls_batch(
         px, py, pz = targets[p, 0], targets[p, 1], targets[p, 2]
         best = np.inf
         iters = 0
-        dist0 = math.sqrt(
-            (px - frame0[0, 0]) ** 2 + (py - frame0[0, 1]) ** 2 + (pz - frame0[0, 2]) ** 2
-        )
+        dist0 = _box_gap(frame0[0, 0], frame0[0, 1], frame0[0, 2], px, py, pz, box_ok)[3]
         n_seeds = seeds_k.shape[1]
         if dist0 > reach + stop_tol:
             n_seeds = 0  # farther than the straight robot: no configuration reaches it
@@ -80,12 +114,12 @@ def _dls_batch(
                 k[i] = seeds_k[p, s, i]
                 th[i] = seeds_t[p, s, i]
             tip_and_jacobian(lengths, k, th, frame0, tip, jac)
-            ex, ey, ez = px - tip[0], py - tip[1], pz - tip[2]
-            err = math.sqrt(ex * ex + ey * ey + ez * ez)
+            ex, ey, ez, err = _box_gap(tip[0], tip[1], tip[2], px, py, pz, box_aim)
+            done = _done(tip, px, py, pz, box_ok, stop_tol)
             lam2 = 1.0
             last_check = err
             for it in range(max_iter):
-                if err <= stop_tol:
+                if done:
                     break
                 iters += 1
                 # scale kappa columns by kmax: the solver moves u = kappa / kmax in [-1, 1]
@@ -127,13 +161,13 @@ def _dls_batch(
                     k2[i] = u * kmax[i]
                     th2[i] = th[i] + dth
                 tip_and_jacobian(lengths, k2, th2, frame0, tip, jac)
-                fx, fy, fz = px - tip[0], py - tip[1], pz - tip[2]
-                err2 = math.sqrt(fx * fx + fy * fy + fz * fz)
+                fx, fy, fz, err2 = _box_gap(tip[0], tip[1], tip[2], px, py, pz, box_aim)
                 if err2 < err:
                     for i in range(m):
                         k[i] = k2[i]
                         th[i] = th2[i]
                     ex, ey, ez, err = fx, fy, fz, err2
+                    done = _done(tip, px, py, pz, box_ok, stop_tol)
                     lam2 = max(lam2 * 0.25, 1e-6)
                 else:
                     lam2 *= 8.0
@@ -146,12 +180,14 @@ def _dls_batch(
                     if err > 0.98 * last_check:
                         break
                     last_check = err
+            if done:
+                err = 0.0
             if err < best:
                 best = err
                 for i in range(m):
                     out_k[p, i] = k[i]
                     out_t[p, i] = th[i]
-            if best <= stop_tol:
+            if done:
                 break
         out_r[p] = best
         out_it[p] = iters
@@ -168,12 +204,15 @@ def position_ik(
     eps: float = 1.0,
     stop_tol: float | None = None,
     max_iter: int = 40,
+    box_half: float = 0.0,
 ) -> IKSolution:
     """Configurations that bring the tip within eps of each target.
 
     lengths : (m, 3) cm; r_min : (m,) cm; frame0 : (4, 3) from kinematics.base_frame
     targets : (P, 3) cm; seeds_kappa, seeds_theta : (P, S, m) starting configurations
     eps : cm, success threshold; stop_tol : cm, where a seed stops (default eps / 20)
+    box_half : cm, half the edge of each target's cube (0: point targets). Success is then
+    the tip strictly inside the cube, or within eps of its centre.
     """
     lengths = check_lengths(lengths)
     m = lengths.shape[0]
@@ -191,7 +230,20 @@ def position_ik(
     out_it = np.zeros(n, dtype=np.int64)
     if n:
         _dls_batch(
-            lengths, kmax, frame0, targets, sk, st, tol, max_iter, out_k, out_t, out_r, out_it
+            lengths,
+            kmax,
+            frame0,
+            targets,
+            sk,
+            st,
+            tol,
+            0.90 * box_half,
+            0.98 * box_half,
+            max_iter,
+            out_k,
+            out_t,
+            out_r,
+            out_it,
         )
     kc, tc = canonical(out_k, out_t)
     # the certificate is replayed through forward itself, so success means what it says
@@ -208,4 +260,7 @@ def position_ik(
         else np.zeros((0, 3))
     )
     residual = np.linalg.norm(tip - targets, axis=1) if n else np.zeros(0)
-    return IKSolution(kc, tc, tip, residual, residual <= eps, out_it)
+    success = residual <= eps
+    if box_half > 0:
+        success |= np.all(np.abs(tip - targets) < 0.99 * box_half, axis=1)
+    return IKSolution(kc, tc, tip, residual, success, out_it)

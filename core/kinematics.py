@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 from numba import njit
@@ -149,7 +149,7 @@ def tip_of(m, lengths, kT, cT, sT, frame0, q):  # pragma: no cover - numba
     return rx, ry, rz
 
 
-@lru_cache(maxsize=None)
+@cache
 def chain_kernel(m: int):
     """Compiled tip loop for robots of m joints.
 
@@ -286,9 +286,7 @@ def check_lengths(lengths) -> np.ndarray:
     return np.ascontiguousarray(arr)
 
 
-def forward(
-    *, lengths, kappa, theta, base_position, base_tangent, base_normal
-) -> np.ndarray:
+def forward(*, lengths, kappa, theta, base_position, base_tangent, base_normal) -> np.ndarray:
     """Tip positions of N configurations.
 
     lengths : (m, 3) float, cm, rows [l_b, l_s, l_t]

@@ -20,7 +20,8 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit
@@ -29,7 +30,6 @@ from scipy.spatial import cKDTree
 from core.ik import position_ik
 from core.kinematics import check_lengths, forward, tip_of
 from core.sampling import Samples, iter_samples, samples
-from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from core.workspace import Workspace
@@ -44,13 +44,17 @@ class ModeSettings:
     ik_every_miss: bool
     ik_seeds: int
     ik_max_iter: int
+    # a second IK pass with the next-nearest seeds for targets the first pass missed, on
+    # designs whose reachability after the first pass is at least alpha - retry_band
+    ik_retry_seeds: int = 0
+    retry_band: float = 1.0
     cached: bool = True
 
 
 MODES: dict[str, ModeSettings] = {
-    "paper": ModeSettings(3_000_000, "uniform", False, 2, 40),
-    "fast": ModeSettings(2**15, "sobol", True, 3, 40),
-    "reference": ModeSettings(30_000_000, "uniform", True, 12, 80, cached=False),
+    "paper": ModeSettings(3_000_000, "uniform", False, 3, 40),
+    "fast": ModeSettings(2**15, "sobol", True, 3, 40, ik_retry_seeds=9, retry_band=0.10),
+    "reference": ModeSettings(30_000_000, "uniform", True, 12, 80, ik_retry_seeds=20, cached=False),
 }
 
 MARGIN = 3  # padding cells around the workspace grid where tips are kept as IK seeds
@@ -98,7 +102,7 @@ class Reachability:
         return d
 
 
-@lru_cache(maxsize=None)
+@cache
 def hits_kernel(m: int):
     """Compiled FK-and-bin pass for robots of m joints (see kinematics.chain_kernel).
 
@@ -122,9 +126,9 @@ def hits_kernel(m: int):
             fz = (z - origin[2]) * inv_pitch
             if fx < lo or fy < lo or fz < lo:
                 continue
-            ix = int(math.floor(fx)) + MARGIN
-            iy = int(math.floor(fy)) + MARGIN
-            iz = int(math.floor(fz)) + MARGIN
+            ix = math.floor(fx) + MARGIN
+            iy = math.floor(fy) + MARGIN
+            iz = math.floor(fz) + MARGIN
             if ix >= gx or iy >= gy or iz >= gz:
                 continue
             g = offset + q
@@ -210,8 +214,17 @@ def estimate(
     seen_cells = 0
     for chunk in chunks:
         hits_kernel(m)(
-            lengths, chunk.kappa, chunk.cos, chunk.sin, frame0, origin, inv_pitch,
-            lut, first_hit, cell_sample, chunk.start,
+            lengths,
+            chunk.kappa,
+            chunk.cos,
+            chunk.sin,
+            frame0,
+            origin,
+            inv_pitch,
+            lut,
+            first_hit,
+            cell_sample,
+            chunk.start,
         )
         lo, hi = chunk.start, chunk.start + chunk.n
         new = np.flatnonzero((first_hit >= lo) & (first_hit < hi))
@@ -233,8 +246,12 @@ def estimate(
     reached = np.zeros(k_targets, dtype=bool)
     if hit.size:
         tips = forward(
-            lengths=lengths, kappa=cert_k[hit], theta=cert_t[hit],
-            base_position=frame0[0], base_tangent=frame0[1], base_normal=frame0[2],
+            lengths=lengths,
+            kappa=cert_k[hit],
+            theta=cert_t[hit],
+            base_position=frame0[0],
+            base_tangent=frame0[1],
+            base_normal=frame0[2],
         )
         reached[hit[in_target(ws, tips, hit, eps)]] = True
     cert_k[~reached] = np.nan
@@ -253,22 +270,46 @@ def estimate(
         cand_k = np.concatenate([*seed_k, pk])
         cand_t = np.concatenate([*seed_t, pt])
         cand_tips = forward(
-            lengths=lengths, kappa=cand_k, theta=cand_t,
-            base_position=frame0[0], base_tangent=frame0[1], base_normal=frame0[2],
+            lengths=lengths,
+            kappa=cand_k,
+            theta=cand_t,
+            base_position=frame0[0],
+            base_tangent=frame0[1],
+            base_normal=frame0[2],
         )
-        n_seeds = min(cfg.ik_seeds, cand_k.shape[0])
-        _, nn = cKDTree(cand_tips).query(ws.points[missed], k=n_seeds)
-        nn = np.asarray(nn).reshape(missed.size, n_seeds)
-        sol = position_ik(
-            lengths, r_min_t, frame0, ws.points[missed], cand_k[nn], cand_t[nn],
-            eps=eps, max_iter=cfg.ik_max_iter,
-        )
-        ok = sol.success
-        got = missed[ok]
-        reached[got] = True
-        cert_k[got] = sol.kappa[ok]
-        cert_t[got] = sol.theta[ok]
-        n_ik = int(ok.sum())
+        n_first = min(cfg.ik_seeds, cand_k.shape[0])
+        n_all = min(cfg.ik_seeds + cfg.ik_retry_seeds, cand_k.shape[0])
+        _, nn = cKDTree(cand_tips).query(ws.points[missed], k=n_all)
+        nn = np.asarray(nn).reshape(missed.size, n_all)
+        box_half = 0.5 * float(ws.pitch) if ws.index is not None else 0.0
+        passes = [(missed, nn[:, :n_first])]
+        if n_all > n_first:
+            passes.append((missed, nn[:, n_first:]))
+        for i, (targets, seeds) in enumerate(passes):
+            if i == 1:
+                # the retry pass only where accuracy can still change the verdict
+                if reached.sum() / k_targets < alpha - cfg.retry_band:
+                    break
+                keep = ~reached[targets]
+                targets, seeds = targets[keep], seeds[keep]
+                if not targets.size:
+                    break
+            sol = position_ik(
+                lengths,
+                r_min_t,
+                frame0,
+                ws.points[targets],
+                cand_k[seeds],
+                cand_t[seeds],
+                eps=eps,
+                max_iter=cfg.ik_max_iter,
+                box_half=box_half,
+            )
+            got = targets[sol.success]
+            reached[got] = True
+            cert_k[got] = sol.kappa[sol.success]
+            cert_t[got] = sol.theta[sol.success]
+            n_ik += int(sol.success.sum())
     t_ik = time.perf_counter()
     return Reachability(
         mode=mode,

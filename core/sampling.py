@@ -55,9 +55,9 @@ def _unit_uniform_chunk(seed: int, m: int, chunk: int) -> tuple[np.ndarray, np.n
 
 def _unit_sobol(seed: int, m: int, n: int) -> tuple[np.ndarray, np.ndarray]:
     exp = int(np.ceil(np.log2(max(n, 2))))
-    pts = qmc.Sobol(d=2 * m, scramble=True, seed=np.random.default_rng([seed, m, 7919])).random_base2(
-        exp
-    )[:n]
+    pts = qmc.Sobol(
+        d=2 * m, scramble=True, seed=np.random.default_rng([seed, m, 7919])
+    ).random_base2(exp)[:n]
     return np.ascontiguousarray(pts[:, :m].T), np.ascontiguousarray(pts[:, m:].T * (2.0 * np.pi))
 
 
@@ -102,4 +102,4 @@ def samples(seed: int, r_min: tuple[float, ...], n: int, sampler: str = "uniform
         sl = slice(part.start, part.start + part.n)
         for dst, src in zip(out, (part.kappa, part.theta, part.cos, part.sin), strict=True):
             dst[:, sl] = src
-    return Samples(*out, start=0)
+    return Samples(out[0], out[1], out[2], out[3], start=0)

@@ -13,8 +13,12 @@ FRAME = base_frame([1.0, -2.0, 3.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0])
 
 def fk(k, t, lengths=LENGTHS, frame=FRAME):
     return forward(
-        lengths=lengths, kappa=k, theta=t,
-        base_position=frame[0], base_tangent=frame[1], base_normal=frame[2],
+        lengths=lengths,
+        kappa=k,
+        theta=t,
+        base_position=frame[0],
+        base_tangent=frame[1],
+        base_normal=frame[2],
     )
 
 
@@ -28,15 +32,23 @@ def test_fk_ik_fk_round_trip_from_unrelated_seeds():
     targets = fk(k, t)
     sk, st = random_configs(rng, 200 * 4)
     sol = position_ik(
-        LENGTHS, R_MIN, FRAME, targets, sk.reshape(200, 4, 3), st.reshape(200, 4, 3),
-        eps=1e-4, stop_tol=1e-7, max_iter=200,
+        LENGTHS,
+        R_MIN,
+        FRAME,
+        targets,
+        sk.reshape(200, 4, 3),
+        st.reshape(200, 4, 3),
+        eps=1e-4,
+        stop_tol=1e-7,
+        max_iter=200,
     )
     # a random seed may sit in another local minimum: demand nearly all, and precision where
     # it succeeds (the tip is replayed through forward)
     assert sol.success.mean() >= 0.97
     assert np.median(sol.residual) <= 1e-7
-    np.testing.assert_allclose(fk(sol.kappa, sol.theta)[sol.success], targets[sol.success],
-                               atol=1e-4)
+    np.testing.assert_allclose(
+        fk(sol.kappa, sol.theta)[sol.success], targets[sol.success], atol=1e-4
+    )
 
 
 def test_solution_respects_bounds_and_is_canonical():
@@ -62,8 +74,9 @@ def test_straight_target_reached_at_zero_curvature_bound():
     tip = FRAME[0] + LENGTHS.sum() * FRAME[1]
     rng = np.random.default_rng(3)
     sk, st = random_configs(rng, 4)
-    sol = position_ik(LENGTHS, R_MIN, FRAME, tip[None], sk[None], st[None], eps=1.0,
-                      stop_tol=1e-3, max_iter=300)
+    sol = position_ik(
+        LENGTHS, R_MIN, FRAME, tip[None], sk[None], st[None], eps=1.0, stop_tol=1e-3, max_iter=300
+    )
     assert sol.success[0]
     assert sol.residual[0] <= 1e-3
 

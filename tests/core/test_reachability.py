@@ -26,8 +26,12 @@ def box():
 
 def replay(k, t, lengths=LENGTHS):
     return forward(
-        lengths=lengths, kappa=k, theta=t,
-        base_position=FRAME[0], base_tangent=FRAME[1], base_normal=FRAME[2],
+        lengths=lengths,
+        kappa=k,
+        theta=t,
+        base_position=FRAME[0],
+        base_tangent=FRAME[1],
+        base_normal=FRAME[2],
     )
 
 
@@ -63,10 +67,22 @@ def test_same_inputs_same_mask_and_certificates(box):
 
 def test_more_samples_only_add_fk_hits(box):
     """Samples are a prefix of longer sequences, so FK hits grow monotonically with n."""
-    few = estimate(LENGTHS, R_MIN, FRAME, box, settings=dataclasses.replace(
-        SMALL, n_samples=100_000, ik_every_miss=False), alpha=0.0)
-    many = estimate(LENGTHS, R_MIN, FRAME, box, settings=dataclasses.replace(
-        SMALL, n_samples=1_200_000, ik_every_miss=False, cached=False), alpha=0.0)
+    few = estimate(
+        LENGTHS,
+        R_MIN,
+        FRAME,
+        box,
+        settings=dataclasses.replace(SMALL, n_samples=100_000, ik_every_miss=False),
+        alpha=0.0,
+    )
+    many = estimate(
+        LENGTHS,
+        R_MIN,
+        FRAME,
+        box,
+        settings=dataclasses.replace(SMALL, n_samples=1_200_000, ik_every_miss=False, cached=False),
+        alpha=0.0,
+    )
     assert many.n_fk > few.n_fk
     assert np.all(many.reached[few.reached])
 
@@ -94,8 +110,13 @@ def test_point_lists_use_ik_for_every_point():
     assert r.reached[:40].mean() >= 0.95
     assert not r.reached[40]
     np.testing.assert_array_less(
-        np.linalg.norm(replay(r.kappa[:40][r.reached[:40]], r.theta[:40][r.reached[:40]])
-                       - pts[r.reached[:40]], axis=1), 1.0)
+        np.linalg.norm(
+            replay(r.kappa[:40][r.reached[:40]], r.theta[:40][r.reached[:40]])
+            - pts[r.reached[:40]],
+            axis=1,
+        ),
+        1.0,
+    )
 
 
 def test_out_of_reach_workspace_is_unreached_in_every_mode():

@@ -1,0 +1,222 @@
+"""Design problems: a robot spec with free and fixed lengths, a workspace and an objective."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from core.kinematics import base_frame
+from core.reachability import MODES, Reachability, estimate
+from core.workspace import Workspace
+
+PARTS = ("b", "s", "t")  # base, spine, top: the columns of a (m, 3) lengths array
+OBJECTIVES = ("total_length", "total_min_torque")
+
+
+@dataclass(frozen=True)
+class Robot:
+    """An m-joint robot whose free lengths form the design vector.
+
+    lengths : (m, 3) cm, [base, spine, top] per joint; entries listed in ``free`` are
+    overwritten by the design vector, the others are fixed.
+    free : ((joint, part), ...) zero-based joint and part (0 base, 1 spine, 2 top), in
+    design-vector order; lower, upper : bounds of each free length, cm.
+    r_min : (m,) minimum bend radius per joint, cm.
+    payload, joint_masses : kg; gravity : m/s^2 (used by the torque objective).
+    """
+
+    lengths: tuple[tuple[float, float, float], ...]
+    free: tuple[tuple[int, int], ...]
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+    r_min: tuple[float, ...]
+    base_position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    base_tangent: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    base_normal: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    payload: float = 1.0
+    joint_masses: tuple[float, ...] | None = None
+    gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
+
+    def __post_init__(self) -> None:
+        m = len(self.lengths)
+        if m < 1 or any(len(row) != 3 for row in self.lengths):
+            raise ValueError("lengths must be (m, 3) [base, spine, top] rows with m >= 1")
+        if len(self.r_min) != m or any(not (r > 0 and np.isfinite(r)) for r in self.r_min):
+            raise ValueError(f"r_min must hold {m} positive finite radii (cm)")
+        if not self.free:
+            raise ValueError("a robot needs at least one free length")
+        if len(set(self.free)) != len(self.free):
+            raise ValueError("free lengths must not repeat")
+        for j, p in self.free:
+            if not (0 <= j < m and 0 <= p < 3):
+                raise ValueError(f"free length ({j}, {p}) is not a joint part of this robot")
+        if len(self.lower) != len(self.free) or len(self.upper) != len(self.free):
+            raise ValueError("lower and upper need one bound per free length")
+        lo, hi = np.asarray(self.lower, float), np.asarray(self.upper, float)
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            raise ValueError("bounds must be finite")
+        for name, a, b in zip(self.names, lo, hi, strict=True):
+            if a < 0:
+                raise ValueError(f"lower bound of {name} must be >= 0 cm, got {a}")
+            if a > b:
+                raise ValueError(f"bounds of {name}: lower {a} > upper {b}")
+        if self.joint_masses is not None and len(self.joint_masses) != m:
+            raise ValueError(f"joint_masses must hold {m} masses (kg)")
+        base_frame(self.base_position, self.base_tangent, self.base_normal)  # validates
+
+    @property
+    def m(self) -> int:
+        return len(self.lengths)
+
+    @property
+    def names(self) -> list[str]:
+        """Design variable names as in the paper: l_b1, l_s1, ..., l_t3."""
+        return [f"l_{PARTS[p]}{j + 1}" for j, p in self.free]
+
+    @property
+    def frame0(self) -> np.ndarray:
+        return base_frame(self.base_position, self.base_tangent, self.base_normal)
+
+    @property
+    def masses(self) -> np.ndarray:
+        return np.ones(self.m) if self.joint_masses is None else np.asarray(self.joint_masses)
+
+    @property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.asarray(self.lower, dtype=float), np.asarray(self.upper, dtype=float)
+
+    def lengths_of(self, x) -> np.ndarray:
+        """(m, 3) lengths of design x ((n_free,) cm)."""
+        x = np.asarray(x, dtype=float).reshape(-1)
+        if x.shape != (len(self.free),):
+            raise ValueError(
+                f"design must have {len(self.free)} lengths {self.names}, got {x.size}"
+            )
+        if not np.all(np.isfinite(x)):
+            raise ValueError("design lengths must be finite")
+        out = np.array(self.lengths, dtype=float)
+        for (j, p), v in zip(self.free, x, strict=True):
+            out[j, p] = v
+        return out
+
+
+@dataclass
+class Evaluation:
+    """One design's evaluation. reachability is a fraction, alpha in the fitness is percent."""
+
+    x: np.ndarray
+    objective: float
+    reachability: float
+    reached: np.ndarray
+    fitness: float
+    feasible: bool
+    mode: str
+    seconds: float
+    detail: Reachability | None = None
+    torque: dict[str, Any] | None = None
+
+    def to_dict(self, mask: bool = False) -> dict:
+        d: dict[str, Any] = {
+            "x": self.x.tolist(),
+            "objective": self.objective,
+            "reachability": self.reachability,
+            "fitness": self.fitness,
+            "feasible": self.feasible,
+            "mode": self.mode,
+            "seconds": self.seconds,
+        }
+        if self.detail is not None:
+            d["detail"] = self.detail.to_dict(mask=False)
+        if self.torque is not None:
+            d["torque"] = self.torque
+        if mask:
+            d["reached"] = self.reached.astype(int).tolist()
+        return d
+
+
+@dataclass
+class Problem:
+    """A design problem. alpha is the required reachability in percent (95 = 95 %), sigma the
+    penalty per percentage point short of it, seed the common-random-number seed."""
+
+    name: str
+    robot: Robot
+    workspace: Workspace
+    objective: str = "total_length"
+    alpha: float = 95.0
+    sigma: float = 0.33
+    seed: int = 0
+    epsilon: float = 1.0
+    ik_band_low: float = 90.0
+    generations: int = 20
+    population: int = 100
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"objective must be one of {OBJECTIVES}, got {self.objective!r}")
+        if not (0 < self.alpha <= 100):
+            raise ValueError(f"alpha is a percentage in (0, 100], got {self.alpha}")
+        if not (self.sigma >= 0 and np.isfinite(self.sigma)):
+            raise ValueError(f"sigma must be a non-negative number, got {self.sigma}")
+        if not (self.epsilon > 0 and np.isfinite(self.epsilon)):
+            raise ValueError(f"epsilon must be a positive length (cm), got {self.epsilon}")
+
+    @property
+    def n_var(self) -> int:
+        return len(self.robot.free)
+
+    def penalty_fitness(self, objective: float, reachability: float) -> float:
+        """f + sigma * max(0, alpha - Theta), alpha and Theta in percent (DESIGN.md section 4)."""
+        return float(objective + self.sigma * max(0.0, self.alpha - 100.0 * reachability))
+
+    def is_feasible(self, n_reached: int) -> bool:
+        # integer comparison: 100 * reached / K >= alpha without rounding trouble at 100 %
+        return bool(100.0 * n_reached >= self.alpha * self.workspace.n_targets - 1e-9)
+
+    def length_objective(self, x) -> float:
+        return float(np.sum(np.asarray(x, dtype=float)))
+
+    def evaluate(self, x, mode: str = "paper") -> Evaluation:
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {sorted(MODES)}, got {mode!r}")
+        t0 = time.perf_counter()
+        x = np.asarray(x, dtype=float).reshape(-1)
+        lengths = self.robot.lengths_of(x)
+        frame0 = self.robot.frame0
+        reach = estimate(
+            lengths,
+            self.robot.r_min,
+            frame0,
+            self.workspace,
+            mode=mode,
+            seed=self.seed,
+            alpha=self.alpha / 100.0,
+            ik_band_low=self.ik_band_low / 100.0,
+            eps=self.epsilon,
+        )
+        reached = reach.reached.copy()
+        torque = None
+        if self.objective == "total_length":
+            objective = self.length_objective(x)
+        else:
+            from core.objectives import min_torque_objective
+
+            objective, reached, torque = min_torque_objective(self, lengths, reach)
+        n_reached = int(reached.sum())
+        fraction = n_reached / self.workspace.n_targets
+        return Evaluation(
+            x=x,
+            objective=objective,
+            reachability=fraction,
+            reached=reached,
+            fitness=self.penalty_fitness(objective, fraction),
+            feasible=self.is_feasible(n_reached),
+            mode=mode,
+            seconds=time.perf_counter() - t0,
+            detail=reach,
+            torque=torque,
+        )

@@ -1,0 +1,87 @@
+"""The three recreated application problems of the paper (DESIGN.md section 5), by name."""
+
+from __future__ import annotations
+
+import json
+from functools import cache
+from pathlib import Path
+
+from core.problem import Problem, Robot
+from core.workspace import Workspace
+
+DATA = Path(__file__).parent / "data"
+NAMES = ("mobile_platform", "deep_sea_mining", "spot_welding")
+
+# The paper's 3-joint robot: design vector (l_b1, l_s1, l_b2, l_s2, l_b3, l_s3, l_t3),
+# top lengths of joints 1 and 2 fixed at zero (they duplicate the next joint's base).
+FREE = ((0, 0), (0, 1), (1, 0), (1, 1), (2, 0), (2, 1), (2, 2))
+LOWER = (4.0, 2.675, 4.0, 2.173, 4.0, 2.173, 36.0)
+UPPER = (30.0, 32.1, 30.0, 26.076, 30.0, 26.076, 60.0)
+R_MIN = (10.22, 8.3, 8.3)
+ZERO = ((0.0, 0.0, 0.0),) * 3
+
+
+def _robot(position, tangent, normal) -> Robot:
+    return Robot(
+        lengths=ZERO,
+        free=FREE,
+        lower=LOWER,
+        upper=UPPER,
+        r_min=R_MIN,
+        base_position=position,
+        base_tangent=tangent,
+        base_normal=normal,
+        payload=1.0,
+        joint_masses=(1.0, 1.0, 1.0),
+        gravity=(0.0, 0.0, -9.81),
+    )
+
+
+@cache
+def workspace(name: str) -> Workspace:
+    """The built-in problem's workspace, voxelised once per process."""
+    if name == "spot_welding":
+        points = json.loads((DATA / "spot_welding_points.json").read_text())
+        return Workspace.from_points(points, label=name)
+    return Workspace.from_stl(DATA / f"{name}.stl", pitch=3.0, label=name)
+
+
+def builtin(name: str, seed: int = 0) -> Problem:
+    """A fresh Problem for one of NAMES; ``seed`` is its common-random-number seed."""
+    if name not in NAMES:
+        raise ValueError(f"unknown built-in problem {name!r}; choose one of {', '.join(NAMES)}")
+    if name == "mobile_platform":
+        robot = _robot((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+        return Problem(
+            name,
+            robot,
+            workspace(name),
+            "total_length",
+            alpha=95.0,
+            seed=seed,
+            generations=20,
+            meta={"default_design": [10.0, 25.0, 10.0, 20.0, 10.0, 20.0, 45.0]},
+        )
+    if name == "deep_sea_mining":
+        robot = _robot((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0))
+        return Problem(
+            name,
+            robot,
+            workspace(name),
+            "total_length",
+            alpha=95.0,
+            seed=seed,
+            generations=20,
+            meta={"default_design": [10.0, 25.0, 10.0, 20.0, 10.0, 20.0, 45.0]},
+        )
+    robot = _robot((75.0, 45.0, -70.0), (-1.0, 0.0, 0.0), (0.0, 0.0, 1.0))
+    return Problem(
+        name,
+        robot,
+        workspace(name),
+        "total_min_torque",
+        alpha=100.0,
+        seed=seed,
+        generations=30,
+        meta={"default_design": [20.0, 30.0, 15.0, 25.0, 10.0, 25.0, 50.0]},
+    )

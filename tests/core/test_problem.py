@@ -1,0 +1,114 @@
+"""Problems: robot specs, penalty fitness, feasibility and the built-in problems."""
+
+import numpy as np
+import pytest
+
+from core.problem import Problem, Robot
+from core.problems import NAMES, builtin
+from core.workspace import Workspace
+
+ROBOT = dict(
+    lengths=((0.0, 0.0, 0.0), (0.0, 0.0, 5.0)),
+    free=((0, 0), (0, 1), (1, 1)),
+    lower=(1.0, 1.0, 1.0),
+    upper=(10.0, 20.0, 20.0),
+    r_min=(10.0, 8.0),
+)
+
+
+def test_lengths_of_places_free_values_and_keeps_fixed_ones():
+    r = Robot(**ROBOT)
+    np.testing.assert_array_equal(r.lengths_of([2.0, 3.0, 4.0]), [[2, 3, 0], [0, 4, 5]])
+    assert r.names == ["l_b1", "l_s1", "l_s2"]
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (dict(lower=(1.0, 30.0, 1.0)), r"bounds of l_s1: lower 30.0 > upper 20.0"),
+        (dict(lower=(-1.0, 1.0, 1.0)), r"lower bound of l_b1 must be >= 0"),
+        (dict(upper=(10.0, np.nan, 20.0)), "bounds must be finite"),
+        (dict(r_min=(10.0, 0.0)), "r_min must hold 2 positive finite radii"),
+        (dict(free=((0, 0), (0, 0), (1, 1))), "free lengths must not repeat"),
+        (dict(free=((0, 0), (0, 1), (2, 1))), r"free length \(2, 1\) is not a joint part"),
+        (dict(lower=(1.0, 1.0)), "one bound per free length"),
+        (dict(base_tangent=(0.0, 0.0, 0.0)), "base_tangent must be non-zero"),
+        (dict(joint_masses=(1.0,)), "joint_masses must hold 2 masses"),
+    ],
+)
+def test_bad_robot_specs_are_rejected(change, message):
+    with pytest.raises(ValueError, match=message):
+        Robot(**{**ROBOT, **change})
+
+
+def test_bad_designs_are_rejected():
+    r = Robot(**ROBOT)
+    with pytest.raises(ValueError, match=r"design must have 3 lengths"):
+        r.lengths_of([1.0, 2.0])
+    with pytest.raises(ValueError, match="design lengths must be finite"):
+        r.lengths_of([1.0, np.inf, 2.0])
+
+
+def small_problem(**kw):
+    ws = Workspace.from_points([[0.0, 3.0, 23.0], [0.0, 0.0, 100.0]])
+    return Problem("p", Robot(**ROBOT), ws, **kw)
+
+
+def test_penalty_fitness_uses_percent():
+    p = small_problem(alpha=95.0, sigma=0.33)
+    assert p.penalty_fitness(100.0, 0.90) == pytest.approx(100.0 + 0.33 * 5.0)
+    assert p.penalty_fitness(100.0, 0.97) == 100.0
+
+
+@pytest.mark.parametrize(
+    "kw, message",
+    [
+        (dict(alpha=0.0), r"alpha is a percentage in \(0, 100\]"),
+        (dict(alpha=101.0), r"alpha is a percentage"),
+        (dict(objective="mass"), "objective must be one of"),
+        (dict(sigma=-1.0), "sigma must be a non-negative number"),
+        (dict(epsilon=0.0), "epsilon must be a positive length"),
+    ],
+)
+def test_bad_problem_settings(kw, message):
+    with pytest.raises(ValueError, match=message):
+        small_problem(**kw)
+
+
+def test_point_problem_evaluation_reaches_the_near_point_only():
+    """The robot is 25 cm long: a point bent slightly off its axis is reachable, 100 cm is not."""
+    p = small_problem(alpha=50.0)
+    ev = p.evaluate([5.0, 5.0, 10.0], mode="fast")
+    np.testing.assert_array_equal(ev.reached, [True, False])
+    assert ev.reachability == 0.5 and ev.feasible
+    assert ev.objective == 20.0 and ev.fitness == 20.0
+    strict = small_problem(alpha=100.0)
+    ev = strict.evaluate([5.0, 5.0, 10.0], mode="fast")
+    assert not ev.feasible and ev.fitness == pytest.approx(20.0 + 0.33 * 50.0)
+
+
+def test_builtin_problems_match_the_design_brief():
+    assert NAMES == ("mobile_platform", "deep_sea_mining", "spot_welding")
+    mp = builtin("mobile_platform")
+    assert mp.objective == "total_length" and mp.alpha == 95.0 and mp.n_var == 7
+    np.testing.assert_array_equal(mp.robot.lower, (4, 2.675, 4, 2.173, 4, 2.173, 36))
+    np.testing.assert_array_equal(mp.robot.upper, (30, 32.1, 30, 26.076, 30, 26.076, 60))
+    assert mp.robot.r_min == (10.22, 8.3, 8.3)
+    assert mp.workspace.kind == "mesh" and mp.workspace.source == "mobile_platform"
+    ds = builtin("deep_sea_mining")
+    assert ds.workspace.bodies == 2 and ds.robot.base_tangent == (0.0, 0.0, 1.0)
+    sw = builtin("spot_welding")
+    assert sw.objective == "total_min_torque" and sw.alpha == 100.0
+    assert sw.workspace.n_targets == 32 and sw.generations == 30
+    with pytest.raises(ValueError, match="unknown built-in problem 'moon'"):
+        builtin("moon")
+
+
+def test_longest_mobile_platform_robot_reaches_everything_and_shortest_nothing():
+    p = builtin("mobile_platform")
+    lo, hi = p.robot.bounds
+    ev = p.evaluate(hi, mode="fast")
+    assert ev.reachability == 1.0 and ev.feasible and ev.objective == pytest.approx(hi.sum())
+    ev = p.evaluate(lo, mode="fast")
+    assert ev.reachability == 0.0 and not ev.feasible
+    assert ev.fitness == pytest.approx(lo.sum() + 0.33 * 95.0)
