@@ -9,14 +9,89 @@ import sys
 import numpy as np
 
 
-def _problem(name: str):
-    from core.problems import builtin
+def _problem(arg: str):
+    """A built-in problem by name, or a problem spec file (YAML or JSON)."""
+    from core.spec import problem_from_arg
 
-    return builtin(name)
+    return problem_from_arg(arg)
+
+
+def _fail(msg: str) -> int:
+    print(f"error: {msg}", file=sys.stderr)
+    return 2
+
+
+def cmd_optimize(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from tqdm import tqdm
+
+    from core.report import write_report
+    from core.runner import LocalEvaluator, Run, Settings, run_local
+
+    try:
+        problem = _problem(args.problem)
+        out = Path(args.out or f"runs/{problem.name}-{args.algorithm}-s{args.seed}")
+        state_file = out / "run-state.json"
+        if args.resume and state_file.exists():
+            run = Run.from_state(problem, json.loads(state_file.read_text()))
+            if args.generations is not None:
+                run.settings.generations = args.generations
+        else:
+            settings = Settings(
+                algorithm=args.algorithm,
+                population=args.population or problem.population,
+                generations=args.generations or problem.generations,
+                seed=args.seed,
+                mode=args.mode,
+            )
+            run = Run(problem, settings)
+    except ValueError as exc:
+        return _fail(str(exc))
+    out.mkdir(parents=True, exist_ok=True)
+    s = run.settings
+    print(
+        f"optimising {problem.name} ({problem.workspace.n_targets} targets, {problem.objective})"
+        f" with {s.algorithm}: population {s.population}, {s.generations} generations, "
+        f"seed {s.seed}, mode {s.mode}",
+        file=sys.stderr,
+    )
+    unit = "cm" if problem.objective == "total_length" else "N m"
+    bar = tqdm(total=s.generations, initial=run.generation, unit="gen", file=sys.stderr,
+               disable=args.quiet)  # fmt: skip
+
+    def on_generation(r: Run) -> None:
+        # the state is saved after every generation: an interrupted run resumes from here
+        tmp = state_file.with_suffix(".tmp")
+        tmp.write_text(json.dumps(r.to_state()))
+        tmp.replace(state_file)
+        h = r.history[-1]
+        rate = len(r.evaluations) / max(r.wall_seconds, 1e-9)
+        best = "none yet" if h.best_objective is None else f"{h.best_objective:.2f} {unit}"
+        bar.set_postfix_str(f"{rate:.0f} evals/s, best feasible {best}")
+        bar.update(1)
+
+    with LocalEvaluator(problem, mode=s.mode, workers=args.workers) as ev:
+        run_local(run, ev, on_generation)
+    bar.close()
+    write_report(run, out)
+    best = run.best_so_far()
+    if best is None:
+        print("no feasible design found", file=sys.stderr)
+    else:
+        print(f"best feasible: {best.objective:.3f} {unit}, reachability "
+              f"{100 * best.reachability:.2f} %", file=sys.stderr)  # fmt: skip
+        for name, v in zip(problem.robot.names, best.x, strict=True):
+            print(f"  {name:<6} {v:8.3f} cm", file=sys.stderr)
+    print(f"wall time {run.wall_seconds:.1f} s; report written to {out}/")
+    return 0
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    problem = _problem(args.problem)
+    try:
+        problem = _problem(args.problem)
+    except ValueError as exc:
+        return _fail(str(exc))
     if args.x:
         try:
             x = np.array([float(v) for v in args.x.split(",")])
@@ -24,7 +99,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             print(f"error: --x must be comma-separated numbers, got {args.x!r}", file=sys.stderr)
             return 2
     else:
-        x = np.asarray(problem.meta["default_design"], dtype=float)
+        lo, hi = problem.robot.bounds
+        x = np.asarray(problem.meta.get("default_design", 0.5 * (lo + hi)), dtype=float)
     try:
         ev = problem.evaluate(x, mode=args.mode)
     except ValueError as exc:
@@ -62,12 +138,26 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from core.reachability import MODES
+    from core.runner import ALGORITHMS
 
     p = argparse.ArgumentParser(prog="crdesign", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
 
+    o = sub.add_parser("optimize", help="optimise a design in-process and write a report")
+    o.add_argument("problem", help="built-in problem name or problem spec file (YAML/JSON)")
+    o.add_argument("--algorithm", choices=ALGORITHMS, default="eda")
+    o.add_argument("--population", type=int, help="designs per generation (default 100)")
+    o.add_argument("--generations", type=int, help="default: the problem's (20, or 30)")
+    o.add_argument("--seed", type=int, default=0)
+    o.add_argument("--mode", choices=sorted(MODES), default="fast")
+    o.add_argument("--workers", type=int, help="processes (default: one per core)")
+    o.add_argument("--out", help="report folder (default runs/PROBLEM-ALGORITHM-sSEED)")
+    o.add_argument("--resume", action="store_true", help="continue the run saved in --out")
+    o.add_argument("--quiet", action="store_true", help="no progress bar")
+    o.set_defaults(func=cmd_optimize)
+
     e = sub.add_parser("evaluate", help="evaluate one design's reachability and objective")
-    e.add_argument("problem", help="built-in problem name")
+    e.add_argument("problem", help="built-in problem name or problem spec file (YAML/JSON)")
     e.add_argument("--x", help="design lengths, comma-separated, cm (default: the problem's)")
     e.add_argument("--mode", choices=sorted(MODES), default="paper")
     e.add_argument("--json", action="store_true", help="print the evaluation as JSON")

@@ -1,0 +1,203 @@
+"""Run reports: result.json, history.csv, convergence.png and design.png in one folder."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from core.kinematics import centerline
+from core.problem import Evaluation, Problem
+from core.runner import Run
+
+UNITS = {"total_length": "cm", "total_min_torque": "N m"}
+
+
+def best_evaluation(run: Run) -> Evaluation | None:
+    """The best feasible design re-evaluated (deterministic) for its mask and certificates."""
+    best = run.best_so_far()
+    if best is None:
+        return None
+    return run.problem.evaluate(np.asarray(best.x), mode=run.settings.mode)
+
+
+def result_dict(run: Run, best_eval: Evaluation | None) -> dict[str, Any]:
+    p = run.problem
+    best = run.best_so_far()
+    names = p.robot.names
+    out: dict[str, Any] = {
+        "problem": {
+            "name": p.name,
+            "objective": p.objective,
+            "unit": UNITS[p.objective],
+            "alpha": p.alpha,
+            "sigma": p.sigma,
+            "epsilon": p.epsilon,
+            "design_variables": names,
+            "lower": list(p.robot.lower),
+            "upper": list(p.robot.upper),
+            "workspace": p.workspace.to_dict(),
+        },
+        "settings": run.to_state()["settings"],
+        "seed": run.settings.seed,
+        "generations_done": run.generation,
+        "evaluations_done": len(run.evaluations),
+        "wall_seconds": run.wall_seconds,
+        "best": None,
+        "history": run.to_state()["history"],
+    }
+    if best is not None:
+        out["best"] = {
+            "lengths": dict(zip(names, best.x, strict=True)),
+            "x": best.x,
+            "objective": best.objective,
+            "reachability": best.reachability,
+            "feasible": best.feasible,
+            "generation": best.generation,
+            "index": best.index,
+        }
+        if best_eval is not None:
+            out["best"]["reached"] = best_eval.reached.astype(int).tolist()
+    return out
+
+
+def write_history_csv(run: Run, path: Path) -> None:
+    names = run.problem.robot.names
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(
+            ["generation", "best_objective", "best_reachability", "fitness_min", "fitness_q25",
+             "fitness_median", "fitness_q75", "fitness_max", "n_feasible", "eval_seconds",
+             *[f"best_{n}" for n in names]]
+        )  # fmt: skip
+        for h in run.history:
+            best: list[float | None] = list(h.best_x) if h.best_x else [None] * len(names)
+            w.writerow(
+                [h.generation, h.best_objective, h.best_reachability, h.fitness_min,
+                 h.fitness_q25, h.fitness_median, h.fitness_q75, h.fitness_max, h.n_feasible,
+                 round(h.eval_seconds, 4), *best]
+            )  # fmt: skip
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_convergence(runs: dict[str, list[Run]] | list[Run], path: Path, title: str) -> None:
+    """Best feasible objective per generation (mean over runs when several are given), with
+    the population's fitness quartile band for a single run."""
+    plt = _plt()
+    groups = runs if isinstance(runs, dict) else {"": runs}
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
+    unit = ""
+    for label, rs in groups.items():
+        unit = UNITS[rs[0].problem.objective]
+        gens = np.arange(len(rs[0].history))
+        best = np.array(
+            [[np.nan if h.best_objective is None else h.best_objective for h in r.history]
+             for r in rs]
+        )  # fmt: skip
+        mean = np.nanmean(best, axis=0) if np.isfinite(best).any() else best[0]
+        ax.plot(gens, mean, marker="o", ms=3, label=label or "best feasible")
+        if len(rs) == 1:
+            lo = [h.fitness_q25 for h in rs[0].history]
+            hi = [h.fitness_q75 for h in rs[0].history]
+            ax.fill_between(gens, lo, hi, alpha=0.2, label="population fitness q25-q75")
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlabel("generation")
+    ax.set_ylabel(f"objective ({unit})")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def _spread(points: np.ndarray, k: int) -> list[int]:
+    """k indices of points far apart (greedy farthest-point order, deterministic)."""
+    if len(points) == 0:
+        return []
+    chosen = [int(np.argmax(np.linalg.norm(points - points.mean(axis=0), axis=1)))]
+    d = np.linalg.norm(points - points[chosen[0]], axis=1)
+    while len(chosen) < min(k, len(points)):
+        i = int(np.argmax(d))
+        chosen.append(i)
+        d = np.minimum(d, np.linalg.norm(points - points[i], axis=1))
+    return chosen
+
+
+def plot_design(problem: Problem, ev: Evaluation, path: Path, n_configs: int = 4) -> None:
+    """3D view: targets reached / missed by the design, robot drawn in reaching poses."""
+    plt = _plt()
+    ws = problem.workspace
+    rb = problem.robot
+    pts = ws.points
+    fig = plt.figure(figsize=(7, 6), dpi=120)
+    ax = fig.add_subplot(projection="3d")
+    size = 30 if ws.kind == "points" else 6
+    r = ev.reached
+    ax.scatter(*pts[r].T, s=size, c="tab:green", alpha=0.35, label=f"reached ({r.sum()})")
+    ax.scatter(*pts[~r].T, s=size * 1.5, c="tab:red", alpha=0.9, label=f"missed ({(~r).sum()})")
+    lengths = rb.lengths_of(ev.x)
+    d = ev.detail
+    reached_idx = np.flatnonzero(r)
+    for j, i in enumerate(reached_idx[_spread(pts[reached_idx], n_configs)]):
+        if d is None or not np.all(np.isfinite(d.kappa[i])):
+            continue
+        cl = centerline(
+            lengths=lengths, kappa=d.kappa[i], theta=d.theta[i],
+            base_position=rb.base_position, base_tangent=rb.base_tangent,
+            base_normal=rb.base_normal,
+        )  # fmt: skip
+        ax.plot(*cl.points.T, color="tab:blue", lw=2.5, alpha=0.85,
+                label="robot centre line" if j == 0 else None)  # fmt: skip
+        joints = cl.points[cl.joint_start[:-1]]
+        ax.scatter(*joints.T, c="k", s=12)
+    ax.scatter(*np.asarray(rb.base_position)[:, None], c="k", marker="s", s=40, label="base")
+    allp = np.vstack([pts, np.asarray(rb.base_position)[None]])
+    mid = 0.5 * (allp.min(axis=0) + allp.max(axis=0))
+    half = 0.5 * float(np.max(allp.max(axis=0) - allp.min(axis=0))) + 5
+    ax.set_xlim(mid[0] - half, mid[0] + half)
+    ax.set_ylim(mid[1] - half, mid[1] + half)
+    ax.set_zlim(mid[2] - half, mid[2] + half)
+    ax.set_xlabel("x (cm)")
+    ax.set_ylabel("y (cm)")
+    ax.set_zlabel("z (cm)")
+    unit = UNITS[problem.objective]
+    ax.set_title(
+        f"{problem.name}: objective {ev.objective:.2f} {unit}, "
+        f"reachability {100 * ev.reachability:.1f} %"
+    )
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def write_report(run: Run, out: str | os.PathLike[str]) -> Path:
+    """Write the four report files into out (created) and return its path."""
+    out_dir = Path(out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    ev = best_evaluation(run)
+    res = result_dict(run, ev)
+    res["state"] = run.to_state()
+    (out_dir / "result.json").write_text(json.dumps(res, indent=1))
+    write_history_csv(run, out_dir / "history.csv")
+    plot_convergence(
+        [run], out_dir / "convergence.png", f"{run.problem.name}: {run.settings.algorithm}"
+    )
+    if ev is not None:
+        plot_design(run.problem, ev, out_dir / "design.png")
+    return out_dir

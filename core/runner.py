@@ -1,0 +1,284 @@
+"""The generation loop every front end uses: ask, evaluate through an Evaluator, tell, record.
+
+A :class:`Run` holds everything about one optimisation (settings, optimiser state, history,
+every evaluation) and moves one generation at a time: ``ask()`` gives the next generation's
+designs, ``record()`` takes their evaluations. It never evaluates anything itself, so the
+in-process loop (:func:`run_local`) and the service (which records a generation when its
+last evaluation arrives) drive the same code. Its state is plain JSON, so a run can be saved
+after any generation and resumed bit-identically: every random draw comes from generators
+seeded by (seed, generation).
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+import os
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from core.optim import make as make_optimizer
+from core.optim.base import Optimizer
+from core.problem import Problem
+
+ALGORITHMS = ("eda", "ga", "eda-select", "ga-select")
+
+
+@dataclass
+class EvalRecord:
+    """One design's evaluation inside a run (lengths in cm; reachability a fraction)."""
+
+    generation: int
+    index: int
+    x: list[float]
+    objective: float
+    reachability: float
+    fitness: float
+    feasible: bool
+    seconds: float
+
+
+@dataclass
+class GenerationRecord:
+    """What one generation left: the best feasible design so far and the fitness spread."""
+
+    generation: int
+    best_x: list[float] | None
+    best_objective: float | None
+    best_reachability: float | None
+    fitness_min: float
+    fitness_q25: float
+    fitness_median: float
+    fitness_q75: float
+    fitness_max: float
+    n_feasible: int
+    eval_seconds: float
+
+
+def evaluate_design(problem: Problem, generation: int, index: int, x, mode: str) -> EvalRecord:
+    """Evaluate one design of a run; the unit of work of every evaluator."""
+    ev = problem.evaluate(np.asarray(x, dtype=float), mode=mode)
+    return EvalRecord(
+        generation=generation,
+        index=index,
+        x=[float(v) for v in ev.x],
+        objective=float(ev.objective),
+        reachability=float(ev.reachability),
+        fitness=float(ev.fitness),
+        feasible=bool(ev.feasible),
+        seconds=float(ev.seconds),
+    )
+
+
+class Evaluator(Protocol):
+    """Evaluates a generation's designs; results in index order."""
+
+    def map(self, generation: int, X: np.ndarray) -> list[EvalRecord]: ...
+
+    def close(self) -> None: ...
+
+
+_WORKER_PROBLEM: Problem | None = None
+_WORKER_MODE = "fast"
+
+
+def _init_worker(problem: Problem, mode: str) -> None:
+    global _WORKER_PROBLEM, _WORKER_MODE
+    _WORKER_PROBLEM, _WORKER_MODE = problem, mode
+
+
+def _worker_eval(job: tuple[int, int, list[float]]) -> EvalRecord:
+    assert _WORKER_PROBLEM is not None
+    g, i, x = job
+    return evaluate_design(_WORKER_PROBLEM, g, i, x, _WORKER_MODE)
+
+
+class LocalEvaluator:
+    """Evaluations in this process (workers=1) or over a local process pool.
+
+    Each evaluation is a pure function of (problem, design), so the pool's results equal
+    the serial ones exactly; they are returned in index order.
+    """
+
+    def __init__(self, problem: Problem, mode: str = "fast", workers: int | None = None):
+        self.problem = problem
+        self.mode = mode
+        self.workers = max(1, workers if workers is not None else (os.cpu_count() or 1))
+        self._pool: ProcessPoolExecutor | None = None
+        if self.workers > 1:
+            # fork: workers inherit the loaded problem and compiled kernels
+            self._pool = ProcessPoolExecutor(
+                self.workers,
+                mp_context=mp.get_context("fork"),
+                initializer=_init_worker,
+                initargs=(problem, mode),
+            )
+
+    def map(self, generation: int, X: np.ndarray) -> list[EvalRecord]:
+        jobs = [(generation, i, [float(v) for v in x]) for i, x in enumerate(X)]
+        if self._pool is None:
+            return [evaluate_design(self.problem, g, i, x, self.mode) for g, i, x in jobs]
+        chunk = max(1, math.ceil(len(jobs) / (4 * self.workers)))
+        return list(self._pool.map(_worker_eval, jobs, chunksize=chunk))
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
+    def __enter__(self) -> LocalEvaluator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+@dataclass
+class Settings:
+    """How a run searches: algorithm, population, generations, seed, reachability mode."""
+
+    algorithm: str = "eda"
+    population: int = 100
+    generations: int = 20
+    seed: int = 0
+    mode: str = "fast"
+
+    def __post_init__(self) -> None:
+        if self.algorithm not in ALGORITHMS:
+            raise ValueError(f"algorithm must be one of {', '.join(ALGORITHMS)}")
+        if self.population < 2:
+            raise ValueError(f"population must be at least 2, got {self.population}")
+        if self.generations < 1:
+            raise ValueError(f"generations must be at least 1, got {self.generations}")
+        if self.seed < 0:
+            raise ValueError(f"seed must be non-negative, got {self.seed}")
+
+
+@dataclass
+class Run:
+    """One optimisation run's full state; see the module docstring."""
+
+    problem: Problem
+    settings: Settings
+    optimizer_state: dict[str, Any] | None = None
+    history: list[GenerationRecord] = field(default_factory=list)
+    evaluations: list[EvalRecord] = field(default_factory=list)
+    wall_seconds: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.settings.algorithm.endswith("select") and (
+            self.problem.objective != "total_length"
+        ):
+            raise ValueError(
+                "select generation needs a cheap objective; use it with total_length only"
+            )
+
+    def _optimizer(self) -> Optimizer:
+        if self.optimizer_state is not None:
+            return Optimizer.from_state(self.optimizer_state)
+        s = self.settings
+        lo, hi = self.problem.robot.bounds
+        return make_optimizer(s.algorithm, lo, hi, population=s.population, seed=s.seed)
+
+    @property
+    def generation(self) -> int:
+        """The next generation to evaluate (= number of generations recorded)."""
+        return len(self.history)
+
+    @property
+    def done(self) -> bool:
+        return self.generation >= self.settings.generations
+
+    def ask(self) -> np.ndarray:
+        """(population, n) designs of the next generation."""
+        if self.done:
+            raise ValueError("the run has finished all its generations")
+        opt = self._optimizer()
+
+        def total_length(X: np.ndarray) -> np.ndarray:
+            return np.asarray(X, dtype=float).sum(axis=1)
+
+        objective = total_length if self.problem.objective == "total_length" else None
+        return np.asarray(opt.ask(self.generation, objective=objective), dtype=float)
+
+    def record(self, X: np.ndarray, results: list[EvalRecord], eval_seconds: float) -> None:
+        """Tell the optimiser this generation's results and append them to the history."""
+        g = self.generation
+        if len(results) != len(X) or any(r.index != i for i, r in enumerate(results)):
+            raise ValueError(f"generation {g} needs {len(X)} results in index order")
+        fit = np.array([r.fitness for r in results])
+        obj = np.array([r.objective for r in results])
+        feas = np.array([r.feasible for r in results])
+        opt = self._optimizer()
+        opt.tell(g, np.asarray(X, dtype=float), fit, obj, feas)
+        self.optimizer_state = opt.state()
+        self.evaluations.extend(results)
+        best = self.best_so_far()
+        q = np.quantile(fit, [0.0, 0.25, 0.5, 0.75, 1.0])
+        self.history.append(
+            GenerationRecord(
+                generation=g,
+                best_x=best.x if best else None,
+                best_objective=best.objective if best else None,
+                best_reachability=best.reachability if best else None,
+                fitness_min=float(q[0]),
+                fitness_q25=float(q[1]),
+                fitness_median=float(q[2]),
+                fitness_q75=float(q[3]),
+                fitness_max=float(q[4]),
+                n_feasible=int(feas.sum()),
+                eval_seconds=float(eval_seconds),
+            )
+        )
+
+    def best_so_far(self) -> EvalRecord | None:
+        """Lowest-objective feasible evaluation so far (ties: the earliest)."""
+        best = None
+        for r in self.evaluations:
+            if r.feasible and (best is None or r.objective < best.objective):
+                best = r
+        return best
+
+    def to_state(self) -> dict[str, Any]:
+        """JSON-friendly state: everything needed to resume (not the problem itself)."""
+        return {
+            "settings": asdict(self.settings),
+            "optimizer_state": self.optimizer_state,
+            "history": [asdict(h) for h in self.history],
+            "evaluations": [asdict(e) for e in self.evaluations],
+            "wall_seconds": self.wall_seconds,
+        }
+
+    @classmethod
+    def from_state(cls, problem: Problem, state: dict[str, Any]) -> Run:
+        return cls(
+            problem=problem,
+            settings=Settings(**state["settings"]),
+            optimizer_state=state["optimizer_state"],
+            history=[GenerationRecord(**h) for h in state["history"]],
+            evaluations=[EvalRecord(**e) for e in state["evaluations"]],
+            wall_seconds=float(state.get("wall_seconds", 0.0)),
+        )
+
+
+def run_local(
+    run: Run,
+    evaluator: Evaluator,
+    on_generation: Callable[[Run], None] | None = None,
+) -> Run:
+    """Drive a run to its last generation with the given evaluator."""
+    while not run.done:
+        t0 = time.perf_counter()
+        X = run.ask()
+        results = evaluator.map(run.generation, X)
+        dt = time.perf_counter() - t0
+        run.record(X, results, dt)
+        run.wall_seconds += dt
+        if on_generation is not None:
+            on_generation(run)
+    return run

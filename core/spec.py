@@ -1,0 +1,694 @@
+"""Problem files: YAML or JSON specs of a design problem, as pydantic models reused by the API."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any, Literal, cast
+
+import pydantic
+import yaml
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    GetJsonSchemaHandler,
+    PrivateAttr,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
+from pydantic.json_schema import JsonSchemaValue
+from pydantic_core import CoreSchema
+
+from core import problems
+from core.kinematics import base_frame
+from core.problem import PARTS, Problem, Robot
+from core.workspace import DEFAULT_PITCH, MAX_POINTS, MAX_VOXELS, Workspace
+
+MAX_JOINTS = 12
+MAX_POPULATION = 10_000
+MAX_GENERATIONS = 1_000
+MAX_SEED = 2**63 - 1
+DEFAULT_ALPHA = 95.0  # percent, when no built-in problem supplies one
+DEFAULT_OBJECTIVE = "total_length"
+
+Objective = Literal["total_length", "total_min_torque"]
+WorkspaceResolver = Callable[[str, float], Workspace]
+"""resolver(workspace_id, pitch) -> Workspace: how the service turns a stored id into targets."""
+
+
+def _not_bool(v: Any) -> Any:
+    # pydantic's lax mode reads True as 1; in a problem file that is a typo (YAML "yes").
+    if isinstance(v, bool):
+        raise ValueError("expected a number, got a boolean")
+    return v
+
+
+NoBool = BeforeValidator(_not_bool)
+Finite = Annotated[float, Field(allow_inf_nan=False), NoBool]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False), NoBool]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False), NoBool]
+Alpha = Annotated[float, Field(gt=0, le=100, allow_inf_nan=False), NoBool]
+Percent = Annotated[float, Field(ge=0, le=100, allow_inf_nan=False), NoBool]
+Population = Annotated[int, Field(ge=2, le=MAX_POPULATION), NoBool]
+Generations = Annotated[int, Field(ge=1, le=MAX_GENERATIONS), NoBool]
+Seed = Annotated[int, Field(ge=0, le=MAX_SEED), NoBool]
+Vec3 = tuple[Finite, Finite, Finite]
+
+
+class _Spec(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+# ----------------------------------------------------------------------------- workspace
+
+
+class WorkspaceSpec(_Spec):
+    """Where the targets come from: exactly one of builtin, stl, points or id."""
+
+    builtin: str | None = Field(
+        default=None,
+        description="Name of a built-in problem whose workspace to use.",
+        json_schema_extra={"enum": list(problems.NAMES)},
+    )
+    stl: str | None = Field(
+        default=None,
+        min_length=1,
+        description=(
+            "Path to a watertight STL file (units cm); a relative path is resolved against "
+            "the spec file's directory. Not accepted by the HTTP API: upload and use id."
+        ),
+    )
+    points: list[Vec3] | None = Field(
+        default=None,
+        min_length=1,
+        max_length=MAX_POINTS,
+        description="Explicit target points [[x, y, z], ...], cm.",
+    )
+    id: str | None = Field(
+        default=None,
+        min_length=1,
+        max_length=200,
+        description="Id of a workspace stored by the service (resolved by the service only).",
+    )
+    pitch: Positive = Field(
+        default=DEFAULT_PITCH,
+        description="Voxel edge for STL workspaces (and the seeding grid of point lists), cm.",
+    )
+
+    @field_validator("builtin")
+    @classmethod
+    def _known_builtin(cls, v: str | None) -> str | None:
+        if v is not None and v not in problems.NAMES:
+            raise ValueError(
+                f"unknown built-in workspace {v!r}; choose one of {', '.join(problems.NAMES)}"
+            )
+        return v
+
+    @model_validator(mode="after")
+    def _exactly_one(self) -> WorkspaceSpec:
+        given = [k for k in ("builtin", "stl", "points", "id") if getattr(self, k) is not None]
+        if len(given) != 1:
+            got = " and ".join(given) if given else "none"
+            raise ValueError(f"give exactly one of builtin, stl, points or id (got {got})")
+        return self
+
+    @property
+    def kind(self) -> str:
+        """Which source is given: "builtin", "stl", "points" or "id"."""
+        for k in ("builtin", "stl", "points", "id"):
+            if getattr(self, k) is not None:
+                return k
+        raise AssertionError("unreachable: validated to hold exactly one source")
+
+    def to_workspace(
+        self,
+        resolver: WorkspaceResolver | None = None,
+        base_dir: str | Path | None = None,
+        *,
+        allow_paths: bool = True,
+        max_targets: int | None = None,
+    ) -> Workspace:
+        """Build the targets. base_dir anchors a relative stl path; allow_paths=False refuses
+        stl paths (for specs from untrusted clients); max_targets caps the number of targets.
+        Raises ValueError with a user-facing message."""
+        cap_voxels = MAX_VOXELS if max_targets is None else max_targets
+        cap_points = MAX_POINTS if max_targets is None else max_targets
+        if self.builtin is not None:
+            if self.pitch == DEFAULT_PITCH:
+                ws = problems.workspace(self.builtin)
+            elif self.builtin == "spot_welding":
+                points = json.loads((problems.DATA / "spot_welding_points.json").read_text())
+                ws = Workspace.from_points(points, pitch=self.pitch, label=self.builtin)
+            else:
+                ws = _wrap(
+                    "workspace.builtin",
+                    lambda: Workspace.from_stl(
+                        problems.DATA / f"{self.builtin}.stl",
+                        pitch=self.pitch,
+                        max_voxels=cap_voxels,
+                        label=self.builtin,
+                    ),
+                )
+        elif self.stl is not None:
+            if not allow_paths:
+                raise ValueError(
+                    "workspace.stl: file paths are not accepted here; upload the STL and "
+                    "refer to it with workspace.id"
+                )
+            path = Path(self.stl).expanduser()
+            if not path.is_absolute() and base_dir is not None:
+                path = Path(base_dir) / path
+            ws = _wrap(
+                "workspace.stl",
+                lambda: Workspace.from_stl(path, pitch=self.pitch, max_voxels=cap_voxels),
+            )
+        elif self.points is not None:
+            pts = self.points
+            ws = _wrap(
+                "workspace.points",
+                lambda: Workspace.from_points(pts, pitch=self.pitch, max_points=cap_points),
+            )
+        else:
+            if resolver is None:
+                raise ValueError(
+                    f"workspace id {self.id!r} needs the service: stored workspaces are only "
+                    "available to jobs submitted over the HTTP API"
+                )
+            ws = resolver(str(self.id), float(self.pitch))
+        if max_targets is not None and ws.n_targets > max_targets:
+            raise ValueError(
+                f"workspace has {ws.n_targets} targets, more than the limit of {max_targets}"
+            )
+        return ws
+
+
+def _wrap(where: str, build: Callable[[], Workspace]) -> Workspace:
+    try:
+        return build()
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from exc
+
+
+# ----------------------------------------------------------------------------- robot
+
+
+class LengthSpec(_Spec):
+    """A length, cm: fixed (value) or a free design variable (bounds). Input shorthand: a bare
+    number is a fixed value, a 2-list [lo, hi] free bounds."""
+
+    value: NonNegative | None = Field(default=None, description="Fixed length, cm (>= 0).")
+    bounds: tuple[NonNegative, NonNegative] | None = Field(
+        default=None,
+        description="Free length: [lower, upper] bounds, cm (0 <= lower <= upper).",
+    )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _shorthand(cls, data: Any) -> Any:
+        if isinstance(data, int | float) and not isinstance(data, bool):
+            return {"value": data}
+        if isinstance(data, str) and _is_number(data):  # YAML reads 1e3 as a string
+            return {"value": data}
+        if isinstance(data, list | tuple):
+            return {"bounds": data}
+        if isinstance(data, dict | LengthSpec):
+            return data
+        raise ValueError(
+            "a length must be a number (fixed), a list [lo, hi] (free), "
+            "{value: x} or {bounds: [lo, hi]}"
+        )
+
+    @field_validator("bounds")
+    @classmethod
+    def _ordered(cls, v: tuple[float, float] | None) -> tuple[float, float] | None:
+        if v is not None and v[0] > v[1]:
+            raise ValueError(f"lower bound {v[0]:g} > upper bound {v[1]:g}")
+        return v
+
+    @model_validator(mode="after")
+    def _one_of(self) -> LengthSpec:
+        if (self.value is None) == (self.bounds is None):
+            raise ValueError("give exactly one of value (fixed) or bounds (free)")
+        return self
+
+    @property
+    def free(self) -> bool:
+        return self.bounds is not None
+
+    @classmethod
+    def __get_pydantic_json_schema__(
+        cls, core_schema: CoreSchema, handler: GetJsonSchemaHandler
+    ) -> JsonSchemaValue:
+        # Document the shorthand inputs next to the object form.
+        obj = handler(core_schema)
+        return {
+            "title": obj.pop("title", cls.__name__),
+            "description": obj.pop("description", ""),
+            "anyOf": [
+                {"type": "number", "minimum": 0, "description": "fixed length, cm"},
+                {
+                    "type": "array",
+                    "items": {"type": "number", "minimum": 0},
+                    "minItems": 2,
+                    "maxItems": 2,
+                    "description": "free length: [lower, upper], cm",
+                },
+                obj,
+            ],
+        }
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _fixed(v: float = 0.0) -> LengthSpec:
+    return LengthSpec(value=v)
+
+
+class JointSpec(_Spec):
+    """One joint: rigid base, constant-curvature spine, rigid top."""
+
+    base: LengthSpec = Field(default=_fixed(), description="Rigid base length, cm.")
+    spine: LengthSpec = Field(default=_fixed(), description="Bending spine length, cm.")
+    top: LengthSpec = Field(default=_fixed(), description="Rigid top length, cm.")
+    r_min: Positive = Field(description="Minimum bend radius of the spine, cm (> 0).")
+    mass: NonNegative = Field(
+        default=1.0, description="Joint mass at its centre line's centroid, kg."
+    )
+
+
+class RobotSpec(_Spec):
+    """An m-joint robot; its free lengths, joint by joint (base, spine, top), form the design."""
+
+    joints: list[JointSpec] = Field(
+        min_length=1, max_length=MAX_JOINTS, description="Joints from base to tip."
+    )
+    base_position: Vec3 = Field(default=(0.0, 0.0, 0.0), description="Base position r_b, cm.")
+    base_tangent: Vec3 = Field(
+        default=(0.0, 0.0, 1.0),
+        validate_default=True,
+        description="Base tangent t_b (non-zero; normalised).",
+    )
+    base_normal: Vec3 = Field(
+        default=(1.0, 0.0, 0.0),
+        validate_default=True,
+        description="Base normal n_b (non-zero, not parallel to t_b; orthogonalised).",
+    )
+    payload: NonNegative = Field(default=1.0, description="Payload mass at the tip, kg.")
+    gravity: Vec3 = Field(default=(0.0, 0.0, -9.81), description="Gravity vector, m/s^2.")
+
+    @field_validator("base_tangent", "base_normal")
+    @classmethod
+    def _non_zero(cls, v: tuple[float, float, float]) -> tuple[float, float, float]:
+        if not any(v):
+            raise ValueError("must be a non-zero vector")
+        return v
+
+    @field_validator("base_normal")
+    @classmethod
+    def _not_parallel(
+        cls, v: tuple[float, float, float], info: ValidationInfo
+    ) -> tuple[float, float, float]:
+        tangent = info.data.get("base_tangent")
+        if tangent is not None:
+            try:
+                base_frame((0.0, 0.0, 0.0), tangent, v)  # the checks Robot will apply
+            except ValueError as exc:
+                raise ValueError(str(exc)) from exc
+        return v
+
+    @model_validator(mode="after")
+    def _some_free(self) -> RobotSpec:
+        if self.n_free == 0:
+            raise ValueError(
+                "the robot needs at least one free length: give some base, spine or top "
+                "as bounds [lo, hi]"
+            )
+        return self
+
+    @property
+    def n_free(self) -> int:
+        return sum(p.free for j in self.joints for p in (j.base, j.spine, j.top))
+
+    @property
+    def names(self) -> list[str]:
+        """Free length names in design-vector order: l_b1, l_s1, ..., l_t3."""
+        return [
+            f"l_{PARTS[p]}{j + 1}"
+            for j, joint in enumerate(self.joints)
+            for p, part in enumerate((joint.base, joint.spine, joint.top))
+            if part.free
+        ]
+
+    def to_robot(self) -> Robot:
+        """The Robot; free lengths ordered joint by joint, base, spine, top (the paper's
+        (l_b1, l_s1, l_b2, l_s2, l_b3, l_s3, l_t3) for the built-ins)."""
+        lengths: list[tuple[float, float, float]] = []
+        free: list[tuple[int, int]] = []
+        lower: list[float] = []
+        upper: list[float] = []
+        for j, joint in enumerate(self.joints):
+            row = [0.0, 0.0, 0.0]  # free entries are overwritten by the design vector
+            for p, part in enumerate((joint.base, joint.spine, joint.top)):
+                if part.bounds is not None:
+                    free.append((j, p))
+                    lower.append(float(part.bounds[0]))
+                    upper.append(float(part.bounds[1]))
+                else:
+                    row[p] = float(part.value or 0.0)
+            lengths.append((row[0], row[1], row[2]))
+        return Robot(
+            lengths=tuple(lengths),
+            free=tuple(free),
+            lower=tuple(lower),
+            upper=tuple(upper),
+            r_min=tuple(float(j.r_min) for j in self.joints),
+            base_position=_vec(self.base_position),
+            base_tangent=_vec(self.base_tangent),
+            base_normal=_vec(self.base_normal),
+            payload=float(self.payload),
+            joint_masses=tuple(float(j.mass) for j in self.joints),
+            gravity=_vec(self.gravity),
+        )
+
+    @classmethod
+    def from_robot(cls, robot: Robot) -> RobotSpec:
+        """The spec of a Robot whose free lengths are in spec order (joint, then part)."""
+        if list(robot.free) != sorted(robot.free):
+            raise ValueError(
+                "a robot spec orders free lengths joint by joint (base, spine, top); "
+                f"this robot's order is {robot.names}"
+            )
+        index = {jp: k for k, jp in enumerate(robot.free)}
+        masses = robot.masses
+        joints = []
+        for j in range(robot.m):
+            parts = []
+            for p in range(3):
+                k = index.get((j, p))
+                if k is None:
+                    parts.append(LengthSpec(value=float(robot.lengths[j][p])))
+                else:
+                    parts.append(LengthSpec(bounds=(robot.lower[k], robot.upper[k])))
+            joints.append(
+                JointSpec(
+                    base=parts[0],
+                    spine=parts[1],
+                    top=parts[2],
+                    r_min=robot.r_min[j],
+                    mass=float(masses[j]),
+                )
+            )
+        return cls(
+            joints=joints,
+            base_position=robot.base_position,
+            base_tangent=robot.base_tangent,
+            base_normal=robot.base_normal,
+            payload=robot.payload,
+            gravity=robot.gravity,
+        )
+
+
+def _vec(v: tuple[float, float, float]) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+# ----------------------------------------------------------------------------- problem
+
+
+class ProblemSpec(_Spec):
+    """Everything a Problem holds. Fields left out (None) take the built-in problem's value
+    when workspace.builtin is given, else the documented default."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        frozen=True,
+        json_schema_extra={
+            "examples": [
+                {
+                    "name": "two_joint_demo",
+                    "workspace": {"points": [[10, 0, 30], [0, 10, 35]]},
+                    "robot": {
+                        "joints": [
+                            {"base": [4, 30], "spine": [2, 30], "r_min": 10},
+                            {"spine": [2, 25], "top": [10, 40], "r_min": 8},
+                        ]
+                    },
+                    "objective": "total_length",
+                    "alpha": 100,
+                }
+            ]
+        },
+    )
+
+    name: str = Field(default="custom", min_length=1, max_length=200, description="Label.")
+    workspace: WorkspaceSpec = Field(description="The targets to reach.")
+    robot: RobotSpec | None = Field(
+        default=None,
+        validate_default=True,
+        description="The robot; may be left out only with workspace.builtin (then the "
+        "built-in problem's robot is used).",
+    )
+    objective: Objective | None = Field(
+        default=None,
+        description=f"Objective; default the built-in's, else {DEFAULT_OBJECTIVE!r}.",
+    )
+    alpha: Alpha | None = Field(
+        default=None,
+        description=f"Required reachability, percent in (0, 100]; default the built-in's, "
+        f"else {DEFAULT_ALPHA:g}.",
+    )
+    sigma: NonNegative = Field(
+        default=0.33, description="Penalty per percentage point of reachability below alpha."
+    )
+    epsilon: Positive = Field(default=1.0, description="IK tolerance to a target, cm.")
+    ik_band_low: Percent = Field(
+        default=90.0,
+        description="Run IK when the FK estimate lies in [ik_band_low, alpha), percent.",
+    )
+    seed: Seed = Field(default=0, description="Common-random-number seed.")
+    population: Population | None = Field(
+        default=None,
+        description="Population size; default the built-in's, else 100.",
+    )
+    generations: Generations | None = Field(
+        default=None,
+        description="Number of generations; default the built-in's, else 20.",
+    )
+    default_design: list[Finite] | None = Field(
+        default=None,
+        max_length=3 * MAX_JOINTS,
+        description="A design (free lengths, cm) to evaluate when none is given; default "
+        "the built-in's, else the middle of the bounds.",
+    )
+
+    _base_dir: Path | None = PrivateAttr(default=None)
+
+    @field_validator("robot")
+    @classmethod
+    def _robot_or_builtin(cls, v: RobotSpec | None, info: ValidationInfo) -> RobotSpec | None:
+        ws = info.data.get("workspace")
+        if v is None and ws is not None and ws.builtin is None:
+            raise ValueError(
+                "a robot is required unless workspace.builtin names a built-in problem"
+            )
+        return v
+
+    @field_validator("default_design")
+    @classmethod
+    def _design_fits(cls, v: list[float] | None, info: ValidationInfo) -> list[float] | None:
+        robot = info.data.get("robot")
+        if v is not None and robot is not None:
+            _check_design(v, robot.to_robot())
+        return v
+
+    @classmethod
+    def builtin(cls, name: str, seed: int = 0) -> ProblemSpec:
+        """The spec equivalent to core.problems.builtin(name, seed)."""
+        p = problems.builtin(name, seed=seed)
+        design = p.meta.get("default_design")
+        return cls(
+            name=p.name,
+            workspace=WorkspaceSpec(builtin=name, pitch=p.workspace.pitch),
+            robot=RobotSpec.from_robot(p.robot),
+            objective=cast(Objective, p.objective),
+            alpha=p.alpha,
+            sigma=p.sigma,
+            epsilon=p.epsilon,
+            ik_band_low=p.ik_band_low,
+            seed=p.seed,
+            population=p.population,
+            generations=p.generations,
+            default_design=None if design is None else [float(x) for x in design],
+        )
+
+    def to_problem(
+        self,
+        resolver: WorkspaceResolver | None = None,
+        base_dir: str | Path | None = None,
+        *,
+        allow_paths: bool = True,
+        max_targets: int | None = None,
+    ) -> Problem:
+        """Build the Problem. resolver(id, pitch) turns a stored workspace id into a Workspace;
+        base_dir anchors a relative stl path (default: the spec file's directory when the
+        spec came from load_spec). See WorkspaceSpec.to_workspace for the other options.
+        Raises ValueError with a user-facing message."""
+        ref = None
+        if self.workspace.builtin is not None:
+            ref = problems.builtin(self.workspace.builtin, seed=self.seed)
+        robot = self.robot.to_robot() if self.robot is not None else None
+        if robot is None:
+            assert ref is not None  # enforced by validation
+            robot = ref.robot
+        workspace = self.workspace.to_workspace(
+            resolver,
+            self._base_dir if base_dir is None else base_dir,
+            allow_paths=allow_paths,
+            max_targets=max_targets,
+        )
+        default = Problem.__dataclass_fields__
+        if self.default_design is not None:
+            design = _check_design(self.default_design, robot)
+        elif ref is not None and self.robot is None and "default_design" in ref.meta:
+            design = [float(x) for x in ref.meta["default_design"]]
+        else:
+            lo, hi = robot.bounds
+            design = ((lo + hi) / 2).tolist()
+        return Problem(
+            name=self.name,
+            robot=robot,
+            workspace=workspace,
+            objective=self.objective or (ref.objective if ref else DEFAULT_OBJECTIVE),
+            alpha=_pick(self.alpha, ref.alpha if ref else None, DEFAULT_ALPHA),
+            sigma=float(self.sigma),
+            seed=int(self.seed),
+            epsilon=float(self.epsilon),
+            ik_band_low=float(self.ik_band_low),
+            generations=int(
+                _pick(
+                    self.generations,
+                    ref.generations if ref else None,
+                    default["generations"].default,
+                )
+            ),
+            population=int(
+                _pick(
+                    self.population,
+                    ref.population if ref else None,
+                    default["population"].default,
+                )
+            ),
+            meta={"default_design": design},
+        )
+
+
+def _pick(*values: Any) -> Any:
+    """The first value that is not None."""
+    return next(v for v in values if v is not None)
+
+
+def _check_design(design: list[float], robot: Robot) -> list[float]:
+    if len(design) != len(robot.free):
+        raise ValueError(
+            f"default_design has {len(design)} lengths; the robot has {len(robot.free)} free "
+            f"lengths ({', '.join(robot.names)})"
+        )
+    lo, hi = robot.bounds
+    for name, x, a, b in zip(robot.names, design, lo, hi, strict=True):
+        if not (math.isfinite(x) and a <= x <= b):
+            raise ValueError(f"default_design: {name} = {x:g} lies outside [{a:g}, {b:g}]")
+    return [float(x) for x in design]
+
+
+# ----------------------------------------------------------------------------- files
+
+
+def load_spec(path: str | Path) -> ProblemSpec:
+    """Read a problem file: JSON for .json, YAML otherwise. Unreadable or unparsable files
+    raise ValueError; an invalid spec raises pydantic.ValidationError (also a ValueError).
+    A relative workspace.stl is resolved against the file's directory by to_problem()."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError as exc:
+        raise ValueError(f"problem file not found: {path}") from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"cannot read problem file {path}: {exc}") from exc
+    data: Any
+    if path.suffix.lower() == ".json":
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ValueError(
+                f"{path}: invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}"
+            ) from exc
+    else:
+        try:
+            data = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ValueError(f"{path}: invalid YAML: {exc}") from exc
+    if data is None:
+        raise ValueError(f"{path}: the problem file is empty")
+    if not isinstance(data, dict):
+        raise ValueError(
+            f"{path}: a problem file must hold a mapping of fields (name, workspace, robot, "
+            f"...), got {type(data).__name__}"
+        )
+    spec = ProblemSpec.model_validate(data)
+    spec._base_dir = path.resolve().parent
+    return spec
+
+
+def problem_from_arg(arg: str) -> Problem:
+    """A Problem from a built-in name or the path of a YAML/JSON problem file; every failure
+    raises ValueError with a user-facing message (validation errors one per line)."""
+    if arg in problems.NAMES:
+        return problems.builtin(arg)
+    path = Path(arg).expanduser()
+    if not path.is_file():
+        raise ValueError(
+            f"unknown problem {arg!r}: not a built-in problem "
+            f"({', '.join(problems.NAMES)}) nor an existing problem file"
+        )
+    try:
+        spec = load_spec(path)
+    except pydantic.ValidationError as exc:
+        raise ValueError(f"invalid problem file {path}:\n{format_validation_error(exc)}") from exc
+    return spec.to_problem()
+
+
+def format_validation_error(exc: pydantic.ValidationError) -> str:
+    """One "field.path: message" line per error, e.g.
+    "robot.joints.0.r_min: Input should be greater than 0"."""
+    lines = []
+    for err in exc.errors():
+        loc = ".".join(str(part) for part in err["loc"]) or "(spec)"
+        msg = err["msg"]
+        if msg.startswith("Value error, "):
+            msg = msg[len("Value error, ") :]
+        lines.append(f"{loc}: {msg}")
+    return "\n".join(lines)
+
+
+__all__ = [
+    "JointSpec",
+    "LengthSpec",
+    "ProblemSpec",
+    "RobotSpec",
+    "WorkspaceResolver",
+    "WorkspaceSpec",
+    "format_validation_error",
+    "load_spec",
+    "problem_from_arg",
+]

@@ -1,0 +1,91 @@
+"""The generation loop: serial == pool, resume == straight-through, a real short run."""
+
+import json
+
+import numpy as np
+import pytest
+
+from core.problems import builtin
+from core.runner import LocalEvaluator, Run, Settings, run_local
+
+
+def strip_times(state):
+    """Run state without wall-clock fields (everything else must match bit for bit)."""
+    s = json.loads(json.dumps(state))
+    s.pop("wall_seconds")
+    for h in s["history"]:
+        h.pop("eval_seconds")
+    for e in s["evaluations"]:
+        e.pop("seconds")
+    return s
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return builtin("mobile_platform")
+
+
+def small(algorithm="eda", generations=3, seed=2):
+    return Settings(algorithm=algorithm, population=16, generations=generations, seed=seed)
+
+
+@pytest.mark.parametrize("algorithm", ["eda", "ga-select"])
+def test_pool_equals_serial(problem, algorithm):
+    runs = []
+    for workers in (1, 2):
+        with LocalEvaluator(problem, "fast", workers) as ev:
+            runs.append(run_local(Run(problem, small(algorithm)), ev))
+    assert strip_times(runs[0].to_state()) == strip_times(runs[1].to_state())
+    assert len(runs[0].evaluations) == 3 * 16
+
+
+def test_resume_equals_straight_through(problem):
+    with LocalEvaluator(problem, "fast", 1) as ev:
+        straight = run_local(Run(problem, small(generations=4)), ev)
+        part = run_local(Run(problem, small(generations=2)), ev)
+        state = json.loads(json.dumps(part.to_state()))  # through JSON, as on disk
+        resumed = Run.from_state(problem, state)
+        resumed.settings.generations = 4
+        run_local(resumed, ev)
+    assert strip_times(resumed.to_state()) == strip_times(straight.to_state())
+
+
+def test_history_tracks_best_feasible_and_quantiles(problem):
+    with LocalEvaluator(problem, "fast", 1) as ev:
+        run = run_local(Run(problem, small(generations=2)), ev)
+    for h in run.history:
+        evs = [e for e in run.evaluations if e.generation <= h.generation and e.feasible]
+        if evs:
+            assert h.best_objective == min(e.objective for e in evs)
+        fit = [e.fitness for e in run.evaluations if e.generation == h.generation]
+        assert h.fitness_min == min(fit) and h.fitness_max == max(fit)
+        assert h.fitness_median == pytest.approx(np.median(fit))
+    best = run.best_so_far()
+    assert best is not None and best.feasible
+    # the best design is feasible with the recorded objective when evaluated again
+    ev = problem.evaluate(np.array(best.x), mode="fast")
+    assert ev.feasible and ev.objective == best.objective
+
+
+def test_short_mobile_platform_run_ends_with_a_feasible_design(problem):
+    with LocalEvaluator(problem, "fast", 2) as ev:
+        run = run_local(Run(problem, Settings("eda", population=30, generations=6, seed=0)), ev)
+    best = run.best_so_far()
+    assert best is not None and best.reachability >= 0.95
+    assert best.objective < np.sum(problem.robot.upper)
+    objs = [h.best_objective for h in run.history if h.best_objective is not None]
+    assert objs == sorted(objs, reverse=True)  # best-so-far never gets worse
+
+
+def test_bad_settings_and_select_with_torque():
+    with pytest.raises(ValueError, match="algorithm must be one of"):
+        Settings(algorithm="cmaes")
+    with pytest.raises(ValueError, match="population must be at least 2"):
+        Settings(population=1)
+    with pytest.raises(ValueError, match="select generation needs a cheap objective"):
+        Run(builtin("spot_welding"), Settings(algorithm="eda-select"))
+    run = Run(builtin("mobile_platform"), Settings(generations=1, population=4))
+    with LocalEvaluator(run.problem, "fast", 1) as ev:
+        run_local(run, ev)
+    with pytest.raises(ValueError, match="finished all its generations"):
+        run.ask()

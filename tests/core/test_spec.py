@@ -1,0 +1,492 @@
+"""Problem files: spec models, YAML/JSON loading, built-in round trips and every rejection."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import get_args
+
+import numpy as np
+import pydantic
+import pytest
+import trimesh
+
+from core.problem import OBJECTIVES, Robot
+from core.problems import NAMES, builtin
+from core.spec import (
+    LengthSpec,
+    Objective,
+    ProblemSpec,
+    RobotSpec,
+    WorkspaceSpec,
+    format_validation_error,
+    load_spec,
+    problem_from_arg,
+)
+from core.workspace import Workspace
+
+CUSTOM_YAML = """\
+name: two_joint
+workspace:
+  points:
+    - [10, 0, 30]
+    - [0, 10, 35.5]
+    - [-5, -5, 40]
+  pitch: 2
+robot:
+  joints:
+    - base: [4, 30]          # free
+      spine: {bounds: [2.5, 30]}
+      top: 1.5               # fixed
+      r_min: 10
+      mass: 0.5
+    - spine: [2, 25]
+      top: {value: 0}
+      r_min: 8.3
+  base_position: [1, 2, 3]
+  base_tangent: [0, 0, 2]
+  base_normal: [1, 0, 0]
+  payload: 0.25
+  gravity: [0, 0, -9.81]
+objective: total_min_torque
+alpha: 100
+sigma: 0.5
+epsilon: 0.5
+seed: 7
+population: 40
+generations: 5
+"""
+
+EXPECTED_ROBOT = Robot(
+    lengths=((0.0, 0.0, 1.5), (0.0, 0.0, 0.0)),
+    free=((0, 0), (0, 1), (1, 1)),
+    lower=(4.0, 2.5, 2.0),
+    upper=(30.0, 30.0, 25.0),
+    r_min=(10.0, 8.3),
+    base_position=(1.0, 2.0, 3.0),
+    base_tangent=(0.0, 0.0, 2.0),
+    base_normal=(1.0, 0.0, 0.0),
+    payload=0.25,
+    joint_masses=(0.5, 1.0),
+    gravity=(0.0, 0.0, -9.81),
+)
+
+POINTS = {"points": [[0.0, 0.0, 10.0]]}
+JOINT = {"spine": [1, 10], "r_min": 5}
+
+
+def valid(**change) -> dict:
+    """A minimal valid spec as a dict, with top-level fields replaced."""
+    spec: dict = {"workspace": dict(POINTS), "robot": {"joints": [dict(JOINT)]}}
+    spec.update(change)
+    return spec
+
+
+def robot(**change) -> dict:
+    r: dict = {"joints": [dict(JOINT)]}
+    r.update(change)
+    return r
+
+
+def errors_of(data: dict) -> str:
+    with pytest.raises(pydantic.ValidationError) as info:
+        ProblemSpec.model_validate(data)
+    return format_validation_error(info.value)
+
+
+# ----------------------------------------------------------------------------- built-ins
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_builtin_spec_round_trips_to_the_builtin_problem(name):
+    ref = builtin(name)
+    spec = ProblemSpec.builtin(name)
+    p = spec.to_problem()
+    assert p.robot == ref.robot
+    np.testing.assert_array_equal(p.workspace.points, ref.workspace.points)
+    assert (p.objective, p.alpha, p.sigma) == (ref.objective, ref.alpha, ref.sigma)
+    assert (p.name, p.seed, p.epsilon) == (ref.name, ref.seed, ref.epsilon)
+    assert (p.generations, p.population) == (ref.generations, ref.population)
+    assert p.meta == ref.meta
+    # and through JSON, as the API will see it
+    again = ProblemSpec.model_validate_json(spec.model_dump_json(exclude_none=True))
+    assert again == spec
+
+
+def test_builtin_free_order_is_the_papers_design_vector():
+    spec = ProblemSpec.builtin("mobile_platform")
+    assert spec.robot is not None
+    assert spec.robot.names == ["l_b1", "l_s1", "l_b2", "l_s2", "l_b3", "l_s3", "l_t3"]
+
+
+def test_builtin_workspace_alone_inherits_robot_objective_alpha_and_generations():
+    p = ProblemSpec.model_validate({"workspace": {"builtin": "spot_welding"}}).to_problem()
+    ref = builtin("spot_welding")
+    assert p.robot == ref.robot
+    assert (p.objective, p.alpha, p.generations) == ("total_min_torque", 100.0, 30)
+    assert p.meta["default_design"] == ref.meta["default_design"]
+    assert p.name == "custom"
+
+
+def test_builtin_workspace_at_another_pitch_is_revoxelised():
+    spec = ProblemSpec.model_validate({"workspace": {"builtin": "deep_sea_mining", "pitch": 6}})
+    ws = spec.to_problem().workspace
+    assert ws.pitch == 6.0
+    assert 0 < ws.n_targets < builtin("deep_sea_mining").workspace.n_targets
+
+
+def test_unknown_builtin_spec_name():
+    with pytest.raises(ValueError, match="mobile_platform"):
+        ProblemSpec.builtin("moon")
+
+
+def test_objective_literal_matches_problem_objectives():
+    assert get_args(Objective) == OBJECTIVES
+
+
+# ----------------------------------------------------------------------------- files
+
+
+def test_yaml_file_with_custom_robot_and_points(tmp_path):
+    path = tmp_path / "p.yaml"
+    path.write_text(CUSTOM_YAML)
+    p = load_spec(path).to_problem()
+    assert p.robot == EXPECTED_ROBOT
+    assert p.robot.names == ["l_b1", "l_s1", "l_s2"]
+    np.testing.assert_array_equal(p.workspace.points, [[10, 0, 30], [0, 10, 35.5], [-5, -5, 40]])
+    assert p.workspace.kind == "points" and p.workspace.pitch == 2.0
+    assert (p.name, p.objective, p.alpha, p.sigma, p.epsilon) == (
+        "two_joint",
+        "total_min_torque",
+        100.0,
+        0.5,
+        0.5,
+    )
+    assert (p.seed, p.population, p.generations) == (7, 40, 5)
+    assert p.meta["default_design"] == [17.0, 16.25, 13.5]  # middle of the bounds
+    np.testing.assert_array_equal(p.robot.lengths_of([5, 6, 7]), [[5, 6, 1.5], [0, 7, 0]])
+
+
+def test_custom_defaults(tmp_path):
+    path = tmp_path / "p.yml"
+    path.write_text("workspace: {points: [[0, 0, 10]]}\nrobot: {joints: [{spine: [1, 9]}]}\n")
+    with pytest.raises(pydantic.ValidationError) as info:
+        load_spec(path)  # r_min is required
+    assert "robot.joints.0.r_min: Field required" in format_validation_error(info.value)
+    path.write_text(
+        "workspace: {points: [[0, 0, 10]]}\nrobot: {joints: [{spine: [1, 9], r_min: 3}]}\n"
+    )
+    p = load_spec(path).to_problem()
+    assert (p.name, p.objective, p.alpha, p.sigma, p.epsilon, p.seed) == (
+        "custom",
+        "total_length",
+        95.0,
+        0.33,
+        1.0,
+        0,
+    )
+    assert (p.generations, p.population) == (20, 100)
+    assert p.robot.lengths == ((0.0, 0.0, 0.0),)
+    assert p.robot.joint_masses == (1.0,) and p.robot.payload == 1.0
+    assert p.robot.base_tangent == (0.0, 0.0, 1.0)
+
+
+def test_stl_path_relative_to_the_spec_file(tmp_path, monkeypatch):
+    sub = tmp_path / "specs" / "meshes"
+    sub.mkdir(parents=True)
+    trimesh.creation.box(extents=(9.0, 6.0, 3.0)).export(sub / "box.stl")
+    path = tmp_path / "specs" / "p.yaml"
+    path.write_text(
+        "workspace: {stl: meshes/box.stl, pitch: 3}\n"
+        "robot: {joints: [{spine: [1, 9], top: [0, 20], r_min: 3}]}\n"
+    )
+    monkeypatch.chdir(tmp_path)  # the spec's directory, not the working directory, counts
+    p = load_spec(path).to_problem()
+    assert p.workspace.kind == "mesh"
+    assert p.workspace.n_targets == 3 * 2 * 1
+    # the same relative path without a base directory is looked up from the cwd and fails
+    bare = ProblemSpec.model_validate(json.loads(json.dumps(load_spec(path).model_dump())))
+    with pytest.raises(ValueError, match=r"workspace\.stl: cannot read STL file"):
+        bare.to_problem()
+    assert bare.to_problem(base_dir=tmp_path / "specs").workspace.n_targets == 6
+    with pytest.raises(ValueError, match="file paths are not accepted"):
+        load_spec(path).to_problem(allow_paths=False)
+
+
+def test_json_file(tmp_path):
+    path = tmp_path / "p.json"
+    data = {
+        "name": "j",
+        "workspace": {"points": [[0, 0, 10], [1, 0, 10]]},
+        "robot": {
+            "joints": [
+                {"base": 2, "spine": {"bounds": [1, 9]}, "r_min": 3},
+                {"spine": [1, 9], "top": [5, 6], "r_min": 3, "mass": 0},
+            ],
+            "base_tangent": [1, 0, 0],
+            "base_normal": [0, 1, 0],
+        },
+        "default_design": [5, 5, 5.5],
+    }
+    path.write_text(json.dumps(data))
+    p = load_spec(path).to_problem()
+    assert p.robot.free == ((0, 1), (1, 1), (1, 2))
+    assert p.robot.lengths == ((2.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    assert p.robot.joint_masses == (1.0, 0.0)
+    assert p.meta["default_design"] == [5.0, 5.0, 5.5]
+    assert p.workspace.n_targets == 2
+
+
+def test_problem_from_arg(tmp_path):
+    assert problem_from_arg("spot_welding").robot == builtin("spot_welding").robot
+    path = tmp_path / "p.yaml"
+    path.write_text(CUSTOM_YAML)
+    assert problem_from_arg(str(path)).robot == EXPECTED_ROBOT
+    with pytest.raises(ValueError, match="mobile_platform, deep_sea_mining, spot_welding"):
+        problem_from_arg("moon")
+    with pytest.raises(ValueError, match="unknown problem"):
+        problem_from_arg(str(tmp_path / "missing.yaml"))
+    path.write_text(CUSTOM_YAML.replace("r_min: 10", "r_min: 0"))
+    with pytest.raises(ValueError, match=r"robot\.joints\.0\.r_min: Input should be greater"):
+        problem_from_arg(str(path))
+
+
+def test_workspace_id_needs_the_service():
+    spec = ProblemSpec.model_validate(valid(workspace={"id": "ws-123", "pitch": 2}))
+    with pytest.raises(ValueError, match="workspace id 'ws-123' needs the service"):
+        spec.to_problem()
+    seen = []
+
+    def resolver(ws_id: str, pitch: float) -> Workspace:
+        seen.append((ws_id, pitch))
+        return Workspace.from_points([[0, 0, 5]], pitch=pitch)
+
+    assert spec.to_problem(resolver).workspace.n_targets == 1
+    assert seen == [("ws-123", 2.0)]
+
+
+def test_max_targets_cap():
+    spec = ProblemSpec.model_validate(valid(workspace={"points": [[0, 0, 1], [0, 0, 2]]}))
+    assert spec.to_problem(max_targets=2).workspace.n_targets == 2
+    with pytest.raises(ValueError, match="too many points"):
+        spec.to_problem(max_targets=1)
+    with pytest.raises(ValueError, match="more than the limit of 10"):
+        ProblemSpec.builtin("deep_sea_mining").to_problem(max_targets=10)
+
+
+def test_length_shorthand_and_object_forms_agree():
+    assert LengthSpec.model_validate(3) == LengthSpec(value=3.0)
+    assert LengthSpec.model_validate("1e3") == LengthSpec(value=1000.0)  # YAML reads 1e3 as str
+    assert LengthSpec.model_validate([1, 2]) == LengthSpec(bounds=(1.0, 2.0))
+    assert LengthSpec.model_validate({"bounds": [1, 2]}).free
+
+
+def test_json_schema_is_generated():
+    schema = ProblemSpec.model_json_schema()
+    assert schema["additionalProperties"] is False
+    assert schema["properties"]["alpha"]["anyOf"][0] == {
+        "exclusiveMinimum": 0,
+        "maximum": 100,
+        "type": "number",
+    }
+    length = schema["$defs"]["LengthSpec"]
+    assert [b.get("type") for b in length["anyOf"]] == ["number", "array", "object"]
+    assert schema["$defs"]["WorkspaceSpec"]["properties"]["builtin"]["enum"] == list(NAMES)
+
+
+def test_models_are_frozen():
+    spec = ProblemSpec.model_validate(valid())
+    with pytest.raises(pydantic.ValidationError):
+        spec.seed = 3
+
+
+# ----------------------------------------------------------------------------- rejections
+
+
+@pytest.mark.parametrize(
+    "data, expected",
+    [
+        (valid(colour="red"), "colour: Extra inputs are not permitted"),
+        (
+            valid(robot=robot(joints=[dict(JOINT, stiffness=1)])),
+            "robot.joints.0.stiffness: Extra inputs are not permitted",
+        ),
+        (
+            valid(workspace=dict(POINTS, mesh="a.stl")),
+            "workspace.mesh: Extra inputs are not permitted",
+        ),
+        (
+            valid(robot=robot(joints=[dict(JOINT, spine={"bounds": [1, 2], "lo": 1})])),
+            "robot.joints.0.spine.lo: Extra inputs are not permitted",
+        ),
+        (valid(sigma=math.nan), "sigma: Input should be a finite number"),
+        (valid(alpha=math.inf), "alpha: Input should be a finite number"),
+        (
+            valid(workspace={"points": [[0, 0, math.nan]]}),
+            "workspace.points.0.2: Input should be a finite number",
+        ),
+        (
+            valid(robot=robot(base_position=[0, -math.inf, 0])),
+            "robot.base_position.1: Input should be a finite number",
+        ),
+        (
+            valid(robot=robot(joints=[dict(JOINT, spine=[1, math.inf])])),
+            "robot.joints.0.spine.bounds.1: Input should be a finite number",
+        ),
+        (
+            valid(robot=robot(joints=[dict(JOINT, base=math.nan)])),
+            "robot.joints.0.base.value: Input should be a finite number",
+        ),
+        (
+            valid(robot=robot(joints=[dict(JOINT, spine=[30, 20])])),
+            "robot.joints.0.spine.bounds: lower bound 30 > upper bound 20",
+        ),
+        (
+            valid(robot=robot(joints=[dict(JOINT, spine=[-1, 20])])),
+            "robot.joints.0.spine.bounds.0: Input should be greater than or equal to 0",
+        ),
+        (
+            valid(robot=robot(joints=[dict(JOINT, top=-2)])),
+            "robot.joints.0.top.value: Input should be greater than or equal to 0",
+        ),
+        (
+            valid(robot=robot(joints=[dict(JOINT, spine={"value": 1, "bounds": [1, 2]})])),
+            "robot.joints.0.spine: give exactly one of value (fixed) or bounds (free)",
+        ),
+        (
+            valid(robot=robot(joints=[dict(JOINT, spine=[1, 2, 3])])),
+            "robot.joints.0.spine.bounds: Tuple should have at most 2 items",
+        ),
+        (
+            valid(robot=robot(joints=[dict(JOINT, spine="long")])),
+            "robot.joints.0.spine: a length must be a number",
+        ),
+        (valid(alpha=0), "alpha: Input should be greater than 0"),
+        (valid(alpha=101), "alpha: Input should be less than or equal to 100"),
+        (valid(alpha=True), "alpha: expected a number, got a boolean"),
+        (valid(sigma=-1), "sigma: Input should be greater than or equal to 0"),
+        (valid(epsilon=0), "epsilon: Input should be greater than 0"),
+        (valid(seed=-1), "seed: Input should be greater than or equal to 0"),
+        (valid(population=1), "population: Input should be greater than or equal to 2"),
+        (valid(generations=0), "generations: Input should be greater than or equal to 1"),
+        (valid(objective="speed"), "objective: Input should be 'total_length'"),
+        (
+            valid(robot=robot(joints=[dict(JOINT, r_min=0)])),
+            "robot.joints.0.r_min: Input should be greater than 0",
+        ),
+        (
+            valid(robot=robot(joints=[dict(JOINT, mass=-1)])),
+            "robot.joints.0.mass: Input should be greater than or equal to 0",
+        ),
+        (valid(robot=robot(payload=-1)), "robot.payload: Input should be greater than or equal"),
+        (valid(robot=robot(joints=[])), "robot.joints: List should have at least 1 item"),
+        (
+            valid(robot=robot(joints=[dict(JOINT)] * 13)),
+            "robot.joints: List should have at most 12 items",
+        ),
+        (
+            valid(robot=robot(joints=[{"spine": 3, "r_min": 5}])),
+            "robot: the robot needs at least one free length",
+        ),
+        (valid(robot=robot(base_tangent=[0, 0, 0])), "robot.base_tangent: must be a non-zero"),
+        (valid(robot=robot(base_normal=[0, 0, 0])), "robot.base_normal: must be a non-zero"),
+        (
+            valid(robot=robot(base_tangent=[0, 0, 1], base_normal=[0, 0, -3])),
+            "robot.base_normal: base_normal must not be parallel to base_tangent",
+        ),
+        (
+            valid(robot=robot(base_tangent=[1, 0, 0])),  # default normal (1, 0, 0)
+            "robot.base_normal: base_normal must not be parallel to base_tangent",
+        ),
+        (valid(robot=robot(gravity=[0, 0])), "robot.gravity.2: Field required"),
+        (
+            valid(workspace={"points": [[0, 0, 1]], "builtin": "spot_welding"}),
+            "workspace: give exactly one of builtin, stl, points or id (got builtin and points)",
+        ),
+        (valid(workspace={}), "workspace: give exactly one of builtin, stl, points or id (got no"),
+        (valid(workspace={"pitch": 2}), "workspace: give exactly one"),
+        (valid(workspace={"points": []}), "workspace.points: List should have at least 1 item"),
+        (valid(workspace={"points": [[0, 0]]}), "workspace.points.0.2: Field required"),
+        (valid(workspace=dict(POINTS, pitch=0)), "workspace.pitch: Input should be greater than 0"),
+        (
+            valid(workspace={"builtin": "moon"}),
+            "workspace.builtin: unknown built-in workspace 'moon'; choose one of mobile_platform",
+        ),
+        (
+            {"workspace": dict(POINTS)},
+            "robot: a robot is required unless workspace.builtin names a built-in problem",
+        ),
+        ({"robot": robot()}, "workspace: Field required"),
+        (valid(default_design=[1, 2]), "default_design: default_design has 2 lengths"),
+        (valid(default_design=[50]), "default_design: l_s1 = 50 lies outside [1, 10]"),
+    ],
+)
+def test_rejections_name_the_field(data, expected):
+    assert expected in errors_of(data)
+
+
+def test_several_errors_one_line_each():
+    text = errors_of(valid(alpha=0, seed=-1, robot=robot(joints=[dict(JOINT, r_min=0)])))
+    assert text.splitlines() == [
+        "robot.joints.0.r_min: Input should be greater than 0",
+        "alpha: Input should be greater than 0",
+        "seed: Input should be greater than or equal to 0",
+    ]
+
+
+def test_model_constructors_validate_too():
+    with pytest.raises(pydantic.ValidationError):
+        WorkspaceSpec(points=[(0.0, 0.0, 1.0)], id="x")
+    with pytest.raises(pydantic.ValidationError):
+        RobotSpec.model_validate({"joints": [{"spine": [2, 1], "r_min": 1}]})
+
+
+def test_nan_and_inf_in_yaml_and_json_files(tmp_path):
+    y = tmp_path / "p.yaml"
+    y.write_text(
+        "workspace: {points: [[0, 0, .nan]]}\n"  # YAML's NaN
+        "robot: {joints: [{spine: [1, 9], r_min: 3}]}\n"
+    )
+    with pytest.raises(pydantic.ValidationError) as info:
+        load_spec(y)
+    assert "workspace.points.0.2: Input should be a finite number" in format_validation_error(
+        info.value
+    )
+    j = tmp_path / "p.json"
+    j.write_text('{"workspace": {"points": [[0, 0, 1]]}, "alpha": Infinity, "robot": ' + "{}}")
+    with pytest.raises(pydantic.ValidationError) as info:
+        load_spec(j)
+    text = format_validation_error(info.value)
+    assert "alpha: Input should be a finite number" in text
+    assert "robot.joints: Field required" in text
+
+
+def test_bad_files(tmp_path):
+    with pytest.raises(ValueError, match="problem file not found"):
+        load_spec(tmp_path / "missing.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("workspace: {points: [[0, 0, 1]]\nrobot: [")
+    with pytest.raises(ValueError, match="invalid YAML"):
+        load_spec(bad)
+    bad_json = tmp_path / "bad.json"
+    bad_json.write_text('{"workspace": ')
+    with pytest.raises(ValueError, match="invalid JSON at line 1"):
+        load_spec(bad_json)
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("# nothing\n")
+    with pytest.raises(ValueError, match="is empty"):
+        load_spec(empty)
+    listing = tmp_path / "list.yaml"
+    listing.write_text("- a\n- b\n")
+    with pytest.raises(ValueError, match="must hold a mapping"):
+        load_spec(listing)
+    other = tmp_path / "spec.txt"  # unknown suffix: read as YAML (JSON is YAML too)
+    other.write_text(json.dumps(valid()))
+    assert load_spec(other).robot is not None
+
+
+def test_spec_path_accepts_str_and_path(tmp_path: Path):
+    path = tmp_path / "p.yaml"
+    path.write_text(CUSTOM_YAML)
+    assert load_spec(str(path)) == load_spec(path)
