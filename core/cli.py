@@ -129,6 +129,35 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_study(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from core.runner import ALGORITHMS
+    from core.study import study
+
+    algorithms = [a.strip() for a in args.algorithms.split(",") if a.strip()]
+    bad = [a for a in algorithms if a not in ALGORITHMS]
+    if bad or not algorithms:
+        return _fail(f"--algorithms takes a comma-separated subset of {', '.join(ALGORITHMS)}")
+    if args.runs < 2:
+        return _fail("--runs must be at least 2 for the statistics")
+    try:
+        problem = _problem(args.problem)
+        if problem.objective != "total_length":
+            if any(a.endswith("select") for a in algorithms):
+                return _fail("select generation needs a cheap objective (total_length)")
+        out = Path(args.out or f"runs/study-{problem.name}")
+        summary = study(
+            problem, algorithms, args.runs, out, population=args.population,
+            generations=args.generations, mode=args.mode, seed=args.seed, workers=args.workers,
+        )  # fmt: skip
+    except ValueError as exc:
+        return _fail(str(exc))
+    print((out / "study.md").read_text())
+    print(f"study written to {out}/ ({len(summary['table'])} algorithms)")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from core.bench import run
 
@@ -155,6 +184,18 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument("--resume", action="store_true", help="continue the run saved in --out")
     o.add_argument("--quiet", action="store_true", help="no progress bar")
     o.set_defaults(func=cmd_optimize)
+
+    st = sub.add_parser("study", help="repeated seeded runs per algorithm, with statistics")
+    st.add_argument("problem", help="built-in problem name or problem spec file (YAML/JSON)")
+    st.add_argument("--runs", type=int, default=20)
+    st.add_argument("--algorithms", default="eda,ga,eda-select,ga-select")
+    st.add_argument("--population", type=int)
+    st.add_argument("--generations", type=int)
+    st.add_argument("--seed", type=int, default=0, help="seed of run 0 (run r: seed + r)")
+    st.add_argument("--mode", choices=sorted(MODES), default="fast")
+    st.add_argument("--workers", type=int, help="parallel runs (default: one per core)")
+    st.add_argument("--out", help="study folder (default runs/study-PROBLEM)")
+    st.set_defaults(func=cmd_study)
 
     e = sub.add_parser("evaluate", help="evaluate one design's reachability and objective")
     e.add_argument("problem", help="built-in problem name or problem spec file (YAML/JSON)")

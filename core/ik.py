@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from core.kinematics import canonical, check_lengths, forward, tip_and_jacobian
+from core.kinematics import canonical, check_lengths, forward, tip_and_jacobian_into
 
 
 @dataclass
@@ -95,6 +95,8 @@ def _dls_batch(
         reach += lengths[i, 0] + lengths[i, 1] + lengths[i, 2]
     tip = np.empty(3)
     jac = np.empty((3, n_dof))
+    jac_ok = np.empty((3, n_dof))  # the Jacobian at the accepted point, kept for rejections
+    sc = np.empty((m, 15))
     k = np.empty(m)
     th = np.empty(m)
     k2 = np.empty(m)
@@ -113,7 +115,7 @@ def _dls_batch(
             for i in range(m):
                 k[i] = seeds_k[p, s, i]
                 th[i] = seeds_t[p, s, i]
-            tip_and_jacobian(lengths, k, th, frame0, tip, jac)
+            tip_and_jacobian_into(lengths, k, th, frame0, tip, jac, sc)
             ex, ey, ez, err = _box_gap(tip[0], tip[1], tip[2], px, py, pz, box_aim)
             done = _done(tip, px, py, pz, box_ok, stop_tol)
             lam2 = 1.0
@@ -122,6 +124,7 @@ def _dls_batch(
                 if done:
                     break
                 iters += 1
+                jac_ok[:, :] = jac
                 # scale kappa columns by kmax: the solver moves u = kappa / kmax in [-1, 1]
                 for i in range(m):
                     for r in range(3):
@@ -160,7 +163,7 @@ def _dls_batch(
                     u = min(1.0, max(-1.0, u))
                     k2[i] = u * kmax[i]
                     th2[i] = th[i] + dth
-                tip_and_jacobian(lengths, k2, th2, frame0, tip, jac)
+                tip_and_jacobian_into(lengths, k2, th2, frame0, tip, jac, sc)
                 fx, fy, fz, err2 = _box_gap(tip[0], tip[1], tip[2], px, py, pz, box_aim)
                 if err2 < err:
                     for i in range(m):
@@ -171,8 +174,7 @@ def _dls_batch(
                     lam2 = max(lam2 * 0.25, 1e-6)
                 else:
                     lam2 *= 8.0
-                    # restore the Jacobian at the accepted point
-                    tip_and_jacobian(lengths, k, th, frame0, tip, jac)
+                    jac[:, :] = jac_ok  # back to the accepted point's (unscaled) Jacobian
                     if lam2 > 1e8:
                         break
                 # stagnation: less than 2 % progress over 8 steps is a local minimum or a miss

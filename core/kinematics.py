@@ -177,11 +177,15 @@ def tip_and_jacobian(lengths, kappa, theta, frame0, tip, jac):  # pragma: no cov
 
     Rotating theta_i turns everything past joint i's base about t_i through r_b,i; changing
     kappa_i moves the spine's end point e_i and turns the distal chain about b_i at rate l_s,i.
-    Scalar code with one scratch array: this runs inside every IK iteration.
     """
+    tip_and_jacobian_into(lengths, kappa, theta, frame0, tip, jac, np.empty((lengths.shape[0], 15)))
+
+
+@njit(cache=True)
+def tip_and_jacobian_into(lengths, kappa, theta, frame0, tip, jac, sc):  # pragma: no cover
+    """tip_and_jacobian with a caller's (m, 15) scratch array: IK calls it every iteration."""
     m = lengths.shape[0]
     # per joint: r_b (0:3), t (3:6), b (6:9), e (9:12), de/dkappa (12:15)
-    sc = np.empty((m, 15))
     rx, ry, rz = frame0[0, 0], frame0[0, 1], frame0[0, 2]
     tx, ty, tz = frame0[1, 0], frame0[1, 1], frame0[1, 2]
     ux, uy, uz = frame0[2, 0], frame0[2, 1], frame0[2, 2]
