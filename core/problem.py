@@ -180,6 +180,48 @@ class Problem:
     def length_objective(self, x) -> float:
         return float(np.sum(np.asarray(x, dtype=float)))
 
+    def _torque_objective(
+        self, lengths: np.ndarray, reach: Reachability
+    ) -> tuple[float, np.ndarray, dict[str, Any]]:
+        """Sum over targets of sum_i ||tau_i|| at each target's least-torque configuration.
+
+        The torque IK is seeded with the reachability certificate (a configuration on the
+        target) and the nearest samples of a fixed pool. A target only the position IK
+        reached keeps its certificate's torque; one nobody reached is costed at the closest
+        configuration found, so dropping a hard target cannot lower the objective.
+        """
+        from core.statics import tip_and_torques, torque_objective
+        from core.torque_ik import default_seeds, min_torque_ik
+
+        rb = self.robot
+        frame0 = rb.frame0
+        pts = self.workspace.points
+        # 4 pool seeds beside the certificate: 8 cost 2.4x the time for the same optima
+        seeds = default_seeds(lengths, rb.r_min, frame0, pts, n_seeds=4)
+        cert = np.empty((len(pts), 1, seeds.shape[2]))
+        ok = reach.reached
+        cert[:, 0, 0::2] = np.where(ok[:, None], reach.kappa, seeds[:, 0, 0::2])
+        cert[:, 0, 1::2] = np.where(ok[:, None], reach.theta, seeds[:, 0, 1::2])
+        res = min_torque_ik(
+            lengths, rb.r_min, frame0, pts, np.concatenate([cert, seeds], axis=1),
+            payload=rb.payload, joint_masses=rb.masses, gravity=rb.gravity, eps=self.epsilon,
+        )  # fmt: skip
+        cost = res.cost.copy()
+        only_pos = ok & ~res.success
+        if only_pos.any():
+            _, taus = tip_and_torques(
+                lengths, reach.kappa[only_pos], reach.theta[only_pos], frame0, rb.payload,
+                rb.masses, rb.gravity,
+            )  # fmt: skip
+            cost[only_pos] = torque_objective(taus)[1]
+        reached = res.success | ok
+        detail = {
+            "cost": cost.tolist(),
+            "torque_ik_seconds": res.seconds,
+            "torque_ik_success": int(res.success.sum()),
+        }
+        return float(cost.sum()), reached, detail
+
     def evaluate(self, x, mode: str = "paper") -> Evaluation:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {sorted(MODES)}, got {mode!r}")
@@ -203,9 +245,7 @@ class Problem:
         if self.objective == "total_length":
             objective = self.length_objective(x)
         else:
-            from core.objectives import min_torque_objective
-
-            objective, reached, torque = min_torque_objective(self, lengths, reach)
+            objective, reached, torque = self._torque_objective(lengths, reach)
         n_reached = int(reached.sum())
         fraction = n_reached / self.workspace.n_targets
         return Evaluation(

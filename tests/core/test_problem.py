@@ -112,3 +112,32 @@ def test_longest_mobile_platform_robot_reaches_everything_and_shortest_nothing()
     ev = p.evaluate(lo, mode="fast")
     assert ev.reachability == 0.0 and not ev.feasible
     assert ev.fitness == pytest.approx(lo.sum() + 0.33 * 95.0)
+
+
+def test_torque_objective_improves_on_the_reaching_configurations():
+    """Each point's least torque is at most the torque of the configuration that reached it,
+    and the objective is their sum (N m)."""
+    from core.statics import tip_and_torques, torque_objective
+
+    p = builtin("spot_welding")
+    x = np.array(p.meta["default_design"])
+    ev = p.evaluate(x, mode="fast")
+    assert ev.feasible and ev.reachability == 1.0
+    cost = np.array(ev.torque["cost"])
+    assert ev.objective == pytest.approx(cost.sum())
+    rb = p.robot
+    d = ev.detail
+    _, taus = tip_and_torques(
+        rb.lengths_of(x), d.kappa, d.theta, rb.frame0, rb.payload, rb.masses, rb.gravity
+    )
+    at_cert = torque_objective(taus)[1]
+    assert np.all(cost <= at_cert + 1e-9)
+    # gravity torque of 4 kg held at least ~50 cm out, at every point: a sane magnitude
+    assert np.all(cost > 9.81 * 4 * 0.3)
+
+
+def test_unreachable_weld_points_make_the_design_infeasible():
+    p = builtin("spot_welding")
+    ev = p.evaluate(np.array(p.robot.lower), mode="fast")
+    assert not ev.feasible and ev.reachability < 1.0
+    assert len(ev.torque["cost"]) == 32 and ev.objective > 0
