@@ -29,7 +29,7 @@ from scipy.spatial import cKDTree
 
 from core.ik import position_ik
 from core.kinematics import check_lengths, forward, tip_of
-from core.sampling import Samples, iter_samples, samples
+from core.sampling import iter_samples, samples
 
 if TYPE_CHECKING:
     from core.workspace import Workspace
@@ -205,7 +205,7 @@ def estimate(
     # that the reference mode never holds all of its samples at once
     seed_k: list[np.ndarray] = []
     seed_t: list[np.ndarray] = []
-    pool: Samples | None = None
+    pool: tuple[np.ndarray, np.ndarray] | None = None
     chunks = (
         [samples(seed, r_min_t, cfg.n_samples, cfg.sampler)]
         if cfg.cached
@@ -238,7 +238,8 @@ def estimate(
             seed_k.append(kk)
             seed_t.append(tt)
         if pool is None:
-            pool = chunk
+            pool = chunk.config(np.arange(min(POOL, chunk.n)))
+        del chunk  # a streamed chunk must be freed before the next one is generated
     t_fk = time.perf_counter()
 
     # replay every certificate through forward: only what forward confirms counts
@@ -265,8 +266,7 @@ def estimate(
     missed = np.flatnonzero(~reached)
     if run_ik and missed.size:
         assert pool is not None
-        n_pool = min(POOL, pool.n)
-        pk, pt = pool.config(np.arange(n_pool))
+        pk, pt = pool
         cand_k = np.concatenate([*seed_k, pk])
         cand_t = np.concatenate([*seed_t, pt])
         cand_tips = forward(

@@ -63,8 +63,8 @@ def _unit_sobol(seed: int, m: int, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _build(u: np.ndarray, theta: np.ndarray, r_min: tuple[float, ...], start: int) -> Samples:
     kmax = 1.0 / np.asarray(r_min, dtype=float)
-    kappa = np.ascontiguousarray(u * kmax[:, None])
-    return Samples(kappa, theta, np.cos(theta), np.sin(theta), start)
+    u *= kmax[:, None]  # in place: u becomes kappa, no second array
+    return Samples(u, theta, np.cos(theta), np.sin(theta), start)
 
 
 def iter_samples(
@@ -82,7 +82,10 @@ def iter_samples(
     while done < n:
         u, theta = _unit_uniform_chunk(seed, m, chunk)
         take = min(CHUNK, n - done)
-        yield _build(u[:, :take], theta[:, :take], r_min, done)
+        part = _build(u[:, :take], theta[:, :take], r_min, done)
+        del u, theta  # only the consumer holds the chunk while the next one is made
+        yield part
+        del part
         done += take
         chunk += 1
 
@@ -93,13 +96,20 @@ def samples(seed: int, r_min: tuple[float, ...], n: int, sampler: str = "uniform
     m = len(r_min)
     if n < 1:
         raise ValueError(f"number of samples must be positive, got {n}")
+    if sampler not in SAMPLERS:
+        raise ValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
     if sampler == "sobol":
         u, theta = _unit_sobol(seed, m, n)
         return _build(u, theta, r_min, 0)
-    # fill preallocated arrays chunk by chunk: concatenating would double the peak memory
-    out = [np.empty((m, n)) for _ in range(4)]
-    for part in iter_samples(seed, r_min, n, sampler):
-        sl = slice(part.start, part.start + part.n)
-        for dst, src in zip(out, (part.kappa, part.theta, part.cos, part.sin), strict=True):
-            dst[:, sl] = src
-    return Samples(out[0], out[1], out[2], out[3], start=0)
+    # fill preallocated arrays chunk by chunk, in place: a peak of one chunk's unit numbers
+    # on top of the result (this block stays cached for the whole job)
+    kmax = 1.0 / np.asarray(r_min, dtype=float)
+    kappa, theta, cos, sin = (np.empty((m, n)) for _ in range(4))
+    for chunk, lo in enumerate(range(0, n, CHUNK)):
+        hi = min(n, lo + CHUNK)
+        u, th = _unit_uniform_chunk(seed, m, chunk)
+        np.multiply(u[:, : hi - lo], kmax[:, None], out=kappa[:, lo:hi])
+        theta[:, lo:hi] = th[:, : hi - lo]
+        np.cos(theta[:, lo:hi], out=cos[:, lo:hi])
+        np.sin(theta[:, lo:hi], out=sin[:, lo:hi])
+    return Samples(kappa, theta, cos, sin, start=0)
