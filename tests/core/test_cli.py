@@ -1,0 +1,97 @@
+"""The crdesign command line, run as a user runs it (subprocess, real files)."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from core.problems import builtin
+
+
+def crdesign(*args, check=True):
+    proc = subprocess.run(
+        [sys.executable, "-m", "core.cli", *args], capture_output=True, text=True, timeout=600
+    )
+    if check and proc.returncode != 0:
+        raise AssertionError(proc.stderr)
+    return proc
+
+
+def test_evaluate_json_matches_in_process_evaluation():
+    out = crdesign("evaluate", "mobile_platform", "--mode", "fast", "--json", "--mask")
+    d = json.loads(out.stdout)
+    p = builtin("mobile_platform")
+    ev = p.evaluate(np.array(p.meta["default_design"]), mode="fast")
+    assert d["objective"] == ev.objective == 140.0
+    assert d["reachability"] == ev.reachability
+    assert d["reached"] == ev.reached.astype(int).tolist()
+
+
+def test_evaluate_text_reports_the_design():
+    out = crdesign("evaluate", "deep_sea_mining", "--x", "10,25,10,20,10,20,45", "--mode", "fast")
+    assert "deep_sea_mining (789 targets, mesh, pitch 3.0 cm)" in out.stdout
+    assert "objective    140.000 cm (total_length)" in out.stdout
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["evaluate", "moon"], "moon"),
+        (["evaluate", "mobile_platform", "--x", "1,2"], "design must have 7 lengths"),
+        (["evaluate", "mobile_platform", "--x", "a,b"], "--x must be comma-separated numbers"),
+        (["optimize", "mobile_platform", "--population", "1"], "population must be at least 2"),
+        (["optimize", "spot_welding", "--algorithm", "eda-select"], "select generation needs"),
+        (["study", "mobile_platform", "--algorithms", "eda,pso"], "--algorithms takes"),
+    ],
+)
+def test_bad_input_exits_2_with_a_message(args, message):
+    proc = crdesign(*args, check=False)
+    assert proc.returncode == 2
+    assert message in proc.stderr
+
+
+def test_optimize_writes_the_report_and_resumes(tmp_path):
+    out = tmp_path / "run"
+    args = ["optimize", "mobile_platform", "--population", "12", "--seed", "3", "--out", str(out),
+            "--workers", "1", "--quiet"]  # fmt: skip
+    proc = crdesign(*args, "--generations", "2")
+    assert f"report written to {out}/" in proc.stdout
+    for name in ("result.json", "history.csv", "convergence.png", "design.png"):
+        assert (out / name).stat().st_size > 0, name
+    res = json.loads((out / "result.json").read_text())
+    assert res["generations_done"] == 2 and res["evaluations_done"] == 24
+    assert res["settings"] == {"algorithm": "eda", "population": 12, "generations": 2, "seed": 3,
+                               "mode": "fast"}  # fmt: skip
+    best = res["best"]
+    assert set(best["lengths"]) == {"l_b1", "l_s1", "l_b2", "l_s2", "l_b3", "l_s3", "l_t3"}
+    assert best["feasible"] and best["reachability"] >= 0.95
+    assert len(best["reached"]) == 1758 and sum(best["reached"]) / 1758 == best["reachability"]
+    assert (out / "history.csv").read_text().count("\n") == 3  # header + 2 generations
+    # resume to 3 generations equals a straight 3-generation run
+    crdesign(*args, "--generations", "3", "--resume")
+    straight = tmp_path / "straight"
+    crdesign(*[a if a != str(out) else str(straight) for a in args], "--generations", "3")
+    a = json.loads((out / "result.json").read_text())
+    b = json.loads((straight / "result.json").read_text())
+    assert a["best"] == b["best"]
+    strip = [{k: v for k, v in h.items() if k != "eval_seconds"} for h in a["history"]]
+    assert strip == [{k: v for k, v in h.items() if k != "eval_seconds"} for h in b["history"]]
+
+
+def test_readme_problem_file_example_runs(tmp_path):
+    """The YAML example in the README is a valid problem file (with its STL beside it)."""
+    import re
+    from pathlib import Path
+
+    import trimesh
+
+    readme = (Path(__file__).parents[2] / "README.md").read_text()
+    example = re.search(r"```yaml\n(.*?)```", readme, re.S).group(1)
+    (tmp_path / "problem.yaml").write_text(example)
+    box = trimesh.creation.box(extents=(20.0, 12.0, 20.0))
+    box.apply_translation((0.0, 60.0, 0.0))
+    box.export(tmp_path / "target.stl")
+    out = crdesign("evaluate", str(tmp_path / "problem.yaml"), "--mode", "fast")
+    assert "two_joint_reacher" in out.stdout and "l_t2" in out.stdout
