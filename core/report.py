@@ -92,28 +92,30 @@ def _plt():
     return plt
 
 
-def plot_convergence(runs: dict[str, list[Run]] | list[Run], path: Path, title: str) -> None:
-    """Best feasible objective per generation (mean over runs when several are given), with
-    the population's fitness quartile band for a single run."""
+def plot_convergence(
+    histories: dict[str, list[list[dict[str, Any]]]], unit: str, path: Path, title: str
+) -> None:
+    """Best feasible objective per generation, the mean over runs for each label; with a
+    single run, the population's fitness quartile band too. histories: label -> runs ->
+    per-generation records (GenerationRecord as dicts)."""
     plt = _plt()
-    groups = runs if isinstance(runs, dict) else {"": runs}
-    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
-    unit = ""
-    for label, rs in groups.items():
-        unit = UNITS[rs[0].problem.objective]
-        gens = np.arange(len(rs[0].history))
-        best = np.array(
-            [[np.nan if h.best_objective is None else h.best_objective for h in r.history]
-             for r in rs]
-        )  # fmt: skip
-        mean = np.nanmean(best, axis=0) if np.isfinite(best).any() else best[0]
-        ax.plot(gens, mean, marker="o", ms=3, label=label or "best feasible")
-        if len(rs) == 1:
-            lo = [h.fitness_q25 for h in rs[0].history]
-            hi = [h.fitness_q75 for h in rs[0].history]
-            ax.fill_between(gens, lo, hi, alpha=0.2, label="population fitness q25-q75")
     from matplotlib.ticker import MaxNLocator
 
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
+    for label, runs in histories.items():
+        gens = np.arange(len(runs[0]))
+        best = np.array(
+            [[np.nan if h["best_objective"] is None else h["best_objective"] for h in r]
+             for r in runs]
+        )  # fmt: skip
+        # mean over the runs that have a feasible design by that generation
+        counts = np.isfinite(best).sum(axis=0)
+        mean = np.where(counts > 0, np.nansum(best, axis=0) / np.maximum(counts, 1), np.nan)
+        ax.plot(gens, mean, marker="o", ms=3, label=label or "best feasible")
+        if len(histories) == 1 and len(runs) == 1:
+            lo = [h["fitness_q25"] for h in runs[0]]
+            hi = [h["fitness_q75"] for h in runs[0]]
+            ax.fill_between(gens, lo, hi, alpha=0.2, label="population fitness q25-q75")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("generation")
     ax.set_ylabel(f"objective ({unit})")
@@ -196,7 +198,10 @@ def write_report(run: Run, out: str | os.PathLike[str]) -> Path:
     (out_dir / "result.json").write_text(json.dumps(res, indent=1))
     write_history_csv(run, out_dir / "history.csv")
     plot_convergence(
-        [run], out_dir / "convergence.png", f"{run.problem.name}: {run.settings.algorithm}"
+        {"": [res["history"]]},
+        UNITS[run.problem.objective],
+        out_dir / "convergence.png",
+        f"{run.problem.name}: {run.settings.algorithm}",
     )
     if ev is not None:
         plot_design(run.problem, ev, out_dir / "design.png")

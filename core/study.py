@@ -33,19 +33,30 @@ def _init(problem: Problem) -> None:
     _PROBLEM = problem
 
 
+def compact(state: dict[str, Any]) -> dict[str, Any]:
+    """What a study keeps of a run: settings, history, best design and wall time (a full run
+    state also holds every evaluation, ~100x the size)."""
+    if "evaluations" not in state:
+        return state
+    best = None
+    for e in state["evaluations"]:
+        if e["feasible"] and (best is None or e["objective"] < best["objective"]):
+            best = e
+    return {k: state[k] for k in ("settings", "history", "wall_seconds")} | {"best": best}
+
+
 def _one_run(settings: Settings) -> dict[str, Any]:
     assert _PROBLEM is not None
     with LocalEvaluator(_PROBLEM, settings.mode, workers=1) as ev:
         run = run_local(Run(_PROBLEM, settings), ev)
-    return run.to_state()
+    return compact(run.to_state())
 
 
-def final_objective(run: Run) -> float:
-    best = run.best_so_far()
-    return math.nan if best is None else best.objective
+def final_objective(run: dict[str, Any]) -> float:
+    return math.nan if run["best"] is None else float(run["best"]["objective"])
 
 
-def summarise(problem: Problem, runs: dict[str, list[Run]]) -> dict[str, Any]:
+def summarise(problem: Problem, runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     """Mean / SD of the final best feasible objective per algorithm and pairwise p-values."""
     table = {}
     finals = {}
@@ -58,7 +69,7 @@ def summarise(problem: Problem, runs: dict[str, list[Run]]) -> dict[str, Any]:
             "mean": float(np.mean(finals[alg])) if finals[alg].size else None,
             "sd": float(np.std(finals[alg], ddof=1)) if finals[alg].size > 1 else None,
             "min": float(np.min(finals[alg])) if finals[alg].size else None,
-            "wall_seconds_per_run": float(np.mean([r.wall_seconds for r in rs])),
+            "wall_seconds_per_run": float(np.mean([r["wall_seconds"] for r in rs])),
             "final": [None if not math.isfinite(v) else v for v in f.tolist()],
         }
     pairs = []
@@ -136,7 +147,7 @@ def study(
     for key in jobs:
         f = out / "runs" / f"{key[0]}-{key[1]:02d}.json"
         if f.exists():
-            st = json.loads(f.read_text())
+            st = compact(json.loads(f.read_text()))
             if st["settings"] == vars(jobs[key]):
                 states[key] = st
     todo = [k for k in jobs if k not in states]
@@ -154,12 +165,9 @@ def study(
                 st = fut.result()
                 (out / "runs" / f"{k[0]}-{k[1]:02d}.json").write_text(json.dumps(st))
                 states[k] = st
-                run = Run.from_state(problem, st)
-                say(f"  [{i}/{len(todo)}] {k[0]} run {k[1]}: final {_fmt(final_objective(run))}"
-                    f" in {run.wall_seconds:.1f} s")  # fmt: skip
-    by_alg = {
-        alg: [Run.from_state(problem, states[(alg, r)]) for r in range(runs)] for alg in algorithms
-    }
+                say(f"  [{i}/{len(todo)}] {k[0]} run {k[1]}: final {_fmt(final_objective(st))}"
+                    f" in {st['wall_seconds']:.1f} s")  # fmt: skip
+    by_alg = {alg: [states[(alg, r)] for r in range(runs)] for alg in algorithms}
     summary = summarise(problem, by_alg)
     settings = {"population": pop, "generations": gens, "mode": mode, "seed": seed,
                 "runs": runs, "workers": n_workers}  # fmt: skip
@@ -167,6 +175,9 @@ def study(
     (out / "study.json").write_text(json.dumps(summary, indent=1))
     (out / "study.md").write_text(markdown(summary, settings))
     plot_convergence(
-        by_alg, out / "study.png", f"{problem.name}: mean best feasible over {runs} runs"
+        {a: [rs["history"] for rs in v] for a, v in by_alg.items()},
+        UNITS[problem.objective],
+        out / "study.png",
+        f"{problem.name}: mean best feasible over {runs} runs",
     )
     return summary
