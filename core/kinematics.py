@@ -26,6 +26,8 @@ from numba import njit
 # Below this |phi| = |kappa * l_s| the arc terms use their Taylor series; at phi = 0 they are
 # exactly (l_s, 0), the straight limit, with no division.
 _SERIES_PHI = 1e-3
+# the derivative formulas cancel more (a division by phi^2): their series reach further
+_DERIV_SERIES_PHI = 0.05
 
 
 # sin/cos from Cephes' minimax polynomials after a Cody-Waite reduction to [-pi/4, pi/4]
@@ -107,6 +109,24 @@ def arc_terms(kappa: float, ls: float) -> tuple[float, float, float, float]:
     sk = ls * (1.0 - p2 / 6.0 * (1.0 - p2 / 20.0)) if small else s * inv
     ck = ls * phi * (0.5 - p2 / 24.0 * (1.0 - p2 / 30.0)) if small else omc * inv
     return c, s, sk, ck
+
+
+@njit(cache=True, inline="always")
+def arc_end_derivs(phi: float, ls: float) -> tuple[float, float]:
+    """d/dkappa of sin(phi)/kappa and (1 - cos phi)/kappa, the spine end's (t, n) coordinates.
+
+    phi = kappa l_s; returns (cm^2, cm^2).
+    """
+    l2 = ls * ls
+    if abs(phi) < _DERIV_SERIES_PHI:
+        p2 = phi * phi
+        dsk = l2 * phi * (-1.0 / 3.0 + p2 / 30.0 - p2 * p2 / 840.0 + p2 * p2 * p2 / 45360.0)
+        dck = l2 * (0.5 - p2 / 8.0 + p2 * p2 / 144.0 - p2 * p2 * p2 / 5760.0)
+        return dsk, dck
+    s, c = sincos(phi)
+    sh, _ = sincos(0.5 * phi)
+    p2 = phi * phi
+    return l2 * (phi * c - s) / p2, l2 * (phi * s - 2.0 * sh * sh) / p2
 
 
 @njit(cache=True, inline="always")
@@ -194,14 +214,7 @@ def tip_and_jacobian_into(lengths, kappa, theta, frame0, tip, jac, sc):  # pragm
         lb, ls, lt = lengths[i, 0], lengths[i, 1], lengths[i, 2]
         k = kappa[i]
         c, s, sk, ck = arc_terms(k, ls)
-        phi = k * ls
-        if abs(phi) < _SERIES_PHI:
-            p2 = phi * phi
-            dsk = ls * ls * phi * (-1.0 / 3.0 + p2 / 30.0)
-            dck = ls * ls * (0.5 - p2 / 8.0 + p2 * p2 / 144.0)
-        else:
-            dsk = (ls * c - sk) / k
-            dck = (ls * s - ck) / k
+        dsk, dck = arc_end_derivs(k * ls, ls)
         st, ct = sincos(theta[i])
         nx = ct * ux + st * wx
         ny = ct * uy + st * wy

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from core.kinematics import arc_terms, base_frame, check_lengths, sincos
+from core.kinematics import arc_end_derivs, arc_terms, base_frame, check_lengths, sincos
 
 CM_TO_M = 0.01
 DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
@@ -56,24 +56,6 @@ def arc_centroid_terms(phi: float) -> tuple[float, float, float, float]:
     df = (phi * s - 2.0 * omc) / (p2 * phi)
     dg = f - 2.0 * g / phi
     return f, df, g, dg
-
-
-@njit(cache=True, inline="always")
-def arc_end_derivs(phi: float, ls: float) -> tuple[float, float]:
-    """d/dkappa of sin(phi)/kappa and (1 - cos phi)/kappa, the spine end's (t, n) coordinates.
-
-    phi = kappa l_s; returns (cm^2, cm^2).
-    """
-    l2 = ls * ls
-    if abs(phi) < _SERIES_PHI:
-        p2 = phi * phi
-        dsk = l2 * phi * (-1.0 / 3.0 + p2 / 30.0 - p2 * p2 / 840.0 + p2 * p2 * p2 / 45360.0)
-        dck = l2 * (0.5 - p2 / 8.0 + p2 * p2 / 144.0 - p2 * p2 * p2 / 5760.0)
-        return dsk, dck
-    s, c = sincos(phi)
-    sh, _ = sincos(0.5 * phi)
-    p2 = phi * phi
-    return l2 * (phi * c - s) / p2, l2 * (phi * s - 2.0 * sh * sh) / p2
 
 
 @njit(cache=True)

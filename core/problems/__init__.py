@@ -46,42 +46,29 @@ def workspace(name: str) -> Workspace:
     return Workspace.from_stl(DATA / f"{name}.stl", pitch=3.0, label=name)
 
 
+# base pose (position, tangent, normal), objective, alpha %, generations, a default design
+_SETTINGS = {
+    "mobile_platform": (
+        ((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)), "total_length", 95.0, 20,
+        [10.0, 25.0, 10.0, 20.0, 10.0, 20.0, 45.0],
+    ),
+    "deep_sea_mining": (
+        ((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0)), "total_length", 95.0, 20,
+        [10.0, 25.0, 10.0, 20.0, 10.0, 20.0, 45.0],
+    ),
+    "spot_welding": (
+        ((75.0, 45.0, -70.0), (-1.0, 0.0, 0.0), (0.0, 0.0, 1.0)), "total_min_torque", 100.0, 30,
+        [20.0, 30.0, 15.0, 25.0, 10.0, 25.0, 50.0],
+    ),
+}  # fmt: skip
+
+
 def builtin(name: str, seed: int = 0) -> Problem:
     """A fresh Problem for one of NAMES; ``seed`` is its common-random-number seed."""
     if name not in NAMES:
         raise ValueError(f"unknown built-in problem {name!r}; choose one of {', '.join(NAMES)}")
-    if name == "mobile_platform":
-        robot = _robot((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
-        return Problem(
-            name,
-            robot,
-            workspace(name),
-            "total_length",
-            alpha=95.0,
-            seed=seed,
-            generations=20,
-            meta={"default_design": [10.0, 25.0, 10.0, 20.0, 10.0, 20.0, 45.0]},
-        )
-    if name == "deep_sea_mining":
-        robot = _robot((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0))
-        return Problem(
-            name,
-            robot,
-            workspace(name),
-            "total_length",
-            alpha=95.0,
-            seed=seed,
-            generations=20,
-            meta={"default_design": [10.0, 25.0, 10.0, 20.0, 10.0, 20.0, 45.0]},
-        )
-    robot = _robot((75.0, 45.0, -70.0), (-1.0, 0.0, 0.0), (0.0, 0.0, 1.0))
+    pose, objective, alpha, generations, default = _SETTINGS[name]
     return Problem(
-        name,
-        robot,
-        workspace(name),
-        "total_min_torque",
-        alpha=100.0,
-        seed=seed,
-        generations=30,
-        meta={"default_design": [20.0, 30.0, 15.0, 25.0, 10.0, 25.0, 50.0]},
-    )
+        name, _robot(*pose), workspace(name), objective, alpha=alpha, seed=seed,
+        generations=generations, meta={"default_design": list(default)},
+    )  # fmt: skip
