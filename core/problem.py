@@ -215,7 +215,11 @@ class Problem:
             )  # fmt: skip
             cost[only_pos] = torque_objective(taus)[1]
         reached = res.success | ok
+        kap = np.where(res.success[:, None], res.kappa, reach.kappa)
+        th = np.where(res.success[:, None], res.theta, reach.theta)
         detail = {
+            "kappa": kap.tolist(),  # each target's least-torque configuration (NaN: none)
+            "theta": th.tolist(),
             "cost": cost.tolist(),
             "torque_ik_seconds": res.seconds,
             "torque_ik_success": int(res.success.sum()),

@@ -153,13 +153,18 @@ def plot_design(problem: Problem, ev: Evaluation, path: Path, n_configs: int = 4
     ax.scatter(*pts[r].T, s=size, c="tab:green", alpha=0.35, label=f"reached ({r.sum()})")
     ax.scatter(*pts[~r].T, s=size * 1.5, c="tab:red", alpha=0.9, label=f"missed ({(~r).sum()})")
     lengths = rb.lengths_of(ev.x)
-    d = ev.detail
+    if ev.torque is not None:  # draw the least-torque poses of a torque objective
+        kap, th = np.array(ev.torque["kappa"]), np.array(ev.torque["theta"])
+    elif ev.detail is not None:
+        kap, th = ev.detail.kappa, ev.detail.theta
+    else:
+        kap = th = np.full((len(pts), rb.m), np.nan)
     reached_idx = np.flatnonzero(r)
     for j, i in enumerate(reached_idx[_spread(pts[reached_idx], n_configs)]):
-        if d is None or not np.all(np.isfinite(d.kappa[i])):
+        if not np.all(np.isfinite(kap[i])):
             continue
         cl = centerline(
-            lengths=lengths, kappa=d.kappa[i], theta=d.theta[i],
+            lengths=lengths, kappa=kap[i], theta=th[i],
             base_position=rb.base_position, base_tangent=rb.base_tangent,
             base_normal=rb.base_normal,
         )  # fmt: skip
