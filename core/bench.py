@@ -1,0 +1,193 @@
+"""``crdesign bench``: speed and accuracy of the engine on this machine, as one JSON object.
+
+Everything runs on one core (numba kernels here are serial). Accuracy is measured on designs
+near the mobile platform's feasibility boundary, where reachability errors decide whether a
+design counts as feasible: their total length is scaled until the reference reachability is
+close to alpha.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import resource
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from core.kinematics import base_frame, forward, tips_kernel
+from core.problem import Problem
+from core.problems import builtin
+from core.reachability import MODES, Reachability, in_target
+from core.sampling import samples
+
+# lengths proportions of designs to scale towards the feasibility boundary (l_b1 .. l_t3)
+DIRECTIONS = (
+    (10.0, 25.0, 10.0, 20.0, 10.0, 20.0, 45.0),
+    (5.0, 30.0, 6.0, 24.0, 5.0, 24.0, 40.0),
+    (20.0, 15.0, 15.0, 15.0, 10.0, 15.0, 50.0),
+    (8.0, 28.0, 12.0, 18.0, 8.0, 22.0, 38.0),
+    (15.0, 20.0, 5.0, 26.0, 15.0, 10.0, 55.0),
+    (25.0, 10.0, 20.0, 10.0, 5.0, 26.0, 36.0),
+    (4.0, 32.0, 4.0, 26.0, 4.0, 26.0, 36.0),
+)
+
+
+def _log(progress: bool, msg: str) -> None:
+    if progress:
+        print(f"[bench] {msg}", file=sys.stderr, flush=True)
+
+
+def _best_time(fn, repeats: int) -> float:
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return float(best)
+
+
+def fk_rate(n: int = 3_000_000, repeats: int = 5) -> float:
+    """3-joint FK configurations per second of the compiled kernel (one core)."""
+    s = samples(0, (10.22, 8.3, 8.3), n, "uniform")
+    lengths = np.array([[10.0, 25.0, 0.0], [10.0, 20.0, 0.0], [10.0, 20.0, 45.0]])
+    f0 = base_frame([0, 0, 0], [0, 1, 0], [0, 0, 1])
+    out = np.empty((n, 3))
+    tips_kernel(lengths, s.kappa[:, :1000], s.cos[:, :1000], s.sin[:, :1000], f0, out)
+    return n / _best_time(lambda: tips_kernel(lengths, s.kappa, s.cos, s.sin, f0, out), repeats)
+
+
+def false_positives(problem: Problem, x: np.ndarray, r: Reachability) -> int:
+    """Reached targets whose certificate, replayed through forward, misses the target."""
+    idx = np.flatnonzero(r.reached)
+    if idx.size == 0:
+        return 0
+    rb = problem.robot
+    tips = forward(
+        lengths=rb.lengths_of(x),
+        kappa=r.kappa[idx],
+        theta=r.theta[idx],
+        base_position=rb.base_position,
+        base_tangent=rb.base_tangent,
+        base_normal=rb.base_normal,
+    )
+    return int((~in_target(problem.workspace, tips, idx, problem.epsilon)).sum())
+
+
+def boundary_designs(problem: Problem, count: int, progress: bool) -> list[np.ndarray]:
+    """Designs whose fast-mode reachability is just around alpha (bisection on a scale)."""
+    lo_b, hi_b = problem.robot.bounds
+    out = []
+    for direction in DIRECTIONS[:count]:
+        d = np.asarray(direction)
+
+        def reach(s: float, d: np.ndarray = d) -> float:
+            return problem.evaluate(np.clip(d * s, lo_b, hi_b), mode="fast").reachability
+
+        a, b = 0.5, 1.6
+        for _ in range(12):
+            mid = 0.5 * (a + b)
+            if reach(mid) >= problem.alpha / 100.0:
+                b = mid
+            else:
+                a = mid
+        out.append(np.clip(d * b, lo_b, hi_b))
+        _log(progress, f"boundary design {len(out)}: total {out[-1].sum():.2f} cm")
+    return out
+
+
+def torque_figures(progress: bool) -> dict[str, float]:
+    from core.torque_ik import min_torque_ik, min_torque_ik_reference
+
+    p = builtin("spot_welding")
+    rb = p.robot
+    x = np.asarray(p.meta["default_design"], dtype=float)
+    lengths = rb.lengths_of(x)
+    kw: dict[str, Any] = dict(
+        payload=rb.payload, joint_masses=rb.masses, gravity=rb.gravity, eps=p.epsilon
+    )
+    pts = p.workspace.points
+    min_torque_ik(lengths, rb.r_min, rb.frame0, pts[:2], None, **kw)  # compile
+    t0 = time.perf_counter()
+    fast = min_torque_ik(lengths, rb.r_min, rb.frame0, pts, None, **kw)
+    t_fast = time.perf_counter() - t0
+    _log(progress, f"torque IK fast: {t_fast:.3f} s for {len(pts)} points")
+    t0 = time.perf_counter()
+    ref = min_torque_ik_reference(lengths, rb.r_min, rb.frame0, pts, None, **kw)
+    t_ref = time.perf_counter() - t0
+    _log(progress, f"torque IK trust-constr: {t_ref:.1f} s")
+    both = fast.success & ref.success
+    gap = (fast.cost[both] - ref.cost[both]) / ref.cost[both] * 100.0
+    return {
+        "torque_ik_s_per_point": t_fast / len(pts),
+        "torque_ref_s_per_point": t_ref / len(pts),
+        "torque_gap_pct": float(gap.max()) if gap.size else float("nan"),
+        "torque_points_both_solved": int(both.sum()),
+        "torque_fast_total_nm": float(fast.cost.sum()),
+        "torque_ref_total_nm": float(ref.cost.sum()),
+    }
+
+
+def _cpu_model() -> str:
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown cpu"
+
+
+def run(quick: bool = False, progress: bool = True) -> dict[str, Any]:
+    res: dict[str, Any] = {
+        "machine": f"{platform.machine()} {_cpu_model()}, {os.cpu_count()} cpus",
+        "python": platform.python_version(),
+        "quick": quick,
+    }
+    repeats = 3 if quick else 7
+    res["fk_configs_per_s"] = fk_rate(1_000_000 if quick else 3_000_000, repeats)
+    _log(progress, f"fk {res['fk_configs_per_s'] / 1e6:.1f} M configs/s")
+
+    p = builtin("mobile_platform")
+    x0 = np.asarray(p.meta["default_design"], dtype=float)
+    res["n_targets_mobile_platform"] = p.workspace.n_targets
+    for mode in ("paper", "fast"):
+        t0 = time.perf_counter()
+        p.evaluate(x0, mode=mode)  # compiles kernels and caches the problem's samples
+        res[f"setup_{mode}_s"] = time.perf_counter() - t0
+        res[f"eval_{mode}_s"] = _best_time(lambda m=mode: p.evaluate(x0, mode=m), repeats)
+        _log(progress, f"eval {mode}: {res[f'eval_{mode}_s']:.4f} s")
+
+    designs = boundary_designs(p, 5, progress)
+    totals = {k: 0 for k in ("paper_fn", "fast_fn", "paper_fp", "fast_fp", "ref_fp")}
+    per_design = []
+    for x in designs:
+        ref = p.evaluate(x, mode="reference").detail
+        assert ref is not None
+        row: dict[str, Any] = {"x": np.round(x, 4).tolist(), "reference": ref.fraction}
+        totals["ref_fp"] += false_positives(p, x, ref)
+        for mode in ("paper", "fast"):
+            r = p.evaluate(x, mode=mode).detail
+            assert r is not None
+            fn = int((ref.reached & ~r.reached).sum())
+            totals[f"{mode}_fn"] += fn
+            totals[f"{mode}_fp"] += false_positives(p, x, r)
+            row[mode] = r.fraction
+            row[f"{mode}_fn"] = fn
+            row[f"{mode}_extra"] = int((r.reached & ~ref.reached).sum())
+        per_design.append(row)
+        _log(progress, f"accuracy {row}")
+    res.update(
+        paper_false_negatives=totals["paper_fn"],
+        fast_false_negatives=totals["fast_fn"],
+        paper_false_positives=totals["paper_fp"],
+        fast_false_positives=totals["fast_fp"],
+        reference_false_positives=totals["ref_fp"],
+        accuracy_designs=per_design,
+        modes={k: vars(v) for k, v in MODES.items()},
+    )
+    res.update(torque_figures(progress))
+    res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return res
