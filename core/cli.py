@@ -166,19 +166,30 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="crdesign", description=__doc__)
+    add_commands(p.add_subparsers(dest="command", required=True))
+    return p
+
+
+def add_run_options(o: argparse.ArgumentParser) -> None:
+    """The run settings shared by optimize and submit."""
     from core.reachability import MODES
     from core.runner import ALGORITHMS
 
-    p = argparse.ArgumentParser(prog="crdesign", description=__doc__)
-    sub = p.add_subparsers(dest="command", required=True)
-
-    o = sub.add_parser("optimize", help="optimise a design in-process and write a report")
-    o.add_argument("problem", help="built-in problem name or problem spec file (YAML/JSON)")
     o.add_argument("--algorithm", choices=ALGORITHMS, default="eda")
     o.add_argument("--population", type=int, help="designs per generation (default 100)")
     o.add_argument("--generations", type=int, help="default: the problem's (20, or 30)")
     o.add_argument("--seed", type=int, default=0)
     o.add_argument("--mode", choices=sorted(MODES), default="fast")
+
+
+def add_commands(sub) -> None:
+    """The in-process commands (the service adds its own next to them)."""
+    from core.reachability import MODES
+
+    o = sub.add_parser("optimize", help="optimise a design in-process and write a report")
+    o.add_argument("problem", help="built-in problem name or problem spec file (YAML/JSON)")
+    add_run_options(o)
     o.add_argument("--workers", type=int, help="processes (default: one per core)")
     o.add_argument("--out", help="report folder (default runs/PROBLEM-ALGORITHM-sSEED)")
     o.add_argument("--resume", action="store_true", help="continue the run saved in --out")
@@ -209,7 +220,6 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--quick", action="store_true", help="smaller measurement for CI")
     b.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
     b.set_defaults(func=cmd_bench)
-    return p
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -62,25 +62,8 @@ def result_dict(run: Run, best_eval: Evaluation | None) -> dict[str, Any]:
         }
         if best_eval is not None:
             out["best"]["reached"] = best_eval.reached.astype(int).tolist()
+            out["view"] = design_view(p, best_eval)
     return out
-
-
-def write_history_csv(run: Run, path: Path) -> None:
-    names = run.problem.robot.names
-    with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(
-            ["generation", "best_objective", "best_reachability", "fitness_min", "fitness_q25",
-             "fitness_median", "fitness_q75", "fitness_max", "n_feasible", "eval_seconds",
-             *[f"best_{n}" for n in names]]
-        )  # fmt: skip
-        for h in run.history:
-            best: list[float | None] = list(h.best_x) if h.best_x else [None] * len(names)
-            w.writerow(
-                [h.generation, h.best_objective, h.best_reachability, h.fitness_min,
-                 h.fitness_q25, h.fitness_median, h.fitness_q75, h.fitness_max, h.n_feasible,
-                 round(h.eval_seconds, 4), *best]
-            )  # fmt: skip
 
 
 def _plt():
@@ -140,40 +123,67 @@ def _spread(points: np.ndarray, k: int) -> list[int]:
     return chosen
 
 
-def plot_design(problem: Problem, ev: Evaluation, path: Path, n_configs: int = 4) -> None:
-    """3D view: targets reached / missed by the design, robot drawn in reaching poses."""
-    plt = _plt()
+def design_view(problem: Problem, ev: Evaluation, n_poses: int = 4) -> dict[str, Any]:
+    """What a picture of a design needs, as JSON: targets, reached mask, a few reaching poses
+    (centre lines, cm) spread over the workspace, the base; shared by design.png, the
+    service's result and the web client."""
     ws = problem.workspace
     rb = problem.robot
     pts = ws.points
-    fig = plt.figure(figsize=(7, 6), dpi=120)
-    ax = fig.add_subplot(projection="3d")
-    size = 30 if ws.kind == "points" else 6
-    r = ev.reached
-    ax.scatter(*pts[r].T, s=size, c="tab:green", alpha=0.35, label=f"reached ({r.sum()})")
-    ax.scatter(*pts[~r].T, s=size * 1.5, c="tab:red", alpha=0.9, label=f"missed ({(~r).sum()})")
     lengths = rb.lengths_of(ev.x)
-    if ev.torque is not None:  # draw the least-torque poses of a torque objective
+    if ev.torque is not None:  # a torque objective: its least-torque poses
         kap, th = np.array(ev.torque["kappa"]), np.array(ev.torque["theta"])
     elif ev.detail is not None:
         kap, th = ev.detail.kappa, ev.detail.theta
     else:
         kap = th = np.full((len(pts), rb.m), np.nan)
-    reached_idx = np.flatnonzero(r)
-    for j, i in enumerate(reached_idx[_spread(pts[reached_idx], n_configs)]):
+    reached_idx = np.flatnonzero(ev.reached)
+    poses = []
+    for i in reached_idx[_spread(pts[reached_idx], n_poses)]:
         if not np.all(np.isfinite(kap[i])):
             continue
         cl = centerline(
-            lengths=lengths, kappa=kap[i], theta=th[i],
-            base_position=rb.base_position, base_tangent=rb.base_tangent,
-            base_normal=rb.base_normal,
+            lengths=lengths, kappa=kap[i], theta=th[i], base_position=rb.base_position,
+            base_tangent=rb.base_tangent, base_normal=rb.base_normal,
         )  # fmt: skip
-        ax.plot(*cl.points.T, color="tab:blue", lw=2.5, alpha=0.85,
+        poses.append({
+            "target": int(i),
+            "points": np.round(cl.points, 4).tolist(),
+            "joints": np.round(cl.points[cl.joint_start[:-1]], 4).tolist(),
+            "kappa": kap[i].tolist(),
+            "theta": th[i].tolist(),
+        })  # fmt: skip
+    return {
+        "name": problem.name,
+        "kind": ws.kind,
+        "objective": ev.objective,
+        "unit": UNITS[problem.objective],
+        "reachability": ev.reachability,
+        "targets": pts.tolist(),
+        "reached": ev.reached.astype(int).tolist(),
+        "base": list(rb.base_position),
+        "poses": poses,
+    }
+
+
+def plot_design(view: dict[str, Any], path: Path) -> None:
+    """3D view: targets reached / missed by the design, robot drawn in reaching poses."""
+    plt = _plt()
+    pts = np.asarray(view["targets"], dtype=float)
+    r = np.asarray(view["reached"], dtype=bool)
+    base = np.asarray(view["base"], dtype=float)
+    fig = plt.figure(figsize=(7, 6), dpi=120)
+    ax = fig.add_subplot(projection="3d")
+    size = 30 if view["kind"] == "points" else 6
+    ax.scatter(*pts[r].T, s=size, c="tab:green", alpha=0.35, label=f"reached ({r.sum()})")
+    ax.scatter(*pts[~r].T, s=size * 1.5, c="tab:red", alpha=0.9, label=f"missed ({(~r).sum()})")
+    for j, pose in enumerate(view["poses"]):
+        line = np.asarray(pose["points"])
+        ax.plot(*line.T, color="tab:blue", lw=2.5, alpha=0.85,
                 label="robot centre line" if j == 0 else None)  # fmt: skip
-        joints = cl.points[cl.joint_start[:-1]]
-        ax.scatter(*joints.T, c="k", s=12)
-    ax.scatter(*np.asarray(rb.base_position)[:, None], c="k", marker="s", s=40, label="base")
-    allp = np.vstack([pts, np.asarray(rb.base_position)[None]])
+        ax.scatter(*np.asarray(pose["joints"]).T, c="k", s=12)
+    ax.scatter(*base[:, None], c="k", marker="s", s=40, label="base")
+    allp = np.vstack([pts, base[None]])
     mid = 0.5 * (allp.min(axis=0) + allp.max(axis=0))
     half = 0.5 * float(np.max(allp.max(axis=0) - allp.min(axis=0))) + 5
     ax.set_xlim(mid[0] - half, mid[0] + half)
@@ -182,10 +192,9 @@ def plot_design(problem: Problem, ev: Evaluation, path: Path, n_configs: int = 4
     ax.set_xlabel("x (cm)")
     ax.set_ylabel("y (cm)")
     ax.set_zlabel("z (cm)")
-    unit = UNITS[problem.objective]
     ax.set_title(
-        f"{problem.name}: objective {ev.objective:.2f} {unit}, "
-        f"reachability {100 * ev.reachability:.1f} %"
+        f"{view['name']}: objective {view['objective']:.2f} {view['unit']}, "
+        f"reachability {100 * view['reachability']:.1f} %"
     )
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
@@ -193,21 +202,43 @@ def plot_design(problem: Problem, ev: Evaluation, path: Path, n_configs: int = 4
     plt.close(fig)
 
 
-def write_report(run: Run, out: str | os.PathLike[str]) -> Path:
-    """Write the four report files into out (created) and return its path."""
+def write_history_csv_rows(history: list[dict[str, Any]], names: list[str], path: Path) -> None:
+    """history.csv from per-generation records (dicts)."""
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(
+            ["generation", "best_objective", "best_reachability", "fitness_min", "fitness_q25",
+             "fitness_median", "fitness_q75", "fitness_max", "n_feasible", "eval_seconds",
+             *[f"best_{n}" for n in names]]
+        )  # fmt: skip
+        for h in history:
+            best: list[float | None] = list(h["best_x"]) if h["best_x"] else [None] * len(names)
+            w.writerow(
+                [h["generation"], h["best_objective"], h["best_reachability"], h["fitness_min"],
+                 h["fitness_q25"], h["fitness_median"], h["fitness_q75"], h["fitness_max"],
+                 h["n_feasible"], round(h["eval_seconds"], 4), *best]
+            )  # fmt: skip
+
+
+def write_report_files(result: dict[str, Any], out: str | os.PathLike[str]) -> Path:
+    """The four report files from a result dict (as result_dict makes, with "view")."""
     out_dir = Path(out)
     out_dir.mkdir(parents=True, exist_ok=True)
-    ev = best_evaluation(run)
-    res = result_dict(run, ev)
-    res["state"] = run.to_state()
-    (out_dir / "result.json").write_text(json.dumps(res, indent=1))
-    write_history_csv(run, out_dir / "history.csv")
+    (out_dir / "result.json").write_text(json.dumps(result, indent=1))
+    names = result["problem"]["design_variables"]
+    write_history_csv_rows(result["history"], names, out_dir / "history.csv")
+    p = result["problem"]
     plot_convergence(
-        {"": [res["history"]]},
-        UNITS[run.problem.objective],
-        out_dir / "convergence.png",
-        f"{run.problem.name}: {run.settings.algorithm}",
-    )
-    if ev is not None:
-        plot_design(run.problem, ev, out_dir / "design.png")
+        {"": [result["history"]]}, p["unit"], out_dir / "convergence.png",
+        f"{p['name']}: {result['settings']['algorithm']}",
+    )  # fmt: skip
+    if result.get("view"):
+        plot_design(result["view"], out_dir / "design.png")
     return out_dir
+
+
+def write_report(run: Run, out: str | os.PathLike[str]) -> Path:
+    """Write the four report files into out (created) and return its path."""
+    res = result_dict(run, best_evaluation(run))
+    res["state"] = run.to_state()
+    return write_report_files(res, out)

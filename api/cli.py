@@ -1,0 +1,249 @@
+"""The full ``crdesign`` command: the in-process commands plus the service and its clients."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from core.cli import add_commands, add_run_options
+
+
+def _fail(msg: str) -> int:
+    print(f"error: {msg}", file=sys.stderr)
+    return 2
+
+
+# ----------------------------------------------------------------- server processes
+def cmd_serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    uvicorn.run("api.main:app", host=args.host, port=args.port, log_level=args.log_level)
+    return 0
+
+
+def cmd_worker(args: argparse.Namespace) -> int:
+    from worker.celery_app import app
+
+    argv = ["worker", "--concurrency", str(args.concurrency), "-Q", "crdesign",
+            "--loglevel", args.log_level]  # fmt: skip
+    if args.name:
+        argv += ["--hostname", args.name]
+    app.worker_main(argv)
+    return 0
+
+
+# ----------------------------------------------------------------- HTTP clients
+class Client:
+    def __init__(self, server: str, token: str):
+        import httpx
+
+        self.base = server.rstrip("/")
+        self.http = httpx.Client(
+            base_url=self.base, headers={"Authorization": f"Bearer {token}"}, timeout=60
+        )
+
+    def call(self, method: str, path: str, **kw: Any) -> Any:
+        r = self.http.request(method, path, **kw)
+        if r.status_code >= 400:
+            try:
+                detail = r.json().get("detail", r.text)
+            except ValueError:
+                detail = r.text
+            raise RuntimeError(f"{method} {path}: {r.status_code} {detail}")
+        return r.json()
+
+
+def job_request(problem: str, args: argparse.Namespace, client: Client) -> dict[str, Any]:
+    """The POST /v1/jobs body for a built-in name or a spec file (its STL uploaded first)."""
+    from core.problems import NAMES
+    from core.spec import ProblemSpec, load_spec
+
+    if problem in NAMES:
+        spec = ProblemSpec.builtin(problem)
+        base_dir = Path.cwd()
+    else:
+        spec = load_spec(problem)
+        base_dir = Path(problem).resolve().parent
+    body = spec.model_dump(mode="json", exclude_none=True)
+    stl = spec.workspace.stl
+    if stl is not None:
+        path = Path(stl) if Path(stl).is_absolute() else base_dir / stl
+        with path.open("rb") as fh:
+            ws = client.call(
+                "POST", "/v1/workspaces", files={"file": (path.name, fh, "model/stl")},
+                data={"pitch": str(spec.workspace.pitch)},
+            )  # fmt: skip
+        body["workspace"] = {"id": ws["id"], "pitch": spec.workspace.pitch}
+    req = {"problem": body, "algorithm": args.algorithm, "seed": args.seed, "mode": args.mode}
+    if args.population:
+        req["population"] = args.population
+    if args.generations:
+        req["generations"] = args.generations
+    return req
+
+
+def watch(client: Client, jid: str, quiet: bool = False) -> dict[str, Any]:
+    """Follow a job's event stream to its end (resuming after drops) with a progress bar."""
+    import httpx
+    from tqdm import tqdm
+
+    job = client.call("GET", f"/v1/jobs/{jid}")
+    bar = tqdm(total=job["generations"], unit="gen", file=sys.stderr, disable=quiet)
+    last_id = None
+    t0 = time.time()
+    failures = 0
+    state = job["state"]
+    while state not in ("succeeded", "failed", "cancelled"):
+        headers: dict[str, str] = {"Last-Event-ID": last_id} if last_id else {}
+        try:
+            with client.http.stream("GET", f"/v1/jobs/{jid}/events", headers=headers,
+                                    timeout=httpx.Timeout(60, read=120)) as r:  # fmt: skip
+                r.raise_for_status()
+                event: dict[str, str] = {}
+                for line in r.iter_lines():
+                    if line.startswith(":"):
+                        continue
+                    if line:
+                        key, _, value = line.partition(":")
+                        event[key] = value.strip()
+                        continue
+                    last_id = event.get("id", last_id)
+                    data = json.loads(event.get("data", "{}"))
+                    if event.get("event") == "generation":
+                        bar.n = data["generation"] + 1
+                        evals = (data["generation"] + 1) * job["population"]
+                        best = data["best_objective"]
+                        bar.set_postfix_str(
+                            f"{evals / max(time.time() - t0, 1e-9):.0f} evals/s, best feasible "
+                            f"{'none yet' if best is None else f'{best:.2f}'}"
+                        )
+                        bar.refresh()
+                    elif event.get("event") == "state":
+                        state = data["state"]
+                    event = {}
+            failures = 0
+        except (httpx.HTTPError, RuntimeError) as exc:
+            failures += 1
+            if failures > 30:
+                raise RuntimeError(f"lost the event stream: {exc}") from exc
+            time.sleep(min(2.0, 0.2 * failures))  # the server may be restarting
+        if state not in ("succeeded", "failed", "cancelled"):
+            state = client.call("GET", f"/v1/jobs/{jid}")["state"]
+    bar.close()
+    return client.call("GET", f"/v1/jobs/{jid}")
+
+
+def _client(args: argparse.Namespace) -> Client:
+    return Client(args.server, args.token)
+
+
+def cmd_submit(args: argparse.Namespace) -> int:
+    try:
+        client = _client(args)
+        req = job_request(args.problem, args, client)
+        job = client.call("POST", "/v1/jobs", json=req)
+    except (RuntimeError, ValueError, OSError) as exc:
+        return _fail(str(exc))
+    print(job["id"])
+    if not args.watch:
+        return 0
+    try:
+        job = watch(client, job["id"], quiet=args.quiet)
+    except RuntimeError as exc:
+        return _fail(str(exc))
+    _print_job(job)
+    return 0 if job["state"] == "succeeded" else 1
+
+
+def _print_job(job: dict[str, Any]) -> None:
+    print(f"job {job['id']}: {job['state']}, generation {job['generation']}/"
+          f"{job['generations']}, evaluations {job['evaluations_done']}/"
+          f"{job['evaluations_total']}", file=sys.stderr)  # fmt: skip
+    best = job.get("best")
+    if best:
+        print(f"best feasible: {best['objective']:.3f}, reachability "
+              f"{100 * best['reachability']:.2f} %", file=sys.stderr)  # fmt: skip
+        for name, v in best["lengths"].items():
+            print(f"  {name:<6} {v:8.3f} cm", file=sys.stderr)
+    if job.get("error"):
+        print(f"error: {job['error']}", file=sys.stderr)
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    try:
+        job = _client(args).call("GET", f"/v1/jobs/{args.job}")
+    except RuntimeError as exc:
+        return _fail(str(exc))
+    if args.json:
+        print(json.dumps(job))
+    else:
+        _print_job(job)
+    return 0
+
+
+def cmd_result(args: argparse.Namespace) -> int:
+    from core.report import write_report_files
+
+    try:
+        result = _client(args).call("GET", f"/v1/jobs/{args.job}/result")
+    except RuntimeError as exc:
+        return _fail(str(exc))
+    out = write_report_files(result, args.out or f"runs/job-{args.job}")
+    print(f"report written to {out}/")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="crdesign", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    add_commands(sub)
+
+    s = sub.add_parser("serve", help="run the HTTP API (uvicorn)")
+    s.add_argument("--host", default="127.0.0.1")
+    s.add_argument("--port", type=int, default=8000)
+    s.add_argument("--log-level", default="info")
+    s.set_defaults(func=cmd_serve)
+
+    w = sub.add_parser("worker", help="run a Celery worker that evaluates designs")
+    w.add_argument("--concurrency", type=int, default=1)
+    w.add_argument("--name", help="worker host name (default: celery's)")
+    w.add_argument("--log-level", default="info")
+    w.set_defaults(func=cmd_worker)
+
+    def client_args(c: argparse.ArgumentParser) -> None:
+        c.add_argument("--server", default="http://127.0.0.1:8000")
+        c.add_argument("--token", required=True, help="API token (Authorization: Bearer)")
+
+    sb = sub.add_parser("submit", help="submit a job to a crdesign server")
+    sb.add_argument("problem", help="built-in problem name or problem spec file (YAML/JSON)")
+    add_run_options(sb)
+    client_args(sb)
+    sb.add_argument("--watch", action="store_true", help="follow the job's progress to its end")
+    sb.add_argument("--quiet", action="store_true", help="no progress bar")
+    sb.set_defaults(func=cmd_submit)
+
+    st = sub.add_parser("status", help="a job's state and progress")
+    st.add_argument("job")
+    st.add_argument("--json", action="store_true")
+    client_args(st)
+    st.set_defaults(func=cmd_status)
+
+    r = sub.add_parser("result", help="download a finished job's report")
+    r.add_argument("job")
+    r.add_argument("--out", help="report folder (default runs/job-ID)")
+    client_args(r)
+    r.set_defaults(func=cmd_result)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

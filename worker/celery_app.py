@@ -1,0 +1,25 @@
+"""The Celery application: Redis broker, late acks, one task at a time per process."""
+
+from __future__ import annotations
+
+from celery import Celery
+
+from worker.settings import get_settings
+
+settings = get_settings()
+
+app = Celery("crdesign", broker=settings.redis_url, include=["worker.tasks"])
+app.conf.update(
+    # a task is acknowledged after it ran; a worker that dies takes nothing with it
+    task_acks_late=True,
+    task_reject_on_worker_lost=True,
+    worker_prefetch_multiplier=1,
+    broker_transport_options={"visibility_timeout": settings.visibility_timeout},
+    broker_connection_retry_on_startup=True,
+    broker_connection_max_retries=None,
+    task_ignore_result=True,  # results live in the job store, not in a result backend
+    task_time_limit=settings.eval_time_limit,
+    task_default_queue="crdesign",
+    worker_hijack_root_logger=False,
+    worker_send_task_events=False,
+)

@@ -1,0 +1,86 @@
+"""Celery tasks: small, idempotent, taking ids; the logic is in worker.engine."""
+
+from __future__ import annotations
+
+import logging
+import socket
+import threading
+from functools import cache
+
+import redis
+from celery.signals import worker_ready, worker_shutdown
+
+from worker import engine
+from worker.celery_app import app, settings
+from worker.store import JobStore
+
+log = logging.getLogger("crdesign.tasks")
+RETRY = dict(
+    autoretry_for=(redis.RedisError, OSError),
+    retry_backoff=1,
+    retry_backoff_max=30,
+    retry_jitter=False,
+    max_retries=settings.task_retries,
+)
+
+
+@cache
+def store() -> JobStore:
+    return JobStore.from_url(settings.redis_url)
+
+
+class CeleryDispatch:
+    """engine.Dispatch over Celery messages."""
+
+    def evaluations(self, jid: str, g: int, indices: list[int]) -> None:
+        for i in indices:
+            evaluate.apply_async(args=(jid, g, i))
+
+    def start(self, jid: str) -> None:
+        start_job.apply_async(args=(jid,))
+
+
+DISPATCH = CeleryDispatch()
+
+
+@app.task(name="crdesign.start_job", **RETRY)
+def start_job(jid: str) -> None:
+    engine.start(store(), jid, DISPATCH)
+
+
+@app.task(name="crdesign.evaluate", **RETRY)
+def evaluate(jid: str, g: int, i: int) -> bool:
+    return engine.evaluate(store(), jid, g, i, DISPATCH)
+
+
+# ----------------------------------------------------------------- watchdog and heartbeat
+_stop = threading.Event()
+
+
+def _watch(name: str) -> None:
+    s = JobStore.from_url(settings.redis_url)
+    while not _stop.wait(settings.watchdog_interval):
+        try:
+            s.heartbeat(name, settings.heartbeat_ttl)
+            token = s.lock("watchdog", ttl=settings.watchdog_interval)
+            if token is None:
+                continue  # another worker sweeps this round
+            for line in engine.sweep(s, DISPATCH, settings.stall_seconds):
+                log.warning("watchdog: %s", line)
+        except redis.RedisError as exc:  # Redis restarting: try again next round
+            log.warning("watchdog: %s", exc)
+
+
+@worker_ready.connect
+def _start_watchdog(sender=None, **_: object) -> None:
+    name = getattr(sender, "hostname", None) or f"worker@{socket.gethostname()}"
+    try:
+        JobStore.from_url(settings.redis_url).heartbeat(name, settings.heartbeat_ttl)
+    except redis.RedisError:
+        pass
+    threading.Thread(target=_watch, args=(name,), daemon=True, name="crdesign-watchdog").start()
+
+
+@worker_shutdown.connect
+def _stop_watchdog(**_: object) -> None:
+    _stop.set()
