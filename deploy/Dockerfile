@@ -1,0 +1,31 @@
+# crdesign image: the API, the Celery workers and Flower all run from it (docker-compose.yml,
+# deploy/k8s/). Build from the repository root:
+#   docker build -f deploy/Dockerfile -t crdesign:latest .
+FROM python:3.11-slim
+
+# NUMBA_CACHE_DIR: the service user cannot write the cache of numba's cache=True kernels next
+# to the installed package (owned by root), so it goes to a writable place.
+ENV PYTHONUNBUFFERED=1 \
+    PIP_NO_CACHE_DIR=1 \
+    PIP_DISABLE_PIP_VERSION_CHECK=1 \
+    NUMBA_CACHE_DIR=/tmp/numba-cache
+
+RUN useradd --create-home --uid 10001 --user-group crdesign
+
+# Only what the package build needs (pyproject's readme included), so the image does not
+# depend on what else lies in the checkout.
+WORKDIR /src
+COPY pyproject.toml README.md ./
+COPY core ./core
+COPY api ./api
+COPY worker ./worker
+# The source tree goes once installed: nothing in the working directory shadows the package.
+RUN pip install . "flower>=2" \
+    && cd / && rm -rf /src
+
+WORKDIR /home/crdesign
+# Numeric, so that Kubernetes' runAsNonRoot can verify it.
+USER 10001:10001
+
+EXPOSE 8000 5555
+CMD ["crdesign", "serve", "--host", "0.0.0.0", "--port", "8000"]

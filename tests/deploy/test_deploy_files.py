@@ -1,0 +1,368 @@
+"""The deployment files (compose, Dockerfile, k8s manifests) agree with the service's processes."""
+
+from __future__ import annotations
+
+import json
+import re
+import shlex
+import shutil
+import subprocess
+from pathlib import Path
+from urllib.parse import urlsplit
+
+import pytest
+import yaml
+
+from worker.settings import Settings
+
+ROOT = Path(__file__).resolve().parents[2]
+COMPOSE = ROOT / "docker-compose.yml"
+DOCKERFILE = ROOT / "deploy" / "Dockerfile"
+K8S = ROOT / "deploy" / "k8s"
+DEPLOY_DOC = ROOT / "docs" / "DEPLOY.md"
+
+# The processes as the system tests start them.
+API_COMMAND = ["crdesign", "serve", "--host", "0.0.0.0", "--port", "8000"]
+WORKER_COMMAND = ["crdesign", "worker", "--concurrency", "1"]
+FLOWER_COMMAND = ["celery", "-A", "worker.celery_app:app", "flower", "--port=5555"]
+PYTHON_SERVICES = ("api", "worker", "flower")
+EVAL_TIME_LIMIT = Settings.model_fields["eval_time_limit"].default  # s
+
+
+def argv(command: str | list) -> list[str]:
+    return shlex.split(command) if isinstance(command, str) else [str(a) for a in command]
+
+
+def option(args: list[str], name: str) -> str | None:
+    """The value after ``name`` in an argument list (None if absent)."""
+    return args[args.index(name) + 1] if name in args[:-1] else None
+
+
+def seconds(duration: str | float) -> float:
+    """A compose duration ("330s", "5m30s", or a bare number of seconds) in seconds."""
+    if isinstance(duration, int | float):
+        return float(duration)
+    unit = {"us": 1e-6, "ms": 1e-3, "s": 1.0, "m": 60.0, "h": 3600.0}
+    parts = re.findall(r"(\d+(?:\.\d+)?)(us|ms|s|m|h)", duration)
+    assert parts and "".join(v + u for v, u in parts) == duration, f"bad duration {duration!r}"
+    return sum(float(v) * unit[u] for v, u in parts)
+
+
+def shell_default(value: object) -> str:
+    """The value compose uses when the variable is not set in the shell: ``${X:-d}`` -> d."""
+    m = re.fullmatch(r"\$\{\w+:?-(.*)\}", str(value))
+    return m.group(1) if m else str(value)
+
+
+# ----------------------------------------------------------------------------- compose
+
+
+@pytest.fixture(scope="module")
+def compose() -> dict:
+    return yaml.safe_load(COMPOSE.read_text())
+
+
+@pytest.fixture(scope="module")
+def services(compose) -> dict:
+    return compose["services"]
+
+
+def environment(service: dict) -> dict:
+    env = service.get("environment") or {}
+    if isinstance(env, list):
+        env = dict(item.split("=", 1) if "=" in item else (item, None) for item in env)
+    return env
+
+
+def test_compose_defines_the_services(services):
+    assert set(services) >= {"redis", "api", "worker", "flower"}
+
+
+def test_compose_redis_keeps_everything(compose, services):
+    redis = services["redis"]
+    assert redis["image"] == "redis:7"
+    args = argv(redis["command"])
+    assert args[0] == "redis-server"
+    assert option(args, "--appendonly") == "yes"
+    assert option(args, "--maxmemory-policy") == "noeviction"
+    assert {"redis-cli", "ping"} <= set(argv(redis["healthcheck"]["test"]))
+    mounts = [str(v).split(":") for v in redis["volumes"]]
+    named = [m[0] for m in mounts if len(m) >= 2 and m[1] == "/data"]
+    assert named and named[0] in (compose.get("volumes") or {}), "/data must be a named volume"
+    assert "ports" not in redis, "Redis has no password: do not publish it"
+
+
+def test_compose_commands(services):
+    assert argv(services["api"]["command"]) == API_COMMAND
+    assert argv(services["worker"]["command"]) == WORKER_COMMAND
+    assert argv(services["flower"]["command"]) == FLOWER_COMMAND
+
+
+def test_compose_one_image_built_from_the_dockerfile(services):
+    images = set()
+    for name in PYTHON_SERVICES:
+        build = services[name]["build"]
+        assert (COMPOSE.parent / build["context"] / build["dockerfile"]).resolve() == DOCKERFILE
+        images.add(services[name]["image"])
+    assert len(images) == 1
+
+
+def test_compose_ports_and_start_order(services):
+    assert any(str(p).endswith("8000:8000") for p in services["api"]["ports"])
+    assert any(str(p).endswith(":5555") for p in services["flower"]["ports"])
+    for name in PYTHON_SERVICES:
+        assert services[name]["depends_on"]["redis"]["condition"] == "service_healthy", name
+
+
+def test_compose_worker_scales_and_drains(services):
+    worker = services["worker"]
+    assert "container_name" not in worker, "a fixed container name prevents --scale worker=N"
+    assert worker["restart"] == "unless-stopped"
+    grace = seconds(worker["stop_grace_period"])
+    limit = float(shell_default(environment(worker)["CRDESIGN_EVAL_TIME_LIMIT"]))
+    assert grace > max(limit, EVAL_TIME_LIMIT)
+
+
+def test_compose_environment(services):
+    envs = [environment(services[name]) for name in PYTHON_SERVICES]
+    assert all(env == envs[0] for env in envs), "every process reads the same settings"
+    env = envs[0]
+    url = urlsplit(env["CRDESIGN_REDIS_URL"])
+    assert (url.scheme, url.hostname, url.port) == ("redis", "redis", 6379)
+    tokens = json.loads(env["CRDESIGN_API_TOKENS"])
+    assert tokens and all(isinstance(t, str) and isinstance(o, str) for t, o in tokens.items())
+    assert shell_default(env["CRDESIGN_ENVIRONMENT"]) == "development"
+
+
+def service_settings(monkeypatch, env: dict) -> Settings:
+    """The settings a process started with exactly ``env`` reads."""
+    for name in Settings.model_fields:
+        monkeypatch.delenv(f"CRDESIGN_{name.upper()}", raising=False)
+    for name, value in env.items():
+        if value is not None:
+            monkeypatch.setenv(name, str(value))
+    return Settings()
+
+
+def test_compose_environment_is_valid_for_the_service(services, monkeypatch):
+    env = {k: v if v is None else shell_default(v) for k, v in environment(services["api"]).items()}
+    settings = service_settings(monkeypatch, env)
+    assert settings.environment == "development"
+    assert settings.visibility_timeout > settings.eval_time_limit
+
+
+def test_compose_config_with_docker_cli():
+    """`docker compose config` validates against the compose schema; it needs no daemon."""
+    if shutil.which("docker") is None:
+        pytest.skip("no docker CLI")
+    try:
+        version = subprocess.run(["docker", "compose", "version"], capture_output=True, timeout=30)
+        if version.returncode != 0:
+            pytest.skip("no docker compose plugin")
+        done = subprocess.run(
+            ["docker", "compose", "-f", str(COMPOSE), "config", "-q"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            cwd=ROOT,
+        )
+    except subprocess.TimeoutExpired:
+        pytest.skip("docker compose did not answer")
+    if done.returncode != 0 and "daemon" in done.stderr.lower():
+        pytest.skip(f"docker compose needs a daemon here: {done.stderr.strip()}")
+    assert done.returncode == 0, done.stderr
+
+
+# ----------------------------------------------------------------------------- Kubernetes
+
+
+@pytest.fixture(scope="module")
+def manifests() -> list[tuple[Path, dict]]:
+    files = sorted(K8S.rglob("*.yaml")) + sorted(K8S.rglob("*.yml"))
+    assert files, "no manifests in deploy/k8s/"
+    return [(f, doc) for f in files for doc in yaml.safe_load_all(f.read_text()) if doc]
+
+
+def find(manifests, kind: str, name: str) -> dict:
+    found = [d for _, d in manifests if d["kind"] == kind and d["metadata"]["name"] == name]
+    assert len(found) == 1, f"expected one {kind} {name}, found {len(found)}"
+    return found[0]
+
+
+def container(deployment: dict) -> dict:
+    (c,) = deployment["spec"]["template"]["spec"]["containers"]
+    return c
+
+
+def k8s_command(c: dict) -> list[str]:
+    return argv(c.get("command", [])) + argv(c.get("args", []))
+
+
+def test_k8s_documents_are_named_and_namespace_less(manifests):
+    for path, doc in manifests:
+        where = f"{path.relative_to(ROOT)}: {doc.get('kind')}"
+        assert doc.get("apiVersion") and doc.get("kind"), where
+        assert doc.get("metadata", {}).get("name"), where
+        assert "namespace" not in doc["metadata"], where
+
+
+def test_k8s_selectors_match_pod_labels(manifests):
+    pods = {}
+    for _, doc in manifests:
+        if doc["kind"] in ("Deployment", "StatefulSet"):
+            labels = doc["spec"]["template"]["metadata"]["labels"]
+            assert doc["spec"]["selector"]["matchLabels"].items() <= labels.items()
+            pods[doc["metadata"]["name"]] = (labels, container(doc))
+    for _, svc in (m for m in manifests if m[1]["kind"] == "Service"):
+        selected = [
+            c for labels, c in pods.values() if svc["spec"]["selector"].items() <= labels.items()
+        ]
+        assert selected, f"Service {svc['metadata']['name']} selects no pods"
+        ports = {p.get("name") for p in selected[0]["ports"]} | {
+            p["containerPort"] for p in selected[0]["ports"]
+        }
+        for port in svc["spec"]["ports"]:
+            assert port.get("targetPort", port["port"]) in ports, svc["metadata"]["name"]
+
+
+def test_k8s_commands_match_compose(manifests):
+    api = container(find(manifests, "Deployment", "crdesign-api"))
+    worker = container(find(manifests, "Deployment", "crdesign-worker"))
+    assert k8s_command(api) == API_COMMAND
+    assert k8s_command(worker) == WORKER_COMMAND
+    assert api["image"] == worker["image"]
+
+
+def test_k8s_api(manifests):
+    api = find(manifests, "Deployment", "crdesign-api")
+    assert api["spec"]["replicas"] == 2
+    c = container(api)
+    assert c["readinessProbe"]["httpGet"]["path"] == "/readyz"
+    assert c["livenessProbe"]["httpGet"]["path"] == "/healthz"
+    assert 8000 in {p["containerPort"] for p in c["ports"]}
+    (tokens,) = [e for e in c.get("env", []) if e["name"] == "CRDESIGN_API_TOKENS"]
+    assert tokens["valueFrom"]["secretKeyRef"]["name"] == "crdesign-tokens"
+    find(manifests, "Service", "crdesign-api")
+
+
+def test_k8s_worker(manifests):
+    worker = find(manifests, "Deployment", "crdesign-worker")
+    assert worker["spec"]["replicas"] == 4
+    pod = worker["spec"]["template"]["spec"]
+    config = find(manifests, "ConfigMap", "crdesign-config")["data"]
+    limit = float(config.get("CRDESIGN_EVAL_TIME_LIMIT", EVAL_TIME_LIMIT))
+    assert pod["terminationGracePeriodSeconds"] > max(limit, EVAL_TIME_LIMIT)
+    resources = container(worker)["resources"]
+    assert str(resources["requests"]["cpu"]) == "1"
+    assert resources["requests"]["memory"] == "1Gi"
+    assert resources["limits"]["memory"] == "1536Mi"
+
+
+def test_k8s_redis(manifests):
+    redis = find(manifests, "Deployment", "redis")
+    c = container(redis)
+    args = k8s_command(c)
+    assert option(args, "--appendonly") == "yes"
+    assert option(args, "--maxmemory-policy") == "noeviction"
+    (mount,) = [m for m in c["volumeMounts"] if m["mountPath"] == "/data"]
+    pod = redis["spec"]["template"]["spec"]
+    (volume,) = [v for v in pod["volumes"] if v["name"] == mount["name"]]
+    find(manifests, "PersistentVolumeClaim", volume["persistentVolumeClaim"]["claimName"])
+    assert redis["spec"]["replicas"] == 1
+    assert redis["spec"]["strategy"]["type"] == "Recreate", "never two writers on one AOF"
+    # the service's Redis URL names this Service
+    url = urlsplit(find(manifests, "ConfigMap", "crdesign-config")["data"]["CRDESIGN_REDIS_URL"])
+    service = find(manifests, "Service", url.hostname)
+    assert url.port in {p["port"] for p in service["spec"]["ports"]}
+
+
+def test_k8s_config_and_secret_references_resolve(manifests):
+    for name in ("crdesign-api", "crdesign-worker"):
+        c = container(find(manifests, "Deployment", name))
+        for source in c.get("envFrom", []):
+            find(manifests, "ConfigMap", source["configMapRef"]["name"])
+        for e in c.get("env", []):
+            ref = e.get("valueFrom", {}).get("secretKeyRef")
+            if ref:
+                secret = find(manifests, "Secret", ref["name"])
+                assert ref["key"] in {**secret.get("data", {}), **secret.get("stringData", {})}
+
+
+def test_k8s_secret_example_is_a_placeholder_applied_apart(manifests):
+    (path,) = [p for p, d in manifests if d["kind"] == "Secret"]
+    assert path.parent != K8S, "kubectl apply -f deploy/k8s/ must not overwrite real tokens"
+    assert "replace" in path.read_text().lower()
+    tokens = json.loads(
+        find(manifests, "Secret", "crdesign-tokens")["stringData"]["CRDESIGN_API_TOKENS"]
+    )
+    # production (the ConfigMap's setting) refuses these, so the example cannot go live unedited
+    assert tokens and all(t.startswith("change-me") for t in tokens)
+    config = find(manifests, "ConfigMap", "crdesign-config")["data"]
+    assert config["CRDESIGN_ENVIRONMENT"] == "production"
+
+
+def test_k8s_environment_refuses_the_example_tokens(manifests, monkeypatch):
+    config = find(manifests, "ConfigMap", "crdesign-config")["data"]
+    secret = find(manifests, "Secret", "crdesign-tokens")["stringData"]
+    with pytest.raises(ValueError, match="production needs real API tokens"):
+        service_settings(monkeypatch, {**config, **secret})
+    real = {"CRDESIGN_API_TOKENS": json.dumps({"x" * 32: "alice"})}
+    assert service_settings(monkeypatch, {**config, **real}).environment == "production"
+
+
+# ----------------------------------------------------------------------------- Dockerfile
+
+
+def dockerfile() -> list[tuple[str, str]]:
+    """(INSTRUCTION, arguments) pairs, continuation lines joined and comments dropped."""
+    instructions, current = [], ""
+    for line in DOCKERFILE.read_text().splitlines():
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        if line.endswith("\\"):
+            current += line[:-1] + " "
+            continue
+        keyword, _, rest = (current + line).partition(" ")
+        instructions.append((keyword.upper(), rest.strip()))
+        current = ""
+    return instructions
+
+
+def test_dockerfile_installs_the_project_and_flower():
+    instructions = dockerfile()
+    assert instructions[0] == ("FROM", "python:3.11-slim")
+    installs = [
+        words[words.index("install") + 1 :]
+        for keyword, rest in instructions
+        if keyword == "RUN"
+        for step in re.split(r"&&|;", rest)
+        if (words := shlex.split(step))[:2] == ["pip", "install"]
+        or words[:4] == ["python", "-m", "pip", "install"]
+    ]
+    packages = [p for args in installs for p in args if not p.startswith("-")]
+    assert "." in packages, "the image installs the project with `pip install .`"
+    assert any(re.match(r"flower\b", p) for p in packages)
+
+
+def test_dockerfile_runs_unprivileged_and_serves_the_api():
+    instructions = dockerfile()
+    users = [rest for keyword, rest in instructions if keyword == "USER"]
+    assert users, "no USER line: the image would run as root"
+    assert users[-1].split(":")[0] not in ("root", "0")
+    (cmd,) = [rest for keyword, rest in instructions if keyword == "CMD"]
+    assert json.loads(cmd) == API_COMMAND
+
+
+# ----------------------------------------------------------------------------- docs
+
+
+def test_deploy_doc_covers_the_settings_and_commands(services, manifests):
+    text = DEPLOY_DOC.read_text()
+    names = set(environment(services["api"]))
+    names |= set(find(manifests, "ConfigMap", "crdesign-config")["data"])
+    for name in sorted(names):
+        assert f"`{name}`" in text, f"{name} is not documented in docs/DEPLOY.md"
+    commands = [shlex.join(c) for c in (API_COMMAND, WORKER_COMMAND, FLOWER_COMMAND)]
+    for snippet in ["--scale worker=", "kubectl apply -f deploy/k8s/", *commands]:
+        assert snippet in text, snippet
