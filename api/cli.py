@@ -21,7 +21,9 @@ def _fail(msg: str) -> int:
 def cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
-    uvicorn.run("api.main:app", host=args.host, port=args.port, log_level=args.log_level)
+    # open event streams must not hold a restart forever
+    uvicorn.run("api.main:app", host=args.host, port=args.port, log_level=args.log_level,
+                timeout_graceful_shutdown=5)  # fmt: skip
     return 0
 
 

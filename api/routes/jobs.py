@@ -1,0 +1,240 @@
+"""Jobs: submit, poll, follow (Server-Sent Events), cancel, fetch the result."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import AsyncIterator
+from datetime import UTC, datetime
+from functools import partial
+from typing import Annotated, Any
+
+import anyio.to_thread
+from fastapi import APIRouter, Header, HTTPException, Query, Request, Response, status
+from fastapi.responses import StreamingResponse
+
+from api.deps import Owner, SettingsDep, StoreDep
+from api.schemas import JobCreate, JobPublic, JobsPublic
+from core.runner import Run
+from core.workspace import Workspace
+from worker import engine
+from worker.celery_app import app as celery
+from worker.settings import Settings
+from worker.store import FINAL, JobStore
+
+router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
+NOT_FOUND: dict[int | str, dict[str, Any]] = {404: {"description": "No such job of the caller's"}}
+START_TASK = "crdesign.start_job"
+STREAM_ID = r"^\d+(-\d+)?$"
+
+
+def _owned(store: JobStore, owner: str, job_id: str) -> dict[str, Any]:
+    job = store.owned_job(owner, job_id)
+    if job is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, "job not found")
+    return job
+
+
+def _public(job: dict[str, Any], history: list[dict[str, Any]] | None = None) -> JobPublic:
+    spec = job["spec"]
+    return JobPublic(
+        id=job["id"],
+        state=job["state"],
+        created_at=datetime.fromtimestamp(job["created_at"], UTC),
+        updated_at=datetime.fromtimestamp(job["updated_at"], UTC),
+        generation=job["generation"],
+        generations=spec["generations"],
+        population=spec["population"],
+        evaluations_done=job["evaluations_done"],
+        evaluations_total=job["evaluations_total"],
+        best=job["best"] or None,  # {} until a feasible design turns up
+        history=history or [],
+        error=job["error"],
+    )
+
+
+def _unprocessable(message: str) -> HTTPException:
+    return HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, message)
+
+
+def _validated(spec: JobCreate, owner: str, store: JobStore, settings: Settings) -> JobCreate:
+    """The spec with its effective population and generations, once everything a worker
+    would refuse has been refused here, before anything is created."""
+
+    def owned_workspace(wid: str, pitch: float) -> Workspace:
+        ws = store.workspace(wid) if store.workspace_summary(owner, wid) else None
+        if ws is None:
+            raise ValueError(f"workspace id {wid!r} not found")
+        return ws
+
+    try:
+        problem = spec.problem.to_problem(
+            resolver=owned_workspace, allow_paths=False, max_targets=settings.max_targets
+        )
+        run = engine.job_settings(spec.model_dump(mode="json"), problem)
+        for name, value, cap in (
+            ("population", run.population, settings.max_population),
+            ("generations", run.generations, settings.max_generations),
+        ):
+            if value > cap:
+                raise ValueError(f"{name} {value} exceeds the limit of {cap}")
+        Run(problem, run)
+    except ValueError as exc:
+        raise _unprocessable(str(exc)) from exc
+    return spec.model_copy(update={"population": run.population, "generations": run.generations})
+
+
+def _start(settings: Settings, job_id: str) -> None:
+    # a connection to this app's Redis: worker.celery_app took its broker from the
+    # environment at import time
+    with celery.connection_for_write(settings.redis_url) as conn:
+        celery.send_task(START_TASK, args=[job_id], connection=conn)
+
+
+@router.post(
+    "",
+    status_code=status.HTTP_202_ACCEPTED,
+    responses={409: {"description": "The same Idempotency-Key is being used right now"}},
+)
+def create_job(
+    spec: JobCreate,
+    owner: Owner,
+    store: StoreDep,
+    settings: SettingsDep,
+    response: Response,
+    idempotency_key: Annotated[
+        str | None,
+        Header(max_length=200, description="Retries with the same key return the same job."),
+    ] = None,
+) -> JobPublic:
+    """Queue a job. Nothing is created unless the whole spec is valid (422 otherwise)."""
+    spec = _validated(spec, owner, store, settings)
+    spec_json = spec.model_dump(mode="json")
+    assert spec.population is not None and spec.generations is not None
+    jid, created = store.create_job(
+        owner, spec_json, total=spec.population * spec.generations, idempotency_key=idempotency_key
+    )
+    job = store.job(jid)
+    if job is None:  # a concurrent request with this key has not written its job yet
+        raise HTTPException(
+            status.HTTP_409_CONFLICT, "a request with this Idempotency-Key is in progress; retry"
+        )
+    if not created and job["spec"] != spec_json:
+        raise _unprocessable("this Idempotency-Key was used for a different job spec")
+    if created:
+        _start(settings, jid)
+    response.headers["Location"] = f"/v1/jobs/{jid}"
+    return _public(job)
+
+
+@router.get("")
+def list_jobs(owner: Owner, store: StoreDep) -> JobsPublic:
+    """The caller's jobs, newest first (without their histories)."""
+    jobs = [_public(j) for j in reversed(store.list_jobs(owner))]
+    return JobsPublic(data=jobs, count=len(jobs))
+
+
+@router.get("/{job_id}", responses=NOT_FOUND)
+def read_job(job_id: str, owner: Owner, store: StoreDep) -> JobPublic:
+    """A snapshot: state, progress, best design so far and the per-generation history."""
+    job = _owned(store, owner, job_id)
+    run = store.load_run(job_id)
+    return _public(job, run["history"] if run else None)
+
+
+@router.get(
+    "/{job_id}/result",
+    responses={**NOT_FOUND, 409: {"description": "The job has not succeeded"}},
+)
+def read_result(job_id: str, owner: Owner, store: StoreDep) -> dict[str, Any]:
+    """The result of a succeeded job: problem, settings, best design, history."""
+    job = _owned(store, owner, job_id)
+    result = store.result(job_id) if job["state"] == "succeeded" else None
+    if result is None:
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            f"job is {job['state']}; the result is ready when it has succeeded",
+        )
+    return result
+
+
+@router.post(
+    "/{job_id}/cancel",
+    status_code=status.HTTP_202_ACCEPTED,
+    responses={**NOT_FOUND, 409: {"description": "The job has already finished"}},
+)
+def cancel_job(job_id: str, owner: Owner, store: StoreDep) -> JobPublic:
+    """Stop a queued or running job; evaluations in flight finish but count for nothing."""
+    job = _owned(store, owner, job_id)
+    if job["state"] in FINAL:
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            f"job is {job['state']}; only queued or running jobs can be cancelled",
+        )
+    store.request_cancel(job_id)
+    store.update_job(job_id, state="cancelled")
+    store.add_event(job_id, "state", {"state": "cancelled"})
+    return read_job(job_id, owner, store)
+
+
+@router.get(
+    "/{job_id}/events",
+    response_class=StreamingResponse,
+    responses={
+        **NOT_FOUND,
+        200: {
+            "description": "Server-Sent Events: `generation` and `state` events; the stream "
+            "ends after the state event of a finished job",
+            "content": {"text/event-stream": {"schema": {"type": "string"}}},
+        },
+    },
+)
+async def job_events(
+    job_id: str,
+    request: Request,
+    owner: Owner,
+    store: StoreDep,
+    settings: SettingsDep,
+    last_event_id: Annotated[str | None, Header(alias="Last-Event-ID", pattern=STREAM_ID)] = None,
+    after: Annotated[
+        str | None,
+        Query(alias="last_event_id", pattern=STREAM_ID, description="As Last-Event-ID."),
+    ] = None,
+) -> StreamingResponse:
+    """The job's events from the start, or after the given event id."""
+    await anyio.to_thread.run_sync(_owned, store, owner, job_id)
+    stream = _event_stream(request, store, job_id, last_event_id or after or "0-0", settings)
+    return StreamingResponse(
+        stream,
+        media_type="text/event-stream",
+        headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
+    )
+
+
+async def _event_stream(
+    request: Request, store: JobStore, job_id: str, after: str, settings: Settings
+) -> AsyncIterator[str]:
+    heartbeat = settings.sse_heartbeat
+    # short blocking reads in a thread: the event loop stays free and a disconnected
+    # client or a due heartbeat is noticed within a second
+    wait_ms = max(1, round(min(heartbeat, 1.0) * 1000))
+    quiet_since = time.monotonic()
+    while not await request.is_disconnected():
+        batch = await anyio.to_thread.run_sync(store.events, job_id, after)
+        if not batch:
+            if await anyio.to_thread.run_sync(store.state, job_id) in FINAL:
+                return  # a finished job's history has been replayed: nothing more will come
+            batch = await anyio.to_thread.run_sync(
+                partial(store.events, job_id, after, block_ms=wait_ms)
+            )
+        for eid, kind, data in batch:
+            yield f"id: {eid}\nevent: {kind}\ndata: {json.dumps(data)}\n\n"
+            after = eid
+            if kind == "state" and data.get("state") in FINAL:
+                return
+        now = time.monotonic()
+        if batch:
+            quiet_since = now
+        elif now - quiet_since >= heartbeat:
+            yield ": ping\n\n"
+            quiet_since = now

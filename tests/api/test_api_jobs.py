@@ -1,0 +1,240 @@
+"""Jobs over HTTP: creation, validation before anything exists, ownership, cancel, result."""
+
+import json
+from dataclasses import asdict
+from typing import get_args
+
+import pytest
+from api_helpers import ALICE, BOB, JOB, QUEUE, ROBOT, submit
+
+from api.schemas import Algorithm, JobState
+from core.runner import ALGORITHMS, GenerationRecord
+from worker import engine
+from worker.store import STATES
+
+
+def test_schema_literals_match_the_core():
+    assert set(get_args(Algorithm)) == set(ALGORITHMS)
+    assert set(get_args(JobState)) == set(STATES)
+
+
+def test_create_queues_one_start_message_and_stores_a_spec_the_worker_reads(client, store):
+    r = client.post("/v1/jobs", json=JOB, headers=ALICE)
+    assert r.status_code == 202
+    job = r.json()
+    assert r.headers["location"] == f"/v1/jobs/{job['id']}"
+    assert store.r.llen(QUEUE) == 1
+    message = json.loads(store.r.lindex(QUEUE, 0))
+    assert message["headers"]["task"] == "crdesign.start_job"
+    assert message["headers"]["argsrepr"] == f"['{job['id']}']"
+
+    snap = client.get(f"/v1/jobs/{job['id']}", headers=ALICE)
+    assert snap.status_code == 200
+    body = snap.json()
+    assert body == job
+    assert body["state"] == "queued"
+    assert (body["population"], body["generations"], body["evaluations_total"]) == (10, 3, 30)
+    assert (body["generation"], body["evaluations_done"], body["best"]) == (0, 0, None)
+    assert (body["history"], body["error"]) == ([], None)
+
+    spec = store.job(job["id"])["spec"]
+    assert spec["algorithm"] == "eda" and spec["seed"] == 2 and spec["mode"] == "fast"
+    problem = engine.job_problem(store, job["id"], spec)
+    settings = engine.job_settings(spec, problem)
+    assert (settings.population, settings.generations, settings.seed) == (10, 3, 2)
+
+
+def test_population_and_generations_default_to_the_problems(client):
+    job = submit(client, {"problem": {"workspace": {"builtin": "mobile_platform"}}})
+    assert (job["population"], job["generations"], job["evaluations_total"]) == (100, 20, 2000)
+
+
+def test_list_shows_the_callers_jobs_newest_first(client):
+    first, second = submit(client)["id"], submit(client)["id"]
+    r = client.post("/v1/jobs", json=JOB, headers=BOB)
+    assert r.status_code == 202
+    mine = client.get("/v1/jobs", headers=ALICE).json()
+    assert mine["count"] == 2
+    assert [j["id"] for j in mine["data"]] == [second, first]
+    theirs = client.get("/v1/jobs", headers=BOB).json()
+    assert [j["id"] for j in theirs["data"]] == [r.json()["id"]]
+
+
+@pytest.mark.parametrize(
+    "method, suffix", [("get", ""), ("get", "/result"), ("post", "/cancel"), ("get", "/events")]
+)
+def test_others_jobs_and_missing_ones_are_not_found(client, store, method, suffix):
+    jid = submit(client)["id"]
+    for path, headers in [(f"/v1/jobs/{jid}", BOB), ("/v1/jobs/nope", ALICE)]:
+        r = client.request(method, path + suffix, headers=headers)
+        assert (r.status_code, r.json()) == (404, {"detail": "job not found"})
+    assert store.job(jid)["state"] == "queued"
+
+
+def test_a_retry_with_the_same_idempotency_key_returns_the_same_job(client, store):
+    first = client.post("/v1/jobs", json=JOB, headers={**ALICE, "Idempotency-Key": "k1"})
+    again = client.post("/v1/jobs", json=JOB, headers={**ALICE, "Idempotency-Key": "k1"})
+    assert (first.status_code, again.status_code) == (202, 202)
+    assert again.json() == first.json()
+    assert again.headers["location"] == first.headers["location"]
+    assert store.r.llen(QUEUE) == 1
+    assert client.get("/v1/jobs", headers=ALICE).json()["count"] == 1
+
+    other = submit(client, **{"Idempotency-Key": "k2"})
+    bobs = client.post("/v1/jobs", json=JOB, headers={**BOB, "Idempotency-Key": "k1"})
+    assert len({first.json()["id"], other["id"], bobs.json()["id"]}) == 3
+    assert store.r.llen(QUEUE) == 3
+
+    changed = client.post(
+        "/v1/jobs", json={**JOB, "seed": 3}, headers={**ALICE, "Idempotency-Key": "k1"}
+    )
+    assert (changed.status_code, changed.json()) == (
+        422,
+        {"detail": "this Idempotency-Key was used for a different job spec"},
+    )
+    assert store.r.llen(QUEUE) == 3
+
+
+def test_cancel_a_queued_job_once(client, store):
+    jid = submit(client)["id"]
+    r = client.post(f"/v1/jobs/{jid}/cancel", headers=ALICE)
+    assert r.status_code == 202
+    assert r.json()["state"] == "cancelled"
+    assert client.get(f"/v1/jobs/{jid}", headers=ALICE).json()["state"] == "cancelled"
+    assert store.cancel_requested(jid)
+    assert [(k, d) for _, k, d in store.events(jid)] == [("state", {"state": "cancelled"})]
+    again = client.post(f"/v1/jobs/{jid}/cancel", headers=ALICE)
+    assert (again.status_code, again.json()) == (
+        409,
+        {"detail": "job is cancelled; only queued or running jobs can be cancelled"},
+    )
+
+
+def test_the_result_is_there_once_the_job_has_succeeded(client, store):
+    jid = submit(client)["id"]
+    r = client.get(f"/v1/jobs/{jid}/result", headers=ALICE)
+    assert (r.status_code, r.json()) == (
+        409,
+        {"detail": "job is queued; the result is ready when it has succeeded"},
+    )
+    store.put_result(jid, {"best": {"objective": 1.5}})
+    store.update_job(jid, state="succeeded")
+    r = client.get(f"/v1/jobs/{jid}/result", headers=ALICE)
+    assert (r.status_code, r.json()) == (200, {"best": {"objective": 1.5}})
+
+
+def test_the_snapshot_shows_progress_best_and_history(client, store):
+    jid = submit(client)["id"]
+    record = GenerationRecord(0, [1.0] * 7, 7.0, 0.97, 7.0, 8.0, 9.0, 10.0, 11.0, 4, 0.5)
+    store.save_run(jid, {"history": [asdict(record)], "evaluations": []})
+    best = {"x": [1.0] * 7, "objective": 7.0, "reachability": 0.97,
+            "lengths": {f"l_{i}": 1.0 for i in range(7)}}  # fmt: skip
+    store.update_job(jid, state="running", generation=1, evaluations_done=10, best=best)
+    body = client.get(f"/v1/jobs/{jid}", headers=ALICE).json()
+    assert body["state"] == "running"
+    assert (body["generation"], body["evaluations_done"]) == (1, 10)
+    assert body["best"] == best
+    assert body["history"] == [asdict(record)]
+    listed = client.get("/v1/jobs", headers=ALICE).json()["data"][0]
+    assert listed["history"] == [] and listed["best"] == best
+
+
+def test_a_job_on_an_uploaded_workspace(client, store):
+    import trimesh
+
+    stl = trimesh.creation.box(extents=(30, 30, 30)).export(file_type="stl")
+    wid = client.post("/v1/workspaces", files={"file": ("box.stl", stl)}, headers=ALICE).json()
+    body = {"problem": {"workspace": {"id": wid["id"]}, "robot": ROBOT}, "population": 4,
+            "generations": 1}  # fmt: skip
+    job = submit(client, body)
+    problem = engine.job_problem(store, job["id"], store.job(job["id"])["spec"])
+    assert problem.workspace.n_targets == 1000
+    # the id is alice's: for bob it does not exist
+    r = client.post("/v1/jobs", json=body, headers=BOB)
+    assert (r.status_code, r.json()) == (422, {"detail": f"workspace id {wid['id']!r} not found"})
+
+
+def _problem(**fields):
+    return {"problem": {"workspace": {"builtin": "mobile_platform"}, **fields}}
+
+
+# (body, the FastAPI error's loc, a part of its msg) for pydantic's 422s
+INVALID = {
+    "nan": ('{"problem": {"workspace": {"builtin": "mobile_platform"}, "alpha": NaN}}',
+            ["body", "problem", "alpha"], "finite number"),
+    "infinity": ('{"problem": {"workspace": {"builtin": "mobile_platform"}, "sigma": Infinity}}',
+                 ["body", "problem", "sigma"], "finite number"),
+    "lb > ub": (
+        {"problem": {"workspace": {"points": [[10, 0, 30]]},
+                     "robot": {"joints": [{"base": [30, 4], "spine": [2, 30], "r_min": 10}]}}},
+        ["body", "problem", "robot", "joints", 0, "base", "bounds"],
+        "lower bound 30 > upper bound 4"),
+    "alpha 0": (_problem(alpha=0), ["body", "problem", "alpha"], "greater than 0"),
+    "alpha 101": (_problem(alpha=101), ["body", "problem", "alpha"], "less than or equal to 100"),
+    "unknown field": ({**JOB, "colour": "red"}, ["body", "colour"], "Extra inputs"),
+    "unknown nested field": (
+        {"problem": {"workspace": {"builtin": "mobile_platform", "colour": "red"}}},
+        ["body", "problem", "workspace", "colour"], "Extra inputs"),
+    "population 1": ({**JOB, "population": 1}, ["body", "population"], "greater than or equal"),
+    "boolean seed": ({**JOB, "seed": True}, ["body", "seed"], "boolean"),
+    "unknown algorithm": ({**JOB, "algorithm": "cma"}, ["body", "algorithm"], "'eda'"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("body, loc, msg", INVALID.values(), ids=INVALID.keys())
+def test_invalid_specs_are_refused_field_by_field(client, store, body, loc, msg):
+    if isinstance(body, str):
+        r = client.post(
+            "/v1/jobs", content=body, headers={**ALICE, "Content-Type": "application/json"}
+        )
+    else:
+        r = client.post("/v1/jobs", json=body, headers=ALICE)
+    assert r.status_code == 422
+    errors = r.json()["detail"]
+    assert [e["loc"] for e in errors] == [loc]
+    assert msg in errors[0]["msg"]
+    assert_nothing_created(client, store)
+
+
+# (body, settings, the exact detail) for what only building the problem and the run finds
+UNBUILDABLE = {
+    "unknown workspace id": (
+        {"problem": {"workspace": {"id": "nope"}, "robot": ROBOT}}, {},
+        "workspace id 'nope' not found"),
+    "population above the cap": (
+        {**JOB, "population": 5000}, {}, "population 5000 exceeds the limit of 1000"),
+    "generations above the cap": (
+        {**JOB, "generations": 600}, {}, "generations 600 exceeds the limit of 500"),
+    "the problem's population above the cap": (
+        _problem(population=50), {"max_population": 40}, "population 50 exceeds the limit of 40"),
+    "an stl path": (
+        {"problem": {"workspace": {"stl": "/etc/passwd"}, "robot": ROBOT}}, {},
+        "workspace.stl: file paths are not accepted here; upload the STL and refer to it with "
+        "workspace.id"),
+    "select with a torque objective": (
+        {"problem": {"workspace": {"builtin": "spot_welding"}}, "algorithm": "eda-select"}, {},
+        "select generation needs a cheap objective; use it with total_length only"),
+    "more points than max_targets": (
+        {"problem": {"workspace": {"points": [[10, 0, 30 + i] for i in range(6)]},
+                     "robot": ROBOT}}, {"max_targets": 5},
+        "workspace.points: too many points: 6 exceed the limit of 5"),
+    "a builtin above max_targets": (
+        _problem(), {"max_targets": 100},
+        "workspace has 1758 targets, more than the limit of 100"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("body, settings, detail", UNBUILDABLE.values(), ids=UNBUILDABLE.keys())
+def test_specs_that_cannot_run_are_refused_before_anything_exists(
+    make_client, store, body, settings, detail
+):
+    client = make_client(**settings)
+    r = client.post("/v1/jobs", json=body, headers=ALICE)
+    assert (r.status_code, r.json()) == (422, {"detail": detail})
+    assert_nothing_created(client, store)
+
+
+def assert_nothing_created(client, store):
+    assert client.get("/v1/jobs", headers=ALICE).json() == {"data": [], "count": 0}
+    assert store.r.llen(QUEUE) == 0
+    assert store.jobs_by_state() == dict.fromkeys(STATES, 0)

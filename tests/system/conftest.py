@@ -1,0 +1,16 @@
+"""The service fixture: see service_harness."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import pytest
+from service_harness import Service
+
+
+@pytest.fixture(scope="module")
+def service(tmp_path_factory) -> Iterator[Service]:
+    svc = Service(tmp_path_factory.mktemp("service"))
+    svc.start()
+    yield svc
+    svc.stop()

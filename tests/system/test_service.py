@@ -1,0 +1,222 @@
+"""The service end to end over HTTP: results equal the in-process run, faults survived."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import httpx
+import pytest
+from service_harness import ALICE, BOB
+
+from core.problems import builtin
+from core.runner import LocalEvaluator, Run, run_local
+from core.spec import ProblemSpec
+from worker.engine import job_settings
+
+pytestmark = pytest.mark.slow
+
+
+def job_body(population=10, generations=3, seed=1, mode="fast", problem="mobile_platform"):
+    spec = ProblemSpec.builtin(problem).model_dump(mode="json", exclude_none=True)
+    return {"problem": spec, "algorithm": "eda", "population": population,
+            "generations": generations, "seed": seed, "mode": mode}  # fmt: skip
+
+
+_REFERENCE: dict[str, dict] = {}
+
+
+def in_process(body: dict) -> dict:
+    """The in-process run of the same spec and seed (what `crdesign optimize` computes)."""
+    key = json.dumps(body, sort_keys=True)
+    if key not in _REFERENCE:
+        problem = ProblemSpec.model_validate(body["problem"]).to_problem()
+        settings = job_settings(body, problem)
+        with LocalEvaluator(problem, settings.mode, workers=1) as ev:
+            run = run_local(Run(problem, settings), ev)
+        _REFERENCE[key] = run.to_state()
+    return _REFERENCE[key]
+
+
+def strip(history):
+    return [{k: v for k, v in h.items() if k != "eval_seconds"} for h in history]
+
+
+def submit(service, body, headers=ALICE, **kw) -> dict:
+    r = httpx.post(f"{service.url}/v1/jobs", json=body, headers=headers, timeout=30, **kw)
+    assert r.status_code == 202, r.text
+    return r.json()
+
+
+def wait(service, jid, headers=ALICE, timeout=240, until=("succeeded", "failed", "cancelled"),
+         predicate=None) -> dict:  # fmt: skip
+    """Poll the snapshot (riding out API restarts) until a state or a predicate holds."""
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        try:
+            r = httpx.get(f"{service.url}/v1/jobs/{jid}", headers=headers, timeout=10)
+            if r.status_code == 200:
+                job = r.json()
+                if job["state"] in until or (predicate is not None and predicate(job)):
+                    return job
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.2)
+    raise AssertionError(f"job {jid} did not get there in {timeout} s")
+
+
+def assert_matches_in_process(service, jid, body):
+    job = wait(service, jid)
+    assert job["state"] == "succeeded", job
+    ref = in_process(body)
+    total = body["population"] * body["generations"]
+    assert job["evaluations_done"] == total  # nothing lost, nothing counted twice
+    res = httpx.get(f"{service.url}/v1/jobs/{jid}/result", headers=ALICE, timeout=30).json()
+    assert strip(res["history"]) == strip(ref["history"])
+    best = min((e for e in ref["evaluations"] if e["feasible"]), key=lambda e: e["objective"])
+    assert res["best"]["x"] == best["x"] and res["best"]["objective"] == best["objective"]
+    assert len(res["best"]["reached"]) == service_targets()
+    return res
+
+
+def service_targets() -> int:
+    return builtin("mobile_platform").workspace.n_targets
+
+
+def test_a_job_over_http_equals_the_in_process_run(service):
+    body = job_body(seed=1)
+    job = submit(service, body)
+    assert_matches_in_process(service, job["id"], body)
+
+
+def test_worker_killed_mid_generation(service):
+    body = job_body(population=12, generations=3, seed=2, mode="paper")
+    job = submit(service, body)
+    wait(service, job["id"], predicate=lambda j: j["evaluations_done"] >= 15)
+    service.kill_worker("w0")
+    try:
+        assert_matches_in_process(service, job["id"], body)
+    finally:
+        service.start_worker("w0")
+        service.wait_ready(2)
+
+
+def test_redis_restarted_mid_job(service):
+    body = job_body(population=12, generations=3, seed=3, mode="paper")
+    job = submit(service, body)
+    wait(service, job["id"], predicate=lambda j: j["evaluations_done"] >= 6)
+    service.redis.restart()
+    assert_matches_in_process(service, job["id"], body)
+
+
+def test_api_restarted_mid_job(service):
+    body = job_body(population=12, generations=3, seed=4, mode="paper")
+    job = submit(service, body)
+    wait(service, job["id"], predicate=lambda j: j["evaluations_done"] >= 6)
+    service.stop_api()
+    time.sleep(1.0)
+    service.start_api()
+    assert_matches_in_process(service, job["id"], body)
+
+
+def test_cancel_stops_the_job(service):
+    body = job_body(population=12, generations=10, seed=5, mode="paper")
+    job = submit(service, body)
+    wait(service, job["id"], predicate=lambda j: j["evaluations_done"] >= 3)
+    r = httpx.post(f"{service.url}/v1/jobs/{job['id']}/cancel", headers=ALICE, timeout=10)
+    assert r.status_code == 202 and r.json()["state"] == "cancelled"
+    time.sleep(3.0)  # what was in flight finishes; nothing new starts
+    j = wait(service, job["id"])
+    assert j["state"] == "cancelled" and j["generation"] <= 1
+    time.sleep(2.0)
+    again = wait(service, job["id"])
+    assert again["generation"] == j["generation"]
+    assert again["evaluations_done"] <= 2 * 12
+
+
+def read_sse(service, jid, last_id=None, timeout=120):
+    headers = dict(ALICE)
+    if last_id:
+        headers["Last-Event-ID"] = last_id
+    events, ev = [], {}
+    with httpx.stream("GET", f"{service.url}/v1/jobs/{jid}/events", headers=headers,
+                      timeout=httpx.Timeout(10, read=timeout)) as r:  # fmt: skip
+        assert r.status_code == 200
+        assert r.headers["content-type"].startswith("text/event-stream")
+        for line in r.iter_lines():
+            if line.startswith(":"):
+                continue
+            if line:
+                k, _, v = line.partition(":")
+                ev[k] = v.strip()
+            elif ev:
+                events.append((ev["id"], ev["event"], json.loads(ev["data"])))
+                ev = {}
+    return events
+
+
+def test_sse_delivers_generations_in_order_and_resumes(service):
+    body = job_body(generations=4, seed=6)
+    job = submit(service, body)
+    live = read_sse(service, job["id"])  # opened while running, ends with the final state
+    gens = [d["generation"] for _, k, d in live if k == "generation"]
+    assert gens == [0, 1, 2, 3]
+    assert live[-1][1] == "state" and live[-1][2]["state"] == "succeeded"
+    ids = [i for i, _, _ in live]
+    assert ids == sorted(ids, key=lambda s: tuple(map(int, s.split("-"))))
+    resumed = read_sse(service, job["id"], last_id=live[1][0])
+    assert resumed == live[2:]
+
+
+def test_owners_are_isolated(service):
+    job = submit(service, job_body(generations=1, seed=7))
+    for method, path in [("GET", ""), ("GET", "/result"), ("POST", "/cancel"), ("GET", "/events")]:
+        r = httpx.request(method, f"{service.url}/v1/jobs/{job['id']}{path}", headers=BOB,
+                          timeout=10)  # fmt: skip
+        assert r.status_code == 404 and r.json() == {"detail": "job not found"}
+    listed = httpx.get(f"{service.url}/v1/jobs", headers=BOB, timeout=10).json()["data"]
+    ids = [j["id"] for j in listed]
+    assert job["id"] not in ids
+    wait(service, job["id"])
+
+
+@pytest.mark.parametrize(
+    "change, status, needle",
+    [
+        (lambda b: b["problem"].update(alpha=0), 422, "alpha"),
+        (lambda b: b["problem"].update(alpha=101), 422, "alpha"),
+        (lambda b: b.update(colour="red"), 422, "colour"),
+        (lambda b: b["problem"]["workspace"].update(builtin=None, id="nope"), 422, "nope"),
+        (lambda b: b.update(population=10_000), 422, "population"),
+    ],
+)
+def test_bad_jobs_get_4xx_and_create_nothing(service, change, status, needle):
+    before = httpx.get(f"{service.url}/v1/jobs", headers=ALICE, timeout=10).json()["count"]
+    body = job_body()
+    change(body)
+    r = httpx.post(f"{service.url}/v1/jobs", json=body, headers=ALICE, timeout=10)
+    assert r.status_code == status and needle in r.text
+    after = httpx.get(f"{service.url}/v1/jobs", headers=ALICE, timeout=10).json()["count"]
+    assert after == before
+
+
+def test_ten_concurrent_jobs_from_two_owners(service):
+    bodies = [job_body(population=6, generations=2, seed=100 + i) for i in range(10)]
+    jobs: list[tuple[dict, dict]] = [None] * 10  # type: ignore[list-item]
+
+    def go(i):
+        who = ALICE if i % 2 == 0 else BOB
+        jobs[i] = (submit(service, bodies[i], headers=who), who)
+
+    threads = [threading.Thread(target=go, args=(i,)) for i in range(10)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    for (job, who), body in zip(jobs, bodies, strict=True):
+        done = wait(service, job["id"], headers=who)
+        assert done["state"] == "succeeded"
+        res = httpx.get(f"{service.url}/v1/jobs/{job['id']}/result", headers=who,
+                        timeout=30).json()  # fmt: skip
+        assert strip(res["history"]) == strip(in_process(body)["history"])
