@@ -199,10 +199,47 @@ def cmd_result(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_local(args: argparse.Namespace) -> int:
+    from api.local import Service
+
+    svc = Service(Path(args.dir), args.workers, tokens={args.token: "local"})
+    svc.api_port = args.port
+    svc.start()
+    print(f"crdesign is up at {svc.url} (token {args.token}, {args.workers} workers, logs in "
+          f"{svc.logs}); Ctrl-C stops it", file=sys.stderr)  # fmt: skip
+    try:
+        while True:
+            time.sleep(1)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        svc.stop()
+    return 0
+
+
+def cmd_bench_service(args: argparse.Namespace) -> int:
+    from api.bench_service import run
+
+    print(json.dumps(run(args.population, args.generations), indent=2))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="crdesign", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
     add_commands(sub)
+
+    lo = sub.add_parser("local", help="run redis-server, the API and workers here (no Docker)")
+    lo.add_argument("--workers", type=int, default=2)
+    lo.add_argument("--port", type=int, default=8000)
+    lo.add_argument("--token", default="change-me-local")
+    lo.add_argument("--dir", default="runs/local", help="Redis data and logs")
+    lo.set_defaults(func=cmd_local)
+
+    bs = sub.add_parser("bench-service", help="service vs in-process wall time, 2 vs 1 worker")
+    bs.add_argument("--population", type=int, default=100)
+    bs.add_argument("--generations", type=int, default=20)
+    bs.set_defaults(func=cmd_bench_service)
 
     s = sub.add_parser("serve", help="run the HTTP API (uvicorn)")
     s.add_argument("--host", default="127.0.0.1")

@@ -5,12 +5,14 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 import pytest
-from service_harness import Service
+from service_harness import make_service
+
+from api.local import Service
 
 
 @pytest.fixture(scope="module")
 def service(tmp_path_factory) -> Iterator[Service]:
-    svc = Service(tmp_path_factory.mktemp("service"))
+    svc = make_service(tmp_path_factory.mktemp("service"))
     svc.start()
     yield svc
     svc.stop()

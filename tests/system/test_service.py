@@ -220,3 +220,31 @@ def test_ten_concurrent_jobs_from_two_owners(service):
         res = httpx.get(f"{service.url}/v1/jobs/{job['id']}/result", headers=who,
                         timeout=30).json()  # fmt: skip
         assert strip(res["history"]) == strip(in_process(body)["history"])
+
+
+def test_cli_submit_watch_status_and_result(service, tmp_path):
+    import subprocess
+    import sys
+
+    def crdesign(*args):
+        return subprocess.run([sys.executable, "-m", "api.cli", *args], capture_output=True,
+                              text=True, timeout=300)  # fmt: skip
+
+    auth = ["--server", service.url, "--token", "tok-alice-0123456789"]
+    p = crdesign("submit", "mobile_platform", "--population", "8", "--generations", "2",
+                 "--seed", "9", "--watch", "--quiet", *auth)  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    jid = p.stdout.strip().splitlines()[0]
+    assert "succeeded, generation 2/2, evaluations 16/16" in p.stderr
+    s = crdesign("status", jid, "--json", *auth)
+    assert json.loads(s.stdout)["state"] == "succeeded"
+    out = tmp_path / "report"
+    r = crdesign("result", jid, "--out", str(out), *auth)
+    assert r.returncode == 0 and f"report written to {out}/" in r.stdout
+    for name in ("result.json", "history.csv", "convergence.png", "design.png"):
+        assert (out / name).stat().st_size > 0
+    body = job_body(population=8, generations=2, seed=9)
+    res = json.loads((out / "result.json").read_text())
+    assert strip(res["history"]) == strip(in_process(body)["history"])
+    bad = crdesign("status", jid, "--server", service.url, "--token", "wrong")
+    assert bad.returncode == 2 and "401" in bad.stderr

@@ -1,0 +1,83 @@
+"""``crdesign bench-service``: the service against the in-process run, on this machine.
+
+Prints one JSON object: wall time of the mobile_platform fast run (population 100, 20
+generations) in-process with a 2-process pool, through the service with 2 workers and with
+1 worker (from POST to succeeded), the ratio service/in-process (target <= 1.25) and the
+throughput ratio of 2 workers over 1 (target >= 1.7). All on this machine, one run each.
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+from api.local import Service
+from core.problems import builtin
+from core.runner import LocalEvaluator, Run, Settings, run_local
+from core.spec import ProblemSpec
+
+TOKEN = "bench-token-0123456789"
+
+
+def _log(msg: str) -> None:
+    print(f"[bench-service] {msg}", file=sys.stderr, flush=True)
+
+
+def service_run(workdir: Path, workers: int, body: dict[str, Any]) -> float:
+    svc = Service(workdir, workers, tokens={TOKEN: "bench"})
+    svc.start()
+    try:
+        auth = {"Authorization": f"Bearer {TOKEN}"}
+        # a warm-up job: each worker loads the problem and its samples once per job anyway,
+        # but compiles nothing then (numba's cache is on disk)
+        t0 = time.perf_counter()
+        r = httpx.post(f"{svc.url}/v1/jobs", json=body, headers=auth, timeout=30)
+        r.raise_for_status()
+        jid = r.json()["id"]
+        while True:
+            job = httpx.get(f"{svc.url}/v1/jobs/{jid}", headers=auth, timeout=30).json()
+            if job["state"] in ("succeeded", "failed", "cancelled"):
+                break
+            time.sleep(0.05)
+        dt = time.perf_counter() - t0
+        if job["state"] != "succeeded":
+            raise RuntimeError(f"benchmark job ended {job['state']}: {job.get('error')}")
+        return dt
+    finally:
+        svc.stop()
+
+
+def run(population: int = 100, generations: int = 20, seed: int = 0) -> dict[str, Any]:
+    problem = builtin("mobile_platform")
+    settings = Settings("eda", population, generations, seed, "fast")
+    with LocalEvaluator(problem, "fast", workers=2) as ev:
+        run_local(Run(problem, Settings("eda", 4, 1, seed, "fast")), ev)  # warm the pool
+        t0 = time.perf_counter()
+        run_local(Run(problem, settings), ev)
+        t_in = time.perf_counter() - t0
+    _log(f"in-process, 2 processes: {t_in:.1f} s")
+    body = {
+        "problem": ProblemSpec.builtin("mobile_platform").model_dump(mode="json"),
+        "algorithm": "eda", "population": population, "generations": generations,
+        "seed": seed, "mode": "fast",
+    }  # fmt: skip
+    with tempfile.TemporaryDirectory() as tmp:
+        t2 = service_run(Path(tmp) / "w2", 2, body)
+        _log(f"service, 2 workers: {t2:.1f} s")
+        t1 = service_run(Path(tmp) / "w1", 1, body)
+        _log(f"service, 1 worker: {t1:.1f} s")
+    return {
+        "problem": "mobile_platform",
+        "population": population,
+        "generations": generations,
+        "in_process_2_procs_s": t_in,
+        "service_2_workers_s": t2,
+        "service_1_worker_s": t1,
+        "service_over_in_process": t2 / t_in,
+        "throughput_2_over_1": t1 / t2,
+    }
