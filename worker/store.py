@@ -26,6 +26,14 @@ STATES = ("queued", "running", "succeeded", "failed", "cancelled")
 FINAL = ("succeeded", "failed", "cancelled")
 
 
+_TRANSITION = """
+local s = redis.call('HGET', KEYS[1], 'state')
+if (not s) or s == 'succeeded' or s == 'failed' or s == 'cancelled' then return 0 end
+for i = 1, #ARGV, 2 do redis.call('HSET', KEYS[1], ARGV[i], ARGV[i + 1]) end
+return 1
+"""
+
+
 def _j(v: Any) -> str:
     return json.dumps(v, allow_nan=False)
 
@@ -142,6 +150,21 @@ class JobStore:
         self.r.hset(f"{P}job:{jid}", mapping=enc)
         if fields.get("state") in FINAL:
             self.r.srem(f"{P}jobs:active", jid)
+
+    def transition(self, jid: str, **fields: Any) -> bool:
+        """Update the job only while it is not final, atomically (a cancel racing the last
+        generation: exactly one of them wins). Returns whether it happened."""
+        enc = {k: (_j(v) if isinstance(v, dict | list) else v) for k, v in fields.items()}
+        enc["updated_at"] = repr(time.time())
+        args = [x for kv in enc.items() for x in kv]
+        ok = self.r.eval(_TRANSITION, 1, f"{P}job:{jid}", *args)
+        if ok and fields.get("state") in FINAL:
+            self.r.srem(f"{P}jobs:active", jid)
+        return bool(ok)
+
+    def cancel(self, jid: str) -> bool:
+        """Cancel a queued or running job; False if it has already finished."""
+        return self.transition(jid, state="cancelled", cancel_requested="1")
 
     def state(self, jid: str) -> str | None:
         s = self.r.hget(f"{P}job:{jid}", "state")

@@ -165,14 +165,13 @@ def read_result(job_id: str, owner: Owner, store: StoreDep) -> dict[str, Any]:
 )
 def cancel_job(job_id: str, owner: Owner, store: StoreDep) -> JobPublic:
     """Stop a queued or running job; evaluations in flight finish but count for nothing."""
-    job = _owned(store, owner, job_id)
-    if job["state"] in FINAL:
+    _owned(store, owner, job_id)
+    if not store.cancel(job_id):  # atomic: the job may finish at this very moment
+        state = store.state(job_id)
         raise HTTPException(
             status.HTTP_409_CONFLICT,
-            f"job is {job['state']}; only queued or running jobs can be cancelled",
+            f"job is {state}; only queued or running jobs can be cancelled",
         )
-    store.request_cancel(job_id)
-    store.update_job(job_id, state="cancelled")
     store.add_event(job_id, "state", {"state": "cancelled"})
     return read_job(job_id, owner, store)
 

@@ -139,3 +139,13 @@ def test_a_job_that_cannot_run_fails_with_its_reason(store):
     job = store.job(jid)
     assert job["state"] == "failed" and "select generation needs a cheap objective" in job["error"]
     assert np.isfinite(job["created_at"])
+
+
+def test_final_states_do_not_overwrite_each_other(store):
+    a, _ = store.create_job("alice", SPEC, total=1)
+    assert store.cancel(a) and store.state(a) == "cancelled"
+    assert not store.transition(a, state="succeeded")
+    assert store.state(a) == "cancelled" and a not in store.active_jobs()
+    b, _ = store.create_job("alice", SPEC, total=1)
+    assert store.transition(b, state="succeeded")
+    assert not store.cancel(b) and store.state(b) == "succeeded"
