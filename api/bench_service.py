@@ -37,13 +37,20 @@ def service_run(workdir: Path, workers: int, body: dict[str, Any]) -> float:
         # but compiles nothing then (numba's cache is on disk)
         t0 = time.perf_counter()
         r = httpx.post(f"{svc.url}/v1/jobs", json=body, headers=auth, timeout=30)
-        r.raise_for_status()
+        if r.status_code != 202:
+            raise RuntimeError(f"POST /v1/jobs: {r.status_code} {r.text}")
         jid = r.json()["id"]
         while True:
-            job = httpx.get(f"{svc.url}/v1/jobs/{jid}", headers=auth, timeout=30).json()
+            resp = httpx.get(f"{svc.url}/v1/jobs/{jid}", headers=auth, timeout=30)
+            if resp.status_code != 200:
+                raise RuntimeError(
+                    f"GET job: {resp.status_code} {resp.text}\n"
+                    + (svc.logs / "api.log").read_text()[-3000:]
+                )
+            job = resp.json()
             if job["state"] in ("succeeded", "failed", "cancelled"):
                 break
-            time.sleep(0.05)
+            time.sleep(0.25)  # a light poll: the benchmark must not take the workers' CPU
         dt = time.perf_counter() - t0
         if job["state"] != "succeeded":
             raise RuntimeError(f"benchmark job ended {job['state']}: {job.get('error')}")

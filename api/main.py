@@ -12,7 +12,7 @@ from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
-from api.routes import health, jobs, workspaces
+from api.routes import health, jobs, web, workspaces
 from worker.settings import Settings, get_settings
 from worker.store import JobStore
 
@@ -39,6 +39,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(health.router)
     app.include_router(workspaces.router)
     app.include_router(jobs.router)
+    app.include_router(web.router)
     return app
 
 

@@ -192,7 +192,15 @@ class JobStore:
 
     # ---------------------------------------------------------------- run state
     def save_run(self, jid: str, state: dict[str, Any]) -> None:
-        self.r.set(f"{P}job:{jid}:run", _j(state))
+        # the history is kept apart too: snapshots read it without every evaluation
+        pipe = self.r.pipeline(transaction=True)
+        pipe.set(f"{P}job:{jid}:run", _j(state))
+        pipe.set(f"{P}job:{jid}:history", _j(state["history"]))
+        pipe.execute()
+
+    def history(self, jid: str) -> list[dict[str, Any]]:
+        raw = self.r.get(f"{P}job:{jid}:history")
+        return [] if raw is None else json.loads(raw)
 
     def load_run(self, jid: str) -> dict[str, Any] | None:
         raw = self.r.get(f"{P}job:{jid}:run")

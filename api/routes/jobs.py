@@ -138,8 +138,7 @@ def list_jobs(owner: Owner, store: StoreDep) -> JobsPublic:
 def read_job(job_id: str, owner: Owner, store: StoreDep) -> JobPublic:
     """A snapshot: state, progress, best design so far and the per-generation history."""
     job = _owned(store, owner, job_id)
-    run = store.load_run(job_id)
-    return _public(job, run["history"] if run else None)
+    return _public(job, store.history(job_id))
 
 
 @router.get(
