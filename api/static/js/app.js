@@ -1,0 +1,595 @@
+// The crdesign web client: sign-in, the new-job form, the job list and the job view.
+
+import { api, ApiError, auth, FINAL, onUnauthorized, streamEvents } from "./api.js";
+import { JobForm } from "./form.js";
+import { drawPlot } from "./plot.js";
+import { $, designBounds, designNames, download, fmt, historyCsv, pct, setText, sleep, UNITS } from "./util.js";
+import { View3D } from "./view3d.js";
+
+const LIST_EVERY_MS = 2000;
+const POLL_EVERY_MS = 2000;
+const STREAM_RETRIES = 3;
+// what this tab submitted: job id -> JobCreate body (objective unit, length names)
+const SUBMITTED_KEY = "crdesign.submitted";
+
+function submitted() {
+  try {
+    return JSON.parse(sessionStorage.getItem(SUBMITTED_KEY) || "{}");
+  } catch {
+    return {};
+  }
+}
+
+function remember(jobId, body) {
+  const all = submitted();
+  const robot = body.problem?.robot;
+  all[jobId] = {
+    objective: body.problem?.objective,
+    names: designNames(robot),
+    bounds: designBounds(robot),
+  };
+  const ids = Object.keys(all);
+  for (const id of ids.slice(0, Math.max(0, ids.length - 200))) delete all[id];
+  sessionStorage.setItem(SUBMITTED_KEY, JSON.stringify(all));
+}
+
+function showStatus(msg) {
+  const el = $("#status");
+  el.textContent = msg || "";
+  el.hidden = !msg;
+}
+
+// ---------------------------------------------------------------------------- sign-in
+
+const session = {
+  listTimer: null,
+  async signIn(token, { fromStorage = false } = {}) {
+    const err = $("#login-error");
+    err.hidden = true;
+    $("#login-btn").disabled = true;
+    try {
+      const list = await api("/v1/jobs", { token });
+      auth.set(token);
+      enterApp(list);
+    } catch (e) {
+      if (e instanceof ApiError && e.status === 401) {
+        auth.clear();
+        showLogin(
+          fromStorage
+            ? "API key refused: the stored key is no longer accepted; sign in again."
+            : `API key refused (${e.message}).`,
+        );
+      } else {
+        showLogin(`Cannot sign in: ${e.message}`);
+      }
+    } finally {
+      $("#login-btn").disabled = false;
+    }
+  },
+  signOut(message) {
+    auth.clear();
+    clearInterval(this.listTimer);
+    this.listTimer = null;
+    jobView.close();
+    showLogin(message);
+  },
+};
+
+function showLogin(message) {
+  $("#app").hidden = true;
+  $("#session").hidden = true;
+  $("#login").hidden = false;
+  const err = $("#login-error");
+  err.textContent = message || "";
+  err.hidden = !message;
+  $("#api-key").focus();
+}
+
+let form = null;
+
+function enterApp(list) {
+  $("#login").hidden = true;
+  $("#app").hidden = false;
+  $("#session").hidden = false;
+  $("#api-key").value = "";
+  setText($("#session-label"), `signed in · key …${auth.token.slice(-4)}`);
+  showStatus("");
+  if (!form) {
+    form = new JobForm($("#job-form"), {
+      onSubmitted: (job, body) => {
+        remember(job.id, body);
+        jobList.upsert(job);
+        openJob(job.id);
+      },
+    });
+    form.loadBuiltins();
+  }
+  jobList.render(list);
+  clearInterval(session.listTimer);
+  session.listTimer = setInterval(() => jobList.refresh(), LIST_EVERY_MS);
+  const fromHash = /^#job=([\w-]+)$/.exec(location.hash);
+  if (fromHash && !jobView.id) openJob(fromHash[1]);
+}
+
+onUnauthorized(() => session.signOut("API key refused: the server no longer accepts it."));
+
+// ---------------------------------------------------------------------------- job list
+
+const jobList = {
+  rows: new Map(),
+  jobs: new Map(),
+  busy: false,
+
+  async refresh() {
+    if (this.busy || document.visibilityState === "hidden" || !auth.token) return;
+    this.busy = true;
+    try {
+      this.render(await api("/v1/jobs"));
+      showStatus("");
+    } catch (e) {
+      if (!(e instanceof ApiError && e.status === 401)) showStatus(`Job list: ${e.message}`);
+    } finally {
+      this.busy = false;
+    }
+  },
+
+  render(list) {
+    const tbody = $("#jobs-table tbody");
+    const seen = new Set();
+    let before = null;
+    for (const job of [...list.data].reverse()) {
+      // newest first: insert from the oldest upwards
+      seen.add(job.id);
+      const tr = this._row(job);
+      if (tr.parentNode !== tbody || tr.nextSibling !== before) tbody.insertBefore(tr, before);
+      before = tr;
+      this.jobs.set(job.id, job);
+      if (job.id === jobView.id) jobView.merge(job);
+    }
+    for (const [id, tr] of this.rows) {
+      if (!seen.has(id)) {
+        tr.remove();
+        this.rows.delete(id);
+        this.jobs.delete(id);
+      }
+    }
+    setText($("#jobs-count"), `(${list.count})`);
+    $("#jobs-empty").hidden = list.count > 0;
+    this.select(jobView.id);
+  },
+
+  upsert(job) {
+    this.jobs.set(job.id, job);
+    const tbody = $("#jobs-table tbody");
+    const tr = this._row(job);
+    if (!tr.parentNode) tbody.prepend(tr);
+    $("#jobs-empty").hidden = true;
+  },
+
+  _row(job) {
+    let tr = this.rows.get(job.id);
+    if (!tr) {
+      tr = document.createElement("tr");
+      tr.dataset.jobId = job.id;
+      tr.innerHTML =
+        '<td class="id"></td><td class="created"></td><td><span class="state"></span></td>' +
+        '<td class="progress-cell"><span class="ptext"></span><div class="bar"><div></div></div></td>' +
+        '<td class="best"></td>';
+      tr.tabIndex = 0;
+      tr.addEventListener("click", () => openJob(job.id));
+      tr.addEventListener("keydown", (e) => {
+        if (e.key === "Enter" || e.key === " ") {
+          e.preventDefault();
+          openJob(job.id);
+        }
+      });
+      this.rows.set(job.id, tr);
+    }
+    tr.dataset.state = job.state;
+    setText(tr.querySelector(".id"), job.id.slice(0, 8));
+    tr.querySelector(".id").title = job.id;
+    setText(tr.querySelector(".created"), new Date(job.created_at).toLocaleString());
+    const st = tr.querySelector(".state");
+    st.dataset.state = job.state;
+    setText(st, job.state);
+    setText(
+      tr.querySelector(".ptext"),
+      `gen ${job.generation}/${job.generations} · ${job.evaluations_done}/${job.evaluations_total} evals`,
+    );
+    const frac = job.evaluations_total ? job.evaluations_done / job.evaluations_total : 0;
+    tr.querySelector(".bar > div").style.width = `${Math.min(100, 100 * frac).toFixed(1)}%`;
+    const unit = UNITS[submitted()[job.id]?.objective] || "";
+    setText(
+      tr.querySelector(".best"),
+      job.best ? `${fmt(job.best.objective)}${unit ? ` ${unit}` : ""} (${pct(job.best.reachability)})` : "–",
+    );
+    return tr;
+  },
+
+  select(id) {
+    for (const [jid, tr] of this.rows) tr.classList.toggle("selected", jid === id);
+  },
+};
+
+// ---------------------------------------------------------------------------- job view
+
+class JobView {
+  constructor() {
+    this.id = null;
+    this.ctrl = null;
+    this.view3d = new View3D($("#view3d"));
+    this.plot = $("#plot");
+    new ResizeObserver(() => this.requestPlot()).observe(this.plot);
+    $("#cancel-btn").addEventListener("click", () => this.cancel());
+    $("#download-json").addEventListener("click", () => this.downloadJson());
+    $("#download-csv").addEventListener("click", () => this.downloadCsv());
+    $("#proj-toggle").addEventListener("click", () => {
+      this.view3d.setPerspective(!this.view3d.perspective);
+      this._projLabel();
+    });
+    $("#view-reset").addEventListener("click", () => this.view3d.reset());
+    this._projLabel();
+    this.plotPending = false;
+  }
+
+  _projLabel() {
+    // the button names the projection it switches to
+    setText($("#proj-toggle"), this.view3d.perspective ? "Orthographic" : "Perspective");
+  }
+
+  close() {
+    this.ctrl?.abort();
+    this.ctrl = null;
+    this.id = null;
+    $("#job-view").hidden = true;
+  }
+
+  open(id) {
+    this.close();
+    this.id = id;
+    this.ctrl = new AbortController();
+    this.job = null;
+    this.history = [];
+    this.result = null;
+    this.best = null;
+    const meta = submitted()[id] || {};
+    this.unit = UNITS[meta.objective] || "";
+    this.names = meta.names || [];
+    this.bounds = meta.bounds?.[0]?.length === this.names.length ? meta.bounds : null;
+    setText($("#job-id"), id);
+    $("#job-id").title = id;
+    setText($("#gen-count"), "0");
+    setText($("#gen-total"), "–");
+    setText($("#evals"), "–");
+    setText($("#best-objective"), "–");
+    setText($("#best-reach"), "–");
+    setText($("#stream-status"), "");
+    delete $("#job-view").dataset.transport;
+    $("#job-error").hidden = true;
+    $("#progress-bar").style.width = "0";
+    $("#lengths-table tbody").replaceChildren();
+    setText($("#lengths-note"), "");
+    this.plot.dataset.points = "0";
+    this._show3d(false, "The 3D view appears when the job has succeeded.");
+    this.view3d.setView(null);
+    this._state("queued");
+    $("#job-view").hidden = false;
+    this.requestPlot();
+    this.run(id, this.ctrl.signal);
+  }
+
+  alive(id, signal) {
+    return !signal.aborted && this.id === id;
+  }
+
+  async run(id, signal) {
+    try {
+      const job = await api(`/v1/jobs/${encodeURIComponent(id)}`, { signal });
+      if (!this.alive(id, signal)) return;
+      this.apply(job);
+      if (!FINAL.has(job.state)) await this.follow(id, signal);
+      if (!this.alive(id, signal)) return;
+      await this.finish(id, signal);
+    } catch (e) {
+      if (e.name === "AbortError" || !this.alive(id, signal)) return;
+      this._error(e.status === 404 ? "No such job (of yours)." : e.message);
+    }
+  }
+
+  /** Live updates: the event stream, retried with Last-Event-ID, then polling. */
+  async follow(id, signal) {
+    const cursor = { lastEventId: null };
+    let failures = 0;
+    while (this.alive(id, signal)) {
+      try {
+        setText($("#stream-status"), failures ? "reconnecting…" : "connecting…");
+        const { final } = await streamEvents(id, {
+          cursor,
+          signal,
+          onOpen: () => {
+            $("#job-view").dataset.transport = "stream";
+            setText($("#stream-status"), "● live");
+          },
+          onEvent: (ev) => this.onEvent(ev),
+        });
+        if (final) {
+          setText($("#stream-status"), "");
+          return;
+        }
+        failures += 1; // closed without a final state: resume from the cursor
+      } catch (e) {
+        if (e.name === "AbortError" || !this.alive(id, signal)) return;
+        if (e instanceof ApiError && (e.status === 401 || e.status === 404)) throw e;
+        failures += 1;
+      }
+      if (FINAL.has(this.job?.state)) return;
+      if (failures >= STREAM_RETRIES) break;
+      await sleep(500 * failures, signal);
+    }
+    await this.poll(id, signal);
+  }
+
+  async poll(id, signal) {
+    $("#job-view").dataset.transport = "polling";
+    setText($("#stream-status"), "polling every 2 s");
+    while (this.alive(id, signal)) {
+      try {
+        const job = await api(`/v1/jobs/${encodeURIComponent(id)}`, { signal });
+        if (!this.alive(id, signal)) return;
+        this.apply(job);
+        if (FINAL.has(job.state)) {
+          setText($("#stream-status"), "polling (the event stream was unavailable)");
+          return;
+        }
+      } catch (e) {
+        if (e.name === "AbortError" || !this.alive(id, signal)) return;
+        if (e instanceof ApiError && (e.status === 401 || e.status === 404)) throw e;
+        setText($("#stream-status"), `polling (last try failed: ${e.message})`);
+      }
+      await sleep(POLL_EVERY_MS, signal);
+    }
+  }
+
+  async finish(id, signal) {
+    const job = await api(`/v1/jobs/${encodeURIComponent(id)}`, { signal });
+    if (!this.alive(id, signal)) return;
+    this.apply(job);
+    if (job.state !== "succeeded") {
+      this._show3d(false, `No design to show: the job ${job.state}.`);
+      return;
+    }
+    setText($("#view-note"), "loading the result…");
+    const result = await api(`/v1/jobs/${encodeURIComponent(id)}/result`, { signal });
+    if (!this.alive(id, signal)) return;
+    this.result = result;
+    const p = result.problem || {};
+    this.unit = p.unit || UNITS[p.objective] || this.unit;
+    if (p.design_variables) this.names = p.design_variables;
+    if (p.lower && p.upper) this.bounds = [p.lower, p.upper];
+    if (result.history) this.history = result.history;
+    if (result.best) {
+      this.best = {
+        objective: result.best.objective,
+        reachability: result.best.reachability,
+        x: result.best.x,
+        lengths: result.best.lengths,
+      };
+    }
+    this.renderNumbers();
+    if (result.view) {
+      this._show3d(true);
+      this.view3d.setView(result.view);
+      setText($("#legend-reached"), String(result.view.reached.filter(Boolean).length));
+      setText($("#legend-missed"), String(result.view.reached.filter((r) => !r).length));
+    } else {
+      this._show3d(false, "The job found no feasible design: nothing to draw.");
+    }
+  }
+
+  /** A JobPublic snapshot (with or without history). */
+  apply(job) {
+    this.job = { ...(this.job || {}), ...job };
+    if (job.history && job.history.length >= this.history.length) this.history = job.history;
+    if (job.best) this.best = job.best;
+    if (job.best?.lengths && !this.names.length) this.names = Object.keys(job.best.lengths);
+    this._state(job.state);
+    this.renderNumbers();
+    this._syncRow();
+  }
+
+  /** Keep this job's row in the list as fresh as the view. */
+  _syncRow() {
+    if (!this.job?.id) return;
+    const { history: _history, ...summary } = this.job;
+    jobList.upsert({ ...summary, best: this.best?.lengths ? this.best : summary.best });
+  }
+
+  /** A job list entry for this job: progress counters and the best so far. */
+  merge(job) {
+    if (!this.job || FINAL.has(this.job.state)) return;
+    this.job.evaluations_done = Math.max(this.job.evaluations_done || 0, job.evaluations_done);
+    this.job.evaluations_total = job.evaluations_total;
+    this.job.generation = Math.max(this.job.generation || 0, job.generation);
+    if (job.best && (!this.best || job.best.objective <= this.best.objective)) this.best = job.best;
+    if (job.best?.lengths && !this.names.length) this.names = Object.keys(job.best.lengths);
+    this.renderNumbers();
+  }
+
+  onEvent(ev) {
+    if (ev.event === "generation" && ev.data && typeof ev.data.generation === "number") {
+      const rec = ev.data;
+      const i = this.history.findIndex((h) => h.generation === rec.generation);
+      if (i >= 0) this.history[i] = rec;
+      else {
+        this.history.push(rec);
+        this.history.sort((a, b) => a.generation - b.generation);
+      }
+      if (this.job) {
+        this.job.generation = Math.max(this.job.generation || 0, this.history.length);
+        if (this.job.state === "queued") this._state("running");
+      }
+      if (rec.best_x && typeof rec.best_objective === "number") {
+        this.best = {
+          objective: rec.best_objective,
+          reachability: rec.best_reachability,
+          x: rec.best_x,
+          lengths:
+            this.names.length === rec.best_x.length
+              ? Object.fromEntries(this.names.map((n, i) => [n, rec.best_x[i]]))
+              : null,
+        };
+      }
+      this.renderNumbers();
+    } else if (ev.event === "state" && ev.data?.state) {
+      if (this.job) this.job.state = ev.data.state;
+      if (ev.data.error && this.job) this.job.error = ev.data.error;
+      this._state(ev.data.state);
+      this.renderNumbers();
+    }
+    this._syncRow();
+  }
+
+  _state(state) {
+    const el = $("#job-state");
+    el.dataset.state = state;
+    setText(el, state);
+    $("#cancel-btn").disabled = FINAL.has(state);
+    $("#download-json").disabled = state !== "succeeded";
+    $("#download-csv").disabled = !this.history?.length;
+  }
+
+  renderNumbers() {
+    const job = this.job;
+    if (!job) return;
+    const gens = Math.max(job.generation || 0, this.history.length);
+    setText($("#gen-count"), String(gens));
+    setText($("#gen-total"), String(job.generations ?? "–"));
+    const done = job.evaluations_done;
+    setText($("#evals"), `${done ?? 0} / ${job.evaluations_total ?? 0}`);
+    const frac = job.evaluations_total ? (done || 0) / job.evaluations_total : 0;
+    $("#progress-bar").style.width = `${Math.min(100, 100 * frac).toFixed(1)}%`;
+    const best = this.best;
+    setText($("#best-objective"), best ? `${fmt(best.objective)}${this.unit ? ` ${this.unit}` : ""}` : "–");
+    setText($("#best-reach"), best ? pct(best.reachability) : "–");
+    $("#download-csv").disabled = !this.history.length;
+    const err = $("#job-error");
+    err.hidden = !job.error;
+    if (job.error) setText(err, `Error: ${job.error}`);
+    this.renderLengths();
+    this.requestPlot();
+  }
+
+  renderLengths() {
+    const tbody = $("#lengths-table tbody");
+    const best = this.best;
+    let rows = [];
+    if (best?.lengths) rows = Object.entries(best.lengths);
+    else if (best?.x) {
+      rows = best.x.map((v, i) => [this.names[i] || `x${i + 1}`, v]);
+    }
+    const key = JSON.stringify(rows) + JSON.stringify(this.bounds);
+    if (tbody.dataset.key === key) return;
+    tbody.dataset.key = key;
+    tbody.replaceChildren(
+      ...rows.map(([name, v], i) => {
+        const tr = document.createElement("tr");
+        const b = this.bounds?.[0]?.[i] !== undefined ? `[${this.bounds[0][i]}, ${this.bounds[1][i]}]` : "";
+        for (const [text, cls] of [[name, ""], [fmt(v, 5), "num"], [b, "num"]]) {
+          const td = document.createElement("td");
+          td.textContent = text;
+          if (cls) td.className = cls;
+          tr.append(td);
+        }
+        return tr;
+      }),
+    );
+    const state = this.job?.state;
+    setText(
+      $("#lengths-note"),
+      !rows.length ? "(no feasible design yet)" : state === "succeeded" ? "" : "(best so far)",
+    );
+  }
+
+  requestPlot() {
+    if (this.plotPending) return;
+    this.plotPending = true;
+    requestAnimationFrame(() => {
+      this.plotPending = false;
+      if (!$("#job-view").hidden) drawPlot(this.plot, this.history || [], { unit: this.unit });
+    });
+  }
+
+  _show3d(on, note = "") {
+    $("#view3d").hidden = !on;
+    $("#view-legend").hidden = !on;
+    $("#view-note").hidden = on;
+    setText($("#view-note"), note);
+    $("#proj-toggle").disabled = !on;
+    $("#view-reset").disabled = !on;
+  }
+
+  _error(msg) {
+    const el = $("#job-error");
+    el.hidden = false;
+    setText(el, msg);
+  }
+
+  async cancel() {
+    const id = this.id;
+    if (!id) return;
+    $("#cancel-btn").disabled = true;
+    try {
+      const job = await api(`/v1/jobs/${encodeURIComponent(id)}/cancel`, { method: "POST" });
+      if (this.id === id) this.apply(job);
+      jobList.upsert(job);
+    } catch (e) {
+      if (this.id !== id) return;
+      this._error(`Cancel: ${e.message}`);
+      $("#cancel-btn").disabled = FINAL.has(this.job?.state);
+    }
+  }
+
+  async downloadJson() {
+    if (!this.id) return;
+    try {
+      const result =
+        this.result || (await api(`/v1/jobs/${encodeURIComponent(this.id)}/result`));
+      download("result.json", JSON.stringify(result, null, 1), "application/json");
+    } catch (e) {
+      this._error(`Download: ${e.message}`);
+    }
+  }
+
+  downloadCsv() {
+    const n = this.history.find((h) => h.best_x)?.best_x.length || 0;
+    const names = this.names.length === n ? this.names : [];
+    download("history.csv", historyCsv(this.history, names), "text/csv");
+  }
+}
+
+const jobView = new JobView();
+
+function openJob(id) {
+  if (jobView.id !== id) jobView.open(id);
+  jobList.select(id);
+  if (location.hash !== `#job=${id}`) history.replaceState(null, "", `#job=${id}`);
+}
+
+// ---------------------------------------------------------------------------- start
+
+$("#login-form").addEventListener("submit", (e) => {
+  e.preventDefault();
+  const key = $("#api-key").value.trim();
+  if (!key) {
+    showLogin("Enter an API key.");
+    return;
+  }
+  session.signIn(key);
+});
+$("#logout-btn").addEventListener("click", () => session.signOut(""));
+document.addEventListener("visibilitychange", () => {
+  if (document.visibilityState === "visible" && auth.token) jobList.refresh();
+});
+
+if (auth.token) session.signIn(auth.token, { fromStorage: true });
+else showLogin("");

@@ -1,0 +1,459 @@
+// The new-job form: pre-filled from a built-in problem (GET /v1/builtins) or an uploaded
+// STL (POST /v1/workspaces), turned into a JobCreate body, with the server's 4xx messages
+// shown next to the fields they name.
+
+import { api, ApiError, cleanMsg } from "./api.js";
+import { $, $$, fmt } from "./util.js";
+
+const UPLOAD = "__upload__";
+const VECS = ["base_position", "base_tangent", "base_normal"];
+const PARTS = ["base", "spine", "top"];
+// words in a plain {"detail": "..."} message that name a field, most specific first
+const MENTIONS = [
+  "base_position", "base_tangent", "base_normal", "r_min", "default_design", "population",
+  "generations", "algorithm", "objective", "alpha", "sigma", "epsilon", "payload", "mode",
+  "workspace", "joints", "robot", "seed", "pitch",
+];
+const ALIASES = { robot: "joints", default_design: "joints", pitch: "workspace" };
+
+export class JobForm {
+  constructor(root, { onSubmitted }) {
+    this.root = root;
+    this.onSubmitted = onSubmitted;
+    this.builtins = {};
+    this.base = null; // the spec the form was filled from (keeps fields the form lacks)
+    this.upload = null; // {workspace summary, file name} of the last good upload
+    this.uploading = null;
+    this.source = $("#ws-source", root);
+    this.file = $("#stl-file", root);
+    this.pitch = $("#ws-pitch", root);
+    this.joints = $("#joints-table tbody", root);
+    this.source.addEventListener("change", () => this._sourceChanged());
+    this.file.addEventListener("change", () => this._upload());
+    this.pitch.addEventListener("change", () => {
+      if (this.source.value === UPLOAD && this.file.files.length) this._upload();
+    });
+    $("#add-joint", root).addEventListener("click", () => {
+      this._addJoint({ base: 0, spine: [1, 20], top: 0, r_min: 10, mass: 1 });
+      this._renumber();
+    });
+    root.addEventListener("submit", (e) => {
+      e.preventDefault();
+      this.submit();
+    });
+    root.addEventListener("input", (e) => {
+      const t = e.target;
+      const key =
+        t.closest("[data-field]")?.dataset.field ||
+        (t === this.source || t === this.pitch || t === this.file ? "workspace" : "") ||
+        t.id.replace(/-\d$/, "");
+      if (key) this._clearError(key);
+    });
+  }
+
+  async loadBuiltins() {
+    try {
+      this.builtins = (await api("/v1/builtins", { token: "" })) || {};
+    } catch (err) {
+      this._topError(`cannot load the built-in problems: ${err.message}`);
+      this.builtins = {};
+    }
+    this.source.replaceChildren();
+    for (const name of Object.keys(this.builtins)) {
+      this.source.append(new Option(`built-in: ${name}`, name));
+    }
+    this.source.append(new Option("uploaded STL (choose a file)", UPLOAD));
+    const first = Object.keys(this.builtins)[0];
+    if (first) {
+      this.source.value = first;
+      this.fill(this.builtins[first]);
+    } else {
+      this.source.value = UPLOAD;
+      this.fill({ workspace: { pitch: 3 }, robot: { joints: [{ spine: [1, 20], r_min: 10 }] } });
+    }
+    this._wsInfo();
+  }
+
+  _sourceChanged() {
+    this.clearErrors();
+    const name = this.source.value;
+    if (name !== UPLOAD && this.builtins[name]) this.fill(this.builtins[name]);
+    else if (name === UPLOAD && !this.upload) this.file.click();
+    this._wsInfo();
+  }
+
+  /** Fill every field from a ProblemSpec (JSON). */
+  fill(spec) {
+    this.base = structuredClone(spec);
+    const robot = spec.robot || {};
+    this.pitch.value = spec.workspace?.pitch ?? 3;
+    $("#name", this.root).value = spec.name ?? "";
+    for (const vec of VECS) {
+      const v = robot[vec] || [];
+      for (let k = 0; k < 3; k++) $(`#${vec}-${k}`, this.root).value = v[k] ?? "";
+    }
+    $("#payload", this.root).value = robot.payload ?? "";
+    this.joints.replaceChildren();
+    for (const j of robot.joints || []) this._addJoint(j);
+    this._renumber();
+    $("#objective", this.root).value = spec.objective ?? "total_length";
+    $("#alpha", this.root).value = spec.alpha ?? "";
+    if (spec.population) $("#population", this.root).value = spec.population;
+    if (spec.generations) $("#generations", this.root).value = spec.generations;
+  }
+
+  _addJoint(j) {
+    const tr = document.createElement("tr");
+    const cell = (cls, input, key) => {
+      const td = document.createElement("td");
+      td.className = cls;
+      td.append(input);
+      const err = document.createElement("div");
+      err.className = "err";
+      err.dataset.errorFor = key;
+      td.append(err);
+      td.dataset.field = key;
+      return td;
+    };
+    const idx = document.createElement("td");
+    idx.className = "idx";
+    tr.append(idx);
+    for (const part of PARTS) {
+      const input = document.createElement("input");
+      input.type = "text";
+      input.dataset.part = part;
+      input.placeholder = "0 or [lo, hi]";
+      input.value = lengthText(j[part]);
+      tr.append(cell("len", input, part));
+    }
+    for (const [key, step] of [["r_min", "any"], ["mass", "any"]]) {
+      const input = document.createElement("input");
+      input.type = "number";
+      input.step = step;
+      input.dataset.part = key;
+      input.value = j[key] ?? (key === "mass" ? 1 : "");
+      tr.append(cell("num", input, key));
+    }
+    const del = document.createElement("td");
+    const btn = document.createElement("button");
+    btn.type = "button";
+    btn.className = "secondary small";
+    btn.textContent = "×";
+    btn.title = "remove this joint";
+    btn.addEventListener("click", () => {
+      tr.remove();
+      this._renumber();
+    });
+    del.append(btn);
+    tr.append(del);
+    this.joints.append(tr);
+  }
+
+  _renumber() {
+    $$("tr", this.joints).forEach((tr, i) => {
+      tr.dataset.joint = String(i);
+      tr.querySelector(".idx").textContent = String(i + 1);
+      for (const td of tr.querySelectorAll("td[data-field]")) {
+        const part = td.querySelector("input").dataset.part;
+        const key = `joints.${i}.${part}`;
+        td.dataset.field = key;
+        td.querySelector(".err").dataset.errorFor = key;
+        td.querySelector("input").id = `joint-${i}-${part}`;
+      }
+    });
+  }
+
+  async _upload() {
+    const f = this.file.files[0];
+    this.clearErrors();
+    if (!f) return;
+    const form = new FormData();
+    form.append("file", f, f.name);
+    const pitch = this.pitch.value.trim();
+    if (pitch) form.append("pitch", pitch);
+    const info = $("#ws-info", this.root);
+    info.classList.remove("ok");
+    info.textContent = `uploading ${f.name}…`;
+    const job = (async () => {
+      try {
+        const ws = await api("/v1/workspaces", { method: "POST", form });
+        this.upload = { ws, file: f.name };
+        const opt = this.source.querySelector(`option[value="${UPLOAD}"]`);
+        opt.textContent = `uploaded: ${f.name}`;
+        this.source.value = UPLOAD;
+        this._wsInfo();
+      } catch (err) {
+        this.upload = null;
+        this.source.querySelector(`option[value="${UPLOAD}"]`).textContent =
+          "uploaded STL (choose a file)";
+        info.textContent = "";
+        if (err instanceof ApiError && err.status === 422 && Array.isArray(err.body?.detail)) {
+          this.showErrors(err, { workspaceForm: true });
+        } else {
+          this._setError("workspace", `${f.name}: ${err.message}`);
+        }
+      }
+    })();
+    this.uploading = job;
+    await job;
+    if (this.uploading === job) this.uploading = null;
+  }
+
+  _wsInfo() {
+    const info = $("#ws-info", this.root);
+    info.classList.remove("ok");
+    if (this.source.value === UPLOAD) {
+      if (!this.upload) {
+        info.textContent = "choose a watertight STL file (units cm)";
+        return;
+      }
+      const ws = this.upload.ws;
+      const [lo, hi] = ws.bounds || [[], []];
+      const v = (p) => `[${p.map((x) => fmt(x)).join(", ")}]`;
+      info.textContent =
+        `${ws.n_targets} targets · pitch ${fmt(ws.pitch)} cm · bounds ${v(lo)} – ${v(hi)} cm · ` +
+        `${ws.bodies} ${ws.bodies === 1 ? "body" : "bodies"} · volume ${fmt(ws.volume)} cm³`;
+      info.classList.add("ok");
+      info.dataset.targets = String(ws.n_targets);
+    } else {
+      info.textContent = `built-in workspace of ${this.source.value}`;
+      delete info.dataset.targets;
+    }
+  }
+
+  // ------------------------------------------------------------------ building the spec
+  _num(sel, { required = false, key } = {}) {
+    const el = typeof sel === "string" ? $(sel, this.root) : sel;
+    const raw = el.value.trim();
+    if (el.validity?.badInput) {
+      this._clientErrors.push([key, "enter a number"]);
+      return undefined;
+    }
+    if (raw === "") return required ? null : undefined;
+    return Number(raw);
+  }
+
+  /** The JobCreate body, or null when a field cannot be read (errors shown). */
+  build() {
+    this._clientErrors = [];
+    const problem = structuredClone(this.base || {});
+    delete problem.default_design; // the design variables may have changed
+    const pitch = this._num(this.pitch, { key: "workspace" });
+    if (this.source.value === UPLOAD) {
+      if (!this.upload) this._clientErrors.push(["workspace", "upload a valid STL file first"]);
+      problem.workspace = { id: this.upload?.ws.id ?? "", pitch: pitch ?? 3 };
+    } else {
+      problem.workspace = { builtin: this.source.value };
+      if (pitch !== undefined) problem.workspace.pitch = pitch;
+    }
+    const name = $("#name", this.root).value.trim();
+    if (name) problem.name = name;
+    else delete problem.name;
+    const robot = { ...(problem.robot || {}) };
+    for (const vec of VECS) {
+      robot[vec] = [0, 1, 2].map((k) => this._num(`#${vec}-${k}`, { required: true, key: vec }));
+    }
+    const payload = this._num("#payload", { key: "payload" });
+    if (payload === undefined) delete robot.payload;
+    else robot.payload = payload;
+    robot.joints = $$("tr", this.joints).map((tr, i) => {
+      const j = {};
+      for (const part of PARTS) {
+        const input = tr.querySelector(`input[data-part="${part}"]`);
+        const parsed = parseLength(input.value);
+        if (parsed === undefined) continue;
+        if (parsed === null) {
+          this._clientErrors.push([`joints.${i}.${part}`, "a number (fixed) or [lo, hi] (free)"]);
+          continue;
+        }
+        j[part] = parsed;
+      }
+      for (const key of ["r_min", "mass"]) {
+        const v = this._num(tr.querySelector(`input[data-part="${key}"]`), {
+          required: key === "r_min",
+          key: `joints.${i}.${key}`,
+        });
+        if (v !== undefined) j[key] = v;
+      }
+      return j;
+    });
+    problem.robot = robot;
+    problem.objective = $("#objective", this.root).value;
+    const alpha = this._num("#alpha", { key: "alpha" });
+    if (alpha === undefined) delete problem.alpha;
+    else problem.alpha = alpha;
+    const body = {
+      problem,
+      algorithm: $("#algorithm", this.root).value,
+      mode: $("#mode", this.root).value,
+    };
+    for (const key of ["population", "generations", "seed"]) {
+      const v = this._num(`#${key}`, { key });
+      if (v !== undefined) body[key] = v;
+    }
+    if (this._clientErrors.length) {
+      for (const [key, msg] of this._clientErrors) this._setError(key, msg);
+      this._topError("Some fields cannot be read: see the marked fields.");
+      this._focusFirstError();
+      return null;
+    }
+    return body;
+  }
+
+  async submit() {
+    const btn = $("#submit-job", this.root);
+    const status = $("#form-status", this.root);
+    this.clearErrors();
+    if (this.uploading) {
+      status.textContent = "waiting for the upload…";
+      await this.uploading;
+    }
+    const body = this.build();
+    if (!body) return;
+    btn.disabled = true;
+    status.textContent = "submitting…";
+    try {
+      const job = await api("/v1/jobs", { method: "POST", json: body });
+      status.textContent = `job ${job.id.slice(0, 8)} queued`;
+      this.onSubmitted?.(job, body);
+    } catch (err) {
+      status.textContent = "";
+      this.showErrors(err);
+    } finally {
+      btn.disabled = false;
+    }
+  }
+
+  // ------------------------------------------------------------------ errors
+  _errorEl(key) {
+    return this.root.querySelector(`[data-error-for="${CSS.escape(key)}"]`);
+  }
+
+  /** The form field key an API error location names, or null. */
+  fieldFor(loc) {
+    const p = loc.filter((x) => x !== "body").map(String);
+    if (p[0] === "problem") {
+      p.shift();
+      if (p[0] === "robot") {
+        p.shift();
+        if (!p.length) return "joints";
+      } else if (p[0] === "workspace") return "workspace";
+      else if (p[0] === "default_design") return "joints";
+    }
+    for (let n = p.length; n > 0; n--) {
+      const key = p.slice(0, n).join(".");
+      if (this._errorEl(key)) return key;
+    }
+    return null;
+  }
+
+  /** The field a plain message names (the first field name it mentions), or null. */
+  fieldMentioned(msg) {
+    let best = null;
+    for (const word of MENTIONS) {
+      const m = new RegExp(`(^|[^A-Za-z_])${word}([^A-Za-z_]|$)`).exec(msg);
+      if (m && (best === null || m.index < best.index)) best = { index: m.index, word };
+    }
+    if (!best) return null;
+    const joint = /joints\.(\d+)\.(base|spine|top|r_min|mass)/.exec(msg);
+    if (joint && this._errorEl(`joints.${joint[1]}.${joint[2]}`)) {
+      return `joints.${joint[1]}.${joint[2]}`;
+    }
+    const key = ALIASES[best.word] || best.word;
+    return this._errorEl(key) ? key : null;
+  }
+
+  /** Show an ApiError: FastAPI's list next to the fields, a plain detail where it belongs. */
+  showErrors(err, { workspaceForm = false } = {}) {
+    const detail = err instanceof ApiError ? err.body?.detail : undefined;
+    const top = [];
+    if (Array.isArray(detail)) {
+      for (const e of detail) {
+        const loc = Array.isArray(e.loc) ? e.loc : [];
+        const key = workspaceForm ? "workspace" : this.fieldFor(loc);
+        const msg = cleanMsg(e.msg);
+        if (key) this._setError(key, msg);
+        else top.push(`${loc.filter((x) => x !== "body").join(".") || "request"}: ${msg}`);
+      }
+      if (!top.length) this._topError(`The server refused the job (${err.status}): see the marked fields.`);
+    } else {
+      const msg = err.message || "request failed";
+      const key = err.status >= 400 && err.status < 500 ? this.fieldMentioned(msg) : null;
+      if (key) {
+        this._setError(key, msg);
+        this._topError(`The server refused the job (${err.status}): see the marked field.`);
+      } else top.push(err.status ? `${err.status}: ${msg}` : msg);
+    }
+    if (top.length) this._topError(top.join("\n"));
+    this._focusFirstError();
+  }
+
+  _setError(key, msg) {
+    const el = this._errorEl(key) || this._errorEl("joints");
+    if (!el) {
+      this._topError(`${key}: ${msg}`);
+      return;
+    }
+    el.textContent = el.textContent ? `${el.textContent}\n${msg}` : msg;
+    for (const input of this._inputsOf(key)) input.classList.add("invalid");
+  }
+
+  _inputsOf(key) {
+    const cell = this.root.querySelector(`td[data-field="${CSS.escape(key)}"]`);
+    if (cell) return $$("input", cell);
+    if (key === "workspace") return [this.source, this.pitch];
+    if (VECS.includes(key)) return [0, 1, 2].map((k) => $(`#${key}-${k}`, this.root));
+    const el = $(`#${CSS.escape(key)}`, this.root);
+    return el ? [el] : [];
+  }
+
+  _clearError(key) {
+    const el = this._errorEl(key);
+    if (el) el.textContent = "";
+    for (const input of this._inputsOf(key)) input.classList.remove("invalid");
+  }
+
+  _topError(msg) {
+    const el = $("#form-error", this.root);
+    el.textContent = msg;
+    el.hidden = false;
+  }
+
+  _focusFirstError() {
+    const el =
+      $$(".err", this.root).find((e) => e.textContent) ||
+      ($("#form-error", this.root).hidden ? null : $("#form-error", this.root));
+    el?.scrollIntoView({ block: "center", behavior: "smooth" });
+  }
+
+  clearErrors() {
+    for (const el of $$("[data-error-for]", this.root)) el.textContent = "";
+    for (const el of $$(".invalid", this.root)) el.classList.remove("invalid");
+    const top = $("#form-error", this.root);
+    top.textContent = "";
+    top.hidden = true;
+  }
+}
+
+/** A length as the form shows it: "12" (fixed) or "[4, 30]" (free). */
+export function lengthText(v) {
+  if (v === undefined || v === null) return "0";
+  if (typeof v === "number") return String(v);
+  if (Array.isArray(v)) return `[${v.join(", ")}]`;
+  if (Array.isArray(v.bounds)) return `[${v.bounds.join(", ")}]`;
+  if (typeof v.value === "number") return String(v.value);
+  return "";
+}
+
+/** "12" -> 12, "[4, 30]" or "4, 30" -> [4, 30], "" -> undefined, otherwise null. */
+export function parseLength(text) {
+  const t = text.trim();
+  if (!t) return undefined;
+  const inner = t.replace(/^\[/, "").replace(/\]$/, "").trim();
+  const parts = inner.split(/\s*[,;]\s*|\s+/).filter(Boolean);
+  const nums = parts.map(Number);
+  if (!parts.length || nums.some((x) => !Number.isFinite(x))) return null;
+  if (nums.length === 1 && !t.startsWith("[")) return nums[0];
+  if (nums.length === 2) return nums;
+  return null;
+}

@@ -1,0 +1,389 @@
+"""The web client (api/static) against the real local service, in headless Chromium.
+
+A module-scoped api.local.Service (redis-server, uvicorn, 2 Celery workers) serves the page
+at /; Playwright drives Debian's /usr/bin/chromium (never a downloaded browser). The finished
+job view is saved to tests/web/output/job-view.png for a person to look at.
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import pytest
+
+from api.local import Service
+
+CHROMIUM = Path("/usr/bin/chromium")
+if not CHROMIUM.exists():
+    pytest.skip(
+        "the web tests need Debian's Chromium at /usr/bin/chromium (apt-get install chromium)",
+        allow_module_level=True,
+    )
+sync_api = pytest.importorskip("playwright.sync_api", reason="the playwright package is missing")
+expect = sync_api.expect
+Page = sync_api.Page
+
+TOKEN = "tok-web-0123456789"
+TOKENS = {TOKEN: "web"}
+# as tests/system/service_harness.py: a fast watchdog and heartbeat
+ENV = {
+    "CRDESIGN_STALL_SECONDS": "4",
+    "CRDESIGN_WATCHDOG_INTERVAL": "1",
+    "CRDESIGN_SSE_HEARTBEAT": "1",
+    "CRDESIGN_MAX_POPULATION": "200",
+}
+ARGS = [
+    "--no-sandbox",
+    "--headless",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+OUTPUT = Path(__file__).parent / "output"
+MOBILE_PLATFORM_TARGETS = 1758
+TIMEOUT_MS = 60_000
+
+
+@pytest.fixture(scope="module")
+def service(tmp_path_factory) -> Iterator[Service]:
+    svc = Service(tmp_path_factory.mktemp("web-service"), 2, tokens=TOKENS, extra_env=ENV)
+    try:
+        svc.start()
+        yield svc
+    finally:
+        svc.stop()
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[sync_api.Browser]:
+    with sync_api.sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path=str(CHROMIUM), args=ARGS, headless=True)
+        yield b
+        b.close()
+
+
+@pytest.fixture()
+def page(browser, service) -> Iterator[Page]:
+    context = browser.new_context(viewport={"width": 1500, "height": 1000}, accept_downloads=True)
+    pg = context.new_page()
+    errors: list[str] = []
+    pg.on("pageerror", lambda exc: errors.append(str(exc)))
+    pg.set_default_timeout(TIMEOUT_MS)
+    pg.goto(service.url + "/")
+    yield pg
+    context.close()
+    assert not errors, f"uncaught errors in the page: {errors}"
+
+
+def sign_in(page: Page, key: str = TOKEN) -> None:
+    page.fill("#api-key", key)
+    page.click("#login-btn")
+
+
+def signed_in(page: Page) -> None:
+    sign_in(page)
+    expect(page.locator("#jobs-table")).to_be_visible()
+    # the form is pre-filled from the first built-in problem
+    expect(page.locator("#joints-table tbody tr")).to_have_count(3)
+
+
+def fill_job(page: Page, population: int, generations: int, mode: str) -> None:
+    page.select_option("#ws-source", "mobile_platform")
+    page.fill("#population", str(population))
+    page.fill("#generations", str(generations))
+    page.select_option("#mode", mode)
+
+
+def opened_job_id(page: Page) -> str:
+    expect(page.locator("#job-view")).to_be_visible()
+    expect(page.locator("#job-id")).not_to_be_empty()
+    return page.locator("#job-id").inner_text()
+
+
+def watch_text(page: Page, selector: str) -> None:
+    """Record every text #selector shows, in window.__seen (a MutationObserver catches
+    updates faster than polling could)."""
+    page.evaluate(
+        """sel => {
+            const el = document.querySelector(sel);
+            window.__seen = [el.textContent];
+            new MutationObserver(recs => {
+                for (const r of recs) {
+                    for (const n of r.addedNodes) window.__seen.push(n.textContent);
+                    if (r.type === "characterData") window.__seen.push(r.target.data);
+                }
+            }).observe(el, {childList: true, characterData: true, subtree: true});
+        }""",
+        selector,
+    )
+
+
+def non_background_pixels(page: Page, selector: str) -> int:
+    return page.evaluate(
+        """sel => {
+            const c = document.querySelector(sel);
+            const d = c.getContext("2d").getImageData(0, 0, c.width, c.height).data;
+            const bg = [d[0], d[1], d[2]];  // the corner is background
+            let n = 0;
+            for (let i = 0; i < d.length; i += 4) {
+                if (Math.abs(d[i] - bg[0]) + Math.abs(d[i + 1] - bg[1])
+                    + Math.abs(d[i + 2] - bg[2]) > 30) n++;
+            }
+            return n;
+        }""",
+        selector,
+    )
+
+
+def test_sign_in_refuses_a_bad_key_and_accepts_the_good_one(page: Page) -> None:
+    expect(page.locator("#login")).to_be_visible()
+    expect(page.locator("#app")).to_be_hidden()
+    sign_in(page, "not-a-valid-key")
+    expect(page.locator("#login-error")).to_be_visible()
+    expect(page.locator("#login-error")).to_contain_text("API key refused")
+    expect(page.locator("#app")).to_be_hidden()
+
+    sign_in(page, TOKEN)
+    expect(page.locator("#jobs-table")).to_be_visible()
+    expect(page.locator("#login")).to_be_hidden()
+    # the key lives in this tab's sessionStorage: a reload stays signed in
+    assert page.evaluate("sessionStorage.getItem('crdesign.apiKey')") == TOKEN
+    page.reload()
+    expect(page.locator("#jobs-table")).to_be_visible()
+
+
+def test_builtin_job_runs_live_to_a_drawn_design(page: Page, service: Service) -> None:
+    signed_in(page)
+    expect(page.locator("#alpha")).to_have_value("95")
+    expect(page.locator("#base_tangent-1")).to_have_value("1")
+    expect(page.locator("#joint-2-top")).to_have_value("[36, 60]")
+    fill_job(page, population=8, generations=3, mode="fast")
+    watch_text(page, "#gen-count")
+    page.click("#submit-job")
+    job_id = opened_job_id(page)
+    expect(page.locator("#gen-total")).to_have_text("3")
+
+    expect(page.locator("#gen-count")).to_have_text("3")
+    expect(page.locator("#plot")).to_have_attribute("data-points", "3")
+    expect(page.locator("#job-state")).to_have_text("succeeded")
+    expect(page.locator("#job-view")).to_have_attribute("data-transport", "stream")
+    seen = [int(t) for t in page.evaluate("window.__seen") if t.strip().isdigit()]
+    assert seen == sorted(seen) and seen[-1] == 3, seen
+    assert len(set(seen)) >= 2, f"the generations did not arrive one by one: {seen}"
+    print("#gen-count showed", seen)
+
+    # the 3D view: every target of the workspace, coloured, and the robot's poses
+    view = page.locator("#view3d")
+    expect(view).to_have_attribute("data-targets", str(MOBILE_PLATFORM_TARGETS))
+    poses = int(view.get_attribute("data-poses") or 0)
+    assert poses >= 1
+    reached = int(view.get_attribute("data-reached") or 0)
+    assert 0 < reached <= MOBILE_PLATFORM_TARGETS
+    assert non_background_pixels(page, "#view3d") > 500
+    assert non_background_pixels(page, "#plot") > 500
+    expect(page.locator("#lengths-table tbody tr")).to_have_count(7)
+    expect(page.locator("#lengths-table tbody tr").first).to_contain_text("l_b1")
+
+    # the same numbers as the API's result
+    r = httpx.get(
+        f"{service.url}/v1/jobs/{job_id}/result", headers={"Authorization": f"Bearer {TOKEN}"}
+    )
+    result = r.json()
+    assert result["view"]["reached"].count(1) == reached
+    assert len(result["view"]["poses"]) == poses
+
+    # the finished job view, for a person to look at
+    OUTPUT.mkdir(exist_ok=True)
+    shot = OUTPUT / "job-view.png"
+    page.locator("#job-view").scroll_into_view_if_needed()
+    page.screenshot(path=str(shot), full_page=True)
+    assert shot.stat().st_size > 10_000
+
+    # dragging and zooming redraw the view (and keep it drawn)
+    box = view.bounding_box()
+    assert box is not None
+    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    before = view.screenshot()
+    page.mouse.move(cx, cy)
+    page.mouse.down()
+    page.mouse.move(cx + 120, cy + 40, steps=5)
+    page.mouse.up()
+    page.mouse.wheel(0, -300)
+    page.wait_for_timeout(200)
+    assert view.screenshot() != before
+    page.click("#proj-toggle")
+    expect(page.locator("#proj-toggle")).to_have_text("Perspective")
+    page.click("#view-reset")
+
+    # the job list shows it, finished, with its progress
+    row = page.locator(f'#jobs-table tbody tr[data-job-id="{job_id}"]')
+    expect(row).to_contain_text("succeeded")
+    expect(row).to_contain_text("gen 3/3")
+    expect(row).to_contain_text("24/24 evals")
+
+    # downloads: result.json from the API, history.csv built in the page
+    with page.expect_download() as dl:
+        page.click("#download-csv")
+    csv_text = Path(dl.value.path()).read_text()
+    lines = csv_text.strip().splitlines()
+    assert lines[0].startswith("generation,best_objective,best_reachability,")
+    assert lines[0].rstrip().endswith("best_l_t3")
+    assert len(lines) == 4
+    with page.expect_download() as dl:
+        page.click("#download-json")
+    assert dl.value.suggested_filename == "result.json"
+    assert '"view"' in Path(dl.value.path()).read_text()
+
+    # a fresh tab opens the job from the list, replaying the finished job
+    page.reload()
+    page.evaluate("history.replaceState(null, '', '/')")
+    page.reload()
+    expect(page.locator("#jobs-table")).to_be_visible()
+    expect(page.locator("#job-view")).to_be_hidden()
+    row.click()
+    expect(page.locator("#gen-count")).to_have_text("3")
+    expect(page.locator("#view3d")).to_have_attribute("data-targets", str(MOBILE_PLATFORM_TARGETS))
+
+
+def test_the_3d_view_stays_fast_with_5000_targets(page: Page) -> None:
+    got = page.evaluate(
+        """async () => {
+            const { View3D } = await import("/static/js/view3d.js");
+            const frame = () => new Promise(r => requestAnimationFrame(() => r()));
+            const c = document.createElement("canvas");
+            c.style.cssText = "width: 900px; height: 600px; display: block";
+            document.body.append(c);
+            const v = new View3D(c);
+            let draws = 0;
+            v.onDraw = () => draws++;
+            const targets = [], reached = [];
+            for (let i = 0; i < 5000; i++) {
+                targets.push([i % 20, Math.floor(i / 20) % 25, Math.floor(i / 500)]);
+                reached.push(i % 7 ? 1 : 0);
+            }
+            const poses = [{points: [[0, 0, -5], [5, 5, 0], [10, 10, 5]], joints: [[0, 0, -5]]}];
+            v.setView({targets, reached, base: [0, 0, -5], poses});
+            await frame(); await frame();
+            const first = draws;
+            await frame(); await frame(); await frame();
+            const idle = draws - first;  // nothing changed: no redraw
+            const ctx = c.getContext("2d");
+            const n = 30, t0 = performance.now();
+            for (let k = 0; k < n; k++) {
+                v.yaw += 0.05;
+                v.draw();
+                ctx.getImageData(0, 0, 1, 1);  // make the raster happen now
+            }
+            const ms = (performance.now() - t0) / n;
+            draws = 0;
+            for (let k = 0; k < 50; k++) v.request();  // many changes in one frame
+            await frame(); await frame();
+            return {ms, idle, first, coalesced: draws, targets: c.dataset.targets,
+                    reached: c.dataset.reached};
+        }"""
+    )
+    assert got["targets"] == "5000" and got["reached"] == str(5000 - len(range(0, 5000, 7)))
+    assert got["first"] >= 1 and got["idle"] == 0, got
+    assert got["coalesced"] == 1, got
+    assert got["ms"] < 50, f"one frame of 5000 targets took {got['ms']:.1f} ms"
+
+
+def test_polling_takes_over_when_the_event_stream_fails(page: Page) -> None:
+    page.route(re.compile(r".*/v1/jobs/[^/]+/events.*"), lambda route: route.abort())
+    signed_in(page)
+    fill_job(page, population=8, generations=3, mode="fast")
+    page.click("#submit-job")
+    opened_job_id(page)
+    expect(page.locator("#job-state")).to_have_text("succeeded")
+    expect(page.locator("#job-view")).to_have_attribute("data-transport", "polling")
+    expect(page.locator("#stream-status")).to_contain_text("polling")
+    expect(page.locator("#gen-count")).to_have_text("3")
+    expect(page.locator("#plot")).to_have_attribute("data-points", "3")
+    expect(page.locator("#view3d")).to_have_attribute("data-targets", str(MOBILE_PLATFORM_TARGETS))
+
+
+def test_stl_upload_shows_its_targets(page: Page, tmp_path: Path) -> None:
+    import trimesh
+
+    box = tmp_path / "box.stl"
+    trimesh.creation.box(extents=(30, 30, 30)).export(box)
+    signed_in(page)
+    page.fill("#ws-pitch", "3")
+    page.set_input_files("#stl-file", str(box))
+    info = page.locator("#ws-info")
+    expect(info).to_contain_text("1000 targets")
+    expect(info).to_have_attribute("data-targets", "1000")
+    expect(info).to_contain_text("1 body")
+    expect(info).to_contain_text("[-13.5, -13.5, -13.5]")
+    expect(page.locator("#ws-source")).to_have_value("__upload__")
+    expect(page.locator('[data-error-for="workspace"]')).to_be_empty()
+
+    # a job on the uploaded workspace (the robot stays as pre-filled)
+    page.fill("#population", "6")
+    page.fill("#generations", "2")
+    page.click("#submit-job")
+    opened_job_id(page)
+    expect(page.locator("#gen-total")).to_have_text("2")
+    expect(page.locator("#job-state")).to_have_text("succeeded")
+    expect(page.locator("#gen-count")).to_have_text("2")
+
+
+def test_a_bad_stl_shows_the_servers_message(page: Page, tmp_path: Path) -> None:
+    junk = tmp_path / "junk.stl"
+    junk.write_bytes(b"\x00\x17garbage, not a mesh\xff" * 20)
+    signed_in(page)
+    page.set_input_files("#stl-file", str(junk))
+    err = page.locator('[data-error-for="workspace"]')
+    expect(err).to_contain_text("not an STL file")
+    expect(page.locator("#ws-info")).not_to_contain_text("targets")
+
+
+def test_a_422_appears_next_to_the_field_it_names(page: Page) -> None:
+    signed_in(page)
+    fill_job(page, population=8, generations=3, mode="fast")
+    page.fill("#alpha", "0")
+    page.click("#submit-job")
+    err = page.locator('[data-error-for="alpha"]')
+    expect(err).to_contain_text("greater than 0")
+    expect(page.locator("#alpha")).to_have_class(re.compile(r"\binvalid\b"))
+    expect(page.locator("#job-view")).to_be_hidden()
+
+    # a plain {"detail": "..."} that mentions a field goes next to it too
+    page.fill("#alpha", "95")
+    page.fill("#population", "500")  # over CRDESIGN_MAX_POPULATION=200
+    page.click("#submit-job")
+    expect(page.locator('[data-error-for="population"]')).to_contain_text("exceeds the limit")
+    expect(err).to_be_empty()
+
+    # a free length with its bounds the wrong way round, next to that joint's cell
+    page.fill("#population", "8")
+    page.fill("#joint-0-base", "[30, 4]")
+    page.click("#submit-job")
+    expect(page.locator('[data-error-for="joints.0.base"]')).to_contain_text("lower bound")
+    expect(page.locator("#job-view")).to_be_hidden()
+
+
+def test_cancel_stops_a_running_job(page: Page) -> None:
+    signed_in(page)
+    fill_job(page, population=12, generations=30, mode="paper")
+    page.click("#submit-job")
+    job_id = opened_job_id(page)
+    expect(page.locator("#gen-total")).to_have_text("30")
+    expect(page.locator("#job-state")).to_have_text(re.compile("queued|running"))
+    # no result yet: the plot only
+    expect(page.locator("#view3d")).to_be_hidden()
+    expect(page.locator("#view-note")).to_contain_text("when the job has succeeded")
+    page.click("#cancel-btn")
+    expect(page.locator("#job-state")).to_have_text("cancelled")
+    expect(page.locator("#cancel-btn")).to_be_disabled()
+    row = page.locator(f'#jobs-table tbody tr[data-job-id="{job_id}"]')
+    expect(row).to_contain_text("cancelled")
+    expect(page.locator("#view-note")).to_contain_text("cancelled")
+    time.sleep(0.5)
+    assert int(page.locator("#gen-count").inner_text()) < 30
