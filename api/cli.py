@@ -31,7 +31,8 @@ def cmd_worker(args: argparse.Namespace) -> int:
     from worker.celery_app import app
 
     argv = ["worker", "--concurrency", str(args.concurrency), "-Q", "crdesign",
-            "--loglevel", args.log_level]  # fmt: skip
+            "--loglevel", args.log_level, "--pool", args.pool,
+            "--without-gossip", "--without-mingle"]  # fmt: skip
     if args.name:
         argv += ["--hostname", args.name]
     app.worker_main(argv)
@@ -250,6 +251,10 @@ def build_parser() -> argparse.ArgumentParser:
     w = sub.add_parser("worker", help="run a Celery worker that evaluates designs")
     w.add_argument("--concurrency", type=int, default=1)
     w.add_argument("--name", help="worker host name (default: celery's)")
+    w.add_argument(
+        "--pool", choices=("prefork", "solo"), default="prefork",
+        help="prefork enforces the evaluation time limit; solo runs tasks in this process",
+    )  # fmt: skip
     w.add_argument("--log-level", default="info")
     w.set_defaults(func=cmd_worker)
 

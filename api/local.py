@@ -84,6 +84,7 @@ class Service:
     ):
         self.dir = workdir
         self.tokens = tokens or {"change-me-local": "local"}
+        self.pool = "prefork"
         self.extra_env = extra_env or {}
         self.redis = RedisServer(workdir / "redis")
         self.api_port = free_port()
@@ -117,8 +118,9 @@ class Service:
         )  # fmt: skip
 
     def start_worker(self, name: str) -> None:
+        pool = ["--pool", self.pool] if self.pool != "prefork" else []
         self.workers[name] = self._spawn(
-            ["worker", "--concurrency", "1", "--name", f"{name}@%h"], f"{name}.log"
+            ["worker", "--concurrency", "1", "--name", f"{name}@%h", *pool], f"{name}.log"
         )
 
     def kill_worker(self, name: str) -> None:
