@@ -8,7 +8,7 @@ import threading
 from functools import cache
 
 import redis
-from celery.signals import worker_ready, worker_shutdown
+from celery.signals import worker_process_init, worker_ready, worker_shutdown
 
 from worker import engine
 from worker.celery_app import app, settings
@@ -51,6 +51,14 @@ def start_job(jid: str) -> None:
 @app.task(name="crdesign.evaluate", **RETRY)
 def evaluate(jid: str, g: int, i: int) -> bool:
     return engine.evaluate(store(), jid, g, i, DISPATCH)
+
+
+@worker_process_init.connect
+def _warm_up(**_: object) -> None:
+    # each pool process loads the compiled kernels before it takes its first task
+    from core.runner import warm_up
+
+    log.info("kernels loaded in %.2f s", warm_up())
 
 
 # ----------------------------------------------------------------- watchdog and heartbeat

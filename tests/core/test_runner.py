@@ -89,3 +89,9 @@ def test_bad_settings_and_select_with_torque():
         run_local(run, ev)
     with pytest.raises(ValueError, match="finished all its generations"):
         run.ask()
+
+
+def test_warm_up_evaluates_both_objectives():
+    from core.runner import warm_up
+
+    assert warm_up() >= 0.0
