@@ -155,7 +155,7 @@ def finalize(store: JobStore, jid: str, g: int, dispatch: Dispatch) -> None:
         results = store.results(jid, g)
         if X is None or len(results) < len(X):
             return
-        started = float(store.r.hget(f"crd:job:{jid}", "generation_started") or time.time())
+        started = job["generation_started"]
         records = [EvalRecord(**results[i]) for i in range(len(X))]
         run.record(X, records, time.time() - started)
         h = run.history[-1]

@@ -130,6 +130,7 @@ class JobStore:
             "evaluations_done": int(d["evaluations_done"]),
             "evaluations_total": int(d["evaluations_total"]),
             "cancel_requested": d.get("cancel_requested") == "1",
+            "generation_started": float(d.get("generation_started", d["created_at"])),
             "error": d.get("error"),
             "best": json.loads(d["best"]) if d.get("best") else None,
         }
