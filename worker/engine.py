@@ -84,8 +84,10 @@ def _load(store: JobStore, jid: str) -> tuple[dict[str, Any], Problem, Run] | No
 
 def _fail(store: JobStore, jid: str, exc: Exception) -> None:
     log.exception("job %s failed", jid)
-    if store.transition(jid, state="failed", error=f"{type(exc).__name__}: {exc}"):
-        store.add_event(jid, "state", {"state": "failed", "error": str(exc)})
+    store.transition(
+        jid, [("state", {"state": "failed", "error": str(exc)})], state="failed",
+        error=f"{type(exc).__name__}: {exc}",
+    )  # fmt: skip
 
 
 def start(store: JobStore, jid: str, dispatch: Dispatch) -> None:
@@ -167,10 +169,10 @@ def finalize(store: JobStore, jid: str, g: int, dispatch: Dispatch) -> None:
         if run.done:
             store.save_run(jid, run.to_state())
             store.put_result(jid, result_dict(run, best_evaluation(run)))
-            if store.transition(jid, generation=run.generation, best=best_d or {},
-                                state="succeeded"):  # fmt: skip
-                store.add_event(jid, "generation", asdict(h))
-                store.add_event(jid, "state", {"state": "succeeded"})
+            store.transition(
+                jid, [("generation", asdict(h)), ("state", {"state": "succeeded"})],
+                generation=run.generation, best=best_d or {}, state="succeeded",
+            )  # fmt: skip
             return
         cancelled = store.cancel_requested(jid)
         X_next = None if cancelled else run.ask()

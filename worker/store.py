@@ -14,6 +14,7 @@ import io
 import json
 import time
 import uuid
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -29,7 +30,10 @@ FINAL = ("succeeded", "failed", "cancelled")
 _TRANSITION = """
 local s = redis.call('HGET', KEYS[1], 'state')
 if (not s) or s == 'succeeded' or s == 'failed' or s == 'cancelled' then return 0 end
-for i = 1, #ARGV, 2 do redis.call('HSET', KEYS[1], ARGV[i], ARGV[i + 1]) end
+for k, v in pairs(cjson.decode(ARGV[1])) do redis.call('HSET', KEYS[1], k, v) end
+for _, e in ipairs(cjson.decode(ARGV[2])) do
+  redis.call('XADD', KEYS[2], '*', 'event', e[1], 'data', e[2])
+end
 return 1
 """
 
@@ -152,20 +156,25 @@ class JobStore:
         if fields.get("state") in FINAL:
             self.r.srem(f"{P}jobs:active", jid)
 
-    def transition(self, jid: str, **fields: Any) -> bool:
-        """Update the job only while it is not final, atomically (a cancel racing the last
-        generation: exactly one of them wins). Returns whether it happened."""
-        enc = {k: (_j(v) if isinstance(v, dict | list) else v) for k, v in fields.items()}
+    def transition(
+        self, jid: str, events: Sequence[tuple[str, dict[str, Any]]] = (), **fields: Any
+    ) -> bool:
+        """Update the job and append its events only while it is not final, in one atomic
+        step: a cancel racing the last generation has exactly one winner, and a reader never
+        sees a final state before the events that go with it. Returns whether it happened."""
+        enc = {k: (_j(v) if isinstance(v, dict | list) else str(v)) for k, v in fields.items()}
         enc["updated_at"] = repr(time.time())
-        args = [x for kv in enc.items() for x in kv]
-        ok = self.r.eval(_TRANSITION, 1, f"{P}job:{jid}", *args)
+        evs = [[kind, _j(data)] for kind, data in events]
+        ok = self.r.eval(_TRANSITION, 2, f"{P}job:{jid}", f"{P}job:{jid}:events", _j(enc), _j(evs))
         if ok and fields.get("state") in FINAL:
             self.r.srem(f"{P}jobs:active", jid)
         return bool(ok)
 
     def cancel(self, jid: str) -> bool:
         """Cancel a queued or running job; False if it has already finished."""
-        return self.transition(jid, state="cancelled", cancel_requested="1")
+        return self.transition(
+            jid, [("state", {"state": "cancelled"})], state="cancelled", cancel_requested="1"
+        )
 
     def state(self, jid: str) -> str | None:
         s = self.r.hget(f"{P}job:{jid}", "state")

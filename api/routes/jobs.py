@@ -171,7 +171,6 @@ def cancel_job(job_id: str, owner: Owner, store: StoreDep) -> JobPublic:
             status.HTTP_409_CONFLICT,
             f"job is {state}; only queued or running jobs can be cancelled",
         )
-    store.add_event(job_id, "state", {"state": "cancelled"})
     return read_job(job_id, owner, store)
 
 

@@ -146,6 +146,9 @@ def test_final_states_do_not_overwrite_each_other(store):
     assert store.cancel(a) and store.state(a) == "cancelled"
     assert not store.transition(a, state="succeeded")
     assert store.state(a) == "cancelled" and a not in store.active_jobs()
+    # the winner's event is written with its state; the loser writes none
+    assert [(k, d) for _, k, d in store.events(a)] == [("state", {"state": "cancelled"})]
     b, _ = store.create_job("alice", SPEC, total=1)
     assert store.transition(b, state="succeeded")
     assert not store.cancel(b) and store.state(b) == "succeeded"
+    assert store.events(b) == []
