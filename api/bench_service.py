@@ -28,8 +28,9 @@ def _log(msg: str) -> None:
     print(f"[bench-service] {msg}", file=sys.stderr, flush=True)
 
 
-def service_run(workdir: Path, workers: int, body: dict[str, Any]) -> float:
+def service_run(workdir: Path, workers: int, body: dict[str, Any], pool: str) -> float:
     svc = Service(workdir, workers, tokens={TOKEN: "bench"})
+    svc.pool = pool
     svc.start()
     try:
         auth = {"Authorization": f"Bearer {TOKEN}"}
@@ -59,7 +60,9 @@ def service_run(workdir: Path, workers: int, body: dict[str, Any]) -> float:
         svc.stop()
 
 
-def run(population: int = 100, generations: int = 20, seed: int = 0) -> dict[str, Any]:
+def run(
+    population: int = 100, generations: int = 20, seed: int = 0, pool: str = "prefork"
+) -> dict[str, Any]:
     problem = builtin("mobile_platform")
     settings = Settings("eda", population, generations, seed, "fast")
     with LocalEvaluator(problem, "fast", workers=2) as ev:
@@ -74,14 +77,15 @@ def run(population: int = 100, generations: int = 20, seed: int = 0) -> dict[str
         "seed": seed, "mode": "fast",
     }  # fmt: skip
     with tempfile.TemporaryDirectory() as tmp:
-        t2 = service_run(Path(tmp) / "w2", 2, body)
+        t2 = service_run(Path(tmp) / "w2", 2, body, pool)
         _log(f"service, 2 workers: {t2:.1f} s")
-        t1 = service_run(Path(tmp) / "w1", 1, body)
+        t1 = service_run(Path(tmp) / "w1", 1, body, pool)
         _log(f"service, 1 worker: {t1:.1f} s")
     return {
         "problem": "mobile_platform",
         "population": population,
         "generations": generations,
+        "worker_pool": pool,
         "in_process_2_procs_s": t_in,
         "service_2_workers_s": t2,
         "service_1_worker_s": t1,

@@ -221,7 +221,7 @@ def cmd_local(args: argparse.Namespace) -> int:
 def cmd_bench_service(args: argparse.Namespace) -> int:
     from api.bench_service import run
 
-    print(json.dumps(run(args.population, args.generations), indent=2))
+    print(json.dumps(run(args.population, args.generations, pool=args.pool), indent=2))
     return 0
 
 
@@ -240,6 +240,7 @@ def build_parser() -> argparse.ArgumentParser:
     bs = sub.add_parser("bench-service", help="service vs in-process wall time, 2 vs 1 worker")
     bs.add_argument("--population", type=int, default=100)
     bs.add_argument("--generations", type=int, default=20)
+    bs.add_argument("--pool", choices=("prefork", "solo"), default="prefork")
     bs.set_defaults(func=cmd_bench_service)
 
     s = sub.add_parser("serve", help="run the HTTP API (uvicorn)")

@@ -112,25 +112,42 @@ def start(store: JobStore, jid: str, dispatch: Dispatch) -> None:
     dispatch.evaluations(jid, 0, list(range(len(X))))
 
 
+# a job's spec and a generation's designs never change once written: each worker process
+# keeps the ones it is working on instead of reading and parsing them for every task
+_SPECS: OrderedDict[str, dict[str, Any]] = OrderedDict()
+_POPULATIONS: OrderedDict[tuple[str, int], Any] = OrderedDict()
+
+
+def _cached(cache: OrderedDict, key: Any, load: Any) -> Any:
+    if key in cache:
+        cache.move_to_end(key)
+        return cache[key]
+    value = load()
+    if value is not None:
+        cache[key] = value
+        while len(cache) > 4 * _CACHE_SIZE:
+            cache.popitem(last=False)
+    return value
+
+
 def evaluate(store: JobStore, jid: str, g: int, i: int, dispatch: Dispatch) -> bool:
     """Evaluate design i of generation g once; finalise the generation if it was the last.
 
     Returns whether this call stored the result (a duplicate delivery stores nothing).
     """
-    if store.state(jid) in FINAL or store.cancel_requested(jid):
+    if not store.runnable(jid):
         return False
-    job = store.job(jid)
-    X = store.population(jid, g)
-    if job is None or X is None or i >= len(X):
+    spec = _cached(_SPECS, jid, lambda: store.spec(jid))
+    X = _cached(_POPULATIONS, (jid, g), lambda: store.population(jid, g))
+    if spec is None or X is None or i >= len(X):
         return False
     stored = False
     if store.has_result(jid, g, i):
         count = store.result_count(jid, g)
     else:
-        problem = job_problem(store, jid, job["spec"])
-        rec = evaluate_design(problem, g, i, X[i], job_settings(job["spec"], problem).mode)
+        problem = job_problem(store, jid, spec)
+        rec = evaluate_design(problem, g, i, X[i], job_settings(spec, problem).mode)
         stored, count = store.record_result(jid, g, i, asdict(rec))
-        store.touch(jid)
     if count >= len(X):
         finalize(store, jid, g, dispatch)
     return stored

@@ -176,6 +176,15 @@ class JobStore:
             jid, [("state", {"state": "cancelled"})], state="cancelled", cancel_requested="1"
         )
 
+    def runnable(self, jid: str) -> bool:
+        """Whether the job exists, is not final and has no cancel request (one round trip)."""
+        state, cancel = self.r.hmget(f"{P}job:{jid}", ["state", "cancel_requested"])
+        return state is not None and state.decode() not in FINAL and cancel != b"1"
+
+    def spec(self, jid: str) -> dict[str, Any] | None:
+        raw = self.r.hget(f"{P}job:{jid}", "spec")
+        return None if raw is None else json.loads(raw)
+
     def state(self, jid: str) -> str | None:
         s = self.r.hget(f"{P}job:{jid}", "state")
         return None if s is None else s.decode()
@@ -224,12 +233,14 @@ class JobStore:
         return None if raw is None else np.array(json.loads(raw), dtype=float)
 
     def record_result(self, jid: str, g: int, i: int, record: dict[str, Any]) -> tuple[bool, int]:
-        """Store evaluation (g, i) once. Returns (stored now, results recorded for g); the
-        two happen in one transaction, so exactly one writer sees the last result arrive."""
+        """Store evaluation (g, i) once and mark progress. Returns (stored now, results
+        recorded for g); both in one transaction, so exactly one writer sees the last result
+        arrive."""
         pipe = self.r.pipeline(transaction=True)
         pipe.hsetnx(f"{P}job:{jid}:res:{g}", str(i), _j(record))
         pipe.hlen(f"{P}job:{jid}:res:{g}")
-        new, count = pipe.execute()
+        pipe.hset(f"{P}job:{jid}", "progress_at", repr(time.time()))
+        new, count, _ = pipe.execute()
         if new:
             pipe = self.r.pipeline()
             pipe.hincrby(f"{P}job:{jid}", "evaluations_done", 1)
