@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import socket
 import threading
 from functools import cache
@@ -30,11 +31,21 @@ def store() -> JobStore:
 
 
 class CeleryDispatch:
-    """engine.Dispatch over Celery messages."""
+    """engine.Dispatch over Celery messages.
+
+    A message carries a few indices of one generation (about four messages per live worker)
+    because each message costs a few ms of broker round trips; results stay keyed and
+    recorded per (job, generation, index), so a redelivered or lost message redoes only
+    what is missing.
+    """
 
     def evaluations(self, jid: str, g: int, indices: list[int]) -> None:
-        for i in indices:
-            evaluate.apply_async(args=(jid, g, i))
+        workers = max(1, len(store().workers()))
+        size = max(1, math.ceil(len(indices) / (4 * workers)))
+        with app.producer_or_acquire() as producer:
+            for k in range(0, len(indices), size):
+                evaluate_some.apply_async(args=(jid, g, indices[k : k + size]),
+                                          producer=producer)  # fmt: skip
 
     def start(self, jid: str) -> None:
         start_job.apply_async(args=(jid,))
@@ -51,6 +62,12 @@ def start_job(jid: str) -> None:
 @app.task(name="crdesign.evaluate", **RETRY)
 def evaluate(jid: str, g: int, i: int) -> bool:
     return engine.evaluate(store(), jid, g, i, DISPATCH)
+
+
+@app.task(name="crdesign.evaluate_some", **RETRY)
+def evaluate_some(jid: str, g: int, indices: list[int]) -> int:
+    """Evaluations of one generation, each recorded as it finishes; returns how many."""
+    return sum(engine.evaluate(store(), jid, g, i, DISPATCH) for i in indices)
 
 
 @worker_process_init.connect
