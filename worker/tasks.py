@@ -33,22 +33,26 @@ def store() -> JobStore:
 class CeleryDispatch:
     """engine.Dispatch over Celery messages.
 
-    A message carries a few indices of one generation (about four messages per live worker)
-    because each message costs a few ms of broker round trips; results stay keyed and
-    recorded per (job, generation, index), so a redelivered or lost message redoes only
-    what is missing.
+    A message carries several indices of one generation (about four messages per live
+    worker) because each message costs a few ms of broker round trips. Smaller messages at
+    the end of a generation (guided sizes) measured worse: more messages. Results stay
+    keyed and recorded per (job, generation, index): a redelivered or lost message redoes
+    only what is missing.
     """
 
     def evaluations(self, jid: str, g: int, indices: list[int]) -> None:
-        workers = max(1, len(store().workers()))
-        size = max(1, math.ceil(len(indices) / (4 * workers)))
         with app.producer_or_acquire() as producer:
-            for k in range(0, len(indices), size):
-                evaluate_some.apply_async(args=(jid, g, indices[k : k + size]),
-                                          producer=producer)  # fmt: skip
+            for part in chunks(indices, len(store().workers())):
+                evaluate_some.apply_async(args=(jid, g, part), producer=producer)
 
     def start(self, jid: str) -> None:
         start_job.apply_async(args=(jid,))
+
+
+def chunks(indices: list[int], workers: int) -> list[list[int]]:
+    """Split indices, in order, into about four chunks per worker."""
+    size = max(1, math.ceil(len(indices) / (4 * max(1, workers))))
+    return [indices[k : k + size] for k in range(0, len(indices), size)]
 
 
 DISPATCH = CeleryDispatch()

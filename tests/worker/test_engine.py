@@ -152,3 +152,12 @@ def test_final_states_do_not_overwrite_each_other(store):
     assert store.transition(b, state="succeeded")
     assert not store.cancel(b) and store.state(b) == "succeeded"
     assert store.events(b) == []
+
+
+def test_messages_cover_every_index_once():
+    from worker.tasks import chunks
+
+    parts = chunks(list(range(100)), 2)
+    assert [len(c) for c in parts] == [13] * 7 + [9]
+    assert sum(parts, []) == list(range(100))
+    assert chunks([7], 0) == [[7]] and chunks([], 3) == []
