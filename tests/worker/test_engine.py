@@ -159,5 +159,5 @@ def test_messages_cover_every_index_once():
 
     parts = chunks(list(range(100)), 2)
     assert [len(c) for c in parts] == [13] * 7 + [9]
-    assert sum(parts, []) == list(range(100))
+    assert [i for c in parts for i in c] == list(range(100))
     assert chunks([7], 0) == [[7]] and chunks([], 3) == []
