@@ -388,34 +388,6 @@ def _snap(x: np.ndarray, scale: float) -> np.ndarray:
 
 
 @njit(cache=True)
-def _lower_bound(a, v):  # pragma: no cover - numba
-    """First index i with a[i] >= v (a sorted ascending), len(a) if none."""
-    lo = 0
-    hi = a.shape[0]
-    while lo < hi:
-        mid = (lo + hi) >> 1
-        if a[mid] < v:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo
-
-
-@njit(cache=True)
-def _upper_bound(a, v):  # pragma: no cover - numba
-    """First index i with a[i] > v (a sorted ascending), len(a) if none."""
-    lo = 0
-    hi = a.shape[0]
-    while lo < hi:
-        mid = (lo + hi) >> 1
-        if a[mid] <= v:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo
-
-
-@njit(cache=True)
 def _top_left(dx, dy):  # pragma: no cover - numba
     """Edge direction (dx, dy) of a CCW triangle whose points with E == 0 are inside.
 
@@ -462,10 +434,10 @@ def _accumulate_crossings(vx, vy, vz, faces, cx, cy, cz, scale, diff):  # pragma
         t0 = 0 if _top_left(qx - bx, qy - by) else 1
         t1 = 0 if _top_left(ax - qx, ay - qy) else 1
         t2 = 0 if _top_left(bx - ax, by - ay) else 1
-        ix0 = _lower_bound(cx, min(ax, bx, qx))
-        ix1 = _upper_bound(cx, max(ax, bx, qx))
-        iy0 = _lower_bound(cy, min(ay, by, qy))
-        iy1 = _upper_bound(cy, max(ay, by, qy))
+        ix0 = np.searchsorted(cx, min(ax, bx, qx), side="left")
+        ix1 = np.searchsorted(cx, max(ax, bx, qx), side="right")
+        iy0 = np.searchsorted(cy, min(ay, by, qy), side="left")
+        iy1 = np.searchsorted(cy, max(ay, by, qy), side="right")
         farea = float(area)
         dzb = bz - az
         dzq = qz - az
@@ -484,7 +456,7 @@ def _accumulate_crossings(vx, vy, vz, faces, cx, cy, cz, scale, diff):  # pragma
                     continue
                 # Interpolate from vertex a so a horizontal face gives exactly its z.
                 z = az + (float(w1) * dzb + float(w2) * dzq) / farea
-                m = _lower_bound(cz, math.floor(z * scale + 0.5))  # centres below z
+                m = np.searchsorted(cz, math.floor(z * scale + 0.5), side="left")  # centres below z
                 diff[ix, iy, 0] += sign
                 diff[ix, iy, m] -= sign
 
