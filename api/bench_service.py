@@ -14,8 +14,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-import httpx
-
+from api.cli import Client, watch
 from api.local import Service
 from core.problems import builtin
 from core.runner import LocalEvaluator, Run, Settings, run_local
@@ -33,25 +32,12 @@ def service_run(workdir: Path, workers: int, body: dict[str, Any], pool: str) ->
     svc.pool = pool
     svc.start()
     try:
-        auth = {"Authorization": f"Bearer {TOKEN}"}
-        # a warm-up job: each worker loads the problem and its samples once per job anyway,
-        # but compiles nothing then (numba's cache is on disk)
+        # the client waits on the job's event stream as `crdesign submit --watch` does:
+        # polling would take CPU from the workers on a 2-core machine
+        client = Client(svc.url, TOKEN)
         t0 = time.perf_counter()
-        r = httpx.post(f"{svc.url}/v1/jobs", json=body, headers=auth, timeout=30)
-        if r.status_code != 202:
-            raise RuntimeError(f"POST /v1/jobs: {r.status_code} {r.text}")
-        jid = r.json()["id"]
-        while True:
-            resp = httpx.get(f"{svc.url}/v1/jobs/{jid}", headers=auth, timeout=30)
-            if resp.status_code != 200:
-                raise RuntimeError(
-                    f"GET job: {resp.status_code} {resp.text}\n"
-                    + (svc.logs / "api.log").read_text()[-3000:]
-                )
-            job = resp.json()
-            if job["state"] in ("succeeded", "failed", "cancelled"):
-                break
-            time.sleep(0.25)  # a light poll: the benchmark must not take the workers' CPU
+        jid = client.call("POST", "/v1/jobs", json=body)["id"]
+        job = watch(client, jid, quiet=True)
         dt = time.perf_counter() - t0
         if job["state"] != "succeeded":
             raise RuntimeError(f"benchmark job ended {job['state']}: {job.get('error')}")
