@@ -244,15 +244,18 @@ class Run:
                 best = r
         return best
 
-    def to_state(self) -> dict[str, Any]:
-        """JSON-friendly state: everything needed to resume (not the problem itself)."""
-        return {
+    def to_state(self, evaluations: bool = True) -> dict[str, Any]:
+        """JSON-friendly state: everything needed to resume (not the problem itself). A
+        store that keeps the evaluations elsewhere leaves them out."""
+        state = {
             "settings": asdict(self.settings),
             "optimizer_state": self.optimizer_state,
             "history": [asdict(h) for h in self.history],
-            "evaluations": [asdict(e) for e in self.evaluations],
             "wall_seconds": self.wall_seconds,
         }
+        if evaluations:
+            state["evaluations"] = [asdict(e) for e in self.evaluations]
+        return state
 
     @classmethod
     def from_state(cls, problem: Problem, state: dict[str, Any]) -> Run:

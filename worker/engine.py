@@ -97,7 +97,7 @@ def start(store: JobStore, jid: str, dispatch: Dispatch) -> None:
         if loaded is None:
             return
         job, _, run = loaded
-        if job["state"] in FINAL or store.load_run(jid) is not None:
+        if job["state"] in FINAL or store.load_run(jid, evaluations=False) is not None:
             return
         X = run.ask()
     except ValueError as exc:  # the API validates jobs; this catches what it could not see
@@ -105,7 +105,7 @@ def start(store: JobStore, jid: str, dispatch: Dispatch) -> None:
         return
     # designs before the run state: a run state of generation g implies its designs exist
     store.put_population(jid, 0, X)
-    store.save_run(jid, run.to_state())
+    store.save_run(jid, run.to_state(evaluations=False))
     store.update_job(jid, state="running", generation=0, generation_started=repr(time.time()))
     store.touch(jid)
     store.add_event(jid, "state", {"state": "running", "generation": 0})
@@ -135,16 +135,15 @@ def evaluate(store: JobStore, jid: str, g: int, i: int, dispatch: Dispatch) -> b
 
     Returns whether this call stored the result (a duplicate delivery stores nothing).
     """
-    if not store.runnable(jid):
+    runnable, done, count = store.before_evaluation(jid, g, i)
+    if not runnable:
         return False
     spec = _cached(_SPECS, jid, lambda: store.spec(jid))
     X = _cached(_POPULATIONS, (jid, g), lambda: store.population(jid, g))
     if spec is None or X is None or i >= len(X):
         return False
     stored = False
-    if store.has_result(jid, g, i):
-        count = store.result_count(jid, g)
-    else:
+    if not done:
         problem = job_problem(store, jid, spec)
         rec = evaluate_design(problem, g, i, X[i], job_settings(spec, problem).mode)
         stored, count = store.record_result(jid, g, i, asdict(rec))
@@ -184,7 +183,7 @@ def finalize(store: JobStore, jid: str, g: int, dispatch: Dispatch) -> None:
             "lengths": dict(zip(problem.robot.names, best.x, strict=True)),
         }  # fmt: skip
         if run.done:
-            store.save_run(jid, run.to_state())
+            store.save_run(jid, run.to_state(evaluations=False))
             store.put_result(jid, result_dict(run, best_evaluation(run)))
             store.transition(
                 jid, [("generation", asdict(h)), ("state", {"state": "succeeded"})],
@@ -195,7 +194,7 @@ def finalize(store: JobStore, jid: str, g: int, dispatch: Dispatch) -> None:
         X_next = None if cancelled else run.ask()
         if X_next is not None:
             store.put_population(jid, run.generation, X_next)
-        store.save_run(jid, run.to_state())
+        store.save_run(jid, run.to_state(evaluations=False))
         store.update_job(
             jid, generation=run.generation, best=best_d or {},
             generation_started=repr(time.time()),
@@ -219,7 +218,7 @@ def sweep(store: JobStore, dispatch: Dispatch, stall_seconds: float) -> list[str
         if job is None or job["state"] in FINAL:
             continue
         stalled = now - max(store.progress_at(jid), job["created_at"]) > stall_seconds
-        state = store.load_run(jid)
+        state = store.load_run(jid, evaluations=False)
         if state is None:
             if stalled:
                 dispatch.start(jid)

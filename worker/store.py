@@ -37,6 +37,19 @@ end
 return 1
 """
 
+# store one evaluation once, count it once, and report how many of its generation are in
+_RECORD = """
+local new = redis.call('HSETNX', KEYS[2], ARGV[1], ARGV[2])
+local count = redis.call('HLEN', KEYS[2])
+redis.call('HSET', KEYS[1], 'progress_at', ARGV[3])
+if new == 1 then
+  redis.call('HINCRBY', KEYS[1], 'evaluations_done', 1)
+  redis.call('HINCRBY', KEYS[3], 'evaluations', 1)
+  redis.call('HINCRBYFLOAT', KEYS[3], 'eval_seconds', ARGV[4])
+end
+return {new, count}
+"""
+
 
 def _j(v: Any) -> str:
     return json.dumps(v, allow_nan=False)
@@ -47,6 +60,7 @@ class JobStore:
         # redis-py's response types are unions of every reply type: typed loosely here, the
         # tests check the values
         self.r: Any = client
+        self._record = client.register_script(_RECORD)
 
     @classmethod
     def from_url(cls, url: str) -> JobStore:
@@ -176,11 +190,6 @@ class JobStore:
             jid, [("state", {"state": "cancelled"})], state="cancelled", cancel_requested="1"
         )
 
-    def runnable(self, jid: str) -> bool:
-        """Whether the job exists, is not final and has no cancel request (one round trip)."""
-        state, cancel = self.r.hmget(f"{P}job:{jid}", ["state", "cancel_requested"])
-        return state is not None and state.decode() not in FINAL and cancel != b"1"
-
     def spec(self, jid: str) -> dict[str, Any] | None:
         raw = self.r.hget(f"{P}job:{jid}", "spec")
         return None if raw is None else json.loads(raw)
@@ -211,9 +220,12 @@ class JobStore:
 
     # ---------------------------------------------------------------- run state
     def save_run(self, jid: str, state: dict[str, Any]) -> None:
-        # the history is kept apart too: snapshots read it without every evaluation
+        """Store a Run state without its evaluations: those are the generations' results
+        (job:{id}:res:{g}) already, so a generation's save does not grow with the run. The
+        history is kept apart too: snapshots read it alone."""
+        head = {k: v for k, v in state.items() if k != "evaluations"}
         pipe = self.r.pipeline(transaction=True)
-        pipe.set(f"{P}job:{jid}:run", _j(state))
+        pipe.set(f"{P}job:{jid}:run", _j(head))
         pipe.set(f"{P}job:{jid}:history", _j(state["history"]))
         pipe.execute()
 
@@ -221,9 +233,21 @@ class JobStore:
         raw = self.r.get(f"{P}job:{jid}:history")
         return [] if raw is None else json.loads(raw)
 
-    def load_run(self, jid: str) -> dict[str, Any] | None:
+    def load_run(self, jid: str, evaluations: bool = True) -> dict[str, Any] | None:
+        """The Run state saved last, with the results of its recorded generations as its
+        evaluations (in generation and index order) unless evaluations is False."""
         raw = self.r.get(f"{P}job:{jid}:run")
-        return None if raw is None else json.loads(raw)
+        if raw is None:
+            return None
+        state = json.loads(raw)
+        if evaluations:
+            pipe = self.r.pipeline(transaction=False)
+            for g in range(len(state["history"])):
+                pipe.hgetall(f"{P}job:{jid}:res:{g}")
+            state["evaluations"] = [
+                json.loads(res[k]) for res in pipe.execute() for k in sorted(res, key=int)
+            ]
+        return state
 
     def put_population(self, jid: str, g: int, X: np.ndarray) -> None:
         self.r.set(f"{P}job:{jid}:pop:{g}", _j(np.asarray(X, dtype=float).tolist()))
@@ -234,23 +258,24 @@ class JobStore:
 
     def record_result(self, jid: str, g: int, i: int, record: dict[str, Any]) -> tuple[bool, int]:
         """Store evaluation (g, i) once and mark progress. Returns (stored now, results
-        recorded for g); both in one transaction, so exactly one writer sees the last result
-        arrive."""
-        pipe = self.r.pipeline(transaction=True)
-        pipe.hsetnx(f"{P}job:{jid}:res:{g}", str(i), _j(record))
-        pipe.hlen(f"{P}job:{jid}:res:{g}")
-        pipe.hset(f"{P}job:{jid}", "progress_at", repr(time.time()))
-        new, count, _ = pipe.execute()
-        if new:
-            pipe = self.r.pipeline()
-            pipe.hincrby(f"{P}job:{jid}", "evaluations_done", 1)
-            pipe.hincrby(f"{P}metrics", "evaluations", 1)
-            pipe.hincrbyfloat(f"{P}metrics", "eval_seconds", float(record.get("seconds", 0.0)))
-            pipe.execute()
+        recorded for g); one atomic script and one round trip, so exactly one writer sees
+        the last result arrive and the counters count each evaluation once."""
+        new, count = self._record(
+            keys=[f"{P}job:{jid}", f"{P}job:{jid}:res:{g}", f"{P}metrics"],
+            args=[str(i), _j(record), repr(time.time()), repr(float(record.get("seconds", 0)))],
+        )
         return bool(new), int(count)
 
-    def has_result(self, jid: str, g: int, i: int) -> bool:
-        return bool(self.r.hexists(f"{P}job:{jid}:res:{g}", str(i)))
+    def before_evaluation(self, jid: str, g: int, i: int) -> tuple[bool, bool, int]:
+        """(runnable, evaluation (g, i) already stored, results recorded for g): what a
+        worker checks before evaluating, in one round trip."""
+        pipe = self.r.pipeline(transaction=False)
+        pipe.hmget(f"{P}job:{jid}", ["state", "cancel_requested"])
+        pipe.hexists(f"{P}job:{jid}:res:{g}", str(i))
+        pipe.hlen(f"{P}job:{jid}:res:{g}")
+        (state, cancel), done, count = pipe.execute()
+        runnable = state is not None and state.decode() not in FINAL and cancel != b"1"
+        return runnable, bool(done), int(count)
 
     def results(self, jid: str, g: int) -> dict[int, dict[str, Any]]:
         raw = self.r.hgetall(f"{P}job:{jid}:res:{g}")
