@@ -92,13 +92,12 @@ def _fail(store: JobStore, jid: str, exc: Exception) -> None:
 
 def start(store: JobStore, jid: str, dispatch: Dispatch) -> None:
     """Write generation 0 and dispatch its evaluations (a no-op once the job has started)."""
+    job = store.job(jid)
+    if job is None or job["state"] in FINAL or store.load_run(jid, evaluations=False):
+        return
     try:
-        loaded = _load(store, jid)
-        if loaded is None:
-            return
-        job, _, run = loaded
-        if job["state"] in FINAL or store.load_run(jid, evaluations=False) is not None:
-            return
+        problem = job_problem(store, jid, job["spec"])
+        run = Run(problem, job_settings(job["spec"], problem))
         X = run.ask()
     except ValueError as exc:  # the API validates jobs; this catches what it could not see
         _fail(store, jid, exc)
