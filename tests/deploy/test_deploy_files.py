@@ -92,6 +92,23 @@ def test_compose_redis_keeps_everything(compose, services):
     assert "ports" not in redis, "Redis has no password: do not publish it"
 
 
+def test_local_stack_redis_persists_as_compose_does(services, tmp_path):
+    """The local stack (system tests, bench-service) runs Redis with compose's persistence
+    options: every option compose sets has the same value, and the local stack sets no
+    other persistence option (an fsync on every write made the local service slower)."""
+    from api.local import RedisServer
+
+    compose_args = argv(services["redis"]["command"])[1:]
+    local_args = RedisServer(tmp_path).command()[1:]
+    compose_opts = dict(zip(compose_args[::2], compose_args[1::2], strict=True))
+    local_opts = dict(zip(local_args[::2], local_args[1::2], strict=True))
+    assert compose_opts == {"--appendonly": "yes", "--maxmemory-policy": "noeviction"}
+    assert {k: local_opts.get(k) for k in compose_opts} == compose_opts
+    # only a private port, loopback, a temp dir and no RDB snapshots on top of compose's
+    assert set(local_opts) - set(compose_opts) == {"--port", "--bind", "--dir", "--save"}
+    assert local_opts["--bind"] == "127.0.0.1" and local_opts["--save"] == ""
+
+
 def test_compose_commands(services):
     assert argv(services["api"]["command"]) == API_COMMAND
     assert argv(services["worker"]["command"]) == WORKER_COMMAND
