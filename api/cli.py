@@ -221,7 +221,11 @@ def cmd_local(args: argparse.Namespace) -> int:
 def cmd_bench_service(args: argparse.Namespace) -> int:
     from api.bench_service import run
 
-    print(json.dumps(run(args.population, args.generations, pool=args.pool), indent=2))
+    if args.rounds < 1:
+        print("error: --rounds must be at least 1", file=sys.stderr)
+        return 2
+    result = run(args.population, args.generations, pool=args.pool, rounds=args.rounds)
+    print(json.dumps(result, indent=2))
     return 0
 
 
@@ -241,6 +245,7 @@ def build_parser() -> argparse.ArgumentParser:
     bs.add_argument("--population", type=int, default=100)
     bs.add_argument("--generations", type=int, default=20)
     bs.add_argument("--pool", choices=("prefork", "solo"), default="prefork")
+    bs.add_argument("--rounds", type=int, default=1, help="repeat and report medians")
     bs.set_defaults(func=cmd_bench_service)
 
     s = sub.add_parser("serve", help="run the HTTP API (uvicorn)")
