@@ -1,0 +1,1 @@
+"""crdesign's numerical engine: kinematics, reachability, objectives and optimisers."""

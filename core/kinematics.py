@@ -1,7 +1,8 @@
 """Forward kinematics of multi-joint constant-curvature continuum robots (the paper's recursion).
 
-Conventions (DESIGN.md section 1): joint i has a rigid base l_b, a spine of length l_s bent
-with curvature kappa (1/cm, 0 = straight) in the plane of its normal n_i, and a rigid top l_t.
+Conventions (docs/METHOD.md, "The robot and its forward kinematics"): joint i has a rigid
+base l_b, a spine of length l_s bent with curvature kappa (1/cm, 0 = straight) in the plane
+of its normal n_i, and a rigid top l_t.
 theta_i rotates the normal carried over from the previous joint (n~_i) about the tangent t_i,
 so bending planes are relative from joint to joint.
 

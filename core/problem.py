@@ -170,7 +170,7 @@ class Problem:
         return len(self.robot.free)
 
     def penalty_fitness(self, objective: float, reachability: float) -> float:
-        """f + sigma * max(0, alpha - Theta), alpha and Theta in percent (DESIGN.md section 4)."""
+        """f + sigma * max(0, alpha - Theta), alpha and Theta in percent (docs/METHOD.md)."""
         return float(objective + self.sigma * max(0.0, self.alpha - 100.0 * reachability))
 
     def is_feasible(self, n_reached: int) -> bool:

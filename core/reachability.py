@@ -1,4 +1,4 @@
-"""Hybrid reachability estimate (DESIGN.md section 2): FK sampling, then IK on the misses.
+"""Hybrid reachability estimate: FK sampling, then IK on the misses (docs/METHOD.md).
 
 One compiled pass pushes the problem's common samples through the chain and bins each tip:
 a tip inside a target's cube reaches that target (its sample is the target's certificate),

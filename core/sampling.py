@@ -1,11 +1,12 @@
 """Common random numbers: the unit configuration samples every design of one problem shares.
 
-DESIGN.md section 2: kappa_i = u_i / R_min,i with u_i ~ U[0, 1], theta_i ~ U[0, 2 pi). The
-samples depend only on (seed, number of joints, sampler, chunk), never on the design, so any
-process regenerates exactly the same numbers and design comparisons are free of sampling
-noise. Uniform samples come in chunks of CHUNK, each from its own generator seeded by
-(seed, chunk index): the paper's 3,000,000 samples are the first three chunks, and the
-reference mode's 30,000,000 extend them without holding them all in memory.
+docs/METHOD.md, "Sampling and common random numbers": kappa_i = u_i / R_min,i with
+u_i ~ U[0, 1], theta_i ~ U[0, 2 pi). The samples depend only on (seed, number of joints,
+sampler, chunk), never on the design, so any process regenerates exactly the same numbers and
+design comparisons are free of sampling noise. Uniform samples come in chunks of CHUNK, each
+from its own generator seeded by (seed, number of joints, chunk index): the paper's 3,000,000
+samples are the first three chunks, and the reference mode's 30,000,000 extend them without
+holding them all in memory.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Static joint torques of continuum robots holding a payload under gravity (DESIGN.md 3)."""
+"""Static joint torques of continuum robots holding a payload under gravity (docs/METHOD.md)."""
 
 # Joint i's torque is taken at its base r_b,i and comes from every mass distal to that base:
 # the payload at the tip and each joint j >= i's mass at the centroid of its centre line (base

@@ -1,4 +1,4 @@
-"""The generation loop driven by events (DESIGN.md section 6), on top of core.runner.Run.
+"""The service's generation loop, driven by events, on top of core.runner.Run (docs/METHOD.md).
 
 No step waits for another: ``start`` writes generation 0 and dispatches its evaluations;
 each ``evaluate`` records one result (idempotently) and the one that records a generation's
@@ -22,7 +22,8 @@ from core.problem import Problem
 from core.report import best_evaluation, result_dict
 from core.runner import EvalRecord, Run, Settings, evaluate_design
 from core.spec import ProblemSpec
-from worker.store import FINAL, JobStore
+from worker.states import FINAL
+from worker.store import JobStore
 
 log = logging.getLogger("crdesign.engine")
 

@@ -1,4 +1,4 @@
-"""The ask/tell optimiser base class, penalty fitness and shared helpers (DESIGN.md section 4)."""
+"""The ask/tell optimiser base class, penalty fitness and shared helpers (docs/METHOD.md)."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ def penalty_fitness(
     """fitness = f + sigma * max(0, alpha - 100 * Theta), vectorised with broadcasting.
 
     alpha is in percent (95 = 95 %) and Theta is a fraction in [0, 1], converted to percent here,
-    so sigma is in objective units per percentage point (DESIGN.md section 4).
+    so sigma is in objective units per percentage point (docs/METHOD.md, "Fitness and feasibility").
     """
     f = np.asarray(objective, dtype=float)
     theta_pct = 100.0 * np.asarray(reachability_fraction, dtype=float)

@@ -10,7 +10,7 @@ from .base import Optimizer
 
 
 class EDA(Optimizer):
-    """Univariate normal EDA (paper, "Optimization Using an EDA"; DESIGN.md section 4).
+    """Univariate normal EDA (paper, "Optimization Using an EDA"; docs/METHOD.md, "Optimisers").
 
     After each tell the model is an independent normal per variable fitted to the elite (the
     top ``truncation`` share by fitness): ``mean_`` is the elite mean and ``std_`` the elite

@@ -134,7 +134,7 @@ def polynomial_mutation(
 
 
 class GA(Optimizer):
-    """Real-coded GA baseline (paper, "Algorithms Compared"; DESIGN.md section 4).
+    """Real-coded GA baseline (paper, "Algorithms Compared"; docs/METHOD.md, "Optimisers").
 
     The paper reuses the operators of Bodily et al. 2017, which are not available; these are our
     defaults. Selection: truncation (0.5), the elite are the parents. Offspring: pairs of two

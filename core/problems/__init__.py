@@ -1,4 +1,4 @@
-"""The three recreated application problems of the paper (DESIGN.md section 5), by name."""
+"""The three recreated application problems of the paper (docs/METHOD.md), by name."""
 
 from __future__ import annotations
 

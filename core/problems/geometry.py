@@ -1,4 +1,4 @@
-"""Recreated workspace geometry of the paper's application problems (DESIGN.md section 5)."""
+"""Recreated workspace geometry of the paper's application problems (docs/METHOD.md)."""
 
 from __future__ import annotations
 

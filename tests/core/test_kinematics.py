@@ -1,4 +1,4 @@
-"""Tests for core.kinematics (DESIGN.md section 1, the paper's FK recursion).
+"""Tests for core.kinematics (docs/METHOD.md, the paper's FK recursion).
 
 Three references are written here, independently of the module:
 

@@ -235,7 +235,7 @@ def test_other_robots_and_shared_seeds():
     )
     # one joint: a 2-D reachable surface, no redundancy; seeds (S, 2m) shared by all targets
     lengths1 = np.array([[4.0, 5 * np.pi, 36.0]])
-    target = np.array([[46.0, 0.0, 14.0]])  # DESIGN.md closed form (R = 10, theta = 0)
+    target = np.array([[46.0, 0.0, 14.0]])  # docs/METHOD.md closed form (R = 10, theta = 0)
     res1 = torque_ik.min_torque_ik(
         lengths1, [5.0], frame, target, seeds=np.array([[0.05, 0.3], [0.15, 6.0]])
     )
