@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from api.cli import Client, watch
+from api.client import Client, watch
 from api.local import Service
 from core.problems import builtin
 from core.runner import LocalEvaluator, Run, Settings, run_local

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from api.client import Client, job_request, watch
 from core.cli import add_commands, add_run_options
 
 
@@ -39,115 +40,21 @@ def cmd_worker(args: argparse.Namespace) -> int:
     return 0
 
 
-# ----------------------------------------------------------------- HTTP clients
-class Client:
-    def __init__(self, server: str, token: str):
-        import httpx
-
-        self.base = server.rstrip("/")
-        self.http = httpx.Client(
-            base_url=self.base, headers={"Authorization": f"Bearer {token}"}, timeout=60
-        )
-
-    def call(self, method: str, path: str, **kw: Any) -> Any:
-        r = self.http.request(method, path, **kw)
-        if r.status_code >= 400:
-            try:
-                detail = r.json().get("detail", r.text)
-            except ValueError:
-                detail = r.text
-            raise RuntimeError(f"{method} {path}: {r.status_code} {detail}")
-        return r.json()
-
-
-def job_request(problem: str, args: argparse.Namespace, client: Client) -> dict[str, Any]:
-    """The POST /v1/jobs body for a built-in name or a spec file (its STL uploaded first)."""
-    from core.problems import NAMES
-    from core.spec import ProblemSpec, load_spec
-
-    if problem in NAMES:
-        spec = ProblemSpec.builtin(problem)
-        base_dir = Path.cwd()
-    else:
-        spec = load_spec(problem)
-        base_dir = Path(problem).resolve().parent
-    body = spec.model_dump(mode="json", exclude_none=True)
-    stl = spec.workspace.stl
-    if stl is not None:
-        path = Path(stl) if Path(stl).is_absolute() else base_dir / stl
-        with path.open("rb") as fh:
-            ws = client.call(
-                "POST", "/v1/workspaces", files={"file": (path.name, fh, "model/stl")},
-                data={"pitch": str(spec.workspace.pitch)},
-            )  # fmt: skip
-        body["workspace"] = {"id": ws["id"], "pitch": spec.workspace.pitch}
-    req = {"problem": body, "algorithm": args.algorithm, "seed": args.seed, "mode": args.mode}
-    if args.population:
-        req["population"] = args.population
-    if args.generations:
-        req["generations"] = args.generations
-    return req
-
-
-def watch(client: Client, jid: str, quiet: bool = False) -> dict[str, Any]:
-    """Follow a job's event stream to its end (resuming after drops) with a progress bar."""
-    import httpx
-    from tqdm import tqdm
-
-    job = client.call("GET", f"/v1/jobs/{jid}")
-    bar = tqdm(total=job["generations"], unit="gen", file=sys.stderr, disable=quiet)
-    last_id = None
-    t0 = time.time()
-    failures = 0
-    state = job["state"]
-    while state not in ("succeeded", "failed", "cancelled"):
-        headers: dict[str, str] = {"Last-Event-ID": last_id} if last_id else {}
-        try:
-            with client.http.stream("GET", f"/v1/jobs/{jid}/events", headers=headers,
-                                    timeout=httpx.Timeout(60, read=120)) as r:  # fmt: skip
-                r.raise_for_status()
-                event: dict[str, str] = {}
-                for line in r.iter_lines():
-                    if line.startswith(":"):
-                        continue
-                    if line:
-                        key, _, value = line.partition(":")
-                        event[key] = value.strip()
-                        continue
-                    last_id = event.get("id", last_id)
-                    data = json.loads(event.get("data", "{}"))
-                    if event.get("event") == "generation":
-                        bar.n = data["generation"] + 1
-                        evals = (data["generation"] + 1) * job["population"]
-                        best = data["best_objective"]
-                        bar.set_postfix_str(
-                            f"{evals / max(time.time() - t0, 1e-9):.0f} evals/s, best feasible "
-                            f"{'none yet' if best is None else f'{best:.2f}'}"
-                        )
-                        bar.refresh()
-                    elif event.get("event") == "state":
-                        state = data["state"]
-                    event = {}
-            failures = 0
-        except (httpx.HTTPError, RuntimeError) as exc:
-            failures += 1
-            if failures > 30:
-                raise RuntimeError(f"lost the event stream: {exc}") from exc
-            time.sleep(min(2.0, 0.2 * failures))  # the server may be restarting
-        if state not in ("succeeded", "failed", "cancelled"):
-            state = client.call("GET", f"/v1/jobs/{jid}")["state"]
-    bar.close()
-    return client.call("GET", f"/v1/jobs/{jid}")
-
-
 def _client(args: argparse.Namespace) -> Client:
     return Client(args.server, args.token)
+
+
+def _job_request(args: argparse.Namespace, client: Client) -> dict[str, Any]:
+    return job_request(
+        args.problem, client, algorithm=args.algorithm, seed=args.seed, mode=args.mode,
+        population=args.population, generations=args.generations,
+    )  # fmt: skip
 
 
 def cmd_submit(args: argparse.Namespace) -> int:
     try:
         client = _client(args)
-        req = job_request(args.problem, args, client)
+        req = _job_request(args, client)
         job = client.call("POST", "/v1/jobs", json=req)
     except (RuntimeError, ValueError, OSError) as exc:
         return _fail(str(exc))

@@ -1,0 +1,127 @@
+"""The HTTP client of a crdesign server: calls, job requests and following a job's events.
+
+Shared by the ``crdesign`` commands that talk to a server and by the service benchmark.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from worker.states import FINAL
+
+
+class Client:
+    """A bearer-token session with one server; call() raises RuntimeError with the server's
+    status and detail for any 4xx or 5xx answer."""
+
+    def __init__(self, server: str, token: str):
+        import httpx
+
+        self.base = server.rstrip("/")
+        self.http = httpx.Client(
+            base_url=self.base, headers={"Authorization": f"Bearer {token}"}, timeout=60
+        )
+
+    def call(self, method: str, path: str, **kw: Any) -> Any:
+        r = self.http.request(method, path, **kw)
+        if r.status_code >= 400:
+            try:
+                detail = r.json().get("detail", r.text)
+            except ValueError:
+                detail = r.text
+            raise RuntimeError(f"{method} {path}: {r.status_code} {detail}")
+        return r.json()
+
+
+def job_request(
+    problem: str,
+    client: Client,
+    *,
+    algorithm: str,
+    seed: int = 0,
+    mode: str = "fast",
+    population: int | None = None,
+    generations: int | None = None,
+) -> dict[str, Any]:
+    """The POST /v1/jobs body for a built-in name or a spec file (its STL uploaded first);
+    population and generations left out take the problem's defaults on the server."""
+    from core.problems import NAMES
+    from core.spec import ProblemSpec, load_spec
+
+    if problem in NAMES:
+        spec = ProblemSpec.builtin(problem)
+        base_dir = Path.cwd()
+    else:
+        spec = load_spec(problem)
+        base_dir = Path(problem).resolve().parent
+    body = spec.model_dump(mode="json", exclude_none=True)
+    stl = spec.workspace.stl
+    if stl is not None:
+        path = Path(stl) if Path(stl).is_absolute() else base_dir / stl
+        with path.open("rb") as fh:
+            ws = client.call(
+                "POST", "/v1/workspaces", files={"file": (path.name, fh, "model/stl")},
+                data={"pitch": str(spec.workspace.pitch)},
+            )  # fmt: skip
+        body["workspace"] = {"id": ws["id"], "pitch": spec.workspace.pitch}
+    req: dict[str, Any] = {"problem": body, "algorithm": algorithm, "seed": seed, "mode": mode}
+    if population:
+        req["population"] = population
+    if generations:
+        req["generations"] = generations
+    return req
+
+
+def watch(client: Client, jid: str, quiet: bool = False) -> dict[str, Any]:
+    """Follow a job's event stream to its end (resuming after drops) with a progress bar."""
+    import httpx
+    from tqdm import tqdm
+
+    job = client.call("GET", f"/v1/jobs/{jid}")
+    bar = tqdm(total=job["generations"], unit="gen", file=sys.stderr, disable=quiet)
+    last_id = None
+    t0 = time.time()
+    failures = 0
+    state = job["state"]
+    while state not in FINAL:
+        headers: dict[str, str] = {"Last-Event-ID": last_id} if last_id else {}
+        try:
+            with client.http.stream("GET", f"/v1/jobs/{jid}/events", headers=headers,
+                                    timeout=httpx.Timeout(60, read=120)) as r:  # fmt: skip
+                r.raise_for_status()
+                event: dict[str, str] = {}
+                for line in r.iter_lines():
+                    if line.startswith(":"):
+                        continue
+                    if line:
+                        key, _, value = line.partition(":")
+                        event[key] = value.strip()
+                        continue
+                    last_id = event.get("id", last_id)
+                    data = json.loads(event.get("data", "{}"))
+                    if event.get("event") == "generation":
+                        bar.n = data["generation"] + 1
+                        evals = (data["generation"] + 1) * job["population"]
+                        best = data["best_objective"]
+                        bar.set_postfix_str(
+                            f"{evals / max(time.time() - t0, 1e-9):.0f} evals/s, best feasible "
+                            f"{'none yet' if best is None else f'{best:.2f}'}"
+                        )
+                        bar.refresh()
+                    elif event.get("event") == "state":
+                        state = data["state"]
+                    event = {}
+            failures = 0
+        except (httpx.HTTPError, RuntimeError) as exc:
+            failures += 1
+            if failures > 30:
+                raise RuntimeError(f"lost the event stream: {exc}") from exc
+            time.sleep(min(2.0, 0.2 * failures))  # the server may be restarting
+        if state not in FINAL:
+            state = client.call("GET", f"/v1/jobs/{jid}")["state"]
+    bar.close()
+    return client.call("GET", f"/v1/jobs/{jid}")
