@@ -9,9 +9,9 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from core.runner import GenerationRecord
 from core.spec import Generations, Population, ProblemSpec, Seed
+from worker.states import JobState
 
 Algorithm = Literal["eda", "ga", "eda-select", "ga-select"]
-JobState = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 
 
 class JobCreate(BaseModel):

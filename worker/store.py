@@ -21,21 +21,19 @@ import numpy as np
 import redis
 
 from core.workspace import Workspace
+from worker.states import FINAL, STATES
 
 P = "crd:"
-STATES = ("queued", "running", "succeeded", "failed", "cancelled")
-FINAL = ("succeeded", "failed", "cancelled")
-
 
 _TRANSITION = """
 local s = redis.call('HGET', KEYS[1], 'state')
-if (not s) or s == 'succeeded' or s == 'failed' or s == 'cancelled' then return 0 end
+if (not s) or FINAL_TEST then return 0 end
 for k, v in pairs(cjson.decode(ARGV[1])) do redis.call('HSET', KEYS[1], k, v) end
 for _, e in ipairs(cjson.decode(ARGV[2])) do
   redis.call('XADD', KEYS[2], '*', 'event', e[1], 'data', e[2])
 end
 return 1
-"""
+""".replace("FINAL_TEST", " or ".join(f"s == '{s}'" for s in FINAL))
 
 # store one evaluation once, count it once, and report how many of its generation are in
 _RECORD = """
@@ -198,9 +196,6 @@ class JobStore:
         s = self.r.hget(f"{P}job:{jid}", "state")
         return None if s is None else s.decode()
 
-    def request_cancel(self, jid: str) -> None:
-        self.r.hset(f"{P}job:{jid}", "cancel_requested", "1")
-
     def cancel_requested(self, jid: str) -> bool:
         return self.r.hget(f"{P}job:{jid}", "cancel_requested") == b"1"
 
@@ -280,9 +275,6 @@ class JobStore:
     def results(self, jid: str, g: int) -> dict[int, dict[str, Any]]:
         raw = self.r.hgetall(f"{P}job:{jid}:res:{g}")
         return {int(k): json.loads(v) for k, v in raw.items()}
-
-    def result_count(self, jid: str, g: int) -> int:
-        return int(self.r.hlen(f"{P}job:{jid}:res:{g}"))
 
     def put_result(self, jid: str, result: dict[str, Any]) -> None:
         self.r.set(f"{P}job:{jid}:result", _j(result))

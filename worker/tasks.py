@@ -63,11 +63,6 @@ def start_job(jid: str) -> None:
     engine.start(store(), jid, DISPATCH)
 
 
-@app.task(name="crdesign.evaluate", **RETRY)
-def evaluate(jid: str, g: int, i: int) -> bool:
-    return engine.evaluate(store(), jid, g, i, DISPATCH)
-
-
 @app.task(name="crdesign.evaluate_some", **RETRY)
 def evaluate_some(jid: str, g: int, indices: list[int]) -> int:
     """Evaluations of one generation, each recorded as it finishes; returns how many."""

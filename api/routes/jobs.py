@@ -20,7 +20,8 @@ from core.workspace import Workspace
 from worker import engine
 from worker.celery_app import app as celery
 from worker.settings import Settings
-from worker.store import FINAL, JobStore
+from worker.states import FINAL
+from worker.store import JobStore
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 NOT_FOUND: dict[int | str, dict[str, Any]] = {404: {"description": "No such job of the caller's"}}

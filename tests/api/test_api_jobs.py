@@ -7,15 +7,14 @@ from typing import get_args
 import pytest
 from api_helpers import ALICE, BOB, JOB, QUEUE, ROBOT, submit
 
-from api.schemas import Algorithm, JobState
+from api.schemas import Algorithm
 from core.runner import ALGORITHMS, GenerationRecord
 from worker import engine
-from worker.store import STATES
+from worker.states import STATES
 
 
 def test_schema_literals_match_the_core():
     assert set(get_args(Algorithm)) == set(ALGORITHMS)
-    assert set(get_args(JobState)) == set(STATES)
 
 
 def test_create_queues_one_start_message_and_stores_a_spec_the_worker_reads(client, store):

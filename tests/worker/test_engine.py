@@ -98,7 +98,7 @@ def test_watchdog_redispatches_lost_evaluations_and_finishes(store):
     lost = [t for t in d.queue if t[3] in (2, 5)]  # two messages vanish with a dead worker
     d.queue = [t for t in d.queue if t not in lost]
     drain(store, d, random.Random(1), duplicate=False)
-    assert store.job(jid)["state"] == "running" and store.result_count(jid, 0) == 6
+    assert store.job(jid)["state"] == "running" and len(store.results(jid, 0)) == 6
     assert engine.sweep(store, d, stall_seconds=3600) == []  # not stalled yet: nothing
     did = engine.sweep(store, d, stall_seconds=0.0)
     assert did == [f"{jid}: redispatch 0 x2"]
@@ -124,10 +124,9 @@ def test_cancel_stops_the_next_generation(store):
     jid, _ = store.create_job("alice", SPEC, total=8 * 3)
     d = QueueDispatch()
     engine.start(store, jid, d)
-    store.request_cancel(jid)
-    store.update_job(jid, state="cancelled")
+    assert store.cancel(jid)
     drain(store, d, random.Random(3))
-    assert store.result_count(jid, 0) == 0 and store.population(jid, 1) is None
+    assert store.results(jid, 0) == {} and store.population(jid, 1) is None
     assert engine.sweep(store, d, stall_seconds=0.0) == []
 
 
