@@ -1,4 +1,5 @@
-"""The ``crdesign`` command line: evaluate designs and benchmark the engine in-process."""
+"""The in-process ``crdesign`` commands (optimize, study, evaluate, bench); api.cli adds the
+service's commands next to them and is the shipped entry point."""
 
 from __future__ import annotations
 
@@ -165,12 +166,6 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="crdesign", description=__doc__)
-    add_commands(p.add_subparsers(dest="command", required=True))
-    return p
-
-
 def add_run_options(o: argparse.ArgumentParser) -> None:
     """The run settings shared by optimize and submit."""
     from core.reachability import MODES
@@ -220,12 +215,3 @@ def add_commands(sub) -> None:
     b.add_argument("--quick", action="store_true", help="smaller measurement for CI")
     b.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
     b.set_defaults(func=cmd_bench)
-
-
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    return int(args.func(args))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,19 +1,22 @@
-"""The crdesign command line, run as a user runs it (subprocess, real files)."""
+"""The crdesign command line, run as a user runs it: the installed entry point, real files."""
 
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from core.problems import builtin
 
+# the console script pyproject.toml installs next to this interpreter (./dev installs it)
+CRDESIGN = Path(sys.executable).with_name("crdesign")
+
 
 def crdesign(*args, check=True):
-    proc = subprocess.run(
-        [sys.executable, "-m", "core.cli", *args], capture_output=True, text=True, timeout=600
-    )
+    assert CRDESIGN.is_file(), f"{CRDESIGN} is missing: install the project (./dev test does)"
+    proc = subprocess.run([CRDESIGN, *args], capture_output=True, text=True, timeout=600)
     if check and proc.returncode != 0:
         raise AssertionError(proc.stderr)
     return proc
