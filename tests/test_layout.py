@@ -1,0 +1,152 @@
+"""The package layering, module docstrings and self-contained docs, checked over the whole tree."""
+
+from __future__ import annotations
+
+import ast
+import importlib
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("core", "api", "worker")
+# which top-level packages each package may import
+ALLOWED = {"core": {"core"}, "worker": {"core", "worker"}, "api": {"core", "worker", "api"}}
+
+
+def _modules() -> list[tuple[str, Path]]:
+    out = []
+    for package in PACKAGES:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            rel = path.relative_to(ROOT).with_suffix("")
+            parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
+            out.append((".".join(parts), path))
+    return out
+
+
+MODULES = _modules()
+
+
+def _imported_packages(path: Path) -> set[str]:
+    """Top-level names of the project's packages that a module imports (any scope)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names = [node.module]
+        else:
+            continue
+        found |= {n.split(".")[0] for n in names} & set(PACKAGES)
+    return found
+
+
+def test_every_module_is_found():
+    names = {name for name, _ in MODULES}
+    assert {"core.kinematics", "worker.engine", "api.main", "core.optim"} <= names
+
+
+@pytest.mark.parametrize(("name", "path"), MODULES, ids=[n for n, _ in MODULES])
+def test_layering(name: str, path: Path):
+    package = name.split(".")[0]
+    wrong = _imported_packages(path) - ALLOWED[package]
+    assert not wrong, (
+        f"{name} imports {sorted(wrong)}: {package}/ may import only {ALLOWED[package]}"
+    )
+
+
+@pytest.mark.parametrize(("name", "path"), MODULES, ids=[n for n, _ in MODULES])
+def test_module_says_what_it_is_for(name: str, path: Path):
+    doc = ast.get_docstring(ast.parse(path.read_text(encoding="utf-8")))
+    assert doc and doc.strip(), f"{name} has no module docstring"
+
+
+def _module_imports(name: str, path: Path) -> set[str]:
+    """The project's modules this module imports, in any scope but ``if TYPE_CHECKING:``."""
+    is_package = path.name == "__init__.py"
+    here = name if is_package else name.rpartition(".")[0]
+    known = {n for n, _ in MODULES}
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    skip = {
+        id(n)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test)
+        for n in ast.walk(node)
+    }
+    found = set()
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
+        if isinstance(node, ast.Import):
+            targets = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = here.rsplit(".", node.level - 1)[0] if node.level > 1 else here
+                base = f"{anchor}.{base}" if base else anchor
+            # "from pkg import mod" names a module; "from mod import func" names mod
+            targets = [
+                f"{base}.{a.name}" if f"{base}.{a.name}" in known else base for a in node.names
+            ]
+        else:
+            continue
+        found |= {t for t in targets if t in known and t != name}
+    return found
+
+
+def test_no_import_cycle():
+    graph = {name: _module_imports(name, path) for name, path in MODULES}
+    state: dict[str, int] = {}  # 1 on the current path, 2 finished
+    cycles: list[list[str]] = []
+
+    def visit(n: str, path: list[str]) -> None:
+        state[n] = 1
+        for m in sorted(graph[n]):
+            if state.get(m) == 1:
+                cycles.append([*path[path.index(m) :], m])
+            elif m not in state:
+                visit(m, [*path, m])
+        state[n] = 2
+
+    for n in sorted(graph):
+        if n not in state:
+            visit(n, [n])
+    assert not cycles, "import cycles:\n" + "\n".join(" -> ".join(c) for c in cycles)
+
+
+def test_every_module_imports():
+    # one fresh interpreter imports them all, as a user's program would
+    code = "import importlib, sys\nfor n in sys.argv[1:]:\n    importlib.import_module(n)\n"
+    names = [name for name, _ in MODULES]
+    proc = subprocess.run(
+        [sys.executable, "-c", code, *names], cwd=ROOT, capture_output=True, text=True,
+        timeout=300,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+
+
+def test_the_shipped_entry_point_is_a_function():
+    import tomllib
+
+    scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
+    module, _, func = scripts["crdesign"].partition(":")
+    assert callable(getattr(importlib.import_module(module), func))
+
+
+def test_docs_and_code_cite_nothing_outside_the_repository():
+    tracked = subprocess.run(
+        ["git", "ls-files", "README.md", "docs", *PACKAGES, "deploy", "tests"],
+        cwd=ROOT, capture_output=True, text=True, check=True,
+    ).stdout.split()  # fmt: skip
+    here = Path(__file__).relative_to(ROOT).as_posix()
+    bad = []
+    for rel in tracked:
+        if rel == here or not rel.endswith((".py", ".md", ".js", ".html", ".yml", ".yaml")):
+            continue
+        text = (ROOT / rel).read_text(encoding="utf-8", errors="replace")
+        for needle in ("DESIGN.md", "../shared", "shared/seed"):
+            if needle in text:
+                bad.append(f"{rel}: {needle}")
+    assert not bad, "cite docs/METHOD.md instead:\n" + "\n".join(bad)
