@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any, Literal, cast
@@ -11,8 +12,8 @@ from typing import Annotated, Any, Literal, cast
 import pydantic
 import yaml
 from pydantic import (
+    AfterValidator,
     BaseModel,
-    BeforeValidator,
     ConfigDict,
     Field,
     GetJsonSchemaHandler,
@@ -27,7 +28,15 @@ from pydantic_core import CoreSchema
 from core import problems
 from core.kinematics import base_frame
 from core.problem import PARTS, Problem, Robot
-from core.workspace import DEFAULT_PITCH, MAX_POINTS, MAX_VOXELS, Workspace
+from core.workspace import (
+    DEFAULT_PITCH,
+    MAX_COORD,
+    MAX_PITCH,
+    MAX_POINTS,
+    MAX_VOXELS,
+    MIN_PITCH,
+    Workspace,
+)
 
 MAX_JOINTS = 12
 MAX_POPULATION = 10_000
@@ -36,28 +45,56 @@ MAX_SEED = 2**63 - 1
 DEFAULT_ALPHA = 95.0  # percent, when no built-in problem supplies one
 DEFAULT_OBJECTIVE = "total_length"
 
+# Physical ranges of every number a problem holds (cm, kg, m/s^2). They keep a spec far
+# from overflow and from grids or kernels that no machine can hold: the product's limits,
+# documented in the README's problem-file section and in each field's description.
+MAX_LENGTH = 1_000.0  # cm: any base, spine or top (10 m)
+MIN_R_MIN = 0.1  # cm
+MAX_R_MIN = 10_000.0  # cm: a 10 m spine bends by less than 0.1 rad at this radius
+MAX_MASS = 1_000.0  # kg: payload and each joint's mass
+MAX_GRAVITY = 100.0  # m/s^2 per component (about 10 g)
+MAX_DIRECTION = 1e6  # components of base_tangent and base_normal (normalised)
+MIN_EPSILON, MAX_EPSILON = 1e-3, 100.0  # cm
+MAX_SIGMA = 1e6  # objective units per percentage point
+ID_PATTERN = r"^[0-9a-f]{32}$"
+"""Job and workspace ids as the service makes them (uuid4 hex)."""
+
 Objective = Literal["total_length", "total_min_torque"]
 WorkspaceResolver = Callable[[str, float], Workspace]
 """resolver(workspace_id, pitch) -> Workspace: how the service turns a stored id into targets."""
 
 
-def _not_bool(v: Any) -> Any:
-    # pydantic's lax mode reads True as 1; in a problem file that is a typo (YAML "yes").
-    if isinstance(v, bool):
-        raise ValueError("expected a number, got a boolean")
+def _number(lo: float | None = None, hi: float | None = None, *, gt: float | None = None) -> Any:
+    # strict: "8" is not 8, and neither is True (lax mode reads YAML's "yes" as 1)
+    return Field(strict=True, allow_inf_nan=False, ge=lo, le=hi, gt=gt)
+
+
+Finite = Annotated[float, _number()]
+Coord = Annotated[float, _number(-MAX_COORD, MAX_COORD)]
+Length = Annotated[float, _number(0.0, MAX_LENGTH)]
+Radius = Annotated[float, _number(MIN_R_MIN, MAX_R_MIN)]
+Mass = Annotated[float, _number(0.0, MAX_MASS)]
+Accel = Annotated[float, _number(-MAX_GRAVITY, MAX_GRAVITY)]
+DirComponent = Annotated[float, _number(-MAX_DIRECTION, MAX_DIRECTION)]
+Pitch = Annotated[float, _number(MIN_PITCH, MAX_PITCH)]
+Epsilon = Annotated[float, _number(MIN_EPSILON, MAX_EPSILON)]
+Sigma = Annotated[float, _number(0.0, MAX_SIGMA)]
+Alpha = Annotated[float, _number(hi=100.0, gt=0.0)]
+Percent = Annotated[float, _number(0.0, 100.0)]
+Population = Annotated[int, Field(strict=True, ge=2, le=MAX_POPULATION)]
+Generations = Annotated[int, Field(strict=True, ge=1, le=MAX_GENERATIONS)]
+Seed = Annotated[int, Field(strict=True, ge=0, le=MAX_SEED)]
+Position = tuple[Coord, Coord, Coord]
+Gravity = tuple[Accel, Accel, Accel]
+
+
+def _direction(v: tuple[float, float, float]) -> tuple[float, float, float]:
+    if not math.hypot(*v) >= 1e-6:
+        raise ValueError("must be a non-zero vector (length >= 1e-6)")
     return v
 
 
-NoBool = BeforeValidator(_not_bool)
-Finite = Annotated[float, Field(allow_inf_nan=False), NoBool]
-NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False), NoBool]
-Positive = Annotated[float, Field(gt=0, allow_inf_nan=False), NoBool]
-Alpha = Annotated[float, Field(gt=0, le=100, allow_inf_nan=False), NoBool]
-Percent = Annotated[float, Field(ge=0, le=100, allow_inf_nan=False), NoBool]
-Population = Annotated[int, Field(ge=2, le=MAX_POPULATION), NoBool]
-Generations = Annotated[int, Field(ge=1, le=MAX_GENERATIONS), NoBool]
-Seed = Annotated[int, Field(ge=0, le=MAX_SEED), NoBool]
-Vec3 = tuple[Finite, Finite, Finite]
+Direction = Annotated[tuple[DirComponent, DirComponent, DirComponent], AfterValidator(_direction)]
 
 
 class _Spec(BaseModel):
@@ -83,21 +120,23 @@ class WorkspaceSpec(_Spec):
             "the spec file's directory. Not accepted by the HTTP API: upload and use id."
         ),
     )
-    points: list[Vec3] | None = Field(
+    points: list[Position] | None = Field(
         default=None,
         min_length=1,
         max_length=MAX_POINTS,
-        description="Explicit target points [[x, y, z], ...], cm.",
+        description=f"Explicit target points [[x, y, z], ...], cm; at most {MAX_POINTS} "
+        f"points, each coordinate within +-{MAX_COORD:g}.",
     )
     id: str | None = Field(
         default=None,
-        min_length=1,
-        max_length=200,
+        pattern=ID_PATTERN,
         description="Id of a workspace stored by the service (resolved by the service only).",
     )
-    pitch: Positive = Field(
+    pitch: Pitch = Field(
         default=DEFAULT_PITCH,
-        description="Voxel edge for STL workspaces (and the seeding grid of point lists), cm.",
+        description=f"Voxel edge for STL workspaces (and the seeding grid of point lists), "
+        f"cm, in [{MIN_PITCH:g}, {MAX_PITCH:g}]. The grid (with a 3-cell margin per side) "
+        "may have at most 20,000,000 cells.",
     )
 
     @field_validator("builtin")
@@ -143,7 +182,10 @@ class WorkspaceSpec(_Spec):
                 ws = problems.workspace(self.builtin)
             elif self.builtin == "spot_welding":
                 points = json.loads((problems.DATA / "spot_welding_points.json").read_text())
-                ws = Workspace.from_points(points, pitch=self.pitch, label=self.builtin)
+                ws = _wrap(
+                    "workspace.builtin",
+                    lambda: Workspace.from_points(points, pitch=self.pitch, label=self.builtin),
+                )
             else:
                 ws = _wrap(
                     "workspace.builtin",
@@ -201,18 +243,19 @@ class LengthSpec(_Spec):
     """A length, cm: fixed (value) or a free design variable (bounds). Input shorthand: a bare
     number is a fixed value, a 2-list [lo, hi] free bounds."""
 
-    value: NonNegative | None = Field(default=None, description="Fixed length, cm (>= 0).")
-    bounds: tuple[NonNegative, NonNegative] | None = Field(
+    value: Length | None = Field(
+        default=None, description=f"Fixed length, cm, in [0, {MAX_LENGTH:g}]."
+    )
+    bounds: tuple[Length, Length] | None = Field(
         default=None,
-        description="Free length: [lower, upper] bounds, cm (0 <= lower <= upper).",
+        description=f"Free length: [lower, upper] bounds, cm "
+        f"(0 <= lower <= upper <= {MAX_LENGTH:g}).",
     )
 
     @model_validator(mode="before")
     @classmethod
     def _shorthand(cls, data: Any) -> Any:
         if isinstance(data, int | float) and not isinstance(data, bool):
-            return {"value": data}
-        if isinstance(data, str) and _is_number(data):  # YAML reads 1e3 as a string
             return {"value": data}
         if isinstance(data, list | tuple):
             return {"bounds": data}
@@ -246,14 +289,15 @@ class LengthSpec(_Spec):
     ) -> JsonSchemaValue:
         # Document the shorthand inputs next to the object form.
         obj = handler(core_schema)
+        number = {"type": "number", "minimum": 0, "maximum": MAX_LENGTH}
         return {
             "title": obj.pop("title", cls.__name__),
             "description": obj.pop("description", ""),
             "anyOf": [
-                {"type": "number", "minimum": 0, "description": "fixed length, cm"},
+                {**number, "description": "fixed length, cm"},
                 {
                     "type": "array",
-                    "items": {"type": "number", "minimum": 0},
+                    "items": number,
                     "minItems": 2,
                     "maxItems": 2,
                     "description": "free length: [lower, upper], cm",
@@ -261,14 +305,6 @@ class LengthSpec(_Spec):
                 obj,
             ],
         }
-
-
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
 
 
 def _fixed(v: float = 0.0) -> LengthSpec:
@@ -281,9 +317,12 @@ class JointSpec(_Spec):
     base: LengthSpec = Field(default=_fixed(), description="Rigid base length, cm.")
     spine: LengthSpec = Field(default=_fixed(), description="Bending spine length, cm.")
     top: LengthSpec = Field(default=_fixed(), description="Rigid top length, cm.")
-    r_min: Positive = Field(description="Minimum bend radius of the spine, cm (> 0).")
-    mass: NonNegative = Field(
-        default=1.0, description="Joint mass at its centre line's centroid, kg."
+    r_min: Radius = Field(
+        description=f"Minimum bend radius of the spine, cm, in [{MIN_R_MIN:g}, {MAX_R_MIN:g}]."
+    )
+    mass: Mass = Field(
+        default=1.0,
+        description=f"Joint mass at its centre line's centroid, kg, in [0, {MAX_MASS:g}].",
     )
 
 
@@ -293,26 +332,27 @@ class RobotSpec(_Spec):
     joints: list[JointSpec] = Field(
         min_length=1, max_length=MAX_JOINTS, description="Joints from base to tip."
     )
-    base_position: Vec3 = Field(default=(0.0, 0.0, 0.0), description="Base position r_b, cm.")
-    base_tangent: Vec3 = Field(
+    base_position: Position = Field(
+        default=(0.0, 0.0, 0.0),
+        description=f"Base position r_b, cm, each coordinate within +-{MAX_COORD:g}.",
+    )
+    base_tangent: Direction = Field(
         default=(0.0, 0.0, 1.0),
         validate_default=True,
         description="Base tangent t_b (non-zero; normalised).",
     )
-    base_normal: Vec3 = Field(
+    base_normal: Direction = Field(
         default=(1.0, 0.0, 0.0),
         validate_default=True,
         description="Base normal n_b (non-zero, not parallel to t_b; orthogonalised).",
     )
-    payload: NonNegative = Field(default=1.0, description="Payload mass at the tip, kg.")
-    gravity: Vec3 = Field(default=(0.0, 0.0, -9.81), description="Gravity vector, m/s^2.")
-
-    @field_validator("base_tangent", "base_normal")
-    @classmethod
-    def _non_zero(cls, v: tuple[float, float, float]) -> tuple[float, float, float]:
-        if not any(v):
-            raise ValueError("must be a non-zero vector")
-        return v
+    payload: Mass = Field(
+        default=1.0, description=f"Payload mass at the tip, kg, in [0, {MAX_MASS:g}]."
+    )
+    gravity: Gravity = Field(
+        default=(0.0, 0.0, -9.81),
+        description=f"Gravity vector, m/s^2, each component within +-{MAX_GRAVITY:g}.",
+    )
 
     @field_validator("base_normal")
     @classmethod
@@ -468,10 +508,15 @@ class ProblemSpec(_Spec):
         description=f"Required reachability, percent in (0, 100]; default the built-in's, "
         f"else {DEFAULT_ALPHA:g}.",
     )
-    sigma: NonNegative = Field(
-        default=0.33, description="Penalty per percentage point of reachability below alpha."
+    sigma: Sigma = Field(
+        default=0.33,
+        description=f"Penalty per percentage point of reachability below alpha, in "
+        f"[0, {MAX_SIGMA:g}].",
     )
-    epsilon: Positive = Field(default=1.0, description="IK tolerance to a target, cm.")
+    epsilon: Epsilon = Field(
+        default=1.0,
+        description=f"IK tolerance to a target, cm, in [{MIN_EPSILON:g}, {MAX_EPSILON:g}].",
+    )
     ik_band_low: Percent = Field(
         default=90.0,
         description="Run IK when the FK estimate lies in [ik_band_low, alpha), percent.",
@@ -614,6 +659,18 @@ def _check_design(design: list[float], robot: Robot) -> list[float]:
 # ----------------------------------------------------------------------------- files
 
 
+class _YamlLoader(yaml.SafeLoader):
+    """PyYAML's safe loader with YAML 1.2's floats: plain 1e3 and 2E-1 are numbers, as in
+    JSON, not strings (YAML 1.1 needs a dot). Quoted "8" stays a string and is refused."""
+
+
+_YamlLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
 def load_spec(path: str | Path) -> ProblemSpec:
     """Read a problem file: JSON for .json, YAML otherwise. Unreadable or unparsable files
     raise ValueError; an invalid spec raises pydantic.ValidationError (also a ValueError).
@@ -635,7 +692,7 @@ def load_spec(path: str | Path) -> ProblemSpec:
             ) from exc
     else:
         try:
-            data = yaml.safe_load(text)
+            data = yaml.load(text, Loader=_YamlLoader)
         except yaml.YAMLError as exc:
             raise ValueError(f"{path}: invalid YAML: {exc}") from exc
     if data is None:

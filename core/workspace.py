@@ -16,9 +16,19 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 DEFAULT_PITCH = 3.0  # cm
+MIN_PITCH = 0.1  # cm
+MAX_PITCH = 100.0  # cm
+MAX_COORD = 10_000.0  # cm: bound on |x|, |y|, |z| of targets and mesh vertices (100 m)
 MAX_VOXELS = 500_000
-MAX_CELLS = 20_000_000
 MAX_POINTS = 100_000
+# Cells of a workspace's grid including the GRID_MARGIN cells per side that reachability pads
+# it with: its lookup tables and their scans take about 15 bytes per cell (an int32 target
+# id, an int64 sample and masks), so one evaluation allocates at most about 300 MB for them.
+MAX_CELLS = 20_000_000
+GRID_MARGIN = 3  # must be >= core.reachability.MARGIN (a test checks it)
+# Column-by-triangle tests the voxeliser may do (the sum over triangles of the grid columns
+# their xy bounding boxes cover): about half a second of work on one core.
+MAX_COLUMN_TESTS = 50_000_000
 
 # Binary STL record: normal, three vertices (float32 little-endian) and a uint16 attribute.
 _STL_RECORD = np.dtype([("normal", "<f4", (3,)), ("vertices", "<f4", (3, 3)), ("attr", "<u2")])
@@ -73,6 +83,10 @@ class Workspace:
             idx.setflags(write=False)
             object.__setattr__(self, "index", idx)
         object.__setattr__(self, "shape", tuple(int(s) for s in self.shape))
+        # every way in (constructors, a stored workspace) meets the same limits
+        _check_pitch(self.pitch)
+        _check_coords(pts, "target")
+        _check_cells([float(n) for n in self.shape], self.pitch, MAX_CELLS, "workspace")
         bounds = np.stack([pts.min(axis=0), pts.max(axis=0)])
         bounds.setflags(write=False)
         object.__setattr__(self, "_bounds", bounds)
@@ -169,6 +183,7 @@ def from_stl(
     vertices, faces = _parse_stl(data)
     if not np.all(np.isfinite(vertices)):
         raise ValueError("mesh has non-finite vertex coordinates (NaN or inf)")
+    _check_coords(vertices, "mesh vertex")
     # STL stores every triangle with its own vertices: merge them to recover the topology.
     mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=True)
     return from_mesh(mesh, pitch, max_voxels, max_cells, label=label or name)
@@ -190,6 +205,8 @@ def from_mesh(
         raise ValueError("mesh is empty: it has no triangles")
     if not np.all(np.isfinite(vertices)):
         raise ValueError("mesh has non-finite vertex coordinates (NaN or inf)")
+    used = np.unique(faces)
+    _check_coords(vertices[used], "mesh vertex")
     if not mesh.is_watertight:
         raise ValueError(
             "mesh is not watertight: every edge must be shared by exactly two triangles "
@@ -200,7 +217,6 @@ def from_mesh(
             "mesh faces are not consistently oriented: some triangles are flipped relative "
             "to their neighbours (fix the normals before uploading)"
         )
-    used = np.unique(faces)
     lo = vertices[used].min(axis=0)
     hi = vertices[used].max(axis=0)
     extent = hi - lo
@@ -212,6 +228,13 @@ def from_mesh(
     if not volume > 1e-9 * float(extent.max()) ** 3 or float(extent.min()) <= 0.0:
         raise ValueError("mesh has zero volume: it is flat or degenerate")
     shape = _grid_shape(extent, pitch, max_cells)
+    tests = column_tests(vertices, faces, lo, pitch, shape)
+    if tests > MAX_COLUMN_TESTS:
+        raise ValueError(
+            f"mesh too costly to voxelise at pitch {pitch:g} cm: its triangles span "
+            f"{tests:.3g} grid columns in all, more than the limit of {MAX_COLUMN_TESTS:.3g} "
+            "(large flat faces at a fine pitch); use a coarser pitch or a smaller mesh"
+        )
     inside = inside_grid(vertices, faces, lo, pitch, shape)
     index = np.argwhere(inside).astype(np.int64)
     if len(index) == 0:
@@ -242,10 +265,13 @@ def from_points(
     points: ArrayLike,
     pitch: float = DEFAULT_PITCH,
     max_points: int = MAX_POINTS,
+    max_cells: int = MAX_CELLS,
     *,
     label: str | None = None,
 ) -> Workspace:
-    """Workspace of explicit targets: points (K, 3) cm, finite, 1 <= K <= max_points."""
+    """Workspace of explicit targets: points (K, 3) cm, finite, within MAX_COORD,
+    1 <= K <= max_points; the grid (pitch cm) that reachability seeds IK from is limited
+    to max_cells cells with its margin."""
     _check_pitch(pitch)
     try:
         pts = np.array(points, dtype=np.float64)
@@ -257,9 +283,13 @@ def from_points(
         raise ValueError("points must be finite (no NaN or inf)")
     if len(pts) > max_points:
         raise ValueError(f"too many points: {len(pts)} exceed the limit of {max_points}")
+    _check_coords(pts, "point")
     origin = pts.min(axis=0) - 0.5 * pitch
-    # Cells [origin + i * pitch, origin + (i + 1) * pitch) covering every point.
-    shape = np.floor((pts.max(axis=0) - origin) / pitch).astype(np.int64) + 1
+    # Cells [origin + i * pitch, origin + (i + 1) * pitch) covering every point; counted in
+    # floats and checked before any integer grid exists.
+    n = np.floor((pts.max(axis=0) - origin) / pitch) + 1
+    _check_cells([float(v) for v in n], pitch, max_cells, "the seeding grid of these points")
+    shape = n.astype(np.int64)
     return Workspace(
         points=pts,
         pitch=float(pitch),
@@ -278,49 +308,98 @@ def from_points(
 
 def _check_pitch(pitch: float) -> None:
     try:
-        ok = math.isfinite(float(pitch)) and float(pitch) > 0.0
+        ok = MIN_PITCH <= float(pitch) <= MAX_PITCH  # False for NaN
     except (TypeError, ValueError):
         ok = False
     if not ok:
-        raise ValueError(f"pitch must be positive and finite (got {pitch!r}), in cm")
+        raise ValueError(f"pitch must lie in [{MIN_PITCH:g}, {MAX_PITCH:g}] cm (got {pitch!r})")
+
+
+def _check_coords(xyz: np.ndarray, what: str) -> None:
+    """Every coordinate within +-MAX_COORD cm (the caller has checked they are finite)."""
+    if xyz.size and not float(np.abs(xyz).max()) <= MAX_COORD:
+        raise ValueError(
+            f"{what} coordinates must lie within +-{MAX_COORD:g} cm "
+            f"(got {float(np.abs(xyz).max()):.4g}; units are cm)"
+        )
+
+
+def grid_cells(shape: list[float] | tuple[int, ...]) -> float:
+    """Cells of a grid of this shape with GRID_MARGIN cells of padding on every side, as a
+    float (no overflow for absurd shapes)."""
+    return math.prod(float(n) + 2 * GRID_MARGIN for n in shape)
+
+
+def _check_cells(n: list[float], pitch: float, max_cells: int, what: str) -> None:
+    cells = grid_cells(n)
+    if not cells <= max_cells:
+        raise ValueError(
+            f"grid too large: {what} at pitch {pitch:g} cm has "
+            f"{n[0]:.4g} x {n[1]:.4g} x {n[2]:.4g} cells ({cells:.3g} with its margin of "
+            f"{GRID_MARGIN} per side), more than the limit of {max_cells}; use a coarser "
+            "pitch or a smaller workspace (units are cm)"
+        )
 
 
 def _grid_shape(extent: np.ndarray, pitch: float, max_cells: int) -> tuple[int, int, int]:
     """ceil(extent / pitch) per axis (at least 1); raises before anything is allocated."""
     # The small slack keeps 30 / 3 = 10.000000000000002 from adding an empty layer.
     n = [max(1.0, math.ceil(float(e) / pitch - 1e-9)) for e in extent]
-    cells = n[0] * n[1] * n[2]  # floats: no overflow for absurd extents
-    if not cells <= max_cells:
-        raise ValueError(
-            f"too many voxels: the grid at pitch {pitch:g} cm has "
-            f"{n[0]:.0f} x {n[1]:.0f} x {n[2]:.0f} = {cells:.3g} cells, more than the limit of "
-            f"{max_cells}; use a coarser pitch or a smaller mesh (units are cm)"
-        )
+    _check_cells(n, pitch, max_cells, "the grid")
     return int(n[0]), int(n[1]), int(n[2])
+
+
+def column_tests(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    origin: np.ndarray,
+    pitch: float,
+    shape: tuple[int, int, int],
+) -> float:
+    """How many (triangle, grid column) pairs :func:`inside_grid` will test: the grid
+    columns inside each triangle's xy bounding box, summed. Its cost is proportional."""
+    xy = vertices[:, :2] - np.asarray(origin, dtype=np.float64)[:2]
+    tri = xy[faces]  # (F, 3, 2)
+    n = np.asarray(shape[:2], dtype=np.float64)
+    # column centres (i + 0.5) * pitch, i in [0, n)
+    first = np.clip(np.ceil(tri.min(axis=1) / pitch - 0.5), 0, n)
+    last = np.clip(np.floor(tri.max(axis=1) / pitch - 0.5) + 1, 0, n)
+    return float(np.prod(np.maximum(last - first, 0.0), axis=1).sum())
 
 
 def _parse_stl(data: bytes) -> tuple[np.ndarray, np.ndarray]:
     """(V, 3) float64 vertices and (F, 3) int64 faces of a binary or ASCII STL."""
-    if len(data) >= 84:
-        n = int.from_bytes(data[80:84], "little")
-        # Binary STL: the triangle count in the header matches the file size exactly.
-        if len(data) == 84 + 50 * n:
-            rec = np.frombuffer(data, dtype=_STL_RECORD, count=n, offset=84)
-            vertices = rec["vertices"].reshape(-1, 3).astype(np.float64)
-            return vertices, np.arange(3 * n, dtype=np.int64).reshape(-1, 3)
-    head = data[:4096].lstrip().lower()
-    if not head.startswith(b"solid"):
+    n = int.from_bytes(data[80:84], "little") if len(data) >= 84 else -1
+    # Binary STL: the triangle count in the header matches the file size exactly.
+    if n >= 0 and len(data) == 84 + 50 * n:
+        return _binary_records(data, n)
+    # ASCII STL is text without NULs; binary records nearly always hold some
+    try:
+        text: str | None = None if b"\0" in data else data.decode("utf-8")
+    except UnicodeDecodeError:
+        text = None
+    if text is None or not text[:4096].lstrip().lower().startswith("solid"):
+        # Not ASCII STL text. Binary STLs may start their free-form header with "solid" and
+        # some writers pad the records: take the records the header counts.
+        if n >= 0 and len(data) > 84 + 50 * n:
+            return _binary_records(data, n)
+        if n >= 0 and text is None and len(data) > 84:
+            raise ValueError(
+                f"not an STL file: as a binary STL its header counts {n} triangles "
+                f"({84 + 50 * n} bytes) but the file has {len(data)} bytes (truncated?)"
+            )
         raise ValueError(
             "not an STL file: expected a binary STL (80-byte header, triangle count, records) "
             "or an ASCII STL starting with 'solid'"
         )
     try:
-        loaded = trimesh.exchange.stl.load_stl_ascii(io.BytesIO(data))
+        # decoded here: trimesh would guess other encodings with an optional module
+        loaded = trimesh.exchange.stl.load_stl_ascii(io.StringIO(text))
     except Exception as exc:  # trimesh raises assorted types on malformed text
         raise ValueError(f"not an STL file: the ASCII STL could not be parsed ({exc})") from exc
     parts = [loaded] if "vertices" in loaded else list(loaded.get("geometry", {}).values())
     if not parts:
-        if b"endsolid" in data.lower():
+        if "endsolid" in text.lower():
             return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
         raise ValueError("not an STL file: no 'endsolid' found in the ASCII STL")
     vertices_list, faces_list, base = [], [], 0
@@ -331,6 +410,12 @@ def _parse_stl(data: bytes) -> tuple[np.ndarray, np.ndarray]:
         faces_list.append(f + base)
         base += len(v)
     return np.concatenate(vertices_list), np.concatenate(faces_list)
+
+
+def _binary_records(data: bytes, n: int) -> tuple[np.ndarray, np.ndarray]:
+    rec = np.frombuffer(data, dtype=_STL_RECORD, count=n, offset=84)
+    vertices = rec["vertices"].reshape(-1, 3).astype(np.float64)
+    return vertices, np.arange(3 * n, dtype=np.int64).reshape(-1, 3)
 
 
 def _body_count(faces: np.ndarray) -> int:

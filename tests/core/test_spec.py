@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from pathlib import Path
 from typing import get_args
 
@@ -73,6 +74,7 @@ EXPECTED_ROBOT = Robot(
 )
 
 POINTS = {"points": [[0.0, 0.0, 10.0]]}
+WID = "0123456789abcdef0123456789abcdef"  # a workspace id as the service makes them
 JOINT = {"spine": [1, 10], "r_min": 5}
 
 
@@ -253,8 +255,8 @@ def test_problem_from_arg(tmp_path):
 
 
 def test_workspace_id_needs_the_service():
-    spec = ProblemSpec.model_validate(valid(workspace={"id": "ws-123", "pitch": 2}))
-    with pytest.raises(ValueError, match="workspace id 'ws-123' needs the service"):
+    spec = ProblemSpec.model_validate(valid(workspace={"id": WID, "pitch": 2}))
+    with pytest.raises(ValueError, match=f"workspace id '{WID}' needs the service"):
         spec.to_problem()
     seen = []
 
@@ -263,7 +265,7 @@ def test_workspace_id_needs_the_service():
         return Workspace.from_points([[0, 0, 5]], pitch=pitch)
 
     assert spec.to_problem(resolver).workspace.n_targets == 1
-    assert seen == [("ws-123", 2.0)]
+    assert seen == [(WID, 2.0)]
 
 
 def test_max_targets_cap():
@@ -277,7 +279,6 @@ def test_max_targets_cap():
 
 def test_length_shorthand_and_object_forms_agree():
     assert LengthSpec.model_validate(3) == LengthSpec(value=3.0)
-    assert LengthSpec.model_validate("1e3") == LengthSpec(value=1000.0)  # YAML reads 1e3 as str
     assert LengthSpec.model_validate([1, 2]) == LengthSpec(bounds=(1.0, 2.0))
     assert LengthSpec.model_validate({"bounds": [1, 2]}).free
 
@@ -364,16 +365,16 @@ def test_models_are_frozen():
         ),
         (valid(alpha=0), "alpha: Input should be greater than 0"),
         (valid(alpha=101), "alpha: Input should be less than or equal to 100"),
-        (valid(alpha=True), "alpha: expected a number, got a boolean"),
+        (valid(alpha=True), "alpha: Input should be a valid number"),
         (valid(sigma=-1), "sigma: Input should be greater than or equal to 0"),
-        (valid(epsilon=0), "epsilon: Input should be greater than 0"),
+        (valid(epsilon=0), "epsilon: Input should be greater than or equal to 0.001"),
         (valid(seed=-1), "seed: Input should be greater than or equal to 0"),
         (valid(population=1), "population: Input should be greater than or equal to 2"),
         (valid(generations=0), "generations: Input should be greater than or equal to 1"),
         (valid(objective="speed"), "objective: Input should be 'total_length'"),
         (
             valid(robot=robot(joints=[dict(JOINT, r_min=0)])),
-            "robot.joints.0.r_min: Input should be greater than 0",
+            "robot.joints.0.r_min: Input should be greater than or equal to 0.1",
         ),
         (
             valid(robot=robot(joints=[dict(JOINT, mass=-1)])),
@@ -408,7 +409,10 @@ def test_models_are_frozen():
         (valid(workspace={"pitch": 2}), "workspace: give exactly one"),
         (valid(workspace={"points": []}), "workspace.points: List should have at least 1 item"),
         (valid(workspace={"points": [[0, 0]]}), "workspace.points.0.2: Field required"),
-        (valid(workspace=dict(POINTS, pitch=0)), "workspace.pitch: Input should be greater than 0"),
+        (
+            valid(workspace=dict(POINTS, pitch=0)),
+            "workspace.pitch: Input should be greater than or equal to 0.1",
+        ),
         (
             valid(workspace={"builtin": "moon"}),
             "workspace.builtin: unknown built-in workspace 'moon'; choose one of mobile_platform",
@@ -429,7 +433,7 @@ def test_rejections_name_the_field(data, expected):
 def test_several_errors_one_line_each():
     text = errors_of(valid(alpha=0, seed=-1, robot=robot(joints=[dict(JOINT, r_min=0)])))
     assert text.splitlines() == [
-        "robot.joints.0.r_min: Input should be greater than 0",
+        "robot.joints.0.r_min: Input should be greater than or equal to 0.1",
         "alpha: Input should be greater than 0",
         "seed: Input should be greater than or equal to 0",
     ]
@@ -490,3 +494,127 @@ def test_spec_path_accepts_str_and_path(tmp_path: Path):
     path = tmp_path / "p.yaml"
     path.write_text(CUSTOM_YAML)
     assert load_spec(str(path)) == load_spec(path)
+
+
+# ----------------------------------------------------------------------------- hostile input
+
+
+@pytest.mark.parametrize(
+    ("data", "expected"),
+    [
+        # the reproductions: each is refused with the field's name
+        (
+            valid(robot=robot(joints=[dict(JOINT, spine=[1e307, 1e308])])),
+            "robot.joints.0.spine.bounds.0: Input should be less than or equal to 1000",
+        ),
+        (
+            valid(robot=robot(joints=[dict(JOINT, r_min=1e-300)])),
+            "robot.joints.0.r_min: Input should be greater than or equal to 0.1",
+        ),
+        (
+            valid(robot=robot(base_position=[1e308, 0, 0])),
+            "robot.base_position.0: Input should be less than or equal to 10000",
+        ),
+        (
+            valid(robot=robot(gravity=[0, 0, -1e308])),
+            "robot.gravity.2: Input should be greater than or equal to -100",
+        ),
+        (valid(robot=robot(payload=1e308)), "robot.payload: Input should be less than or equal"),
+        (
+            valid(workspace=dict(POINTS, pitch=1e-300)),
+            "workspace.pitch: Input should be greater than or equal to 0.1",
+        ),
+        (
+            valid(workspace={"builtin": "spot_welding", "pitch": 1e-300}),
+            "workspace.pitch: Input should be greater than or equal to 0.1",
+        ),
+        (
+            valid(workspace={"points": [[0, 0, 0], [1e4, 1e4, 1e4 + 1]]}),
+            "workspace.points.1.2: Input should be less than or equal to 10000",
+        ),
+        (valid(population="8"), "population: Input should be a valid integer"),
+        (valid(population=8.0), "population: Input should be a valid integer"),
+        (valid(seed="1"), "seed: Input should be a valid integer"),
+        (valid(alpha="95"), "alpha: Input should be a valid number"),
+        (
+            valid(robot=robot(joints=[dict(JOINT, spine=["1", 10])])),
+            "robot.joints.0.spine.bounds.0: Input should be a valid number",
+        ),
+        (
+            valid(robot=robot(joints=[dict(JOINT, top="8")])),
+            "robot.joints.0.top: a length must be a number",
+        ),
+        (
+            valid(robot=robot(joints=[dict(JOINT, top=1000.5)])),
+            "robot.joints.0.top.value: Input should be less than or equal to 1000",
+        ),
+        (
+            valid(robot=robot(joints=[dict(JOINT, mass=1001)])),
+            "robot.joints.0.mass: Input should be less than or equal to 1000",
+        ),
+        (
+            valid(robot=robot(joints=[dict(JOINT, r_min=10_001)])),
+            "robot.joints.0.r_min: Input should be less than or equal to 10000",
+        ),
+        (valid(robot=robot(base_tangent=[1e-300, 0, 0])), "robot.base_tangent: must be a non-"),
+        (
+            valid(robot=robot(base_normal=[1e308, 0, 0])),
+            "robot.base_normal.0: Input should be less than or equal to 1000000",
+        ),
+        (valid(sigma=1e308), "sigma: Input should be less than or equal to 1000000"),
+        (valid(epsilon=1e-9), "epsilon: Input should be greater than or equal to 0.001"),
+        (valid(workspace=dict(POINTS, pitch=101)), "workspace.pitch: Input should be less than"),
+        (valid(workspace={"id": "0123:events"}), "workspace.id: String should match pattern"),
+        (valid(workspace=dict(POINTS, pitch="3")), "workspace.pitch: Input should be a valid"),
+    ],
+)
+def test_physical_ranges_and_strict_types(data, expected):
+    assert errors_of(data).splitlines()[0].startswith(expected), errors_of(data)
+
+
+@pytest.mark.parametrize(
+    ("workspace", "expected"),
+    [
+        (
+            {"points": [[0, 0, 0], [1e4, 1e4, 1e4]], "pitch": 0.1},
+            "workspace.points: grid too large: the seeding grid of these points at pitch 0.1 cm",
+        ),
+        ({"builtin": "spot_welding", "pitch": 0.1}, "workspace.builtin: grid too large"),
+        ({"builtin": "mobile_platform", "pitch": 0.1}, "workspace.builtin: grid too large"),
+    ],
+)
+def test_grids_over_the_cell_cap_are_refused_before_anything_is_allocated(workspace, expected):
+    spec = ProblemSpec.model_validate({**valid(workspace=workspace)})
+    t0 = time.perf_counter()
+    with pytest.raises(ValueError) as info:
+        spec.to_problem()
+    assert str(info.value).startswith(expected), info.value
+    assert time.perf_counter() - t0 < 1.0
+
+
+def test_yaml_reads_exponents_as_numbers_and_quoted_numbers_stay_strings(tmp_path):
+    path = tmp_path / "p.yaml"
+    path.write_text(CUSTOM_YAML.replace("top: 1.5", "top: 15e-1").replace("pitch: 2", "pitch: 2E0"))
+    assert problem_from_arg(str(path)).robot == EXPECTED_ROBOT
+    path.write_text(CUSTOM_YAML.replace("population: 40", 'population: "40"'))
+    with pytest.raises(ValueError, match="population: Input should be a valid integer"):
+        problem_from_arg(str(path))
+    path.write_text(CUSTOM_YAML.replace("alpha: 100", "alpha: yes"))
+    with pytest.raises(ValueError, match="alpha: Input should be a valid number"):
+        problem_from_arg(str(path))
+
+
+def test_json_schema_documents_the_ranges():
+    schema = ProblemSpec.model_json_schema()
+    defs = schema["$defs"]
+    joint = defs["JointSpec"]["properties"]
+    assert (joint["r_min"]["minimum"], joint["r_min"]["maximum"]) == (0.1, 10_000)
+    assert joint["mass"]["maximum"] == 1000
+    length = defs["LengthSpec"]["anyOf"]
+    assert length[0] == {"type": "number", "minimum": 0, "maximum": 1000,
+                         "description": "fixed length, cm"}  # fmt: skip
+    pitch = defs["WorkspaceSpec"]["properties"]["pitch"]
+    assert (pitch["minimum"], pitch["maximum"]) == (0.1, 100)
+    assert "20,000,000 cells" in pitch["description"]
+    gravity = defs["RobotSpec"]["properties"]["gravity"]["prefixItems"]
+    assert all((g["minimum"], g["maximum"]) == (-100, 100) for g in gravity)

@@ -10,8 +10,19 @@ import numpy as np
 import pytest
 import trimesh
 
-from core.problems import geometry
-from core.workspace import Workspace, from_mesh, from_points, from_stl, inside_grid
+from core.problems import DATA, geometry
+from core.workspace import (
+    GRID_MARGIN,
+    MAX_CELLS,
+    MAX_COORD,
+    Workspace,
+    column_tests,
+    from_mesh,
+    from_points,
+    from_stl,
+    grid_cells,
+    inside_grid,
+)
 
 PITCH = 3.0
 
@@ -465,14 +476,17 @@ def test_non_finite_vertices():
 
 def test_too_many_voxels():
     data = _stl(box([0, 0, 0], [30, 30, 30]))
-    with pytest.raises(ValueError, match="too many voxels"):
+    with pytest.raises(ValueError, match="grid too large: the grid at pitch 3 cm has 10 x 10"):
         from_stl(data, 3.0, max_cells=999)
     with pytest.raises(ValueError, match="too many voxels"):
         from_stl(data, 3.0, max_voxels=999)
     # An absurd grid is refused before allocating it.
-    with pytest.raises(ValueError, match="too many voxels"):
-        from_stl(data, 1e-6)
-    assert from_stl(data, 3.0, max_voxels=1000, max_cells=1000).n_targets == 1000
+    with pytest.raises(ValueError, match="grid too large"):
+        from_stl(data, 0.1)
+    # the cap counts the grid with its margin: 10 + 2 * 3 cells per axis
+    assert from_stl(data, 3.0, max_voxels=1000, max_cells=16**3).n_targets == 1000
+    with pytest.raises(ValueError, match="limit of 4095"):
+        from_stl(data, 3.0, max_cells=16**3 - 1)
 
 
 def test_pitch_too_coarse():
@@ -480,12 +494,12 @@ def test_pitch_too_coarse():
         from_stl(_stl(box([0, 0, 0], [1, 1, 1])), 3.0)
 
 
-@pytest.mark.parametrize("pitch", [0.0, -3.0, float("nan"), float("inf")])
+@pytest.mark.parametrize("pitch", [0.0, -3.0, float("nan"), float("inf"), 0.0999, 100.01])
 def test_bad_pitch(pitch):
     data = _stl(box([0, 0, 0], [9, 9, 9]))
-    with pytest.raises(ValueError, match="pitch must be positive"):
+    with pytest.raises(ValueError, match=r"pitch must lie in \[0.1, 100\] cm"):
         from_stl(data, pitch)
-    with pytest.raises(ValueError, match="pitch must be positive"):
+    with pytest.raises(ValueError, match=r"pitch must lie in \[0.1, 100\] cm"):
         from_points([[0, 0, 0]], pitch)
 
 
@@ -513,3 +527,108 @@ def test_too_many_points():
     with pytest.raises(ValueError, match="too many points"):
         from_points(np.zeros((6, 3)), max_points=5)
     assert from_points(np.zeros((5, 3)), max_points=5).n_targets == 5
+
+
+# ----------------------------------------------------------------------------- hostile input
+
+
+def _timed_call(fn):
+    t0 = time.perf_counter()
+    try:
+        fn()
+    except ValueError as exc:
+        return str(exc), time.perf_counter() - t0
+    raise AssertionError("expected a ValueError")
+
+
+def test_the_seeding_grid_of_far_apart_points_is_refused_before_allocation():
+    # the issue's critical case, at the finest allowed pitch: a (100006)^3 grid
+    msg, dt = _timed_call(lambda: from_points([[0, 0, 0], [1e4, 1e4, 1e4]], 0.1))
+    assert msg.startswith(
+        "grid too large: the seeding grid of these points at pitch 0.1 cm has "
+        "1e+05 x 1e+05 x 1e+05 cells (1e+15 with its margin of 3 per side), more than the "
+        "limit of 20000000"
+    ), msg
+    assert dt < 0.5
+    # the last cell count under the cap passes: 259 + 6 = 265 cells per axis
+    ok = from_points([[0, 0, 0], [129, 129, 129]], 0.5)
+    assert ok.shape == (259, 259, 259) and grid_cells(ok.shape) == 265**3 <= MAX_CELLS
+
+
+def test_spot_welding_points_at_a_fine_pitch_hit_the_cell_cap():
+    pts = json.loads((DATA / "spot_welding_points.json").read_text())
+    with pytest.raises(ValueError, match="grid too large"):
+        from_points(pts, 0.1)  # 240 x 594 x 1208 cells: 2 GiB of lookup tables
+    assert grid_cells(from_points(pts, 0.3).shape) < MAX_CELLS
+
+
+@pytest.mark.parametrize("far", [MAX_COORD * 1.0001, -1e308])
+def test_coordinates_are_bounded(far):
+    with pytest.raises(ValueError, match=r"point coordinates must lie within \+-10000 cm"):
+        from_points([[0.0, 0.0, 0.0], [0.0, far, 0.0]])
+    far_box = box([0, 0, 0], [9, 9, 9]).apply_translation([max(far, -2e4), 0, 0])
+    with pytest.raises(ValueError, match=r"mesh vertex coordinates must lie within \+-10000"):
+        from_stl(_stl(far_box))
+    with pytest.raises(ValueError, match=r"mesh vertex coordinates must lie within \+-10000"):
+        from_mesh(far_box)
+    assert from_points([[MAX_COORD, -MAX_COORD, 0.0]], 100.0).n_targets == 1
+
+
+def test_every_workspace_meets_the_limits_also_when_built_directly():
+    # a stored workspace is rebuilt from its arrays: the same limits hold there
+    good = from_points([[0.0, 0.0, 0.0]])
+    fields = {"points": good.points, "origin": good.origin, "index": None, "kind": "points",
+              "source": "x"}  # fmt: skip
+    with pytest.raises(ValueError, match="grid too large"):
+        Workspace(pitch=3.0, shape=(1000, 1000, 1000), **fields)
+    with pytest.raises(ValueError, match="pitch must lie in"):
+        Workspace(pitch=1e-300, shape=(1, 1, 1), **fields)
+    with pytest.raises(ValueError, match="target coordinates must lie within"):
+        Workspace(**{**fields, "points": [[1e6, 0.0, 0.0]]}, pitch=3.0, shape=(1, 1, 1))
+
+
+def _slabs(n: int, side: float, thick: float, gap: float) -> trimesh.Trimesh:
+    """n stacked square slabs side x side x thick cm, gap cm apart (separate bodies)."""
+    return union_mesh(*(box([0, 0, k * (thick + gap)], [side, side, k * (thick + gap) + thick])
+                        for k in range(n)))  # fmt: skip
+
+
+def test_column_tests_count_the_columns_of_each_triangles_box():
+    # a 9 cm cube at pitch 3: 3 x 3 columns; its 4 horizontal triangles span all 9, its 8
+    # walls are lines in xy on the grid's edges, between column centres: none
+    mesh = box([0, 0, 0], [9, 9, 9])
+    tests = column_tests(np.asarray(mesh.vertices), np.asarray(mesh.faces), np.zeros(3), 3.0,
+                         (3, 3, 3))  # fmt: skip
+    assert tests == 4 * 9 + 8 * 0
+
+
+def test_stacked_slabs_that_cost_minutes_to_voxelise_are_refused_at_once():
+    # 25 stacked 15 m slabs in a 1.75 cm high stack: the grid (1500 x 1500 x 2 cells) is
+    # under the cell cap, but every flat triangle spans 2.25 million columns: 225 million tests
+    data = _stl(_slabs(25, 1500.0, 0.03, 0.04))
+    assert len(data) < 16_000
+    msg, dt = _timed_call(lambda: from_stl(data, 1.0))
+    expected = ("mesh too costly to voxelise at pitch 1 cm: its triangles span 2.25e+08 grid "
+                "columns in all, more than the limit of 5e+07")  # fmt: skip
+    assert msg.startswith(expected), msg
+    assert dt < 1.0
+    # the issue's 44 m slabs do not even pass the cell cap
+    with pytest.raises(ValueError, match="grid too large"):
+        from_stl(_stl(_slabs(25, 4400.0, 0.5, 1.0)), 1.0)
+
+
+def test_margin_matches_reachability():
+    from core import reachability
+
+    assert reachability.MARGIN <= GRID_MARGIN
+
+
+def test_binary_stl_whose_header_says_solid_loads():
+    cube = _stl(box([0, 0, 0], [9, 9, 9]))
+    solid = b"solid exported by a CAD program".ljust(80, b" ") + cube[80:]
+    ref = from_stl(cube, 3.0)
+    for data in (solid, solid + b"\n", solid + b"\0" * 10):
+        np.testing.assert_array_equal(from_stl(data, 3.0).points, ref.points)
+    with pytest.raises(ValueError, match=r"header counts 12 triangles \(684 bytes\) but the file "
+                                         r"has 600 bytes"):  # fmt: skip
+        from_stl(cube[:600])
