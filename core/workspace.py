@@ -383,14 +383,15 @@ def _parse_stl(data: bytes) -> tuple[np.ndarray, np.ndarray]:
         # some writers pad the records: take the records the header counts.
         if n >= 0 and len(data) > 84 + 50 * n:
             return _binary_records(data, n)
-        if n >= 0 and text is None and len(data) > 84:
-            raise ValueError(
-                f"not an STL file: as a binary STL its header counts {n} triangles "
-                f"({84 + 50 * n} bytes) but the file has {len(data)} bytes (truncated?)"
-            )
+        why = (
+            f"; read as binary, its header counts {n} triangles ({84 + 50 * n} bytes) but "
+            f"the file has {len(data)} bytes"
+            if n >= 0 and text is None
+            else ""
+        )
         raise ValueError(
             "not an STL file: expected a binary STL (80-byte header, triangle count, records) "
-            "or an ASCII STL starting with 'solid'"
+            f"or an ASCII STL starting with 'solid'{why}"
         )
     try:
         # decoded here: trimesh would guess other encodings with an optional module

@@ -175,7 +175,11 @@ INVALID = {
         {"problem": {"workspace": {"builtin": "mobile_platform", "colour": "red"}}},
         ["body", "problem", "workspace", "colour"], "Extra inputs"),
     "population 1": ({**JOB, "population": 1}, ["body", "population"], "greater than or equal"),
-    "boolean seed": ({**JOB, "seed": True}, ["body", "seed"], "boolean"),
+    "boolean seed": ({**JOB, "seed": True}, ["body", "seed"], "valid integer"),
+    "string population": ({**JOB, "population": "8"}, ["body", "population"], "valid integer"),
+    "malformed workspace id": (
+        {"problem": {"workspace": {"id": "nope:events"}, "robot": ROBOT}},
+        ["body", "problem", "workspace", "id"], "should match pattern"),
     "unknown algorithm": ({**JOB, "algorithm": "cma"}, ["body", "algorithm"], "'eda'"),
 }  # fmt: skip
 
@@ -198,8 +202,8 @@ def test_invalid_specs_are_refused_field_by_field(client, store, body, loc, msg)
 # (body, settings, the exact detail) for what only building the problem and the run finds
 UNBUILDABLE = {
     "unknown workspace id": (
-        {"problem": {"workspace": {"id": "nope"}, "robot": ROBOT}}, {},
-        "workspace id 'nope' not found"),
+        {"problem": {"workspace": {"id": "0" * 32}, "robot": ROBOT}}, {},
+        f"workspace id '{'0' * 32}' not found"),
     "population above the cap": (
         {**JOB, "population": 5000}, {}, "population 5000 exceeds the limit of 1000"),
     "generations above the cap": (

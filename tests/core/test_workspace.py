@@ -629,6 +629,6 @@ def test_binary_stl_whose_header_says_solid_loads():
     ref = from_stl(cube, 3.0)
     for data in (solid, solid + b"\n", solid + b"\0" * 10):
         np.testing.assert_array_equal(from_stl(data, 3.0).points, ref.points)
-    with pytest.raises(ValueError, match=r"header counts 12 triangles \(684 bytes\) but the file "
-                                         r"has 600 bytes"):  # fmt: skip
+    with pytest.raises(ValueError, match=r"read as binary, its header counts 12 triangles "
+                                         r"\(684 bytes\) but the file has 600 bytes"):  # fmt: skip
         from_stl(cube[:600])
