@@ -7,16 +7,18 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from core.runner import GenerationRecord
+from core.runner import DEFAULT_ALGORITHM, DEFAULT_MODE, GenerationRecord
 from core.spec import Generations, Population, ProblemSpec, Seed
 from worker.states import JobState
 
 Algorithm = Literal["eda", "ga", "eda-select", "ga-select"]
+# the reference mode is for benchmarks, not jobs
+ServiceMode = Literal["fast", "paper"]
 
 
 class JobCreate(BaseModel):
-    """A design problem and how to search it. Stored as given, with population and
-    generations filled in from the problem's defaults when left out."""
+    """A design problem and how to search it. Stored as given, with the run settings left
+    out filled in (the problem's suggestions, else the defaults, as in-process)."""
 
     model_config = ConfigDict(
         extra="forbid",
@@ -34,8 +36,10 @@ class JobCreate(BaseModel):
     )
 
     problem: ProblemSpec
-    algorithm: Algorithm = Field(
-        default="eda", description="Optimiser; the -select variants need total_length."
+    algorithm: Algorithm | None = Field(
+        default=None,
+        description=f"Optimiser (default {DEFAULT_ALGORITHM}); the -select variants need an "
+        "objective whose select_applies is true (GET /v1/meta).",
     )
     population: Population | None = Field(
         default=None, description="Designs per generation; default the problem's."
@@ -44,8 +48,8 @@ class JobCreate(BaseModel):
         default=None, description="Number of generations; default the problem's."
     )
     seed: Seed = Field(default=0, description="Optimiser seed.")
-    mode: Literal["fast", "paper"] = Field(
-        default="fast", description="Reachability evaluation mode."
+    mode: ServiceMode | None = Field(
+        default=None, description=f"Reachability evaluation mode (default {DEFAULT_MODE})."
     )
 
 
@@ -58,7 +62,17 @@ class BestPublic(BaseModel):
     lengths: dict[str, float]
 
 
+class VariablePublic(BaseModel):
+    """One design variable: a free length and its bounds, cm."""
+
+    name: str
+    lower: float
+    upper: float
+
+
 class JobPublic(BaseModel):
+    """A job as clients show it: its state and progress, and what it optimises."""
+
     id: str
     state: JobState
     created_at: datetime
@@ -66,6 +80,15 @@ class JobPublic(BaseModel):
     generation: int = Field(description="Generations recorded so far.")
     generations: int
     population: int
+    algorithm: str
+    seed: int
+    mode: str
+    objective: str
+    unit: str = Field(description="Unit of the objective and of best.objective.")
+    variables: list[VariablePublic] = Field(
+        description="The design variables in design-vector order (best.x follows it)."
+    )
+    n_targets: int
     evaluations_done: int
     evaluations_total: int
     best: BestPublic | None = None
@@ -73,6 +96,26 @@ class JobPublic(BaseModel):
         default_factory=list, description="One record per generation; empty in lists."
     )
     error: str | None = None
+
+
+class ObjectivePublic(BaseModel):
+    name: str
+    unit: str
+    description: str
+    select_applies: bool = Field(description="Whether the -select algorithms can be used.")
+
+
+class MetaPublic(BaseModel):
+    """The names the service's layers share, for clients that render them."""
+
+    job_states: list[str]
+    final_states: list[str] = Field(description="A job in one of these never changes again.")
+    objectives: list[ObjectivePublic]
+    default_objective: str
+    algorithms: list[str]
+    default_algorithm: str
+    modes: list[str]
+    default_mode: str
 
 
 class JobsPublic(BaseModel):

@@ -103,7 +103,7 @@ def torque_figures(progress: bool) -> dict[str, float]:
 
     p = builtin("spot_welding")
     rb = p.robot
-    x = np.asarray(p.meta["default_design"], dtype=float)
+    x = np.asarray(p.default_design, dtype=float)
     lengths = rb.lengths_of(x)
     kw: dict[str, Any] = dict(
         payload=rb.payload, joint_masses=rb.masses, gravity=rb.gravity, eps=p.epsilon
@@ -151,7 +151,7 @@ def run(quick: bool = False, progress: bool = True) -> dict[str, Any]:
     _log(progress, f"fk {res['fk_configs_per_s'] / 1e6:.1f} M configs/s")
 
     p = builtin("mobile_platform")
-    x0 = np.asarray(p.meta["default_design"], dtype=float)
+    x0 = np.asarray(p.default_design, dtype=float)
     res["n_targets_mobile_platform"] = p.workspace.n_targets
     for mode in ("paper", "fast"):
         t0 = time.perf_counter()

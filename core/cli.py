@@ -17,6 +17,12 @@ def _problem(arg: str):
     return problem_from_arg(arg)
 
 
+def _spec(arg: str):
+    from core.spec import spec_from_arg
+
+    return spec_from_arg(arg)
+
+
 def _fail(msg: str) -> int:
     print(f"error: {msg}", file=sys.stderr)
     return 2
@@ -27,25 +33,24 @@ def cmd_optimize(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
+    from core.objectives import objective_kind
     from core.report import write_report
     from core.runner import LocalEvaluator, Run, Settings, run_local
 
     try:
-        problem = _problem(args.problem)
-        out = Path(args.out or f"runs/{problem.name}-{args.algorithm}-s{args.seed}")
+        spec = _spec(args.problem)
+        settings = Settings.for_problem(
+            spec, algorithm=args.algorithm, population=args.population,
+            generations=args.generations, seed=args.seed, mode=args.mode,
+        )  # fmt: skip
+        problem = spec.to_problem()
+        out = Path(args.out or f"runs/{problem.name}-{settings.algorithm}-s{settings.seed}")
         state_file = out / "run-state.json"
         if args.resume and state_file.exists():
             run = Run.from_state(problem, json.loads(state_file.read_text()))
             if args.generations is not None:
                 run.settings.generations = args.generations
         else:
-            settings = Settings(
-                algorithm=args.algorithm,
-                population=args.population or problem.population,
-                generations=args.generations or problem.generations,
-                seed=args.seed,
-                mode=args.mode,
-            )
             run = Run(problem, settings)
     except ValueError as exc:
         return _fail(str(exc))
@@ -57,7 +62,7 @@ def cmd_optimize(args: argparse.Namespace) -> int:
         f"seed {s.seed}, mode {s.mode}",
         file=sys.stderr,
     )
-    unit = "cm" if problem.objective == "total_length" else "N m"
+    unit = objective_kind(problem.objective).unit
     bar = tqdm(total=s.generations, initial=run.generation, unit="gen", file=sys.stderr,
                disable=args.quiet)  # fmt: skip
 
@@ -89,6 +94,8 @@ def cmd_optimize(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    from core.objectives import objective_kind
+
     try:
         problem = _problem(args.problem)
     except ValueError as exc:
@@ -100,8 +107,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             print(f"error: --x must be comma-separated numbers, got {args.x!r}", file=sys.stderr)
             return 2
     else:
-        lo, hi = problem.robot.bounds
-        x = np.asarray(problem.meta.get("default_design", 0.5 * (lo + hi)), dtype=float)
+        x = np.asarray(problem.default_design, dtype=float)
     try:
         ev = problem.evaluate(x, mode=args.mode)
     except ValueError as exc:
@@ -121,7 +127,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             f"reached      {int(ev.reached.sum())} / {ws.n_targets} "
             f"(FK {d.n_fk}, IK {d.n_ik}; FK alone {100 * d.fk_fraction:.2f} %)"
         )
-    unit = "cm" if problem.objective == "total_length" else "N m"
+    unit = objective_kind(problem.objective).unit
     print(f"reachability {100 * ev.reachability:.2f} % (required {problem.alpha:g} %)")
     print(f"objective    {ev.objective:.3f} {unit} ({problem.objective})")
     print(f"fitness      {ev.fitness:.3f}")
@@ -133,7 +139,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def cmd_study(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from core.runner import ALGORITHMS
+    from core.runner import ALGORITHMS, Settings
     from core.study import study
 
     algorithms = [a.strip() for a in args.algorithms.split(",") if a.strip()]
@@ -143,14 +149,19 @@ def cmd_study(args: argparse.Namespace) -> int:
     if args.runs < 2:
         return _fail("--runs must be at least 2 for the statistics")
     try:
-        problem = _problem(args.problem)
-        if problem.objective != "total_length":
-            if any(a.endswith("select") for a in algorithms):
-                return _fail("select generation needs a cheap objective (total_length)")
+        spec = _spec(args.problem)
+        # one run's settings per algorithm: validates each against the problem's objective
+        runs = [
+            Settings.for_problem(spec, algorithm=a, population=args.population,
+                                 generations=args.generations, mode=args.mode)
+            for a in algorithms
+        ]  # fmt: skip
+        problem = spec.to_problem()
         out = Path(args.out or f"runs/study-{problem.name}")
         summary = study(
-            problem, algorithms, args.runs, out, population=args.population,
-            generations=args.generations, mode=args.mode, seed=args.seed, workers=args.workers,
+            problem, algorithms, args.runs, out, population=runs[0].population,
+            generations=runs[0].generations, mode=args.mode, seed=args.seed,
+            workers=args.workers,
         )  # fmt: skip
     except ValueError as exc:
         return _fail(str(exc))
@@ -169,13 +180,24 @@ def cmd_bench(args: argparse.Namespace) -> int:
 def add_run_options(o: argparse.ArgumentParser) -> None:
     """The run settings shared by optimize and submit."""
     from core.reachability import MODES
-    from core.runner import ALGORITHMS
+    from core.runner import (
+        ALGORITHMS,
+        DEFAULT_ALGORITHM,
+        DEFAULT_GENERATIONS,
+        DEFAULT_MODE,
+        DEFAULT_POPULATION,
+    )  # fmt: skip
 
-    o.add_argument("--algorithm", choices=ALGORITHMS, default="eda")
-    o.add_argument("--population", type=int, help="designs per generation (default 100)")
-    o.add_argument("--generations", type=int, help="default: the problem's (20, or 30)")
+    o.add_argument("--algorithm", choices=ALGORITHMS, help=f"default {DEFAULT_ALGORITHM}")
+    o.add_argument(
+        "--population", type=int, help=f"designs per generation (default {DEFAULT_POPULATION})"
+    )
+    o.add_argument(
+        "--generations", type=int,
+        help=f"default: the problem's (the built-ins': 20 or 30), else {DEFAULT_GENERATIONS}",
+    )  # fmt: skip
     o.add_argument("--seed", type=int, default=0)
-    o.add_argument("--mode", choices=sorted(MODES), default="fast")
+    o.add_argument("--mode", choices=sorted(MODES), help=f"default {DEFAULT_MODE}")
 
 
 def add_commands(sub) -> None:

@@ -3,17 +3,17 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from core.kinematics import base_frame
+from core.objectives import DEFAULT_OBJECTIVE, objective_kind
 from core.reachability import MODES, Reachability, estimate
 from core.workspace import Workspace
 
 PARTS = ("b", "s", "t")  # base, spine, top: the columns of a (m, 3) lengths array
-OBJECTIVES = ("total_length", "total_min_torque")
 
 
 @dataclass(frozen=True)
@@ -140,30 +140,43 @@ class Evaluation:
 @dataclass
 class Problem:
     """A design problem. alpha is the required reachability in percent (95 = 95 %), sigma the
-    penalty per percentage point short of it, seed the common-random-number seed."""
+    penalty per percentage point short of it, seed the common-random-number seed.
+    default_design : (n_free,) cm, the design to evaluate when none is given (default: the
+    middle of the bounds). How a run searches (population, generations, ...) is not part of
+    the problem: see core.runner.Settings."""
 
     name: str
     robot: Robot
     workspace: Workspace
-    objective: str = "total_length"
+    objective: str = DEFAULT_OBJECTIVE
     alpha: float = 95.0
     sigma: float = 0.33
     seed: int = 0
     epsilon: float = 1.0
     ik_band_low: float = 90.0
-    generations: int = 20
-    population: int = 100
-    meta: dict[str, Any] = field(default_factory=dict)
+    default_design: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
-        if self.objective not in OBJECTIVES:
-            raise ValueError(f"objective must be one of {OBJECTIVES}, got {self.objective!r}")
+        objective_kind(self.objective)  # validates the name
         if not (0 < self.alpha <= 100):
             raise ValueError(f"alpha is a percentage in (0, 100], got {self.alpha}")
         if not (self.sigma >= 0 and np.isfinite(self.sigma)):
             raise ValueError(f"sigma must be a non-negative number, got {self.sigma}")
         if not (self.epsilon > 0 and np.isfinite(self.epsilon)):
             raise ValueError(f"epsilon must be a positive length (cm), got {self.epsilon}")
+        lo, hi = self.robot.bounds
+        if self.default_design is None:
+            self.default_design = tuple(float(v) for v in (lo + hi) / 2)
+        x = tuple(float(v) for v in self.default_design)
+        if len(x) != self.n_var:
+            raise ValueError(
+                f"default_design has {len(x)} lengths; the robot has {self.n_var} free "
+                f"lengths ({', '.join(self.robot.names)})"
+            )
+        for name, v, a, b in zip(self.robot.names, x, lo, hi, strict=True):
+            if not (np.isfinite(v) and a <= v <= b):
+                raise ValueError(f"default_design: {name} = {v:g} lies outside [{a:g}, {b:g}]")
+        self.default_design = x
 
     @property
     def n_var(self) -> int:
@@ -176,9 +189,6 @@ class Problem:
     def is_feasible(self, n_reached: int) -> bool:
         # integer comparison: 100 * reached / K >= alpha without rounding trouble at 100 %
         return bool(100.0 * n_reached >= self.alpha * self.workspace.n_targets - 1e-9)
-
-    def length_objective(self, x) -> float:
-        return float(np.sum(np.asarray(x, dtype=float)))
 
     def _torque_objective(
         self, lengths: np.ndarray, reach: Reachability
@@ -246,8 +256,9 @@ class Problem:
         )
         reached = reach.reached.copy()
         torque = None
-        if self.objective == "total_length":
-            objective = self.length_objective(x)
+        cheap = objective_kind(self.objective).vectorised
+        if cheap is not None:
+            objective = float(cheap(x[None, :])[0])
         else:
             objective, reached, torque = self._torque_objective(lengths, reach)
         n_reached = int(reached.sum())

@@ -11,10 +11,9 @@ from typing import Any
 import numpy as np
 
 from core.kinematics import centerline
+from core.objectives import objective_kind
 from core.problem import Evaluation, Problem
 from core.runner import Run
-
-UNITS = {"total_length": "cm", "total_min_torque": "N m"}
 
 
 def best_evaluation(run: Run) -> Evaluation | None:
@@ -33,7 +32,7 @@ def result_dict(run: Run, best_eval: Evaluation | None) -> dict[str, Any]:
         "problem": {
             "name": p.name,
             "objective": p.objective,
-            "unit": UNITS[p.objective],
+            "unit": objective_kind(p.objective).unit,
             "alpha": p.alpha,
             "sigma": p.sigma,
             "epsilon": p.epsilon,
@@ -157,7 +156,7 @@ def design_view(problem: Problem, ev: Evaluation, n_poses: int = 4) -> dict[str,
         "name": problem.name,
         "kind": ws.kind,
         "objective": ev.objective,
-        "unit": UNITS[problem.objective],
+        "unit": objective_kind(problem.objective).unit,
         "reachability": ev.reachability,
         "targets": pts.tolist(),
         "reached": ev.reached.astype(int).tolist(),

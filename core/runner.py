@@ -18,15 +18,24 @@ import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from core.objectives import OBJECTIVES, objective_kind
+from core.optim import DEFAULT_ALGORITHM
 from core.optim import make as make_optimizer
 from core.optim.base import Optimizer
 from core.problem import Problem
+from core.reachability import MODES
+
+if TYPE_CHECKING:
+    from core.spec import ProblemSpec
 
 ALGORITHMS = ("eda", "ga", "eda-select", "ga-select")
+DEFAULT_POPULATION = 100
+DEFAULT_GENERATIONS = 20
+DEFAULT_MODE = "fast"
 
 
 @dataclass
@@ -142,11 +151,11 @@ class LocalEvaluator:
 class Settings:
     """How a run searches: algorithm, population, generations, seed, reachability mode."""
 
-    algorithm: str = "eda"
-    population: int = 100
-    generations: int = 20
+    algorithm: str = DEFAULT_ALGORITHM
+    population: int = DEFAULT_POPULATION
+    generations: int = DEFAULT_GENERATIONS
     seed: int = 0
-    mode: str = "fast"
+    mode: str = DEFAULT_MODE
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -157,6 +166,42 @@ class Settings:
             raise ValueError(f"generations must be at least 1, got {self.generations}")
         if self.seed < 0:
             raise ValueError(f"seed must be non-negative, got {self.seed}")
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {', '.join(sorted(MODES))}, got {self.mode!r}")
+
+    @classmethod
+    def for_problem(
+        cls,
+        spec: ProblemSpec,
+        *,
+        algorithm: str | None = None,
+        population: int | None = None,
+        generations: int | None = None,
+        seed: int | None = None,
+        mode: str | None = None,
+    ) -> Settings:
+        """The settings of a run of spec's problem: the values given, else what the problem
+        suggests (its file's or its built-in's generations and population), else the
+        defaults. Validated, including that the algorithm suits the problem's objective; the
+        one place the CLI, the worker and the HTTP API fill in and check run settings."""
+        s = cls(
+            algorithm=algorithm or DEFAULT_ALGORITHM,
+            population=population or spec.population or DEFAULT_POPULATION,
+            generations=generations or spec.suggested_generations or DEFAULT_GENERATIONS,
+            seed=0 if seed is None else seed,
+            mode=mode or DEFAULT_MODE,
+        )
+        s.check_objective(spec.objective_name)
+        return s
+
+    def check_objective(self, objective: str) -> None:
+        """ValueError unless this algorithm can optimise the objective (select generation
+        screens candidates with a cheap vectorised objective)."""
+        if self.algorithm.endswith("select") and not objective_kind(objective).select_applies:
+            cheap = [o.name for o in OBJECTIVES.values() if o.select_applies]
+            raise ValueError(
+                f"select generation needs a cheap objective; use it with {' or '.join(cheap)} only"
+            )
 
 
 @dataclass
@@ -171,12 +216,7 @@ class Run:
     wall_seconds: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.settings.algorithm.endswith("select") and (
-            self.problem.objective != "total_length"
-        ):
-            raise ValueError(
-                "select generation needs a cheap objective; use it with total_length only"
-            )
+        self.settings.check_objective(self.problem.objective)
 
     def _optimizer(self) -> Optimizer:
         if self.optimizer_state is not None:
@@ -199,11 +239,7 @@ class Run:
         if self.done:
             raise ValueError("the run has finished all its generations")
         opt = self._optimizer()
-
-        def total_length(X: np.ndarray) -> np.ndarray:
-            return np.asarray(X, dtype=float).sum(axis=1)
-
-        objective = total_length if self.problem.objective == "total_length" else None
+        objective = objective_kind(self.problem.objective).vectorised
         return np.asarray(opt.ask(self.generation, objective=objective), dtype=float)
 
     def record(self, X: np.ndarray, results: list[EvalRecord], eval_seconds: float) -> None:
@@ -299,6 +335,6 @@ def warm_up() -> float:
         r_min=(10.0, 8.0, 8.0), base_tangent=(0.0, 1.0, 0.0), base_normal=(0.0, 0.0, 1.0),
     )  # fmt: skip
     ws = Workspace.from_points([[0.0, 40.0, 5.0], [0.0, 30.0, 20.0]])
-    for objective in ("total_length", "total_min_torque"):
+    for objective in OBJECTIVES:
         Problem("warm-up", robot, ws, objective, alpha=50.0).evaluate([5.0], mode="fast")
     return time.perf_counter() - t0

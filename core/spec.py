@@ -7,7 +7,7 @@ import math
 import re
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any, Literal, cast
+from typing import Annotated, Any, cast
 
 import pydantic
 import yaml
@@ -27,6 +27,7 @@ from pydantic_core import CoreSchema
 
 from core import problems
 from core.kinematics import base_frame
+from core.objectives import DEFAULT_OBJECTIVE, ObjectiveName
 from core.problem import PARTS, Problem, Robot
 from core.workspace import (
     DEFAULT_PITCH,
@@ -43,7 +44,6 @@ MAX_POPULATION = 10_000
 MAX_GENERATIONS = 1_000
 MAX_SEED = 2**63 - 1
 DEFAULT_ALPHA = 95.0  # percent, when no built-in problem supplies one
-DEFAULT_OBJECTIVE = "total_length"
 
 # Physical ranges of every number a problem holds (cm, kg, m/s^2). They keep a spec far
 # from overflow and from grids or kernels that no machine can hold: the product's limits,
@@ -59,7 +59,7 @@ MAX_SIGMA = 1e6  # objective units per percentage point
 ID_PATTERN = r"^[0-9a-f]{32}$"
 """Job and workspace ids as the service makes them (uuid4 hex)."""
 
-Objective = Literal["total_length", "total_min_torque"]
+Objective = ObjectiveName
 WorkspaceResolver = Callable[[str, float], Workspace]
 """resolver(workspace_id, pitch) -> Workspace: how the service turns a stored id into targets."""
 
@@ -524,11 +524,13 @@ class ProblemSpec(_Spec):
     seed: Seed = Field(default=0, description="Common-random-number seed.")
     population: Population | None = Field(
         default=None,
-        description="Population size; default the built-in's, else 100.",
+        description="Suggested population size of a run (a run may set its own); default "
+        "the built-in's, else the optimiser's default.",
     )
     generations: Generations | None = Field(
         default=None,
-        description="Number of generations; default the built-in's, else 20.",
+        description="Suggested number of generations of a run (a run may set its own); "
+        "default the built-in's, else the optimiser's default.",
     )
     default_design: list[Finite] | None = Field(
         default=None,
@@ -561,7 +563,6 @@ class ProblemSpec(_Spec):
     def builtin(cls, name: str, seed: int = 0) -> ProblemSpec:
         """The spec equivalent to core.problems.builtin(name, seed)."""
         p = problems.builtin(name, seed=seed)
-        design = p.meta.get("default_design")
         return cls(
             name=p.name,
             workspace=WorkspaceSpec(builtin=name, pitch=p.workspace.pitch),
@@ -572,10 +573,27 @@ class ProblemSpec(_Spec):
             epsilon=p.epsilon,
             ik_band_low=p.ik_band_low,
             seed=p.seed,
-            population=p.population,
-            generations=p.generations,
-            default_design=None if design is None else [float(x) for x in design],
+            generations=problems.GENERATIONS[name],
+            default_design=None if p.default_design is None else list(p.default_design),
         )
+
+    @property
+    def objective_name(self) -> str:
+        """The objective this spec gives, else its built-in's, else the default."""
+        if self.objective is not None:
+            return self.objective
+        if self.workspace.builtin is not None:
+            return problems.builtin(self.workspace.builtin).objective
+        return DEFAULT_OBJECTIVE
+
+    @property
+    def suggested_generations(self) -> int | None:
+        """The generations this spec suggests for a run, else its built-in's (None: none)."""
+        if self.generations is not None:
+            return int(self.generations)
+        if self.workspace.builtin is not None:
+            return problems.GENERATIONS[self.workspace.builtin]
+        return None
 
     def to_problem(
         self,
@@ -602,39 +620,22 @@ class ProblemSpec(_Spec):
             allow_paths=allow_paths,
             max_targets=max_targets,
         )
-        default = Problem.__dataclass_fields__
+        design: tuple[float, ...] | None = None
         if self.default_design is not None:
-            design = _check_design(self.default_design, robot)
-        elif ref is not None and self.robot is None and "default_design" in ref.meta:
-            design = [float(x) for x in ref.meta["default_design"]]
-        else:
-            lo, hi = robot.bounds
-            design = ((lo + hi) / 2).tolist()
+            design = tuple(_check_design(self.default_design, robot))
+        elif ref is not None and self.robot is None:
+            design = ref.default_design
         return Problem(
             name=self.name,
             robot=robot,
             workspace=workspace,
-            objective=self.objective or (ref.objective if ref else DEFAULT_OBJECTIVE),
+            objective=self.objective_name,
             alpha=_pick(self.alpha, ref.alpha if ref else None, DEFAULT_ALPHA),
             sigma=float(self.sigma),
             seed=int(self.seed),
             epsilon=float(self.epsilon),
             ik_band_low=float(self.ik_band_low),
-            generations=int(
-                _pick(
-                    self.generations,
-                    ref.generations if ref else None,
-                    default["generations"].default,
-                )
-            ),
-            population=int(
-                _pick(
-                    self.population,
-                    ref.population if ref else None,
-                    default["population"].default,
-                )
-            ),
-            meta={"default_design": design},
+            default_design=design,
         )
 
 
@@ -712,6 +713,14 @@ def problem_from_arg(arg: str) -> Problem:
     raises ValueError with a user-facing message (validation errors one per line)."""
     if arg in problems.NAMES:
         return problems.builtin(arg)
+    return spec_from_arg(arg).to_problem()
+
+
+def spec_from_arg(arg: str) -> ProblemSpec:
+    """The spec of a built-in name or of a YAML/JSON problem file; failures raise ValueError
+    as problem_from_arg's do."""
+    if arg in problems.NAMES:
+        return ProblemSpec.builtin(arg)
     path = Path(arg).expanduser()
     if not path.is_file():
         raise ValueError(
@@ -719,10 +728,9 @@ def problem_from_arg(arg: str) -> Problem:
             f"({', '.join(problems.NAMES)}) nor an existing problem file"
         )
     try:
-        spec = load_spec(path)
+        return load_spec(path)
     except pydantic.ValidationError as exc:
         raise ValueError(f"invalid problem file {path}:\n{format_validation_error(exc)}") from exc
-    return spec.to_problem()
 
 
 def format_validation_error(exc: pydantic.ValidationError) -> str:
@@ -748,4 +756,5 @@ __all__ = [
     "format_validation_error",
     "load_spec",
     "problem_from_arg",
+    "spec_from_arg",
 ]

@@ -21,8 +21,9 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
+from core.objectives import objective_kind
 from core.problem import Problem
-from core.report import UNITS, plot_convergence
+from core.report import plot_convergence
 from core.runner import LocalEvaluator, Run, Settings, run_local
 
 _PROBLEM: Problem | None = None
@@ -82,7 +83,7 @@ def summarise(problem: Problem, runs: dict[str, list[dict[str, Any]]]) -> dict[s
                 stats.mannwhitneyu(fa, fb, alternative="two-sided").pvalue
             )
         pairs.append(row)
-    return {"problem": problem.name, "unit": UNITS[problem.objective], "table": table,
+    return {"problem": problem.name, "unit": objective_kind(problem.objective).unit, "table": table,
             "pairs": pairs}  # fmt: skip
 
 
@@ -125,8 +126,8 @@ def study(
     runs: int,
     out: Path,
     *,
-    population: int | None = None,
-    generations: int | None = None,
+    population: int,
+    generations: int,
     mode: str = "fast",
     seed: int = 0,
     workers: int | None = None,
@@ -135,8 +136,7 @@ def study(
     """Run (or finish) the study into out: runs/*.json, study.json, study.md, study.png."""
     out.mkdir(parents=True, exist_ok=True)
     (out / "runs").mkdir(exist_ok=True)
-    pop = population or problem.population
-    gens = generations or problem.generations
+    pop, gens = population, generations
     jobs = {
         (alg, r): Settings(algorithm=alg, population=pop, generations=gens, seed=seed + r,
                            mode=mode)
@@ -176,7 +176,7 @@ def study(
     (out / "study.md").write_text(markdown(summary, settings))
     plot_convergence(
         {a: [rs["history"] for rs in v] for a, v in by_alg.items()},
-        UNITS[problem.objective],
+        objective_kind(problem.objective).unit,
         out / "study.png",
         f"{problem.name}: mean best feasible over {runs} runs",
     )

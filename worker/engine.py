@@ -20,8 +20,9 @@ from typing import Any, Protocol
 
 from core.problem import Problem
 from core.report import best_evaluation, result_dict
-from core.runner import EvalRecord, Run, Settings, evaluate_design
+from core.runner import EvalRecord, Run, evaluate_design
 from core.spec import ProblemSpec
+from worker.jobs import job_settings
 from worker.states import FINAL
 from worker.store import JobStore
 
@@ -59,17 +60,6 @@ def job_problem(store: JobStore, jid: str, spec: dict[str, Any]) -> Problem:
     return problem
 
 
-def job_settings(spec: dict[str, Any], problem: Problem) -> Settings:
-    """The run settings of a job spec, with the problem's defaults as in-process."""
-    return Settings(
-        algorithm=spec.get("algorithm", "eda"),
-        population=spec.get("population") or problem.population,
-        generations=spec.get("generations") or problem.generations,
-        seed=int(spec.get("seed", 0)),
-        mode=spec.get("mode", "fast"),
-    )
-
-
 def _load(store: JobStore, jid: str) -> tuple[dict[str, Any], Problem, Run] | None:
     job = store.job(jid)
     if job is None:
@@ -77,7 +67,7 @@ def _load(store: JobStore, jid: str) -> tuple[dict[str, Any], Problem, Run] | No
     problem = job_problem(store, jid, job["spec"])
     state = store.load_run(jid)
     if state is None:
-        run = Run(problem, job_settings(job["spec"], problem))
+        run = Run(problem, job_settings(job["spec"]))
     else:
         run = Run.from_state(problem, state)
     return job, problem, run
@@ -98,7 +88,7 @@ def start(store: JobStore, jid: str, dispatch: Dispatch) -> None:
         return
     try:
         problem = job_problem(store, jid, job["spec"])
-        run = Run(problem, job_settings(job["spec"], problem))
+        run = Run(problem, job_settings(job["spec"]))
         X = run.ask()
     except ValueError as exc:  # the API validates jobs; this catches what it could not see
         _fail(store, jid, exc)
@@ -145,7 +135,7 @@ def evaluate(store: JobStore, jid: str, g: int, i: int, dispatch: Dispatch) -> b
     stored = False
     if not done:
         problem = job_problem(store, jid, spec)
-        rec = evaluate_design(problem, g, i, X[i], job_settings(spec, problem).mode)
+        rec = evaluate_design(problem, g, i, X[i], job_settings(spec).mode)
         stored, count = store.record_result(jid, g, i, asdict(rec))
     if count >= len(X):
         finalize(store, jid, g, dispatch)

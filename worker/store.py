@@ -108,9 +108,15 @@ class JobStore:
 
     # ---------------------------------------------------------------- jobs
     def create_job(
-        self, owner: str, spec: dict[str, Any], total: int, idempotency_key: str | None = None
+        self,
+        owner: str,
+        spec: dict[str, Any],
+        total: int,
+        idempotency_key: str | None = None,
+        info: dict[str, Any] | None = None,
     ) -> tuple[str, bool]:
-        """(job id, created). The same idempotency key of one owner gives the same job."""
+        """(job id, created). The same idempotency key of one owner gives the same job.
+        info: what clients show of the job besides its spec (objective, unit, variables)."""
         jid = uuid.uuid4().hex
         if idempotency_key:
             key = f"{P}idem:{owner}:{idempotency_key}"
@@ -122,7 +128,8 @@ class JobStore:
             f"{P}job:{jid}",
             mapping={"id": jid, "owner": owner, "state": "queued", "spec": _j(spec),
                      "created_at": repr(now), "updated_at": repr(now), "generation": 0,
-                     "evaluations_done": 0, "evaluations_total": total},
+                     "evaluations_done": 0, "evaluations_total": total,
+                     "info": _j(info or {})},
         )  # fmt: skip
         pipe.zadd(f"{P}owner:{owner}:jobs", {jid: now})
         pipe.sadd(f"{P}jobs:all", jid)
@@ -149,6 +156,7 @@ class JobStore:
             "generation_started": float(d.get("generation_started", d["created_at"])),
             "error": d.get("error"),
             "best": json.loads(d["best"]) if d.get("best") else None,
+            "info": json.loads(d.get("info", "{}")),
         }
         return out
 

@@ -15,9 +15,8 @@ from fastapi.responses import StreamingResponse
 
 from api.deps import Owner, SettingsDep, StoreDep
 from api.schemas import JobCreate, JobPublic, JobsPublic
-from core.runner import Run
 from core.workspace import Workspace
-from worker import engine
+from worker import jobs
 from worker.celery_app import app as celery
 from worker.settings import Settings
 from worker.states import FINAL
@@ -41,11 +40,11 @@ def _public(job: dict[str, Any], history: list[dict[str, Any]] | None = None) ->
     return JobPublic(
         id=job["id"],
         state=job["state"],
+        **{k: spec[k] for k in jobs.RUN_FIELDS},
+        **job["info"],
         created_at=datetime.fromtimestamp(job["created_at"], UTC),
         updated_at=datetime.fromtimestamp(job["updated_at"], UTC),
         generation=job["generation"],
-        generations=spec["generations"],
-        population=spec["population"],
         evaluations_done=job["evaluations_done"],
         evaluations_total=job["evaluations_total"],
         best=job["best"] or None,  # {} until a feasible design turns up
@@ -58,9 +57,11 @@ def _unprocessable(message: str) -> HTTPException:
     return HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, message)
 
 
-def _validated(spec: JobCreate, owner: str, store: JobStore, settings: Settings) -> JobCreate:
-    """The spec with its effective population and generations, once everything a worker
-    would refuse has been refused here, before anything is created."""
+def _validated(
+    spec: JobCreate, owner: str, store: JobStore, settings: Settings
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(the spec with its effective run settings, the job's info for clients), once
+    everything a worker would refuse has been refused, before anything is created."""
 
     def owned_workspace(wid: str, pitch: float) -> Workspace:
         ws = store.workspace(wid) if store.workspace_summary(owner, wid) else None
@@ -68,21 +69,12 @@ def _validated(spec: JobCreate, owner: str, store: JobStore, settings: Settings)
             raise ValueError(f"workspace id {wid!r} not found")
         return ws
 
+    given = spec.model_dump(mode="json", exclude={"problem"})
     try:
-        problem = spec.problem.to_problem(
-            resolver=owned_workspace, allow_paths=False, max_targets=settings.max_targets
-        )
-        run = engine.job_settings(spec.model_dump(mode="json"), problem)
-        for name, value, cap in (
-            ("population", run.population, settings.max_population),
-            ("generations", run.generations, settings.max_generations),
-        ):
-            if value > cap:
-                raise ValueError(f"{name} {value} exceeds the limit of {cap}")
-        Run(problem, run)
+        run, info = jobs.prepare(spec.problem, given, owned_workspace, settings)
     except ValueError as exc:
         raise _unprocessable(str(exc)) from exc
-    return spec.model_copy(update={"population": run.population, "generations": run.generations})
+    return {**spec.model_dump(mode="json"), **run}, info
 
 
 def _start(settings: Settings, job_id: str) -> None:
@@ -109,12 +101,11 @@ def create_job(
     ] = None,
 ) -> JobPublic:
     """Queue a job. Nothing is created unless the whole spec is valid (422 otherwise)."""
-    spec = _validated(spec, owner, store, settings)
-    spec_json = spec.model_dump(mode="json")
-    assert spec.population is not None and spec.generations is not None
+    spec_json, info = _validated(spec, owner, store, settings)
     jid, created = store.create_job(
-        owner, spec_json, total=spec.population * spec.generations, idempotency_key=idempotency_key
-    )
+        owner, spec_json, total=spec_json["population"] * spec_json["generations"],
+        idempotency_key=idempotency_key, info=info,
+    )  # fmt: skip
     job = store.job(jid)
     if job is None:  # a concurrent request with this key has not written its job yet
         raise HTTPException(

@@ -9,9 +9,11 @@ from .eda import EDA
 from .ga import GA, polynomial_mutation, polynomial_mutation_values, sbx, sbx_children
 
 ALGORITHMS = ("eda", "ga", "eda-select", "ga-select")
+DEFAULT_ALGORITHM = "eda"
 
 __all__ = [
     "ALGORITHMS",
+    "DEFAULT_ALGORITHM",
     "EDA",
     "GA",
     "Objective",

@@ -46,7 +46,8 @@ def workspace(name: str) -> Workspace:
     return Workspace.from_stl(DATA / f"{name}.stl", pitch=3.0, label=name)
 
 
-# base pose (position, tangent, normal), objective, alpha %, generations, a default design
+# base pose (position, tangent, normal), objective, alpha %, generations, a default design;
+# the generations are the paper's run length for the problem (a run setting, not the problem's)
 _SETTINGS = {
     "mobile_platform": (
         ((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)), "total_length", 95.0, 20,
@@ -61,14 +62,15 @@ _SETTINGS = {
         [20.0, 30.0, 15.0, 25.0, 10.0, 25.0, 50.0],
     ),
 }  # fmt: skip
+GENERATIONS = {name: s[3] for name, s in _SETTINGS.items()}
 
 
 def builtin(name: str, seed: int = 0) -> Problem:
     """A fresh Problem for one of NAMES; ``seed`` is its common-random-number seed."""
     if name not in NAMES:
         raise ValueError(f"unknown built-in problem {name!r}; choose one of {', '.join(NAMES)}")
-    pose, objective, alpha, generations, default = _SETTINGS[name]
+    pose, objective, alpha, _, default = _SETTINGS[name]
     return Problem(
         name, _robot(*pose), workspace(name), objective, alpha=alpha, seed=seed,
-        generations=generations, meta={"default_design": list(default)},
+        default_design=tuple(default),
     )  # fmt: skip

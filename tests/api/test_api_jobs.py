@@ -10,6 +10,7 @@ from api_helpers import ALICE, BOB, JOB, QUEUE, ROBOT, submit
 from api.schemas import Algorithm
 from core.runner import ALGORITHMS, GenerationRecord
 from worker import engine
+from worker.jobs import job_settings
 from worker.states import STATES
 
 
@@ -38,8 +39,7 @@ def test_create_queues_one_start_message_and_stores_a_spec_the_worker_reads(clie
 
     spec = store.job(job["id"])["spec"]
     assert spec["algorithm"] == "eda" and spec["seed"] == 2 and spec["mode"] == "fast"
-    problem = engine.job_problem(store, job["id"], spec)
-    settings = engine.job_settings(spec, problem)
+    settings = job_settings(spec)
     assert (settings.population, settings.generations, settings.seed) == (10, 3, 2)
 
 
@@ -241,3 +241,44 @@ def assert_nothing_created(client, store):
     assert client.get("/v1/jobs", headers=ALICE).json() == {"data": [], "count": 0}
     assert store.r.llen(QUEUE) == 0
     assert store.jobs_by_state() == dict.fromkeys(STATES, 0)
+
+
+def test_a_job_says_what_it_optimises(client):
+    body = {"problem": {"workspace": {"builtin": "spot_welding"}}, "population": 4,
+            "generations": 1}  # fmt: skip
+    job = submit(client, body)
+    assert (job["algorithm"], job["seed"], job["mode"]) == ("eda", 0, "fast")
+    assert (job["objective"], job["unit"], job["n_targets"]) == ("total_min_torque", "N m", 32)
+    assert job["variables"] == [
+        {"name": n, "lower": lo, "upper": hi}
+        for n, lo, hi in zip(
+            ["l_b1", "l_s1", "l_b2", "l_s2", "l_b3", "l_s3", "l_t3"],
+            [4.0, 2.675, 4.0, 2.173, 4.0, 2.173, 36.0],
+            [30.0, 32.1, 30.0, 26.076, 30.0, 26.076, 60.0],
+            strict=True,
+        )
+    ]
+    listed = client.get("/v1/jobs", headers=ALICE).json()["data"][0]
+    assert listed == {**job, "history": []}
+
+
+def test_meta_gives_the_names_clients_share(client):
+    assert client.get("/v1/meta").status_code == 401
+    r = client.get("/v1/meta", headers=ALICE)
+    assert r.status_code == 200
+    assert r.json() == {
+        "job_states": ["queued", "running", "succeeded", "failed", "cancelled"],
+        "final_states": ["succeeded", "failed", "cancelled"],
+        "objectives": [
+            {"name": "total_length", "unit": "cm", "select_applies": True,
+             "description": "the sum of the free design lengths"},
+            {"name": "total_min_torque", "unit": "N m", "select_applies": False,
+             "description": "the sum over targets of the least total joint torque that "
+             "reaches each"},
+        ],
+        "default_objective": "total_length",
+        "algorithms": ["eda", "ga", "eda-select", "ga-select"],
+        "default_algorithm": "eda",
+        "modes": ["fast", "paper"],
+        "default_mode": "fast",
+    }  # fmt: skip

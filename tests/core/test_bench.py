@@ -8,7 +8,7 @@ from core.problems import builtin
 
 def test_false_positive_count_catches_a_wrong_certificate():
     p = builtin("mobile_platform")
-    x = np.array(p.meta["default_design"])
+    x = np.array(p.default_design)
     ev = p.evaluate(x, mode="fast")
     r = ev.detail
     assert false_positives(p, x, r) == 0

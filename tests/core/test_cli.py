@@ -26,7 +26,7 @@ def test_evaluate_json_matches_in_process_evaluation():
     out = crdesign("evaluate", "mobile_platform", "--mode", "fast", "--json", "--mask")
     d = json.loads(out.stdout)
     p = builtin("mobile_platform")
-    ev = p.evaluate(np.array(p.meta["default_design"]), mode="fast")
+    ev = p.evaluate(np.array(p.default_design), mode="fast")
     assert d["objective"] == ev.objective == 140.0
     assert d["reachability"] == ev.reachability
     assert d["reached"] == ev.reached.astype(int).tolist()

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from core.problem import Problem, Robot
-from core.problems import NAMES, builtin
+from core.problems import GENERATIONS, NAMES, builtin
 from core.workspace import Workspace
 
 ROBOT = dict(
@@ -99,7 +99,7 @@ def test_builtin_problems_match_the_design_brief():
     assert ds.workspace.bodies == 2 and ds.robot.base_tangent == (0.0, 0.0, 1.0)
     sw = builtin("spot_welding")
     assert sw.objective == "total_min_torque" and sw.alpha == 100.0
-    assert sw.workspace.n_targets == 32 and sw.generations == 30
+    assert sw.workspace.n_targets == 32 and GENERATIONS["spot_welding"] == 30
     with pytest.raises(ValueError, match="unknown built-in problem 'moon'"):
         builtin("moon")
 
@@ -120,7 +120,7 @@ def test_torque_objective_improves_on_the_reaching_configurations():
     from core.statics import tip_and_torques, torque_objective
 
     p = builtin("spot_welding")
-    x = np.array(p.meta["default_design"])
+    x = np.array(p.default_design)
     ev = p.evaluate(x, mode="fast")
     assert ev.feasible and ev.reachability == 1.0
     cost = np.array(ev.torque["cost"])

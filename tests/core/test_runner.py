@@ -7,6 +7,7 @@ import pytest
 
 from core.problems import builtin
 from core.runner import LocalEvaluator, Run, Settings, run_local
+from core.spec import ProblemSpec
 
 
 def strip_times(state):
@@ -82,6 +83,8 @@ def test_bad_settings_and_select_with_torque():
         Settings(algorithm="cmaes")
     with pytest.raises(ValueError, match="population must be at least 2"):
         Settings(population=1)
+    with pytest.raises(ValueError, match="mode must be one of fast, paper, reference"):
+        Settings(mode="quick")
     with pytest.raises(ValueError, match="select generation needs a cheap objective"):
         Run(builtin("spot_welding"), Settings(algorithm="eda-select"))
     run = Run(builtin("mobile_platform"), Settings(generations=1, population=4))
@@ -89,6 +92,27 @@ def test_bad_settings_and_select_with_torque():
         run_local(run, ev)
     with pytest.raises(ValueError, match="finished all its generations"):
         run.ask()
+
+
+def test_settings_for_problem_given_then_suggested_then_defaults():
+    spot = ProblemSpec.builtin("spot_welding")
+    s = Settings.for_problem(spot)
+    assert (s.algorithm, s.population, s.generations, s.seed, s.mode) == (
+        "eda", 100, 30, 0, "fast",
+    )  # fmt: skip
+    s = Settings.for_problem(spot, algorithm="ga", population=8, generations=2, seed=5,
+                             mode="paper")  # fmt: skip
+    assert (s.algorithm, s.population, s.generations, s.seed, s.mode) == ("ga", 8, 2, 5, "paper")
+    custom = ProblemSpec.model_validate(
+        {"workspace": {"points": [[0, 0, 10]]}, "population": 12, "generations": 7,
+         "robot": {"joints": [{"spine": [1, 9], "r_min": 3}]}}
+    )  # fmt: skip
+    s = Settings.for_problem(custom)
+    assert (s.population, s.generations) == (12, 7)
+    with pytest.raises(ValueError, match="use it with total_length only"):
+        Settings.for_problem(spot, algorithm="ga-select")
+    with pytest.raises(ValueError, match="mode must be one of"):
+        Settings.for_problem(spot, mode="slow")
 
 
 def test_warm_up_evaluates_both_objectives():

@@ -13,8 +13,10 @@ import pydantic
 import pytest
 import trimesh
 
-from core.problem import OBJECTIVES, Robot
-from core.problems import NAMES, builtin
+from core.objectives import OBJECTIVES
+from core.problem import Robot
+from core.problems import GENERATIONS, NAMES, builtin
+from core.runner import Settings
 from core.spec import (
     LengthSpec,
     Objective,
@@ -109,8 +111,9 @@ def test_builtin_spec_round_trips_to_the_builtin_problem(name):
     np.testing.assert_array_equal(p.workspace.points, ref.workspace.points)
     assert (p.objective, p.alpha, p.sigma) == (ref.objective, ref.alpha, ref.sigma)
     assert (p.name, p.seed, p.epsilon) == (ref.name, ref.seed, ref.epsilon)
-    assert (p.generations, p.population) == (ref.generations, ref.population)
-    assert p.meta == ref.meta
+    assert p.default_design == ref.default_design
+    run = Settings.for_problem(spec)
+    assert (run.generations, run.population) == (GENERATIONS[name], 100)
     # and through JSON, as the API will see it
     again = ProblemSpec.model_validate_json(spec.model_dump_json(exclude_none=True))
     assert again == spec
@@ -123,11 +126,13 @@ def test_builtin_free_order_is_the_papers_design_vector():
 
 
 def test_builtin_workspace_alone_inherits_robot_objective_alpha_and_generations():
-    p = ProblemSpec.model_validate({"workspace": {"builtin": "spot_welding"}}).to_problem()
+    spec = ProblemSpec.model_validate({"workspace": {"builtin": "spot_welding"}})
+    p = spec.to_problem()
     ref = builtin("spot_welding")
     assert p.robot == ref.robot
-    assert (p.objective, p.alpha, p.generations) == ("total_min_torque", 100.0, 30)
-    assert p.meta["default_design"] == ref.meta["default_design"]
+    assert (p.objective, p.alpha) == ("total_min_torque", 100.0)
+    assert Settings.for_problem(spec).generations == 30
+    assert p.default_design == ref.default_design
     assert p.name == "custom"
 
 
@@ -144,7 +149,7 @@ def test_unknown_builtin_spec_name():
 
 
 def test_objective_literal_matches_problem_objectives():
-    assert get_args(Objective) == OBJECTIVES
+    assert get_args(Objective) == tuple(OBJECTIVES)
 
 
 # ----------------------------------------------------------------------------- files
@@ -153,7 +158,8 @@ def test_objective_literal_matches_problem_objectives():
 def test_yaml_file_with_custom_robot_and_points(tmp_path):
     path = tmp_path / "p.yaml"
     path.write_text(CUSTOM_YAML)
-    p = load_spec(path).to_problem()
+    spec = load_spec(path)
+    p = spec.to_problem()
     assert p.robot == EXPECTED_ROBOT
     assert p.robot.names == ["l_b1", "l_s1", "l_s2"]
     np.testing.assert_array_equal(p.workspace.points, [[10, 0, 30], [0, 10, 35.5], [-5, -5, 40]])
@@ -165,8 +171,9 @@ def test_yaml_file_with_custom_robot_and_points(tmp_path):
         0.5,
         0.5,
     )
-    assert (p.seed, p.population, p.generations) == (7, 40, 5)
-    assert p.meta["default_design"] == [17.0, 16.25, 13.5]  # middle of the bounds
+    run = Settings.for_problem(spec)
+    assert (p.seed, run.population, run.generations) == (7, 40, 5)
+    assert p.default_design == (17.0, 16.25, 13.5)  # middle of the bounds
     np.testing.assert_array_equal(p.robot.lengths_of([5, 6, 7]), [[5, 6, 1.5], [0, 7, 0]])
 
 
@@ -179,7 +186,8 @@ def test_custom_defaults(tmp_path):
     path.write_text(
         "workspace: {points: [[0, 0, 10]]}\nrobot: {joints: [{spine: [1, 9], r_min: 3}]}\n"
     )
-    p = load_spec(path).to_problem()
+    spec = load_spec(path)
+    p = spec.to_problem()
     assert (p.name, p.objective, p.alpha, p.sigma, p.epsilon, p.seed) == (
         "custom",
         "total_length",
@@ -188,7 +196,8 @@ def test_custom_defaults(tmp_path):
         1.0,
         0,
     )
-    assert (p.generations, p.population) == (20, 100)
+    run = Settings.for_problem(spec)
+    assert (run.generations, run.population, run.algorithm, run.mode) == (20, 100, "eda", "fast")
     assert p.robot.lengths == ((0.0, 0.0, 0.0),)
     assert p.robot.joint_masses == (1.0,) and p.robot.payload == 1.0
     assert p.robot.base_tangent == (0.0, 0.0, 1.0)
@@ -236,7 +245,7 @@ def test_json_file(tmp_path):
     assert p.robot.free == ((0, 1), (1, 1), (1, 2))
     assert p.robot.lengths == ((2.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     assert p.robot.joint_masses == (1.0, 0.0)
-    assert p.meta["default_design"] == [5.0, 5.0, 5.5]
+    assert p.default_design == (5.0, 5.0, 5.5)
     assert p.workspace.n_targets == 2
 
 

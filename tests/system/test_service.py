@@ -13,7 +13,7 @@ from service_harness import ALICE, BOB
 from core.problems import builtin
 from core.runner import LocalEvaluator, Run, run_local
 from core.spec import ProblemSpec
-from worker.engine import job_settings
+from worker.jobs import job_settings
 
 pytestmark = pytest.mark.slow
 
@@ -32,7 +32,7 @@ def in_process(body: dict) -> dict:
     key = json.dumps(body, sort_keys=True)
     if key not in _REFERENCE:
         problem = ProblemSpec.model_validate(body["problem"]).to_problem()
-        settings = job_settings(body, problem)
+        settings = job_settings(body)
         with LocalEvaluator(problem, settings.mode, workers=1) as ev:
             run = run_local(Run(problem, settings), ev)
         _REFERENCE[key] = run.to_state()

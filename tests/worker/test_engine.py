@@ -16,6 +16,7 @@ from core.problems import builtin
 from core.runner import LocalEvaluator, Run, run_local
 from core.spec import ProblemSpec
 from worker import engine
+from worker.jobs import job_settings
 from worker.store import JobStore
 
 SPEC = {
@@ -60,7 +61,7 @@ def store(redis_server):
 
 def in_process():
     p = builtin("mobile_platform")
-    settings = engine.job_settings(SPEC, p)
+    settings = job_settings(SPEC)
     with LocalEvaluator(p, settings.mode, workers=1) as ev:
         return run_local(Run(p, settings), ev)
 
