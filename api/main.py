@@ -12,7 +12,7 @@ from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
-from api.routes import health, jobs, web, workspaces
+from api.routes import health, jobs, meta, web, workspaces
 from worker.settings import Settings, get_settings
 from worker.store import JobStore
 
@@ -37,6 +37,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.store = store
     app.add_exception_handler(RequestValidationError, _validation_error)
     app.include_router(health.router)
+    app.include_router(meta.router)
     app.include_router(workspaces.router)
     app.include_router(jobs.router)
     app.include_router(web.router)

@@ -1,1 +1,1 @@
-"""One router per resource: health, workspaces, jobs."""
+"""One router per resource: health, meta, workspaces, jobs, and the web page."""

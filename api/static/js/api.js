@@ -2,7 +2,19 @@
 // job event stream read with fetch() (EventSource cannot send an Authorization header).
 
 const KEY = "crdesign.apiKey";
-export const FINAL = new Set(["succeeded", "failed", "cancelled"]);
+// the names the service's layers share (GET /v1/meta), loaded at sign-in: job states,
+// objectives with their units, algorithms, modes
+export const meta = { objectives: [], algorithms: [], modes: [] };
+export const FINAL = new Set();
+
+/** Load the shared names with the given token; resolves with them. */
+export async function loadMeta(token) {
+  const m = await api("/v1/meta", { token });
+  Object.assign(meta, m);
+  FINAL.clear();
+  for (const s of m.final_states) FINAL.add(s);
+  return meta;
+}
 
 export const auth = {
   get token() {

@@ -1,38 +1,14 @@
 // The crdesign web client: sign-in, the new-job form, the job list and the job view.
 
-import { api, ApiError, auth, FINAL, onUnauthorized, streamEvents } from "./api.js";
+import { api, ApiError, auth, FINAL, loadMeta, onUnauthorized, streamEvents } from "./api.js";
 import { JobForm } from "./form.js";
 import { drawPlot } from "./plot.js";
-import { $, designBounds, designNames, download, fmt, historyCsv, pct, setText, sleep, UNITS } from "./util.js";
+import { $, download, fmt, historyCsv, pct, setText, sleep } from "./util.js";
 import { View3D } from "./view3d.js";
 
 const LIST_EVERY_MS = 2000;
 const POLL_EVERY_MS = 2000;
 const STREAM_RETRIES = 3;
-// what this tab submitted: job id -> JobCreate body (objective unit, length names)
-const SUBMITTED_KEY = "crdesign.submitted";
-
-function submitted() {
-  try {
-    return JSON.parse(sessionStorage.getItem(SUBMITTED_KEY) || "{}");
-  } catch {
-    return {};
-  }
-}
-
-function remember(jobId, body) {
-  const all = submitted();
-  const robot = body.problem?.robot;
-  all[jobId] = {
-    objective: body.problem?.objective,
-    names: designNames(robot),
-    bounds: designBounds(robot),
-  };
-  const ids = Object.keys(all);
-  for (const id of ids.slice(0, Math.max(0, ids.length - 200))) delete all[id];
-  sessionStorage.setItem(SUBMITTED_KEY, JSON.stringify(all));
-}
-
 function showStatus(msg) {
   const el = $("#status");
   el.textContent = msg || "";
@@ -49,6 +25,7 @@ const session = {
     $("#login-btn").disabled = true;
     try {
       const list = await api("/v1/jobs", { token });
+      await loadMeta(token);
       auth.set(token);
       enterApp(list);
     } catch (e) {
@@ -96,8 +73,7 @@ function enterApp(list) {
   showStatus("");
   if (!form) {
     form = new JobForm($("#job-form"), {
-      onSubmitted: (job, body) => {
-        remember(job.id, body);
+      onSubmitted: (job) => {
         jobList.upsert(job);
         openJob(job.id);
       },
@@ -153,8 +129,7 @@ const jobList = {
         this.jobs.delete(id);
       }
     }
-    setText($("#jobs-count"), `(${list.count})`);
-    $("#jobs-empty").hidden = list.count > 0;
+    this._count();
     this.select(jobView.id);
   },
 
@@ -163,7 +138,13 @@ const jobList = {
     const tbody = $("#jobs-table tbody");
     const tr = this._row(job);
     if (!tr.parentNode) tbody.prepend(tr);
-    $("#jobs-empty").hidden = true;
+    this._count();
+  },
+
+  /** The heading counts the rows the list shows. */
+  _count() {
+    setText($("#jobs-count"), `(${this.rows.size})`);
+    $("#jobs-empty").hidden = this.rows.size > 0;
   },
 
   _row(job) {
@@ -198,7 +179,7 @@ const jobList = {
     );
     const frac = job.evaluations_total ? job.evaluations_done / job.evaluations_total : 0;
     tr.querySelector(".bar > div").style.width = `${Math.min(100, 100 * frac).toFixed(1)}%`;
-    const unit = UNITS[submitted()[job.id]?.objective] || "";
+    const unit = job.unit || "";
     setText(
       tr.querySelector(".best"),
       job.best ? `${fmt(job.best.objective)}${unit ? ` ${unit}` : ""} (${pct(job.best.reachability)})` : "–",
@@ -252,10 +233,9 @@ class JobView {
     this.history = [];
     this.result = null;
     this.best = null;
-    const meta = submitted()[id] || {};
-    this.unit = UNITS[meta.objective] || "";
-    this.names = meta.names || [];
-    this.bounds = meta.bounds?.[0]?.length === this.names.length ? meta.bounds : null;
+    this.unit = "";
+    this.names = [];
+    this.bounds = null;
     setText($("#job-id"), id);
     $("#job-id").title = id;
     setText($("#gen-count"), "0");
@@ -362,10 +342,6 @@ class JobView {
     const result = await api(`/v1/jobs/${encodeURIComponent(id)}/result`, { signal });
     if (!this.alive(id, signal)) return;
     this.result = result;
-    const p = result.problem || {};
-    this.unit = p.unit || UNITS[p.objective] || this.unit;
-    if (p.design_variables) this.names = p.design_variables;
-    if (p.lower && p.upper) this.bounds = [p.lower, p.upper];
     if (result.history) this.history = result.history;
     if (result.best) {
       this.best = {
@@ -389,9 +365,13 @@ class JobView {
   /** A JobPublic snapshot (with or without history). */
   apply(job) {
     this.job = { ...(this.job || {}), ...job };
+    if (job.variables) {
+      this.unit = job.unit;
+      this.names = job.variables.map((v) => v.name);
+      this.bounds = [job.variables.map((v) => v.lower), job.variables.map((v) => v.upper)];
+    }
     if (job.history && job.history.length >= this.history.length) this.history = job.history;
     if (job.best) this.best = job.best;
-    if (job.best?.lengths && !this.names.length) this.names = Object.keys(job.best.lengths);
     this._state(job.state);
     this.renderNumbers();
     this._syncRow();
@@ -411,7 +391,6 @@ class JobView {
     this.job.evaluations_total = job.evaluations_total;
     this.job.generation = Math.max(this.job.generation || 0, job.generation);
     if (job.best && (!this.best || job.best.objective <= this.best.objective)) this.best = job.best;
-    if (job.best?.lengths && !this.names.length) this.names = Object.keys(job.best.lengths);
     this.renderNumbers();
   }
 

@@ -2,7 +2,7 @@
 // STL (POST /v1/workspaces), turned into a JobCreate body, with the server's 4xx messages
 // shown next to the fields they name.
 
-import { api, ApiError, cleanMsg } from "./api.js";
+import { api, ApiError, cleanMsg, meta } from "./api.js";
 import { $, $$, fmt } from "./util.js";
 
 const UPLOAD = "__upload__";
@@ -28,6 +28,7 @@ export class JobForm {
     this.file = $("#stl-file", root);
     this.pitch = $("#ws-pitch", root);
     this.joints = $("#joints-table tbody", root);
+    this._fillChoices();
     this.source.addEventListener("change", () => this._sourceChanged());
     this.file.addEventListener("change", () => this._upload());
     this.pitch.addEventListener("change", () => {
@@ -49,6 +50,19 @@ export class JobForm {
         t.id.replace(/-\d$/, "");
       if (key) this._clearError(key);
     });
+  }
+
+  /** The objective, mode and algorithm choices: the service's own names (GET /v1/meta). */
+  _fillChoices() {
+    const choose = (id, options, value) => {
+      const select = $(id, this.root);
+      select.replaceChildren(...options);
+      select.value = value;
+    };
+    const objectives = meta.objectives.map((o) => new Option(`${o.name} (${o.unit})`, o.name));
+    choose("#objective", objectives, meta.default_objective);
+    choose("#mode", meta.modes.map((m) => new Option(m, m)), meta.default_mode);
+    choose("#algorithm", meta.algorithms.map((a) => new Option(a, a)), meta.default_algorithm);
   }
 
   async loadBuiltins() {
@@ -96,7 +110,7 @@ export class JobForm {
     this.joints.replaceChildren();
     for (const j of robot.joints || []) this._addJoint(j);
     this._renumber();
-    $("#objective", this.root).value = spec.objective ?? "total_length";
+    $("#objective", this.root).value = spec.objective ?? meta.default_objective;
     $("#alpha", this.root).value = spec.alpha ?? "";
     if (spec.population) $("#population", this.root).value = spec.population;
     if (spec.generations) $("#generations", this.root).value = spec.generations;

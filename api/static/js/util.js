@@ -18,8 +18,6 @@ export function pct(fraction) {
   return `${(100 * fraction).toFixed(1)} %`;
 }
 
-export const UNITS = { total_length: "cm", total_min_torque: "N m" };
-
 export function setText(el, text) {
   const t = String(text);
   if (el.textContent !== t) el.textContent = t;
@@ -33,38 +31,6 @@ export const sleep = (ms, signal) =>
       resolve();
     });
   });
-
-const PARTS = ["b", "s", "t"];
-
-/** The free length names of a robot spec, in design-vector order (l_b1, l_s1, ...). */
-export function designNames(robot) {
-  const names = [];
-  (robot?.joints || []).forEach((j, k) => {
-    ["base", "spine", "top"].forEach((part, p) => {
-      const v = j[part];
-      const free = Array.isArray(v) || (v && typeof v === "object" && Array.isArray(v.bounds));
-      if (free) names.push(`l_${PARTS[p]}${k + 1}`);
-    });
-  });
-  return names;
-}
-
-/** [lower, upper] of a robot spec's free lengths, in design-vector order. */
-export function designBounds(robot) {
-  const lower = [];
-  const upper = [];
-  for (const j of robot?.joints || []) {
-    for (const part of ["base", "spine", "top"]) {
-      const v = j[part];
-      const b = Array.isArray(v) ? v : Array.isArray(v?.bounds) ? v.bounds : null;
-      if (b) {
-        lower.push(b[0]);
-        upper.push(b[1]);
-      }
-    }
-  }
-  return [lower, upper];
-}
 
 function csvCell(v) {
   if (v === null || v === undefined) return "";

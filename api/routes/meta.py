@@ -1,0 +1,39 @@
+"""The shared vocabulary: job states, objectives with their units, algorithms and modes, so
+that clients (the web page among them) render them without keeping a copy."""
+
+from __future__ import annotations
+
+from typing import get_args
+
+from fastapi import APIRouter
+
+from api.deps import Owner
+from api.schemas import MetaPublic, ObjectivePublic, ServiceMode
+from core.objectives import DEFAULT_OBJECTIVE, OBJECTIVES
+from core.runner import ALGORITHMS, DEFAULT_ALGORITHM, DEFAULT_MODE
+from worker.states import FINAL, STATES
+
+router = APIRouter(prefix="/v1/meta", tags=["meta"])
+
+
+@router.get("")
+def read_meta(owner: Owner) -> MetaPublic:
+    """Names and units every client of this service shares."""
+    return MetaPublic(
+        job_states=list(STATES),
+        final_states=list(FINAL),
+        objectives=[
+            ObjectivePublic(
+                name=o.name,
+                unit=o.unit,
+                description=o.description,
+                select_applies=o.select_applies,
+            )
+            for o in OBJECTIVES.values()
+        ],
+        default_objective=DEFAULT_OBJECTIVE,
+        algorithms=list(ALGORITHMS),
+        default_algorithm=DEFAULT_ALGORITHM,
+        modes=list(get_args(ServiceMode)),
+        default_mode=DEFAULT_MODE,
+    )
