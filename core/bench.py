@@ -99,7 +99,8 @@ def boundary_designs(problem: Problem, count: int, progress: bool) -> list[np.nd
 
 
 def torque_figures(progress: bool) -> dict[str, float]:
-    from core.torque_ik import min_torque_ik, min_torque_ik_reference
+    from core.torque_ik import min_torque_ik
+    from core.torque_reference import min_torque_ik_reference
 
     p = builtin("spot_welding")
     rb = p.robot

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.linalg import null_space
 
-from core import kinematics, statics, torque_ik
+from core import kinematics, statics, torque_ik, torque_reference
 
 SPOT_LENGTHS = np.array([[20.0, 30.0, 0.0], [15.0, 25.0, 0.0], [10.0, 25.0, 50.0]])
 SPOT_RMIN = np.array([10.22, 8.3, 8.3])
@@ -167,7 +167,7 @@ def test_fast_within_one_percent_of_trust_constr_on_spot_welding(fast_spot):
     np.testing.assert_array_equal(fast.half_sq, fast_spot.half_sq)  # default seeds are these
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # trust-constr's BFGS/barrier chatter
-        ref = torque_ik.min_torque_ik_reference(
+        ref = torque_reference.min_torque_ik_reference(
             SPOT_LENGTHS, SPOT_RMIN, SPOT_FRAME, SPOT_TARGETS, seeds=seeds, max_iter=300
         )
     assert ref.success.all() and ref.residual.max() < 1e-4
@@ -187,7 +187,9 @@ def test_reference_agrees_on_one_point():
     fast = torque_ik.min_torque_ik(SPOT_LENGTHS, SPOT_RMIN, SPOT_FRAME, p, seeds=seeds)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        ref = torque_ik.min_torque_ik_reference(SPOT_LENGTHS, SPOT_RMIN, SPOT_FRAME, p, seeds=seeds)
+        ref = torque_reference.min_torque_ik_reference(
+            SPOT_LENGTHS, SPOT_RMIN, SPOT_FRAME, p, seeds=seeds
+        )
     assert ref.success[0] and ref.residual[0] < 1e-6
     assert fast.half_sq[0] == pytest.approx(ref.half_sq[0], rel=1e-6)
     np.testing.assert_allclose(fast.tip, ref.tip, atol=1e-6)
@@ -253,6 +255,6 @@ def test_input_validation():
     with pytest.raises(ValueError, match="r_min"):
         torque_ik.min_torque_ik(SPOT_LENGTHS, [1.0, 2.0], SPOT_FRAME, SPOT_TARGETS[:2])
     with pytest.raises(ValueError, match="hessian"):
-        torque_ik.min_torque_ik_reference(
+        torque_reference.min_torque_ik_reference(
             SPOT_LENGTHS, SPOT_RMIN, SPOT_FRAME, SPOT_TARGETS[:1], hessian="exact"
         )

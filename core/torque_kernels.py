@@ -1,0 +1,637 @@
+"""Compiled kernels of the torque-minimising IK: reach the target, then descend on its manifold.
+
+Per target p: min_q 1/2 sum_i ||tau_i(q)||^2 s.t. tip(q) = p, |kappa_i| <= 1/R_min,i, with
+q = (kappa_1, theta_1, ..., kappa_m, theta_m) in the signed-kappa form (no kappa = 0 bound;
+theta free).
+
+Per seed: damped least squares (:func:`reach`) brings the tip onto p; then Newton's method
+on the solution manifold {tip(q) = p} (:func:`descend`): the tangent step solves the reduced
+KKT system with the Lagrangian Hessian (central differences of the analytic Lagrangian
+gradient), eigenvalues made positive; each trial point is projected back onto the manifold
+(min-norm Gauss-Newton) and accepted on an Armijo decrease of the torque objective, so
+iterates stay feasible and h decreases monotonically. Active curvature bounds are fixed and
+released when their multiplier has the wrong sign. The best seed wins
+(:func:`solve_batch_kernel`).
+
+Steps are taken in scaled variables (kappa_i l_s,i, theta_i): both are angles in radians, so
+one step bound and one finite-difference step suit every variable; ``dscale`` maps them back.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from core.statics import WS_COLS, tip_jac_kernel, tip_torques_jac_kernel, tip_torques_kernel
+
+# |kappa| within this fraction of 1/R_min counts as on the bound
+BOUND_REL = 1e-12
+
+# reaching the target from a seed: Levenberg-Marquardt iterations, first damping, step bound
+REACH_ITER = 200
+REACH_LAMBDA0 = 1e-2
+REACH_MAX_STEP = 1.0  # rad (scaled variables)
+# projecting a trial point back onto the manifold: a few nearly undamped Gauss-Newton steps
+PROJECT_ITER = 20
+PROJECT_LAMBDA0 = 1e-8
+# damping of the Levenberg-Marquardt steps: decrease and increase factors, floor, the value a
+# rejected step restarts from, and the ceiling past which the step gives up
+LM_DECREASE = 0.1
+LM_INCREASE = 10.0
+LM_MIN = 1e-12
+LM_RESTART = 1e-6
+LM_MAX = 1e4
+
+# Newton descent on the manifold
+DESCENT_MAX_STEP = 0.5  # rad (scaled variables)
+FD_STEP = 1e-5  # central-difference step of the Lagrangian Hessian, scaled variables
+RANK_REL = 1e-10  # singular values below this fraction of the largest span no direction
+RELEASE_REL = 1e-9  # a bound's wrong-sign multiplier must exceed this, relative to |grad|
+RELEASES_PER_ITER = 4  # bound releases allowed per descent iteration (no cycling)
+EIG_FLOOR_REL = 1e-8  # eigenvalues of the reduced Hessian are at least this x the largest
+EIG_FLOOR_ABS = 1e-12
+DECREMENT_REL = 1e-15  # Newton decrement below this x (1 + h): converged
+ARMIJO = 1e-4  # sufficient-decrease constant of the line search
+HALVINGS = 30  # line-search step halvings before giving up
+
+
+@njit(cache=True, inline="always")
+def _norm3(c0, c1, c2):  # pragma: no cover - numba
+    return np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+
+
+@njit(cache=True)
+def _chol_solve3(a, b, out):  # pragma: no cover - numba
+    """Solve the SPD 3x3 system a out = b by Cholesky; False if a is not positive definite."""
+    l00 = a[0, 0]
+    if l00 <= 0.0:
+        return False
+    l00 = np.sqrt(l00)
+    l10 = a[1, 0] / l00
+    l20 = a[2, 0] / l00
+    d1 = a[1, 1] - l10 * l10
+    if d1 <= 0.0:
+        return False
+    l11 = np.sqrt(d1)
+    l21 = (a[2, 1] - l20 * l10) / l11
+    d2 = a[2, 2] - l20 * l20 - l21 * l21
+    if d2 <= 0.0:
+        return False
+    l22 = np.sqrt(d2)
+    y0 = b[0] / l00
+    y1 = (b[1] - l10 * y0) / l11
+    y2 = (b[2] - l20 * y0 - l21 * y1) / l22
+    out[2] = y2 / l22
+    out[1] = (y1 - l21 * out[2]) / l11
+    out[0] = (y0 - l10 * out[1] - l20 * out[2]) / l00
+    return True
+
+
+@njit(cache=True)
+def _clip(q, kmax, fixed, mark):  # pragma: no cover - numba
+    """Clip signed curvatures to [-kmax, kmax]; with mark, clipped ones become fixed."""
+    for i in range(kmax.shape[0]):
+        k = q[2 * i]
+        if k > kmax[i]:
+            q[2 * i] = kmax[i]
+            if mark:
+                fixed[2 * i] = True
+        elif k < -kmax[i]:
+            q[2 * i] = -kmax[i]
+            if mark:
+                fixed[2 * i] = True
+
+
+@njit(cache=True)
+def _mark_bounds(q, kmax, fixed):  # pragma: no cover - numba
+    """Fix the curvatures that sit on their bound."""
+    for i in range(kmax.shape[0]):
+        if abs(q[2 * i]) >= kmax[i] * (1.0 - BOUND_REL):
+            fixed[2 * i] = True
+
+
+@njit(cache=True)
+def _dls_step(
+    jac, c0, c1, c2, q, kmax, fixed, dscale, lam, a, rhs, y, use, dx
+):  # pragma: no cover - numba
+    """Damped least-squares step dx (scaled) towards -c over the unfixed variables.
+
+    A curvature on its bound whose step points outwards is left out and the step solved
+    again once. False when the damped normal matrix is not positive definite.
+    """
+    n = q.shape[0]
+    for j in range(n):
+        use[j] = not fixed[j]
+    ok = False
+    for attempt in range(2):
+        for r in range(3):
+            for s in range(3):
+                acc = 0.0
+                for j in range(n):
+                    if use[j]:
+                        acc += jac[r, j] * jac[s, j] * dscale[j] * dscale[j]
+                a[r, s] = acc
+        tr = (a[0, 0] + a[1, 1] + a[2, 2]) / 3.0 + 1e-300
+        d = lam * lam * tr
+        a[0, 0] += d
+        a[1, 1] += d
+        a[2, 2] += d
+        rhs[0], rhs[1], rhs[2] = -c0, -c1, -c2
+        ok = _chol_solve3(a, rhs, y)
+        if not ok:
+            break
+        for j in range(n):
+            if use[j]:
+                dx[j] = dscale[j] * (jac[0, j] * y[0] + jac[1, j] * y[1] + jac[2, j] * y[2])
+            else:
+                dx[j] = 0.0
+        if attempt == 1:
+            break
+        again = False
+        for i in range(kmax.shape[0]):
+            j = 2 * i
+            if use[j] and abs(q[j]) >= kmax[i] * (1.0 - BOUND_REL) and dx[j] * q[j] > 0:
+                use[j] = False
+                again = True
+        if not again:
+            break
+    return ok
+
+
+@njit(cache=True)
+def reach(
+    lengths,
+    kmax,
+    frame0,
+    target,
+    q,
+    fixed,
+    persistent,
+    dscale,
+    max_it,
+    tol,
+    lam0,
+    max_step,
+    ws,
+    tip,
+    jac,
+    qt,
+    tipt,
+    jact,
+    dx,
+):  # pragma: no cover - numba
+    """Damped least squares (Levenberg-Marquardt) on |tip(q) - p| over the unfixed variables.
+
+    q (2m,) is updated in place. Curvatures are clipped to their bounds; a variable on its
+    bound whose step points outwards is left out of that step. With persistent, a curvature
+    clipped in an accepted step stays fixed (used when projecting onto the manifold).
+    dscale (2m,) maps scaled steps (angles: theta, kappa l_s) to q; tip, jac, qt, tipt, jact,
+    dx are scratch. Returns (|c|, iterations).
+    """
+    n = q.shape[0]
+    m = n // 2
+    tip_jac_kernel(lengths, q[0::2], q[1::2], frame0, ws, tip, jac)
+    c0, c1, c2 = tip[0] - target[0], tip[1] - target[1], tip[2] - target[2]
+    f = _norm3(c0, c1, c2)
+    lam = lam0
+    a = np.empty((3, 3))
+    rhs = np.empty(3)
+    y = np.empty(3)
+    use = np.empty(n, dtype=np.bool_)
+    it = 0
+    while it < max_it:
+        if f <= tol:
+            break
+        it += 1
+        if not _dls_step(jac, c0, c1, c2, q, kmax, fixed, dscale, lam, a, rhs, y, use, dx):
+            lam = max(lam * LM_INCREASE, LM_RESTART)
+            if lam > LM_MAX:
+                break
+            continue
+        nd = 0.0
+        for j in range(n):
+            nd += dx[j] * dx[j]
+        nd = np.sqrt(nd)
+        sc = 1.0 if nd <= max_step else max_step / nd
+        for j in range(n):
+            qt[j] = q[j] + sc * dscale[j] * dx[j]
+        _clip(qt, kmax, fixed, False)
+        tip_jac_kernel(lengths, qt[0::2], qt[1::2], frame0, ws, tipt, jact)
+        t0, t1, t2 = tipt[0] - target[0], tipt[1] - target[1], tipt[2] - target[2]
+        ft = _norm3(t0, t1, t2)
+        if ft < f:
+            if persistent:
+                for i in range(m):
+                    if abs(qt[2 * i]) >= kmax[i]:
+                        fixed[2 * i] = True
+            q[:] = qt
+            tip[:] = tipt
+            jac[:, :] = jact
+            c0, c1, c2, f = t0, t1, t2, ft
+            lam = max(lam * LM_DECREASE, LM_MIN)
+        else:
+            lam = lam * LM_INCREASE if lam > LM_RESTART else LM_RESTART
+            if lam > LM_MAX:
+                break
+    return f, it
+
+
+@njit(cache=True)
+def _lagr_grad(
+    lengths, frame0, masses, payload, gravity, q, lam, ws, tip, jac, tau, jtau, out
+):  # pragma: no cover - numba
+    """out (2m,) = grad h(q) + J(q)^T lam (lam fixed); returns h."""
+    n = q.shape[0]
+    m = n // 2
+    h = tip_torques_jac_kernel(
+        lengths, q[0::2], q[1::2], frame0, masses, payload, gravity, ws, tip, jac, tau, jtau
+    )
+    for j in range(n):
+        acc = jac[0, j] * lam[0] + jac[1, j] * lam[1] + jac[2, j] * lam[2]
+        for i in range(m):
+            acc += (
+                jtau[3 * i, j] * tau[i, 0]
+                + jtau[3 * i + 1, j] * tau[i, 1]
+                + jtau[3 * i + 2, j] * tau[i, 2]
+            )
+        out[j] = acc
+    return h
+
+
+@njit(cache=True)
+def _free_indices(fixed, free):  # pragma: no cover - numba
+    """free[:nf] = the unfixed variables; returns nf."""
+    nf = 0
+    for j in range(fixed.shape[0]):
+        if not fixed[j]:
+            free[nf] = j
+            nf += 1
+    return nf
+
+
+@njit(cache=True)
+def _split_range_null(jac, grad, dscale, free, nf):  # pragma: no cover - numba
+    """SVD of the scaled free Jacobian transpose (nf, 3) and the scaled free gradient.
+
+    The first ``rank`` columns of u span the constraint normals' range, the rest the
+    manifold's tangent space. Returns (u, sv, vt, rank, gs).
+    """
+    jt = np.empty((nf, 3))
+    gs = np.empty(nf)
+    for a in range(nf):
+        j = free[a]
+        for r in range(3):
+            jt[a, r] = jac[r, j] * dscale[j]
+        gs[a] = grad[j] * dscale[j]
+    u, sv, vt = np.linalg.svd(jt)
+    rank = 0
+    for r in range(sv.shape[0]):
+        if sv[r] > RANK_REL * sv[0]:
+            rank += 1
+    return u, sv, vt, rank, gs
+
+
+@njit(cache=True)
+def _multipliers(u, sv, vt, rank, gs, lam):  # pragma: no cover - numba
+    """Least-squares multipliers of the tip constraint: lam = -V_r S_r^-1 U_r^T g."""
+    lam[:] = 0.0
+    for r in range(rank):
+        coef = 0.0
+        for a in range(gs.shape[0]):
+            coef += u[a, r] * gs[a]
+        coef /= sv[r]
+        for s in range(3):
+            lam[s] -= vt[r, s] * coef
+
+
+@njit(cache=True)
+def _release_wrong_sign(q, grad, jac, lam, dscale, fixed, gl):  # pragma: no cover - numba
+    """Free the fixed curvatures whose multiplier says moving inwards lowers h; any freed?"""
+    n = q.shape[0]
+    for j in range(n):
+        gl[j] = grad[j] + jac[0, j] * lam[0] + jac[1, j] * lam[1] + jac[2, j] * lam[2]
+    gnorm = 0.0
+    for j in range(n):
+        gnorm = max(gnorm, abs(grad[j] * dscale[j]))
+    released = False
+    for i in range(n // 2):
+        j = 2 * i
+        if fixed[j] and gl[j] * q[j] * dscale[j] > RELEASE_REL * (1.0 + gnorm):
+            fixed[j] = False
+            released = True
+    return released
+
+
+@njit(cache=True)
+def _reduced_gradient(u, gs, rank, nz):  # pragma: no cover - numba
+    """The gradient's coordinates in the tangent basis u[:, rank:], (nz,)."""
+    gr = np.empty(nz)
+    for b in range(nz):
+        acc = 0.0
+        for a in range(gs.shape[0]):
+            acc += u[a, rank + b] * gs[a]
+        gr[b] = acc
+    return gr
+
+
+@njit(cache=True)
+def _lagrangian_hessian(
+    lengths, frame0, masses, payload, gravity, q, lam, free, nf, dscale, ws, sc, w
+):  # pragma: no cover - numba
+    """w[:nf, :nf]: central differences of the Lagrangian gradient over the free variables,
+    scaled. sc holds scratch (qp, gp, gm, tip, jac, tau, jtau)."""
+    qp, gp, gm, tip, jac, tau, jtau = sc
+    for b in range(nf):
+        j = free[b]
+        qp[:] = q
+        qp[j] = q[j] + FD_STEP * dscale[j]
+        _lagr_grad(lengths, frame0, masses, payload, gravity, qp, lam, ws, tip, jac, tau, jtau, gp)
+        qp[j] = q[j] - FD_STEP * dscale[j]
+        _lagr_grad(lengths, frame0, masses, payload, gravity, qp, lam, ws, tip, jac, tau, jtau, gm)
+        for a in range(nf):
+            k = free[a]
+            w[a, b] = (gp[k] - gm[k]) * dscale[k] / (2.0 * FD_STEP)
+
+
+@njit(cache=True)
+def _reduced_hessian(w, u, rank, nf, nz):  # pragma: no cover - numba
+    """Z^T sym(W) Z (nz, nz) with Z = u[:, rank:] the tangent basis."""
+    hr = np.empty((nz, nz))
+    for b1 in range(nz):
+        for b2 in range(nz):
+            acc = 0.0
+            for a1 in range(nf):
+                za = u[a1, rank + b1]
+                if za == 0.0:
+                    continue
+                for a2 in range(nf):
+                    acc += za * 0.5 * (w[a1, a2] + w[a2, a1]) * u[a2, rank + b2]
+            hr[b1, b2] = acc
+    return hr
+
+
+@njit(cache=True)
+def _newton_direction(hr, gr):  # pragma: no cover - numba
+    """Tangent Newton step dz = -|H|^-1 g (eigenvalues made positive and floored) and the
+    decrement -g . dz it promises."""
+    nz = gr.shape[0]
+    ev, evec = np.linalg.eigh(hr)
+    emax = 0.0
+    for b in range(nz):
+        emax = max(emax, abs(ev[b]))
+    efloor = max(EIG_FLOOR_REL * emax, EIG_FLOOR_ABS)
+    dz = np.zeros(nz)
+    for b in range(nz):
+        coef = 0.0
+        for b2 in range(nz):
+            coef += evec[b2, b] * gr[b2]
+        coef /= max(abs(ev[b]), efloor)
+        for b2 in range(nz):
+            dz[b2] -= evec[b2, b] * coef
+    dec = 0.0
+    for b in range(nz):
+        dec -= gr[b] * dz[b]
+    return dz, dec
+
+
+@njit(cache=True)
+def _tangent_step(
+    u, sv, vt, rank, nf, dz, tip, target, free, dscale, dxf, dq
+):  # pragma: no cover - numba
+    """dq (2m,): the tangent step Z dz plus the min-norm correction of the current small tip
+    residual, bounded to DESCENT_MAX_STEP in scaled variables; returns the bound's factor."""
+    nz = dz.shape[0]
+    c0, c1, c2 = tip[0] - target[0], tip[1] - target[1], tip[2] - target[2]
+    for a in range(nf):
+        acc = 0.0
+        for b in range(nz):
+            acc += u[a, rank + b] * dz[b]
+        for r in range(rank):
+            corr = (vt[r, 0] * c0 + vt[r, 1] * c1 + vt[r, 2] * c2) / sv[r]
+            acc -= u[a, r] * corr
+        dxf[a] = acc
+    nd = 0.0
+    for a in range(nf):
+        nd += dxf[a] * dxf[a]
+    nd = np.sqrt(nd)
+    scale = 1.0 if nd <= DESCENT_MAX_STEP else DESCENT_MAX_STEP / nd
+    dq[:] = 0.0
+    for a in range(nf):
+        j = free[a]
+        dq[j] = scale * dxf[a] * dscale[j]
+    return scale
+
+
+@njit(cache=True)
+def _line_search(
+    lengths,
+    kmax,
+    frame0,
+    masses,
+    payload,
+    gravity,
+    target,
+    q,
+    fixed,
+    dq,
+    h,
+    slope,
+    dscale,
+    tol,
+    ws,
+    qt,
+    fixed_t,
+    sc,
+):  # pragma: no cover - numba
+    """Backtracking along q + alpha dq, each trial projected back onto the manifold: the
+    first with an Armijo decrease of h goes into (qt, fixed_t); False if none does.
+    sc holds scratch (tip, jac, qs, tips, jacs, dxs, tip3, tau3)."""
+    tip2, jac2, qs, tips, jacs, dxs, tip3, tau3 = sc
+    n = q.shape[0]
+    alpha = 1.0
+    for _ in range(HALVINGS):
+        for j in range(n):
+            qt[j] = q[j] + alpha * dq[j]
+            fixed_t[j] = fixed[j]
+        _clip(qt, kmax, fixed_t, True)
+        res, _ = reach(
+            lengths,
+            kmax,
+            frame0,
+            target,
+            qt,
+            fixed_t,
+            True,
+            dscale,
+            PROJECT_ITER,
+            tol,
+            PROJECT_LAMBDA0,
+            DESCENT_MAX_STEP,
+            ws,
+            tip2,
+            jac2,
+            qs,
+            tips,
+            jacs,
+            dxs,
+        )
+        if res <= tol:
+            ht = tip_torques_kernel(
+                lengths, qt[0::2], qt[1::2], frame0, masses, payload, gravity, ws, tip3, tau3
+            )
+            if ht <= h + ARMIJO * alpha * slope:
+                return True
+        alpha *= 0.5
+    return False
+
+
+@njit(cache=True)
+def descend(
+    lengths, kmax, frame0, masses, payload, gravity, target, q, dscale, max_iter, tol, ws
+):  # pragma: no cover - numba
+    """Newton descent of h on the manifold tip(q) = p from a point on it (q updated in place).
+
+    Returns (h, |tip - p|, iterations).
+    """
+    n = q.shape[0]
+    m = n // 2
+    tip = np.empty(3)
+    jac = np.empty((3, n))
+    tau = np.empty((m, 3))
+    jtau = np.empty((3 * m, n))
+    grad = np.empty(n)
+    gl = np.empty(n)
+    zero3 = np.zeros(3)
+    lam = np.zeros(3)
+    fixed = np.zeros(n, dtype=np.bool_)
+    fixed_t = np.zeros(n, dtype=np.bool_)
+    qt = np.empty(n)
+    dxf = np.empty(n)
+    dq = np.empty(n)
+    free = np.empty(n, dtype=np.int64)
+    w = np.empty((n, n))
+    hess_sc = (
+        np.empty(n), np.empty(n), np.empty(n), np.empty(3), np.empty((3, n)), np.empty((m, 3)),
+        np.empty((3 * m, n)),
+    )  # fmt: skip
+    search_sc = (
+        np.empty(3), np.empty((3, n)), np.empty(n), np.empty(3), np.empty((3, n)), np.empty(n),
+        np.empty(3), np.empty((m, 3)),
+    )  # fmt: skip
+
+    _mark_bounds(q, kmax, fixed)
+    h = _lagr_grad(
+        lengths, frame0, masses, payload, gravity, q, zero3, ws, tip, jac, tau, jtau, grad
+    )
+    it = 0
+    releases = 0
+    while it < max_iter:
+        it += 1
+        nf = _free_indices(fixed, free)
+        u, sv, vt, rank, gs = _split_range_null(jac, grad, dscale, free, nf)
+        _multipliers(u, sv, vt, rank, gs, lam)
+        if releases < RELEASES_PER_ITER * max_iter and _release_wrong_sign(
+            q, grad, jac, lam, dscale, fixed, gl
+        ):
+            releases += 1
+            it -= 1
+            continue
+        nz = nf - rank
+        if nz == 0:
+            break
+        gr = _reduced_gradient(u, gs, rank, nz)
+        _lagrangian_hessian(
+            lengths, frame0, masses, payload, gravity, q, lam, free, nf, dscale, ws, hess_sc, w
+        )
+        hr = _reduced_hessian(w, u, rank, nf, nz)
+        dz, dec = _newton_direction(hr, gr)
+        if dec <= DECREMENT_REL * (1.0 + h):
+            break
+        scale = _tangent_step(u, sv, vt, rank, nf, dz, tip, target, free, dscale, dxf, dq)
+        if not _line_search(
+            lengths, kmax, frame0, masses, payload, gravity, target, q, fixed, dq, h,
+            -scale * dec, dscale, tol, ws, qt, fixed_t, search_sc,
+        ):  # fmt: skip
+            break
+        q[:] = qt
+        fixed[:] = fixed_t
+        h = _lagr_grad(
+            lengths, frame0, masses, payload, gravity, q, zero3, ws, tip, jac, tau, jtau, grad
+        )
+    res = _norm3(tip[0] - target[0], tip[1] - target[1], tip[2] - target[2])
+    return h, res, it
+
+
+@njit(cache=True)
+def solve_batch_kernel(
+    lengths,
+    kmax,
+    frame0,
+    masses,
+    payload,
+    gravity,
+    targets,
+    seeds,
+    max_iter,
+    tol,
+    q_out,
+    h_out,
+    res_out,
+    it_out,
+):  # pragma: no cover - numba
+    """Fast torque IK for targets (P, 3) from seeds (P, S, 2m) (signed kappa, theta).
+
+    Writes the best configuration per target into q_out (P, 2m) (on target to tol if any seed
+    got there, least torque first; else the least residual), h_out, res_out (cm), it_out.
+    """
+    npt = targets.shape[0]
+    ns = seeds.shape[1]
+    n = seeds.shape[2]
+    m = n // 2
+    ws = np.zeros((m + 1, WS_COLS))
+    dscale = np.ones(n)
+    for i in range(m):
+        ls = lengths[i, 1]
+        dscale[2 * i] = 1.0 / ls if ls > 0 else 1.0
+    q = np.empty(n)
+    fixed = np.zeros(n, dtype=np.bool_)
+    tip = np.empty(3)
+    jac = np.empty((3, n))
+    qt = np.empty(n)
+    tipt = np.empty(3)
+    jact = np.empty((3, n))
+    dx = np.empty(n)
+    tau = np.empty((m, 3))
+    for p in range(npt):
+        target = targets[p]
+        best_h = np.inf
+        best_res = np.inf
+        iters = 0
+        for s in range(ns):
+            q[:] = seeds[p, s]
+            fixed[:] = False
+            _clip(q, kmax, fixed, False)
+            res, it1 = reach(
+                lengths, kmax, frame0, target, q, fixed, False, dscale, REACH_ITER, tol,
+                REACH_LAMBDA0, REACH_MAX_STEP, ws, tip, jac, qt, tipt, jact, dx,
+            )  # fmt: skip
+            iters += it1
+            if res <= tol:
+                h, res, it2 = descend(
+                    lengths, kmax, frame0, masses, payload, gravity, target, q, dscale,
+                    max_iter, tol, ws,
+                )  # fmt: skip
+                iters += it2
+            else:
+                h = tip_torques_kernel(
+                    lengths, q[0::2], q[1::2], frame0, masses, payload, gravity, ws, tip, tau
+                )
+            on = res <= tol
+            best_on = best_res <= tol
+            if (on and (not best_on or h < best_h)) or (not on and not best_on and res < best_res):
+                best_h = h
+                best_res = res
+                q_out[p] = q
+        h_out[p] = best_h
+        res_out[p] = best_res
+        it_out[p] = iters
