@@ -59,8 +59,9 @@ def arc_centroid_terms(phi: float) -> tuple[float, float, float, float]:
 
 
 @njit(cache=True)
-def chain_kernel(lengths, kappa, theta, frame0, ws):  # pragma: no cover - numba
-    """One pass along the chain of one configuration; fills ws (m + 1, 32).
+def frames_centroids_kernel(lengths, kappa, theta, frame0, ws):  # pragma: no cover - numba
+    """Joint frames, spine ends and centroids of one configuration, with their curvature
+    derivatives: one pass along the chain fills ws (m + 1, 32) for the torque kernels.
 
     Per joint row i: r_b,i, t_i, n_i, b_i, spine end e_i, de_i/dkappa_i, centroid c_i and
     dc_i/dkappa_i (cm, cm per 1/cm); row m columns 0:3 hold the tip (cm).
@@ -172,7 +173,7 @@ def tip_torques_kernel(
     kappa, theta : (m,) signed curvature 1/cm and rotation rad; masses (m,) kg; payload kg;
     gravity (3,) m/s^2; ws from :func:`workspace`. Returns 1/2 sum_i ||tau_i||^2.
     """
-    chain_kernel(lengths, kappa, theta, frame0, ws)
+    frames_centroids_kernel(lengths, kappa, theta, frame0, ws)
     m = lengths.shape[0]
     tip[0], tip[1], tip[2] = ws[m, 0], ws[m, 1], ws[m, 2]
     _moments(masses, payload, gravity, ws, tau)
@@ -205,7 +206,7 @@ def _tip_jac_from_ws(lengths, ws, jac):  # pragma: no cover - numba
 @njit(cache=True)
 def tip_jac_kernel(lengths, kappa, theta, frame0, ws, tip, jac):  # pragma: no cover - numba
     """Tip (3,) and tip Jacobian (3, 2m) w.r.t. (kappa_1, theta_1, ...) of one configuration."""
-    chain_kernel(lengths, kappa, theta, frame0, ws)
+    frames_centroids_kernel(lengths, kappa, theta, frame0, ws)
     m = lengths.shape[0]
     tip[0], tip[1], tip[2] = ws[m, 0], ws[m, 1], ws[m, 2]
     _tip_jac_from_ws(lengths, ws, jac)
@@ -271,7 +272,7 @@ def centroids_kernel(lengths, kappa, theta, frame0, out):  # pragma: no cover - 
     m = lengths.shape[0]
     ws = np.zeros((m + 1, WS_COLS))
     for q in range(kappa.shape[0]):
-        chain_kernel(lengths, kappa[q], theta[q], frame0, ws)
+        frames_centroids_kernel(lengths, kappa[q], theta[q], frame0, ws)
         for i in range(m):
             out[q, i, 0] = ws[i, _C]
             out[q, i, 1] = ws[i, _C + 1]
