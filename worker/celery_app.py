@@ -18,7 +18,11 @@ app.conf.update(
     broker_connection_retry_on_startup=True,
     broker_connection_max_retries=None,
     task_ignore_result=True,  # results live in the job store, not in a result backend
-    task_time_limit=settings.eval_time_limit,
+    # the soft limit raises in the task (a failed attempt of its message); a message still
+    # running at the hard limit is killed and put back in the queue, as if its worker died
+    task_soft_time_limit=settings.eval_time_limit,
+    task_time_limit=settings.hard_time_limit,
+    task_acks_on_timeout=False,
     task_default_queue="crdesign",
     worker_hijack_root_logger=False,
     worker_send_task_events=False,

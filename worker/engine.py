@@ -1,36 +1,51 @@
-"""The service's generation loop, driven by events, on top of core.runner.Run (docs/METHOD.md).
+"""The service's generation loop, driven by events, and its recovery (docs/DEPLOY.md).
 
-No step waits for another: ``start`` writes generation 0 and dispatches its evaluations;
-each ``evaluate`` records one result (idempotently) and the one that records a generation's
-last result ``finalize``s it: the Run records the generation, the next generation's designs
-are written and dispatched. The Run's state lives in Redis, so any process continues any
-job, and a re-delivered or duplicated step finds its work done and does nothing. The
-watchdog re-dispatches evaluations of a generation that made no progress for a while and
-finishes generations whose finaliser died. The functions take a ``Dispatch`` so that Celery
-stays in worker/tasks.py.
+No step waits for another: ``start`` writes generation 0 and queues its evaluation messages;
+each message evaluates a few designs, recording each result once, and the evaluation that
+records a generation's last result ``finalize``s it: the Run records the generation, the
+next generation's designs and messages are written in one atomic step. The Run's state lives
+in Redis, so any process continues any job, and a re-delivered or duplicated step finds its
+work done and does nothing.
+
+Messages wait in the store until they get a turn at the broker (``release``): owners with
+waiting work take turns, then their jobs, and only a few messages per worker process are
+handed out at a time, so one owner's many jobs do not starve another's one. Each handed-out
+message has a lease (job, generation, indices, the worker process running it, since when,
+how many starts). The watchdog (``sweep``) sends a message again when its worker's
+heartbeat has expired, or when it ran or waited much longer than the job's own evaluations
+take; a message started ``max_attempts`` times without finishing (its worker died each time,
+or its evaluation raised) fails its job with the reason. The functions take a ``Dispatch``
+so that Celery stays in worker/tasks.py.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections import OrderedDict
 from dataclasses import asdict
 from typing import Any, Protocol
+
+import redis
 
 from core.problem import Problem
 from core.report import best_evaluation, result_dict
 from core.runner import EvalRecord, Run, evaluate_design
 from core.spec import ProblemSpec
 from worker.jobs import job_settings
+from worker.settings import Settings as ServiceSettings
 from worker.states import FINAL
-from worker.store import JobStore
+from worker.store import RUNNING, JobStore
 
 log = logging.getLogger("crdesign.engine")
 
+# (message id, job, generation, indices): one broker message
+Message = tuple[str, str, int, list[int]]
+
 
 class Dispatch(Protocol):
-    def evaluations(self, jid: str, g: int, indices: list[int]) -> None: ...
+    def send(self, messages: list[Message]) -> None: ...
 
     def start(self, jid: str) -> None: ...
 
@@ -60,6 +75,34 @@ def job_problem(store: JobStore, jid: str, spec: dict[str, Any]) -> Problem:
     return problem
 
 
+def chunks(indices: list[int], workers: int) -> list[list[int]]:
+    """Split indices, in order, into about four chunks per worker process.
+
+    Each message costs a few ms of broker round trips, so a message carries several designs;
+    smaller messages at the end of a generation (guided sizes) measured worse. Results stay
+    keyed and recorded per (job, generation, index): a message sent again redoes only what
+    is missing.
+    """
+    size = max(1, math.ceil(len(indices) / (4 * max(1, workers))))
+    return [indices[k : k + size] for k in range(0, len(indices), size)]
+
+
+def pool_size(store: JobStore) -> int:
+    """Worker processes with a live heartbeat (at least 1)."""
+    return max(1, sum(int(w.get("concurrency", 1)) for w in store.live_workers().values()))
+
+
+def _messages(store: JobStore, g: int, indices: list[int]) -> list[tuple[int, list[int]]]:
+    return [(g, part) for part in chunks(indices, pool_size(store))]
+
+
+def release(store: JobStore, dispatch: Dispatch, settings: ServiceSettings) -> None:
+    """Hand waiting messages to the broker, fairly, up to a few per worker process."""
+    messages = store.release(settings.dispatch_slack * pool_size(store))
+    if messages:
+        dispatch.send(messages)
+
+
 def _load(store: JobStore, jid: str) -> tuple[dict[str, Any], Problem, Run] | None:
     job = store.job(jid)
     if job is None:
@@ -73,33 +116,39 @@ def _load(store: JobStore, jid: str) -> tuple[dict[str, Any], Problem, Run] | No
     return job, problem, run
 
 
-def _fail(store: JobStore, jid: str, exc: Exception) -> None:
-    log.exception("job %s failed", jid)
+def _fail(store: JobStore, jid: str, error: str) -> None:
+    log.error("job %s failed: %s", jid, error)
     store.transition(
-        jid, [("state", {"state": "failed", "error": str(exc)})], state="failed",
-        error=f"{type(exc).__name__}: {exc}",
-    )  # fmt: skip
+        jid, [("state", {"state": "failed", "error": error})], state="failed", error=error
+    )
 
 
-def start(store: JobStore, jid: str, dispatch: Dispatch) -> None:
-    """Write generation 0 and dispatch its evaluations (a no-op once the job has started)."""
+def _describe(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {exc}"
+
+
+def start(store: JobStore, jid: str, dispatch: Dispatch, settings: ServiceSettings) -> None:
+    """Write generation 0 and queue its evaluations (a no-op once the job has started)."""
     job = store.job(jid)
-    if job is None or job["state"] in FINAL or store.load_run(jid, evaluations=False):
+    if job is None or job["state"] != "queued":
         return
     try:
         problem = job_problem(store, jid, job["spec"])
         run = Run(problem, job_settings(job["spec"]))
         X = run.ask()
     except ValueError as exc:  # the API validates jobs; this catches what it could not see
-        _fail(store, jid, exc)
+        _fail(store, jid, _describe(exc))
         return
-    # designs before the run state: a run state of generation g implies its designs exist
-    store.put_population(jid, 0, X)
-    store.save_run(jid, run.to_state(evaluations=False))
-    store.update_job(jid, state="running", generation=0, generation_started=repr(time.time()))
-    store.touch(jid)
-    store.add_event(jid, "state", {"state": "running", "generation": 0})
-    dispatch.evaluations(jid, 0, list(range(len(X))))
+    now = repr(time.time())
+    if store.commit(
+        jid, job["owner"], ("state", "queued"), populations={0: X},
+        run=run.to_state(evaluations=False),
+        fields={"state": "running", "generation": 0, "generation_started": now,
+                "progress_at": now},
+        events=[("state", {"state": "running", "generation": 0})],
+        messages=_messages(store, 0, list(range(len(X)))),
+    ):  # fmt: skip
+        release(store, dispatch, settings)
 
 
 # a job's spec and a generation's designs never change once written: each worker process
@@ -120,7 +169,9 @@ def _cached(cache: OrderedDict, key: Any, load: Any) -> Any:
     return value
 
 
-def evaluate(store: JobStore, jid: str, g: int, i: int, dispatch: Dispatch) -> bool:
+def evaluate(
+    store: JobStore, jid: str, g: int, i: int, dispatch: Dispatch, settings: ServiceSettings
+) -> bool:
     """Evaluate design i of generation g once; finalise the generation if it was the last.
 
     Returns whether this call stored the result (a duplicate delivery stores nothing).
@@ -138,31 +189,85 @@ def evaluate(store: JobStore, jid: str, g: int, i: int, dispatch: Dispatch) -> b
         rec = evaluate_design(problem, g, i, X[i], job_settings(spec).mode)
         stored, count = store.record_result(jid, g, i, asdict(rec))
     if count >= len(X):
-        finalize(store, jid, g, dispatch)
+        finalize(store, jid, g, dispatch, settings)
     return stored
 
 
-def finalize(store: JobStore, jid: str, g: int, dispatch: Dispatch) -> None:
-    """Record generation g and dispatch g + 1 (or finish). Safe to call any number of times."""
-    token = None
-    for _ in range(20):  # a sweep may hold the lock for a moment: wait for it briefly
-        token = store.lock(f"finalize:{jid}", ttl=120)
-        if token is not None:
-            break
+def run_message(
+    store: JobStore,
+    mid: str,
+    jid: str,
+    g: int,
+    indices: list[int],
+    dispatch: Dispatch,
+    holder: dict[str, Any],
+    settings: ServiceSettings,
+    timeouts: tuple[type[BaseException], ...] = (),
+) -> int:
+    """Run one evaluation message under its lease; returns how many results it stored.
+
+    holder names the worker process (worker, instance, pid). Redis errors propagate (the
+    message is delivered again); any other error of an evaluation counts as a failed
+    attempt: the rest of the message is sent again, or after max_attempts the job fails
+    with the error. timeouts are the exception types that mean the time limit was hit.
+    """
+    kind, todo, lease = store.take(mid, jid, g, indices, holder, settings.max_attempts)
+    if kind == "poison":
+        n = lease["attempts"]
+        _fail(store, jid, f"generation {g}, design {todo[0]}: the worker process evaluating it "
+              f"was lost in each of {n} attempts (the last on {lease.get('worker')}); it is not "
+              "tried again")  # fmt: skip
+    if kind != "run":
+        release(store, dispatch, settings)
+        return 0
+    stored = 0
+    for k, i in enumerate(todo):
+        try:
+            stored += evaluate(store, jid, g, i, dispatch, settings)
+        except redis.RedisError:
+            raise
+        except Exception as exc:
+            if isinstance(exc, timeouts):
+                what = f"exceeded the time limit of {settings.eval_time_limit:g} s per message"
+            else:
+                what = _describe(exc)
+            error = f"generation {g}, design {i}: {what}"
+            log.exception("job %s %s (attempt %d)", jid, error, lease["attempts"])
+            if lease["attempts"] >= settings.max_attempts:
+                _fail(store, jid, f"{error} (in each of {lease['attempts']} attempts)")
+            else:
+                store.requeue_lease(mid, lease, error)
+                dispatch.send([(mid, jid, g, todo[k:])])
+            return stored
+    store.drop_lease(mid)
+    release(store, dispatch, settings)
+    return stored
+
+
+def finalize(
+    store: JobStore, jid: str, g: int, dispatch: Dispatch, settings: ServiceSettings,
+    wait: float = 2.0,
+) -> bool:  # fmt: skip
+    """Record generation g and queue g + 1 (or finish); whether this call did. Safe to call
+    any number of times; waits up to `wait` s while another process holds the job's lock."""
+    token = store.lock(f"finalize:{jid}", ttl=120)
+    deadline = time.monotonic() + wait
+    while token is None and time.monotonic() < deadline:
         time.sleep(0.1)
+        token = store.lock(f"finalize:{jid}", ttl=120)
     if token is None:
-        return  # another process is finalising this job
+        return False  # another process is finalising this job
     try:
         loaded = _load(store, jid)
         if loaded is None:
-            return
+            return False
         job, problem, run = loaded
         if run.generation != g or job["state"] in FINAL:
-            return  # already recorded
+            return False  # already recorded
         X = store.population(jid, g)
         results = store.results(jid, g)
         if X is None or len(results) < len(X):
-            return
+            return False
         started = job["generation_started"]
         records = [EvalRecord(**results[i]) for i in range(len(X))]
         run.record(X, records, time.time() - started)
@@ -173,59 +278,119 @@ def finalize(store: JobStore, jid: str, g: int, dispatch: Dispatch) -> None:
             "lengths": dict(zip(problem.robot.names, best.x, strict=True)),
         }  # fmt: skip
         if run.done:
-            store.save_run(jid, run.to_state(evaluations=False))
-            store.put_result(jid, result_dict(run, best_evaluation(run)))
             store.transition(
                 jid, [("generation", asdict(h)), ("state", {"state": "succeeded"})],
+                result=result_dict(run, best_evaluation(run)), history=run.to_state()["history"],
                 generation=run.generation, best=best_d or {}, state="succeeded",
             )  # fmt: skip
-            return
-        cancelled = store.cancel_requested(jid)
-        X_next = None if cancelled else run.ask()
-        if X_next is not None:
-            store.put_population(jid, run.generation, X_next)
-        store.save_run(jid, run.to_state(evaluations=False))
-        store.update_job(
-            jid, generation=run.generation, best=best_d or {},
-            generation_started=repr(time.time()),
-        )  # fmt: skip
-        store.touch(jid)
-        store.add_event(jid, "generation", asdict(h))
-        if X_next is not None:
-            dispatch.evaluations(jid, run.generation, list(range(len(X_next))))
+            return True
+        X_next = run.ask()
+        now = repr(time.time())
+        if store.commit(
+            jid, job["owner"], ("generation", str(g)), populations={run.generation: X_next},
+            run=run.to_state(evaluations=False),
+            fields={"generation": run.generation, "best": best_d or {},
+                    "generation_started": now, "progress_at": now},
+            events=[("generation", asdict(h))],
+            messages=_messages(store, run.generation, list(range(len(X_next)))), done=g,
+        ):  # fmt: skip
+            release(store, dispatch, settings)
+        return True
+    except redis.RedisError:
+        raise  # not the job's fault: the watchdog finishes the generation later
     except Exception as exc:  # a bug or bad data must fail the job, not loop forever
-        _fail(store, jid, exc)
+        log.exception("job %s: generation %d could not be recorded", jid, g)
+        _fail(store, jid, _describe(exc))
+        return True
     finally:
         store.unlock(f"finalize:{jid}", token)
 
 
-def sweep(store: JobStore, dispatch: Dispatch, stall_seconds: float) -> list[str]:
-    """Watchdog pass over active jobs; returns what it did (for logs and tests)."""
-    did = []
+def stall_limit(job: dict[str, Any], designs: int, settings: ServiceSettings) -> float:
+    """Seconds after which a message of `designs` evaluations of this job that is still
+    running or waiting counts as lost: a multiple of the job's longest evaluation so far."""
+    if job["eval_max"] <= 0:
+        return settings.stall_seconds
+    limit = settings.stall_factor * job["eval_max"] * designs
+    return min(settings.stall_seconds, max(settings.stall_floor, limit))
+
+
+def sweep(
+    store: JobStore, dispatch: Dispatch, settings: ServiceSettings, leases: bool = True
+) -> list[str]:
+    """One watchdog pass; returns what it did (for logs and tests).
+
+    With leases, messages are sent again whose worker is gone (its heartbeat expired, or it
+    restarted as a new process) or that ran or waited past the stall limit. Then for each
+    active job: a generation whose results are all in is finalised, evaluations that no
+    message covers (lost with a Redis that restarted without its last writes) are queued
+    again, a queued job that never started is started. Finally waiting messages are handed
+    to the broker and expired jobs leave the indexes.
+    """
+    did: list[str] = []
     now = time.time()
+    jobs: dict[str, dict[str, Any] | None] = {}
+
+    def job(jid: str) -> dict[str, Any] | None:
+        if jid not in jobs:
+            jobs[jid] = store.job(jid)
+        return jobs[jid]
+
+    if leases:
+        live = store.live_workers()
+        for mid, lease in store.leases().items():
+            j = job(lease["jid"])
+            if j is None or j["state"] in FINAL or lease["g"] < j["generation"]:
+                store.drop_lease(mid)  # its job or generation is over
+                continue
+            age = now - lease["at"]
+            limit = stall_limit(j, len(lease["indices"]), settings)
+            if lease["state"] == RUNNING:
+                w = live.get(lease.get("worker", ""))
+                if w is None or w["instance"] != lease.get("instance"):
+                    why = f"its worker {lease.get('worker')} is gone"
+                elif age > limit:
+                    why = f"running for {age:.0f} s (limit {limit:.0f} s)"
+                else:
+                    continue
+            elif age > limit:
+                why = f"waiting for {age:.0f} s (limit {limit:.0f} s)"
+            else:
+                continue
+            store.requeue_lease(mid, lease)
+            dispatch.send([(mid, lease["jid"], lease["g"], lease["indices"])])
+            did.append(f"{mid}: sent again, {why}")
     for jid in store.active_jobs():
-        job = store.job(jid)
-        if job is None or job["state"] in FINAL:
+        j = job(jid)
+        if j is None or j["state"] in FINAL:
             continue
-        stalled = now - max(store.progress_at(jid), job["created_at"]) > stall_seconds
-        state = store.load_run(jid, evaluations=False)
-        if state is None:
-            if stalled:
+        if j["state"] == "queued":
+            if now - max(j["created_at"], store.progress_at(jid)) > settings.stall_floor:
                 dispatch.start(jid)
                 store.touch(jid)
-                did.append(f"{jid}: start")
+                did.append(f"{jid}: start sent again")
             continue
-        g = len(state["history"])
-        X = store.population(jid, g)
+        g = j["generation"]
+        X = _cached(_POPULATIONS, (jid, g), lambda jid=jid, g=g: store.population(jid, g))
         if X is None:
             continue
-        have = store.results(jid, g).keys()
-        missing = [i for i in range(len(X)) if i not in have]
+        # read in this order, a message moving from pending to leased to recorded while we
+        # read is seen at least once: nothing is queued twice by mistake
+        waiting = {i for pg, ix in store.pending(jid) if pg == g for i in ix}
+        leased = {i for ls in store.leases().values() if ls["jid"] == jid and ls["g"] == g
+                  for i in ls["indices"]}  # fmt: skip
+        missing = set(range(len(X))) - store.recorded(jid, g)
         if not missing:
-            finalize(store, jid, g, dispatch)
-            did.append(f"{jid}: finalize {g}")
-        elif stalled and not store.cancel_requested(jid):
-            dispatch.evaluations(jid, g, missing)
-            store.touch(jid)
-            did.append(f"{jid}: redispatch {g} x{len(missing)}")
+            # the process that recorded the last result is finalising (it holds the lock),
+            # or it died doing so
+            if finalize(store, jid, g, dispatch, settings, wait=0.0):
+                did.append(f"{jid}: finalize {g}")
+            continue
+        lost = sorted(missing - waiting - leased)
+        if lost and store.commit(
+            jid, j["owner"], ("generation", str(g)), messages=_messages(store, g, lost)
+        ):
+            did.append(f"{jid}: {len(lost)} evaluations of generation {g} queued again")
+    release(store, dispatch, settings)
+    store.prune_expired()
     return did

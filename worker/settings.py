@@ -25,14 +25,32 @@ class Settings(BaseSettings):
     max_targets: int = Field(50_000, gt=0)
     max_population: int = Field(1_000, gt=1)
     max_generations: int = Field(500, gt=0)
-    # an evaluation takes seconds; the time limit, the watchdog and the broker's visibility
-    # timeout are set well above it and in that order
+    # an evaluation takes seconds; one message's soft time limit (then its hard limit, a few
+    # seconds later) and the broker's visibility timeout are set well above it, in that order
     eval_time_limit: float = Field(300.0, gt=0)
-    stall_seconds: float = Field(600.0, gt=0)
-    watchdog_interval: float = Field(10.0, gt=0)
     visibility_timeout: int = Field(3600, gt=0)
     task_retries: int = Field(5, ge=0)
-    heartbeat_ttl: int = Field(30, gt=0)
+    # recovery: a worker's heartbeat every heartbeat_interval s lives heartbeat_ttl s; the
+    # watchdog (every watchdog_interval s) sends again the messages of a worker whose
+    # heartbeat expired, and those running or queued longer than stall_factor times the
+    # job's longest evaluation per design (at least stall_floor s, at most stall_seconds,
+    # which also applies before a job has measured an evaluation); a message started
+    # max_attempts times without finishing fails its job
+    heartbeat_interval: float = Field(1.0, gt=0)
+    heartbeat_ttl: float = Field(6.0, gt=0)
+    watchdog_interval: float = Field(1.0, gt=0)
+    stall_seconds: float = Field(600.0, gt=0)
+    stall_floor: float = Field(30.0, ge=0)
+    stall_factor: float = Field(10.0, gt=0)
+    max_attempts: int = Field(3, ge=1)
+    redis_patience: float = Field(30.0, ge=0, description="s a worker rides out a Redis outage")
+    # sharing: messages handed to the broker per worker process (owners and their jobs take
+    # turns for them), and the queued + running jobs an owner may have (0: no limit)
+    dispatch_slack: int = Field(2, ge=1)
+    max_jobs_per_owner: int = Field(20, ge=0)
+    quota_retry_after: int = Field(30, gt=0)
+    # finished jobs and unused uploads are deleted this long after they finished (0: kept)
+    retention_days: float = Field(30.0, ge=0)
     sse_heartbeat: float = Field(15.0, gt=0)
 
     @model_validator(mode="after")
@@ -43,9 +61,20 @@ class Settings(BaseSettings):
                 raise ValueError(
                     "production needs real API tokens (16+ characters, not 'change-me...')"
                 )
-        if self.visibility_timeout <= self.eval_time_limit:
-            raise ValueError("visibility_timeout must exceed eval_time_limit")
+        if self.visibility_timeout <= self.hard_time_limit:
+            raise ValueError("visibility_timeout must exceed eval_time_limit + 15 s")
+        if self.heartbeat_ttl < 2 * self.heartbeat_interval:
+            raise ValueError("heartbeat_ttl must be at least twice heartbeat_interval")
         return self
+
+    @property
+    def hard_time_limit(self) -> float:
+        """A message is killed this long after it started (its soft limit raised first)."""
+        return self.eval_time_limit + 15.0
+
+    @property
+    def retention_seconds(self) -> float:
+        return self.retention_days * 86400.0
 
 
 @cache

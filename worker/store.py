@@ -1,11 +1,24 @@
 """Job, workspace and event state in Redis: everything any API or worker process needs.
 
-Keys (prefix crd:): ws:{id} (owner, summary, targets), job:{id} (status hash), job:{id}:run
-(the Run state after the last recorded generation), job:{id}:pop:{g} (generation g's
-designs), job:{id}:res:{g} (index -> evaluation; written with HSETNX so a duplicate task
-cannot count twice), job:{id}:events (a stream; its ids are the SSE event ids),
-job:{id}:result, owner:{o}:jobs, idem:{o}:{key}, jobs:all, jobs:active, workers:{name}
-(heartbeats with a TTL) and metrics. Nothing expires unless noted.
+Keys (prefix crd:):
+
+- ws:{id} (owner, summary, targets); ws:{id}:jobs (the live jobs that use it)
+- job:{id} (status hash), job:{id}:run (the Run state after the last recorded generation),
+  job:{id}:history, job:{id}:pop:{g} (generation g's designs), job:{id}:res:{g} (index ->
+  evaluation; written with HSETNX so a duplicate task cannot count twice), job:{id}:pending
+  (evaluation messages not yet handed to the broker), job:{id}:events (a stream; its ids are
+  the SSE event ids), job:{id}:result
+- owner:{o}:jobs (all of an owner's jobs), owner:{o}:active (queued or running ones),
+  idem:{o}:{key}, jobs:all, jobs:active, jobs:expiry (when a finished job's index entries go)
+- leases (message id -> its lease: the job, generation and indices, who runs it since when,
+  how often it was started); sched:owners and sched:owner:{o} (round-robin rotations of the
+  owners and jobs with pending messages)
+- workers (names), worker:{name} (a heartbeat with a TTL: the process instance, its pool size)
+- metrics, lock:{name}
+
+When a job finishes, its per-generation keys, run state and pending messages are deleted
+and the rest (status, history, events, result) expires after the retention time; an upload
+expires the retention time after the last live job that uses it has finished.
 """
 
 from __future__ import annotations
@@ -19,50 +32,261 @@ from typing import Any
 
 import numpy as np
 import redis
+from redis.backoff import ConstantBackoff
+from redis.retry import Retry
 
 from core.workspace import Workspace
 from worker.states import FINAL, STATES
 
 P = "crd:"
+# lease states: handed to the broker, taken by a worker
+QUEUED, RUNNING = "queued", "running"
 
-_TRANSITION = """
-local s = redis.call('HGET', KEYS[1], 'state')
-if (not s) or FINAL_TEST then return 0 end
-for k, v in pairs(cjson.decode(ARGV[1])) do redis.call('HSET', KEYS[1], k, v) end
-for _, e in ipairs(cjson.decode(ARGV[2])) do
-  redis.call('XADD', KEYS[2], '*', 'event', e[1], 'data', e[2])
+_FINAL_TEST = " or ".join(f"s == '{s}'" for s in FINAL)
+_IS_FINAL = f"local function final(s) return (not s) or {_FINAL_TEST} end\n"
+
+# a job, its owner's indexes, its idempotency key and its hold on a workspace in one step:
+# nothing half-written whatever fails (a full Redis refuses the script's first write)
+_CREATE = (
+    _IS_FINAL
+    + """
+local a = cjson.decode(ARGV[1])
+if a.idem then
+  local old = redis.call('GET', KEYS[6])
+  if old then return {'exists', old} end
+end
+if a.max_active > 0 and redis.call('SCARD', KEYS[5]) >= a.max_active then
+  return {'quota', tostring(redis.call('SCARD', KEYS[5]))}
+end
+if a.workspace and redis.call('EXISTS', KEYS[7]) == 0 then return {'workspace', ''} end
+for k, v in pairs(a.mapping) do redis.call('HSET', KEYS[1], k, v) end
+redis.call('ZADD', KEYS[2], a.now, a.jid)
+redis.call('SADD', KEYS[3], a.jid)
+redis.call('SADD', KEYS[4], a.jid)
+redis.call('SADD', KEYS[5], a.jid)
+if a.idem then redis.call('SET', KEYS[6], a.jid) end
+if a.workspace then
+  redis.call('PERSIST', KEYS[7])
+  redis.call('SADD', KEYS[8], a.jid)
+end
+return {'created', a.jid}
+"""
+)
+
+# the steps of a running job (start, each generation) in one atomic, guarded write: the
+# designs, run state, status fields, events and the generation's messages appear together
+# or not at all, once (a retried call finds the guard changed), never after the job ended
+_COMMIT = (
+    _IS_FINAL
+    + """
+local a = cjson.decode(ARGV[1])
+if final(redis.call('HGET', KEYS[1], 'state')) then return 0 end
+if redis.call('HGET', KEYS[1], a.guard[1]) ~= a.guard[2] then return 0 end
+for k, v in pairs(a.set) do redis.call('SET', k, v) end
+for k, v in pairs(a.hset) do redis.call('HSET', KEYS[1], k, v) end
+for _, e in ipairs(a.events) do redis.call('XADD', KEYS[2], '*', 'event', e[1], 'data', e[2]) end
+if a.done >= 0 then  -- the generation is recorded: its waiting messages and leases are over
+  local later = {}
+  for _, m in ipairs(redis.call('LRANGE', KEYS[3], 0, -1)) do
+    if cjson.decode(m)[1] > a.done then table.insert(later, m) end
+  end
+  redis.call('DEL', KEYS[3])
+  for _, m in ipairs(later) do redis.call('RPUSH', KEYS[3], m) end
+  local mine = a.jid .. ':' .. a.done .. ':'
+  for _, mid in ipairs(redis.call('HKEYS', KEYS[6])) do
+    if string.sub(mid, 1, #mine) == mine then redis.call('HDEL', KEYS[6], mid) end
+  end
+end
+if #a.messages > 0 then
+  for _, m in ipairs(a.messages) do redis.call('RPUSH', KEYS[3], m) end
+  if not redis.call('LPOS', KEYS[5], a.jid) then redis.call('RPUSH', KEYS[5], a.jid) end
+  if not redis.call('LPOS', KEYS[4], a.owner) then redis.call('RPUSH', KEYS[4], a.owner) end
 end
 return 1
-""".replace("FINAL_TEST", " or ".join(f"s == '{s}'" for s in FINAL))
+"""
+)
 
-# store one evaluation once, count it once, and report how many of its generation are in
-_RECORD = """
+# a job's end: final status and events, its result, the per-generation records and pending
+# work deleted, its leases and holds released, expiry set; one atomic step, so a cancel
+# racing the last generation has exactly one winner and a reader never sees a final state
+# without the events and result that go with it
+_FINISH = (
+    _IS_FINAL
+    + """
+local a = cjson.decode(ARGV[1])
+local job = KEYS[1]
+if final(redis.call('HGET', job, 'state')) then return 0 end
+local owner = redis.call('HGET', job, 'owner')
+local ws = redis.call('HGET', job, 'workspace')
+local idem = redis.call('HGET', job, 'idem')
+for k, v in pairs(a.fields) do redis.call('HSET', job, k, v) end
+for _, e in ipairs(a.events) do redis.call('XADD', KEYS[2], '*', 'event', e[1], 'data', e[2]) end
+if a.result ~= '' then redis.call('SET', KEYS[3], a.result) end
+local base = a.prefix .. 'job:' .. a.jid
+if a.history ~= '' then redis.call('SET', base .. ':history', a.history) end
+local g = 0
+while redis.call('DEL', base .. ':pop:' .. g, base .. ':res:' .. g) > 0 do g = g + 1 end
+redis.call('DEL', base .. ':run', base .. ':pending')
+local rotation = a.prefix .. 'sched:owner:' .. owner
+redis.call('LREM', rotation, 0, a.jid)
+if redis.call('LLEN', rotation) == 0 then
+  redis.call('LREM', a.prefix .. 'sched:owners', 0, owner)
+end
+local mine = a.jid .. ':'
+for _, mid in ipairs(redis.call('HKEYS', a.prefix .. 'leases')) do
+  if string.sub(mid, 1, #mine) == mine then redis.call('HDEL', a.prefix .. 'leases', mid) end
+end
+redis.call('SREM', a.prefix .. 'owner:' .. owner .. ':active', a.jid)
+redis.call('SREM', a.prefix .. 'jobs:active', a.jid)
+if ws and ws ~= '' then
+  local users = a.prefix .. 'ws:' .. ws .. ':jobs'
+  redis.call('SREM', users, a.jid)
+  if a.retention > 0 and redis.call('SCARD', users) == 0 then
+    redis.call('EXPIRE', a.prefix .. 'ws:' .. ws, a.retention)
+  end
+end
+if a.retention > 0 then
+  for _, k in ipairs({job, KEYS[2], KEYS[3], base .. ':history'}) do
+    redis.call('EXPIRE', k, a.retention)
+  end
+  if idem and idem ~= '' then redis.call('EXPIRE', idem, a.retention) end
+  redis.call('ZADD', a.prefix .. 'jobs:expiry', a.now + a.retention,
+             cjson.encode({owner, a.jid}))
+end
+return 1
+"""
+)
+
+# store one evaluation once (not after the job ended), count it once, and report how many
+# of its generation are in
+_RECORD = (
+    _IS_FINAL
+    + """
+if final(redis.call('HGET', KEYS[1], 'state')) then return {0, 0} end
 local new = redis.call('HSETNX', KEYS[2], ARGV[1], ARGV[2])
 local count = redis.call('HLEN', KEYS[2])
 redis.call('HSET', KEYS[1], 'progress_at', ARGV[3])
 if new == 1 then
   redis.call('HINCRBY', KEYS[1], 'evaluations_done', 1)
+  local longest = tonumber(redis.call('HGET', KEYS[1], 'eval_max') or '0')
+  if tonumber(ARGV[4]) > longest then redis.call('HSET', KEYS[1], 'eval_max', ARGV[4]) end
   redis.call('HINCRBY', KEYS[3], 'evaluations', 1)
   redis.call('HINCRBYFLOAT', KEYS[3], 'eval_seconds', ARGV[4])
 end
 return {new, count}
 """
+)
+
+# hand pending messages to the broker while fewer than `budget` are leased: the owners with
+# pending work take turns, and so do the jobs of each owner; every message handed out gets
+# a lease. Each pass either leases a message or drops an empty job or owner, so it ends.
+_RELEASE = """
+local budget, now, p = tonumber(ARGV[1]), tonumber(ARGV[2]), ARGV[3]
+local leases, owners = p .. 'leases', p .. 'sched:owners'
+local out = {}
+while redis.call('HLEN', leases) < budget do
+  local owner = redis.call('LMOVE', owners, owners, 'LEFT', 'RIGHT')
+  if not owner then break end
+  local rotation = p .. 'sched:owner:' .. owner
+  local jid = redis.call('LMOVE', rotation, rotation, 'LEFT', 'RIGHT')
+  local msg = jid and redis.call('LPOP', p .. 'job:' .. jid .. ':pending')
+  if msg then
+    local m = cjson.decode(msg)
+    local mid = jid .. ':' .. m[1] .. ':' .. m[2][1]
+    local lease = {jid = jid, owner = owner, g = m[1], indices = m[2], attempts = 0,
+                   state = 'queued', at = now}
+    local old = redis.call('HGET', leases, mid)
+    if old then lease.attempts = cjson.decode(old).attempts end
+    redis.call('HSET', leases, mid, cjson.encode(lease))
+    table.insert(out, mid)
+    table.insert(out, msg)
+  else
+    if jid then redis.call('LREM', rotation, 0, jid) end
+    if redis.call('LLEN', rotation) == 0 then redis.call('LREM', owners, 0, owner) end
+  end
+end
+return out
+"""
+
+# a worker takes a message: what of it is left to do, and its lease marked as running here
+# with one more attempt, unless it has been started max_attempts times already (poison)
+_TAKE = (
+    _IS_FINAL
+    + """
+local a = cjson.decode(ARGV[1])
+local state, cancel = unpack(redis.call('HMGET', KEYS[2], 'state', 'cancel_requested'))
+local todo = {}
+if not (final(state) or cancel == '1') then
+  for _, i in ipairs(a.indices) do
+    if redis.call('HEXISTS', KEYS[3], tostring(i)) == 0 then table.insert(todo, i) end
+  end
+end
+if #todo == 0 then
+  redis.call('HDEL', KEYS[1], a.mid)
+  return {'skip', '[]', '{}'}
+end
+local raw = redis.call('HGET', KEYS[1], a.mid)
+local lease
+if raw then lease = cjson.decode(raw) else
+  lease = {jid = a.jid, owner = redis.call('HGET', KEYS[2], 'owner'), g = a.g, attempts = 0}
+end
+lease.indices = a.indices
+if lease.attempts >= a.max_attempts then
+  return {'poison', cjson.encode(todo), cjson.encode(lease)}
+end
+lease.attempts = lease.attempts + 1
+lease.state, lease.at = 'running', a.now
+lease.worker, lease.instance, lease.pid = a.worker, a.instance, a.pid
+redis.call('HSET', KEYS[1], a.mid, cjson.encode(lease))
+return {'run', cjson.encode(todo), cjson.encode(lease)}
+"""
+)
 
 
 def _j(v: Any) -> str:
     return json.dumps(v, allow_nan=False)
 
 
+class QuotaExceeded(Exception):
+    """The owner already has as many queued or running jobs as allowed."""
+
+    def __init__(self, active: int, limit: int):
+        super().__init__(
+            f"{active} of your jobs are queued or running and the limit is {limit}; "
+            "submit again when one has finished"
+        )
+        self.active, self.limit = active, limit
+
+
+class WorkspaceGone(Exception):
+    """The job's uploaded workspace expired or was deleted before the job was created."""
+
+
 class JobStore:
-    def __init__(self, client: redis.Redis):
+    def __init__(self, client: redis.Redis, retention: float = 0.0):
+        """retention: seconds a finished job (and an unused upload) is kept; 0 keeps them."""
         # redis-py's response types are unions of every reply type: typed loosely here, the
         # tests check the values
         self.r: Any = client
+        self.retention = round(retention)
+        self._create = client.register_script(_CREATE)
+        self._commit = client.register_script(_COMMIT)
+        self._finish = client.register_script(_FINISH)
         self._record = client.register_script(_RECORD)
+        self._release = client.register_script(_RELEASE)
+        self._take = client.register_script(_TAKE)
 
     @classmethod
-    def from_url(cls, url: str) -> JobStore:
-        return cls(redis.Redis.from_url(url, socket_timeout=10, socket_connect_timeout=5))
+    def from_url(cls, url: str, retention: float = 0.0, patience: float = 0.0) -> JobStore:
+        """patience: seconds a command keeps retrying while Redis is unreachable or loading
+        (a restart), before it raises."""
+        step = 0.25
+        retry = Retry(ConstantBackoff(step), retries=int(patience / step))
+        client = redis.Redis.from_url(
+            url, socket_timeout=10, socket_connect_timeout=5, retry=retry,
+            retry_on_error=[redis.ConnectionError, redis.TimeoutError, redis.BusyLoadingError],
+        )  # fmt: skip
+        return cls(client, retention)
 
     def ping(self) -> bool:
         try:
@@ -72,7 +296,8 @@ class JobStore:
 
     # ---------------------------------------------------------------- workspaces
     def put_workspace(self, owner: str, ws: Workspace) -> dict[str, Any]:
-        """Store a whole workspace (targets and their grid) under a new id; its summary."""
+        """Store a whole workspace (targets and their grid) under a new id; its summary. It
+        expires after the retention time unless a live job uses it."""
         wid = uuid.uuid4().hex
         buf = io.BytesIO()
         arrays = {"points": ws.points, "origin": ws.origin, "shape": np.asarray(ws.shape)}
@@ -82,11 +307,15 @@ class JobStore:
         summary = {"id": wid, **ws.to_dict()}
         meta = {"pitch": ws.pitch, "kind": ws.kind, "source": ws.source, "bodies": ws.bodies,
                 "volume": ws.volume}  # fmt: skip
-        self.r.hset(
+        pipe = self.r.pipeline(transaction=True)
+        pipe.hset(
             f"{P}ws:{wid}",
             mapping={"owner": owner, "summary": _j(summary), "meta": _j(meta),
                      "arrays": buf.getvalue()},
         )  # fmt: skip
+        if self.retention:
+            pipe.expire(f"{P}ws:{wid}", self.retention)
+        pipe.execute()
         return summary
 
     def workspace_summary(self, owner: str, wid: str) -> dict[str, Any] | None:
@@ -114,28 +343,50 @@ class JobStore:
         total: int,
         idempotency_key: str | None = None,
         info: dict[str, Any] | None = None,
+        max_active: int = 0,
     ) -> tuple[str, bool]:
         """(job id, created). The same idempotency key of one owner gives the same job.
-        info: what clients show of the job besides its spec (objective, unit, variables)."""
+        info: what clients show of the job besides its spec (objective, unit, variables).
+        Raises QuotaExceeded when the owner has max_active queued or running jobs (0: no
+        limit) and WorkspaceGone when the spec's upload no longer exists."""
         jid = uuid.uuid4().hex
-        if idempotency_key:
-            key = f"{P}idem:{owner}:{idempotency_key}"
-            if not self.r.set(key, jid, nx=True):
-                return self.r.get(key).decode(), False
         now = time.time()
-        pipe = self.r.pipeline()
-        pipe.hset(
-            f"{P}job:{jid}",
-            mapping={"id": jid, "owner": owner, "state": "queued", "spec": _j(spec),
-                     "created_at": repr(now), "updated_at": repr(now), "generation": 0,
-                     "evaluations_done": 0, "evaluations_total": total,
-                     "info": _j(info or {})},
-        )  # fmt: skip
-        pipe.zadd(f"{P}owner:{owner}:jobs", {jid: now})
-        pipe.sadd(f"{P}jobs:all", jid)
-        pipe.sadd(f"{P}jobs:active", jid)
+        wid = spec.get("problem", {}).get("workspace", {}).get("id")
+        idem = f"{P}idem:{owner}:{idempotency_key}" if idempotency_key else ""
+        mapping = {"id": jid, "owner": owner, "state": "queued", "spec": _j(spec),
+                   "created_at": repr(now), "updated_at": repr(now), "generation": "0",
+                   "evaluations_done": "0", "evaluations_total": str(total),
+                   "info": _j(info or {}), "workspace": wid or "", "idem": idem}  # fmt: skip
+        args = {"mapping": mapping, "jid": jid, "now": now, "max_active": max_active,
+                "idem": bool(idem), "workspace": bool(wid)}  # fmt: skip
+        keys = [f"{P}job:{jid}", f"{P}owner:{owner}:jobs", f"{P}jobs:all", f"{P}jobs:active",
+                f"{P}owner:{owner}:active", idem or f"{P}idem:-", f"{P}ws:{wid}",
+                f"{P}ws:{wid}:jobs"]  # fmt: skip
+        kind, value = self._create(keys=keys, args=[_j(args)])
+        kind = kind.decode()
+        if kind == "quota":
+            raise QuotaExceeded(int(value), max_active)
+        if kind == "workspace":
+            raise WorkspaceGone(f"workspace id {wid!r} not found")
+        return value.decode(), kind == "created"
+
+    def delete_job(self, jid: str) -> None:
+        """Remove a job that never started (its start could not be queued) and its holds."""
+        owner, wid, idem = self.r.hmget(f"{P}job:{jid}", ["owner", "workspace", "idem"])
+        if owner is None:
+            return
+        o = owner.decode()
+        pipe = self.r.pipeline(transaction=True)
+        pipe.delete(f"{P}job:{jid}", f"{P}job:{jid}:events")
+        pipe.zrem(f"{P}owner:{o}:jobs", jid)
+        pipe.srem(f"{P}owner:{o}:active", jid)
+        pipe.srem(f"{P}jobs:all", jid)
+        pipe.srem(f"{P}jobs:active", jid)
+        if wid:
+            pipe.srem(f"{P}ws:{wid.decode()}:jobs", jid)
+        if idem:
+            pipe.delete(idem.decode())
         pipe.execute()
-        return jid, True
 
     def job(self, jid: str) -> dict[str, Any] | None:
         raw = self.r.hgetall(f"{P}job:{jid}")
@@ -156,6 +407,7 @@ class JobStore:
             "generation_started": float(d.get("generation_started", d["created_at"])),
             "error": d.get("error"),
             "best": json.loads(d["best"]) if d.get("best") else None,
+            "eval_max": float(d.get("eval_max", 0.0)),
             "info": json.loads(d.get("info", "{}")),
         }
         return out
@@ -173,22 +425,63 @@ class JobStore:
         enc = {k: (_j(v) if isinstance(v, dict | list) else v) for k, v in fields.items()}
         enc["updated_at"] = repr(time.time())
         self.r.hset(f"{P}job:{jid}", mapping=enc)
-        if fields.get("state") in FINAL:
-            self.r.srem(f"{P}jobs:active", jid)
 
-    def transition(
-        self, jid: str, events: Sequence[tuple[str, dict[str, Any]]] = (), **fields: Any
-    ) -> bool:
-        """Update the job and append its events only while it is not final, in one atomic
-        step: a cancel racing the last generation has exactly one winner, and a reader never
-        sees a final state before the events that go with it. Returns whether it happened."""
+    @staticmethod
+    def _fields(fields: dict[str, Any]) -> dict[str, str]:
         enc = {k: (_j(v) if isinstance(v, dict | list) else str(v)) for k, v in fields.items()}
         enc["updated_at"] = repr(time.time())
-        evs = [[kind, _j(data)] for kind, data in events]
-        ok = self.r.eval(_TRANSITION, 2, f"{P}job:{jid}", f"{P}job:{jid}:events", _j(enc), _j(evs))
-        if ok and fields.get("state") in FINAL:
-            self.r.srem(f"{P}jobs:active", jid)
-        return bool(ok)
+        return enc
+
+    def commit(
+        self,
+        jid: str,
+        owner: str,
+        guard: tuple[str, str],
+        *,
+        populations: dict[int, np.ndarray] | None = None,
+        run: dict[str, Any] | None = None,
+        fields: dict[str, Any] | None = None,
+        events: Sequence[tuple[str, dict[str, Any]]] = (),
+        messages: Sequence[tuple[int, list[int]]] = (),
+        done: int = -1,
+    ) -> bool:
+        """One step of a running job, written atomically if the job is not final and its
+        field guard[0] still holds guard[1]: generation designs, the Run state (without
+        evaluations: those are the generations' results already, so a save does not grow
+        with the run; the history apart, since snapshots read it alone), status fields,
+        events and evaluation messages (generation, indices) queued for the broker. done:
+        a generation now recorded, whose leases end."""
+        sets: dict[str, str] = {}
+        for g, X in (populations or {}).items():
+            sets[f"{P}job:{jid}:pop:{g}"] = _j(np.asarray(X, dtype=float).tolist())
+        if run is not None:
+            sets[f"{P}job:{jid}:run"] = _j({k: v for k, v in run.items() if k != "evaluations"})
+            sets[f"{P}job:{jid}:history"] = _j(run["history"])
+        args = {"guard": list(guard), "set": sets, "hset": self._fields(fields or {}),
+                "events": [[k, _j(d)] for k, d in events],
+                "messages": [_j([g, list(ix)]) for g, ix in messages],
+                "jid": jid, "owner": owner, "done": done}  # fmt: skip
+        keys = [f"{P}job:{jid}", f"{P}job:{jid}:events", f"{P}job:{jid}:pending",
+                f"{P}sched:owners", f"{P}sched:owner:{owner}", f"{P}leases"]  # fmt: skip
+        return bool(self._commit(keys=keys, args=[_j(args)]))
+
+    def transition(
+        self,
+        jid: str,
+        events: Sequence[tuple[str, dict[str, Any]]] = (),
+        result: dict[str, Any] | None = None,
+        history: list[dict[str, Any]] | None = None,
+        **fields: Any,
+    ) -> bool:
+        """End the job (fields hold its final state) unless it has ended already, in one
+        atomic step with its events, result and final history; see _FINISH. Returns whether
+        it happened."""
+        args = {"fields": self._fields(fields), "events": [[k, _j(d)] for k, d in events],
+                "result": "" if result is None else _j(result),
+                "history": "" if history is None else _j(history), "retention": self.retention,
+                "prefix": P, "jid": jid, "now": time.time()}  # fmt: skip
+        keys = [f"{P}job:{jid}", f"{P}job:{jid}:events", f"{P}job:{jid}:result"]
+        return bool(self._finish(keys=keys, args=[_j(args)]))
 
     def cancel(self, jid: str) -> bool:
         """Cancel a queued or running job; False if it has already finished."""
@@ -221,24 +514,29 @@ class JobStore:
                 counts[s.decode()] = counts.get(s.decode(), 0) + 1
         return counts
 
-    # ---------------------------------------------------------------- run state
-    def save_run(self, jid: str, state: dict[str, Any]) -> None:
-        """Store a Run state without its evaluations: those are the generations' results
-        (job:{id}:res:{g}) already, so a generation's save does not grow with the run. The
-        history is kept apart too: snapshots read it alone."""
-        head = {k: v for k, v in state.items() if k != "evaluations"}
-        pipe = self.r.pipeline(transaction=True)
-        pipe.set(f"{P}job:{jid}:run", _j(head))
-        pipe.set(f"{P}job:{jid}:history", _j(state["history"]))
+    def prune_expired(self, limit: int = 200) -> int:
+        """Drop the index entries (owner lists, jobs:all) of finished jobs whose keys have
+        expired; returns how many."""
+        now = time.time()
+        due = self.r.zrangebyscore(f"{P}jobs:expiry", "-inf", now, start=0, num=limit)
+        pipe = self.r.pipeline(transaction=False)
+        for member in due:
+            owner, jid = json.loads(member)
+            pipe.zrem(f"{P}owner:{owner}:jobs", jid)
+            pipe.srem(f"{P}jobs:all", jid)
+            pipe.zrem(f"{P}jobs:expiry", member)
         pipe.execute()
+        return len(due)
 
+    # ---------------------------------------------------------------- run state
     def history(self, jid: str) -> list[dict[str, Any]]:
         raw = self.r.get(f"{P}job:{jid}:history")
         return [] if raw is None else json.loads(raw)
 
     def load_run(self, jid: str, evaluations: bool = True) -> dict[str, Any] | None:
         """The Run state saved last, with the results of its recorded generations as its
-        evaluations (in generation and index order) unless evaluations is False."""
+        evaluations (in generation and index order) unless evaluations is False. A finished
+        job has none (its run state is deleted with its per-generation records)."""
         raw = self.r.get(f"{P}job:{jid}:run")
         if raw is None:
             return None
@@ -252,9 +550,6 @@ class JobStore:
             ]
         return state
 
-    def put_population(self, jid: str, g: int, X: np.ndarray) -> None:
-        self.r.set(f"{P}job:{jid}:pop:{g}", _j(np.asarray(X, dtype=float).tolist()))
-
     def population(self, jid: str, g: int) -> np.ndarray | None:
         raw = self.r.get(f"{P}job:{jid}:pop:{g}")
         return None if raw is None else np.array(json.loads(raw), dtype=float)
@@ -262,7 +557,8 @@ class JobStore:
     def record_result(self, jid: str, g: int, i: int, record: dict[str, Any]) -> tuple[bool, int]:
         """Store evaluation (g, i) once and mark progress. Returns (stored now, results
         recorded for g); one atomic script and one round trip, so exactly one writer sees
-        the last result arrive and the counters count each evaluation once."""
+        the last result arrive and the counters count each evaluation once. Nothing is
+        stored once the job has ended."""
         new, count = self._record(
             keys=[f"{P}job:{jid}", f"{P}job:{jid}:res:{g}", f"{P}metrics"],
             args=[str(i), _j(record), repr(time.time()), repr(float(record.get("seconds", 0)))],
@@ -284,12 +580,54 @@ class JobStore:
         raw = self.r.hgetall(f"{P}job:{jid}:res:{g}")
         return {int(k): json.loads(v) for k, v in raw.items()}
 
-    def put_result(self, jid: str, result: dict[str, Any]) -> None:
-        self.r.set(f"{P}job:{jid}:result", _j(result))
+    def recorded(self, jid: str, g: int) -> set[int]:
+        return {int(k) for k in self.r.hkeys(f"{P}job:{jid}:res:{g}")}
 
     def result(self, jid: str) -> dict[str, Any] | None:
         raw = self.r.get(f"{P}job:{jid}:result")
         return None if raw is None else json.loads(raw)
+
+    # ---------------------------------------------------------------- messages and leases
+    def pending(self, jid: str) -> list[tuple[int, list[int]]]:
+        """The job's messages waiting for their turn at the broker: (generation, indices)."""
+        return [tuple(json.loads(m)) for m in self.r.lrange(f"{P}job:{jid}:pending", 0, -1)]
+
+    def release(self, budget: int) -> list[tuple[str, str, int, list[int]]]:
+        """Lease pending messages, owners and then jobs taking turns, until `budget` are
+        leased: (message id, job, generation, indices) for the broker."""
+        out = self._release(keys=[], args=[budget, repr(time.time()), P])
+        msgs = []
+        for mid, raw in zip(out[::2], out[1::2], strict=True):
+            g, indices = json.loads(raw)
+            msgs.append((mid.decode(), mid.decode().split(":")[0], int(g), list(indices)))
+        return msgs
+
+    def take(
+        self, mid: str, jid: str, g: int, indices: list[int], holder: dict[str, Any],
+        max_attempts: int,
+    ) -> tuple[str, list[int], dict[str, Any]]:  # fmt: skip
+        """A worker takes message mid: ('run', indices left to do, lease) with the lease now
+        held by `holder` (worker, instance, pid) and one more attempt; ('skip', [], {}) if
+        nothing is left to do or the job has ended; ('poison', left, lease) if the message
+        was started max_attempts times already."""
+        args = {"mid": mid, "jid": jid, "g": g, "indices": indices, "now": time.time(),
+                "max_attempts": max_attempts, **holder}  # fmt: skip
+        keys = [f"{P}leases", f"{P}job:{jid}", f"{P}job:{jid}:res:{g}"]
+        kind, todo, lease = self._take(keys=keys, args=[_j(args)])
+        return kind.decode(), json.loads(todo), json.loads(lease)
+
+    def leases(self) -> dict[str, dict[str, Any]]:
+        return {k.decode(): json.loads(v) for k, v in self.r.hgetall(f"{P}leases").items()}
+
+    def requeue_lease(self, mid: str, lease: dict[str, Any], error: str | None = None) -> None:
+        """Mark a lease as handed to the broker again (now), keeping its attempts."""
+        lease = {**lease, "state": QUEUED, "at": time.time()}
+        if error is not None:
+            lease["error"] = error
+        self.r.hset(f"{P}leases", mid, _j(lease))
+
+    def drop_lease(self, mid: str) -> None:
+        self.r.hdel(f"{P}leases", mid)
 
     # ---------------------------------------------------------------- locks, progress marks
     def lock(self, name: str, ttl: float) -> str | None:
@@ -337,11 +675,35 @@ class JobStore:
         return out
 
     # ---------------------------------------------------------------- workers, metrics
-    def heartbeat(self, name: str, ttl: int) -> None:
-        self.r.set(f"{P}workers:{name}", repr(time.time()), ex=ttl)
+    def heartbeat(self, name: str, ttl: float, instance: str = "", concurrency: int = 1) -> None:
+        """Worker `name` (the process `instance`, running `concurrency` tasks at a time) is
+        alive for the next ttl seconds."""
+        pipe = self.r.pipeline(transaction=False)
+        pipe.set(f"{P}worker:{name}", _j({"instance": instance, "concurrency": concurrency}),
+                 px=int(ttl * 1000))  # fmt: skip
+        pipe.sadd(f"{P}workers", name)
+        pipe.execute()
+
+    def forget_worker(self, name: str, instance: str) -> None:
+        """A worker stopping cleanly: its leases count as abandoned at once."""
+        raw = self.r.get(f"{P}worker:{name}")
+        if raw is not None and json.loads(raw)["instance"] == instance:
+            self.r.delete(f"{P}worker:{name}")
+
+    def live_workers(self) -> dict[str, dict[str, Any]]:
+        """name -> {instance, concurrency} of the workers whose heartbeat has not expired
+        (the names of expired ones are dropped)."""
+        names = sorted(n.decode() for n in self.r.smembers(f"{P}workers"))
+        if not names:
+            return {}
+        values = self.r.mget([f"{P}worker:{n}" for n in names])
+        gone = [n for n, v in zip(names, values, strict=True) if v is None]
+        if gone:
+            self.r.srem(f"{P}workers", *gone)
+        return {n: json.loads(v) for n, v in zip(names, values, strict=True) if v is not None}
 
     def workers(self) -> list[str]:
-        return sorted(k.decode()[len(f"{P}workers:") :] for k in self.r.scan_iter(f"{P}workers:*"))
+        return sorted(self.live_workers())
 
     def metrics(self) -> dict[str, float]:
         raw = self.r.hgetall(f"{P}metrics")

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import logging
-import math
+import os
 import socket
 import threading
+import time
+import uuid
 from functools import cache
 
 import redis
+from celery.exceptions import SoftTimeLimitExceeded
 from celery.signals import worker_process_init, worker_ready, worker_shutdown
 
 from worker import engine
@@ -23,36 +26,28 @@ RETRY = dict(
     retry_jitter=False,
     max_retries=settings.task_retries,
 )
+# this worker process; its pool's children inherit it. A lease names it, so a worker
+# restarted under the same name does not pass for the one that held the lease.
+INSTANCE = uuid.uuid4().hex[:12]
 
 
 @cache
 def store() -> JobStore:
-    return JobStore.from_url(settings.redis_url)
+    return JobStore.from_url(
+        settings.redis_url, retention=settings.retention_seconds, patience=settings.redis_patience
+    )
 
 
 class CeleryDispatch:
-    """engine.Dispatch over Celery messages.
+    """engine.Dispatch over Celery messages; a message's task id is its lease id."""
 
-    A message carries several indices of one generation (about four messages per live
-    worker) because each message costs a few ms of broker round trips. Smaller messages at
-    the end of a generation (guided sizes) measured worse: more messages. Results stay
-    keyed and recorded per (job, generation, index): a redelivered or lost message redoes
-    only what is missing.
-    """
-
-    def evaluations(self, jid: str, g: int, indices: list[int]) -> None:
+    def send(self, messages: list[engine.Message]) -> None:
         with app.producer_or_acquire() as producer:
-            for part in chunks(indices, len(store().workers())):
-                evaluate_some.apply_async(args=(jid, g, part), producer=producer)
+            for mid, jid, g, indices in messages:
+                evaluate_some.apply_async(args=(jid, g, indices), task_id=mid, producer=producer)
 
     def start(self, jid: str) -> None:
         start_job.apply_async(args=(jid,))
-
-
-def chunks(indices: list[int], workers: int) -> list[list[int]]:
-    """Split indices, in order, into about four chunks per worker."""
-    size = max(1, math.ceil(len(indices) / (4 * max(1, workers))))
-    return [indices[k : k + size] for k in range(0, len(indices), size)]
 
 
 DISPATCH = CeleryDispatch()
@@ -60,13 +55,17 @@ DISPATCH = CeleryDispatch()
 
 @app.task(name="crdesign.start_job", **RETRY)
 def start_job(jid: str) -> None:
-    engine.start(store(), jid, DISPATCH)
+    engine.start(store(), jid, DISPATCH, settings)
 
 
-@app.task(name="crdesign.evaluate_some", **RETRY)
-def evaluate_some(jid: str, g: int, indices: list[int]) -> int:
+@app.task(name="crdesign.evaluate_some", bind=True)
+def evaluate_some(self, jid: str, g: int, indices: list[int]) -> int:
     """Evaluations of one generation, each recorded as it finishes; returns how many."""
-    return sum(engine.evaluate(store(), jid, g, i, DISPATCH) for i in indices)
+    holder = {"worker": self.request.hostname, "instance": INSTANCE, "pid": os.getpid()}
+    return engine.run_message(
+        store(), self.request.id, jid, g, indices, DISPATCH, holder, settings,
+        timeouts=(SoftTimeLimitExceeded,),
+    )  # fmt: skip
 
 
 @worker_process_init.connect
@@ -77,34 +76,58 @@ def _warm_up(**_: object) -> None:
     log.info("kernels loaded in %.2f s", warm_up())
 
 
-# ----------------------------------------------------------------- watchdog and heartbeat
+# ----------------------------------------------------------------- heartbeat and watchdog
 _stop = threading.Event()
 
 
-def _watch(name: str) -> None:
+def _beat(name: str, concurrency: int) -> None:
     s = JobStore.from_url(settings.redis_url)
+    while True:
+        try:
+            s.heartbeat(name, settings.heartbeat_ttl, INSTANCE, concurrency)
+        except redis.RedisError as exc:
+            log.warning("heartbeat: %s", exc)
+        if _stop.wait(settings.heartbeat_interval):
+            return
+
+
+def _watch() -> None:
+    s = JobStore.from_url(settings.redis_url, retention=settings.retention_seconds)
+    # heartbeats are judged only after Redis has answered for a whole heartbeat TTL: after
+    # an outage, live workers need that long to renew theirs
+    healthy_since = time.monotonic()
     while not _stop.wait(settings.watchdog_interval):
         try:
-            s.heartbeat(name, settings.heartbeat_ttl)
             token = s.lock("watchdog", ttl=settings.watchdog_interval)
             if token is None:
                 continue  # another worker sweeps this round
-            for line in engine.sweep(s, DISPATCH, settings.stall_seconds):
+            trusted = time.monotonic() - healthy_since >= settings.heartbeat_ttl
+            for line in engine.sweep(s, DISPATCH, settings, leases=trusted):
                 log.warning("watchdog: %s", line)
         except redis.RedisError as exc:  # Redis restarting: try again next round
+            healthy_since = time.monotonic()
             log.warning("watchdog: %s", exc)
+
+
+_NAME: list[str] = []
 
 
 @worker_ready.connect
 def _start_watchdog(sender=None, **_: object) -> None:
     name = getattr(sender, "hostname", None) or f"worker@{socket.gethostname()}"
-    try:
-        JobStore.from_url(settings.redis_url).heartbeat(name, settings.heartbeat_ttl)
-    except redis.RedisError:
-        pass
-    threading.Thread(target=_watch, args=(name,), daemon=True, name="crdesign-watchdog").start()
+    controller = getattr(sender, "controller", None)
+    concurrency = int(getattr(controller, "concurrency", None) or 1)
+    _NAME.append(name)
+    for target, args in ((_beat, (name, concurrency)), (_watch, ())):
+        thread = threading.Thread(target=target, args=args, daemon=True, name=target.__name__)
+        thread.start()
 
 
 @worker_shutdown.connect
 def _stop_watchdog(**_: object) -> None:
     _stop.set()
+    for name in _NAME:  # a clean stop: whatever it still held is sent again at once
+        try:
+            JobStore.from_url(settings.redis_url).forget_worker(name, INSTANCE)
+        except redis.RedisError:
+            pass

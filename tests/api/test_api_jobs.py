@@ -116,8 +116,7 @@ def test_the_result_is_there_once_the_job_has_succeeded(client, store):
         409,
         {"detail": "job is queued; the result is ready when it has succeeded"},
     )
-    store.put_result(jid, {"best": {"objective": 1.5}})
-    store.update_job(jid, state="succeeded")
+    store.transition(jid, result={"best": {"objective": 1.5}}, state="succeeded")
     r = client.get(f"/v1/jobs/{jid}/result", headers=ALICE)
     assert (r.status_code, r.json()) == (200, {"best": {"objective": 1.5}})
 
@@ -125,10 +124,11 @@ def test_the_result_is_there_once_the_job_has_succeeded(client, store):
 def test_the_snapshot_shows_progress_best_and_history(client, store):
     jid = submit(client)["id"]
     record = GenerationRecord(0, [1.0] * 7, 7.0, 0.97, 7.0, 8.0, 9.0, 10.0, 11.0, 4, 0.5)
-    store.save_run(jid, {"history": [asdict(record)], "evaluations": []})
     best = {"x": [1.0] * 7, "objective": 7.0, "reachability": 0.97,
             "lengths": {f"l_{i}": 1.0 for i in range(7)}}  # fmt: skip
-    store.update_job(jid, state="running", generation=1, evaluations_done=10, best=best)
+    store.commit(jid, "alice", ("state", "queued"), run={"history": [asdict(record)]},
+                 fields={"state": "running", "generation": 1, "evaluations_done": 10,
+                         "best": best})  # fmt: skip
     body = client.get(f"/v1/jobs/{jid}", headers=ALICE).json()
     assert body["state"] == "running"
     assert (body["generation"], body["evaluations_done"]) == (1, 10)

@@ -1,4 +1,4 @@
-"""System-test settings for the local service (api.local): tokens and fast watchdog."""
+"""System-test settings for the local service (api.local): tokens; recovery as deployed."""
 
 from __future__ import annotations
 
@@ -9,9 +9,8 @@ from api.local import Service
 TOKENS = {"tok-alice-0123456789": "alice", "tok-bob-0123456789ab": "bob"}
 ALICE = {"Authorization": "Bearer tok-alice-0123456789"}
 BOB = {"Authorization": "Bearer tok-bob-0123456789ab"}
+# the heartbeat, watchdog and stall settings are the defaults a deployment runs with
 ENV = {
-    "CRDESIGN_STALL_SECONDS": "4",
-    "CRDESIGN_WATCHDOG_INTERVAL": "1",
     "CRDESIGN_SSE_HEARTBEAT": "1",
     "CRDESIGN_MAX_POPULATION": "200",
 }

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import signal
 import threading
 import time
 
@@ -14,6 +15,7 @@ from core.problems import builtin
 from core.runner import LocalEvaluator, Run, run_local
 from core.spec import ProblemSpec
 from worker.jobs import job_settings
+from worker.store import JobStore
 
 pytestmark = pytest.mark.slow
 
@@ -90,34 +92,84 @@ def test_a_job_over_http_equals_the_in_process_run(service):
     assert_matches_in_process(service, job["id"], body)
 
 
-def test_worker_killed_mid_generation(service):
-    body = job_body(population=12, generations=3, seed=2, mode="paper")
+RECOVERY_BOUND = 30.0  # s from the fault to the job's end
+
+
+def store(service) -> JobStore:
+    return JobStore.from_url(service.redis.url)
+
+
+def wait_for_lease(service, jid, worker: str) -> None:
+    """Until a worker whose name starts with `worker` is running one of the job's messages."""
+    deadline = time.time() + 60
+    while time.time() < deadline:
+        leases = store(service).leases().values()
+        if any(ls["jid"] == jid and ls["state"] == "running" and
+               ls["worker"].startswith(f"{worker}@") for ls in leases):  # fmt: skip
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"{worker} never ran a message of {jid}")
+
+
+def recovered(service, jid, body, fault: float, what: str) -> float:
+    res = assert_matches_in_process(service, jid, body)
+    end = store(service).job(jid)["updated_at"]
+    print(f"\n{what}: {end - fault:.1f} s from the fault to the job's end "
+          f"({res['evaluations_done']} evaluations, each recorded once)")  # fmt: skip
+    assert end - fault < RECOVERY_BOUND
+    return end - fault
+
+
+def resent(service, jid) -> list[str]:
+    """The watchdog's log lines about messages of the job it sent again."""
+    return [line for log in service.logs.glob("w*.log") for line in log.read_text().splitlines()
+            if f"watchdog: {jid}:" in line and "sent again" in line]  # fmt: skip
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
+def test_worker_stopped_mid_generation(service, sig):
+    # the kill lands in the last generation's first messages: the rest of the job is a few
+    # seconds of work, the recovery is what the figure measures
+    body = job_body(population=8, generations=2, seed=2 if sig == signal.SIGKILL else 12,
+                    mode="paper")  # fmt: skip
     job = submit(service, body)
-    wait(service, job["id"], predicate=lambda j: j["evaluations_done"] >= 15)
-    service.kill_worker("w0")
+    wait(service, job["id"], predicate=lambda j: j["generation"] >= 1)
+    wait_for_lease(service, job["id"], "w0")
+    fault = time.time()
+    if sig == signal.SIGKILL:
+        service.kill_worker("w0")  # its pool process too, the whole process group
+    else:
+        service.workers["w0"].send_signal(sig)  # what docker stop sends a container's PID 1
     try:
-        assert_matches_in_process(service, job["id"], body)
+        recovered(service, job["id"], body, fault, f"worker {sig.name}")
+        if sig == signal.SIGKILL:  # its message was sent again, not left to the broker
+            (line,) = resent(service, job["id"])
+            assert "its worker w0@" in line and "is gone" in line
     finally:
+        if sig == signal.SIGTERM:
+            service.workers.pop("w0").wait(60)
         service.start_worker("w0")
         service.wait_ready(2)
 
 
 def test_redis_restarted_mid_job(service):
-    body = job_body(population=12, generations=3, seed=3, mode="paper")
+    body = job_body(population=8, generations=2, seed=3, mode="paper")
     job = submit(service, body)
-    wait(service, job["id"], predicate=lambda j: j["evaluations_done"] >= 6)
+    wait(service, job["id"], predicate=lambda j: j["generation"] >= 1)
+    fault = time.time()
     service.redis.restart()
-    assert_matches_in_process(service, job["id"], body)
+    recovered(service, job["id"], body, fault, "Redis restart")
 
 
 def test_api_restarted_mid_job(service):
-    body = job_body(population=12, generations=3, seed=4, mode="paper")
+    body = job_body(population=8, generations=2, seed=4, mode="paper")
     job = submit(service, body)
-    wait(service, job["id"], predicate=lambda j: j["evaluations_done"] >= 6)
+    wait(service, job["id"], predicate=lambda j: j["generation"] >= 1)
+    fault = time.time()
     service.stop_api()
     time.sleep(1.0)
     service.start_api()
-    assert_matches_in_process(service, job["id"], body)
+    recovered(service, job["id"], body, fault, "API restart")
 
 
 def test_cancel_stops_the_job(service):

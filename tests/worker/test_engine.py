@@ -1,12 +1,12 @@
 """The event-driven generation loop against a real Redis, dispatch order scrambled.
 
-A dispatcher here is a queue this test drains in a shuffled order, delivering every
-evaluation twice: what Celery may do after redeliveries. The job must end exactly where the
-in-process run of the same spec ends.
+A dispatcher here is a queue this test drains in a shuffled order, delivering every message
+twice: what Celery may do after redeliveries. Workers that die are leases taken and never
+finished. The job must end exactly where the in-process run of the same spec ends.
 """
 
-import json
 import random
+import re
 
 import numpy as np
 import pytest
@@ -17,7 +17,8 @@ from core.runner import LocalEvaluator, Run, run_local
 from core.spec import ProblemSpec
 from worker import engine
 from worker.jobs import job_settings
-from worker.store import JobStore
+from worker.settings import Settings
+from worker.store import JobStore, P, QuotaExceeded
 
 SPEC = {
     "problem": ProblemSpec.builtin("mobile_platform").model_dump(mode="json", exclude_none=True),
@@ -27,35 +28,42 @@ SPEC = {
     "seed": 4,
     "mode": "fast",
 }
+SETTINGS = Settings(max_attempts=3, dispatch_slack=2)
+ALIVE = {"worker": "w@test", "instance": "i-alive", "pid": 1}
 
 
 class QueueDispatch:
     def __init__(self):
         self.queue: list[tuple] = []
 
-    def evaluations(self, jid, g, indices):
-        self.queue += [("eval", jid, g, i) for i in indices]
+    def send(self, messages):
+        self.queue += [("msg", *m) for m in messages]
 
     def start(self, jid):
         self.queue.append(("start", jid))
 
 
-def drain(store, dispatch, rng, duplicate=True):
-    while dispatch.queue:
-        rng.shuffle(dispatch.queue)
-        task = dispatch.queue.pop()
-        if task[0] == "start":
-            engine.start(store, task[1], dispatch)
-        else:
-            engine.evaluate(store, *task[1:], dispatch)
-            if duplicate:
-                engine.evaluate(store, *task[1:], dispatch)
+def deliver(store, d, task, settings=SETTINGS):
+    if task[0] == "start":
+        engine.start(store, task[1], d, settings)
+    else:
+        engine.run_message(store, *task[1:], d, ALIVE, settings)
+
+
+def drain(store, d, rng, duplicate=True, settings=SETTINGS):
+    while d.queue:
+        rng.shuffle(d.queue)
+        task = d.queue.pop()
+        deliver(store, d, task, settings)
+        if duplicate:
+            deliver(store, d, task, settings)
 
 
 @pytest.fixture()
 def store(redis_server):
-    s = JobStore(redis.Redis.from_url(redis_server.url))
+    s = JobStore(redis.Redis.from_url(redis_server.url), retention=3600)
     s.r.flushdb()
+    s.heartbeat("w@test", 60, "i-alive", concurrency=2)
     return s
 
 
@@ -70,72 +78,204 @@ def strip(history):
     return [{k: v for k, v in h.items() if k != "eval_seconds"} for h in history]
 
 
+def assert_equals_in_process(store, jid):
+    job = store.job(jid)
+    assert job["state"] == "succeeded", job
+    assert job["evaluations_done"] == 24  # duplicates were not counted
+    ref = in_process()
+    result = store.result(jid)
+    assert result["evaluations_done"] == 24  # the last Run held each evaluation once
+    assert strip(result["history"]) == strip(store.history(jid))
+    assert strip(result["history"]) == strip(ref.to_state()["history"])
+    best = ref.best_so_far()
+    assert result["best"]["x"] == best.x == job["best"]["x"]
+    assert len(result["best"]["reached"]) == 1758
+
+
 def test_service_loop_equals_in_process_run(store):
     jid, _ = store.create_job("alice", SPEC, total=8 * 3)
     d = QueueDispatch()
     d.start(jid)
     drain(store, d, random.Random(0))
-    job = store.job(jid)
-    assert job["state"] == "succeeded"
-    assert job["evaluations_done"] == 24  # duplicates were not counted
-    ref = in_process().to_state()
-    got = store.load_run(jid)
-    assert strip(got["history"]) == strip(ref["history"])
-    assert [{k: v for k, v in e.items() if k != "seconds"} for e in got["evaluations"]] == [
-        {k: v for k, v in e.items() if k != "seconds"} for e in ref["evaluations"]
-    ]
-    result = store.result(jid)
-    assert result["best"]["x"] == job["best"]["x"]
-    assert len(result["best"]["reached"]) == 1758
+    assert_equals_in_process(store, jid)
     kinds = [k for _, k, _ in store.events(jid)]
     assert kinds == ["state"] + ["generation"] * 3 + ["state"]
     assert [d["generation"] for _, k, d in store.events(jid) if k == "generation"] == [0, 1, 2]
 
 
-def test_watchdog_redispatches_lost_evaluations_and_finishes(store):
+def test_a_finished_job_keeps_its_status_history_events_and_result_for_the_retention(store):
     jid, _ = store.create_job("alice", SPEC, total=8 * 3)
     d = QueueDispatch()
-    engine.start(store, jid, d)
-    lost = [t for t in d.queue if t[3] in (2, 5)]  # two messages vanish with a dead worker
-    d.queue = [t for t in d.queue if t not in lost]
+    d.start(jid)
+    drain(store, d, random.Random(5), duplicate=False)
+    keys = sorted(k.decode() for k in store.r.scan_iter(f"{P}job:{jid}*"))
+    base = f"{P}job:{jid}"
+    assert keys == [base, f"{base}:events", f"{base}:history", f"{base}:result"]
+    assert all(3590 < store.r.ttl(k) <= 3600 for k in keys)
+    assert store.leases() == {} and store.r.llen(f"{P}sched:owners") == 0
+    assert store.active_jobs() == [] and store.r.scard(f"{P}owner:alice:active") == 0
+    # once the keys have expired, the indexes drop the job too
+    store.r.zadd(f"{P}jobs:expiry", {f'["alice", "{jid}"]': 1.0})
+    for k in keys:
+        store.r.delete(k)
+    assert store.prune_expired() == 1
+    assert store.list_jobs("alice") == [] and store.r.scard(f"{P}jobs:all") == 0
+
+
+def test_messages_are_handed_out_a_few_per_worker_process(store):
+    jid, _ = store.create_job("alice", SPEC, total=8 * 3)
+    d = QueueDispatch()
+    engine.start(store, jid, d, SETTINGS)
+    # 2 processes: 8 messages of one design, 2 x 2 handed to the broker, the rest waiting
+    assert [(t[3], t[4]) for t in d.queue] == [(0, [0]), (0, [1]), (0, [2]), (0, [3])]
+    assert [ix for _, ix in store.pending(jid)] == [[4], [5], [6], [7]]
+    assert sorted(store.leases()) == [f"{jid}:0:{i}" for i in range(4)]
+    deliver(store, d, d.queue.pop(0))  # one finishes: the next one is handed out
+    assert [t[4] for t in d.queue] == [[1], [2], [3], [4]]
+
+
+def test_owners_then_their_jobs_take_turns(store):
+    a = [store.create_job("alice", SPEC, total=24)[0] for _ in range(3)]
+    b = store.create_job("bob", SPEC, total=24)[0]
+    d = QueueDispatch()
+    for jid in [*a, b]:
+        engine.start(store, jid, d, Settings(dispatch_slack=1))  # budget 2: a0 takes it all
+    d.queue.clear()
+    got = [(m[1], m[3][0]) for m in store.release(budget=14)]
+    owners = ["alice" if jid in a else "bob" for jid, _ in got]
+    assert owners == ["alice", "bob"] * 6
+    assert [jid for jid, _ in got if jid in a] == [*a, *a]
+    assert [i for jid, i in got if jid == b] == [0, 1, 2, 3, 4, 5]
+
+
+def test_a_message_whose_worker_died_is_sent_again_at_once(store):
+    jid, _ = store.create_job("alice", SPEC, total=8 * 3)
+    d = QueueDispatch()
+    engine.start(store, jid, d, SETTINGS)
+    task = d.queue.pop(0)
+    dead = {"worker": "gone@test", "instance": "i-dead", "pid": 2}
+    assert store.take(*task[1:], dead, 3)[0] == "run"  # ... and its worker is SIGKILLed
     drain(store, d, random.Random(1), duplicate=False)
-    assert store.job(jid)["state"] == "running" and len(store.results(jid, 0)) == 6
-    assert engine.sweep(store, d, stall_seconds=3600) == []  # not stalled yet: nothing
-    did = engine.sweep(store, d, stall_seconds=0.0)
-    assert did == [f"{jid}: redispatch 0 x2"]
+    assert store.job(jid)["state"] == "running" and store.job(jid)["generation"] == 0
+    assert engine.sweep(store, d, SETTINGS) == [f"{task[1]}: sent again, its worker gone@test "
+                                                "is gone"]  # fmt: skip
     drain(store, d, random.Random(2))
-    assert store.job(jid)["state"] == "succeeded"
-    assert strip(store.load_run(jid)["history"]) == strip(in_process().to_state()["history"])
+    assert_equals_in_process(store, jid)
+
+
+def test_a_worker_restarted_under_its_name_does_not_keep_its_old_leases(store):
+    jid, _ = store.create_job("alice", SPEC, total=8 * 3)
+    d = QueueDispatch()
+    engine.start(store, jid, d, SETTINGS)
+    task = d.queue.pop(0)
+    store.take(*task[1:], ALIVE, 3)
+    store.heartbeat("w@test", 60, "i-restarted", concurrency=2)
+    assert engine.sweep(store, d, SETTINGS)[0].endswith("its worker w@test is gone")
+
+
+def test_a_stalled_message_is_sent_again_after_a_multiple_of_its_evaluation_time(store):
+    jid, _ = store.create_job("alice", SPEC, total=8 * 3)
+    d = QueueDispatch()
+    engine.start(store, jid, d, SETTINGS)
+    task = d.queue.pop(0)
+    store.take(*task[1:], ALIVE, 3)
+    drain(store, d, random.Random(3), duplicate=False)  # 7 of 8 recorded; the 8th hangs
+    job = store.job(jid)
+    assert 0 < job["eval_max"] < 5
+    assert engine.stall_limit(job, 1, SETTINGS) == SETTINGS.stall_floor  # 30 s
+    assert engine.stall_limit(job, 1, Settings(stall_floor=0.0)) == pytest.approx(
+        10 * job["eval_max"]
+    )
+    assert engine.sweep(store, d, SETTINGS) == []  # alive and within its limit
+    quick = Settings(stall_floor=0.0, stall_factor=1e-6)
+    (line,) = engine.sweep(store, d, quick)
+    assert re.fullmatch(rf"{task[1]}: sent again, running for \d+ s \(limit 0 s\)", line)
+    drain(store, d, random.Random(4))
+    assert_equals_in_process(store, jid)
+
+
+def test_a_message_that_keeps_killing_its_worker_fails_the_job(store):
+    jid, _ = store.create_job("alice", SPEC, total=8 * 3)
+    d = QueueDispatch()
+    engine.start(store, jid, d, SETTINGS)
+    task = d.queue.pop(0)
+    for n in range(3):  # three workers die on it
+        holder = {"worker": f"w{n}@test", "instance": f"i{n}", "pid": 10 + n}
+        assert store.take(*task[1:], holder, 3)[0] == "run"
+    engine.run_message(store, *task[1:], d, ALIVE, SETTINGS)
+    job = store.job(jid)
+    error = ("generation 0, design 0: the worker process evaluating it was lost in each of 3 "
+             "attempts (the last on w2@test); it is not tried again")  # fmt: skip
+    assert job["state"] == "failed" and job["error"] == error
+    assert store.events(jid)[-1][1:] == ("state", {"state": "failed", "error": error})
+    drain(store, d, random.Random(5))  # the rest of the job's messages do nothing
+    assert store.job(jid)["evaluations_done"] == 0 and store.leases() == {}
+
+
+def test_a_job_whose_evaluation_raises_fails_after_its_attempts(store):
+    problem = builtin("mobile_platform")
+    wid = store.put_workspace("alice", problem.workspace)["id"]
+    spec = {**SPEC, "problem": {**SPEC["problem"], "workspace": {"id": wid, "pitch": 3.0}}}
+    jid, _ = store.create_job("alice", spec, total=8 * 3)
+    d = QueueDispatch()
+    engine.start(store, jid, d, SETTINGS)
+    # the upload is gone before any evaluation ran, in a fresh worker process
+    store.r.delete(f"{P}ws:{wid}")
+    engine._PROBLEMS.clear()
+    drain(store, d, random.Random(6), duplicate=False)
+    job = store.job(jid)
+    assert job["state"] == "failed"
+    assert re.fullmatch(rf"generation 0, design \d: ValueError: workspace {wid} not found "
+                        r"\(in each of 3 attempts\)", job["error"])  # fmt: skip
+    assert store.events(jid)[-1][1:] == ("state", {"state": "failed", "error": job["error"]})
+    assert store.leases() == {} and store.pending(jid) == []
+
+
+def test_evaluations_no_message_covers_are_queued_again(store):
+    jid, _ = store.create_job("alice", SPEC, total=8 * 3)
+    d = QueueDispatch()
+    engine.start(store, jid, d, SETTINGS)
+    # Redis came back without its last writes: no message, lease or pending work is left
+    d.queue.clear()
+    store.r.delete(f"{P}leases", f"{P}job:{jid}:pending")
+    assert engine.sweep(store, d, SETTINGS) == [f"{jid}: 8 evaluations of generation 0 queued "
+                                                "again"]  # fmt: skip
+    assert engine.sweep(store, d, SETTINGS) == []  # now they are covered
+    drain(store, d, random.Random(7))
+    assert_equals_in_process(store, jid)
 
 
 def test_watchdog_finishes_a_generation_whose_finaliser_died(store):
     jid, _ = store.create_job("alice", SPEC, total=8 * 3)
     d = QueueDispatch()
-    engine.start(store, jid, d)
-    for _, j, g, i in list(d.queue):  # record all results without finalising
-        rec = engine.evaluate_design(builtin("mobile_platform"), g, i,
-                                     store.population(j, g)[i], "fast")  # fmt: skip
-        store.record_result(j, g, i, json.loads(json.dumps(rec.__dict__)))
+    engine.start(store, jid, d, SETTINGS)
+    problem = builtin("mobile_platform")
+    for i in range(8):  # record all results without finalising
+        rec = engine.evaluate_design(problem, 0, i, store.population(jid, 0)[i], "fast")
+        store.record_result(jid, 0, i, rec.__dict__)
     d.queue.clear()
-    assert engine.sweep(store, d, stall_seconds=3600) == [f"{jid}: finalize 0"]
-    assert len(d.queue) == 8 and store.load_run(jid)["history"][0]["generation"] == 0
+    assert engine.sweep(store, d, SETTINGS) == [f"{jid}: finalize 0"]
+    assert store.job(jid)["generation"] == 1 and len(d.queue) == 4
+    assert {ls["g"] for ls in store.leases().values()} == {1}  # generation 0's are dropped
 
 
-def test_cancel_stops_the_next_generation(store):
+def test_cancel_stops_the_job_and_frees_its_messages(store):
     jid, _ = store.create_job("alice", SPEC, total=8 * 3)
     d = QueueDispatch()
-    engine.start(store, jid, d)
+    engine.start(store, jid, d, SETTINGS)
     assert store.cancel(jid)
+    assert store.leases() == {} and store.pending(jid) == []
     drain(store, d, random.Random(3))
-    assert store.results(jid, 0) == {} and store.population(jid, 1) is None
-    assert engine.sweep(store, d, stall_seconds=0.0) == []
+    assert store.job(jid)["evaluations_done"] == 0 and store.population(jid, 1) is None
+    assert store.r.exists(f"{P}job:{jid}:res:0") == 0
+    assert engine.sweep(store, d, SETTINGS) == []
 
 
 def test_a_job_that_cannot_run_fails_with_its_reason(store):
     torque = ProblemSpec.builtin("spot_welding").model_dump(mode="json", exclude_none=True)
     bad = dict(SPEC, algorithm="eda-select", problem=torque)
     jid, _ = store.create_job("alice", bad, total=8 * 3)
-    engine.start(store, jid, QueueDispatch())
+    engine.start(store, jid, QueueDispatch(), SETTINGS)
     job = store.job(jid)
     assert job["state"] == "failed" and "select generation needs a cheap objective" in job["error"]
     assert np.isfinite(job["created_at"])
@@ -154,10 +294,35 @@ def test_final_states_do_not_overwrite_each_other(store):
     assert store.events(b) == []
 
 
-def test_messages_cover_every_index_once():
-    from worker.tasks import chunks
+def test_an_owner_may_have_a_limited_number_of_live_jobs(store):
+    a, _ = store.create_job("alice", SPEC, total=1, max_active=2)
+    store.create_job("alice", SPEC, total=1, max_active=2, idempotency_key="k")
+    with pytest.raises(QuotaExceeded, match="2 of your jobs are queued or running and the "
+                       "limit is 2; submit again when one has finished"):  # fmt: skip
+        store.create_job("alice", SPEC, total=1, max_active=2)
+    assert store.create_job("bob", SPEC, total=1, max_active=2)[1]  # others are not held up
+    again = store.create_job("alice", SPEC, total=1, max_active=2, idempotency_key="k")
+    assert again[1] is False  # a retry of an accepted job is not a new job
+    store.cancel(a)
+    assert store.create_job("alice", SPEC, total=1, max_active=2)[1]
+    assert len(store.list_jobs("alice")) == 3
 
-    parts = chunks(list(range(100)), 2)
+
+def test_an_upload_expires_after_the_last_live_job_using_it(store):
+    wid = store.put_workspace("alice", builtin("mobile_platform").workspace)["id"]
+    assert 3590 < store.r.ttl(f"{P}ws:{wid}") <= 3600
+    spec = {**SPEC, "problem": {**SPEC["problem"], "workspace": {"id": wid, "pitch": 3.0}}}
+    a, _ = store.create_job("alice", spec, total=1)
+    b, _ = store.create_job("alice", spec, total=1)
+    assert store.r.ttl(f"{P}ws:{wid}") == -1  # kept while a job uses it
+    store.cancel(a)
+    assert store.r.ttl(f"{P}ws:{wid}") == -1
+    store.cancel(b)
+    assert 3590 < store.r.ttl(f"{P}ws:{wid}") <= 3600
+
+
+def test_messages_cover_every_index_once():
+    parts = engine.chunks(list(range(100)), 2)
     assert [len(c) for c in parts] == [13] * 7 + [9]
     assert [i for c in parts for i in c] == list(range(100))
-    assert chunks([7], 0) == [[7]] and chunks([], 3) == []
+    assert engine.chunks([7], 0) == [[7]] and engine.chunks([], 3) == []
