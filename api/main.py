@@ -7,6 +7,7 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
 
+import redis
 from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
@@ -25,7 +26,7 @@ fetch `/v1/jobs/{id}/result`. Every `/v1` call needs `Authorization: Bearer <tok
 
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
-    store = JobStore.from_url(settings.redis_url)
+    store = JobStore.from_url(settings.redis_url, retention=settings.retention_seconds, patience=2)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -36,6 +37,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.store = store
     app.add_exception_handler(RequestValidationError, _validation_error)
+    app.add_exception_handler(redis.RedisError, _store_error)
     app.include_router(health.router)
     app.include_router(meta.router)
     app.include_router(workspaces.router)
@@ -50,6 +52,20 @@ async def _validation_error(request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, RequestValidationError)
     detail = _finite(jsonable_encoder(exc.errors()))
     return JSONResponse({"detail": detail}, status_code=422)
+
+
+async def _store_error(request: Request, exc: Exception) -> JSONResponse:
+    # every write of a request is one atomic step: a refused one has written nothing
+    if isinstance(exc, redis.OutOfMemoryError):
+        detail = (
+            "the job store is full (Redis reached its maxmemory); nothing was written. "
+            "Retry later: finished jobs expire, or ask the operator for more memory"
+        )
+    elif isinstance(exc, redis.ConnectionError | redis.TimeoutError | redis.BusyLoadingError):
+        detail = "the job store (Redis) is unavailable; nothing was written. Retry in a moment"
+    else:
+        raise exc
+    return JSONResponse({"detail": detail}, status_code=503, headers={"Retry-After": "10"})
 
 
 def _finite(v: Any) -> Any:

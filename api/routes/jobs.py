@@ -20,7 +20,7 @@ from worker import jobs
 from worker.celery_app import app as celery
 from worker.settings import Settings
 from worker.states import FINAL
-from worker.store import JobStore
+from worker.store import JobStore, QuotaExceeded, WorkspaceGone
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 NOT_FOUND: dict[int | str, dict[str, Any]] = {404: {"description": "No such job of the caller's"}}
@@ -87,7 +87,11 @@ def _start(settings: Settings, job_id: str) -> None:
 @router.post(
     "",
     status_code=status.HTTP_202_ACCEPTED,
-    responses={409: {"description": "The same Idempotency-Key is being used right now"}},
+    responses={
+        409: {"description": "The Idempotency-Key names a job that has expired"},
+        429: {"description": "The caller has as many queued or running jobs as allowed"},
+        503: {"description": "The job store is full or unreachable; nothing was created"},
+    },
 )
 def create_job(
     spec: JobCreate,
@@ -102,19 +106,36 @@ def create_job(
 ) -> JobPublic:
     """Queue a job. Nothing is created unless the whole spec is valid (422 otherwise)."""
     spec_json, info = _validated(spec, owner, store, settings)
-    jid, created = store.create_job(
-        owner, spec_json, total=spec_json["population"] * spec_json["generations"],
-        idempotency_key=idempotency_key, info=info,
-    )  # fmt: skip
-    job = store.job(jid)
-    if job is None:  # a concurrent request with this key has not written its job yet
+    try:
+        jid, created = store.create_job(
+            owner, spec_json, total=spec_json["population"] * spec_json["generations"],
+            idempotency_key=idempotency_key, info=info, max_active=settings.max_jobs_per_owner,
+        )  # fmt: skip
+    except QuotaExceeded as exc:
         raise HTTPException(
-            status.HTTP_409_CONFLICT, "a request with this Idempotency-Key is in progress; retry"
+            status.HTTP_429_TOO_MANY_REQUESTS, str(exc),
+            headers={"Retry-After": str(settings.quota_retry_after)},
+        ) from exc  # fmt: skip
+    except WorkspaceGone as exc:
+        raise _unprocessable(str(exc)) from exc
+    job = store.job(jid)
+    if job is None:  # expired between the two reads
+        raise HTTPException(
+            status.HTTP_409_CONFLICT, "the job of this Idempotency-Key has expired; use a new key"
         )
     if not created and job["spec"] != spec_json:
         raise _unprocessable("this Idempotency-Key was used for a different job spec")
     if created:
-        _start(settings, jid)
+        try:
+            _start(settings, jid)
+        except Exception as exc:  # the broker's own errors, whatever its client calls them
+            store.delete_job(jid)  # a job nobody will start is not left behind
+            raise HTTPException(
+                status.HTTP_503_SERVICE_UNAVAILABLE,
+                f"the job could not be queued ({type(exc).__name__}); nothing was created. "
+                "Retry in a moment",
+                headers={"Retry-After": "10"},
+            ) from exc
     response.headers["Location"] = f"/v1/jobs/{jid}"
     return _public(job)
 
