@@ -108,20 +108,46 @@ def cmd_result(args: argparse.Namespace) -> int:
 
 
 def cmd_local(args: argparse.Namespace) -> int:
-    from api.local import Service
+    import signal
 
-    svc = Service(Path(args.dir), args.workers, tokens={args.token: "local"})
-    svc.api_port = args.port
-    svc.start()
-    print(f"crdesign is up at {svc.url} (token {args.token}, {args.workers} workers, logs in "
-          f"{svc.logs}); Ctrl-C stops it", file=sys.stderr)  # fmt: skip
+    from api.local import Service, read_tokens
+
     try:
-        while True:
-            time.sleep(1)
-    except KeyboardInterrupt:
+        tokens, tokens_file = read_tokens(args.tokens, args.token)
+    except ValueError as exc:
+        return _fail(str(exc))
+
+    class Stop(Exception):
         pass
+
+    def stop(signum: int, _frame: object) -> None:
+        raise Stop(signal.Signals(signum).name)
+
+    # handlers of our own: a shell starts a background job with SIGINT ignored, and Python
+    # then installs no KeyboardInterrupt for it
+    signals = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+    for sig in signals:
+        signal.signal(sig, stop)
+    svc = Service(Path(args.dir), args.workers, tokens=tokens, tokens_file=tokens_file)
+    svc.api_port = args.port
+    try:
+        svc.start()
+        owners = ", ".join(sorted(set(tokens.values())))
+        sign_in = f"token {next(iter(tokens))}" if len(tokens) == 1 else f"owners {owners}"
+        print(f"crdesign is up: the web page is at {svc.url}/ (sign in with a token; API "
+              f"docs at {svc.url}/docs); {sign_in}; {args.workers} workers, Redis on "
+              f"{svc.redis.url}, logs in {svc.logs}. Ctrl-C or SIGTERM stops it.",
+              file=sys.stderr, flush=True)  # fmt: skip
+        while True:
+            for line in svc.supervise():
+                print(f"crdesign local: {line}", file=sys.stderr, flush=True)
+            time.sleep(0.5)
+    except Stop as why:
+        print(f"crdesign local: {why}: stopping", file=sys.stderr, flush=True)
     finally:
-        svc.stop()
+        for sig in signals:  # one stop at a time
+            signal.signal(sig, signal.SIG_IGN)
+        svc.stop(grace=10.0)
     return 0
 
 
@@ -144,7 +170,11 @@ def build_parser() -> argparse.ArgumentParser:
     lo = sub.add_parser("local", help="run redis-server, the API and workers here (no Docker)")
     lo.add_argument("--workers", type=int, default=2)
     lo.add_argument("--port", type=int, default=8000)
-    lo.add_argument("--token", default="change-me-local")
+    lo.add_argument("--token", help="one API token, for owner 'local' (default change-me-local)")
+    lo.add_argument(
+        "--tokens", metavar="JSON_OR_FILE",
+        help='tokens -> owners as a JSON object (\'{"tok-a": "alice"}\') or a JSON file of one',
+    )  # fmt: skip
     lo.add_argument("--dir", default="runs/local", help="Redis data and logs")
     lo.set_defaults(func=cmd_local)
 

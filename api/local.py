@@ -1,8 +1,9 @@
 """The whole service on this machine without Docker: redis-server (AOF), Celery workers
 and uvicorn as child processes, started with the same commands as docker-compose.yml.
 
-Used by ``crdesign local`` (a development stack), the service benchmark and the system
-tests, which kill and restart its parts.
+Used by ``crdesign local`` (a development stack that restarts what dies, as compose's
+``restart: unless-stopped`` does), the service benchmark and the system tests, which kill
+and restart its parts.
 """
 
 from __future__ import annotations
@@ -68,7 +69,7 @@ class RedisServer:
     def stop(self) -> None:
         if self.proc is not None:
             self.proc.terminate()
-            self.proc.wait(10)
+            self.proc.wait(30)
             self.proc = None
 
     def restart(self) -> None:
@@ -76,8 +77,35 @@ class RedisServer:
         self.start()
 
 
+DEFAULT_TOKENS = {"change-me-local": "local"}
+
+
+def read_tokens(tokens: str | None, token: str | None) -> tuple[dict[str, str], Path | None]:
+    """The token -> owner map of `crdesign local --tokens/--token` and, when it came from a
+    file, that file (the services then read it themselves)."""
+    if tokens and token:
+        raise ValueError("give --tokens or --token, not both")
+    if token:
+        return {token: "local"}, None
+    if not tokens:
+        return dict(DEFAULT_TOKENS), None
+    path = None if tokens.lstrip().startswith("{") else Path(tokens)
+    try:
+        mapping = json.loads(tokens if path is None else path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"--tokens: {exc}") from exc
+    if not (isinstance(mapping, dict) and mapping
+            and all(isinstance(v, str) for v in mapping.values())):  # fmt: skip
+        raise ValueError('--tokens must be a JSON object of tokens to owners, {"tok": "alice"}')
+    return mapping, path
+
+
 class Service:
-    """A redis-server, N workers and one API server; each restartable or killable."""
+    """A redis-server, N workers and one API server; each restartable or killable.
+
+    Tokens are a token -> owner map, or tokens_file a JSON file of one that the services
+    read themselves (CRDESIGN_API_TOKENS_FILE), as in a deployment.
+    """
 
     def __init__(
         self,
@@ -85,9 +113,11 @@ class Service:
         n_workers: int = 2,
         tokens: dict[str, str] | None = None,
         extra_env: dict[str, str] | None = None,
+        tokens_file: Path | None = None,
     ):
         self.dir = workdir
-        self.tokens = tokens or {"change-me-local": "local"}
+        self.tokens = tokens or dict(DEFAULT_TOKENS)
+        self.tokens_file = tokens_file
         self.pool = "prefork"
         self.extra_env = extra_env or {}
         self.redis = RedisServer(workdir / "redis")
@@ -98,28 +128,33 @@ class Service:
         self.logs = workdir / "logs"
         self.logs.mkdir(parents=True, exist_ok=True)
         (workdir / "redis").mkdir(parents=True, exist_ok=True)
+        self._down: dict[str, float] = {}  # child -> when it was seen exited
+        self._runs: dict[str, tuple[int, float]] = {}  # child -> (restarts in a row, since)
 
     @property
     def url(self) -> str:
         return f"http://127.0.0.1:{self.api_port}"
 
     def env(self) -> dict[str, str]:
-
         env = dict(os.environ)
-        env.update(
-            CRDESIGN_REDIS_URL=self.redis.url,
-            CRDESIGN_API_TOKENS=json.dumps(self.tokens),
-            PYTHONUNBUFFERED="1",
-        )
+        env.update(CRDESIGN_REDIS_URL=self.redis.url, PYTHONUNBUFFERED="1")
+        env.pop("CRDESIGN_API_TOKENS_FILE", None)
+        if self.tokens_file is not None:
+            env["CRDESIGN_API_TOKENS_FILE"] = str(self.tokens_file.resolve())
+            env.pop("CRDESIGN_API_TOKENS", None)
+        else:
+            env["CRDESIGN_API_TOKENS"] = json.dumps(self.tokens)
         env.update(self.extra_env)
         return env
 
     def _spawn(self, args: list[str], log: str) -> subprocess.Popen[bytes]:
-        fh = open(self.logs / log, "ab")
-        return subprocess.Popen(
-            [*CRDESIGN, *args], env=self.env(), stdout=fh, stderr=subprocess.STDOUT,
-            cwd=Path(__file__).parents[2], start_new_session=True,
-        )  # fmt: skip
+        # its own session: a Ctrl-C in the terminal reaches this process only, which then
+        # stops the children in order
+        with open(self.logs / log, "ab") as fh:
+            return subprocess.Popen(
+                [*CRDESIGN, *args], env=self.env(), stdout=fh, stderr=subprocess.STDOUT,
+                cwd=Path(__file__).parents[1], start_new_session=True,
+            )  # fmt: skip
 
     def start_worker(self, name: str) -> None:
         pool = ["--pool", self.pool] if self.pool != "prefork" else []
@@ -156,7 +191,7 @@ class Service:
         deadline = time.time() + timeout
         while time.time() < deadline:
             r = httpx.get(f"{self.url}/readyz", timeout=5)
-            if r.status_code == 200 and len(r.json()["workers"]) >= workers:
+            if r.json()["redis"] and len(r.json()["workers"]) >= workers:
                 return
             time.sleep(0.2)
         raise RuntimeError(f"workers not ready: {r.text}")
@@ -168,8 +203,54 @@ class Service:
             self.start_worker(f"w{i}")
         self.wait_ready(self.n_workers)
 
-    def stop(self) -> None:
-        for name in list(self.workers):
-            self.kill_worker(name)
-        self.stop_api()
+    def supervise(self) -> list[str]:
+        """Restart the children that exited, as compose's `restart: unless-stopped` does:
+        0.1 s after the exit, doubling with each restart in a row up to a minute, the count
+        starting again once a child ran for 10 s. Returns what it restarted."""
+        did = []
+        now = time.monotonic()
+        children = {"redis": self.redis.proc, "api": self.api, **self.workers}
+        for name, proc in children.items():
+            if proc is None or proc.poll() is None:
+                continue
+            down = self._down.setdefault(name, now)
+            n, since = self._runs.get(name, (0, now))
+            if now - since >= 10.0:
+                n = 0
+            if now - down < min(60.0, 0.1 * 2**n):
+                continue
+            if name == "redis":
+                self.redis.start()
+            elif name == "api":
+                self.start_api()
+            else:
+                self.start_worker(name)
+            del self._down[name]
+            self._runs[name] = (n + 1, time.monotonic())
+            did.append(f"{name} exited with code {proc.returncode}; restarted")
+        return did
+
+    def stop(self, grace: float = 0.0) -> None:
+        """Stop every child: the workers and the API first (with grace > 0 they get SIGTERM
+        and up to grace seconds: a worker finishes its message), then SIGKILL to what is
+        left of their process groups; Redis last, saving its data."""
+        procs = [*self.workers.values(), *([self.api] if self.api else [])]
+        if grace > 0:
+            for p in procs:
+                if p.poll() is None:
+                    p.send_signal(signal.SIGTERM)
+            deadline = time.monotonic() + grace
+            for p in procs:
+                try:
+                    p.wait(max(0.0, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    pass
+        for p in procs:
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            p.wait(10)
+        self.workers.clear()
+        self.api = None
         self.redis.stop()

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 from functools import cache
+from pathlib import Path
 
 from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -20,6 +22,11 @@ class Settings(BaseSettings):
     api_tokens: dict[str, str] = Field(
         default_factory=lambda: {"change-me-dev": "dev"},
         description="bearer token -> owner (JSON object)",
+    )
+    api_tokens_file: Path | None = Field(
+        None,
+        description="a JSON file of bearer token -> owner (a mounted secret), read at start; "
+        "its tokens are added to api_tokens when that is set, else they are the tokens",
     )
     max_upload_bytes: int = Field(20 * 2**20, gt=0)
     max_targets: int = Field(50_000, gt=0)
@@ -55,6 +62,18 @@ class Settings(BaseSettings):
 
     @model_validator(mode="after")
     def _no_placeholders_in_production(self) -> Settings:
+        if self.api_tokens_file is not None:
+            try:
+                tokens = json.loads(self.api_tokens_file.read_text())
+            except (OSError, ValueError) as exc:
+                raise ValueError(f"api_tokens_file {self.api_tokens_file}: {exc}") from exc
+            if not isinstance(tokens, dict) or not all(
+                isinstance(k, str) and isinstance(v, str) for k, v in tokens.items()
+            ):
+                raise ValueError(f"api_tokens_file {self.api_tokens_file}: not a JSON object "
+                                 "of tokens to owners")  # fmt: skip
+            given = self.api_tokens if "api_tokens" in self.model_fields_set else {}
+            self.api_tokens = {**given, **tokens}
         if self.environment == "production":
             bad = [t for t in self.api_tokens if t.startswith(PLACEHOLDER_PREFIX) or len(t) < 16]
             if bad or not self.api_tokens:
