@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from core.constraints import TaskConstraints
 from core.kinematics import base_frame
 from core.objectives import DEFAULT_OBJECTIVE, objective_kind
 from core.reachability import MODES, Reachability, estimate
@@ -142,8 +143,9 @@ class Problem:
     """A design problem. alpha is the required reachability in percent (95 = 95 %), sigma the
     penalty per percentage point short of it, seed the common-random-number seed.
     default_design : (n_free,) cm, the design to evaluate when none is given (default: the
-    middle of the bounds). How a run searches (population, generations, ...) is not part of
-    the problem: see core.runner.Settings."""
+    middle of the bounds). constraints : approach directions and obstacles (docs/METHOD.md,
+    "Task constraints"), or None. How a run searches (population, generations, ...) is not
+    part of the problem: see core.runner.Settings."""
 
     name: str
     robot: Robot
@@ -155,9 +157,14 @@ class Problem:
     epsilon: float = 1.0
     ik_band_low: float = 90.0
     default_design: tuple[float, ...] | None = None
+    constraints: TaskConstraints | None = None
 
     def __post_init__(self) -> None:
         objective_kind(self.objective)  # validates the name
+        if self.constraints is not None:
+            self.constraints.check(self.workspace.n_targets, self.robot.base_position)
+            if not self.constraints.active:
+                self.constraints = None
         if not (0 < self.alpha <= 100):
             raise ValueError(f"alpha is a percentage in (0, 100], got {self.alpha}")
         if not (self.sigma >= 0 and np.isfinite(self.sigma)):
@@ -243,17 +250,21 @@ class Problem:
         x = np.asarray(x, dtype=float).reshape(-1)
         lengths = self.robot.lengths_of(x)
         frame0 = self.robot.frame0
-        reach = estimate(
-            lengths,
-            self.robot.r_min,
-            frame0,
-            self.workspace,
+        kw: dict[str, Any] = dict(
             mode=mode,
             seed=self.seed,
             alpha=self.alpha / 100.0,
             ik_band_low=self.ik_band_low / 100.0,
             eps=self.epsilon,
         )
+        if self.constraints is None:
+            reach = estimate(lengths, self.robot.r_min, frame0, self.workspace, **kw)
+        else:
+            from core.constrained import estimate_constrained
+
+            reach = estimate_constrained(
+                lengths, self.robot.r_min, frame0, self.workspace, self.constraints, **kw
+            )
         reached = reach.reached.copy()
         torque = None
         cheap = objective_kind(self.objective).vectorised

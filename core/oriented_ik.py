@@ -1,0 +1,352 @@
+"""Constrained IK: the tip onto a target, pointing along its approach direction, clear of obstacles.
+
+Five constraints per target (docs/METHOD.md, "Task constraints"): the tip position (3) and
+the tip tangent's direction (2). Batched weighted damped least squares over six residual rows:
+the position residual as in core.ik (the vector to the target, or to its cube for voxel
+targets), and the rotation that brings the tangent t into the cone of half-angle aim around d,
+(angle(t, d) - aim) * unit(t x d), weighted by WEIGHT cm per radian. Its Jacobian is the tip
+frame's angular velocity with the component along t removed (turning about t does not move
+t): column theta_i is t_i, column kappa_i is l_s,i b_i, the axes core.kinematics's position
+Jacobian turns the distal chain about. Without an approach direction the rows are the three
+of position only. As in core.ik, the solver works in signed curvatures scaled by 1/R_min,
+Levenberg-Marquardt-damped and clipped to the bounds, and stops a seed when it is done, stagnates
+or runs out of iterations.
+
+With obstacles a seed that ends on target but whose centre line the distance field does not
+clear is rejected and the next seed is tried. Results are canonical, replayed through the plain
+forward kinematics, the reference tangent and the exact obstacle distances: success means all
+three hold.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from core.constraints import Obstacles, config_clear, no_geometry, tip_tangents
+from core.ik import IKSolution, _box_gap, _done
+from core.kinematics import canonical, check_lengths, forward, tip_and_jacobian_into
+
+WEIGHT = 10.0  # cm of position residual per radian of direction residual
+AIM = 0.9  # the solver aims at this share of max_angle, so a replay lands inside the cone
+DONE = 0.98  # a seed stops once its angle is within this share of max_angle
+
+
+@dataclass
+class OrientedIKSolution(IKSolution):
+    """IKSolution plus tangent : (P, 3) each solution's unit tip tangent (replayed)."""
+
+    tangent: np.ndarray
+
+    def to_dict(self) -> dict:
+        return {**super().to_dict(), "tangent": self.tangent.tolist()}
+
+
+@njit(cache=True)
+def tip_tangent_jacobian_into(lengths, k, th, frame0, tip, tan, jac, sc):  # pragma: no cover
+    """Tip (3,), tip tangent (3,) and the (6, 2m) Jacobian: rows 0-2 the tip position's
+    (kinematics.tip_and_jacobian_into), rows 3-5 the tip frame's angular velocity."""
+    m = lengths.shape[0]
+    tip_and_jacobian_into(lengths, k, th, frame0, tip, jac[:3], sc)
+    for i in range(m):
+        ls = lengths[i, 1]
+        for r in range(3):
+            jac[3 + r, 2 * i + 1] = sc[i, 3 + r]  # about t_i
+            jac[3 + r, 2 * i] = ls * sc[i, 6 + r]  # about b_i at rate l_s
+    # t_tip = cos(phi) t_m + sin(phi) n_m, n_m = b_m x t_m (sc: t at 3:6, b at 6:9)
+    j = m - 1
+    tx, ty, tz = sc[j, 3], sc[j, 4], sc[j, 5]
+    bx, by, bz = sc[j, 6], sc[j, 7], sc[j, 8]
+    nx = by * tz - bz * ty
+    ny = bz * tx - bx * tz
+    nz = bx * ty - by * tx
+    phi = k[j] * lengths[j, 1]
+    c, s = math.cos(phi), math.sin(phi)
+    tan[0] = c * tx + s * nx
+    tan[1] = c * ty + s * ny
+    tan[2] = c * tz + s * nz
+
+
+@njit(cache=True, inline="always")
+def _rotation_gap(tan, dx, dy, dz, aim):  # pragma: no cover - numba
+    """Rotation vector (3,) taking t towards the cone of half-angle aim about d, its norm."""
+    cx = tan[1] * dz - tan[2] * dy
+    cy = tan[2] * dx - tan[0] * dz
+    cz = tan[0] * dy - tan[1] * dx
+    sn = math.sqrt(cx * cx + cy * cy + cz * cz)
+    ang = math.atan2(sn, tan[0] * dx + tan[1] * dy + tan[2] * dz)
+    excess = ang - aim
+    if excess <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    if sn < 1e-12:  # t opposite d: any axis across t turns it
+        ax, ay, az = (1.0, 0.0, 0.0) if abs(tan[0]) < 0.9 else (0.0, 1.0, 0.0)
+        cx = tan[1] * az - tan[2] * ay
+        cy = tan[2] * ax - tan[0] * az
+        cz = tan[0] * ay - tan[1] * ax
+        sn = math.sqrt(cx * cx + cy * cy + cz * cz)
+    f = excess / sn
+    return cx * f, cy * f, cz * f, excess
+
+
+@njit(cache=True)
+def _chol_solve(a, b, n):  # pragma: no cover - numba
+    """Solve the SPD n x n system a y = b in place of b (a overwritten by its factor)."""
+    for j in range(n):
+        d = a[j, j]
+        for p in range(j):
+            d -= a[j, p] * a[j, p]
+        d = math.sqrt(max(d, 1e-300))
+        a[j, j] = d
+        for i in range(j + 1, n):
+            v = a[i, j]
+            for p in range(j):
+                v -= a[i, p] * a[j, p]
+            a[i, j] = v / d
+    for i in range(n):
+        v = b[i]
+        for p in range(i):
+            v -= a[i, p] * b[p]
+        b[i] = v / a[i, i]
+    for i in range(n - 1, -1, -1):
+        v = b[i]
+        for p in range(i + 1, n):
+            v -= a[p, i] * b[p]
+        b[i] = v / a[i, i]
+
+
+@njit(cache=True)
+def _residual(tip, tan, px, py, pz, dx, dy, dz, box_aim, aim, weight, oriented, e):
+    # pragma: no cover - numba
+    ex, ey, ez, dist = _box_gap(tip[0], tip[1], tip[2], px, py, pz, box_aim)
+    e[0], e[1], e[2] = ex, ey, ez
+    err2 = dist * dist
+    if oriented:
+        rx, ry, rz, ang = _rotation_gap(tan, dx, dy, dz, aim)
+        e[3], e[4], e[5] = weight * rx, weight * ry, weight * rz
+        err2 += (weight * ang) ** 2
+    return math.sqrt(err2)
+
+
+@njit(cache=True)
+def constrained_dls_batch(
+    lengths,
+    kmax,
+    frame0,
+    targets,
+    dirs,
+    oriented,
+    aim,
+    cos_done,
+    weight,
+    seeds_k,
+    seeds_t,
+    stop_tol,
+    box_aim,
+    box_ok,
+    max_iter,
+    has_obst,
+    geo,
+    clearance,
+    spacing,
+    out_k,
+    out_t,
+    out_it,
+):  # pragma: no cover - numba
+    """Per target, seeds (P, S, m) in turn until one ends done (and clear); see the module."""
+    m = lengths.shape[0]
+    n_dof = 2 * m
+    rows = 6 if oriented else 3
+    reach = 0.0
+    for i in range(m):
+        reach += lengths[i, 0] + lengths[i, 1] + lengths[i, 2]
+    tip = np.empty(3)
+    tan = np.empty(3)
+    jac = np.empty((6, n_dof))
+    jac_ok = np.empty((6, n_dof))
+    tan_ok = np.empty(3)
+    sc = np.empty((m, 15))
+    k = np.empty(m)
+    th = np.empty(m)
+    k2 = np.empty(m)
+    th2 = np.empty(m)
+    cs = np.empty(m)
+    sn = np.empty(m)
+    e = np.zeros(6)
+    e2 = np.zeros(6)
+    a = np.empty((6, 6))
+    y = np.empty(6)
+    for p in range(targets.shape[0]):
+        px, py, pz = targets[p, 0], targets[p, 1], targets[p, 2]
+        dx, dy, dz = dirs[p, 0], dirs[p, 1], dirs[p, 2]
+        best = np.inf
+        iters = 0
+        dist0 = _box_gap(frame0[0, 0], frame0[0, 1], frame0[0, 2], px, py, pz, box_ok)[3]
+        n_seeds = seeds_k.shape[1]
+        out_k[p, :] = 0.0
+        out_t[p, :] = 0.0
+        if dist0 > reach + stop_tol:
+            n_seeds = 0  # farther than the straight robot: no configuration reaches it
+        for s in range(n_seeds):
+            for i in range(m):
+                k[i] = seeds_k[p, s, i]
+                th[i] = seeds_t[p, s, i]
+            tip_tangent_jacobian_into(lengths, k, th, frame0, tip, tan, jac, sc)
+            err = _residual(tip, tan, px, py, pz, dx, dy, dz, box_aim, aim, weight, oriented, e)
+            done = _done(tip, px, py, pz, box_ok, stop_tol) and (
+                not oriented or tan[0] * dx + tan[1] * dy + tan[2] * dz >= cos_done
+            )
+            lam2 = 1.0
+            last_check = err
+            for it in range(max_iter):
+                if done:
+                    break
+                iters += 1
+                jac_ok[:, :] = jac
+                tan_ok[:] = tan
+                if oriented:  # drop the turn about t: it does not move the tangent
+                    for c in range(n_dof):
+                        w = jac[3, c] * tan[0] + jac[4, c] * tan[1] + jac[5, c] * tan[2]
+                        for r in range(3):
+                            jac[3 + r, c] = weight * (jac[3 + r, c] - w * tan[r])
+                for i in range(m):
+                    for r in range(rows):
+                        jac[r, 2 * i] *= kmax[i]
+                for r in range(rows):
+                    for c2 in range(r + 1):
+                        acc = 0.0
+                        for c in range(n_dof):
+                            acc += jac[r, c] * jac[c2, c]
+                        a[r, c2] = acc
+                    a[r, r] += lam2
+                for r in range(rows):
+                    y[r] = e[r]
+                _chol_solve(a, y, rows)
+                for i in range(m):
+                    du = 0.0
+                    dth = 0.0
+                    for r in range(rows):
+                        du += jac[r, 2 * i] * y[r]
+                        dth += jac[r, 2 * i + 1] * y[r]
+                    u = min(1.0, max(-1.0, k[i] / kmax[i] + du))
+                    k2[i] = u * kmax[i]
+                    th2[i] = th[i] + dth
+                tip_tangent_jacobian_into(lengths, k2, th2, frame0, tip, tan, jac, sc)
+                err2 = _residual(
+                    tip, tan, px, py, pz, dx, dy, dz, box_aim, aim, weight, oriented, e2
+                )
+                if err2 < err:
+                    for i in range(m):
+                        k[i] = k2[i]
+                        th[i] = th2[i]
+                    e[:] = e2
+                    err = err2
+                    done = _done(tip, px, py, pz, box_ok, stop_tol) and (
+                        not oriented or tan[0] * dx + tan[1] * dy + tan[2] * dz >= cos_done
+                    )
+                    lam2 = max(lam2 * 0.25, 1e-6)
+                else:
+                    lam2 *= 8.0
+                    jac[:, :] = jac_ok
+                    tan[:] = tan_ok
+                    if lam2 > 1e8:
+                        break
+                if it % 8 == 7:
+                    if err > 0.98 * last_check:
+                        break
+                    last_check = err
+            if done and has_obst:
+                for i in range(m):
+                    cs[i] = math.cos(th[i])
+                    sn[i] = math.sin(th[i])
+                if not config_clear(lengths, k, cs, sn, frame0, geo, clearance, spacing):
+                    done = False  # on target but through an obstacle: try the next seed
+                    err = np.inf
+            if done:
+                err = 0.0
+            if err < best:
+                best = err
+                for i in range(m):
+                    out_k[p, i] = k[i]
+                    out_t[p, i] = th[i]
+            if done:
+                break
+        out_it[p] = iters
+
+
+def constrained_ik(
+    lengths,
+    r_min,
+    frame0: np.ndarray,
+    targets,
+    seeds_kappa,
+    seeds_theta,
+    *,
+    directions=None,
+    max_angle: float | None = None,
+    obstacles: Obstacles | None = None,
+    eps: float = 1.0,
+    stop_tol: float | None = None,
+    max_iter: int = 40,
+    box_half: float = 0.0,
+) -> OrientedIKSolution:
+    """Configurations that reach each target, along its direction and clear of obstacles.
+
+    lengths : (m, 3) cm; r_min : (m,) cm; frame0 : (4, 3); targets : (P, 3) cm;
+    seeds_kappa, seeds_theta : (P, S, m); directions : (P, 3) unit approach directions and
+    max_angle (degrees), or None for position only; obstacles : or None; eps, stop_tol,
+    box_half : as core.ik.position_ik. success : the replayed tip meets the position
+    criterion, its tangent lies within max_angle of the direction and the exact centre-line
+    distances keep the clearance.
+    """
+    lengths = check_lengths(lengths)
+    m = lengths.shape[0]
+    tg = np.ascontiguousarray(targets, dtype=float).reshape(-1, 3)
+    n = tg.shape[0]
+    sk = np.ascontiguousarray(seeds_kappa, dtype=float)
+    st = np.ascontiguousarray(seeds_theta, dtype=float)
+    if sk.ndim != 3 or sk.shape[0] != n or sk.shape[2] != m or st.shape != sk.shape:
+        raise ValueError(f"seeds must have shape ({n}, S, {m}), got {sk.shape} and {st.shape}")
+    oriented = directions is not None
+    if oriented:
+        dirs = np.ascontiguousarray(directions, dtype=float).reshape(n, 3)
+        if max_angle is None or not 0.0 < max_angle <= 180.0:
+            raise ValueError("max_angle (degrees in (0, 180]) is needed with directions")
+        beta = math.radians(max_angle)
+    else:
+        dirs = np.zeros((n, 3))
+        beta = math.pi
+    kmax = 1.0 / np.asarray(r_min, dtype=float).reshape(m)
+    tol = eps / 20.0 if stop_tol is None else stop_tol
+    out_k = np.zeros((n, m))
+    out_t = np.zeros((n, m))
+    out_it = np.zeros(n, dtype=np.int64)
+    geo = no_geometry() if obstacles is None else obstacles.geometry(False)
+    clr, spc = (0.0, 1.0) if obstacles is None else (obstacles.clearance, obstacles.spacing)
+    if n:
+        constrained_dls_batch(
+            lengths, kmax, frame0, tg, dirs, oriented, AIM * beta, math.cos(DONE * beta),
+            WEIGHT, sk, st, tol, 0.90 * box_half, 0.98 * box_half, int(max_iter),
+            obstacles is not None, geo, clr, spc, out_k, out_t, out_it,
+        )  # fmt: skip
+    kc, tc = canonical(out_k, out_t)
+    if not n:
+        z = np.zeros((0, 3))
+        return OrientedIKSolution(kc, tc, z, np.zeros(0), np.zeros(0, bool), out_it, z)
+    tip = forward(
+        lengths=lengths, kappa=kc, theta=tc, base_position=frame0[0], base_tangent=frame0[1],
+        base_normal=frame0[2],
+    )  # fmt: skip
+    tangent = tip_tangents(lengths, kc, tc, frame0)
+    residual = np.linalg.norm(tip - tg, axis=1)
+    success = residual <= eps
+    if box_half > 0:
+        success |= np.all(np.abs(tip - tg) < 0.99 * box_half, axis=1)
+    if oriented:
+        success &= np.einsum("ij,ij->i", tangent, dirs) >= math.cos(beta)
+    if obstacles is not None and success.any():
+        idx = np.flatnonzero(success)
+        success[idx] = obstacles.clear(lengths, kc[idx], tc[idx], frame0)
+    return OrientedIKSolution(kc, tc, tip, residual, success, out_it, tangent)
