@@ -40,8 +40,9 @@ services:
     <<: *crdesign-image
     command: ["crdesign", "serve", "--host", "0.0.0.0", "--port", "8000"]
     environment: *crdesign-env
+    # [ADDRESS:]PORT on the host; e.g. CRDESIGN_API_PUBLISH=127.0.0.1:8080 for loopback only.
     ports:
-      - "8000:8000"
+      - "${CRDESIGN_API_PUBLISH:-8000}:8000"
     depends_on:
       redis:
         condition: service_healthy
@@ -76,7 +77,7 @@ services:
     command: ["celery", "-A", "worker.celery_app:app", "flower", "--port=5555"]
     environment: *crdesign-env
     ports:
-      - "127.0.0.1:5555:5555"
+      - "127.0.0.1:${CRDESIGN_FLOWER_PORT:-5555}:5555"
     depends_on:
       redis:
         condition: service_healthy

@@ -1,7 +1,10 @@
 # crdesign image: the API, the Celery workers and Flower all run from it (docker-compose.yml,
 # deploy/k8s/). Build from the repository root:
 #   docker build -f deploy/Dockerfile -t crdesign:latest .
-FROM python:3.11-slim
+# BASE_IMAGE: any Debian-like image with Python 3.11+ first on PATH and useradd; the official
+# one unless a machine without Docker Hub passes a local stand-in (deploy/standin/).
+ARG BASE_IMAGE=python:3.11-slim
+FROM ${BASE_IMAGE}
 
 # NUMBA_CACHE_DIR: the service user cannot write the cache of numba's cache=True kernels next
 # to the installed package (owned by root), so it goes to a writable place.
@@ -26,6 +29,12 @@ RUN pip install . "flower>=2" \
 WORKDIR /home/crdesign
 # Numeric, so that Kubernetes' runAsNonRoot can verify it.
 USER 10001:10001
+
+# numba's kernels compiled once, into the image (as the service user, who may add to the cache):
+# otherwise every new container, each scaled-out worker too, compiles them before its first
+# job, for minutes on a busy machine. A host with another CPU compiles its own on first use.
+RUN python -c "from core.problems import builtin; from core.runner import warm_up; \
+builtin('mobile_platform'); warm_up()"
 
 EXPOSE 8000 5555
 CMD ["crdesign", "serve", "--host", "0.0.0.0", "--port", "8000"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 import shlex
 import shutil
@@ -12,12 +13,14 @@ from urllib.parse import urlsplit
 
 import pytest
 import yaml
+from compose_harness import compose_command
 
 from worker.settings import Settings
 
 ROOT = Path(__file__).resolve().parents[2]
 COMPOSE = ROOT / "docker-compose.yml"
 DOCKERFILE = ROOT / "deploy" / "Dockerfile"
+STANDIN_OVERRIDE = ROOT / "deploy" / "standin" / "docker-compose.standin.yml"
 K8S = ROOT / "deploy" / "k8s"
 DEPLOY_DOC = ROOT / "docs" / "DEPLOY.md"
 
@@ -49,9 +52,8 @@ def seconds(duration: str | float) -> float:
 
 
 def shell_default(value: object) -> str:
-    """The value compose uses when the variable is not set in the shell: ``${X:-d}`` -> d."""
-    m = re.fullmatch(r"\$\{\w+:?-(.*)\}", str(value))
-    return m.group(1) if m else str(value)
+    """The value compose uses when no variable is set in the shell: ``${X:-d}`` -> d."""
+    return re.sub(r"\$\{\w+:?-([^}]*)\}", r"\1", str(value))
 
 
 # ----------------------------------------------------------------------------- compose
@@ -125,8 +127,9 @@ def test_compose_one_image_built_from_the_dockerfile(services):
 
 
 def test_compose_ports_and_start_order(services):
-    assert any(str(p).endswith("8000:8000") for p in services["api"]["ports"])
-    assert any(str(p).endswith(":5555") for p in services["flower"]["ports"])
+    # the API on every interface, Flower (no authentication) on the host's loopback only
+    assert [shell_default(p) for p in services["api"]["ports"]] == ["8000:8000"]
+    assert [shell_default(p) for p in services["flower"]["ports"]] == ["127.0.0.1:5555:5555"]
     for name in PYTHON_SERVICES:
         assert services[name]["depends_on"]["redis"]["condition"] == "service_healthy", name
 
@@ -168,26 +171,41 @@ def test_compose_environment_is_valid_for_the_service(services, monkeypatch):
     assert settings.visibility_timeout > settings.eval_time_limit
 
 
-def test_compose_config_with_docker_cli():
+@pytest.mark.parametrize(
+    "files", [[COMPOSE], [COMPOSE, STANDIN_OVERRIDE]], ids=["shipped", "standin"]
+)
+def test_compose_config_with_docker_cli(files):
     """`docker compose config` validates against the compose schema; it needs no daemon."""
-    if shutil.which("docker") is None:
+    if shutil.which("docker") is None and shutil.which("docker-compose") is None:
         pytest.skip("no docker CLI")
     try:
-        version = subprocess.run(["docker", "compose", "version"], capture_output=True, timeout=30)
-        if version.returncode != 0:
-            pytest.skip("no docker compose plugin")
-        done = subprocess.run(
-            ["docker", "compose", "-f", str(COMPOSE), "config", "-q"],
-            capture_output=True,
-            text=True,
-            timeout=60,
-            cwd=ROOT,
-        )
+        compose = compose_command()
+    except (RuntimeError, FileNotFoundError, subprocess.TimeoutExpired):
+        pytest.skip("neither docker compose nor docker-compose is installed")
+    env = {**os.environ, "CRDESIGN_BASE_IMAGE": "base:1", "CRDESIGN_REDIS_IMAGE": "redis:1"}
+    args = [a for f in files for a in ("-f", str(f))]
+    try:
+        done = subprocess.run([*compose, *args, "config", "-q"], capture_output=True, text=True,
+                              timeout=60, cwd=ROOT, env=env)  # fmt: skip
     except subprocess.TimeoutExpired:
         pytest.skip("docker compose did not answer")
     if done.returncode != 0 and "daemon" in done.stderr.lower():
         pytest.skip(f"docker compose needs a daemon here: {done.stderr.strip()}")
     assert done.returncode == 0, done.stderr
+
+
+def test_standin_override_swaps_only_images():
+    """The stand-in override changes images and build arguments, nothing a user runs."""
+    override = yaml.safe_load(STANDIN_OVERRIDE.read_text())["services"]
+    shipped = yaml.safe_load(COMPOSE.read_text())["services"]
+    assert set(override) == set(shipped)
+    assert set(override.pop("redis")) == {"image"}
+    for name, service in override.items():
+        assert set(service) == {"image", "build"}, name
+        assert set(service["build"]) == {"args", "network"}, name
+        assert set(service["build"]["args"]) == {"BASE_IMAGE"}, name
+        assert shell_default(service["image"]) == shipped[name]["image"], name
+    assert os.access(STANDIN_OVERRIDE.parent / "build-images.sh", os.X_OK)
 
 
 # ----------------------------------------------------------------------------- Kubernetes
@@ -346,16 +364,41 @@ def dockerfile() -> list[tuple[str, str]]:
     return instructions
 
 
+def shell_commands(line: str) -> list[list[str]]:
+    """The words of each command in a shell line, split at ``&&``, ``||`` and ``;`` outside
+    quotes."""
+    lexer = shlex.shlex(line, posix=True, punctuation_chars=";&|")
+    lexer.whitespace_split = True
+    commands: list[list[str]] = [[]]
+    for token in lexer:
+        if token in ("&&", "||", ";"):
+            commands.append([])
+        else:
+            commands[-1].append(token)
+    return [c for c in commands if c]
+
+
+def test_dockerfile_builds_on_the_official_python_image_by_default():
+    instructions = dockerfile()
+    assert instructions[0] == ("ARG", "BASE_IMAGE=python:3.11-slim")
+    assert [rest for keyword, rest in instructions if keyword == "FROM"] == ["${BASE_IMAGE}"]
+
+
+def test_build_context_leaves_out_the_checkout_state():
+    # at the root, where every builder reads it (the classic one and docker-compose 1.x too)
+    patterns = (ROOT / ".dockerignore").read_text().split()
+    assert {".git", ".venv", "**/__pycache__", "runs"} <= set(patterns)
+    assert not (DOCKERFILE.parent / "Dockerfile.dockerignore").exists()
+
+
 def test_dockerfile_installs_the_project_and_flower():
     instructions = dockerfile()
-    assert instructions[0] == ("FROM", "python:3.11-slim")
     installs = [
         words[words.index("install") + 1 :]
         for keyword, rest in instructions
         if keyword == "RUN"
-        for step in re.split(r"&&|;", rest)
-        if (words := shlex.split(step))[:2] == ["pip", "install"]
-        or words[:4] == ["python", "-m", "pip", "install"]
+        for words in shell_commands(rest)
+        if words[:2] == ["pip", "install"] or words[:4] == ["python", "-m", "pip", "install"]
     ]
     packages = [p for args in installs for p in args if not p.startswith("-")]
     assert "." in packages, "the image installs the project with `pip install .`"
