@@ -1,0 +1,179 @@
+"""The compose stack in real containers on this machine's Docker engine, for test_compose.
+
+Installs Docker from Debian's packages when it is missing, starts dockerd when none answers,
+builds the stand-in base images (deploy/standin/, kept between runs by tag) and the crdesign
+image, and runs docker compose under a project name of its own, so that the containers,
+network, volume and image it made can all be removed afterwards.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import time
+import uuid
+from collections.abc import Sequence
+from pathlib import Path
+
+import httpx
+
+ROOT = Path(__file__).resolve().parents[2]
+OVERRIDE = ROOT / "deploy" / "standin" / "docker-compose.standin.yml"
+STANDIN_SCRIPT = ROOT / "deploy" / "standin" / "build-images.sh"
+# command -> the Debian package that brings it
+PACKAGES = {"dockerd": "docker.io", "docker": "docker.io", "debootstrap": "debootstrap"}
+
+
+def run(args: Sequence[str], timeout: float, env: dict[str, str] | None = None, **kw) -> str:
+    """Run a command; its output, or an error that shows what it printed."""
+    done = subprocess.run(
+        list(args), capture_output=True, text=True, timeout=timeout, env=env, cwd=ROOT, **kw
+    )
+    if done.returncode != 0:
+        out = done.stdout[-3000:] + done.stderr[-3000:]
+        raise RuntimeError(f"{' '.join(args)} exited {done.returncode}:\n{out}")
+    return done.stdout
+
+
+def docker_answers() -> bool:
+    if shutil.which("docker") is None:
+        return False
+    try:
+        return subprocess.run(["docker", "info"], capture_output=True, timeout=30).returncode == 0
+    except subprocess.TimeoutExpired:
+        return False
+
+
+def compose_command() -> list[str]:
+    """`docker compose` (v2) where the plugin is there, else Debian's docker-compose (1.x)."""
+    probe = subprocess.run(["docker", "compose", "version"], capture_output=True, timeout=30)
+    if probe.returncode == 0:
+        return ["docker", "compose"]
+    if shutil.which("docker-compose"):
+        return ["docker-compose"]
+    raise RuntimeError("neither `docker compose` nor docker-compose is installed")
+
+
+def missing_packages() -> list[str]:
+    wanted = {pkg for cmd, pkg in PACKAGES.items() if shutil.which(cmd) is None}
+    if shutil.which("docker-compose") is None:
+        try:
+            compose_command()
+        except (RuntimeError, FileNotFoundError):
+            wanted.add("docker-compose")
+    return sorted(wanted)
+
+
+def install_packages(packages: list[str]) -> None:
+    env = {**os.environ, "DEBIAN_FRONTEND": "noninteractive"}
+    run(["apt-get", "update", "-qq"], timeout=600, env=env)
+    run(["apt-get", "install", "-y", "-qq", *packages], timeout=900, env=env)
+
+
+class Engine:
+    """The Docker engine: the one that answers, or a dockerd started here (and stopped by
+    stop() when no other containers run on it)."""
+
+    def __init__(self, logdir: Path):
+        self.log = logdir / "dockerd.log"
+        self.proc: subprocess.Popen[bytes] | None = None
+
+    def start(self) -> None:
+        if docker_answers():
+            return
+        # No iptables rules: containers reach one another on compose's network and the host's
+        # loopback through the published ports, and nothing beyond this machine. The storage
+        # driver is dockerd's own choice (overlay2 where the kernel has it, else vfs).
+        with open(self.log, "ab") as log:
+            self.proc = subprocess.Popen(
+                ["dockerd", "--iptables=false"], stdout=log, stderr=subprocess.STDOUT,
+                start_new_session=True,
+            )  # fmt: skip
+        deadline = time.monotonic() + 60
+        while not docker_answers():
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError("dockerd did not start:\n" + self.log.read_text()[-3000:])
+            time.sleep(0.5)
+
+    def stop(self) -> str:
+        """Stop the dockerd started here; what was done, for the test's report."""
+        if self.proc is None:
+            return "left the running Docker engine as it was"
+        if run(["docker", "ps", "-q"], timeout=60).strip():
+            return "left dockerd running: other containers use it"
+        self.proc.terminate()
+        try:
+            self.proc.wait(60)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(10)
+        return "stopped the dockerd it had started"
+
+
+class Stack:
+    """docker-compose.yml with the stand-in override under a private project name, the API
+    on a free loopback port."""
+
+    def __init__(self, base_image: str, redis_image: str, api_port: int, flower_port: int):
+        self.project = f"crdesign-test-{uuid.uuid4().hex[:8]}"
+        self.image = f"crdesign-compose-test:{self.project.rsplit('-', 1)[1]}"
+        self.url = f"http://127.0.0.1:{api_port}"
+        self.flower_url = f"http://127.0.0.1:{flower_port}"
+        # only the settings given here reach compose's ${...}: none from the caller's shell
+        env = {k: v for k, v in os.environ.items() if not k.startswith("CRDESIGN_")}
+        env.update(
+            CRDESIGN_BASE_IMAGE=base_image,
+            CRDESIGN_REDIS_IMAGE=redis_image,
+            CRDESIGN_IMAGE=self.image,
+            CRDESIGN_API_PUBLISH=f"127.0.0.1:{api_port}",
+            CRDESIGN_FLOWER_PORT=str(flower_port),
+        )
+        self.env = env
+        self.argv = [*compose_command(), "-p", self.project, "-f", "docker-compose.yml",
+                     "-f", str(OVERRIDE.relative_to(ROOT))]  # fmt: skip
+
+    def compose(self, *args: str, timeout: float = 600) -> str:
+        return run([*self.argv, *args], timeout=timeout, env=self.env)
+
+    def build(self) -> None:
+        # the three Python services share one image: building the API's builds it
+        self.compose("build", "api", timeout=1800)
+
+    def up(self, workers: int) -> None:
+        self.compose("up", "-d", "--no-build", "--scale", f"worker={workers}")
+
+    def containers(self, service: str) -> list[str]:
+        """Ids of the service's containers, running or not."""
+        return self.compose("ps", "-q", service).split()
+
+    def running(self, container: str) -> bool:
+        state = run(["docker", "inspect", "-f", "{{.State.Running}}", container], timeout=60)
+        return state.strip() == "true"
+
+    def logs(self, container: str) -> str:
+        done = subprocess.run(["docker", "logs", container], capture_output=True, text=True,
+                              timeout=60)  # fmt: skip
+        return done.stdout + done.stderr
+
+    def wait_ready(self, workers: int, timeout: float = 300) -> list[str]:
+        """Wait until /readyz answers 200 with at least this many live workers; their names."""
+        deadline = time.monotonic() + timeout
+        last = "no answer"
+        while time.monotonic() < deadline:
+            try:
+                r = httpx.get(f"{self.url}/readyz", timeout=5)
+                last = f"{r.status_code} {r.text}"
+                if r.status_code == 200 and len(r.json()["workers"]) >= workers:
+                    return list(r.json()["workers"])
+            except httpx.HTTPError as exc:
+                last = repr(exc)
+            time.sleep(0.5)
+        raise AssertionError(f"not ready with {workers} workers in {timeout} s: {last}")
+
+    def remove(self) -> None:
+        """Containers, network and volume of the project, then its image."""
+        try:
+            self.compose("down", "-v", "--remove-orphans", "-t", "10", timeout=900)
+        finally:
+            subprocess.run(["docker", "rmi", "-f", self.image], capture_output=True, timeout=600)

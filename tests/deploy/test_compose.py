@@ -1,0 +1,271 @@
+"""docker compose for real: the shipped stack in containers built from deploy/Dockerfile.
+
+A job over the published port equals the in-process run with 2 and 3 worker containers,
+after `--scale worker=3` mid-job and after one worker container is killed mid-job, and the
+finished jobs are still there after `down` and `up` (the redis-data volume). Only the base
+images are local stand-ins (deploy/standin/): this machine cannot pull from Docker Hub.
+
+Runs in CI (CI set) or with CRDESIGN_COMPOSE_TEST=1; CRDESIGN_COMPOSE_TEST=0 skips it. It
+installs Docker from Debian's packages and starts dockerd when needed (as root), and removes
+every container, network, volume and image it made except the stand-in base images, which it
+reuses by tag (deploy/standin/build-images.sh).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+import httpx
+import pytest
+from compose_harness import (
+    STANDIN_SCRIPT,
+    Engine,
+    Stack,
+    docker_answers,
+    install_packages,
+    missing_packages,
+    run,
+)
+from support import free_port
+
+from core.runner import LocalEvaluator, Run, run_local
+from core.spec import ProblemSpec
+from worker.engine import job_settings
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(2400)]
+
+TOKEN = {"Authorization": "Bearer change-me-alice"}  # docker-compose.yml's placeholder
+# mobile_platform in fast mode: long enough (about 30 s on 2 idle cores) that scaling and a
+# kill land mid-job; every job here runs this spec, so one in-process run is the reference.
+BODY = {
+    "problem": ProblemSpec.builtin("mobile_platform").model_dump(mode="json", exclude_none=True),
+    "algorithm": "eda", "population": 24, "generations": 10, "seed": 11, "mode": "fast",
+}  # fmt: skip
+TOTAL = BODY["population"] * BODY["generations"]
+RECOVERY_BOUND = 30.0  # s from a worker's death to its job's end (docs/DEPLOY.md)
+
+
+def wanted() -> bool:
+    flag = os.environ.get("CRDESIGN_COMPOSE_TEST")
+    return flag == "1" if flag is not None else bool(os.environ.get("CI"))
+
+
+def unavailable(reason: str) -> None:
+    """Fail where the test must run (CI), skip elsewhere."""
+    if os.environ.get("CI"):
+        pytest.fail(reason)
+    pytest.skip(reason)
+
+
+@dataclass
+class Figures:
+    """Measured times, printed at the end of the module (seconds)."""
+
+    lines: list[str] = field(default_factory=list)
+
+    def add(self, what: str, seconds: float) -> None:
+        self.lines.append(f"compose: {what}: {seconds:.1f} s")
+
+
+@pytest.fixture(scope="module")
+def figures(request) -> Iterator[Figures]:
+    figs = Figures()
+    yield figs
+    # past pytest's output capture, so that CI's log shows them
+    plugins = request.config.pluginmanager
+    reporter = plugins.get_plugin("terminalreporter")
+    with plugins.get_plugin("capturemanager").global_and_fixture_disabled():
+        for line in figs.lines:
+            reporter.write_line(line)
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory, figures) -> Iterator[Stack]:
+    if not wanted():
+        pytest.skip("the compose test runs in CI or with CRDESIGN_COMPOSE_TEST=1")
+    root = os.geteuid() == 0
+    missing = missing_packages()
+    if missing:
+        if not root:
+            unavailable(f"needs {', '.join(missing)} (Debian's packages; installing needs root)")
+        t0 = time.monotonic()
+        install_packages(missing)
+        figures.add(f"apt-get install {' '.join(missing)}", time.monotonic() - t0)
+    if not root and not docker_answers():
+        unavailable("no Docker engine answers, and starting dockerd needs root")
+    engine = Engine(tmp_path_factory.mktemp("dockerd"))
+    engine.start()
+    stack = None
+    try:
+        t0 = time.monotonic()
+        base, redis = run([str(STANDIN_SCRIPT)], timeout=1800).split()
+        figures.add("stand-in base images (built, or found by tag)", time.monotonic() - t0)
+        stack = Stack(base, redis, api_port=free_port(), flower_port=free_port())
+        t0 = time.monotonic()
+        stack.build()
+        figures.add("crdesign image build", time.monotonic() - t0)
+        t0 = time.monotonic()
+        stack.up(workers=2)
+        stack.wait_ready(2)
+        figures.add("up --scale worker=2 until /readyz lists 2 workers", time.monotonic() - t0)
+        yield stack
+    finally:
+        if stack is not None:
+            stack.remove()
+        figures.lines.append(f"compose: {engine.stop()}")
+
+
+@pytest.fixture(scope="module")
+def reference(figures) -> dict:
+    """The in-process run of BODY (what `crdesign optimize` computes)."""
+    t0 = time.monotonic()
+    problem = ProblemSpec.model_validate(BODY["problem"]).to_problem()
+    with LocalEvaluator(problem, BODY["mode"], workers=1) as ev:
+        state = run_local(Run(problem, job_settings(BODY, problem)), ev).to_state()
+    figures.add("the in-process reference run, 1 process", time.monotonic() - t0)
+    return state
+
+
+def submit(stack: Stack) -> str:
+    # the API voxelises the workspace before it answers
+    r = httpx.post(f"{stack.url}/v1/jobs", json=BODY, headers=TOKEN, timeout=300)
+    assert r.status_code == 202, r.text
+    return str(r.json()["id"])
+
+
+def snapshot(stack: Stack, jid: str) -> dict:
+    r = httpx.get(f"{stack.url}/v1/jobs/{jid}", headers=TOKEN, timeout=30)
+    assert r.status_code == 200, r.text
+    return dict(r.json())
+
+
+def wait(stack: Stack, jid: str, until=lambda job: False, timeout: float = 900) -> dict:
+    """Poll until the job has ended or ``until`` holds."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        job = snapshot(stack, jid)
+        if job["state"] in ("succeeded", "failed", "cancelled") or until(job):
+            return job
+        time.sleep(0.25)
+    raise AssertionError(f"job {jid} did not get there in {timeout} s: {job}")
+
+
+def result(stack: Stack, jid: str) -> dict:
+    r = httpx.get(f"{stack.url}/v1/jobs/{jid}/result", headers=TOKEN, timeout=60)
+    assert r.status_code == 200, r.text
+    return dict(r.json())
+
+
+def strip(history: list[dict]) -> list[dict]:
+    return [{k: v for k, v in h.items() if k != "eval_seconds"} for h in history]
+
+
+def assert_in_process_result(stack: Stack, jid: str, reference: dict) -> None:
+    job = wait(stack, jid)
+    assert job["state"] == "succeeded", job
+    assert job["evaluations_done"] == TOTAL  # nothing lost, nothing counted twice
+    res = result(stack, jid)
+    best = min((e for e in reference["evaluations"] if e["feasible"]), key=lambda e: e["objective"])
+    assert res["best"]["x"] == best["x"]
+    assert res["best"]["objective"] == best["objective"]
+    assert strip(res["history"]) == strip(reference["history"])
+
+
+def timed_job(stack: Stack, reference: dict) -> tuple[str, float]:
+    t0 = time.monotonic()
+    jid = submit(stack)
+    assert_in_process_result(stack, jid, reference)
+    return jid, time.monotonic() - t0
+
+
+def evaluations_logged(log: str) -> int:
+    """Evaluation tasks a worker's log shows finished."""
+    return len(re.findall(r"Task crdesign\.evaluate\w*\[[^\]]+\] succeeded", log))
+
+
+FINISHED: list[str] = []  # ids of the jobs this module finished, for the persistence check
+
+
+def test_job_with_two_workers_equals_the_in_process_run(stack, reference, figures):
+    jid, seconds = timed_job(stack, reference)
+    FINISHED.append(jid)
+    figures.add(f"job {BODY['population']} x {BODY['generations']} with 2 workers", seconds)
+
+
+def test_flower_answers_on_loopback(stack):
+    deadline = time.monotonic() + 120
+    while True:
+        try:
+            r = httpx.get(f"{stack.flower_url}/healthcheck", timeout=5)
+            break
+        except httpx.HTTPError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(1)
+    assert (r.status_code, r.text) == (200, "OK")
+
+
+def test_scale_to_three_workers_mid_job(stack, reference, figures):
+    before = set(stack.containers("worker"))
+    assert len(before) == 2
+    jid = submit(stack)
+    wait(stack, jid, until=lambda job: job["generation"] >= 1)
+    stack.up(workers=3)
+    now = set(stack.containers("worker"))
+    assert before < now and len(now) == 3, "scaling up restarted or lost a worker"
+    (new,) = now - before
+    job = wait(stack, jid)
+    assert job["state"] == "succeeded", job
+    assert job["generation"] > 1, "the job ended before the third worker could join"
+    assert evaluations_logged(stack.logs(new)) > 0, "the new worker took no evaluation"
+    assert_in_process_result(stack, jid, reference)
+    FINISHED.append(jid)
+    stack.wait_ready(3)
+    jid, seconds = timed_job(stack, reference)
+    FINISHED.append(jid)
+    figures.add(f"job {BODY['population']} x {BODY['generations']} with 3 workers", seconds)
+
+
+def test_worker_container_killed_mid_job(stack, reference, figures):
+    workers = stack.containers("worker")
+    assert len(workers) == 3
+    jid = submit(stack)
+    # A quarter into the last generation: every worker still holds an evaluation message, and
+    # so little work is left that the time from the kill to the job's end is the recovery.
+    p, g = BODY["population"], BODY["generations"]
+    at = (g - 1) * p + p // 4
+    wait(stack, jid, until=lambda j: j["evaluations_done"] >= at)
+    victim = workers[0]
+    run(["docker", "kill", victim], timeout=60)  # what `docker compose kill` sends, to one
+    t_kill = time.monotonic()
+    job = wait(stack, jid)
+    seconds = time.monotonic() - t_kill
+    figures.add(f"SIGKILL of one of 3 worker containers at evaluation {at} of {TOTAL} to the "
+                "job's end", seconds)  # fmt: skip
+    assert job["state"] == "succeeded", job
+    assert seconds < RECOVERY_BOUND
+    assert_in_process_result(stack, jid, reference)
+    FINISHED.append(jid)
+    # `docker kill` counts as stopped by hand: restart: unless-stopped does not bring it back
+    figures.lines.append(
+        f"compose: killed worker container running afterwards: {stack.running(victim)}"
+    )
+
+
+def test_down_and_up_keep_the_finished_jobs(stack, figures):
+    assert FINISHED, "no finished job to look for"
+    before = {jid: (snapshot(stack, jid), result(stack, jid)) for jid in FINISHED}
+    t0 = time.monotonic()
+    stack.compose("down", "-t", "30")  # the containers and network go; the volume stays
+    assert stack.containers("redis") == []
+    stack.up(workers=2)
+    stack.wait_ready(2)
+    figures.add("down, then up --scale worker=2 until ready", time.monotonic() - t0)
+    after = {jid: (snapshot(stack, jid), result(stack, jid)) for jid in FINISHED}
+    assert json.dumps(after, sort_keys=True) == json.dumps(before, sort_keys=True)
+    assert all(job["state"] == "succeeded" for job, _ in after.values())
