@@ -35,7 +35,7 @@ from support import free_port
 
 from core.runner import LocalEvaluator, Run, run_local
 from core.spec import ProblemSpec
-from worker.engine import job_settings
+from worker.jobs import job_settings
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(2400)]
 
@@ -126,7 +126,7 @@ def reference(figures) -> dict:
     t0 = time.monotonic()
     problem = ProblemSpec.model_validate(BODY["problem"]).to_problem()
     with LocalEvaluator(problem, BODY["mode"], workers=1) as ev:
-        state = run_local(Run(problem, job_settings(BODY, problem)), ev).to_state()
+        state = run_local(Run(problem, job_settings(BODY)), ev).to_state()
     figures.add("the in-process reference run, 1 process", time.monotonic() - t0)
     return state
 
