@@ -13,6 +13,7 @@ and the exact obstacle distances before it counts.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from functools import cache
@@ -36,6 +37,8 @@ from core.reachability import _lookup_table as lookup_table
 from core.sampling import iter_samples, samples
 
 if TYPE_CHECKING:
+    from core.problem import Robot
+    from core.torque_ik import TorqueIKResult
     from core.workspace import Workspace
 
 SEED_CELL_LIMIT = 2**25  # cells x direction bins of the seed table (8 bytes each)
@@ -256,3 +259,58 @@ def estimate_constrained(
             "seed_cells": float(seen_cells),
         },
     )
+
+
+def keep_constraints(
+    res: TorqueIKResult,
+    reach: Reachability,
+    lengths: np.ndarray,
+    robot: Robot,
+    targets: np.ndarray,
+    constraints: TaskConstraints,
+    eps: float,
+) -> TorqueIKResult:
+    """The least-torque configurations of res, each made to keep the task constraints.
+
+    The torque IK descends on the tip's manifold alone. Where its result leaves the approach
+    cone or touches an obstacle, the constrained IK projects it back (tip on the target,
+    tangent inside the cone, clear), and the target keeps whichever of that projection and
+    its reachability certificate has the lower torque; with neither, it is not reached.
+    Every configuration returned as a success passes the exact replay.
+    """
+    from core.statics import tip_and_torques, torque_objective
+
+    frame0 = robot.frame0
+    idx = np.flatnonzero(res.success)
+    ok = constraints.replay(lengths, res.kappa[idx], res.theta[idx], frame0, idx)[0]
+    bad = idx[~ok]
+    if not bad.size:
+        return res
+    ap = constraints.approach
+    sol = constrained_ik(
+        lengths, robot.r_min, frame0, targets[bad], res.kappa[bad][:, None],
+        res.theta[bad][:, None], directions=None if ap is None else ap.directions[bad],
+        max_angle=None if ap is None else ap.max_angle, obstacles=constraints.obstacles,
+        eps=eps, max_iter=60,
+    )  # fmt: skip
+
+    def costs(kappa: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        _, taus = tip_and_torques(
+            lengths, kappa, theta, frame0, robot.payload, robot.masses, robot.gravity
+        )
+        return torque_objective(taus)[1]
+
+    proj_cost = np.where(sol.success, costs(sol.kappa, sol.theta), np.inf)
+    cert = reach.reached[bad]
+    cert_cost = np.full(bad.size, np.inf)
+    if cert.any():
+        cert_cost[cert] = costs(reach.kappa[bad[cert]], reach.theta[bad[cert]])
+    use_proj = proj_cost <= cert_cost
+    kappa, theta = res.kappa.copy(), res.theta.copy()
+    cost, success = res.cost.copy(), res.success.copy()
+    kappa[bad] = np.where(use_proj[:, None], sol.kappa, reach.kappa[bad])
+    theta[bad] = np.where(use_proj[:, None], sol.theta, reach.theta[bad])
+    best = np.minimum(proj_cost, cert_cost)
+    success[bad] = np.isfinite(best)
+    cost[bad] = np.where(np.isfinite(best), best, res.cost[bad])
+    return dataclasses.replace(res, kappa=kappa, theta=theta, cost=cost, success=success)

@@ -205,7 +205,8 @@ class Problem:
         The torque IK is seeded with the reachability certificate (a configuration on the
         target) and the nearest samples of a fixed pool. A target only the position IK
         reached keeps its certificate's torque; one nobody reached is costed at the closest
-        configuration found, so dropping a hard target cannot lower the objective.
+        configuration found, so dropping a hard target cannot lower the objective. With task
+        constraints every pose keeps them (core.constrained.keep_constraints).
         """
         from core.statics import tip_and_torques, torque_objective
         from core.torque_ik import default_seeds, min_torque_ik
@@ -223,6 +224,10 @@ class Problem:
             lengths, rb.r_min, frame0, pts, np.concatenate([cert, seeds], axis=1),
             payload=rb.payload, joint_masses=rb.masses, gravity=rb.gravity, eps=self.epsilon,
         )  # fmt: skip
+        if self.constraints is not None:
+            from core.constrained import keep_constraints
+
+            res = keep_constraints(res, reach, lengths, rb, pts, self.constraints, self.epsilon)
         cost = res.cost.copy()
         only_pos = ok & ~res.success
         if only_pos.any():

@@ -9,7 +9,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any, cast
 
+import numpy as np
 import pydantic
+import trimesh
 import yaml
 from pydantic import (
     AfterValidator,
@@ -26,6 +28,14 @@ from pydantic.json_schema import JsonSchemaValue
 from pydantic_core import CoreSchema
 
 from core import problems
+from core.constraints import (
+    DEFAULT_CLEARANCE,
+    MAX_OBSTACLES,
+    Approach,
+    Obstacle,
+    Obstacles,
+    TaskConstraints,
+)
 from core.kinematics import base_frame
 from core.objectives import DEFAULT_OBJECTIVE, ObjectiveName
 from core.problem import PARTS, Problem, Robot
@@ -38,6 +48,7 @@ from core.workspace import (
     MIN_PITCH,
     Workspace,
 )
+from core.workspace import _parse_stl as parse_stl
 
 MAX_JOINTS = 12
 MAX_POPULATION = 10_000
@@ -56,6 +67,7 @@ MAX_GRAVITY = 100.0  # m/s^2 per component (about 10 g)
 MAX_DIRECTION = 1e6  # components of base_tangent and base_normal (normalised)
 MIN_EPSILON, MAX_EPSILON = 1e-3, 100.0  # cm
 MAX_SIGMA = 1e6  # objective units per percentage point
+MIN_CLEARANCE, MAX_CLEARANCE = 0.05, 100.0  # cm
 ID_PATTERN = r"^[0-9a-f]{32}$"
 """Job and workspace ids as the service makes them (uuid4 hex)."""
 
@@ -95,6 +107,26 @@ def _direction(v: tuple[float, float, float]) -> tuple[float, float, float]:
 
 
 Direction = Annotated[tuple[DirComponent, DirComponent, DirComponent], AfterValidator(_direction)]
+MaxAngle = Annotated[float, _number(hi=180.0, gt=0.0)]
+Clearance = Annotated[float, _number(MIN_CLEARANCE, MAX_CLEARANCE)]
+
+
+def _point(v: tuple[float, ...]) -> tuple[float, ...]:
+    # [x, y, z] is a target, [x, y, z, nx, ny, nz] a target with its approach direction
+    if len(v) not in (3, 6):
+        raise ValueError(
+            "a point is [x, y, z] or, with its approach direction, [x, y, z, nx, ny, nz]"
+        )
+    if len(v) == 6 and not math.hypot(*v[3:]) >= 1e-6:
+        raise ValueError("the direction (nx, ny, nz) must be a non-zero vector (length >= 1e-6)")
+    return v
+
+
+Point = Annotated[
+    tuple[Coord, ...],
+    AfterValidator(_point),
+    Field(json_schema_extra={"minItems": 3, "maxItems": 6}),
+]
 
 
 class _Spec(BaseModel):
@@ -102,6 +134,99 @@ class _Spec(BaseModel):
 
 
 # ----------------------------------------------------------------------------- workspace
+
+
+class ApproachSpec(_Spec):
+    """The approach constraint: the tip tangent within max_angle of the direction."""
+
+    direction: Direction | None = Field(
+        default=None,
+        description="Direction the tool travels into every target, robot frame (non-zero; "
+        "normalised). Leave it out when the targets carry their own: points given as "
+        "[x, y, z, nx, ny, nz], or a built-in with directions.",
+    )
+    max_angle: MaxAngle = Field(
+        description="Largest angle between the tip tangent and the direction, degrees, in (0, 180]."
+    )
+
+
+class BoxSpec(_Spec):
+    """An axis-aligned box, cm, robot frame."""
+
+    min: Position = Field(description="Minimum corner, cm.")
+    max: Position = Field(description="Maximum corner, cm (larger in every coordinate).")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> BoxSpec:
+        if not all(a < b for a, b in zip(self.min, self.max, strict=True)):
+            raise ValueError("max must exceed min in every coordinate")
+        return self
+
+    def mesh(self) -> trimesh.Trimesh:
+        lo, hi = np.array(self.min), np.array(self.max)
+        mesh = trimesh.creation.box(extents=hi - lo)
+        mesh.apply_translation((lo + hi) / 2)
+        return mesh
+
+
+class ObstacleSpec(_Spec):
+    """One obstacle: exactly one of builtin, file or box. The robot's centre line must stay
+    the problem's clearance away from it (docs/METHOD.md, Task constraints)."""
+
+    builtin: str | None = Field(
+        default=None,
+        description="Name of an obstacle mesh shipped with crdesign.",
+        json_schema_extra={"enum": list(problems.OBSTACLES)},
+    )
+    file: str | None = Field(
+        default=None,
+        min_length=1,
+        description="Path to a watertight STL file (units cm); a relative path is resolved "
+        "against the spec file's directory. Not accepted by the HTTP API.",
+    )
+    box: BoxSpec | None = Field(default=None, description="An axis-aligned box.")
+    label: str | None = Field(
+        default=None, max_length=200, description="A name for messages and views."
+    )
+
+    @field_validator("builtin")
+    @classmethod
+    def _known_obstacle(cls, v: str | None) -> str | None:
+        if v is not None and v not in problems.OBSTACLES:
+            raise ValueError(
+                f"unknown built-in obstacle {v!r}; choose one of {', '.join(problems.OBSTACLES)}"
+            )
+        return v
+
+    @model_validator(mode="after")
+    def _exactly_one(self) -> ObstacleSpec:
+        given = [k for k in ("builtin", "file", "box") if getattr(self, k) is not None]
+        if len(given) != 1:
+            got = " and ".join(given) if given else "none"
+            raise ValueError(f"give exactly one of builtin, file or box (got {got})")
+        return self
+
+    def to_obstacle(
+        self, base_dir: str | Path | None = None, *, allow_paths: bool = True
+    ) -> Obstacle:
+        """The Obstacle (ValueError with a user-facing message)."""
+        if self.builtin is not None:
+            return Obstacle(problems.obstacle_mesh(self.builtin), self.label or self.builtin)
+        if self.box is not None:
+            return Obstacle(self.box.mesh(), self.label or "box")
+        assert self.file is not None
+        if not allow_paths:
+            raise ValueError("file: file paths are not accepted here; use builtin or box")
+        path = Path(self.file).expanduser()
+        if not path.is_absolute() and base_dir is not None:
+            path = Path(base_dir) / path
+        try:
+            data = path.read_bytes()
+        except OSError as exc:
+            raise ValueError(f"cannot read STL file {str(path)!r}: {exc.strerror or exc}") from exc
+        vertices, faces = parse_stl(data)
+        mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=True)
+        return Obstacle(mesh, self.label or path.name)
 
 
 class WorkspaceSpec(_Spec):
@@ -120,12 +245,13 @@ class WorkspaceSpec(_Spec):
             "the spec file's directory. Not accepted by the HTTP API: upload and use id."
         ),
     )
-    points: list[Position] | None = Field(
+    points: list[Point] | None = Field(
         default=None,
         min_length=1,
         max_length=MAX_POINTS,
         description=f"Explicit target points [[x, y, z], ...], cm; at most {MAX_POINTS} "
-        f"points, each coordinate within +-{MAX_COORD:g}.",
+        f"points, each coordinate within +-{MAX_COORD:g}. A point may carry its approach "
+        "direction, [x, y, z, nx, ny, nz] (all points or none; give approach.max_angle).",
     )
     id: str | None = Field(
         default=None,
@@ -137,6 +263,11 @@ class WorkspaceSpec(_Spec):
         description=f"Voxel edge for STL workspaces (and the seeding grid of point lists), "
         f"cm, in [{MIN_PITCH:g}, {MAX_PITCH:g}]. The grid (with a 3-cell margin per side) "
         "may have at most 20,000,000 cells.",
+    )
+    approach: ApproachSpec | None = Field(
+        default=None,
+        description="How the tool must arrive at every target: within max_angle of a "
+        "direction (docs/METHOD.md, Task constraints). Default: the built-in's, else none.",
     )
 
     @field_validator("builtin")
@@ -154,7 +285,44 @@ class WorkspaceSpec(_Spec):
         if len(given) != 1:
             got = " and ".join(given) if given else "none"
             raise ValueError(f"give exactly one of builtin, stl, points or id (got {got})")
+        widths = {len(p) for p in self.points or ()}
+        if len(widths) > 1:
+            raise ValueError(
+                "points: give every point as [x, y, z] or every point as [x, y, z, nx, ny, nz]"
+            )
+        ap = self.approach
+        if widths == {6}:
+            if ap is None:
+                raise ValueError("points carry approach directions: give approach.max_angle")
+            if ap.direction is not None:
+                raise ValueError(
+                    "points carry their own approach directions: leave approach.direction out"
+                )
+        elif ap is not None and ap.direction is None and not self._has_directions:
+            raise ValueError(
+                "approach.direction is needed: these targets carry no directions of their own"
+            )
         return self
+
+    @property
+    def _has_directions(self) -> bool:
+        if self.builtin is not None:
+            return self.builtin in problems.ORIENTED
+        return self.points is not None and len(self.points[0]) == 6
+
+    def to_approach(self, ws: Workspace) -> Approach | None:
+        """The approach constraint of the built workspace ws (its targets in order), or None:
+        a uniform direction, the points' own, or the built-in's (with this max_angle)."""
+        ap = self.approach
+        ref = problems.constraints(self.builtin) if self.builtin is not None else None
+        if ap is None:
+            return ref.approach if ref is not None else None
+        if ap.direction is not None:
+            return Approach.uniform(ap.direction, ap.max_angle, ws.n_targets)
+        if self.points is not None:
+            return Approach(np.array([p[3:] for p in self.points]), ap.max_angle)
+        assert ref is not None and ref.approach is not None  # validated
+        return Approach(ref.approach.directions, ap.max_angle)
 
     @property
     def kind(self) -> str:
@@ -180,8 +348,9 @@ class WorkspaceSpec(_Spec):
         if self.builtin is not None:
             if self.pitch == DEFAULT_PITCH:
                 ws = problems.workspace(self.builtin)
-            elif self.builtin == "spot_welding":
-                points = json.loads((problems.DATA / "spot_welding_points.json").read_text())
+            elif self.builtin in problems.POINT_PROBLEMS:
+                file = problems.POINT_PROBLEMS[self.builtin]
+                points = json.loads((problems.DATA / file).read_text())
                 ws = _wrap(
                     "workspace.builtin",
                     lambda: Workspace.from_points(points, pitch=self.pitch, label=self.builtin),
@@ -210,7 +379,7 @@ class WorkspaceSpec(_Spec):
                 lambda: Workspace.from_stl(path, pitch=self.pitch, max_voxels=cap_voxels),
             )
         elif self.points is not None:
-            pts = self.points
+            pts = [p[:3] for p in self.points]
             ws = _wrap(
                 "workspace.points",
                 lambda: Workspace.from_points(pts, pitch=self.pitch, max_points=cap_points),
@@ -532,6 +701,18 @@ class ProblemSpec(_Spec):
         description="Suggested number of generations of a run (a run may set its own); "
         "default the built-in's, else the optimiser's default.",
     )
+    obstacles: list[ObstacleSpec] | None = Field(
+        default=None,
+        max_length=MAX_OBSTACLES,
+        description=f"Obstacles the robot's centre line must keep clearance from (at most "
+        f"{MAX_OBSTACLES}); default the built-in's, else none; [] for none.",
+    )
+    clearance: Clearance | None = Field(
+        default=None,
+        description=f"How far every centre-line point must stay from the obstacles, cm (body "
+        f"radius plus margin), in [{MIN_CLEARANCE:g}, {MAX_CLEARANCE:g}]; default the "
+        f"built-in's, else {DEFAULT_CLEARANCE:g}.",
+    )
     default_design: list[Finite] | None = Field(
         default=None,
         max_length=3 * MAX_JOINTS,
@@ -563,9 +744,17 @@ class ProblemSpec(_Spec):
     def builtin(cls, name: str, seed: int = 0) -> ProblemSpec:
         """The spec equivalent to core.problems.builtin(name, seed)."""
         p = problems.builtin(name, seed=seed)
+        tc = p.constraints
+        ap, obs = (None, None) if tc is None else (tc.approach, tc.obstacles)
         return cls(
             name=p.name,
-            workspace=WorkspaceSpec(builtin=name, pitch=p.workspace.pitch),
+            workspace=WorkspaceSpec(
+                builtin=name,
+                pitch=p.workspace.pitch,
+                approach=None if ap is None else ApproachSpec(max_angle=ap.max_angle),
+            ),
+            obstacles=None if obs is None else [ObstacleSpec(builtin=o.label) for o in obs.items],
+            clearance=None if obs is None else obs.clearance,
             robot=RobotSpec.from_robot(p.robot),
             objective=cast(Objective, p.objective),
             alpha=p.alpha,
@@ -625,6 +814,13 @@ class ProblemSpec(_Spec):
             design = tuple(_check_design(self.default_design, robot))
         elif ref is not None and self.robot is None:
             design = ref.default_design
+        constraints = TaskConstraints(
+            _wrap_any("workspace.approach", lambda: self.workspace.to_approach(workspace)),
+            self._obstacles(ref, self._base_dir if base_dir is None else base_dir, allow_paths),
+        )
+        if constraints.obstacles is not None:
+            obstacles = constraints.obstacles
+            _wrap_any("obstacles", lambda: obstacles.check_base(robot.base_position))
         return Problem(
             name=self.name,
             robot=robot,
@@ -636,7 +832,39 @@ class ProblemSpec(_Spec):
             epsilon=float(self.epsilon),
             ik_band_low=float(self.ik_band_low),
             default_design=design,
+            constraints=constraints,
         )
+
+    def _obstacles(
+        self, ref: Problem | None, base_dir: str | Path | None, allow_paths: bool
+    ) -> Obstacles | None:
+        """The problem's obstacles: these specs, else the built-in's (with this clearance)."""
+        held = ref.constraints.obstacles if ref is not None and ref.constraints else None
+        if self.obstacles is None and held is None:
+            if self.clearance is not None:
+                raise ValueError("clearance: it needs obstacles (give obstacles)")
+            return None
+        clearance = float(_pick(self.clearance, held.clearance if held else None,
+                                DEFAULT_CLEARANCE))  # fmt: skip
+        if self.obstacles is None:
+            assert held is not None
+            return held if clearance == held.clearance else Obstacles.build(held.items, clearance)
+        if not self.obstacles:
+            return None
+        items: list[Obstacle] = []
+        for i, o in enumerate(self.obstacles):
+            try:
+                items.append(o.to_obstacle(base_dir, allow_paths=allow_paths))
+            except ValueError as exc:
+                raise ValueError(f"obstacles.{i}: {exc}") from exc
+        return _wrap_any("obstacles", lambda: Obstacles.build(items, clearance))
+
+
+def _wrap_any(where: str, build: Callable[[], Any]) -> Any:
+    try:
+        return build()
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from exc
 
 
 def _pick(*values: Any) -> Any:
@@ -747,8 +975,11 @@ def format_validation_error(exc: pydantic.ValidationError) -> str:
 
 
 __all__ = [
+    "ApproachSpec",
+    "BoxSpec",
     "JointSpec",
     "LengthSpec",
+    "ObstacleSpec",
     "ProblemSpec",
     "RobotSpec",
     "WorkspaceResolver",

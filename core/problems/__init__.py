@@ -1,4 +1,5 @@
-"""The three recreated application problems of the paper (docs/METHOD.md), by name."""
+"""The built-in problems by name: the paper's three recreated application problems and two with
+task constraints (docs/METHOD.md)."""
 
 from __future__ import annotations
 
@@ -6,11 +7,27 @@ import json
 from functools import cache
 from pathlib import Path
 
+import trimesh
+
+from core.constraints import Approach, Obstacle, Obstacles, TaskConstraints
 from core.problem import Problem, Robot
 from core.workspace import Workspace
 
 DATA = Path(__file__).parent / "data"
-NAMES = ("mobile_platform", "deep_sea_mining", "spot_welding")
+NAMES = (
+    "mobile_platform",
+    "deep_sea_mining",
+    "spot_welding",
+    "spot_welding_oriented",
+    "through_hatch",
+)
+POINT_PROBLEMS = {
+    "spot_welding": "spot_welding_points.json",
+    "spot_welding_oriented": "spot_welding_points.json",
+}
+ORIENTED = ("spot_welding_oriented",)  # built-ins whose targets carry approach directions
+OBSTACLES = ("bulkhead",)  # obstacle meshes shipped in DATA, by name
+HATCH_CLEARANCE = 1.5  # cm: a 1 cm thick arm and half a centimetre of margin
 
 # The paper's 3-joint robot: design vector (l_b1, l_s1, l_b2, l_s2, l_b3, l_s3, l_t3),
 # top lengths of joints 1 and 2 fixed at zero (they duplicate the next joint's base).
@@ -40,10 +57,36 @@ def _robot(position, tangent, normal) -> Robot:
 @cache
 def workspace(name: str) -> Workspace:
     """The built-in problem's workspace, voxelised once per process."""
-    if name == "spot_welding":
-        points = json.loads((DATA / "spot_welding_points.json").read_text())
+    if name in POINT_PROBLEMS:
+        points = json.loads((DATA / POINT_PROBLEMS[name]).read_text())
         return Workspace.from_points(points, label=name)
     return Workspace.from_stl(DATA / f"{name}.stl", pitch=3.0, label=name)
+
+
+@cache
+def constraints(name: str) -> TaskConstraints | None:
+    """The built-in problem's task constraints (None for the paper's three), built once."""
+    from core.problems.geometry import SPOT_WELDING_MAX_ANGLE, spot_welding_normal
+
+    if name == "spot_welding_oriented":
+        n = workspace(name).n_targets
+        return TaskConstraints(Approach.uniform(spot_welding_normal(), SPOT_WELDING_MAX_ANGLE, n))
+    if name == "through_hatch":
+        wall = Obstacle(obstacle_mesh("bulkhead"), "bulkhead")
+        return TaskConstraints(obstacles=Obstacles.build([wall], HATCH_CLEARANCE))
+    return None
+
+
+def obstacle_mesh(name: str) -> trimesh.Trimesh:
+    """A shipped obstacle mesh by name (one of OBSTACLES), cm."""
+    from core.workspace import _parse_stl
+
+    if name not in OBSTACLES:
+        raise ValueError(
+            f"unknown built-in obstacle {name!r}; choose one of {', '.join(OBSTACLES)}"
+        )
+    vertices, faces = _parse_stl((DATA / "through_hatch_bulkhead.stl").read_bytes())
+    return trimesh.Trimesh(vertices=vertices, faces=faces, process=True)
 
 
 # base pose (position, tangent, normal), objective, alpha %, generations, a default design;
@@ -61,6 +104,14 @@ _SETTINGS = {
         ((75.0, 45.0, -70.0), (-1.0, 0.0, 0.0), (0.0, 0.0, 1.0)), "total_min_torque", 100.0, 30,
         [20.0, 30.0, 15.0, 25.0, 10.0, 25.0, 50.0],
     ),
+    "spot_welding_oriented": (
+        ((75.0, 45.0, -70.0), (-1.0, 0.0, 0.0), (0.0, 0.0, 1.0)), "total_min_torque", 100.0, 30,
+        [20.0, 30.0, 15.0, 25.0, 10.0, 25.0, 50.0],
+    ),
+    "through_hatch": (
+        ((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)), "total_length", 95.0, 20,
+        [16.0, 15.0, 10.0, 12.0, 8.0, 25.0, 38.0],
+    ),
 }  # fmt: skip
 GENERATIONS = {name: s[3] for name, s in _SETTINGS.items()}
 
@@ -72,5 +123,5 @@ def builtin(name: str, seed: int = 0) -> Problem:
     pose, objective, alpha, _, default = _SETTINGS[name]
     return Problem(
         name, _robot(*pose), workspace(name), objective, alpha=alpha, seed=seed,
-        default_design=tuple(default),
+        default_design=tuple(default), constraints=constraints(name),
     )  # fmt: skip

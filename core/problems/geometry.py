@@ -15,6 +15,8 @@ DATA_DIR = Path(__file__).resolve().parent / "data"
 MOBILE_PLATFORM_STL = "mobile_platform.stl"
 DEEP_SEA_MINING_STL = "deep_sea_mining.stl"
 SPOT_WELDING_JSON = "spot_welding_points.json"
+THROUGH_HATCH_STL = "through_hatch.stl"
+THROUGH_HATCH_BULKHEAD_STL = "through_hatch_bulkhead.stl"
 
 # Spot-welding panel outline, cm, in the order the targets are laid out.
 SPOT_WELDING_CORNERS = np.array(
@@ -26,6 +28,15 @@ SPOT_WELDING_CORNERS = np.array(
     ]
 )
 SPOT_WELDING_N = 32
+SPOT_WELDING_BASE = np.array([75.0, 45.0, -70.0])
+SPOT_WELDING_MAX_ANGLE = 15.0  # degrees between the torch and the panel's inward normal
+
+# through_hatch: a compartment behind a bulkhead (y in [20, 24]) reached through a 16 x 16 cm
+# hatch centred on the robot's base axis (+y)
+HATCH_HALF = 8.0
+BULKHEAD_Y = (20.0, 24.0)
+BULKHEAD_HALF = 50.0
+COMPARTMENT = ((-15.0, 36.0, -12.0), (15.0, 48.0, 12.0))
 
 # Same record layout as core.workspace's reader: normal, 3 vertices (float32), attribute.
 _STL_RECORD = np.dtype([("normal", "<f4", (3,)), ("vertices", "<f4", (3, 3)), ("attr", "<u2")])
@@ -64,6 +75,44 @@ def spot_welding_points() -> np.ndarray:
     return corners[edge] + t[:, None] * (ends[edge] - corners[edge])
 
 
+def spot_welding_normal() -> np.ndarray:
+    """(3,) unit normal of the panel's plane pointing away from the robot's base (into the
+    panel): the direction a torch travels to weld."""
+    c = SPOT_WELDING_CORNERS
+    n = np.cross(c[1] - c[0], c[3] - c[0])
+    n /= np.linalg.norm(n)
+    return -n if np.dot(SPOT_WELDING_BASE - c[0], n) > 0 else n
+
+
+def _box(lo, hi) -> trimesh.Trimesh:
+    lo_a, hi_a = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    mesh = trimesh.creation.box(extents=hi_a - lo_a)
+    mesh.apply_translation((lo_a + hi_a) / 2)
+    return mesh
+
+
+def through_hatch_mesh() -> trimesh.Trimesh:
+    """The compartment's targets, cm: the box x in [-15, 15], y in [36, 48], z in [-12, 12]."""
+    return _box(*COMPARTMENT)
+
+
+def through_hatch_bulkhead() -> trimesh.Trimesh:
+    """The bulkhead, cm: a 100 x 4 x 100 plate at y in [20, 24] with a 16 x 16 hatch around
+    the y axis, as four closed boxes (the top and bottom ones overlap the sides, so no two
+    share a vertex and each stays a closed body)."""
+    y0, y1 = BULKHEAD_Y
+    e, h = BULKHEAD_HALF, HATCH_HALF
+    parts = [
+        _box((-e, y0, -e), (-h, y1, e)),
+        _box((h, y0, -e), (e, y1, e)),
+        _box((-h - 2.0, y0, h), (h + 2.0, y1, e)),
+        _box((-h - 2.0, y0, -e), (h + 2.0, y1, -h)),
+    ]
+    mesh = trimesh.util.concatenate(parts)
+    assert isinstance(mesh, trimesh.Trimesh)
+    return mesh
+
+
 def stl_bytes(mesh: trimesh.Trimesh, name: str = "") -> bytes:
     """Binary STL of mesh, byte-deterministic (fixed header, no timestamp or library tag)."""
     tri = np.asarray(mesh.vertices, dtype=np.float64)[np.asarray(mesh.faces)]
@@ -87,6 +136,8 @@ def write_all(directory: str | os.PathLike[str] = DATA_DIR) -> list[Path]:
         MOBILE_PLATFORM_STL: stl_bytes(mobile_platform_mesh(), "mobile_platform"),
         DEEP_SEA_MINING_STL: stl_bytes(deep_sea_mining_mesh(), "deep_sea_mining"),
         SPOT_WELDING_JSON: _points_json(spot_welding_points()).encode(),
+        THROUGH_HATCH_STL: stl_bytes(through_hatch_mesh(), "through_hatch"),
+        THROUGH_HATCH_BULKHEAD_STL: stl_bytes(through_hatch_bulkhead(), "through_hatch_bulkhead"),
     }
     written = []
     for name, data in files.items():

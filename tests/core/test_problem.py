@@ -88,7 +88,7 @@ def test_point_problem_evaluation_reaches_the_near_point_only():
 
 
 def test_builtin_problems_match_the_design_brief():
-    assert NAMES == ("mobile_platform", "deep_sea_mining", "spot_welding")
+    assert NAMES[:3] == ("mobile_platform", "deep_sea_mining", "spot_welding")
     mp = builtin("mobile_platform")
     assert mp.objective == "total_length" and mp.alpha == 95.0 and mp.n_var == 7
     np.testing.assert_array_equal(mp.robot.lower, (4, 2.675, 4, 2.173, 4, 2.173, 36))

@@ -417,7 +417,7 @@ def test_models_are_frozen():
         (valid(workspace={}), "workspace: give exactly one of builtin, stl, points or id (got no"),
         (valid(workspace={"pitch": 2}), "workspace: give exactly one"),
         (valid(workspace={"points": []}), "workspace.points: List should have at least 1 item"),
-        (valid(workspace={"points": [[0, 0]]}), "workspace.points.0.2: Field required"),
+        (valid(workspace={"points": [[0, 0]]}), "workspace.points.0: a point is [x, y, z] or"),
         (
             valid(workspace=dict(POINTS, pitch=0)),
             "workspace.pitch: Input should be greater than or equal to 0.1",
