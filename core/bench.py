@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from core.kinematics import base_frame, forward, tips_kernel
-from core.problem import Problem
+from core.problem import Evaluation, Problem
 from core.problems import builtin
 from core.reachability import MODES, Reachability, in_target
 from core.sampling import samples
@@ -131,6 +131,63 @@ def torque_figures(progress: bool) -> dict[str, float]:
     }
 
 
+def constrained_false_positives(problem: Problem, ev: Evaluation) -> tuple[int, int]:
+    """(reached targets, those whose reported pose fails an exact check) of an evaluation
+    of a problem with task constraints: the tip criterion through forward, the approach
+    angle through the reference tangent, the clearance through the exact distances. For the
+    torque objective the poses checked are the least-torque ones it reports."""
+    assert problem.constraints is not None and ev.detail is not None
+    x = ev.x
+    if ev.torque is not None:
+        kap, th = np.array(ev.torque["kappa"]), np.array(ev.torque["theta"])
+    else:
+        kap, th = ev.detail.kappa, ev.detail.theta
+    idx = np.flatnonzero(ev.reached)
+    if not idx.size:
+        return 0, 0
+    rb = problem.robot
+    lengths = rb.lengths_of(x)
+    tips = forward(
+        lengths=lengths, kappa=kap[idx], theta=th[idx], base_position=rb.base_position,
+        base_tangent=rb.base_tangent, base_normal=rb.base_normal,
+    )  # fmt: skip
+    ok = in_target(problem.workspace, tips, idx, problem.epsilon)
+    ok &= problem.constraints.replay(lengths, kap[idx], th[idx], rb.frame0, idx)[0]
+    return int(idx.size), int((~ok).sum())
+
+
+def constraint_figures(progress: bool, repeats: int, eval_fast_s: float) -> dict[str, Any]:
+    """One fast evaluation of each built-in with task constraints (default design) against
+    eval_fast_s (mobile_platform's) and against the same problem without its constraints,
+    and the false positives of those evaluations."""
+    import dataclasses
+
+    out: dict[str, Any] = {}
+    for key, name, plain_name in (
+        ("oriented", "spot_welding_oriented", "spot_welding"),
+        ("obstacle", "through_hatch", None),
+    ):
+        p = builtin(name)
+        plain = builtin(plain_name) if plain_name else dataclasses.replace(p, constraints=None)
+        x = np.asarray(p.default_design, dtype=float)
+        p.evaluate(x, mode="fast")  # compiles the constrained kernels
+        plain.evaluate(x, mode="fast")
+        t = _best_time(lambda p=p, x=x: p.evaluate(x, mode="fast"), repeats)
+        t_plain = _best_time(lambda q=plain, x=x: q.evaluate(x, mode="fast"), repeats)
+        n, fp = constrained_false_positives(p, p.evaluate(x, mode="fast"))
+        out[f"eval_fast_{key}_s"] = t
+        out[f"eval_fast_{key}_unconstrained_s"] = t_plain
+        out[f"eval_fast_{key}_ratio"] = t / eval_fast_s
+        out[f"{key}_false_positives"] = fp
+        out[f"{key}_reached"] = n
+        _log(
+            progress,
+            f"{name}: {t:.4f} s ({t / eval_fast_s:.1f}x eval_fast_s, {t / t_plain:.1f}x "
+            f"without its constraints); {fp} false positives of {n}",
+        )
+    return out
+
+
 def _cpu_model() -> str:
     try:
         for line in open("/proc/cpuinfo"):
@@ -189,6 +246,7 @@ def run(quick: bool = False, progress: bool = True) -> dict[str, Any]:
         accuracy_designs=per_design,
         modes={k: vars(v) for k, v in MODES.items()},
     )
+    res.update(constraint_figures(progress, repeats, res["eval_fast_s"]))
     res.update(torque_figures(progress))
     res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return res

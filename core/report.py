@@ -40,6 +40,7 @@ def result_dict(run: Run, best_eval: Evaluation | None) -> dict[str, Any]:
             "lower": list(p.robot.lower),
             "upper": list(p.robot.upper),
             "workspace": p.workspace.to_dict(),
+            "constraints": None if p.constraints is None else p.constraints.to_dict(),
         },
         "settings": run.to_state()["settings"],
         "seed": run.settings.seed,
@@ -61,6 +62,7 @@ def result_dict(run: Run, best_eval: Evaluation | None) -> dict[str, Any]:
         }
         if best_eval is not None:
             out["best"]["reached"] = best_eval.reached.astype(int).tolist()
+            out["best"].update(certificate_directions(p, best_eval))
             out["view"] = design_view(p, best_eval)
     return out
 
@@ -122,6 +124,62 @@ def _spread(points: np.ndarray, k: int) -> list[int]:
     return chosen
 
 
+def _poses(ev: Evaluation, m: int, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """(kappa, theta) (K, m) of the configuration reported for each target (NaN: none): the
+    least-torque one for a torque objective, else the reachability certificate."""
+    if ev.torque is not None:
+        return np.array(ev.torque["kappa"], dtype=float), np.array(ev.torque["theta"], dtype=float)
+    if ev.detail is not None:
+        return ev.detail.kappa, ev.detail.theta
+    return np.full((k, m), np.nan), np.full((k, m), np.nan)
+
+
+def certificate_directions(problem: Problem, ev: Evaluation) -> dict[str, Any]:
+    """The unit tip tangent of every reached target's configuration ([tx, ty, tz], None for
+    a target not reached) and, with an approach constraint, its angle to the target's
+    direction (degrees)."""
+    from core.constraints import tip_tangents
+
+    rb = problem.robot
+    k = problem.workspace.n_targets
+    kap, th = _poses(ev, rb.m, k)
+    idx = np.flatnonzero(ev.reached & np.all(np.isfinite(kap), axis=1))
+    tangents: list[list[float] | None] = [None] * k
+    out: dict[str, Any] = {"tip_direction": tangents}
+    if not idx.size:
+        return out
+    tan = tip_tangents(rb.lengths_of(ev.x), kap[idx], th[idx], rb.frame0)
+    for i, t in zip(idx, np.round(tan, 9).tolist(), strict=True):
+        tangents[i] = t
+    ap = problem.constraints.approach if problem.constraints is not None else None
+    if ap is not None:
+        angles: list[float | None] = [None] * k
+        for i, a in zip(idx, ap.angles(tan, idx).tolist(), strict=True):
+            angles[i] = round(a, 6)
+        out["approach_angle"] = angles
+    return out
+
+
+MAX_VIEW_FACES = 20_000  # larger obstacles are drawn as their bounding boxes
+
+
+def _obstacle_views(problem: Problem) -> list[dict[str, Any]]:
+    import trimesh
+
+    obs = problem.constraints.obstacles if problem.constraints is not None else None
+    views = []
+    for o in obs.items if obs is not None else ():
+        mesh = o.mesh
+        if len(mesh.faces) > MAX_VIEW_FACES:
+            mesh = trimesh.creation.box(bounds=mesh.bounds)
+        views.append({
+            "label": o.label,
+            "vertices": np.round(np.asarray(mesh.vertices, dtype=float), 4).tolist(),
+            "faces": np.asarray(mesh.faces, dtype=int).tolist(),
+        })  # fmt: skip
+    return views
+
+
 def design_view(problem: Problem, ev: Evaluation, n_poses: int = 4) -> dict[str, Any]:
     """What a picture of a design needs, as JSON: targets, reached mask, a few reaching poses
     (centre lines, cm) spread over the workspace, the base; shared by design.png, the
@@ -130,12 +188,9 @@ def design_view(problem: Problem, ev: Evaluation, n_poses: int = 4) -> dict[str,
     rb = problem.robot
     pts = ws.points
     lengths = rb.lengths_of(ev.x)
-    if ev.torque is not None:  # a torque objective: its least-torque poses
-        kap, th = np.array(ev.torque["kappa"]), np.array(ev.torque["theta"])
-    elif ev.detail is not None:
-        kap, th = ev.detail.kappa, ev.detail.theta
-    else:
-        kap = th = np.full((len(pts), rb.m), np.nan)
+    kap, th = _poses(ev, rb.m, len(pts))
+    ap = problem.constraints.approach if problem.constraints is not None else None
+    obs = problem.constraints.obstacles if problem.constraints is not None else None
     reached_idx = np.flatnonzero(ev.reached)
     poses = []
     for i in reached_idx[_spread(pts[reached_idx], n_poses)]:
@@ -162,6 +217,9 @@ def design_view(problem: Problem, ev: Evaluation, n_poses: int = 4) -> dict[str,
         "reached": ev.reached.astype(int).tolist(),
         "base": list(rb.base_position),
         "poses": poses,
+        "obstacles": _obstacle_views(problem),
+        "directions": None if ap is None else np.round(ap.directions, 6).tolist(),
+        "clearance": None if obs is None else obs.clearance,
     }
 
 
@@ -182,6 +240,7 @@ def plot_design(view: dict[str, Any], path: Path) -> None:
                 label="robot centre line" if j == 0 else None)  # fmt: skip
         ax.scatter(*np.asarray(pose["joints"]).T, c="k", s=12)
     ax.scatter(*base[:, None], c="k", marker="s", s=40, label="base")
+    _draw_constraints(ax, view, pts)
     allp = np.vstack([pts, base[None]])
     mid = 0.5 * (allp.min(axis=0) + allp.max(axis=0))
     half = 0.5 * float(np.max(allp.max(axis=0) - allp.min(axis=0))) + 5
@@ -199,6 +258,25 @@ def plot_design(view: dict[str, Any], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+def _draw_constraints(ax, view: dict[str, Any], pts: np.ndarray) -> None:
+    """Obstacles as translucent grey solids, approach directions as short arrows."""
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    for j, o in enumerate(view.get("obstacles") or []):
+        tri = np.asarray(o["vertices"], dtype=float)[np.asarray(o["faces"], dtype=int)]
+        ax.add_collection3d(
+            Poly3DCollection(tri, facecolor="0.55", edgecolor="0.35", linewidths=0.2, alpha=0.25,
+                             label="obstacle" if j == 0 else None)
+        )  # fmt: skip
+    dirs = view.get("directions")
+    if dirs:
+        d = np.asarray(dirs, dtype=float)
+        step = max(1, len(d) // 400)
+        size = 0.06 * float(np.max(np.ptp(pts, axis=0)) or 1.0)
+        ax.quiver(*pts[::step].T, *d[::step].T, length=size, color="tab:purple", lw=0.8,
+                  label="approach direction")  # fmt: skip
 
 
 def write_history_csv_rows(history: list[dict[str, Any]], names: list[str], path: Path) -> None:

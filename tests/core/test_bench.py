@@ -20,3 +20,23 @@ def test_false_positive_count_catches_a_wrong_certificate():
 
 def test_fk_rate_is_a_positive_rate():
     assert fk_rate(20_000, repeats=1) > 1e5
+
+
+def test_constrained_false_positives_are_counted_by_the_exact_checks():
+    """The constrained built-ins' default designs report no false positive; a pose swapped
+    for a straight one (off its target) is counted."""
+    from core.bench import constrained_false_positives
+
+    for name in ("through_hatch", "spot_welding_oriented"):
+        p = builtin(name)
+        ev = p.evaluate(np.array(p.default_design), mode="fast")
+        n, fp = constrained_false_positives(p, ev)
+        assert n >= 0.95 * p.workspace.n_targets and fp == 0
+    i = int(np.flatnonzero(ev.reached)[0])
+    ev.torque["kappa"][i] = [0.0, 0.0, 0.0]  # straight: misses the target
+    assert constrained_false_positives(p, ev) == (n, 1)
+    p = builtin("through_hatch")
+    ev = p.evaluate(np.array(p.default_design), mode="fast")
+    i = int(np.flatnonzero(ev.reached)[0])
+    ev.detail.kappa[i] = [0.0, 0.0, 0.0]  # straight: through the hatch but off the target
+    assert constrained_false_positives(p, ev)[1] == 1

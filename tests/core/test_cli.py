@@ -98,3 +98,29 @@ def test_readme_problem_file_example_runs(tmp_path):
     box.export(tmp_path / "target.stl")
     out = crdesign("evaluate", str(tmp_path / "problem.yaml"), "--mode", "fast")
     assert "two_joint_reacher" in out.stdout and "l_t2" in out.stdout
+
+
+@pytest.mark.parametrize("name", ["through_hatch", "spot_welding_oriented"])
+def test_optimize_constrained_builtins_end_to_end(tmp_path, name):
+    """crdesign optimize on the two built-ins with task constraints: the report carries the
+    constraints, every reached target's tip direction (and its approach angle, within the
+    cone), and the obstacles and directions for the 3D views."""
+    out = tmp_path / name
+    crdesign("optimize", name, "--population", "6", "--generations", "2", "--workers", "1",
+             "--quiet", "--out", str(out))  # fmt: skip
+    res = json.loads((out / "result.json").read_text())
+    assert (out / "design.png").stat().st_size > 0
+    best, view, cons = res["best"], res["view"], res["problem"]["constraints"]
+    assert best is not None, "no feasible design in two generations"
+    reached = np.array(best["reached"], dtype=bool)
+    tips = best["tip_direction"]
+    assert [t is not None for t in tips] == reached.tolist()
+    assert all(abs(np.linalg.norm(t) - 1) < 1e-6 for t in tips if t is not None)
+    if name == "through_hatch":
+        assert cons["clearance"] == 1.5 and cons["obstacles"][0]["label"] == "bulkhead"
+        assert len(view["obstacles"]) == 1 and len(view["obstacles"][0]["faces"]) == 48
+        assert view["directions"] is None and "approach_angle" not in best
+    else:
+        assert cons["approach"] == {"max_angle": 15.0, "n_targets": 32}
+        assert max(a for a in best["approach_angle"] if a is not None) <= 15.0
+        assert len(view["directions"]) == 32 and view["obstacles"] == []
