@@ -300,3 +300,25 @@ def test_cli_submit_watch_status_and_result(service, tmp_path):
     assert strip(res["history"]) == strip(in_process(body)["history"])
     bad = crdesign("status", jid, "--server", service.url, "--token", "wrong")
     assert bad.returncode == 2 and "401" in bad.stderr
+
+
+@pytest.mark.parametrize("name", ["through_hatch", "spot_welding_oriented"])
+def test_constrained_builtins_over_http_equal_the_in_process_run(service, name):
+    """The two built-ins with task constraints run through the service exactly as
+    in-process, and the result carries every certificate's tip direction and what the 3D
+    view draws of the constraints."""
+    body = job_body(population=6, generations=2, problem=name)
+    job = submit(service, body)
+    final = wait(service, job["id"], timeout=600)
+    assert final["state"] == "succeeded", final
+    ref = in_process(body)
+    res = httpx.get(f"{service.url}/v1/jobs/{job['id']}/result", headers=ALICE, timeout=30).json()
+    assert strip(res["history"]) == strip(ref["history"])
+    best = res["best"]
+    n = builtin(name).workspace.n_targets
+    assert len(best["tip_direction"]) == n
+    assert sum(t is not None for t in best["tip_direction"]) == sum(best["reached"])
+    if name == "through_hatch":
+        assert res["view"]["obstacles"][0]["label"] == "bulkhead"
+    else:
+        assert len(res["view"]["directions"]) == n

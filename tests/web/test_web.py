@@ -403,3 +403,43 @@ def test_cancel_stops_a_running_job(page: Page) -> None:
     expect(page.locator("#view-note")).to_contain_text("cancelled")
     time.sleep(0.5)
     assert int(page.locator("#gen-count").inner_text()) < 30
+
+
+def test_the_3d_view_draws_obstacles_and_approach_arrows(page: Page) -> None:
+    """A view with an obstacle (a box's 12 triangles) and oriented targets draws both: the
+    obstacle's grey fill and one purple arrow per target show on the canvas."""
+    got = page.evaluate(
+        """async () => {
+            const { View3D } = await import("/static/js/view3d.js");
+            const frame = () => new Promise(r => requestAnimationFrame(() => r()));
+            const c = document.createElement("canvas");
+            c.style.cssText = "width: 600px; height: 400px; display: block";
+            document.body.append(c);
+            const v = new View3D(c);
+            const targets = [[0, 0, 0], [10, 0, 0], [0, 10, 0], [10, 10, 0]];
+            const box = {label: "crate", vertices: [[2,2,-3],[8,2,-3],[8,8,-3],[2,8,-3],
+                         [2,2,3],[8,2,3],[8,8,3],[2,8,3]],
+                         faces: [[0,1,2],[0,2,3],[4,5,6],[4,6,7],[0,1,5],[0,5,4],
+                                 [1,2,6],[1,6,5],[2,3,7],[2,7,6],[3,0,4],[3,4,7]]};
+            const view = {targets, reached: [1, 1, 0, 1], base: [5, 5, -10], poses: [],
+                          obstacles: [box], directions: targets.map(() => [0, 0, 1])};
+            const count = (ctx, test) => {
+                const d = ctx.getImageData(0, 0, c.width, c.height).data;
+                let k = 0;
+                for (let i = 0; i < d.length; i += 4) if (test(d[i], d[i + 1], d[i + 2])) k++;
+                return k;
+            };
+            const purple = (r, g, b) => r > 150 && b > 200 && g < 160;
+            v.setView(view);
+            await frame(); await frame();
+            const ctx = c.getContext("2d");
+            const drawn = {obstacles: c.dataset.obstacles, arrows: c.dataset.arrows,
+                           purple: count(ctx, purple)};
+            v.setView({...view, directions: null, obstacles: []});
+            await frame(); await frame();
+            return {...drawn, after: count(ctx, purple), cleared: c.dataset.obstacles};
+        }"""
+    )
+    assert got["obstacles"] == "12" and got["arrows"] == "4", got
+    assert got["purple"] > 40 and got["after"] == 0, got
+    assert got["cleared"] == "0", got

@@ -1,6 +1,7 @@
 // A dependency-free 3D viewer on a 2D canvas: workspace targets as small squares (one path
-// per colour shade, so thousands of points draw in one fill each), the robot's centre lines
-// and joints, the base and an axis gizmo. Drag rotates, the wheel zooms, double-click resets;
+// per colour shade, so thousands of points draw in one fill each), obstacles as translucent
+// triangles, approach directions as short arrows, the robot's centre lines and joints, the
+// base and an axis gizmo. Drag rotates, the wheel zooms, double-click resets;
 // orthographic or perspective projection. Redraws on requestAnimationFrame, only on change.
 
 const BG = "#0f1620";
@@ -9,6 +10,10 @@ const REACHED = ["#1f7a45", "#2aa65c", "#3ddc84"];
 const MISSED = ["#9c2f31", "#d13e40", "#ff5c5c"];
 const POSE_COLORS = ["#ffb020", "#ffd166", "#f59e0b", "#fbbf24", "#fcd34d", "#f97316"];
 const HOME = { yaw: -0.75, pitch: 0.5, zoom: 1 };
+const OBSTACLE_FILL = "rgba(148,163,184,0.16)";
+const OBSTACLE_EDGE = "rgba(203,213,225,0.45)";
+const ARROW = "#c084fc";
+const MAX_ARROWS = 600; // more oriented targets: every k-th one gets its arrow
 
 export class View3D {
   constructor(canvas) {
@@ -78,6 +83,8 @@ export class View3D {
     delete this.canvas.dataset.targets;
     delete this.canvas.dataset.reached;
     delete this.canvas.dataset.poses;
+    delete this.canvas.dataset.obstacles;
+    delete this.canvas.dataset.arrows;
     if (!view) {
       this.request();
       return;
@@ -120,7 +127,19 @@ export class View3D {
     // typical spacing of the targets: how big one square should be
     const vol = Math.max(1e-9, (hi[0] - lo[0]) * (hi[1] - lo[1]) * (hi[2] - lo[2]));
     const spacing = n > 1 ? Math.cbrt(vol / n) : radius / 20;
-    this.view = { n, pts, reached, nReached, poses, base, center, radius, spacing };
+    // obstacles: one list of triangles [a, b, c] (world points); not part of the bounds, so
+    // a large wall does not shrink the targets out of sight
+    const triangles = [];
+    for (const ob of view.obstacles || []) {
+      const v = ob.vertices || [];
+      for (const f of ob.faces || []) triangles.push([v[f[0]], v[f[1]], v[f[2]]]);
+    }
+    const dirs = view.directions || null;
+    const step = dirs ? Math.max(1, Math.ceil(n / MAX_ARROWS)) : 0;
+    const arrows = [];
+    for (let i = 0; dirs && i < n; i += step) arrows.push(i);
+    this.view = { n, pts, reached, nReached, poses, base, center, radius, spacing, triangles,
+                  dirs, arrows };
     this.request();
   }
 
@@ -220,6 +239,9 @@ export class View3D {
       }
     }
 
+    this._obstacles(project, tmp);
+    this._arrows(project, Math.max(2.5 * v.spacing, v.radius / 12));
+
     // robot centre lines and joints
     ctx.lineJoin = "round";
     ctx.lineCap = "round";
@@ -269,7 +291,72 @@ export class View3D {
     c.dataset.targets = String(n);
     c.dataset.reached = String(v.nReached);
     c.dataset.poses = String(v.poses.length);
+    c.dataset.obstacles = String(v.triangles.length);
+    c.dataset.arrows = String(v.arrows.length);
     this.onDraw?.();
+  }
+
+  /** Obstacle triangles far to near, translucent, so targets and robot show through. */
+  _obstacles(project, tmp) {
+    const v = this.view;
+    if (!v.triangles.length) return;
+    const ctx = this.ctx;
+    const screen = v.triangles.map((tri) => {
+      let depth = 0;
+      const xy = tri.map((p) => {
+        project(p[0], p[1], p[2], tmp);
+        depth += tmp[2];
+        return [tmp[0], tmp[1]];
+      });
+      return { xy, depth };
+    });
+    screen.sort((a, b) => b.depth - a.depth);
+    ctx.lineWidth = 0.6;
+    ctx.strokeStyle = OBSTACLE_EDGE;
+    ctx.fillStyle = OBSTACLE_FILL;
+    for (const { xy } of screen) {
+      ctx.beginPath();
+      ctx.moveTo(xy[0][0], xy[0][1]);
+      ctx.lineTo(xy[1][0], xy[1][1]);
+      ctx.lineTo(xy[2][0], xy[2][1]);
+      ctx.closePath();
+      ctx.fill();
+      ctx.stroke();
+    }
+  }
+
+  /** A short arrow along each oriented target's approach direction, ending at the target. */
+  _arrows(project, length) {
+    const v = this.view;
+    if (!v.arrows.length) return;
+    const ctx = this.ctx;
+    const a = [0, 0, 0, 0];
+    const b = [0, 0, 0, 0];
+    ctx.strokeStyle = ARROW;
+    ctx.lineWidth = 1.4;
+    ctx.beginPath();
+    for (const i of v.arrows) {
+      const d = v.dirs[i];
+      const x = v.pts[3 * i];
+      const y = v.pts[3 * i + 1];
+      const z = v.pts[3 * i + 2];
+      project(x - length * d[0], y - length * d[1], z - length * d[2], a);
+      project(x, y, z, b);
+      ctx.moveTo(a[0], a[1]);
+      ctx.lineTo(b[0], b[1]);
+      // the head: two short strokes back from the tip, in screen space
+      const dx = b[0] - a[0];
+      const dy = b[1] - a[1];
+      const len = Math.hypot(dx, dy) || 1;
+      const ux = dx / len;
+      const uy = dy / len;
+      const h = Math.min(6, 0.35 * len);
+      ctx.moveTo(b[0], b[1]);
+      ctx.lineTo(b[0] - h * (ux + 0.5 * uy), b[1] - h * (uy - 0.5 * ux));
+      ctx.moveTo(b[0], b[1]);
+      ctx.lineTo(b[0] - h * (ux - 0.5 * uy), b[1] - h * (uy + 0.5 * ux));
+    }
+    ctx.stroke();
   }
 
   _polyline(points, project, tmp) {
