@@ -443,3 +443,30 @@ def test_the_3d_view_draws_obstacles_and_approach_arrows(page: Page) -> None:
     assert got["obstacles"] == "12" and got["arrows"] == "4", got
     assert got["purple"] > 40 and got["after"] == 0, got
     assert got["cleared"] == "0", got
+
+
+def test_a_job_with_an_obstacle_from_the_form(page: Page, service: Service) -> None:
+    """through_hatch from the form: its bulkhead is shown as a constraint, the clearance
+    field is sent with the job, and the job view draws the bulkhead; a clearance on a
+    problem without obstacles is refused next to its field."""
+    signed_in(page)
+    page.select_option("#ws-source", "through_hatch")
+    expect(page.locator("#constraints-info")).to_have_text("obstacle bulkhead")
+    expect(page.locator("#clearance")).to_have_value("1.5")
+    page.fill("#clearance", "1.25")
+    page.fill("#population", "4")
+    page.fill("#generations", "1")
+    page.click("#submit-job")
+    job_id = opened_job_id(page)
+    # the worker may compile the constrained kernels first
+    expect(page.locator("#job-state")).to_have_text("succeeded", timeout=600_000)
+    expect(page.locator("#view3d")).to_have_attribute("data-obstacles", "48")
+    r = httpx.get(
+        f"{service.url}/v1/jobs/{job_id}/result", headers={"Authorization": f"Bearer {TOKEN}"}
+    )
+    assert r.json()["problem"]["constraints"]["clearance"] == 1.25
+    page.select_option("#ws-source", "mobile_platform")
+    expect(page.locator("#constraints-info")).to_have_text("none")
+    page.fill("#clearance", "2")
+    page.click("#submit-job")
+    expect(page.locator('[data-error-for="clearance"]')).to_contain_text("needs obstacles")

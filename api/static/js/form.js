@@ -12,9 +12,13 @@ const PARTS = ["base", "spine", "top"];
 const MENTIONS = [
   "base_position", "base_tangent", "base_normal", "r_min", "default_design", "population",
   "generations", "algorithm", "objective", "alpha", "sigma", "epsilon", "payload", "mode",
-  "workspace", "joints", "robot", "seed", "pitch",
+  "workspace", "joints", "robot", "seed", "pitch", "max_angle", "approach", "clearance",
+  "obstacles",
 ];
-const ALIASES = { robot: "joints", default_design: "joints", pitch: "workspace" };
+const ALIASES = {
+  robot: "joints", default_design: "joints", pitch: "workspace", approach: "max_angle",
+  obstacles: "clearance",
+};
 
 export class JobForm {
   constructor(root, { onSubmitted }) {
@@ -112,6 +116,12 @@ export class JobForm {
     this._renumber();
     $("#objective", this.root).value = spec.objective ?? meta.default_objective;
     $("#alpha", this.root).value = spec.alpha ?? "";
+    $("#max_angle", this.root).value = spec.workspace?.approach?.max_angle ?? "";
+    $("#clearance", this.root).value = spec.clearance ?? "";
+    const held = [];
+    if (spec.workspace?.approach) held.push("each target has an approach direction");
+    for (const o of spec.obstacles || []) held.push(`obstacle ${o.label || o.builtin || "box"}`);
+    $("#constraints-info", this.root).textContent = held.length ? held.join(" · ") : "none";
     if (spec.population) $("#population", this.root).value = spec.population;
     if (spec.generations) $("#generations", this.root).value = spec.generations;
   }
@@ -296,6 +306,11 @@ export class JobForm {
     const alpha = this._num("#alpha", { key: "alpha" });
     if (alpha === undefined) delete problem.alpha;
     else problem.alpha = alpha;
+    const maxAngle = this._num("#max_angle", { key: "max_angle" });
+    if (maxAngle !== undefined) problem.workspace.approach = { max_angle: maxAngle };
+    const clearance = this._num("#clearance", { key: "clearance" });
+    if (clearance === undefined) delete problem.clearance;
+    else problem.clearance = clearance;
     const body = {
       problem,
       algorithm: $("#algorithm", this.root).value,
@@ -351,7 +366,8 @@ export class JobForm {
       if (p[0] === "robot") {
         p.shift();
         if (!p.length) return "joints";
-      } else if (p[0] === "workspace") return "workspace";
+      } else if (p[0] === "workspace") return p[1] === "approach" ? "max_angle" : "workspace";
+      else if (p[0] === "obstacles") return "clearance";
       else if (p[0] === "default_design") return "joints";
     }
     for (let n = p.length; n > 0; n--) {
