@@ -307,7 +307,7 @@ def test_constrained_builtins_over_http_equal_the_in_process_run(service, name):
     """The two built-ins with task constraints run through the service exactly as
     in-process, and the result carries every certificate's tip direction and what the 3D
     view draws of the constraints."""
-    body = job_body(population=6, generations=2, problem=name)
+    body = job_body(population=6, generations=2, seed=0, problem=name)  # seed 0: a feasible design
     job = submit(service, body)
     final = wait(service, job["id"], timeout=600)
     assert final["state"] == "succeeded", final
