@@ -172,3 +172,35 @@ def test_through_hatch_binds_the_unconstrained_optimum():
     assert p.evaluate(free_best, mode="fast").reachability < 0.5
     assert p.evaluate(p.default_design, mode="fast").reachability >= 0.95
     assert math.isclose(sum(p.default_design), 124.0)
+
+
+def test_readme_constraint_example_is_valid(tmp_path):
+    """The README's task-constraint fragment, with a robot and its fixture.stl, builds."""
+    import re
+    from pathlib import Path
+
+    import yaml
+
+    from core.problems.geometry import stl_bytes
+    from core.spec import ProblemSpec
+
+    readme = (Path(__file__).parents[2] / "README.md").read_text()
+    block = next(b for b in re.findall(r"```yaml\n(.*?)```", readme, re.S) if "clearance" in b)
+    data = yaml.safe_load(block)
+    data["robot"] = {"joints": [{"base": 5, "spine": [5, 40], "top": 10, "r_min": 10}]}
+    fixture = trimesh_box((60, 40, -5), (70, 50, 5))
+    (tmp_path / "fixture.stl").write_bytes(stl_bytes(fixture))
+    spec = ProblemSpec.model_validate(data)
+    p = spec.to_problem(base_dir=tmp_path)
+    assert p.constraints.approach.max_angle == 10.0
+    assert [o.label for o in p.constraints.obstacles.items] == ["post", "fixture.stl"]
+    assert p.constraints.obstacles.clearance == 1.5
+
+
+def trimesh_box(lo, hi):
+    import trimesh
+
+    lo, hi = np.array(lo, float), np.array(hi, float)
+    mesh = trimesh.creation.box(extents=hi - lo)
+    mesh.apply_translation((lo + hi) / 2)
+    return mesh
