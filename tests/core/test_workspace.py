@@ -315,7 +315,10 @@ def test_builtin_files_are_up_to_date_and_deterministic():
 def test_write_all_is_byte_deterministic(tmp_path):
     first = {p.name: p.read_bytes() for p in geometry.write_all(tmp_path / "a")}
     second = {p.name: p.read_bytes() for p in geometry.write_all(tmp_path / "b")}
-    assert set(first) == {"mobile_platform.stl", "deep_sea_mining.stl", "spot_welding_points.json"}
+    assert set(first) == {
+        "mobile_platform.stl", "deep_sea_mining.stl", "spot_welding_points.json",
+        "through_hatch.stl", "through_hatch_bulkhead.stl",
+    }  # fmt: skip
     assert first == second
 
 
