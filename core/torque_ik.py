@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
 from core import kinematics, statics
 from core.statics import DEFAULT_GRAVITY
-from core.torque_kernels import solve_batch_kernel
+from core.torque_kernels import nearest_kernel, solve_batch_kernel
 
 # Iterates count as on the manifold below this tip error (cm).
 TOL_ON_TARGET = 1e-9
@@ -103,6 +104,18 @@ def prepare(lengths, r_min, frame0, targets, payload, joint_masses, gravity):
     )
 
 
+@lru_cache(maxsize=8)
+def _seed_pool(m: int, kmax: tuple[float, ...], pool: int, rng_seed: int):
+    """The fixed random pool (pool, m) of signed curvatures and rotations, drawn once: every
+    evaluation of a problem seeds from the same pool, only its tips change with the design."""
+    rng = np.random.default_rng(rng_seed)
+    kap = rng.uniform(-1.0, 1.0, (pool, m)) * np.asarray(kmax)
+    th = rng.uniform(0.0, 2 * np.pi, (pool, m))
+    kap.flags.writeable = False
+    th.flags.writeable = False
+    return kap, th
+
+
 def default_seeds(
     lengths, r_min, frame0, targets, n_seeds=DEFAULT_SEEDS, pool=DEFAULT_POOL, rng_seed=0
 ) -> np.ndarray:
@@ -115,10 +128,12 @@ def default_seeds(
     frame0 = statics.check_frame(frame0)
     m = lengths.shape[0]
     kmax = 1.0 / np.broadcast_to(np.asarray(r_min, dtype=float).reshape(-1), (m,))
-    tg = np.atleast_2d(np.asarray(targets, dtype=float))
-    rng = np.random.default_rng(rng_seed)
-    kap = rng.uniform(-1.0, 1.0, (pool, m)) * kmax
-    th = rng.uniform(0.0, 2 * np.pi, (pool, m))
+    tg = np.ascontiguousarray(np.atleast_2d(np.asarray(targets, dtype=float)))
+    if tg.ndim != 2 or tg.shape[1] != 3:
+        raise ValueError(f"targets must have shape (P, 3), got {np.shape(targets)}")
+    if int(pool) < 1 or int(n_seeds) < 1:
+        raise ValueError(f"pool and n_seeds must be positive, got {pool} and {n_seeds}")
+    kap, th = _seed_pool(m, tuple(kmax.tolist()), int(pool), int(rng_seed))
     tips = kinematics.forward(
         lengths=lengths,
         kappa=kap,
@@ -127,12 +142,10 @@ def default_seeds(
         base_tangent=frame0[1],
         base_normal=frame0[2],
     )
-    d2 = np.sum((tg[:, None, :] - tips[None, :, :]) ** 2, axis=-1)
-    s = min(int(n_seeds), pool)
-    idx = np.argpartition(d2, s - 1, axis=1)[:, :s]
-    order = np.take_along_axis(d2, idx, axis=1).argsort(axis=1)
-    idx = np.take_along_axis(idx, order, axis=1)
-    seeds = np.empty((tg.shape[0], s, 2 * m))
+    idx = np.empty((tg.shape[0], min(int(n_seeds), int(pool))), dtype=np.int64)
+    nearest_kernel(np.ascontiguousarray(tips), tg, idx)
+    np.maximum(idx, 0, out=idx)  # too few finite tips (absurd lengths): any pool entry will do
+    seeds = np.empty((tg.shape[0], idx.shape[1], 2 * m))
     seeds[:, :, 0::2] = kap[idx]
     seeds[:, :, 1::2] = th[idx]
     return seeds

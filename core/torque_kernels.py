@@ -43,16 +43,19 @@ LM_RESTART = 1e-6
 LM_MAX = 1e4
 
 # Newton descent on the manifold
-DESCENT_MAX_STEP = 0.5  # rad (scaled variables)
+DESCENT_MAX_STEP = 1.0  # rad (scaled variables)
 FD_STEP = 1e-5  # central-difference step of the Lagrangian Hessian, scaled variables
 RANK_REL = 1e-10  # singular values below this fraction of the largest span no direction
+QR_RCOND = 1e-6  # below this ratio of R's diagonal entries an SVD decides the rank instead
 RELEASE_REL = 1e-9  # a bound's wrong-sign multiplier must exceed this, relative to |grad|
 RELEASES_PER_ITER = 4  # bound releases allowed per descent iteration (no cycling)
 EIG_FLOOR_REL = 1e-8  # eigenvalues of the reduced Hessian are at least this x the largest
 EIG_FLOOR_ABS = 1e-12
-DECREMENT_REL = 1e-15  # Newton decrement below this x (1 + h): converged
+DECREMENT_REL = 1e-12  # Newton decrement below this x (1 + h): converged
 ARMIJO = 1e-4  # sufficient-decrease constant of the line search
 HALVINGS = 30  # line-search step halvings before giving up
+JACOBI_SWEEPS = 50  # sweeps of the small symmetric eigensolver (it needs about 5)
+JACOBI_OFF_REL = 1e-32  # converged when the off-diagonal square sum is below this x diagonal's
 
 
 @njit(cache=True, inline="always")
@@ -270,11 +273,65 @@ def _free_indices(fixed, free):  # pragma: no cover - numba
 
 
 @njit(cache=True)
-def _split_range_null(jac, grad, dscale, free, nf):  # pragma: no cover - numba
-    """SVD of the scaled free Jacobian transpose (nf, 3) and the scaled free gradient.
+def _householder_qr(a, q, r):  # pragma: no cover - numba
+    """a (nf, 3) = q r with q (nf, nf) orthogonal and r (3, 3) upper triangular (nf >= 3).
 
-    The first ``rank`` columns of u span the constraint normals' range, the rest the
-    manifold's tangent space. Returns (u, sv, vt, rank, gs).
+    Returns min |r_kk| / max |r_kk|, 0 when a column vanishes.
+    """
+    nf = a.shape[0]
+    w = a.copy()
+    for i in range(nf):
+        for j in range(nf):
+            q[i, j] = 1.0 if i == j else 0.0
+    v = np.empty(nf)
+    for k in range(3):
+        norm = 0.0
+        for i in range(k, nf):
+            norm += w[i, k] * w[i, k]
+        norm = np.sqrt(norm)
+        if norm == 0.0:
+            return 0.0
+        alpha = -norm if w[k, k] >= 0.0 else norm
+        vv = 0.0
+        for i in range(k, nf):
+            v[i] = w[i, k] - alpha if i == k else w[i, k]
+            vv += v[i] * v[i]
+        if vv == 0.0:
+            continue
+        for j in range(k, 3):
+            acc = 0.0
+            for i in range(k, nf):
+                acc += v[i] * w[i, j]
+            f = 2.0 * acc / vv
+            for i in range(k, nf):
+                w[i, j] -= f * v[i]
+        for row in range(nf):
+            acc = 0.0
+            for i in range(k, nf):
+                acc += q[row, i] * v[i]
+            f = 2.0 * acc / vv
+            for i in range(k, nf):
+                q[row, i] -= f * v[i]
+    dmin = np.inf
+    dmax = 0.0
+    for k in range(3):
+        for j in range(3):
+            r[k, j] = w[k, j] if j >= k else 0.0
+        d = abs(w[k, k])
+        dmin = min(dmin, d)
+        dmax = max(dmax, d)
+    return dmin / dmax
+
+
+@njit(cache=True)
+def _split_range_null(jac, grad, dscale, free, nf):  # pragma: no cover - numba
+    """Orthonormal bases of the scaled free Jacobian's row space and null space.
+
+    Returns (u, rank, pinv, gs): the first ``rank`` columns of u (nf, nf) span the
+    constraint normals, the rest the manifold's tangent space; pinv (3, rank) maps range
+    coordinates to the tip, so that the multipliers are -pinv u_r^T g and the min-norm step
+    onto tip + c is -u_r pinv^T c. gs is the scaled free gradient. A Householder QR serves
+    the well-conditioned case; an SVD decides the rank when the Jacobian is nearly singular.
     """
     jt = np.empty((nf, 3))
     gs = np.empty(nf)
@@ -283,25 +340,42 @@ def _split_range_null(jac, grad, dscale, free, nf):  # pragma: no cover - numba
         for r in range(3):
             jt[a, r] = jac[r, j] * dscale[j]
         gs[a] = grad[j] * dscale[j]
+    if nf >= 3:
+        u = np.empty((nf, nf))
+        r = np.empty((3, 3))
+        if _householder_qr(jt, u, r) > QR_RCOND:
+            # jt = u_r r, so pinv = r^-1 (back substitution of the upper triangle)
+            pinv = np.zeros((3, 3))
+            for k in range(2, -1, -1):
+                pinv[k, k] = 1.0 / r[k, k]
+                for j in range(k + 1, 3):
+                    acc = 0.0
+                    for t in range(k + 1, j + 1):
+                        acc += r[k, t] * pinv[t, j]
+                    pinv[k, j] = -acc / r[k, k]
+            return u, 3, pinv, gs
     u, sv, vt = np.linalg.svd(jt)
     rank = 0
-    for r in range(sv.shape[0]):
-        if sv[r] > RANK_REL * sv[0]:
+    for k in range(sv.shape[0]):
+        if sv[k] > RANK_REL * sv[0]:
             rank += 1
-    return u, sv, vt, rank, gs
+    pinv = np.empty((3, rank))
+    for k in range(rank):
+        for s in range(3):
+            pinv[s, k] = vt[k, s] / sv[k]
+    return u, rank, pinv, gs
 
 
 @njit(cache=True)
-def _multipliers(u, sv, vt, rank, gs, lam):  # pragma: no cover - numba
-    """Least-squares multipliers of the tip constraint: lam = -V_r S_r^-1 U_r^T g."""
+def _multipliers(u, rank, pinv, gs, lam):  # pragma: no cover - numba
+    """Least-squares multipliers of the tip constraint: lam = -pinv u_r^T g."""
     lam[:] = 0.0
-    for r in range(rank):
+    for k in range(rank):
         coef = 0.0
         for a in range(gs.shape[0]):
-            coef += u[a, r] * gs[a]
-        coef /= sv[r]
+            coef += u[a, k] * gs[a]
         for s in range(3):
-            lam[s] -= vt[r, s] * coef
+            lam[s] -= pinv[s, k] * coef
 
 
 @njit(cache=True)
@@ -335,39 +409,82 @@ def _reduced_gradient(u, gs, rank, nz):  # pragma: no cover - numba
 
 
 @njit(cache=True)
-def _lagrangian_hessian(
-    lengths, frame0, masses, payload, gravity, q, lam, free, nf, dscale, ws, sc, w
+def _reduced_hessian(
+    lengths, frame0, masses, payload, gravity, q, lam, u, rank, free, nf, dscale, ws, sc
 ):  # pragma: no cover - numba
-    """w[:nf, :nf]: central differences of the Lagrangian gradient over the free variables,
-    scaled. sc holds scratch (qp, gp, gm, tip, jac, tau, jtau)."""
-    qp, gp, gm, tip, jac, tau, jtau = sc
-    for b in range(nf):
-        j = free[b]
+    """Z^T W Z (nz, nz), symmetrised, for the tangent basis Z = u[:, rank:] and W the
+    Lagrangian Hessian in scaled variables: central differences of the analytic Lagrangian
+    gradient along each tangent direction (2 nz gradients, where the full W needs 2 nf).
+    sc holds scratch (qp, gp, gm, tip, jac, tau, jtau, wz (2m, 2m))."""
+    qp, gp, gm, tip, jac, tau, jtau, wz = sc
+    nz = nf - rank
+    for b in range(nz):
         qp[:] = q
-        qp[j] = q[j] + FD_STEP * dscale[j]
+        for a in range(nf):
+            j = free[a]
+            qp[j] = q[j] + FD_STEP * dscale[j] * u[a, rank + b]
         _lagr_grad(lengths, frame0, masses, payload, gravity, qp, lam, ws, tip, jac, tau, jtau, gp)
-        qp[j] = q[j] - FD_STEP * dscale[j]
+        for a in range(nf):
+            j = free[a]
+            qp[j] = q[j] - FD_STEP * dscale[j] * u[a, rank + b]
         _lagr_grad(lengths, frame0, masses, payload, gravity, qp, lam, ws, tip, jac, tau, jtau, gm)
         for a in range(nf):
             k = free[a]
-            w[a, b] = (gp[k] - gm[k]) * dscale[k] / (2.0 * FD_STEP)
+            wz[a, b] = (gp[k] - gm[k]) * dscale[k] / (2.0 * FD_STEP)
+    hr = np.empty((nz, nz))
+    for b1 in range(nz):
+        for b2 in range(b1, nz):
+            acc = 0.0
+            for a in range(nf):
+                acc += u[a, rank + b1] * wz[a, b2] + u[a, rank + b2] * wz[a, b1]
+            hr[b1, b2] = 0.5 * acc
+            hr[b2, b1] = 0.5 * acc
+    return hr
 
 
 @njit(cache=True)
-def _reduced_hessian(w, u, rank, nf, nz):  # pragma: no cover - numba
-    """Z^T sym(W) Z (nz, nz) with Z = u[:, rank:] the tangent basis."""
-    hr = np.empty((nz, nz))
-    for b1 in range(nz):
-        for b2 in range(nz):
-            acc = 0.0
-            for a1 in range(nf):
-                za = u[a1, rank + b1]
-                if za == 0.0:
+def _sym_eig(a):  # pragma: no cover - numba
+    """Eigenvalues (n,) and eigenvectors (the columns of (n, n)) of a small symmetric matrix
+    by cyclic Jacobi rotations; a is overwritten."""
+    n = a.shape[0]
+    v = np.zeros((n, n))
+    for i in range(n):
+        v[i, i] = 1.0
+    for _ in range(JACOBI_SWEEPS):
+        off = 0.0
+        diag = 0.0
+        for i in range(n):
+            diag += a[i, i] * a[i, i]
+            for j in range(i + 1, n):
+                off += a[i, j] * a[i, j]
+        if off <= JACOBI_OFF_REL * diag or off == 0.0:
+            break
+        for p in range(n - 1):
+            for r in range(p + 1, n):
+                apr = a[p, r]
+                if apr == 0.0:
                     continue
-                for a2 in range(nf):
-                    acc += za * 0.5 * (w[a1, a2] + w[a2, a1]) * u[a2, rank + b2]
-            hr[b1, b2] = acc
-    return hr
+                # the rotation in the (p, r) plane that zeroes a[p, r]
+                tau = (a[r, r] - a[p, p]) / (2.0 * apr)
+                t = (1.0 if tau >= 0.0 else -1.0) / (abs(tau) + np.sqrt(1.0 + tau * tau))
+                c = 1.0 / np.sqrt(1.0 + t * t)
+                s = t * c
+                for k in range(n):
+                    akp, akr = a[k, p], a[k, r]
+                    a[k, p] = c * akp - s * akr
+                    a[k, r] = s * akp + c * akr
+                for k in range(n):
+                    apk, ark = a[p, k], a[r, k]
+                    a[p, k] = c * apk - s * ark
+                    a[r, k] = s * apk + c * ark
+                for k in range(n):
+                    vkp, vkr = v[k, p], v[k, r]
+                    v[k, p] = c * vkp - s * vkr
+                    v[k, r] = s * vkp + c * vkr
+    ev = np.empty(n)
+    for i in range(n):
+        ev[i] = a[i, i]
+    return ev, v
 
 
 @njit(cache=True)
@@ -375,7 +492,7 @@ def _newton_direction(hr, gr):  # pragma: no cover - numba
     """Tangent Newton step dz = -|H|^-1 g (eigenvalues made positive and floored) and the
     decrement -g . dz it promises."""
     nz = gr.shape[0]
-    ev, evec = np.linalg.eigh(hr)
+    ev, evec = _sym_eig(hr)
     emax = 0.0
     for b in range(nz):
         emax = max(emax, abs(ev[b]))
@@ -396,7 +513,7 @@ def _newton_direction(hr, gr):  # pragma: no cover - numba
 
 @njit(cache=True)
 def _tangent_step(
-    u, sv, vt, rank, nf, dz, tip, target, free, dscale, dxf, dq
+    u, rank, pinv, nf, dz, tip, target, free, dscale, dxf, dq
 ):  # pragma: no cover - numba
     """dq (2m,): the tangent step Z dz plus the min-norm correction of the current small tip
     residual, bounded to DESCENT_MAX_STEP in scaled variables; returns the bound's factor."""
@@ -407,8 +524,7 @@ def _tangent_step(
         for b in range(nz):
             acc += u[a, rank + b] * dz[b]
         for r in range(rank):
-            corr = (vt[r, 0] * c0 + vt[r, 1] * c1 + vt[r, 2] * c2) / sv[r]
-            acc -= u[a, r] * corr
+            acc -= u[a, r] * (pinv[0, r] * c0 + pinv[1, r] * c1 + pinv[2, r] * c2)
         dxf[a] = acc
     nd = 0.0
     for a in range(nf):
@@ -509,10 +625,9 @@ def descend(
     dxf = np.empty(n)
     dq = np.empty(n)
     free = np.empty(n, dtype=np.int64)
-    w = np.empty((n, n))
     hess_sc = (
         np.empty(n), np.empty(n), np.empty(n), np.empty(3), np.empty((3, n)), np.empty((m, 3)),
-        np.empty((3 * m, n)),
+        np.empty((3 * m, n)), np.empty((n, n)),
     )  # fmt: skip
     search_sc = (
         np.empty(3), np.empty((3, n)), np.empty(n), np.empty(3), np.empty((3, n)), np.empty(n),
@@ -528,8 +643,8 @@ def descend(
     while it < max_iter:
         it += 1
         nf = _free_indices(fixed, free)
-        u, sv, vt, rank, gs = _split_range_null(jac, grad, dscale, free, nf)
-        _multipliers(u, sv, vt, rank, gs, lam)
+        u, rank, pinv, gs = _split_range_null(jac, grad, dscale, free, nf)
+        _multipliers(u, rank, pinv, gs, lam)
         if releases < RELEASES_PER_ITER * max_iter and _release_wrong_sign(
             q, grad, jac, lam, dscale, fixed, gl
         ):
@@ -540,14 +655,14 @@ def descend(
         if nz == 0:
             break
         gr = _reduced_gradient(u, gs, rank, nz)
-        _lagrangian_hessian(
-            lengths, frame0, masses, payload, gravity, q, lam, free, nf, dscale, ws, hess_sc, w
-        )
-        hr = _reduced_hessian(w, u, rank, nf, nz)
+        hr = _reduced_hessian(
+            lengths, frame0, masses, payload, gravity, q, lam, u, rank, free, nf, dscale, ws,
+            hess_sc,
+        )  # fmt: skip
         dz, dec = _newton_direction(hr, gr)
         if dec <= DECREMENT_REL * (1.0 + h):
             break
-        scale = _tangent_step(u, sv, vt, rank, nf, dz, tip, target, free, dscale, dxf, dq)
+        scale = _tangent_step(u, rank, pinv, nf, dz, tip, target, free, dscale, dxf, dq)
         if not _line_search(
             lengths, kmax, frame0, masses, payload, gravity, target, q, fixed, dq, h,
             -scale * dec, dscale, tol, ws, qt, fixed_t, search_sc,
@@ -635,3 +750,33 @@ def solve_batch_kernel(
         h_out[p] = best_h
         res_out[p] = best_res
         it_out[p] = iters
+
+
+@njit(cache=True)
+def nearest_kernel(points, targets, idx):  # pragma: no cover - numba
+    """idx (P, S): per target (P, 3), the indices of its S nearest points (N, 3), nearest
+    first (ties: the lower index). Non-finite points are never chosen; -1 fills a row that
+    has fewer than S finite points."""
+    if points.ndim != 2 or points.shape[1] != 3 or targets.shape[1] != 3:
+        raise ValueError("points and targets must have shape (N, 3) and (P, 3)")
+    if idx.shape[0] != targets.shape[0]:
+        raise ValueError("idx must have one row per target")
+    ns = idx.shape[1]
+    best = np.empty(ns)
+    for p in range(targets.shape[0]):
+        x, y, z = targets[p, 0], targets[p, 1], targets[p, 2]
+        for k in range(ns):
+            best[k] = np.inf
+            idx[p, k] = -1
+        for i in range(points.shape[0]):
+            dx, dy, dz = points[i, 0] - x, points[i, 1] - y, points[i, 2] - z
+            d2 = dx * dx + dy * dy + dz * dz
+            if not d2 < best[ns - 1]:  # also drops NaN
+                continue
+            k = ns - 1
+            while k > 0 and d2 < best[k - 1]:
+                best[k] = best[k - 1]
+                idx[p, k] = idx[p, k - 1]
+                k -= 1
+            best[k] = d2
+            idx[p, k] = i
