@@ -188,6 +188,34 @@ def constraint_figures(progress: bool, repeats: int, eval_fast_s: float) -> dict
     return out
 
 
+def torque_run_figures(progress: bool, workers: int = 2) -> dict[str, float]:
+    """One whole spot_welding run, as ``crdesign optimize`` does it: the paper's EDA,
+    population 100, 30 generations, fast reachability, seed 0, over a pool of 2 processes.
+    Wall and CPU seconds (this process and the pool's), and the best design's torque."""
+    from core.runner import LocalEvaluator, Run, Settings, run_local, warm_up
+
+    p = builtin("spot_welding")
+    warm_up()
+    run = Run(p, Settings(algorithm="eda", population=100, generations=30, seed=0, mode="fast"))
+    cpu0 = time.process_time()
+    kids0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    with LocalEvaluator(p, mode="fast", workers=workers) as ev:
+        run_local(run, ev, lambda r: _log(progress, f"spot_welding generation {r.generation}"))
+    wall = time.perf_counter() - t0
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = time.process_time() - cpu0 + (kids.ru_utime - kids0.ru_utime)
+    cpu += kids.ru_stime - kids0.ru_stime
+    best = run.best_so_far()
+    _log(progress, f"spot_welding run: {wall:.1f} s wall, {cpu:.1f} s CPU")
+    return {
+        "run_torque_s": wall,
+        "run_torque_cpu_s": cpu,
+        "run_torque_workers": workers,
+        "run_torque_best_nm": float("nan") if best is None else best.objective,
+    }
+
+
 def _cpu_model() -> str:
     try:
         for line in open("/proc/cpuinfo"):
@@ -248,5 +276,7 @@ def run(quick: bool = False, progress: bool = True) -> dict[str, Any]:
     )
     res.update(constraint_figures(progress, repeats, res["eval_fast_s"]))
     res.update(torque_figures(progress))
+    if not quick:
+        res.update(torque_run_figures(progress))
     res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return res

@@ -58,6 +58,32 @@ def arc_centroid_terms(phi: float) -> tuple[float, float, float, float]:
     return f, df, g, dg
 
 
+@njit(cache=True, inline="always")
+def _check_chain(lengths, kappa, theta, frame0, ws):  # pragma: no cover - numba
+    """Refuse arrays whose shapes disagree: the kernels index them without bounds checks."""
+    m = lengths.shape[0]
+    if lengths.shape[1] != 3 or kappa.shape[0] != m or theta.shape[0] != m:
+        raise ValueError("lengths (m, 3), kappa (m,) and theta (m,) disagree in shape")
+    if frame0.shape[0] != 4 or frame0.shape[1] != 3:
+        raise ValueError("frame0 must have shape (4, 3)")
+    if ws.shape[0] != m + 1 or ws.shape[1] != WS_COLS:
+        raise ValueError("ws must have shape (m + 1, 32)")
+
+
+@njit(cache=True, inline="always")
+def _check_torques(m, masses, gravity, tip, tau):  # pragma: no cover - numba
+    if masses.shape[0] != m or gravity.shape[0] != 3 or tip.shape[0] != 3:
+        raise ValueError("masses must have shape (m,), gravity and tip (3,)")
+    if tau.shape[0] != m or tau.shape[1] != 3:
+        raise ValueError("tau must have shape (m, 3)")
+
+
+@njit(cache=True, inline="always")
+def _check_jac(m, jac):  # pragma: no cover - numba
+    if jac.shape[0] != 3 or jac.shape[1] != 2 * m:
+        raise ValueError("jac must have shape (3, 2m)")
+
+
 @njit(cache=True)
 def frames_centroids_kernel(lengths, kappa, theta, frame0, ws):  # pragma: no cover - numba
     """Joint frames, spine ends and centroids of one configuration, with their curvature
@@ -66,6 +92,7 @@ def frames_centroids_kernel(lengths, kappa, theta, frame0, ws):  # pragma: no co
     Per joint row i: r_b,i, t_i, n_i, b_i, spine end e_i, de_i/dkappa_i, centroid c_i and
     dc_i/dkappa_i (cm, cm per 1/cm); row m columns 0:3 hold the tip (cm).
     """
+    _check_chain(lengths, kappa, theta, frame0, ws)
     m = lengths.shape[0]
     rx, ry, rz = frame0[0, 0], frame0[0, 1], frame0[0, 2]
     tx, ty, tz = frame0[1, 0], frame0[1, 1], frame0[1, 2]
@@ -173,6 +200,7 @@ def tip_torques_kernel(
     kappa, theta : (m,) signed curvature 1/cm and rotation rad; masses (m,) kg; payload kg;
     gravity (3,) m/s^2; ws from :func:`workspace`. Returns 1/2 sum_i ||tau_i||^2.
     """
+    _check_torques(lengths.shape[0], masses, gravity, tip, tau)
     frames_centroids_kernel(lengths, kappa, theta, frame0, ws)
     m = lengths.shape[0]
     tip[0], tip[1], tip[2] = ws[m, 0], ws[m, 1], ws[m, 2]
@@ -206,8 +234,11 @@ def _tip_jac_from_ws(lengths, ws, jac):  # pragma: no cover - numba
 @njit(cache=True)
 def tip_jac_kernel(lengths, kappa, theta, frame0, ws, tip, jac):  # pragma: no cover - numba
     """Tip (3,) and tip Jacobian (3, 2m) w.r.t. (kappa_1, theta_1, ...) of one configuration."""
-    frames_centroids_kernel(lengths, kappa, theta, frame0, ws)
     m = lengths.shape[0]
+    _check_jac(m, jac)
+    if tip.shape[0] != 3:
+        raise ValueError("tip must have shape (3,)")
+    frames_centroids_kernel(lengths, kappa, theta, frame0, ws)
     tip[0], tip[1], tip[2] = ws[m, 0], ws[m, 1], ws[m, 2]
     _tip_jac_from_ws(lengths, ws, jac)
 
@@ -224,9 +255,12 @@ def tip_torques_jac_kernel(
     rate l_s,k (dV_i = l_s,k b_k x V_i for i > k) and, for i <= k, also moves the distal masses
     with e_k and joint k's own centroid. Returns 1/2 sum_i ||tau_i||^2.
     """
+    m = lengths.shape[0]
+    _check_jac(m, jac)
+    if jtau.shape[0] != 3 * m or jtau.shape[1] != 2 * m:
+        raise ValueError("jtau must have shape (3m, 2m)")
     h = tip_torques_kernel(lengths, kappa, theta, frame0, masses, payload, gravity, ws, tip, tau)
     _tip_jac_from_ws(lengths, ws, jac)
-    m = lengths.shape[0]
     gx, gy, gz = gravity[0], gravity[1], gravity[2]
     for k in range(m):
         rk = ws[k]
@@ -270,6 +304,9 @@ def tip_torques_jac_kernel(
 def centroids_kernel(lengths, kappa, theta, frame0, out):  # pragma: no cover - numba
     """Joint centroids out (N, m, 3) cm for kappa, theta (N, m)."""
     m = lengths.shape[0]
+    n = kappa.shape[0]
+    if theta.shape[0] != n or out.shape[0] != n or out.shape[1] != m or out.shape[2] != 3:
+        raise ValueError("kappa, theta (N, m) and out (N, m, 3) disagree in shape")
     ws = np.zeros((m + 1, WS_COLS))
     for q in range(kappa.shape[0]):
         frames_centroids_kernel(lengths, kappa[q], theta[q], frame0, ws)
@@ -285,6 +322,9 @@ def torques_batch_kernel(
 ):  # pragma: no cover - numba
     """Tips (N, 3) cm and torques (N, m, 3) N m for kappa, theta (N, m)."""
     m = lengths.shape[0]
+    n = kappa.shape[0]
+    if theta.shape[0] != n or tips.shape[0] != n or taus.shape[0] != n:
+        raise ValueError("kappa, theta (N, m), tips (N, 3) and taus (N, m, 3) disagree in shape")
     ws = np.zeros((m + 1, WS_COLS))
     for q in range(kappa.shape[0]):
         tip_torques_kernel(

@@ -4,8 +4,8 @@ Per target p: min_q 1/2 sum_i ||tau_i(q)||^2 s.t. tip(q) = p, |kappa_i| <= 1/R_m
 q = (kappa_1, theta_1, ..., kappa_m, theta_m) in the signed-kappa form (no kappa = 0 bound;
 theta free).
 
-Per seed: damped least squares (:func:`reach`) brings the tip onto p; then Newton's method
-on the solution manifold {tip(q) = p} (:func:`descend`): the tangent step solves the reduced
+Per seed: damped least squares (:func:`_reach`) brings the tip onto p; then Newton's method
+on the solution manifold {tip(q) = p} (:func:`_descend`): the tangent step solves the reduced
 KKT system with the Lagrangian Hessian (central differences of the analytic Lagrangian
 gradient), eigenvalues made positive; each trial point is projected back onto the manifold
 (min-norm Gauss-Newton) and accepted on an Armijo decrease of the torque objective, so
@@ -162,7 +162,7 @@ def _dls_step(
 
 
 @njit(cache=True)
-def reach(
+def _reach(
     lengths,
     kmax,
     frame0,
@@ -262,6 +262,18 @@ def _lagr_grad(
 
 
 @njit(cache=True)
+def _all_finite(h, grad, jac):  # pragma: no cover - numba
+    if not np.isfinite(h):
+        return False
+    for j in range(grad.shape[0]):
+        if not (np.isfinite(grad[j]) and np.isfinite(jac[0, j])):
+            return False
+        if not (np.isfinite(jac[1, j]) and np.isfinite(jac[2, j])):
+            return False
+    return True
+
+
+@njit(cache=True)
 def _free_indices(fixed, free):  # pragma: no cover - numba
     """free[:nf] = the unfixed variables; returns nf."""
     nf = 0
@@ -342,17 +354,17 @@ def _split_range_null(jac, grad, dscale, free, nf):  # pragma: no cover - numba
         gs[a] = grad[j] * dscale[j]
     if nf >= 3:
         u = np.empty((nf, nf))
-        r = np.empty((3, 3))
-        if _householder_qr(jt, u, r) > QR_RCOND:
-            # jt = u_r r, so pinv = r^-1 (back substitution of the upper triangle)
+        tri = np.empty((3, 3))
+        if _householder_qr(jt, u, tri) > QR_RCOND:
+            # jt = u_r tri, so pinv = tri^-1 (back substitution of the upper triangle)
             pinv = np.zeros((3, 3))
             for k in range(2, -1, -1):
-                pinv[k, k] = 1.0 / r[k, k]
+                pinv[k, k] = 1.0 / tri[k, k]
                 for j in range(k + 1, 3):
                     acc = 0.0
                     for t in range(k + 1, j + 1):
-                        acc += r[k, t] * pinv[t, j]
-                    pinv[k, j] = -acc / r[k, k]
+                        acc += tri[k, t] * pinv[t, j]
+                    pinv[k, j] = -acc / tri[k, k]
             return u, 3, pinv, gs
     u, sv, vt = np.linalg.svd(jt)
     rank = 0
@@ -570,7 +582,7 @@ def _line_search(
             qt[j] = q[j] + alpha * dq[j]
             fixed_t[j] = fixed[j]
         _clip(qt, kmax, fixed_t, True)
-        res, _ = reach(
+        res, _ = _reach(
             lengths,
             kmax,
             frame0,
@@ -602,7 +614,7 @@ def _line_search(
 
 
 @njit(cache=True)
-def descend(
+def _descend(
     lengths, kmax, frame0, masses, payload, gravity, target, q, dscale, max_iter, tol, ws
 ):  # pragma: no cover - numba
     """Newton descent of h on the manifold tip(q) = p from a point on it (q updated in place).
@@ -640,7 +652,8 @@ def descend(
     )
     it = 0
     releases = 0
-    while it < max_iter:
+    # absurd inputs (lengths near the float range) give non-finite torques: stop there
+    while it < max_iter and _all_finite(h, grad, jac):
         it += 1
         nf = _free_indices(fixed, free)
         u, rank, pinv, gs = _split_range_null(jac, grad, dscale, free, nf)
@@ -699,10 +712,21 @@ def solve_batch_kernel(
     Writes the best configuration per target into q_out (P, 2m) (on target to tol if any seed
     got there, least torque first; else the least residual), h_out, res_out (cm), it_out.
     """
+    m = lengths.shape[0]
     npt = targets.shape[0]
     ns = seeds.shape[1]
-    n = seeds.shape[2]
-    m = n // 2
+    n = 2 * m
+    # the loops below index without bounds checks: refuse arrays that disagree
+    if lengths.shape[1] != 3 or kmax.shape[0] != m or masses.shape[0] != m:
+        raise ValueError("lengths (m, 3), kmax (m,) and masses (m,) disagree in shape")
+    if frame0.shape[0] != 4 or frame0.shape[1] != 3 or gravity.shape[0] != 3:
+        raise ValueError("frame0 must have shape (4, 3) and gravity (3,)")
+    if targets.shape[1] != 3 or seeds.shape[0] != npt or seeds.shape[2] != n:
+        raise ValueError("targets (P, 3) and seeds (P, S, 2m) disagree in shape")
+    if q_out.shape[0] != npt or q_out.shape[1] != n:
+        raise ValueError("q_out must have shape (P, 2m)")
+    if h_out.shape[0] != npt or res_out.shape[0] != npt or it_out.shape[0] != npt:
+        raise ValueError("h_out, res_out and it_out must have shape (P,)")
     ws = np.zeros((m + 1, WS_COLS))
     dscale = np.ones(n)
     for i in range(m):
@@ -726,13 +750,13 @@ def solve_batch_kernel(
             q[:] = seeds[p, s]
             fixed[:] = False
             _clip(q, kmax, fixed, False)
-            res, it1 = reach(
+            res, it1 = _reach(
                 lengths, kmax, frame0, target, q, fixed, False, dscale, REACH_ITER, tol,
                 REACH_LAMBDA0, REACH_MAX_STEP, ws, tip, jac, qt, tipt, jact, dx,
             )  # fmt: skip
             iters += it1
             if res <= tol:
-                h, res, it2 = descend(
+                h, res, it2 = _descend(
                     lengths, kmax, frame0, masses, payload, gravity, target, q, dscale,
                     max_iter, tol, ws,
                 )  # fmt: skip

@@ -289,3 +289,25 @@ def test_shape_checks():
         statics.joint_torques([[1.0, 2.0]], np.zeros(1), np.zeros(1), SPOT_FRAME)
     with pytest.raises(ValueError, match=r"\(\.\.\., m, 3\)"):
         statics.torque_objective(np.zeros(3))
+
+
+def test_kernels_refuse_arrays_that_disagree():
+    k3, f0, m1, g = np.zeros(3), SPOT_FRAME, np.ones(3), np.array([0.0, 0.0, -9.81])
+    ws, tip, tau = statics.workspace(3), np.empty(3), np.empty((3, 3))
+    with pytest.raises(ValueError, match="disagree"):
+        statics.tip_torques_kernel(SPOT_LENGTHS, np.zeros(2), k3, f0, m1, 1.0, g, ws, tip, tau)
+    with pytest.raises(ValueError, match="ws must"):
+        statics.tip_torques_kernel(
+            SPOT_LENGTHS, k3, k3, f0, m1, 1.0, g, statics.workspace(2), tip, tau
+        )
+    with pytest.raises(ValueError, match="jac must"):
+        statics.tip_jac_kernel(SPOT_LENGTHS, k3, k3, f0, ws, tip, np.empty((3, 4)))
+    with pytest.raises(ValueError, match="jtau must"):
+        statics.tip_torques_jac_kernel(SPOT_LENGTHS, k3, k3, f0, m1, 1.0, g, ws, tip,
+                                       np.empty((3, 6)), tau, np.empty((6, 6)))  # fmt: skip
+    k5 = np.zeros((5, 3))
+    with pytest.raises(ValueError, match="disagree"):
+        statics.torques_batch_kernel(SPOT_LENGTHS, k5, k5, f0, m1, 1.0, g, np.empty((4, 3)),
+                                     np.empty((5, 3, 3)))  # fmt: skip
+    with pytest.raises(ValueError, match="disagree"):
+        statics.centroids_kernel(SPOT_LENGTHS, k5, k5, f0, np.empty((5, 2, 3)))

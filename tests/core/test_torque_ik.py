@@ -258,3 +258,48 @@ def test_input_validation():
         torque_reference.min_torque_ik_reference(
             SPOT_LENGTHS, SPOT_RMIN, SPOT_FRAME, SPOT_TARGETS[:1], hessian="exact"
         )
+
+
+def test_kernels_refuse_arrays_that_disagree_and_survive_extreme_values():
+    from core.torque_kernels import nearest_kernel, solve_batch_kernel
+
+    kmax, masses, g = 1 / SPOT_RMIN, np.ones(3), np.array([0.0, 0.0, -9.81])
+    tg, seeds = SPOT_TARGETS[:2], np.zeros((2, 3, 6))
+
+    def solve(lengths=SPOT_LENGTHS, km=kmax, targets=tg, sd=seeds, payload=1.0, grav=g, p=2):
+        out = (np.zeros((p, 6)), np.empty(p), np.empty(p), np.zeros(p, np.int64))
+        solve_batch_kernel(lengths, km, SPOT_FRAME, masses, payload, grav, targets, sd, 20,
+                           1e-9, *out)  # fmt: skip
+        return out
+
+    with pytest.raises(ValueError, match="q_out"):
+        solve(p=1)
+    with pytest.raises(ValueError, match="seeds"):
+        solve(sd=np.zeros((2, 3, 4)))
+    with pytest.raises(ValueError, match="kmax"):
+        solve(lengths=SPOT_LENGTHS[:2])
+    for v in (np.nan, np.inf, 1e308, -1e308, 1e-300, 0.0):
+        solve(sd=np.full((2, 3, 6), v))
+        solve(lengths=np.full((3, 3), v))
+        solve(payload=v, grav=np.full(3, v))
+        res = solve(km=np.full(3, v), targets=np.full((2, 3), v))[2]
+        assert not np.any(res <= 1e-9)  # nothing counts as on a non-finite target
+    idx = np.empty((2, 4), dtype=np.int64)
+    nearest_kernel(np.full((10, 3), np.nan), tg, idx)
+    assert np.all(idx == -1)
+    with pytest.raises(ValueError, match="one row per target"):
+        nearest_kernel(np.zeros((10, 3)), tg, np.empty((3, 4), dtype=np.int64))
+
+
+def test_default_seeds_are_the_nearest_pool_tips():
+    seeds = torque_ik.default_seeds(SPOT_LENGTHS, SPOT_RMIN, SPOT_FRAME, SPOT_TARGETS, n_seeds=5)
+    rng = np.random.default_rng(0)  # the pool as documented: drawn from rng_seed 0
+    kap = rng.uniform(-1.0, 1.0, (torque_ik.DEFAULT_POOL, 3)) * (1.0 / SPOT_RMIN)
+    th = rng.uniform(0.0, 2 * np.pi, (torque_ik.DEFAULT_POOL, 3))
+    tips = kinematics.forward(lengths=SPOT_LENGTHS, kappa=kap, theta=th,
+                              base_position=SPOT_FRAME[0], base_tangent=SPOT_FRAME[1],
+                              base_normal=SPOT_FRAME[2])  # fmt: skip
+    d2 = ((SPOT_TARGETS[:, None, :] - tips[None]) ** 2).sum(-1)
+    idx = np.argsort(d2, axis=1, kind="stable")[:, :5]
+    np.testing.assert_array_equal(seeds[:, :, 0::2], kap[idx])
+    np.testing.assert_array_equal(seeds[:, :, 1::2], th[idx])
