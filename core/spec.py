@@ -7,7 +7,7 @@ import math
 import re
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any, cast
+from typing import Annotated, Any, Literal, cast
 
 import numpy as np
 import pydantic
@@ -17,9 +17,11 @@ from pydantic import (
     AfterValidator,
     BaseModel,
     ConfigDict,
+    Discriminator,
     Field,
     GetJsonSchemaHandler,
     PrivateAttr,
+    Tag,
     ValidationInfo,
     field_validator,
     model_validator,
@@ -38,15 +40,25 @@ from core.constraints import (
 )
 from core.kinematics import base_frame
 from core.objectives import DEFAULT_OBJECTIVE, ObjectiveName
+from core.preview import check_reachable
 from core.problem import PARTS, Problem, Robot
 from core.workspace import (
     DEFAULT_PITCH,
+    MAX_ANGLE,
     MAX_COORD,
     MAX_PITCH,
     MAX_POINTS,
+    MAX_SCALE,
     MAX_VOXELS,
     MIN_PITCH,
+    MIN_SCALE,
+    ROTATION_TOL,
+    UNITS,
+    Placement,
     Workspace,
+    euler_xyz,
+    from_file,
+    from_points,
 )
 from core.workspace import _parse_stl as parse_stl
 
@@ -98,6 +110,30 @@ Generations = Annotated[int, Field(strict=True, ge=1, le=MAX_GENERATIONS)]
 Seed = Annotated[int, Field(strict=True, ge=0, le=MAX_SEED)]
 Position = tuple[Coord, Coord, Coord]
 Gravity = tuple[Accel, Accel, Accel]
+Units = Literal["mm", "cm", "m", "in"]
+Scale = Annotated[float, _number(MIN_SCALE, MAX_SCALE)]
+Angle = Annotated[float, _number(-MAX_ANGLE, MAX_ANGLE)]
+Cosine = Annotated[float, _number(-1.0 - ROTATION_TOL, 1.0 + ROTATION_TOL)]
+Row = tuple[Cosine, Cosine, Cosine]
+
+
+def _rotation_kind(v: Any) -> str | None:
+    # 3 numbers are Euler angles, 3 rows a matrix: the shape tells them apart
+    if isinstance(v, list | tuple) and v:
+        return "matrix" if isinstance(v[0], list | tuple) else "euler"
+    return None
+
+
+Rotation = Annotated[
+    Annotated[tuple[Angle, Angle, Angle], Tag("euler")]
+    | Annotated[tuple[Row, Row, Row], Tag("matrix")],
+    Discriminator(
+        _rotation_kind,
+        custom_error_type="rotation_shape",
+        custom_error_message="rotation must be 3 Euler angles [x, y, z] in degrees "
+        "(intrinsic XYZ) or a 3x3 matrix [[r11, r12, r13], [r21, r22, r23], [r31, r32, r33]]",
+    ),
+]
 
 
 def _direction(v: tuple[float, float, float]) -> tuple[float, float, float]:
@@ -229,38 +265,105 @@ class ObstacleSpec(_Spec):
         return Obstacle(mesh, self.label or path.name)
 
 
-class WorkspaceSpec(_Spec):
-    """Where the targets come from: exactly one of builtin, stl, points or id."""
+class PlacementSpec(_Spec):
+    """Where a file's geometry (or a point list) sits in the robot frame. Applied in this
+    order: scale about the file's origin (units, then scale), rotate, translate
+    (docs/METHOD.md, Workspaces and voxelisation). The same block in problem files, the
+    HTTP API and the web form."""
+
+    units: Units | None = Field(
+        default=None,
+        description=f"Unit of the file's numbers (or of the points): one of "
+        f"{', '.join(UNITS)}; default cm. A STEP file states its own unit, which is applied "
+        "(leave units out).",
+    )
+    scale: Scale = Field(
+        default=1.0,
+        description=f"Extra factor after the units, in [{MIN_SCALE:g}, {MAX_SCALE:g}].",
+    )
+    rotation: Rotation | None = Field(
+        default=None,
+        description="Rotation after scaling: 3 intrinsic XYZ Euler angles in degrees "
+        f"(within +-{MAX_ANGLE:g}; about x, then the new y, then the new z), or a 3x3 "
+        f"rotation matrix (orthonormal within {ROTATION_TOL:g}, determinant +1). Default none.",
+    )
+    translation: Position = Field(
+        default=(0.0, 0.0, 0.0),
+        description="Translation after the rotation, cm, robot frame, each within "
+        f"+-{MAX_COORD:g}.",
+    )
+
+    @field_validator("rotation")
+    @classmethod
+    def _proper(cls, v: Any) -> Any:
+        if v is not None and isinstance(v[0], tuple):
+            Placement(rotation=v)  # orthonormal, determinant +1
+        return v
+
+    @property
+    def placed(self) -> bool:
+        """True when any placement field is given."""
+        return bool(self.model_fields_set & set(PlacementSpec.model_fields))
+
+    def placement(self) -> Placement:
+        """The core Placement of this block."""
+        rotation = self.rotation
+        if rotation is not None and not isinstance(rotation[0], tuple):
+            rotation = euler_xyz(rotation)
+        return Placement(
+            units=self.units,
+            scale=float(self.scale),
+            rotation=cast(Any, rotation) if rotation is not None else Placement().rotation,
+            translation=_vec(self.translation),
+        )
+
+
+SOURCES = ("builtin", "file", "stl", "points", "id")
+
+
+class WorkspaceSpec(PlacementSpec):
+    """Where the targets come from: exactly one of builtin, file (or stl), points or id,
+    with a placement (units, scale, rotation, translation) for all but id."""
 
     builtin: str | None = Field(
         default=None,
         description="Name of a built-in problem whose workspace to use.",
         json_schema_extra={"enum": list(problems.NAMES)},
     )
-    stl: str | None = Field(
+    file: str | None = Field(
         default=None,
         min_length=1,
         description=(
-            "Path to a watertight STL file (units cm); a relative path is resolved against "
-            "the spec file's directory. Not accepted by the HTTP API: upload and use id."
+            "Path to a mesh file (a watertight STL, OBJ, PLY, OFF, GLB or STEP; several "
+            "bodies allowed) or a CSV point file (x,y,z per line, header optional); the "
+            "format is read from the content, else from the suffix. A relative path is "
+            "resolved against the spec file's directory. Not accepted by the HTTP API: "
+            "upload the file and use id."
         ),
+    )
+    stl: str | None = Field(
+        default=None,
+        min_length=1,
+        description="The same as file (its older name).",
     )
     points: list[Point] | None = Field(
         default=None,
         min_length=1,
         max_length=MAX_POINTS,
-        description=f"Explicit target points [[x, y, z], ...], cm; at most {MAX_POINTS} "
-        f"points, each coordinate within +-{MAX_COORD:g}. A point may carry its approach "
-        "direction, [x, y, z, nx, ny, nz] (all points or none; give approach.max_angle).",
+        description=f"Explicit target points [[x, y, z], ...], in units (default cm); at "
+        f"most {MAX_POINTS} points, each coordinate within +-{MAX_COORD:g}. A point may carry "
+        "its approach direction, [x, y, z, nx, ny, nz] (all points or none; give "
+        "approach.max_angle); the rotation turns it too.",
     )
     id: str | None = Field(
         default=None,
         pattern=ID_PATTERN,
-        description="Id of a workspace stored by the service (resolved by the service only).",
+        description="Id of a workspace stored by the service (resolved by the service only); "
+        "it was placed when it was uploaded.",
     )
     pitch: Pitch = Field(
         default=DEFAULT_PITCH,
-        description=f"Voxel edge for STL workspaces (and the seeding grid of point lists), "
+        description=f"Voxel edge for mesh workspaces (and the seeding grid of point lists), "
         f"cm, in [{MIN_PITCH:g}, {MAX_PITCH:g}]. The grid (with a 3-cell margin per side) "
         "may have at most 20,000,000 cells.",
     )
@@ -281,10 +384,15 @@ class WorkspaceSpec(_Spec):
 
     @model_validator(mode="after")
     def _exactly_one(self) -> WorkspaceSpec:
-        given = [k for k in ("builtin", "stl", "points", "id") if getattr(self, k) is not None]
+        given = [k for k in SOURCES if getattr(self, k) is not None]
         if len(given) != 1:
             got = " and ".join(given) if given else "none"
-            raise ValueError(f"give exactly one of builtin, stl, points or id (got {got})")
+            raise ValueError(f"give exactly one of builtin, file, points or id (got {got})")
+        if self.id is not None and self.placed:
+            raise ValueError(
+                "an uploaded workspace (id) was placed when it was uploaded: give units, "
+                "scale, rotation and translation to POST /v1/workspaces, not here"
+            )
         widths = {len(p) for p in self.points or ()}
         if len(widths) > 1:
             raise ValueError(
@@ -312,25 +420,43 @@ class WorkspaceSpec(_Spec):
 
     def to_approach(self, ws: Workspace) -> Approach | None:
         """The approach constraint of the built workspace ws (its targets in order), or None:
-        a uniform direction, the points' own, or the built-in's (with this max_angle)."""
+        a uniform direction (robot frame), or the points' own or the built-in's (with this
+        max_angle), turned by the placement's rotation as the targets are."""
         ap = self.approach
         ref = problems.constraints(self.builtin) if self.builtin is not None else None
+        rotation = self.placement().rotation
+
+        def turned(directions: np.ndarray) -> np.ndarray:
+            if rotation == Placement().rotation:
+                return directions
+            return np.asarray(directions, dtype=np.float64) @ np.asarray(rotation).T
+
         if ap is None:
-            return ref.approach if ref is not None else None
+            if ref is None or ref.approach is None:
+                return None
+            return Approach(turned(ref.approach.directions), ref.approach.max_angle)
         if ap.direction is not None:
             return Approach.uniform(ap.direction, ap.max_angle, ws.n_targets)
         if self.points is not None:
-            return Approach(np.array([p[3:] for p in self.points]), ap.max_angle)
+            return Approach(turned(np.array([p[3:] for p in self.points])), ap.max_angle)
         assert ref is not None and ref.approach is not None  # validated
-        return Approach(ref.approach.directions, ap.max_angle)
+        return Approach(turned(ref.approach.directions), ap.max_angle)
 
     @property
     def kind(self) -> str:
-        """Which source is given: "builtin", "stl", "points" or "id"."""
-        for k in ("builtin", "stl", "points", "id"):
+        """Which source is given: "builtin", "file", "stl", "points" or "id"."""
+        for k in SOURCES:
             if getattr(self, k) is not None:
                 return k
         raise AssertionError("unreachable: validated to hold exactly one source")
+
+    def file_path(self, base_dir: str | Path | None = None) -> Path | None:
+        """The path of file (or stl), a relative one anchored at base_dir; None without."""
+        given = self.file or self.stl
+        if given is None:
+            return None
+        path = Path(given).expanduser()
+        return Path(base_dir) / path if not path.is_absolute() and base_dir else path
 
     def to_workspace(
         self,
@@ -340,50 +466,61 @@ class WorkspaceSpec(_Spec):
         allow_paths: bool = True,
         max_targets: int | None = None,
     ) -> Workspace:
-        """Build the targets. base_dir anchors a relative stl path; allow_paths=False refuses
-        stl paths (for specs from untrusted clients); max_targets caps the number of targets.
-        Raises ValueError with a user-facing message."""
+        """Build the targets, placed in the robot frame. base_dir anchors a relative file
+        path; allow_paths=False refuses file paths (for specs from untrusted clients);
+        max_targets caps the number of targets. Raises ValueError with a user-facing
+        message."""
         cap_voxels = MAX_VOXELS if max_targets is None else max_targets
         cap_points = MAX_POINTS if max_targets is None else max_targets
+        placement = self.placement()
+        where = f"workspace.{self.kind}"
         if self.builtin is not None:
-            if self.pitch == DEFAULT_PITCH:
-                ws = problems.workspace(self.builtin)
-            elif self.builtin in problems.POINT_PROBLEMS:
-                file = problems.POINT_PROBLEMS[self.builtin]
+            name = self.builtin
+            if self.pitch == DEFAULT_PITCH and placement.is_identity:
+                ws = problems.workspace(name)
+            elif name in problems.POINT_PROBLEMS:
+                file = problems.POINT_PROBLEMS[name]
                 points = json.loads((problems.DATA / file).read_text())
                 ws = _wrap(
-                    "workspace.builtin",
-                    lambda: Workspace.from_points(points, pitch=self.pitch, label=self.builtin),
+                    where,
+                    lambda: from_points(
+                        points, self.pitch, cap_points, placement=placement, label=name
+                    ),
                 )
             else:
                 ws = _wrap(
-                    "workspace.builtin",
-                    lambda: Workspace.from_stl(
-                        problems.DATA / f"{self.builtin}.stl",
-                        pitch=self.pitch,
-                        max_voxels=cap_voxels,
-                        label=self.builtin,
+                    where,
+                    lambda: from_file(
+                        problems.DATA / f"{name}.stl",
+                        self.pitch,
+                        placement,
+                        cap_voxels,
+                        cap_points,
+                        label=name,
+                        fmt="stl",
                     ),
                 )
-        elif self.stl is not None:
+        elif self.file is not None or self.stl is not None:
             if not allow_paths:
                 raise ValueError(
-                    "workspace.stl: file paths are not accepted here; upload the STL and "
-                    "refer to it with workspace.id"
+                    f"{where}: file paths are not accepted here; upload the file "
+                    "(POST /v1/workspaces) and refer to it with workspace.id"
                 )
-            path = Path(self.stl).expanduser()
-            if not path.is_absolute() and base_dir is not None:
-                path = Path(base_dir) / path
+            path = self.file_path(base_dir)
+            assert path is not None
             ws = _wrap(
-                "workspace.stl",
-                lambda: Workspace.from_stl(path, pitch=self.pitch, max_voxels=cap_voxels),
+                where,
+                lambda: from_file(
+                    path,
+                    self.pitch,
+                    placement,
+                    cap_voxels,
+                    cap_points,
+                ),
             )
         elif self.points is not None:
             pts = [p[:3] for p in self.points]
-            ws = _wrap(
-                "workspace.points",
-                lambda: Workspace.from_points(pts, pitch=self.pitch, max_points=cap_points),
-            )
+            ws = _wrap(where, lambda: from_points(pts, self.pitch, cap_points, placement=placement))
         else:
             if resolver is None:
                 raise ValueError(
@@ -767,6 +904,11 @@ class ProblemSpec(_Spec):
         )
 
     @property
+    def base_dir(self) -> Path | None:
+        """The directory of the problem file this spec was read from (None: not a file)."""
+        return self._base_dir
+
+    @property
     def objective_name(self) -> str:
         """The objective this spec gives, else its built-in's, else the default."""
         if self.objective is not None:
@@ -791,11 +933,13 @@ class ProblemSpec(_Spec):
         *,
         allow_paths: bool = True,
         max_targets: int | None = None,
+        check_reach: bool = True,
     ) -> Problem:
         """Build the Problem. resolver(id, pitch) turns a stored workspace id into a Workspace;
-        base_dir anchors a relative stl path (default: the spec file's directory when the
+        base_dir anchors a relative file path (default: the spec file's directory when the
         spec came from load_spec). See WorkspaceSpec.to_workspace for the other options.
-        Raises ValueError with a user-facing message."""
+        check_reach=False builds a problem whose targets are all beyond the robot's reach
+        (for a preview). Raises ValueError with a user-facing message."""
         ref = None
         if self.workspace.builtin is not None:
             ref = problems.builtin(self.workspace.builtin, seed=self.seed)
@@ -821,7 +965,7 @@ class ProblemSpec(_Spec):
         if constraints.obstacles is not None:
             obstacles = constraints.obstacles
             _wrap_any("obstacles", lambda: obstacles.check_base(robot.base_position))
-        return Problem(
+        problem = Problem(
             name=self.name,
             robot=robot,
             workspace=workspace,
@@ -834,6 +978,9 @@ class ProblemSpec(_Spec):
             default_design=design,
             constraints=constraints,
         )
+        if check_reach:
+            check_reachable(problem)  # a run that can reach nothing is refused with the reason
+        return problem
 
     def _obstacles(
         self, ref: Problem | None, base_dir: str | Path | None, allow_paths: bool
@@ -961,12 +1108,18 @@ def spec_from_arg(arg: str) -> ProblemSpec:
         raise ValueError(f"invalid problem file {path}:\n{format_validation_error(exc)}") from exc
 
 
-def format_validation_error(exc: pydantic.ValidationError) -> str:
+def format_validation_error(
+    exc: pydantic.ValidationError, names: dict[str, str] | None = None
+) -> str:
     """One "field.path: message" line per error, e.g.
-    "robot.joints.0.r_min: Input should be greater than 0"."""
+    "robot.joints.0.r_min: Input should be greater than 0". names : what to call a
+    top-level field instead (a command-line option, say)."""
     lines = []
     for err in exc.errors():
-        loc = ".".join(str(part) for part in err["loc"]) or "(spec)"
+        parts = [str(part) for part in err["loc"]]
+        if parts and names and parts[0] in names:
+            parts[0] = names[parts[0]]
+        loc = ".".join(parts) or "(spec)"
         msg = err["msg"]
         if msg.startswith("Value error, "):
             msg = msg[len("Value error, ") :]
@@ -980,6 +1133,7 @@ __all__ = [
     "JointSpec",
     "LengthSpec",
     "ObstacleSpec",
+    "PlacementSpec",
     "ProblemSpec",
     "RobotSpec",
     "WorkspaceResolver",

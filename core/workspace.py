@@ -1,11 +1,32 @@
-"""Workspaces: target points from a voxelised watertight STL or from an explicit point list."""
+"""Workspaces: target points from a voxelised watertight mesh or from a point list, and the
+reading and placing of the files they come from.
+
+Two units that every part read from a file uses alike (a workspace, an obstacle):
+
+- :class:`Placement`: where a file's geometry sits in the robot frame. Its numbers are in
+  the file's ``units`` (mm, cm, m or in; default cm), times an extra ``scale``; the pose is
+  a ``rotation`` (a 3x3 matrix, or intrinsic XYZ Euler angles in degrees through
+  :meth:`Placement.from_euler`) and a ``translation`` in cm. Applied in this order: scale
+  about the file's origin (units, then scale), rotate, translate (docs/METHOD.md,
+  Workspaces and voxelisation).
+- :func:`read_file`: a file given as a path or as its bytes, in any of :data:`FORMATS` (STL
+  binary or ASCII, OBJ, PLY, OFF, GLB, STEP, CSV points), detected from the content where it
+  can be and else from the file name (:func:`detect_format`), placed in the robot frame, cm.
+  :func:`load_mesh` adds the checks a closed mesh must pass; :func:`from_file` voxelises it
+  (or takes a point file's points) into a :class:`Workspace`.
+
+Every bad input raises ValueError with a message that names the problem and what to change.
+"""
 
 from __future__ import annotations
 
+import csv
 import io
 import math
 import os
+import re
 from dataclasses import dataclass, field
+from pathlib import PurePath
 from typing import Any
 
 import numpy as np
@@ -29,6 +50,25 @@ GRID_MARGIN = 3  # must be >= core.reachability.MARGIN (a test checks it)
 # Column-by-triangle tests the voxeliser may do (the sum over triangles of the grid columns
 # their xy bounding boxes cover): about half a second of work on one core.
 MAX_COLUMN_TESTS = 50_000_000
+
+# Placement (docs/METHOD.md, Workspaces and voxelisation): cm per unit of a file's numbers.
+UNITS = {"mm": 0.1, "cm": 1.0, "m": 100.0, "in": 2.54}
+DEFAULT_UNITS = "cm"
+MIN_SCALE, MAX_SCALE = 1e-6, 1e6  # the extra factor after the units
+MAX_ANGLE = 360.0  # degrees, |Euler angle|
+ROTATION_TOL = 1e-6  # max |R^T R - I| of a rotation matrix (6 printed digits pass)
+# A part over 10 m or under 1 cm is most likely read in the wrong units: a hint says so.
+MAX_EXTENT, MIN_EXTENT = 1000.0, 1.0  # cm
+
+# The formats read_file understands, with the names its messages use.
+FORMATS = {"stl": "STL", "obj": "OBJ", "ply": "PLY", "off": "OFF", "glb": "GLB",
+           "step": "STEP", "csv": "CSV point"}  # fmt: skip
+SUFFIXES = {".stl": "stl", ".obj": "obj", ".ply": "ply", ".off": "off", ".glb": "glb",
+            ".step": "step", ".stp": "step", ".csv": "csv"}  # fmt: skip
+# A STEP file states its own length unit: its reader (OpenCASCADE through cascadio, by way
+# of a glTF, whose unit is the metre) converts the part to metres.
+STEP_UNITS = "m"
+_IDENTITY = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 
 # Binary STL record: normal, three vertices (float32 little-endian) and a uint16 attribute.
 _STL_RECORD = np.dtype([("normal", "<f4", (3,)), ("vertices", "<f4", (3, 3)), ("attr", "<u2")])
@@ -152,7 +192,469 @@ class Workspace:
         return from_points(points, pitch, max_points, label=label)
 
 
+# ----------------------------------------------------------------------------- placement
+
+
+Matrix3 = tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]
+
+
+@dataclass(frozen=True)
+class Placement:
+    """Where a file's geometry sits in the robot frame (docs/METHOD.md, Workspaces and
+    voxelisation): x_robot = R (f x_file) + t, with f = cm per unit of ``units`` times
+    ``scale``.
+
+    units : "mm", "cm", "m" or "in"; None means cm, or for a STEP file the unit it states
+        (its reader converts the part to metres). Giving units for a STEP file is an error.
+    scale : extra factor after the units, in [MIN_SCALE, MAX_SCALE].
+    rotation : (3, 3) proper rotation matrix (orthonormal within ROTATION_TOL, det +1);
+        see :meth:`from_euler` for angles.
+    translation : (3,) cm, applied after the rotation, each within +-MAX_COORD.
+    """
+
+    units: str | None = None
+    scale: float = 1.0
+    rotation: Matrix3 = _IDENTITY
+    translation: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        if self.units is not None and self.units not in UNITS:
+            raise ValueError(f"units must be one of {', '.join(UNITS)} (got {self.units!r})")
+        scale = _finite_float(self.scale, "scale")
+        if not MIN_SCALE <= scale <= MAX_SCALE:
+            raise ValueError(f"scale must lie in [{MIN_SCALE:g}, {MAX_SCALE:g}] (got {scale:g})")
+        try:
+            r = np.array(self.rotation, dtype=np.float64)
+            t = np.array(self.translation, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ValueError("rotation must be a 3x3 matrix and translation 3 numbers") from exc
+        if r.shape != (3, 3) or not np.all(np.isfinite(r)):
+            raise ValueError(f"rotation must be a 3x3 matrix of finite numbers, got {r.shape}")
+        off = float(np.abs(r.T @ r - np.eye(3)).max())
+        if off > ROTATION_TOL:
+            raise ValueError(
+                "rotation must be a rotation matrix: its columns must be orthonormal "
+                f"(R^T R differs from the identity by {off:.3g}, more than {ROTATION_TOL:g})"
+            )
+        if np.linalg.det(r) < 0:
+            raise ValueError(
+                "rotation must be a rotation matrix with determinant +1; this one is a "
+                "reflection (mirror the part in its CAD program instead)"
+            )
+        if t.shape != (3,) or not np.all(np.isfinite(t)):
+            raise ValueError(f"translation must be 3 finite numbers (cm), got shape {t.shape}")
+        if float(np.abs(t).max()) > MAX_COORD:
+            raise ValueError(f"translation must lie within +-{MAX_COORD:g} cm per axis")
+        rows = tuple(tuple(float(v) for v in row) for row in r)
+        object.__setattr__(self, "scale", scale)
+        object.__setattr__(self, "rotation", rows)
+        object.__setattr__(self, "translation", (float(t[0]), float(t[1]), float(t[2])))
+
+    @classmethod
+    def from_euler(
+        cls,
+        angles: ArrayLike,
+        *,
+        units: str | None = None,
+        scale: float = 1.0,
+        translation: ArrayLike = (0.0, 0.0, 0.0),
+    ) -> Placement:
+        """A placement rotated by intrinsic XYZ Euler angles (degrees): about x, then about
+        the new y, then about the newest z, R = Rx(a) Ry(b) Rz(c). Multiples of 90 degrees
+        give an exact matrix (a CAD part's Y-up to Z-up turn moves no vertex by rounding)."""
+        a = np.array(angles, dtype=np.float64).reshape(-1)
+        if a.shape != (3,) or not np.all(np.isfinite(a)):
+            raise ValueError("Euler angles must be 3 finite numbers (degrees)")
+        if float(np.abs(a).max()) > MAX_ANGLE:
+            raise ValueError(f"Euler angles must lie within +-{MAX_ANGLE:g} degrees")
+        t = np.array(translation, dtype=np.float64).reshape(-1)
+        if t.shape != (3,):
+            raise ValueError(f"translation must be 3 numbers (cm), got {t.size}")
+        xyz = (float(t[0]), float(t[1]), float(t[2]))
+        return cls(units=units, scale=scale, rotation=euler_xyz(a), translation=xyz)
+
+    @property
+    def is_identity(self) -> bool:
+        """True when the file's numbers are used as they are (cm, no pose)."""
+        return (
+            self.units in (None, "cm")
+            and self.scale == 1.0
+            and self.rotation == _IDENTITY
+            and self.translation == (0.0, 0.0, 0.0)
+        )
+
+    def factor(self, file_units: str | None = None) -> float:
+        """cm per number of a file whose own unit is file_units (None: it states none)."""
+        if file_units is not None and self.units is not None:
+            raise ValueError(
+                f"units: a {FORMATS['step']} file states its own length unit, which its "
+                "reader applies; leave units out (scale can still resize the part)"
+            )
+        return UNITS[self.units or file_units or DEFAULT_UNITS] * self.scale
+
+    def apply(self, xyz: ArrayLike, file_units: str | None = None) -> np.ndarray:
+        """(n, 3) points of a file, in its units, to the robot frame, cm: scale about the
+        file's origin, rotate, translate. A non-finite result raises ValueError."""
+        p = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+        f = self.factor(file_units)
+        if f == 1.0 and self.rotation == _IDENTITY and self.translation == (0.0, 0.0, 0.0):
+            return p.copy()
+        with np.errstate(over="ignore", invalid="ignore"):
+            out = (p * f) @ np.asarray(self.rotation).T + np.asarray(self.translation)
+        if not np.all(np.isfinite(out)):
+            raise ValueError("the placed coordinates overflow: check units and scale")
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "units": self.units,
+            "scale": self.scale,
+            "rotation": [list(row) for row in self.rotation],
+            "translation": list(self.translation),
+        }
+
+
+def euler_xyz(angles_deg: ArrayLike) -> Matrix3:
+    """Rx(a) Ry(b) Rz(c) of intrinsic XYZ Euler angles (a, b, c) in degrees; exact for
+    multiples of 90 degrees."""
+    a, b, c = (float(v) for v in np.asarray(angles_deg, dtype=np.float64).reshape(3))
+
+    def cos_sin(deg: float) -> tuple[float, float]:
+        quarter = deg / 90.0
+        if quarter == round(quarter):
+            return ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))[round(quarter) % 4]
+        rad = math.radians(deg)
+        return math.cos(rad), math.sin(rad)
+
+    (ca, sa), (cb, sb), (cc, sc) = cos_sin(a), cos_sin(b), cos_sin(c)
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, ca, -sa], [0.0, sa, ca]])
+    ry = np.array([[cb, 0.0, sb], [0.0, 1.0, 0.0], [-sb, 0.0, cb]])
+    rz = np.array([[cc, -sc, 0.0], [sc, cc, 0.0], [0.0, 0.0, 1.0]])
+    r = rx @ ry @ rz
+    return (
+        (float(r[0, 0]), float(r[0, 1]), float(r[0, 2])),
+        (float(r[1, 0]), float(r[1, 1]), float(r[1, 2])),
+        (float(r[2, 0]), float(r[2, 1]), float(r[2, 2])),
+    )
+
+
+def _finite_float(v: Any, what: str) -> float:
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} must be a number (got {v!r})") from None
+    if not math.isfinite(x):
+        raise ValueError(f"{what} must be finite (got {v!r})")
+    return x
+
+
+# ----------------------------------------------------------------------------- reading files
+
+
+@dataclass(frozen=True, eq=False)
+class Geometry:
+    """A file's content placed in the robot frame (what :func:`read_file` returns).
+
+    format : one of FORMATS. name : the file name or label given.
+    vertices : (V, 3) float64, cm, robot frame; a point file's points.
+    faces : (F, 3) int64 triangles of a mesh (vertices merged); None for a point file.
+    units : the unit the file's numbers were read in (a STEP file: its reader's metres).
+    placement : the placement applied.
+    """
+
+    format: str
+    name: str
+    vertices: np.ndarray = field(repr=False)
+    faces: np.ndarray | None = field(repr=False)
+    units: str
+    placement: Placement
+
+    @property
+    def kind(self) -> str:
+        """ "mesh" or "points"."""
+        return "points" if self.faces is None else "mesh"
+
+    @property
+    def mesh(self) -> trimesh.Trimesh:
+        """The placed mesh (ValueError for a point file)."""
+        if self.faces is None:
+            raise ValueError(f"{self.name}: a {FORMATS[self.format]} file holds points, not a mesh")
+        return trimesh.Trimesh(vertices=self.vertices, faces=self.faces, process=False)
+
+
+def detect_format(data: bytes, name: str | None = None) -> str:
+    """The format of a file (a key of FORMATS): from its content where that tells (magic
+    bytes, a binary STL's exact size, the first line of a text format), else from the
+    suffix of name. ValueError when neither tells."""
+    head = data[:4096]
+    if head.startswith(b"glTF"):
+        return "glb"
+    start = head.lstrip()
+    if start.startswith(b"ISO-10303-21"):
+        return "step"
+    if re.match(rb"ply\r?\n", start):
+        return "ply"
+    if len(data) >= 84 and len(data) == 84 + 50 * int.from_bytes(data[80:84], "little"):
+        return "stl"  # a binary STL's size is exact, whatever its header says
+    line = _first_line(head)
+    if line is not None:
+        word = line.split(maxsplit=1)[0]
+        if word.lower().startswith("solid"):
+            return "stl"
+        if word in ("OFF", "COFF"):
+            return "off"
+        if word in ("v", "vn", "vt", "vp", "f", "l", "o", "g", "s", "usemtl", "mtllib"):
+            return "obj"
+        if "," in line:
+            return "csv"
+    suffix = PurePath(name).suffix.lower() if name else ""
+    if suffix in SUFFIXES:
+        return SUFFIXES[suffix]
+    raise ValueError(
+        "unrecognised file format: the content is none of "
+        f"{', '.join(f'{v} ({k})' for k, v in FORMATS.items() if k != 'csv')} or a CSV "
+        "point file (x,y,z), and the file name's suffix "
+        + (f"{suffix!r} " if suffix else "")
+        + f"is not one of {', '.join(SUFFIXES)}"
+    )
+
+
+def _first_line(head: bytes) -> str | None:
+    """The first non-blank line of a text file that is not a '#' comment; None for binary
+    content (NUL bytes) or no such line."""
+    if b"\0" in head:
+        return None
+    for raw in head.decode("latin-1").splitlines():
+        line = raw.strip()
+        if line and not line.startswith("#"):
+            return line
+    return None
+
+
+def read_file(
+    source: str | os.PathLike[str] | bytes,
+    placement: Placement | None = None,
+    *,
+    name: str | None = None,
+    fmt: str | None = None,
+) -> Geometry:
+    """Read a mesh or point file (path or bytes) and place it in the robot frame, cm.
+
+    placement : default: the numbers as they are, in cm. name : the file name for the
+    messages and for the format when the content does not tell it (default: the path).
+    fmt : a key of FORMATS to skip the detection. Several bodies in one file are kept;
+    a mesh's vertices are merged (it is not checked to be closed: see load_mesh).
+    Raises ValueError naming the format problem for a corrupt or unsupported file.
+    """
+    placement = placement or Placement()
+    if isinstance(source, bytes | bytearray | memoryview):
+        data = bytes(source)
+        name = name or "bytes"
+    else:
+        path = os.fspath(source)
+        name = name or path
+        try:
+            with open(path, "rb") as fh:
+                data = fh.read()
+        except OSError as exc:
+            guess = fmt or SUFFIXES.get(PurePath(path).suffix.lower())
+            what = FORMATS[guess] if guess else "mesh or point"
+            raise ValueError(f"cannot read {what} file {path!r}: {exc.strerror or exc}") from exc
+    if fmt is None:
+        fmt = detect_format(data, name)
+    elif fmt not in FORMATS:
+        raise ValueError(f"unknown format {fmt!r}; choose one of {', '.join(FORMATS)}")
+    file_units = STEP_UNITS if fmt == "step" else None
+    units = placement.units or file_units or DEFAULT_UNITS
+    placement.factor(file_units)  # refuses units given for a file that states its own
+    if fmt == "csv":
+        points = placement.apply(_parse_csv(data), file_units)
+        return Geometry(fmt, name, points, None, units, placement)
+    if fmt == "stl":
+        vertices, faces = _parse_stl(data)
+    else:
+        vertices, faces = _load_with_trimesh(data, fmt)
+    if not np.all(np.isfinite(vertices)):
+        raise ValueError("mesh has non-finite vertex coordinates (NaN or inf)")
+    if len(faces) and (faces.min() < 0 or faces.max() >= len(vertices)):
+        raise ValueError(f"not a valid {FORMATS[fmt]} file: a face refers to a missing vertex")
+    if placement.is_identity:
+        _check_coords(vertices, "mesh vertex")
+    # Files may store every triangle with its own vertices (STL always does): merge them,
+    # in the file's own numbers, to recover the topology.
+    merged = trimesh.Trimesh(vertices=vertices, faces=faces, process=True)
+    vertices = placement.apply(merged.vertices, file_units)
+    return Geometry(fmt, name, vertices, np.asarray(merged.faces, np.int64), units, placement)
+
+
+def _load_with_trimesh(data: bytes, fmt: str) -> tuple[np.ndarray, np.ndarray]:
+    """(V, 3) float64 vertices and (F, 3) int64 faces of every mesh in an OBJ, PLY, OFF,
+    GLB or STEP file, in the file's numbers (a STEP file's in metres), node transforms
+    applied."""
+    what = FORMATS[fmt]
+    if fmt == "step":
+        # trimesh's own STEP loader is cascadio through temporary files: call it on the
+        # bytes, which also tells a file OpenCASCADE cannot read (no glTF) from the rest
+        import cascadio
+
+        data = cascadio.load(data, file_type="step")
+        if not data:
+            raise ValueError(
+                "not a valid STEP file: OpenCASCADE could not read a part from it (it is "
+                "corrupt, or holds no shape)"
+            )
+        fmt = "glb"
+    try:
+        scene = trimesh.load_scene(io.BytesIO(data), file_type=fmt, process=False)
+    except Exception as exc:  # trimesh's readers raise assorted types on malformed files
+        raise ValueError(f"not a valid {what} file: {_reason(exc)}") from exc
+    vertices, faces, base, points = [], [], 0, 0
+    for node in scene.graph.nodes_geometry:
+        transform, geometry_name = scene.graph[node]
+        geometry = scene.geometry.get(geometry_name)
+        if not isinstance(geometry, trimesh.Trimesh):
+            points += isinstance(geometry, trimesh.PointCloud)
+            continue
+        v = np.asarray(geometry.vertices, dtype=np.float64)
+        if not np.array_equal(transform, np.eye(4)):
+            v = trimesh.transform_points(v, transform)
+        vertices.append(v)
+        faces.append(np.asarray(geometry.faces, dtype=np.int64).reshape(-1, 3) + base)
+        base += len(v)
+    if not faces or base == 0:
+        if what == FORMATS["step"]:
+            raise ValueError(
+                "not a valid STEP file, or one without a solid: OpenCASCADE read no "
+                "surface from it (it may hold only curves or points, or be corrupt)"
+            )
+        held = "points but no faces" if points else "no triangles"
+        raise ValueError(f"the {what} file holds {held}: a workspace mesh needs closed surfaces")
+    return np.concatenate(vertices), np.concatenate(faces)
+
+
+def _reason(exc: Exception) -> str:
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0][:200]}" if text else type(exc).__name__
+
+
+def _parse_csv(data: bytes) -> np.ndarray:
+    """(K, 3) points of a CSV point file: columns x, y, z, a header line optional (with
+    one, the columns may come in any order); blank lines and '#' lines are skipped."""
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"not a valid CSV point file: not UTF-8 text (byte {exc.start})") from exc
+    rows = csv.reader(io.StringIO(text))
+    columns: list[int] | None = None
+    width = 3
+    points: list[list[float]] = []
+    for row in rows:
+        cells = [c.strip() for c in row]
+        if not any(cells) or cells[0].startswith("#"):
+            continue
+        if columns is None:
+            header = _csv_header(cells)
+            columns = [0, 1, 2] if header is None else header
+            width = len(cells) if header is not None else 3
+            if header is not None:
+                continue
+        if len(cells) != width:
+            raise ValueError(
+                f"CSV point file, line {rows.line_num}: {len(cells)} values, expected {width}"
+            )
+        try:
+            points.append([float(cells[k]) for k in columns])
+        except ValueError:
+            bad = next(c for c in (cells[k] for k in columns) if not _is_number(c))
+            raise ValueError(
+                f"CSV point file, line {rows.line_num}: {bad[:40]!r} is not a number"
+            ) from None
+        if len(points) > MAX_POINTS:
+            raise ValueError(f"too many points: the CSV point file has more than {MAX_POINTS}")
+    if not points:
+        raise ValueError("the CSV point file holds no points (one x,y,z line per target)")
+    return np.array(points, dtype=np.float64)
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _csv_header(cells: list[str]) -> list[int] | None:
+    """The x, y, z column indices of a header line; None when the line holds numbers."""
+    if all(_is_number(c) for c in cells):
+        return None
+    names = [c.lower() for c in cells]
+    unknown = [c for c in names if c not in ("x", "y", "z")]
+    if unknown or len(set(names)) != len(names) or set(names) != {"x", "y", "z"}:
+        raise ValueError(
+            "CSV point file: the header must name the columns x, y and z, each once "
+            f"(got {', '.join(cells)}); or leave the header out and give x,y,z per line"
+        )
+    return [names.index(k) for k in ("x", "y", "z")]
+
+
+def load_mesh(
+    source: str | os.PathLike[str] | bytes,
+    placement: Placement | None = None,
+    *,
+    name: str | None = None,
+    fmt: str | None = None,
+) -> trimesh.Trimesh:
+    """A closed mesh read from a file and placed in the robot frame, cm: read_file plus
+    the checks a solid must pass (non-empty, coordinates within +-MAX_COORD cm, watertight,
+    consistently oriented, a volume). Several disjoint bodies are allowed."""
+    geometry = read_file(source, placement, name=name, fmt=fmt)
+    mesh = geometry.mesh
+    _closed_volume(geometry.vertices, np.asarray(mesh.faces), mesh, geometry.format)
+    return mesh
+
+
 # ----------------------------------------------------------------------------- constructors
+
+
+def from_file(
+    source: str | os.PathLike[str] | bytes,
+    pitch: float = DEFAULT_PITCH,
+    placement: Placement | None = None,
+    max_voxels: int = MAX_VOXELS,
+    max_points: int = MAX_POINTS,
+    max_cells: int = MAX_CELLS,
+    *,
+    name: str | None = None,
+    label: str | None = None,
+    fmt: str | None = None,
+) -> Workspace:
+    """The workspace of a mesh file (voxelised at pitch cm after its placement) or of a
+    CSV point file (its placed points). See :func:`read_file` and :func:`from_mesh`."""
+    _check_pitch(pitch)
+    geometry = read_file(source, placement, name=name, fmt=fmt)
+    return from_geometry(geometry, pitch, max_voxels, max_points, max_cells, label=label)
+
+
+def from_geometry(
+    geometry: Geometry,
+    pitch: float = DEFAULT_PITCH,
+    max_voxels: int = MAX_VOXELS,
+    max_points: int = MAX_POINTS,
+    max_cells: int = MAX_CELLS,
+    *,
+    label: str | None = None,
+) -> Workspace:
+    """The workspace of a file read by :func:`read_file`: a mesh voxelised at pitch cm on
+    a grid anchored at the placed mesh's bounding box (as :func:`from_mesh`), or a point
+    file's points (as :func:`from_points`). label : default the file's name."""
+    label = label or geometry.name
+    if geometry.faces is None:
+        return from_points(geometry.vertices, pitch, max_points, max_cells, label=label)
+    return _voxelised(
+        geometry.vertices, geometry.faces, geometry.mesh, pitch, max_voxels, max_cells,
+        label=label, fmt=geometry.format, units=geometry.units,
+    )  # fmt: skip
 
 
 def from_stl(
@@ -162,31 +664,18 @@ def from_stl(
     max_cells: int = MAX_CELLS,
     *,
     label: str | None = None,
+    placement: Placement | None = None,
 ) -> Workspace:
     """Voxelise an STL (binary or ASCII) given as a path or as the file's bytes.
 
     pitch : voxel edge, cm. max_voxels : limit on targets; max_cells : limit on grid cells
     (checked before anything is allocated). label overrides ``source`` (default: the path,
-    or "bytes"). Raises ValueError with a user-facing message on any bad input.
+    or "bytes"). placement : where the file sits (default: as it is, in cm). Raises
+    ValueError with a user-facing message on any bad input.
     """
-    _check_pitch(pitch)
-    if isinstance(source, bytes | bytearray | memoryview):
-        data = bytes(source)
-        name = "bytes"
-    else:
-        name = os.fspath(source)
-        try:
-            with open(name, "rb") as fh:
-                data = fh.read()
-        except OSError as exc:
-            raise ValueError(f"cannot read STL file {name!r}: {exc.strerror or exc}") from exc
-    vertices, faces = _parse_stl(data)
-    if not np.all(np.isfinite(vertices)):
-        raise ValueError("mesh has non-finite vertex coordinates (NaN or inf)")
-    _check_coords(vertices, "mesh vertex")
-    # STL stores every triangle with its own vertices: merge them to recover the topology.
-    mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=True)
-    return from_mesh(mesh, pitch, max_voxels, max_cells, label=label or name)
+    return from_file(
+        source, pitch, placement, max_voxels, MAX_POINTS, max_cells, label=label, fmt="stl"
+    )
 
 
 def from_mesh(
@@ -196,56 +685,111 @@ def from_mesh(
     max_cells: int = MAX_CELLS,
     *,
     label: str = "mesh",
+    placement: Placement | None = None,
 ) -> Workspace:
-    """Voxelise a watertight trimesh (units cm) at ``pitch``; same checks as :func:`from_stl`."""
+    """Voxelise a watertight trimesh (its numbers in cm, or placed by placement) at
+    ``pitch``; same checks as :func:`from_stl`."""
     _check_pitch(pitch)
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
     faces = np.asarray(mesh.faces, dtype=np.int64)
+    units = None
+    if placement is not None and not placement.is_identity:
+        if not np.all(np.isfinite(vertices)):
+            raise ValueError("mesh has non-finite vertex coordinates (NaN or inf)")
+        vertices = placement.apply(vertices)
+        units = placement.units or DEFAULT_UNITS
+    return _voxelised(vertices, faces, mesh, pitch, max_voxels, max_cells, label=label,
+                      units=units)  # fmt: skip
+
+
+def _closed_volume(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    topology: trimesh.Trimesh,
+    fmt: str | None = None,
+    units: str | None = None,
+) -> float:
+    """The volume, cm^3, of a closed mesh (vertices (V, 3) cm, faces (F, 3)), after the
+    checks every solid must pass; topology : a trimesh with the same faces (watertightness
+    and orientation do not depend on the vertex positions). units : the unit its file was
+    read in (None: cm), for a hint when the part lies too far out."""
     if len(faces) == 0:
         raise ValueError("mesh is empty: it has no triangles")
     if not np.all(np.isfinite(vertices)):
         raise ValueError("mesh has non-finite vertex coordinates (NaN or inf)")
     used = np.unique(faces)
-    _check_coords(vertices[used], "mesh vertex")
-    if not mesh.is_watertight:
+    try:
+        _check_coords(vertices[used], "mesh vertex")
+    except ValueError as exc:
+        size = vertices[used].max(axis=0) - vertices[used].min(axis=0)
+        raise ValueError(f"{exc}{units_hint(size, units or DEFAULT_UNITS, fmt)}") from None
+    solid = " (a STEP part must be a closed solid, not a surface)" if fmt == "step" else ""
+    if not topology.is_watertight:
         raise ValueError(
             "mesh is not watertight: every edge must be shared by exactly two triangles "
-            "(close holes and merge duplicate vertices before uploading)"
+            f"(close holes and merge duplicate vertices before uploading){solid}"
         )
-    if not mesh.is_winding_consistent:
+    if not topology.is_winding_consistent:
         raise ValueError(
             "mesh faces are not consistently oriented: some triangles are flipped relative "
             "to their neighbours (fix the normals before uploading)"
         )
     lo = vertices[used].min(axis=0)
-    hi = vertices[used].max(axis=0)
-    extent = hi - lo
+    extent = vertices[used].max(axis=0) - lo
     # Divergence theorem about lo (a closed mesh's volume does not depend on the point; lo
     # keeps the products small). Computed here because trimesh warns on flat meshes.
     tri = vertices[faces] - lo
     volume = abs(float(np.einsum("ij,ij->", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])))) / 6.0
     # Relative test: a flat or collapsed mesh has a volume at rounding level of its size.
     if not volume > 1e-9 * float(extent.max()) ** 3 or float(extent.min()) <= 0.0:
-        raise ValueError("mesh has zero volume: it is flat or degenerate")
-    shape = _grid_shape(extent, pitch, max_cells)
+        raise ValueError(f"mesh has zero volume: it is flat or degenerate{solid}")
+    return volume
+
+
+def _voxelised(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    topology: trimesh.Trimesh,
+    pitch: float,
+    max_voxels: int,
+    max_cells: int,
+    *,
+    label: str,
+    fmt: str | None = None,
+    units: str | None = None,
+) -> Workspace:
+    """The targets of a closed mesh in the robot frame (vertices (V, 3) cm). units : the
+    unit its file was read in, for the hints in the messages (None: as given, in cm)."""
+    _check_pitch(pitch)
+    volume = _closed_volume(vertices, faces, topology, fmt, units)
+    used = np.unique(faces)
+    lo = vertices[used].min(axis=0)
+    hi = vertices[used].max(axis=0)
+    extent = hi - lo
+    hint = units_hint(extent, units or DEFAULT_UNITS, fmt)
+    try:
+        shape = _grid_shape(extent, pitch, max_cells)
+    except ValueError as exc:
+        raise ValueError(f"{exc}{hint}") from None
     tests = column_tests(vertices, faces, lo, pitch, shape)
     if tests > MAX_COLUMN_TESTS:
         raise ValueError(
             f"mesh too costly to voxelise at pitch {pitch:g} cm: its triangles span "
             f"{tests:.3g} grid columns in all, more than the limit of {MAX_COLUMN_TESTS:.3g} "
-            "(large flat faces at a fine pitch); use a coarser pitch or a smaller mesh"
+            f"(large flat faces at a fine pitch); use a coarser pitch or a smaller mesh{hint}"
         )
     inside = inside_grid(vertices, faces, lo, pitch, shape)
     index = np.argwhere(inside).astype(np.int64)
     if len(index) == 0:
         raise ValueError(
             f"no voxel centre lies inside the mesh at pitch {pitch:g} cm "
-            f"(extent {extent[0]:g} x {extent[1]:g} x {extent[2]:g} cm): use a finer pitch"
+            f"(extent {extent[0]:g} x {extent[1]:g} x {extent[2]:g} cm): use a finer "
+            f"pitch{hint}"
         )
     if len(index) > max_voxels:
         raise ValueError(
             f"too many voxels: {len(index)} targets at pitch {pitch:g} cm exceed the limit "
-            f"of {max_voxels}; use a coarser pitch"
+            f"of {max_voxels}; use a coarser pitch{hint}"
         )
     points = lo + (index + 0.5) * pitch
     return Workspace(
@@ -261,6 +805,33 @@ def from_mesh(
     )
 
 
+def units_hint(extent: ArrayLike, units: str | None, fmt: str | None = None) -> str:
+    """ "" for a part whose largest extent (cm) lies in [MIN_EXTENT, MAX_EXTENT]; else a
+    clause, starting with "; ", that says so and which units would give a likely size.
+    units : the unit its numbers were read in (None: unknown)."""
+    e = np.asarray(extent, dtype=np.float64).reshape(3)
+    size = float(e.max())
+    if MIN_EXTENT <= size <= MAX_EXTENT:
+        return ""
+    text = f"; the part spans {_dims(e)} cm, {'over 10 m' if size > MAX_EXTENT else 'under 1 cm'}"
+    if fmt == "step":
+        return f"{text} in the unit its STEP file states: check the part, or resize it with scale"
+    if units not in UNITS:
+        return f"{text}: check the units of its file"
+    fixes = [
+        f"units: {u} (it then spans {_dims(e * UNITS[u] / UNITS[units])} cm)"
+        for u in UNITS
+        if u != units and MIN_EXTENT <= size * UNITS[u] / UNITS[units] <= MAX_EXTENT
+    ]
+    if not fixes:
+        return f"{text} read in {units}: check its units and scale"
+    return f"{text} read in {units}: if its numbers are in other units, set " + " or ".join(fixes)
+
+
+def _dims(e: np.ndarray) -> str:
+    return " x ".join(f"{float(v):.4g}" for v in e)
+
+
 def from_points(
     points: ArrayLike,
     pitch: float = DEFAULT_PITCH,
@@ -268,10 +839,11 @@ def from_points(
     max_cells: int = MAX_CELLS,
     *,
     label: str | None = None,
+    placement: Placement | None = None,
 ) -> Workspace:
-    """Workspace of explicit targets: points (K, 3) cm, finite, within MAX_COORD,
-    1 <= K <= max_points; the grid (pitch cm) that reachability seeds IK from is limited
-    to max_cells cells with its margin."""
+    """Workspace of explicit targets: points (K, 3) cm (or in placement's units, placed by
+    it), finite, within MAX_COORD, 1 <= K <= max_points; the grid (pitch cm) that
+    reachability seeds IK from is limited to max_cells cells with its margin."""
     _check_pitch(pitch)
     try:
         pts = np.array(points, dtype=np.float64)
@@ -283,6 +855,8 @@ def from_points(
         raise ValueError("points must be finite (no NaN or inf)")
     if len(pts) > max_points:
         raise ValueError(f"too many points: {len(pts)} exceed the limit of {max_points}")
+    if placement is not None and not placement.is_identity:
+        pts = placement.apply(pts)
     _check_coords(pts, "point")
     origin = pts.min(axis=0) - 0.5 * pitch
     # Cells [origin + i * pitch, origin + (i + 1) * pitch) covering every point; counted in

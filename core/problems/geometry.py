@@ -1,4 +1,5 @@
-"""Recreated workspace geometry of the paper's application problems (docs/METHOD.md)."""
+"""Recreated workspace geometry of the paper's application problems (docs/METHOD.md), and the
+example CAD part of the README (an L-bracket in millimetres)."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ DEEP_SEA_MINING_STL = "deep_sea_mining.stl"
 SPOT_WELDING_JSON = "spot_welding_points.json"
 THROUGH_HATCH_STL = "through_hatch.stl"
 THROUGH_HATCH_BULKHEAD_STL = "through_hatch_bulkhead.stl"
+BRACKET_STL = "bracket_mm.stl"
 
 # Spot-welding panel outline, cm, in the order the targets are laid out.
 SPOT_WELDING_CORNERS = np.array(
@@ -59,6 +61,31 @@ def deep_sea_mining_mesh() -> trimesh.Trimesh:
     collector.apply_translation((0.0, -35.0, 30.0))
     mesh = trimesh.util.concatenate([floor, collector])
     assert isinstance(mesh, trimesh.Trimesh)
+    return mesh
+
+
+def bracket_mesh() -> trimesh.Trimesh:
+    """An L-bracket as a CAD program exports it, in mm with its origin at a corner: a base
+    plate 300 x 200 x 20 mm and an upright 20 x 200 x 180 mm along its x = 0 edge, with
+    four 17 mm holes through the plate and two through the upright (24-sided). Made with
+    manifold3d's booleans (a dev dependency; the file is committed)."""
+    plate = trimesh.creation.box(extents=(300.0, 200.0, 20.0))
+    plate.apply_translation((150.0, 100.0, 10.0))
+    upright = trimesh.creation.box(extents=(20.0, 200.0, 180.0))
+    upright.apply_translation((10.0, 100.0, 90.0))
+    holes = []
+    for x, y in ((120.0, 50.0), (120.0, 150.0), (250.0, 50.0), (250.0, 150.0)):
+        hole = trimesh.creation.cylinder(radius=8.5, height=60.0, sections=24)
+        hole.apply_translation((x, y, 10.0))
+        holes.append(hole)
+    for y in (50.0, 150.0):
+        hole = trimesh.creation.cylinder(radius=8.5, height=60.0, sections=24)
+        hole.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [0, 1, 0]))
+        hole.apply_translation((10.0, y, 120.0))
+        holes.append(hole)
+    body = trimesh.boolean.union([plate, upright], engine="manifold")
+    mesh = trimesh.boolean.difference([body, *holes], engine="manifold")
+    assert isinstance(mesh, trimesh.Trimesh) and mesh.is_watertight
     return mesh
 
 
@@ -129,7 +156,8 @@ def _points_json(points: np.ndarray) -> str:
 
 
 def write_all(directory: str | os.PathLike[str] = DATA_DIR) -> list[Path]:
-    """Write the built-in workspaces into directory; returns the paths written."""
+    """Write the built-in workspaces and the example part into directory; returns the
+    paths written."""
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
     files = {
@@ -138,6 +166,7 @@ def write_all(directory: str | os.PathLike[str] = DATA_DIR) -> list[Path]:
         SPOT_WELDING_JSON: _points_json(spot_welding_points()).encode(),
         THROUGH_HATCH_STL: stl_bytes(through_hatch_mesh(), "through_hatch"),
         THROUGH_HATCH_BULKHEAD_STL: stl_bytes(through_hatch_bulkhead(), "through_hatch_bulkhead"),
+        BRACKET_STL: stl_bytes(bracket_mesh(), "bracket, mm"),
     }
     written = []
     for name, data in files.items():

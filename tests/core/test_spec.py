@@ -412,9 +412,9 @@ def test_models_are_frozen():
         (valid(robot=robot(gravity=[0, 0])), "robot.gravity.2: Field required"),
         (
             valid(workspace={"points": [[0, 0, 1]], "builtin": "spot_welding"}),
-            "workspace: give exactly one of builtin, stl, points or id (got builtin and points)",
+            "workspace: give exactly one of builtin, file, points or id (got builtin and points)",
         ),
-        (valid(workspace={}), "workspace: give exactly one of builtin, stl, points or id (got no"),
+        (valid(workspace={}), "workspace: give exactly one of builtin, file, points or id (got no"),
         (valid(workspace={"pitch": 2}), "workspace: give exactly one"),
         (valid(workspace={"points": []}), "workspace.points: List should have at least 1 item"),
         (valid(workspace={"points": [[0, 0]]}), "workspace.points.0: a point is [x, y, z] or"),
@@ -627,3 +627,129 @@ def test_json_schema_documents_the_ranges():
     assert "20,000,000 cells" in pitch["description"]
     gravity = defs["RobotSpec"]["properties"]["gravity"]["prefixItems"]
     assert all((g["minimum"], g["maximum"]) == (-100, 100) for g in gravity)
+
+
+# ----------------------------------------------------------------------------- placement
+
+
+def test_the_placement_block_places_points_scale_rotate_translate():
+    long = robot(joints=[{"spine": [1, 30], "top": 30, "r_min": 5}])
+    points = [[100.0, 0.0, 0.0], [0.0, 0.0, 50.0]]
+    block = {"units": "mm", "scale": 2.0, "rotation": [0, 0, 90], "translation": [1, 2, 3]}
+    spec = ProblemSpec.model_validate(valid(robot=long, workspace={"points": points, **block}))
+    pts = spec.to_problem().workspace.points
+    # 100 mm -> 10 cm -> x2 = 20 cm along x -> turned to +y -> moved by (1, 2, 3)
+    np.testing.assert_array_equal(pts, [[1.0, 22.0, 3.0], [1.0, 2.0, 13.0]])
+    block["rotation"] = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]  # the same turn as a matrix
+    same = ProblemSpec.model_validate(valid(robot=long, workspace={"points": points, **block}))
+    np.testing.assert_array_equal(same.to_problem().workspace.points, pts)
+
+
+def test_a_mesh_file_in_mm_with_a_pose(tmp_path):
+    from cad_files import obj_text
+
+    from core.problems import DATA
+    from core.workspace import from_stl
+
+    mesh = trimesh.load(DATA / "mobile_platform.stl", process=True)
+    # the frustum in mm, turned -90 degrees about z and moved, as CAD would hand it over
+    r = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    (tmp_path / "frustum_mm.obj").write_bytes(obj_text(10 * mesh.vertices @ r.T + 500, mesh.faces))
+    (tmp_path / "p.yaml").write_text(
+        "workspace:\n  file: frustum_mm.obj\n  units: mm\n  rotation: [0, 0, 90]\n"
+        "  translation: [50, -50, -50]\nrobot:\n  base_tangent: [0, 1, 0]\n  base_normal: "
+        "[0, 0, 1]\n  joints:\n    - {spine: [2, 30], top: [36, 60], r_min: 10}\n"
+    )
+    ws = load_spec(tmp_path / "p.yaml").to_problem().workspace
+    ref = from_stl(DATA / "mobile_platform.stl")
+    np.testing.assert_array_equal(ws.index, ref.index)
+    np.testing.assert_allclose(ws.points, ref.points, atol=1e-9)
+    # the older name of the field reads the same file
+    (tmp_path / "q.yaml").write_text((tmp_path / "p.yaml").read_text().replace("file:", "stl:"))
+    np.testing.assert_array_equal(load_spec(tmp_path / "q.yaml").to_problem().workspace.index,
+                                  ref.index)  # fmt: skip
+
+
+def test_a_builtin_workspace_can_be_moved():
+    moved = ProblemSpec.model_validate({"workspace": {"builtin": "mobile_platform",
+                                                      "translation": [0, 0, 10]}})  # fmt: skip
+    ref = builtin("mobile_platform").workspace
+    np.testing.assert_array_equal(moved.to_problem().workspace.points,
+                                  ref.points + np.array([0.0, 0.0, 10.0]))  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("workspace", "expected"),
+    [
+        (dict(POINTS, units="km"), "workspace.units: Input should be 'mm', 'cm', 'm' or 'in'"),
+        (dict(POINTS, scale=0), "workspace.scale: Input should be greater than or equal to 0.0000"),
+        (dict(POINTS, scale="2"), "workspace.scale: Input should be a valid number"),
+        (dict(POINTS, scale=True), "workspace.scale: Input should be a valid number"),
+        (dict(POINTS, rotation=[0, 0, 400]), "workspace.rotation.euler.2: Input should be less"),
+        (dict(POINTS, rotation=[0, "90", 0]), "workspace.rotation.euler.1: Input should be a val"),
+        (dict(POINTS, rotation="90"), "workspace.rotation: rotation must be 3 Euler angles"),
+        (
+            dict(POINTS, rotation=[[1, 0, 0], [0, 1, 0], [0, 0, -1]]),
+            "workspace.rotation: rotation must be a rotation matrix with determinant +1",
+        ),
+        (
+            dict(POINTS, rotation=[[1, 0, 0], [0, 0.9, 0], [0, 0, 1]]),
+            "workspace.rotation: rotation must be a rotation matrix: its columns must be",
+        ),
+        (
+            dict(POINTS, rotation=[[1, 0, 0], [0, 1, 0], [0, 0, 2]]),
+            "workspace.rotation.matrix.2.2: Input should be less than or equal to 1.000001",
+        ),
+        (
+            dict(POINTS, translation=[0, 0, 1e5]),
+            "workspace.translation.2: Input should be less than or equal to 10000",
+        ),
+        (
+            {"id": WID, "translation": [1, 0, 0]},
+            "workspace: an uploaded workspace (id) was placed when it was uploaded",
+        ),
+        (
+            {"file": "a.obj", "stl": "b.stl"},
+            "workspace: give exactly one of builtin, file, points or id (got file and stl)",
+        ),
+    ],
+)
+def test_placement_fields_are_strict_and_named(workspace, expected):
+    assert errors_of(valid(workspace=workspace)).splitlines()[0].startswith(expected), errors_of(
+        valid(workspace=workspace)
+    )
+
+
+def test_a_placed_point_outside_the_coordinate_range_is_refused():
+    spec = ProblemSpec.model_validate(valid(workspace=dict(POINTS, units="m", scale=200.0)))
+    with pytest.raises(ValueError, match=r"workspace.points: point coordinates must lie within"):
+        spec.to_problem()
+
+
+def test_a_problem_that_can_reach_no_target_is_refused_with_the_reason():
+    # the robot is at most 10 + 30 = 40 cm long; the point is 500 cm away (5 m in mm)
+    far = valid(workspace={"points": [[0, 0, 5000]], "units": "mm"},
+                robot=robot(joints=[{"spine": [1, 10], "top": 30, "r_min": 5}]))  # fmt: skip
+    with pytest.raises(ValueError, match=r"no target can be reached: the nearest target is 500 "
+                                         r"cm from the robot's base at \(0, 0, 0\), farther than "
+                                         r"the longest reach of any design, 40 cm"):  # fmt: skip
+        ProblemSpec.model_validate(far).to_problem()
+    # within reach of the longest design (plus the IK tolerance): accepted
+    near = valid(workspace={"points": [[0, 0, 40.5]]},
+                 robot=robot(joints=[{"spine": [1, 10], "top": 30, "r_min": 5}]))  # fmt: skip
+    assert ProblemSpec.model_validate(near).to_problem().workspace.n_targets == 1
+    assert ProblemSpec.model_validate(far).to_problem(check_reach=False).workspace.n_targets == 1
+
+
+def test_json_schema_documents_the_placement():
+    props = ProblemSpec.model_json_schema()["$defs"]["WorkspaceSpec"]["properties"]
+    assert props["units"]["anyOf"][0]["enum"] == ["mm", "cm", "m", "in"]
+    assert (props["scale"]["minimum"], props["scale"]["maximum"]) == (1e-6, 1e6)
+    euler, matrix = props["rotation"]["anyOf"][0]["oneOf"]
+    assert [(a["minimum"], a["maximum"]) for a in euler["prefixItems"]] == [(-360, 360)] * 3
+    assert len(matrix["prefixItems"]) == 3
+    assert (
+        "scale about the file's origin"
+        in ProblemSpec.model_json_schema()["$defs"]["WorkspaceSpec"]["description"]
+        or "intrinsic XYZ" in props["rotation"]["description"]
+    )

@@ -9,19 +9,27 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from cad_files import copies, obj_text, step_text
 
 from core.problems import DATA, geometry
 from core.workspace import (
     GRID_MARGIN,
     MAX_CELLS,
     MAX_COORD,
+    UNITS,
+    Placement,
     Workspace,
     column_tests,
+    detect_format,
+    euler_xyz,
+    from_file,
     from_mesh,
     from_points,
     from_stl,
     grid_cells,
     inside_grid,
+    load_mesh,
+    units_hint,
 )
 
 PITCH = 3.0
@@ -317,7 +325,7 @@ def test_write_all_is_byte_deterministic(tmp_path):
     second = {p.name: p.read_bytes() for p in geometry.write_all(tmp_path / "b")}
     assert set(first) == {
         "mobile_platform.stl", "deep_sea_mining.stl", "spot_welding_points.json",
-        "through_hatch.stl", "through_hatch_bulkhead.stl",
+        "through_hatch.stl", "through_hatch_bulkhead.stl", "bracket_mm.stl",
     }  # fmt: skip
     assert first == second
 
@@ -635,3 +643,300 @@ def test_binary_stl_whose_header_says_solid_loads():
     with pytest.raises(ValueError, match=r"read as binary, its header counts 12 triangles "
                                          r"\(684 bytes\) but the file has 600 bytes"):  # fmt: skip
         from_stl(cube[:600])
+
+
+# ----------------------------------------------------------------------------- placement
+
+
+def _builtin(name: str):
+    """(the built-in STL's workspace, its mesh with the file's float32-exact vertices)."""
+    path = DATA / f"{name}.stl"
+    return from_stl(path), trimesh.load(path, process=True)
+
+
+def _same_targets(a: Workspace, b: Workspace, tol: float) -> None:
+    np.testing.assert_array_equal(a.index, b.index)
+    assert a.shape == b.shape
+    np.testing.assert_allclose(a.points, b.points, rtol=0, atol=tol)
+
+
+# Today's targets of the built-in STLs (sha256 of points, index and origin before the
+# placement and the other formats existed): the STL path must not move a bit.
+BUILTIN_DIGESTS = {
+    ("mobile_platform", 3.0): (1758, "197bf1d52c78fe21"),
+    ("mobile_platform", 1.5): (13996, "57d42df3187afcbc"),
+    ("deep_sea_mining", 3.0): (789, "2264cdf05ca27216"),
+    ("deep_sea_mining", 1.5): (7300, "368cb52c6a95d4dc"),
+}
+
+
+@pytest.mark.parametrize(("name", "pitch"), list(BUILTIN_DIGESTS))
+def test_builtin_stl_targets_are_bit_identical_to_before(name, pitch):
+    import hashlib
+
+    for ws in (from_stl(DATA / f"{name}.stl", pitch),
+               from_file(DATA / f"{name}.stl", pitch, Placement(units="cm"))):  # fmt: skip
+        raw = ws.points.tobytes() + ws.index.tobytes() + ws.origin.tobytes()
+        assert (ws.n_targets, hashlib.sha256(raw).hexdigest()[:16]) == BUILTIN_DIGESTS[name, pitch]
+
+
+def test_euler_angles_are_intrinsic_xyz_as_scipy_has_them():
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(5)
+    for angles in rng.uniform(-360, 360, (20, 3)):
+        ref = Rotation.from_euler("XYZ", angles, degrees=True).as_matrix()
+        np.testing.assert_allclose(euler_xyz(angles), ref, atol=1e-15)
+    # about x, then the new y, then the newest z: the same as R = Rx Ry Rz
+    rx = Rotation.from_euler("x", 30, degrees=True).as_matrix()
+    ry = Rotation.from_euler("y", 40, degrees=True).as_matrix()
+    rz = Rotation.from_euler("z", 50, degrees=True).as_matrix()
+    np.testing.assert_allclose(euler_xyz([30, 40, 50]), rx @ ry @ rz, atol=1e-15)
+
+
+def test_quarter_turns_are_exact():
+    # Y-up to Z-up: +90 about x takes y to z, exactly
+    assert euler_xyz([90, 0, 0]) == ((1.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0))
+    assert euler_xyz([0, 0, -270]) == euler_xyz([0, 0, 90])
+    r = np.array(euler_xyz([180, 90, -90]))
+    assert set(np.unique(np.abs(r))) <= {0.0, 1.0}
+    from scipy.spatial.transform import Rotation
+
+    np.testing.assert_allclose(r, Rotation.from_euler("XYZ", [180, 90, -90], degrees=True)
+                               .as_matrix(), atol=1e-15)  # fmt: skip
+
+
+def test_placement_scales_then_rotates_then_translates():
+    p = Placement.from_euler([0, 0, 90], units="mm", scale=2.0, translation=(1, 2, 3))
+    # (10, 0, 0) mm -> 1 cm -> x2 = 2 cm -> turned to (0, 2, 0) -> moved to (1, 4, 3)
+    np.testing.assert_array_equal(p.apply([[10.0, 0.0, 0.0]]), [[1.0, 4.0, 3.0]])
+    np.testing.assert_allclose(Placement(units="in").apply([[1.0, 2.0, -3.0]]),
+                               [[2.54, 5.08, -7.62]], rtol=1e-15)  # fmt: skip
+    assert Placement().is_identity and Placement(units="cm").is_identity
+    assert not Placement(units="m").is_identity
+    assert Placement(units="m").apply([[0.25, 0.0, 0.0]]).tolist() == [[25.0, 0.0, 0.0]]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"units": "km"}, "units must be one of mm, cm, m, in"),
+        ({"scale": 0.0}, r"scale must lie in \[1e-06, 1e\+06\]"),
+        ({"scale": float("nan")}, "scale must be finite"),
+        ({"rotation": ((1, 0, 0), (0, 1, 0), (0, 0, -1))}, "this one is a reflection"),
+        ({"rotation": ((1, 0.1, 0), (0, 1, 0), (0, 0, 1))}, "columns must be orthonormal"),
+        ({"rotation": ((1, 0, 0), (0, 1, 0))}, "rotation must be a 3x3 matrix"),
+        ({"translation": (0, 0, 2e4)}, r"translation must lie within \+-10000 cm"),
+        ({"translation": (0, float("inf"), 0)}, "translation must be 3 finite numbers"),
+    ],
+)
+def test_bad_placements_are_refused(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        Placement(**kwargs)
+
+
+def test_a_rotation_matrix_printed_to_six_digits_is_accepted():
+    c = round(np.cos(np.pi / 4), 6)
+    p = Placement(rotation=((c, -c, 0.0), (c, c, 0.0), (0.0, 0.0, 1.0)))
+    assert p.rotation[0][0] == 0.707107
+    with pytest.raises(ValueError, match="Euler angles must lie within"):
+        Placement.from_euler([0, 0, 361])
+
+
+@pytest.mark.parametrize("name", ["mobile_platform", "deep_sea_mining"])
+@pytest.mark.parametrize("units", ["mm", "m", "in"])
+def test_a_mesh_in_other_units_gives_the_cm_targets(name, units):
+    ref, mesh = _builtin(name)
+    data = obj_text(mesh.vertices / UNITS[units], mesh.faces)  # the same part in `units`
+    ws = from_file(data, 3.0, Placement(units=units))
+    _same_targets(ws, ref, 1e-9)
+    assert ws.volume == pytest.approx(ref.volume, rel=1e-12)
+    assert ws.bodies == ref.bodies
+
+
+@pytest.mark.parametrize("form", ["matrix", "euler"])
+def test_a_moved_copy_with_the_inverse_pose_gives_the_same_targets(form):
+    ref, mesh = _builtin("mobile_platform")
+    angles, t = (30.0, -45.0, 120.0), np.array([12.5, -40.0, 7.25])
+    r = np.array(euler_xyz(angles))
+    if form == "matrix":
+        moved = mesh.vertices @ r.T + t  # the file: the part turned by r, then moved by t
+        pose = Placement(rotation=tuple(map(tuple, r.T)), translation=tuple(-r.T @ t))
+    else:
+        moved = (mesh.vertices - t) @ r  # the file: r^-1 (x - t); r then t puts it back
+        pose = Placement.from_euler(angles, translation=t)
+    ws = from_file(obj_text(moved, mesh.faces), 3.0, pose)
+    _same_targets(ws, ref, 1e-9)
+
+
+def test_every_format_gives_the_stl_targets():
+    ref, mesh = _builtin("mobile_platform")
+    for fmt, data in copies(mesh).items():
+        assert detect_format(data) == fmt
+        ws = from_file(data)
+        _same_targets(ws, ref, 0.0)  # the files hold the STL's float32 numbers exactly
+        assert ws.source == "bytes" and ws.volume == ref.volume
+    # STEP: cascadio meshes the faceted solid and hands it over in float32 metres
+    for units, scale in (("mm", 10.0), ("cm", 1.0), ("m", 0.01)):
+        part = trimesh.Trimesh(mesh.vertices * scale, mesh.faces, process=False)
+        data = step_text(part, units).encode()
+        assert detect_format(data) == "step"
+        _same_targets(from_file(data), ref, 1e-5)
+
+
+def test_several_bodies_in_one_file_stay_allowed():
+    ref, mesh = _builtin("deep_sea_mining")
+    floor, collector = mesh.split(only_watertight=True)
+    scene = trimesh.Scene([floor, collector])
+    for data in (scene.export(file_type="glb"), scene.export(file_type="obj").encode()):
+        ws = from_file(data)
+        assert ws.bodies == 2
+        _same_targets(ws, ref, 0.0)
+    # STEP's float32 metres move its vertices by up to 6e-7 cm: the many centres that lie
+    # exactly on these cylinders' faces may then fall on either side (3 of 789 here)
+    ws = from_file(step_text(mesh, "cm").encode())
+    assert ws.bodies == 2 and abs(ws.n_targets - ref.n_targets) <= 5
+    # a node transform of the glTF scene graph moves its mesh
+    moved = trimesh.Scene()
+    moved.add_geometry(mesh, transform=trimesh.transformations.translation_matrix([0, 0, 100]))
+    got = from_file(moved.export(file_type="glb"))
+    np.testing.assert_array_equal(got.points, ref.points + np.array([0.0, 0.0, 100.0]))
+
+
+def test_the_content_tells_the_format_before_the_name(tmp_path):
+    ref, mesh = _builtin("mobile_platform")
+    ply = copies(mesh)["ply"]
+    wrong = tmp_path / "part.stl"  # a PLY with an STL's name
+    wrong.write_bytes(ply)
+    assert detect_format(ply, "part.stl") == "ply"
+    _same_targets(from_file(wrong), ref, 0.0)
+    assert from_file(wrong).source == str(wrong)
+    # a binary STL whose header says "solid" is binary: its size is exact
+    solid = b"solid part".ljust(80, b" ") + geometry.stl_bytes(mesh)[80:]
+    assert detect_format(solid) == "stl"
+    _same_targets(from_file(solid), ref, 0.0)
+    # content that tells nothing: the name decides, and its reader names the problem
+    assert detect_format(b"\x00\x01garbage", "part.obj") == "obj"
+    with pytest.raises(ValueError, match="not an STL file"):
+        from_file(b"\x00\x01garbage", name="part.stl")
+    with pytest.raises(ValueError, match="unrecognised file format: the content is none of"):
+        from_file(b"\x00\x01garbage", name="part.dwg")
+
+
+def _corrupt(fmt: str) -> bytes:
+    """A corrupt file of each format: cut short, or broken inside."""
+    _, mesh = _builtin("mobile_platform")
+    if fmt == "stl":
+        return geometry.stl_bytes(mesh)[:600]
+    if fmt == "step":
+        text = step_text(mesh, "mm")
+        return text.replace("CLOSED_SHELL('',(", "CLOSED_SHELL('',((").encode()
+    if fmt == "csv":
+        return b"x,y,z\n1,2,3\n4,5\n"
+    data = copies(mesh)[fmt]
+    if fmt == "obj":
+        return data.replace(b"f 1", b"f 99", 1)
+    return data[: len(data) // 2]
+
+
+@pytest.mark.parametrize(
+    ("fmt", "message"),
+    [
+        ("stl", "not an STL file: expected a binary STL"),
+        ("obj", "not a valid OBJ file: IndexError"),
+        ("ply", "not a valid PLY file"),
+        ("off", "not a valid OFF file"),
+        ("glb", "not a valid GLB file"),
+        ("step", "not a valid STEP file, or one without a solid: OpenCASCADE read no surface"),
+        ("csv", "CSV point file, line 3: 2 values, expected 3"),
+    ],
+)
+def test_a_corrupt_file_of_each_format_names_the_problem(fmt, message):
+    with pytest.raises(ValueError, match=message):
+        from_file(_corrupt(fmt), name=f"part.{fmt}")
+
+
+def test_a_step_file_that_is_not_a_solid_is_refused():
+    _, mesh = _builtin("mobile_platform")
+    surface = trimesh.Trimesh(mesh.vertices, mesh.faces[1:], process=False)  # one face gone
+    for closed in (True, False):
+        with pytest.raises(ValueError, match=r"mesh is not watertight.*\(a STEP part must be a "
+                                             r"closed solid, not a surface\)"):  # fmt: skip
+            from_file(step_text(surface, "mm", closed=closed).encode())
+    header = step_text(mesh, "mm").split("DATA;")[0]
+    points_only = header + "DATA;\n#1=CARTESIAN_POINT('',(0.,0.,0.));\nENDSEC;\nEND-ISO-10303-21;\n"
+    with pytest.raises(ValueError, match="not a valid STEP file: OpenCASCADE could not read"):
+        from_file(points_only.encode())
+    with pytest.raises(ValueError, match="a STEP file states its own length unit"):
+        from_file(step_text(mesh, "mm").encode(), placement=Placement(units="mm"))
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        b"1.5,2,3\n-4,5e1,6\n",
+        b"x,y,z\n1.5,2,3\n-4,50,6\n",
+        b"\xef\xbb\xbfZ, X, Y\r\n3, 1.5, 2\r\n6, -4, 50\r\n",  # a BOM, another order, CRLF
+        b"# two targets\n\nx,y,z\n1.5,2,3\n\n# the second\n-4,50,6\n",
+    ],
+)
+def test_csv_point_files_with_and_without_a_header(text):
+    ws = from_file(text, 3.0, name="targets.csv")
+    assert ws.kind == "points" and ws.source == "targets.csv"
+    np.testing.assert_array_equal(ws.points, [[1.5, 2.0, 3.0], [-4.0, 50.0, 6.0]])
+    placed = from_file(text, 3.0, Placement.from_euler([0, 0, 90], units="mm",
+                                                        translation=(1, 0, 0)))  # fmt: skip
+    np.testing.assert_allclose(placed.points, [[0.8, 0.15, 0.3], [-4.0, -0.4, 0.6]], atol=1e-15)
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        (b"x,y,w\n1,2,3\n", "the header must name the columns x, y and z, each once"),
+        (b"x,y,z,z\n1,2,3,4\n", "the header must name the columns x, y and z, each once"),
+        (b"1,2,3\n4,5,six\n", "CSV point file, line 2: 'six' is not a number"),
+        (b"1,2,3,4\n", "CSV point file, line 1: 4 values, expected 3"),
+        (b"x,y,z\n", "the CSV point file holds no points"),
+        (b"1,2,nan\n", "points must be finite"),
+        ("1,2,3\n".encode("utf-16"), "not a valid CSV point file: not UTF-8 text"),
+    ],
+)
+def test_bad_csv_point_files(text, message):
+    with pytest.raises(ValueError, match=message):
+        from_file(text, name="targets.csv")
+
+
+def test_load_mesh_places_and_checks_a_solid(tmp_path):
+    _, mesh = _builtin("mobile_platform")
+    path = tmp_path / "frustum.obj"
+    path.write_bytes(obj_text(mesh.vertices * 10, mesh.faces))
+    solid = load_mesh(path, Placement(units="mm", translation=(0, 0, 100)))
+    np.testing.assert_allclose(solid.bounds, mesh.bounds + np.array([0, 0, 100]), atol=1e-12)
+    assert solid.is_watertight
+    with pytest.raises(ValueError, match="holds points, not a mesh"):
+        load_mesh(b"1,2,3\n")
+    with pytest.raises(ValueError, match="mesh is not watertight"):
+        load_mesh(obj_text(mesh.vertices, mesh.faces[1:]))
+    with pytest.raises(ValueError, match="cannot read OBJ file"):
+        load_mesh(tmp_path / "missing.obj")
+
+
+def test_sizes_that_hint_at_the_wrong_units():
+    box_mm = obj_text(box([0, 0, 0], [2030, 3050, 130]).vertices,
+                      box([0, 0, 0], [2030, 3050, 130]).faces)  # fmt: skip
+    with pytest.raises(ValueError, match=r"the part spans 2030 x 3050 x 130 cm, over 10 m "
+                                         r"read in cm: .* set units: mm \(it then spans 203 x "
+                                         r"305 x 13 cm\)"):  # fmt: skip
+        from_file(box_mm, 3.0)
+    assert from_file(box_mm, 3.0, Placement(units="mm")).n_targets == 68 * 102 * 4
+    assert units_hint([0.3, 0.2, 0.1], "cm") == (
+        "; the part spans 0.3 x 0.2 x 0.1 cm, under 1 cm read in cm: if its numbers are in "
+        "other units, set units: m (it then spans 30 x 20 x 10 cm)"
+    )
+    assert units_hint([0.5, 0.1, 0.1], "cm").endswith(
+        "set units: m (it then spans 50 x 10 x 10 cm) or units: in (it then spans 1.27 x "
+        "0.254 x 0.254 cm)"
+    )
+    assert units_hint([30, 20, 10], "cm") == ""
+    assert units_hint([3e3, 1, 1], None).endswith("check the units of its file")
+    assert "STEP file states" in units_hint([3e3, 1, 1], "m", "step")

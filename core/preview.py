@@ -1,0 +1,167 @@
+"""A workspace seen before a run: its summary in the robot frame, and hints in words where it
+and the robot do not fit (a part over 10 m or under 1 cm, targets beyond any design's reach)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from core.problem import Problem, Robot
+from core.workspace import Geometry, Placement, Workspace, units_hint
+
+# A tip reached by the cube test may lie this much beyond the cube's half-diagonal (the
+# kernel's floor of rounded coordinates); it keeps the reach bound on the safe side.
+_ROUNDING = 1e-6  # cm
+
+
+@dataclass(frozen=True)
+class Reach:
+    """How far the robot can reach compared with where the targets are.
+
+    longest : cm, the longest reach of any design: every length at its upper bound (a tip
+        is never farther from the base than the robot's length). nearest : cm, from the
+        base to the nearest target. beyond : targets that no design can reach (farther than
+        longest plus the distance at which a target counts as reached). n_targets : all.
+    """
+
+    longest: float
+    nearest: float
+    beyond: int
+    n_targets: int
+
+    @property
+    def none_reachable(self) -> bool:
+        return self.beyond == self.n_targets
+
+
+def longest_reach(robot: Robot) -> float:
+    """cm: the sum of every length of the robot, the free ones at their upper bounds."""
+    lengths = np.array(robot.lengths, dtype=np.float64)
+    for (j, p), hi in zip(robot.free, robot.upper, strict=True):
+        lengths[j, p] = hi
+    return float(lengths.sum())
+
+
+def reach(robot: Robot, workspace: Workspace, epsilon: float = 1.0) -> Reach:
+    """The reach bound of robot over workspace; epsilon : cm, the IK tolerance (a target
+    counts as reached within epsilon of its centre, or anywhere in its cube for a mesh)."""
+    d = np.linalg.norm(workspace.points - np.asarray(robot.base_position), axis=1)
+    slack = float(epsilon)
+    if workspace.index is not None:
+        slack = max(slack, 0.5 * np.sqrt(3.0) * workspace.pitch)
+    longest = longest_reach(robot)
+    beyond = int(np.count_nonzero(d - slack - _ROUNDING > longest))
+    return Reach(longest, float(d.min()), beyond, workspace.n_targets)
+
+
+def extent(workspace: Workspace, geometry: Geometry | None = None) -> np.ndarray:
+    """(3,) cm: the span of the placed file (geometry, when given) or else of the targets
+    (for a mesh, of their cubes)."""
+    if geometry is not None:
+        used = geometry.vertices if geometry.faces is None else geometry.vertices[geometry.faces]
+        used = used.reshape(-1, 3)
+        return np.asarray(used.max(axis=0) - used.min(axis=0), dtype=np.float64)
+    lo, hi = workspace.bounds
+    pad = workspace.pitch if workspace.kind == "mesh" else 0.0
+    return np.asarray(hi - lo + pad, dtype=np.float64)
+
+
+def hints(
+    workspace: Workspace,
+    robot: Robot | None = None,
+    *,
+    geometry: Geometry | None = None,
+    units: str | None = None,
+    fmt: str | None = None,
+    epsilon: float = 1.0,
+    alpha: float | None = None,
+) -> list[str]:
+    """Warnings in words: the workspace is over 10 m or under 1 cm across, or some of its
+    targets lie beyond the robot's longest reach. geometry : the file it was read from
+    (its units and format); else units (None: unknown) and fmt say how it was read.
+    epsilon : cm, the IK tolerance; alpha : the required reachability, percent."""
+    if geometry is not None:
+        units, fmt = geometry.units, geometry.format
+    out = []
+    size = extent(workspace, geometry)
+    if workspace.n_targets > 1 or float(size.max()) > 0.0:
+        hint = units_hint(size, units, fmt)
+        if hint:
+            out.append(hint.removeprefix("; "))
+    if robot is not None:
+        r = reach(robot, workspace, epsilon)
+        if r.none_reachable:
+            out.append(_unreachable(r, robot))
+        elif r.beyond:
+            text = (
+                f"{r.beyond} of {r.n_targets} targets lie farther from the base than the "
+                f"longest reach of any design ({r.longest:.4g} cm): no design reaches them"
+            )
+            share = 100.0 * (r.n_targets - r.beyond) / r.n_targets
+            if alpha is not None and share < alpha:
+                text += (
+                    f"; at most {share:.1f} % of the targets can be reached, less than alpha "
+                    f"({alpha:g} %), so no design can be feasible"
+                )
+            out.append(text)
+    return out
+
+
+def _unreachable(r: Reach, robot: Robot) -> str:
+    base = ", ".join(f"{v:g}" for v in robot.base_position)
+    return (
+        f"no target can be reached: the nearest target is {r.nearest:.4g} cm from the "
+        f"robot's base at ({base}), farther than the longest reach of any design, "
+        f"{r.longest:.4g} cm (every length at its upper bound); check the workspace's "
+        "units and translation, the base position or the length bounds"
+    )
+
+
+def check_reachable(problem: Problem) -> None:
+    """ValueError when no design of the problem's robot can reach any of its targets."""
+    r = reach(problem.robot, problem.workspace, problem.epsilon)
+    if r.none_reachable:
+        raise ValueError(_unreachable(r, problem.robot))
+
+
+def summary(
+    workspace: Workspace,
+    geometry: Geometry | None = None,
+    *,
+    units: str | None = None,
+    fmt: str | None = None,
+    placement: Placement | None = None,
+    robot: Robot | None = None,
+    epsilon: float = 1.0,
+    alpha: float | None = None,
+) -> dict[str, Any]:
+    """What a preview shows, as JSON, in the robot frame, cm: the workspace's summary
+    (targets, bounds, bodies, volume), the format, units and placement it was read with
+    (from geometry, the file it came from, when given), its extent, the robot's base pose
+    and reach when a robot is given, and the hints as warnings."""
+    if geometry is not None:
+        units, fmt, placement = geometry.units, geometry.format, geometry.placement
+    out: dict[str, Any] = {
+        **workspace.to_dict(),
+        "format": fmt,
+        "units": units,
+        "placement": placement.to_dict() if placement is not None else None,
+        "extent": extent(workspace, geometry).tolist(),
+        "base": None,
+        "warnings": hints(
+            workspace, robot, units=units, fmt=fmt, epsilon=epsilon, alpha=alpha,
+            geometry=geometry,
+        ),
+    }  # fmt: skip
+    if robot is not None:
+        r = reach(robot, workspace, epsilon)
+        out["base"] = {
+            "position": robot.frame0[0].tolist(),
+            "tangent": robot.frame0[1].tolist(),  # normalised
+            "longest_reach": r.longest,
+            "nearest_target": r.nearest,
+            "beyond_reach": r.beyond,
+        }
+    return out
