@@ -1,11 +1,12 @@
-"""The in-process ``crdesign`` commands (optimize, study, evaluate, bench); api.cli adds the
-service's commands next to them and is the shipped entry point."""
+"""The in-process ``crdesign`` commands (optimize, study, evaluate, workspace, bench); api.cli
+adds the service's commands next to them and is the shipped entry point."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+from typing import Any
 
 import numpy as np
 
@@ -170,6 +171,148 @@ def cmd_study(args: argparse.Namespace) -> int:
     return 0
 
 
+def _numbers(text: str | None, n: int, option: str) -> list[float] | None:
+    if text is None:
+        return None
+    try:
+        values = [float(v) for v in text.replace(" ", "").split(",")]
+    except ValueError:
+        values = []
+    if len(values) != n:
+        raise ValueError(f"{option} takes {n} comma-separated numbers, got {text!r}")
+    return values
+
+
+# the placement options of `crdesign workspace`, by the placement field each sets
+OPTIONS = {"units": "--units", "scale": "--scale", "rotation": "--rotate or --rotation-matrix",
+           "translation": "--translate"}  # fmt: skip
+
+
+def _placement(args: argparse.Namespace):
+    """The Placement the options give, validated as a problem file's placement block."""
+    from core.spec import PlacementSpec
+
+    if args.rotate is not None and args.rotation_matrix is not None:
+        raise ValueError("give --rotate (Euler angles) or --rotation-matrix, not both")
+    matrix = _numbers(args.rotation_matrix, 9, "--rotation-matrix")
+    block: dict[str, Any] = {
+        "units": args.units,
+        "scale": args.scale,
+        "rotation": _numbers(args.rotate, 3, "--rotate")
+        or (None if matrix is None else [matrix[0:3], matrix[3:6], matrix[6:9]]),
+        "translation": _numbers(args.translate, 3, "--translate"),
+    }
+    return PlacementSpec.model_validate(
+        {k: v for k, v in block.items() if v is not None}
+    ).placement()
+
+
+def cmd_workspace(args: argparse.Namespace) -> int:
+    """Preview a workspace in the robot frame: a mesh or point file with a placement, or the
+    workspace of a problem (a built-in name or a problem file) with its robot."""
+    from pathlib import Path
+
+    from pydantic import ValidationError
+
+    from core import problems
+    from core.preview import summary
+    from core.report import plot_workspace
+    from core.spec import format_validation_error
+    from core.workspace import (
+        DEFAULT_PITCH,
+        DEFAULT_UNITS,
+        STEP_UNITS,
+        detect_format,
+        from_geometry,
+        read_file,
+    )
+
+    source = Path(args.file)
+    is_problem = args.file in problems.NAMES or source.suffix.lower() in (".yaml", ".yml", ".json")
+    placing = [o for o in ("units", "scale", "rotate", "rotation_matrix", "translate", "pitch")
+               if getattr(args, o) is not None]  # fmt: skip
+    try:
+        robot = _spec(args.robot).to_problem(check_reach=False).robot if args.robot else None
+        if is_problem:
+            if placing:
+                raise ValueError(
+                    "the placement and pitch of a problem's workspace are in its problem "
+                    "file; --units, --scale, --rotate, --translate and --pitch are for a "
+                    "mesh or point file"
+                )
+            spec = _spec(args.file)
+            problem = spec.to_problem(check_reach=False)
+            ws, robot = problem.workspace, robot or problem.robot
+            epsilon, alpha, geometry = problem.epsilon, problem.alpha, None
+            wspec = spec.workspace
+            placement = None if wspec.kind == "id" else wspec.placement()
+            units = None if placement is None else placement.units or DEFAULT_UNITS
+            fmt = "stl" if wspec.kind == "builtin" and ws.kind == "mesh" else None
+            path = wspec.file_path(spec.base_dir)
+            if path is not None:
+                fmt = detect_format(path.read_bytes(), path.name)
+                units = STEP_UNITS if fmt == "step" else units
+        else:
+            placement = _placement(args)
+            geometry = read_file(source, placement)
+            ws = from_geometry(geometry, DEFAULT_PITCH if args.pitch is None else args.pitch)
+            fmt = units = None
+            epsilon, alpha = 1.0, None
+    except ValidationError as exc:
+        return _fail(format_validation_error(exc, OPTIONS))
+    except (ValueError, OSError) as exc:
+        return _fail(str(exc))
+    info = summary(ws, geometry, fmt=fmt, units=units, placement=placement, robot=robot,
+                   epsilon=epsilon, alpha=alpha)  # fmt: skip
+    out = Path(args.out or f"{source.stem}-workspace.png")
+    base = info["base"]
+    plot_workspace(
+        ws.points, out, kind=ws.kind,
+        title=f"{source.name}: {ws.n_targets} targets, pitch {ws.pitch:g} cm, robot frame",
+        base=None if base is None else np.array(base["position"]),
+        tangent=np.array([0.0, 0.0, 1.0] if base is None else base["tangent"]),
+    )  # fmt: skip
+    info["png"] = str(out)
+    if args.json:
+        print(json.dumps(info))
+        return 0
+    _print_summary(info)
+    return 0
+
+
+def _print_summary(info: dict[str, Any]) -> None:
+    def vec(v: list[float]) -> str:
+        return "(" + ", ".join(f"{x:.4g}" for x in v) + ")"
+
+    lo, hi = info["bounds"]
+    fmt = f"{info['format'].upper()}, " if info["format"] else ""
+    units = f"units {info['units']}, " if info["units"] else ""
+    print(f"workspace  {info['source']} ({fmt}{units}{info['kind']})")
+    p = info["placement"]
+    if p is not None:
+        rows = ", ".join("[" + ", ".join(f"{v:.6g}" for v in row) + "]" for row in p["rotation"])
+        rot = "none" if p["rotation"] == [[1, 0, 0], [0, 1, 0], [0, 0, 1]] else f"[{rows}]"
+        print(f"placement  scale {p['scale']:g}, rotation {rot}, translation "
+              f"{vec(p['translation'])} cm")  # fmt: skip
+    print(f"targets    {info['n_targets']} at pitch {info['pitch']:g} cm")
+    extent = " x ".join(f"{e:.4g}" for e in info["extent"])
+    print(f"bounds     {vec(lo)} to {vec(hi)} cm (extent {extent} cm)")
+    if info["kind"] == "mesh":
+        print(f"bodies     {info['bodies']}")
+        print(f"volume     {info['volume']:.6g} cm^3")
+    base = info["base"]
+    if base is None:
+        print("base       (0, 0, 0), tangent (0, 0, 1): the default pose (--robot PROBLEM "
+              "gives a robot's)")  # fmt: skip
+    else:
+        print(f"base       {vec(base['position'])}, tangent {vec(base['tangent'])}; longest "
+              f"reach {base['longest_reach']:.4g} cm, nearest target "
+              f"{base['nearest_target']:.4g} cm")  # fmt: skip
+    for w in info["warnings"]:
+        print(f"warning: {w}")
+    print(f"preview written to {info['png']}")
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from core.bench import run
 
@@ -232,6 +375,30 @@ def add_commands(sub) -> None:
     e.add_argument("--json", action="store_true", help="print the evaluation as JSON")
     e.add_argument("--mask", action="store_true", help="with --json: include the reached mask")
     e.set_defaults(func=cmd_evaluate)
+
+    w = sub.add_parser(
+        "workspace",
+        help="preview a workspace in the robot frame: targets, bounds, hints and a PNG",
+        description="Place a mesh (STL, OBJ, PLY, OFF, GLB, STEP) or CSV point file in the "
+        "robot frame (scale by the units and scale, then rotate, then translate), voxelise "
+        "it, print its summary and hints, and draw its targets with the robot's base pose. "
+        "FILE may also be a built-in problem or a problem file: its workspace and robot.",
+    )
+    w.add_argument("file", help="mesh or point file, or a built-in problem or problem file")
+    w.add_argument("--units", help="unit of the file's numbers: mm, cm, m or in (default cm)")
+    w.add_argument("--scale", type=float, help="extra factor after the units (default 1)")
+    w.add_argument("--rotate", help="intrinsic XYZ Euler angles in degrees, e.g. 90,0,0")
+    w.add_argument("--rotation-matrix", help="a 3x3 rotation matrix, 9 numbers row by row")
+    w.add_argument("--translate", help="translation after the rotation, cm, e.g. 40,0,10")
+    w.add_argument("--pitch", type=float, help="voxel edge, cm (default 3)")
+    w.add_argument(
+        "--robot",
+        help="a built-in problem or problem file whose robot's base "
+        "pose and reach to show (default: the base at the origin along +z)",
+    )
+    w.add_argument("--out", help="PNG to write (default FILE-STEM-workspace.png)")
+    w.add_argument("--json", action="store_true", help="print the summary as JSON")
+    w.set_defaults(func=cmd_workspace)
 
     b = sub.add_parser("bench", help="measure speed and accuracy; prints one JSON object")
     b.add_argument("--quick", action="store_true", help="smaller measurement for CI")

@@ -216,6 +216,7 @@ def design_view(problem: Problem, ev: Evaluation, n_poses: int = 4) -> dict[str,
         "targets": pts.tolist(),
         "reached": ev.reached.astype(int).tolist(),
         "base": list(rb.base_position),
+        "base_tangent": rb.frame0[1].tolist(),
         "poses": poses,
         "obstacles": _obstacle_views(problem),
         "directions": None if ap is None else np.round(ap.directions, 6).tolist(),
@@ -239,17 +240,8 @@ def plot_design(view: dict[str, Any], path: Path) -> None:
         ax.plot(*line.T, color="tab:blue", lw=2.5, alpha=0.85,
                 label="robot centre line" if j == 0 else None)  # fmt: skip
         ax.scatter(*np.asarray(pose["joints"]).T, c="k", s=12)
-    ax.scatter(*base[:, None], c="k", marker="s", s=40, label="base")
     _draw_constraints(ax, view, pts)
-    allp = np.vstack([pts, base[None]])
-    mid = 0.5 * (allp.min(axis=0) + allp.max(axis=0))
-    half = 0.5 * float(np.max(allp.max(axis=0) - allp.min(axis=0))) + 5
-    ax.set_xlim(mid[0] - half, mid[0] + half)
-    ax.set_ylim(mid[1] - half, mid[1] + half)
-    ax.set_zlim(mid[2] - half, mid[2] + half)
-    ax.set_xlabel("x (cm)")
-    ax.set_ylabel("y (cm)")
-    ax.set_zlabel("z (cm)")
+    _base_and_frame(ax, pts, base, view.get("base_tangent"))
     ax.set_title(
         f"{view['name']}: objective {view['objective']:.2f} {view['unit']}, "
         f"reachability {100 * view['reachability']:.1f} %"
@@ -277,6 +269,52 @@ def _draw_constraints(ax, view: dict[str, Any], pts: np.ndarray) -> None:
         size = 0.06 * float(np.max(np.ptp(pts, axis=0)) or 1.0)
         ax.quiver(*pts[::step].T, *d[::step].T, length=size, color="tab:purple", lw=0.8,
                   label="approach direction")  # fmt: skip
+
+
+def plot_workspace(
+    points: np.ndarray,
+    path: Path,
+    *,
+    title: str,
+    kind: str = "mesh",
+    base: np.ndarray | None = None,
+    tangent: np.ndarray | None = None,
+) -> None:
+    """The targets of a workspace before a run (points (K, 3) cm, robot frame), with the
+    robot's base pose: its position and, as an arrow, its tangent."""
+    plt = _plt()
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    fig = plt.figure(figsize=(7, 6), dpi=120)
+    ax = fig.add_subplot(projection="3d")
+    ax.scatter(*pts.T, s=30 if kind == "points" else 6, c="tab:purple", alpha=0.45,
+               label=f"targets ({len(pts)})")  # fmt: skip
+    origin = np.zeros(3) if base is None else np.asarray(base, dtype=float)
+    _base_and_frame(ax, pts, origin, tangent)
+    ax.set_title(title, fontsize=10)
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def _base_and_frame(ax: Any, pts: np.ndarray, base: np.ndarray, tangent: Any) -> None:
+    """The base (a square) and its tangent (an arrow) on equal, cubic axes in cm that hold
+    the points and the base."""
+    ax.scatter(*base[:, None], c="k", marker="s", s=40, label="base")
+    allp = np.vstack([pts, base[None]])
+    mid = 0.5 * (allp.min(axis=0) + allp.max(axis=0))
+    half = 0.5 * float(np.max(allp.max(axis=0) - allp.min(axis=0))) + 5
+    if tangent is not None:
+        t = np.asarray(tangent, dtype=float)
+        t = t / np.linalg.norm(t)
+        ax.quiver(*base, *(0.4 * half * t), color="k", lw=2, arrow_length_ratio=0.25,
+                  label="base tangent")  # fmt: skip
+    ax.set_xlim(mid[0] - half, mid[0] + half)
+    ax.set_ylim(mid[1] - half, mid[1] + half)
+    ax.set_zlim(mid[2] - half, mid[2] + half)
+    ax.set_xlabel("x (cm)")
+    ax.set_ylabel("y (cm)")
+    ax.set_zlabel("z (cm)")
 
 
 def write_history_csv_rows(history: list[dict[str, Any]], names: list[str], path: Path) -> None:

@@ -124,3 +124,93 @@ def test_optimize_constrained_builtins_end_to_end(tmp_path, name):
         assert cons["approach"] == {"max_angle": 15.0, "n_targets": 32}
         assert max(a for a in best["approach_angle"] if a is not None) <= 15.0
         assert len(view["directions"]) == 32 and view["obstacles"] == []
+
+BRACKET = Path(__file__).parents[2] / "core" / "problems" / "data" / "bracket.yaml"
+BRACKET_STL = BRACKET.with_name("bracket_mm.stl")
+PLACED = ["--units", "mm", "--rotate", "0,0,90", "--translate", "60,5,-9", "--pitch", "1"]
+
+
+def in_process(capsys, *args) -> tuple[int, str, str]:
+    """crdesign's main() in this process (fast, for the cases a subprocess adds nothing to)."""
+    from api.cli import main
+
+    code = main(list(args))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_workspace_previews_a_cad_part_in_the_robot_frame(tmp_path, capsys):
+    png = tmp_path / "preview.png"
+    out = crdesign("workspace", str(BRACKET_STL), *PLACED, "--robot", "mobile_platform",
+                   "--json", "--out", str(png))  # fmt: skip
+    info = json.loads(out.stdout)
+    # the plate spans x in [40, 60] (its 200 mm turned onto -x, moved by 60), y in [5, 35]
+    assert info["n_targets"] == 1792 and info["bodies"] == 1 and info["kind"] == "mesh"
+    assert info["bounds"] == [[40.5, 5.5, -8.5], [59.5, 34.5, 8.5]]
+    np.testing.assert_allclose(info["extent"], [20.0, 30.0, 18.0], atol=1e-9)
+    assert info["volume"] == pytest.approx(1813.0725, abs=1e-4)  # cm^3: 1813072 mm^3
+    assert (info["format"], info["units"]) == ("stl", "mm")
+    assert info["placement"]["rotation"] == [[0, -1, 0], [1, 0, 0], [0, 0, 1]]
+    assert info["base"]["tangent"] == [0, 1, 0] and info["base"]["longest_reach"] == 234.252
+    assert info["warnings"] == [] and png.stat().st_size > 20_000
+    # the problem file that places the part the same way previews the same targets
+    code, text, _ = in_process(capsys, "workspace", str(BRACKET), "--json", "--out", str(png))
+    same = json.loads(text)
+    assert (code, same["n_targets"], same["bounds"]) == (0, 1792, info["bounds"])
+    assert (same["base"], same["format"], same["units"]) == (info["base"], "stl", "mm")
+    code, text, _ = in_process(capsys, "workspace", str(BRACKET_STL), *PLACED, "--out", str(png))
+    assert "targets    1792 at pitch 1 cm" in text
+    assert "bounds     (40.5, 5.5, -8.5) to (59.5, 34.5, 8.5) cm (extent 20 x 30 x 18 cm)" in text
+    assert "base       (0, 0, 0), tangent (0, 0, 1): the default pose" in text
+
+
+def test_workspace_hints_at_wrong_units_and_reach(tmp_path, capsys):
+    png = str(tmp_path / "p.png")
+    _, text, _ = in_process(capsys, "workspace", str(BRACKET_STL), "--scale", "10", "--pitch",
+                            "50", "--json", "--out", png)  # fmt: skip
+    assert json.loads(text)["warnings"] == [
+        "the part spans 3000 x 2000 x 1800 cm, over 10 m read in cm: if its numbers are in "
+        "other units, set units: mm (it then spans 300 x 200 x 180 cm)"
+    ]
+    _, text, _ = in_process(capsys, "workspace", str(BRACKET_STL), "--units", "mm",
+                            "--translate", "1000,0,0", "--robot", "mobile_platform", "--out",
+                            png)  # fmt: skip
+    assert "warning: no target can be reached: the nearest target is 1002 cm" in text
+    code, _, err = in_process(capsys, "workspace", str(BRACKET_STL), "--units", "m", "--out", png)
+    assert code == 2
+    assert "coordinates must lie within +-10000 cm" in err
+    assert "set units: mm (it then spans 30 x 20 x 18 cm)" in err
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--units", "km"], "--units: Input should be 'mm', 'cm', 'm' or 'in'"),
+        (["--rotate", "0,90"], "--rotate takes 3 comma-separated numbers, got '0,90'"),
+        (["--rotation-matrix", "1,0,0,0,1,0,0,0,-1"], "determinant +1"),
+        (["--rotate", "0,0,90", "--rotation-matrix", "1,0,0,0,1,0,0,0,1"], "not both"),
+        (["--translate", "0,0,1e6"], "--translate.2: Input should be less than or equal"),
+        (["--pitch", "0.01"], "pitch must lie in [0.1, 100] cm"),
+    ],
+)
+def test_workspace_refuses_a_bad_placement(tmp_path, capsys, args, message):
+    code, _, err = in_process(capsys, "workspace", str(BRACKET_STL), *args)
+    assert code == 2 and message in err, err
+
+
+def test_workspace_of_a_problem_takes_no_placement_options(capsys):
+    code, _, err = in_process(capsys, "workspace", "mobile_platform", "--units", "mm")
+    assert code == 2 and "are for a mesh or point file" in err
+
+
+def test_optimize_runs_on_the_cad_part_in_mm_with_a_pose(tmp_path):
+    out = tmp_path / "run"
+    crdesign("optimize", str(BRACKET), "--population", "8", "--generations", "2",
+             "--workers", "1", "--quiet", "--out", str(out))  # fmt: skip
+    res = json.loads((out / "result.json").read_text())
+    ws = res["problem"]["workspace"]
+    assert (ws["n_targets"], ws["bounds"]) == (1792, [[40.5, 5.5, -8.5], [59.5, 34.5, 8.5]])
+    view = res["view"]  # what design.png draws: the targets where the placed part is
+    assert np.array(view["targets"]).min(axis=0).tolist() == [40.5, 5.5, -8.5]
+    assert view["base_tangent"] == [0, 1, 0]
+    assert (out / "design.png").stat().st_size > 20_000
