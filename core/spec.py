@@ -302,8 +302,9 @@ class PlacementSpec(_Spec):
 
     @property
     def placed(self) -> bool:
-        """True when any placement field is given."""
-        return bool(self.model_fields_set & set(PlacementSpec.model_fields))
+        """True when the placement moves or scales anything (a spec dumped with every
+        default written out is not placed)."""
+        return self.units not in (None, "cm") or not self.placement().is_identity
 
     def placement(self) -> Placement:
         """The core Placement of this block."""

@@ -212,8 +212,8 @@ UNBUILDABLE = {
         _problem(population=50), {"max_population": 40}, "population 50 exceeds the limit of 40"),
     "an stl path": (
         {"problem": {"workspace": {"stl": "/etc/passwd"}, "robot": ROBOT}}, {},
-        "workspace.stl: file paths are not accepted here; upload the STL and refer to it with "
-        "workspace.id"),
+        "workspace.stl: file paths are not accepted here; upload the file (POST /v1/workspaces) "
+        "and refer to it with workspace.id"),
     "select with a torque objective": (
         {"problem": {"workspace": {"builtin": "spot_welding"}}, "algorithm": "eda-select"}, {},
         "select generation needs a cheap objective; use it with total_length only"),

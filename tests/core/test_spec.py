@@ -753,3 +753,11 @@ def test_json_schema_documents_the_placement():
         in ProblemSpec.model_json_schema()["$defs"]["WorkspaceSpec"]["description"]
         or "intrinsic XYZ" in props["rotation"]["description"]
     )
+
+
+def test_a_stored_spec_with_every_default_written_out_is_still_valid():
+    # the service stores model_dump(mode="json"): an id with the default placement spelled out
+    spec = ProblemSpec.model_validate(valid(workspace={"id": WID}))
+    again = ProblemSpec.model_validate(spec.model_dump(mode="json"))
+    assert again.workspace.id == WID and not again.workspace.placed
+    assert ProblemSpec.model_validate(valid(workspace={"id": WID, "units": "cm"}))
