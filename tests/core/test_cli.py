@@ -125,6 +125,7 @@ def test_optimize_constrained_builtins_end_to_end(tmp_path, name):
         assert max(a for a in best["approach_angle"] if a is not None) <= 15.0
         assert len(view["directions"]) == 32 and view["obstacles"] == []
 
+
 BRACKET = Path(__file__).parents[2] / "core" / "problems" / "data" / "bracket.yaml"
 BRACKET_STL = BRACKET.with_name("bracket_mm.stl")
 PLACED = ["--units", "mm", "--rotate", "0,0,90", "--translate", "60,5,-9", "--pitch", "1"]

@@ -761,3 +761,18 @@ def test_a_stored_spec_with_every_default_written_out_is_still_valid():
     again = ProblemSpec.model_validate(spec.model_dump(mode="json"))
     assert again.workspace.id == WID and not again.workspace.placed
     assert ProblemSpec.model_validate(valid(workspace={"id": WID, "units": "cm"}))
+
+
+def test_the_rotation_turns_the_points_own_approach_directions():
+    long = robot(joints=[{"spine": [1, 30], "top": 30, "r_min": 5}])
+    ws = {"points": [[10, 0, 0, 1, 0, 0], [0, 0, 20, 0, 0, 1]], "rotation": [0, 0, 90],
+          "approach": {"max_angle": 10}}  # fmt: skip
+    p = ProblemSpec.model_validate(valid(robot=long, workspace=ws)).to_problem()
+    np.testing.assert_array_equal(p.workspace.points, [[0, 10, 0], [0, 0, 20]])
+    assert p.constraints is not None and p.constraints.approach is not None
+    np.testing.assert_array_equal(p.constraints.approach.directions, [[0, 1, 0], [0, 0, 1]])
+    # a direction given for all targets is in the robot's frame already: not turned
+    ws = {"points": [[10, 0, 0]], "rotation": [0, 0, 90],
+          "approach": {"direction": [1, 0, 0], "max_angle": 10}}  # fmt: skip
+    p = ProblemSpec.model_validate(valid(robot=long, workspace=ws)).to_problem()
+    np.testing.assert_array_equal(p.constraints.approach.directions, [[1, 0, 0]])
