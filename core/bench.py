@@ -55,7 +55,7 @@ def fk_rate(n: int = 3_000_000, repeats: int = 5) -> float:
     lengths = np.array([[10.0, 25.0, 0.0], [10.0, 20.0, 0.0], [10.0, 20.0, 45.0]])
     f0 = base_frame([0, 0, 0], [0, 1, 0], [0, 0, 1])
     out = np.empty((n, 3))
-    tips_kernel(lengths, s.kappa[:, :1000], s.cos[:, :1000], s.sin[:, :1000], f0, out)
+    tips_kernel(lengths, s.kappa[:, :1000], s.cos[:, :1000], s.sin[:, :1000], f0, out[:1000])
     return n / _best_time(lambda: tips_kernel(lengths, s.kappa, s.cos, s.sin, f0, out), repeats)
 
 

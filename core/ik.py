@@ -23,7 +23,13 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from core.kinematics import canonical, check_lengths, forward, tip_and_jacobian_into
+from core.kinematics import (
+    canonical,
+    check_lengths,
+    check_r_min,
+    forward,
+    tip_and_jacobian_into,
+)
 
 
 @dataclass
@@ -90,6 +96,21 @@ def _dls_batch(
 ):  # pragma: no cover - numba
     m = lengths.shape[0]
     n_dof = 2 * m
+    n_targets = targets.shape[0]
+    if (
+        lengths.shape[1] != 3
+        or kmax.shape[0] != m
+        or targets.shape[1] != 3
+        or seeds_k.shape[0] != n_targets
+        or seeds_k.shape[2] != m
+        or seeds_t.shape != seeds_k.shape
+        or out_k.shape[0] != n_targets
+        or out_k.shape[1] != m
+        or out_t.shape != out_k.shape
+        or out_r.shape[0] != n_targets
+        or out_it.shape[0] != n_targets
+    ):
+        raise ValueError("position IK kernel: array shapes do not match")
     reach = 0.0
     for i in range(m):
         reach += lengths[i, 0] + lengths[i, 1] + lengths[i, 2]
@@ -224,7 +245,7 @@ def position_ik(
     n = targets.shape[0]
     if sk.ndim != 3 or sk.shape[0] != n or sk.shape[2] != m or st.shape != sk.shape:
         raise ValueError(f"seeds must have shape ({n}, S, {m}), got {sk.shape} and {st.shape}")
-    kmax = 1.0 / np.asarray(r_min, dtype=float)
+    kmax = 1.0 / check_r_min(r_min, m)
     tol = eps / 20.0 if stop_tol is None else stop_tol
     out_k = np.zeros((n, m))
     out_t = np.zeros((n, m))

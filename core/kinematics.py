@@ -181,6 +181,18 @@ def chain_kernel(m: int):
 
     @njit(cache=True)
     def tips(lengths, kT, cT, sT, frame0, out):  # pragma: no cover - numba
+        if (
+            lengths.shape[0] != m
+            or lengths.shape[1] != 3
+            or kT.shape[0] != m
+            or cT.shape != kT.shape
+            or sT.shape != kT.shape
+            or frame0.shape[0] != 4
+            or frame0.shape[1] != 3
+            or out.shape[0] != kT.shape[1]
+            or out.shape[1] != 3
+        ):
+            raise ValueError("tips kernel: array shapes do not match")
         for q in range(kT.shape[1]):
             out[q, 0], out[q, 1], out[q, 2] = tip_of(m, lengths, kT, cT, sT, frame0, q)
 
@@ -206,6 +218,19 @@ def tip_and_jacobian(lengths, kappa, theta, frame0, tip, jac):  # pragma: no cov
 def tip_and_jacobian_into(lengths, kappa, theta, frame0, tip, jac, sc):  # pragma: no cover
     """tip_and_jacobian with a caller's (m, 15) scratch array: IK calls it every iteration."""
     m = lengths.shape[0]
+    if (
+        lengths.shape[1] != 3
+        or kappa.shape[0] != m
+        or theta.shape[0] != m
+        or frame0.shape[0] != 4
+        or frame0.shape[1] != 3
+        or tip.shape[0] != 3
+        or jac.shape[0] != 3
+        or jac.shape[1] != 2 * m
+        or sc.shape[0] != m
+        or sc.shape[1] != 15
+    ):
+        raise ValueError("tip_and_jacobian: array shapes do not match")
     # per joint: r_b (0:3), t (3:6), b (6:9), e (9:12), de/dkappa (12:15)
     rx, ry, rz = frame0[0, 0], frame0[0, 1], frame0[0, 2]
     tx, ty, tz = frame0[1, 0], frame0[1, 1], frame0[1, 2]
@@ -302,6 +327,18 @@ def check_lengths(lengths) -> np.ndarray:
     if not np.all(np.isfinite(arr)) or np.any(arr < 0):
         raise ValueError("lengths must be finite and non-negative")
     return np.ascontiguousarray(arr)
+
+
+def check_r_min(r_min, m: int) -> np.ndarray:
+    """(m,) minimum bend radii in cm, validated: positive, finite, and 1 / r_min finite."""
+    arr = np.asarray(r_min, dtype=float).reshape(-1)
+    if arr.shape != (m,):
+        raise ValueError(f"r_min must hold {m} radii (one per joint), got {arr.size}")
+    with np.errstate(divide="ignore", over="ignore"):
+        ok = np.isfinite(arr) & (arr > 0) & np.isfinite(1.0 / arr)
+    if not np.all(ok):
+        raise ValueError(f"r_min must be positive and finite (cm), got {arr.tolist()}")
+    return arr
 
 
 def forward(*, lengths, kappa, theta, base_position, base_tangent, base_normal) -> np.ndarray:

@@ -28,7 +28,7 @@ from numba import njit
 from scipy.spatial import cKDTree
 
 from core.ik import position_ik
-from core.kinematics import check_lengths, forward, tip_of
+from core.kinematics import check_lengths, check_r_min, forward, tip_of
 from core.sampling import iter_samples, samples
 
 if TYPE_CHECKING:
@@ -59,6 +59,8 @@ MODES: dict[str, ModeSettings] = {
 
 MARGIN = 3  # padding cells around the workspace grid where tips are kept as IK seeds
 POOL = 512  # the first samples are always IK seed candidates, for targets far from any tip
+MAX_GRID_CELLS = 2**25  # a voxel grid (padded) the FK pass bins into: 400 MB of tables
+SEED_CELLS = 2**20  # a point list's seed grid is coarsened to at most this many cells
 
 
 @dataclass
@@ -117,37 +119,76 @@ def hits_kernel(m: int):
     def fk_hits(
         lengths, kT, cT, sT, frame0, origin, inv_pitch, lut, first_hit, cell_sample, offset
     ):  # pragma: no cover - numba
+        n = kT.shape[1]
+        if (
+            lengths.shape[0] != m
+            or kT.shape[0] != m
+            or cT.shape != kT.shape
+            or sT.shape != kT.shape
+            or frame0.shape[0] != 4
+            or frame0.shape[1] != 3
+            or origin.shape[0] != 3
+            or cell_sample.shape != lut.shape
+        ):
+            raise ValueError("fk_hits: array shapes do not match")
         gx, gy, gz = lut.shape
+        n_targets = first_hit.shape[0]
         lo = -float(MARGIN)
-        for q in range(kT.shape[1]):
+        # the in-grid test is written so that NaN fails it, and it runs on the float before
+        # any conversion: a huge or non-finite tip never becomes an index
+        hx, hy, hz = float(gx - MARGIN), float(gy - MARGIN), float(gz - MARGIN)
+        for q in range(n):
             x, y, z = tip_of(m, lengths, kT, cT, sT, frame0, q)
             fx = (x - origin[0]) * inv_pitch
             fy = (y - origin[1]) * inv_pitch
             fz = (z - origin[2]) * inv_pitch
-            if fx < lo or fy < lo or fz < lo:
+            if not (lo <= fx < hx and lo <= fy < hy and lo <= fz < hz):
                 continue
             ix = math.floor(fx) + MARGIN
             iy = math.floor(fy) + MARGIN
             iz = math.floor(fz) + MARGIN
-            if ix >= gx or iy >= gy or iz >= gz:
+            if not (0 <= ix < gx and 0 <= iy < gy and 0 <= iz < gz):
                 continue
             g = offset + q
             if cell_sample[ix, iy, iz] < 0:
                 cell_sample[ix, iy, iz] = g
             t = lut[ix, iy, iz]
-            if t >= 0 and first_hit[t] < 0:
+            if 0 <= t < n_targets and first_hit[t] < 0:
                 first_hit[t] = g
 
     return fk_hits
 
 
-def _lookup_table(ws: Workspace) -> np.ndarray:
-    shape = tuple(int(s) + 2 * MARGIN for s in ws.shape)
-    lut = np.full(shape, -1, dtype=np.int32)
+def _lookup_table(ws: Workspace) -> tuple[np.ndarray, np.ndarray, float]:
+    """(lut, origin, pitch) of the grid the FK pass bins tips into (see :func:`hits_kernel`).
+
+    A mesh workspace's grid is its voxel grid. A point list's grid only collects IK seeds,
+    so a fine pitch over a large extent is coarsened to at most SEED_CELLS cells rather than
+    allocated cell for cell.
+    """
+    origin = np.asarray(ws.origin, dtype=float)
+    pitch = float(ws.pitch)
+    if ws.index is not None:
+        shape = np.asarray(ws.shape, dtype=float) + 2 * MARGIN
+        if not np.prod(shape) <= MAX_GRID_CELLS:
+            raise ValueError(
+                f"workspace grid of {ws.shape} cells is too large (limit {MAX_GRID_CELLS})"
+            )
+    else:
+        with np.errstate(over="ignore", invalid="ignore"):
+            span = (ws.bounds[1] - origin) / pitch
+            shape = np.floor(span) + 1 + 2 * MARGIN
+            cells = float(np.prod(shape))
+        if not np.all(np.isfinite(span)) or not cells < math.inf:
+            raise ValueError("workspace points span too large an extent for their pitch")
+        if cells > SEED_CELLS:
+            pitch *= math.ceil((cells / SEED_CELLS) ** (1.0 / 3.0))
+            shape = np.floor((ws.bounds[1] - origin) / pitch) + 1 + 2 * MARGIN
+    lut = np.full(tuple(int(v) for v in shape), -1, dtype=np.int32)
     if ws.index is not None:
         idx = np.asarray(ws.index) + MARGIN
         lut[idx[:, 0], idx[:, 1], idx[:, 2]] = np.arange(ws.n_targets, dtype=np.int32)
-    return lut
+    return lut, origin, pitch
 
 
 def in_target(ws: Workspace, tips: np.ndarray, targets: np.ndarray, eps: float) -> np.ndarray:
@@ -157,11 +198,14 @@ def in_target(ws: Workspace, tips: np.ndarray, targets: np.ndarray, eps: float) 
     lands in the same cell it was binned to.
     """
     tips = np.asarray(tips, dtype=float).reshape(-1, 3)
-    ok = np.linalg.norm(tips - ws.points[targets], axis=1) <= eps
-    if ws.index is not None:
-        cell = np.floor((tips - ws.origin) * (1.0 / ws.pitch)).astype(np.int64)
-        ok |= np.all(cell == ws.index[targets], axis=1)
-    return ok
+    finite = np.all(np.isfinite(tips), axis=1)
+    # an overflowed tip reaches nothing, whatever its cast to a cell index gives
+    with np.errstate(over="ignore", invalid="ignore"):
+        ok = np.linalg.norm(tips - ws.points[targets], axis=1) <= eps
+        if ws.index is not None:
+            cell = np.floor((tips - ws.origin) * (1.0 / ws.pitch)).astype(np.int64)
+            ok |= np.all(cell == ws.index[targets], axis=1)
+    return ok & finite
 
 
 def estimate(
@@ -188,18 +232,15 @@ def estimate(
     cfg = settings or MODES[mode]
     t0 = time.perf_counter()
     lengths = check_lengths(lengths)
-    r_min_t = tuple(float(r) for r in r_min)
     m = lengths.shape[0]
-    if len(r_min_t) != m:
-        raise ValueError(f"r_min must have {m} entries, got {len(r_min_t)}")
+    r_min_t = tuple(float(r) for r in check_r_min(r_min, m))
     k_targets = ws.n_targets
-    lut = _lookup_table(ws)
+    lut, origin, pitch = _lookup_table(ws)
     first_hit = np.full(k_targets, -1, dtype=np.int64)
     cell_sample = np.full(lut.shape, -1, dtype=np.int64)
     cert_k = np.full((k_targets, m), np.nan)
     cert_t = np.full((k_targets, m), np.nan)
-    origin = np.asarray(ws.origin, dtype=float)
-    inv_pitch = 1.0 / float(ws.pitch)
+    inv_pitch = 1.0 / pitch
 
     # FK pass; configurations of new certificates and seed cells are copied out per chunk so
     # that the reference mode never holds all of its samples at once
@@ -277,13 +318,20 @@ def estimate(
             base_tangent=frame0[1],
             base_normal=frame0[2],
         )
+        # a tip that overflowed cannot seed anything (and a KD tree cannot hold it)
+        finite = np.all(np.isfinite(cand_tips), axis=1)
+        if not finite.all():
+            cand_k, cand_t, cand_tips = cand_k[finite], cand_t[finite], cand_tips[finite]
         n_first = min(cfg.ik_seeds, cand_k.shape[0])
         n_all = min(cfg.ik_seeds + cfg.ik_retry_seeds, cand_k.shape[0])
-        _, nn = cKDTree(cand_tips).query(ws.points[missed], k=n_all)
-        nn = np.asarray(nn).reshape(missed.size, n_all)
+        nn = np.zeros((missed.size, n_all), dtype=np.int64)
+        if n_all:
+            _, nn = cKDTree(cand_tips).query(ws.points[missed], k=n_all)
+            # a distance that overflows is no neighbour (index n): any seed will do there
+            nn = np.minimum(np.asarray(nn).reshape(missed.size, n_all), cand_k.shape[0] - 1)
         box_half = 0.5 * float(ws.pitch) if ws.index is not None else 0.0
-        passes = [(missed, nn[:, :n_first])]
-        if n_all > n_first:
+        passes = [(missed, nn[:, :n_first])] if n_first else []
+        if n_all > n_first > 0:
             passes.append((missed, nn[:, n_first:]))
         for i, (targets, seeds) in enumerate(passes):
             if i == 1:

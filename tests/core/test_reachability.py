@@ -132,5 +132,8 @@ def test_bad_mode_and_r_min():
     ws = Workspace.from_points([[0.0, 50.0, 0.0]])
     with pytest.raises(ValueError, match="mode must be one of"):
         estimate(LENGTHS, R_MIN, FRAME, ws, mode="slow")
-    with pytest.raises(ValueError, match="r_min must have 3 entries"):
+    with pytest.raises(ValueError, match="r_min must hold 3 radii"):
         estimate(LENGTHS, (10.0,), FRAME, ws)
+    for bad in (0.0, -1.0, np.nan, np.inf, 1e-320):
+        with pytest.raises(ValueError, match="r_min must be positive and finite"):
+            estimate(LENGTHS, (10.0, bad, 8.0), FRAME, ws)
