@@ -417,7 +417,7 @@ def _child(names: list[str]) -> None:
 
 
 @pytest.fixture(scope="module")
-def outcomes(request) -> dict[str, str]:
+def outcomes(request, tmp_path_factory) -> dict[str, str]:
     """'ok', an error message, or the exit status of a crash, per case.
 
     The child compiles every kernel with numba's bounds checking, so an out-of-bounds read
@@ -427,7 +427,9 @@ def outcomes(request) -> dict[str, str]:
     """
     env = dict(os.environ)
     env["NUMBA_BOUNDSCHECK"] = "1"
-    env["NUMBA_CACHE_DIR"] = str(request.config.cache.mkdir("numba-boundscheck"))
+    cache = getattr(request.config, "cache", None)  # absent under -p no:cacheprovider
+    cache_dir = cache.mkdir("numba-boundscheck") if cache else tmp_path_factory.mktemp("numba")
+    env["NUMBA_CACHE_DIR"] = str(cache_dir)
     todo = list(CASES)
     out: dict[str, str] = {}
     while todo:
