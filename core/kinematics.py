@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cache
 
 import numpy as np
 from numba import njit
@@ -155,53 +154,67 @@ def joint_step(lb, ls, lt, kappa, ct, st, rx, ry, rz, tx, ty, tz, ux, uy, uz, wx
     )
 
 
-@njit(cache=True, inline="always")
-def tip_of(m, lengths, kT, cT, sT, frame0, q):  # pragma: no cover - numba
-    """Tip (x, y, z) of sample q of joint-major (m, N) kappa / cos / sin theta arrays."""
-    rx, ry, rz = frame0[0, 0], frame0[0, 1], frame0[0, 2]
-    tx, ty, tz = frame0[1, 0], frame0[1, 1], frame0[1, 2]
-    ux, uy, uz = frame0[2, 0], frame0[2, 1], frame0[2, 2]
-    wx, wy, wz = frame0[3, 0], frame0[3, 1], frame0[3, 2]
-    for i in range(m):
-        rx, ry, rz, tx, ty, tz, ux, uy, uz, wx, wy, wz = joint_step(
-            lengths[i, 0], lengths[i, 1], lengths[i, 2], kT[i, q], cT[i, q], sT[i, q],
-            rx, ry, rz, tx, ty, tz, ux, uy, uz, wx, wy, wz,
-        )  # fmt: skip
-    return rx, ry, rz
+BLOCK = 256  # samples per pass of the FK block loop: the block's 12 state rows stay in L1
 
 
-@cache
-def chain_kernel(m: int):
-    """Compiled tip loop for robots of m joints.
+@njit(cache=True)
+def tips_block(lengths, kT, cT, sT, frame0, q0, nb, st):  # pragma: no cover - numba
+    """Tips of samples q0 .. q0 + nb - 1 of joint-major (m, N) arrays into st[0:3, :nb].
 
-    The joint count is a compile-time constant, so the joint loop unrolls and the chain
-    state stays in registers (about 1.5x the speed of a loop over a runtime m).
-    Signature: (lengths (m, 3), kT, cT, sT (m, N), frame0 (4, 3), out (N, 3)).
+    st : (12, >= nb) scratch for the chain state (r, t, n~, w) of the block. The state is
+    advanced joint by joint over the whole block, so the inner loop runs over samples and
+    compiles to SIMD code (about 4x a per-sample loop); without reassociation its results
+    are bit for bit those of the per-sample recursion.
     """
+    m = lengths.shape[0]
+    if (
+        lengths.shape[1] != 3
+        or kT.shape[0] != m
+        or cT.shape != kT.shape
+        or sT.shape != kT.shape
+        or frame0.shape[0] != 4
+        or frame0.shape[1] != 3
+        or st.shape[0] != 12
+        or nb < 0
+        or nb > st.shape[1]
+        or q0 < 0
+        or q0 + nb > kT.shape[1]
+    ):
+        raise ValueError("tips_block: array shapes do not match")
+    for j in range(12):
+        v = frame0[j // 3, j % 3]
+        for q in range(nb):
+            st[j, q] = v
+    s0, s1, s2, s3, s4, s5 = st[0], st[1], st[2], st[3], st[4], st[5]
+    s6, s7, s8, s9, s10, s11 = st[6], st[7], st[8], st[9], st[10], st[11]
+    for i in range(m):
+        lb, ls, lt = lengths[i, 0], lengths[i, 1], lengths[i, 2]
+        kr, cr, sr = kT[i, q0 : q0 + nb], cT[i, q0 : q0 + nb], sT[i, q0 : q0 + nb]
+        for q in range(nb):
+            (
+                s0[q], s1[q], s2[q], s3[q], s4[q], s5[q],
+                s6[q], s7[q], s8[q], s9[q], s10[q], s11[q],
+            ) = joint_step(
+                lb, ls, lt, kr[q], cr[q], sr[q],
+                s0[q], s1[q], s2[q], s3[q], s4[q], s5[q],
+                s6[q], s7[q], s8[q], s9[q], s10[q], s11[q],
+            )  # fmt: skip
 
-    @njit(cache=True)
-    def tips(lengths, kT, cT, sT, frame0, out):  # pragma: no cover - numba
-        if (
-            lengths.shape[0] != m
-            or lengths.shape[1] != 3
-            or kT.shape[0] != m
-            or cT.shape != kT.shape
-            or sT.shape != kT.shape
-            or frame0.shape[0] != 4
-            or frame0.shape[1] != 3
-            or out.shape[0] != kT.shape[1]
-            or out.shape[1] != 3
-        ):
-            raise ValueError("tips kernel: array shapes do not match")
-        for q in range(kT.shape[1]):
-            out[q, 0], out[q, 1], out[q, 2] = tip_of(m, lengths, kT, cT, sT, frame0, q)
 
-    return tips
-
-
-def tips_kernel(lengths, kT, cT, sT, frame0, out) -> None:
+@njit(cache=True)
+def tips_kernel(lengths, kT, cT, sT, frame0, out):  # pragma: no cover - numba
     """Tips (N, 3) into out from joint-major (m, N) kappa, cos and sin theta."""
-    chain_kernel(lengths.shape[0])(lengths, kT, cT, sT, frame0, out)
+    n = kT.shape[1]
+    if out.shape[0] != n or out.shape[1] != 3:
+        raise ValueError("tips kernel: out must have shape (N, 3)")
+    st = np.empty((12, BLOCK))
+    for q0 in range(0, n, BLOCK):
+        nb = min(BLOCK, n - q0)
+        tips_block(lengths, kT, cT, sT, frame0, q0, nb, st)
+        for q in range(nb):
+            out[q0 + q, 0] = st[0, q]
+            out[q0 + q, 1] = st[1, q]
+            out[q0 + q, 2] = st[2, q]
 
 
 @njit(cache=True)

@@ -20,7 +20,6 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from functools import cache
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -28,7 +27,7 @@ from numba import njit
 from scipy.spatial import cKDTree
 
 from core.ik import position_ik
-from core.kinematics import check_lengths, check_r_min, forward, tip_of
+from core.kinematics import BLOCK, check_lengths, check_r_min, forward, tips_block
 from core.sampling import iter_samples, samples
 
 if TYPE_CHECKING:
@@ -104,44 +103,35 @@ class Reachability:
         return d
 
 
-@cache
-def hits_kernel(m: int):
-    """Compiled FK-and-bin pass for robots of m joints (see kinematics.chain_kernel).
+@njit(cache=True)
+def fk_hits(
+    lengths, kT, cT, sT, frame0, origin, inv_pitch, lut, first_hit, cell_sample, offset
+):  # pragma: no cover - numba
+    """Compiled FK-and-bin pass over one chunk of samples.
 
-    (lengths, kT, cT, sT, frame0, origin, inv_pitch, lut, first_hit, cell_sample, offset):
+    lengths (m, 3); kT, cT, sT (m, N) joint-major kappa, cos and sin theta; frame0 (4, 3);
     lut : (gx, gy, gz) int32 target id per cell of the workspace grid padded by MARGIN
     (-1: no target); first_hit : (K,) first sample whose tip is in each target's cube;
     cell_sample : (gx, gy, gz) first sample whose tip is in each cell; -1 means none yet.
     Sample q of this chunk has the global index offset + q.
     """
-
-    @njit(cache=True)
-    def fk_hits(
-        lengths, kT, cT, sT, frame0, origin, inv_pitch, lut, first_hit, cell_sample, offset
-    ):  # pragma: no cover - numba
-        n = kT.shape[1]
-        if (
-            lengths.shape[0] != m
-            or kT.shape[0] != m
-            or cT.shape != kT.shape
-            or sT.shape != kT.shape
-            or frame0.shape[0] != 4
-            or frame0.shape[1] != 3
-            or origin.shape[0] != 3
-            or cell_sample.shape != lut.shape
-        ):
-            raise ValueError("fk_hits: array shapes do not match")
-        gx, gy, gz = lut.shape
-        n_targets = first_hit.shape[0]
-        lo = -float(MARGIN)
-        # the in-grid test is written so that NaN fails it, and it runs on the float before
-        # any conversion: a huge or non-finite tip never becomes an index
-        hx, hy, hz = float(gx - MARGIN), float(gy - MARGIN), float(gz - MARGIN)
-        for q in range(n):
-            x, y, z = tip_of(m, lengths, kT, cT, sT, frame0, q)
-            fx = (x - origin[0]) * inv_pitch
-            fy = (y - origin[1]) * inv_pitch
-            fz = (z - origin[2]) * inv_pitch
+    if origin.shape[0] != 3 or cell_sample.shape != lut.shape:
+        raise ValueError("fk_hits: array shapes do not match")
+    n = kT.shape[1]
+    gx, gy, gz = lut.shape
+    n_targets = first_hit.shape[0]
+    lo = -float(MARGIN)
+    # the in-grid test is written so that NaN fails it, and it runs on the float before
+    # any conversion: a huge or non-finite tip never becomes an index
+    hx, hy, hz = float(gx - MARGIN), float(gy - MARGIN), float(gz - MARGIN)
+    st = np.empty((12, BLOCK))
+    for q0 in range(0, n, BLOCK):
+        nb = min(BLOCK, n - q0)
+        tips_block(lengths, kT, cT, sT, frame0, q0, nb, st)
+        for q in range(nb):
+            fx = (st[0, q] - origin[0]) * inv_pitch
+            fy = (st[1, q] - origin[1]) * inv_pitch
+            fz = (st[2, q] - origin[2]) * inv_pitch
             if not (lo <= fx < hx and lo <= fy < hy and lo <= fz < hz):
                 continue
             ix = math.floor(fx) + MARGIN
@@ -149,14 +139,12 @@ def hits_kernel(m: int):
             iz = math.floor(fz) + MARGIN
             if not (0 <= ix < gx and 0 <= iy < gy and 0 <= iz < gz):
                 continue
-            g = offset + q
+            g = offset + q0 + q
             if cell_sample[ix, iy, iz] < 0:
                 cell_sample[ix, iy, iz] = g
             t = lut[ix, iy, iz]
             if 0 <= t < n_targets and first_hit[t] < 0:
                 first_hit[t] = g
-
-    return fk_hits
 
 
 def _lookup_table(ws: Workspace) -> tuple[np.ndarray, np.ndarray, float]:
@@ -254,7 +242,7 @@ def estimate(
     )
     seen_cells = 0
     for chunk in chunks:
-        hits_kernel(m)(
+        fk_hits(
             lengths,
             chunk.kappa,
             chunk.cos,

@@ -189,7 +189,7 @@ def case_estimate() -> None:
 
 def case_hits_kernel() -> None:
     """The FK-and-bin kernel refuses mismatched arrays and drops out-of-grid tips."""
-    from core.reachability import hits_kernel
+    from core.reachability import fk_hits
     from core.sampling import samples
 
     f0 = _frame()
@@ -197,7 +197,7 @@ def case_hits_kernel() -> None:
     lut = np.full((4, 4, 4), -1, dtype=np.int32)
     lut[1, 1, 1] = 5  # a target id past the end of first_hit
     first_hit = np.full(2, -1, dtype=np.int64)
-    kern = hits_kernel(3)
+    kern = fk_hits
     args = (LENGTHS, s.kappa, s.cos, s.sin, f0)
     for origin, inv in ((np.zeros(3), 1e-300), (np.full(3, -60.0), 0.03), (np.zeros(3), 1e300)):
         cells = np.full(lut.shape, -1, dtype=np.int64)

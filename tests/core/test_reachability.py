@@ -137,3 +137,28 @@ def test_bad_mode_and_r_min():
     for bad in (0.0, -1.0, np.nan, np.inf, 1e-320):
         with pytest.raises(ValueError, match="r_min must be positive and finite"):
             estimate(LENGTHS, (10.0, bad, 8.0), FRAME, ws)
+
+
+def test_fk_hits_kernel_matches_numpy_binning(box):
+    """First sample per cell and per target, from forward's tips binned with numpy."""
+    from core.reachability import MARGIN, _lookup_table, fk_hits
+    from core.sampling import samples
+
+    s = samples(1, R_MIN, 30_013, "uniform")  # not a multiple of the kernel's block
+    lut, origin, pitch = _lookup_table(box)
+    first_hit = np.full(box.n_targets, -1, dtype=np.int64)
+    cells = np.full(lut.shape, -1, dtype=np.int64)
+    fk_hits(LENGTHS, s.kappa, s.cos, s.sin, FRAME, origin, 1.0 / pitch, lut, first_hit, cells, 7)
+    tips = replay(s.kappa.T, s.theta.T)
+    idx = np.floor((tips - origin) * (1.0 / pitch)).astype(np.int64) + MARGIN
+    inside = np.all((idx >= 0) & (idx < lut.shape), axis=1)
+    ref_cells = np.full(lut.shape, -1, dtype=np.int64)
+    ref_hit = np.full(box.n_targets, -1, dtype=np.int64)
+    for q in np.flatnonzero(inside)[::-1]:  # the last write is the first sample
+        c = tuple(idx[q])
+        ref_cells[c] = q + 7
+        if lut[c] >= 0:
+            ref_hit[lut[c]] = q + 7
+    assert (ref_hit >= 0).sum() > 10
+    np.testing.assert_array_equal(cells, ref_cells)
+    np.testing.assert_array_equal(first_hit, ref_hit)
