@@ -147,8 +147,22 @@ def fk_hits(
                 first_hit[t] = g
 
 
-def _lookup_table(ws: Workspace) -> tuple[np.ndarray, np.ndarray, float]:
-    """(lut, origin, pitch) of the grid the FK pass bins tips into (see :func:`hits_kernel`).
+def _lookup_table(ws: Workspace) -> np.ndarray:
+    """(gx, gy, gz) int32 target id per cell of the workspace grid padded by MARGIN (-1: none)."""
+    shape = np.asarray(ws.shape, dtype=float) + 2 * MARGIN
+    if not np.prod(shape) <= MAX_GRID_CELLS:
+        raise ValueError(
+            f"workspace grid of {ws.shape} cells is too large (limit {MAX_GRID_CELLS})"
+        )
+    lut = np.full(tuple(int(v) for v in shape), -1, dtype=np.int32)
+    if ws.index is not None:
+        idx = np.asarray(ws.index) + MARGIN
+        lut[idx[:, 0], idx[:, 1], idx[:, 2]] = np.arange(ws.n_targets, dtype=np.int32)
+    return lut
+
+
+def _grid(ws: Workspace) -> tuple[np.ndarray, np.ndarray, float]:
+    """(lut, origin, pitch) of the grid the FK pass bins tips into (see :func:`fk_hits`).
 
     A mesh workspace's grid is its voxel grid. A point list's grid only collects IK seeds,
     so a fine pitch over a large extent is coarsened to at most SEED_CELLS cells rather than
@@ -157,26 +171,16 @@ def _lookup_table(ws: Workspace) -> tuple[np.ndarray, np.ndarray, float]:
     origin = np.asarray(ws.origin, dtype=float)
     pitch = float(ws.pitch)
     if ws.index is not None:
-        shape = np.asarray(ws.shape, dtype=float) + 2 * MARGIN
-        if not np.prod(shape) <= MAX_GRID_CELLS:
-            raise ValueError(
-                f"workspace grid of {ws.shape} cells is too large (limit {MAX_GRID_CELLS})"
-            )
-    else:
-        with np.errstate(over="ignore", invalid="ignore"):
-            span = (ws.bounds[1] - origin) / pitch
-            shape = np.floor(span) + 1 + 2 * MARGIN
-            cells = float(np.prod(shape))
-        if not np.all(np.isfinite(span)) or not cells < math.inf:
-            raise ValueError("workspace points span too large an extent for their pitch")
-        if cells > SEED_CELLS:
-            pitch *= math.ceil((cells / SEED_CELLS) ** (1.0 / 3.0))
-            shape = np.floor((ws.bounds[1] - origin) / pitch) + 1 + 2 * MARGIN
-    lut = np.full(tuple(int(v) for v in shape), -1, dtype=np.int32)
-    if ws.index is not None:
-        idx = np.asarray(ws.index) + MARGIN
-        lut[idx[:, 0], idx[:, 1], idx[:, 2]] = np.arange(ws.n_targets, dtype=np.int32)
-    return lut, origin, pitch
+        return _lookup_table(ws), origin, pitch
+    with np.errstate(over="ignore", invalid="ignore"):
+        span = (ws.bounds[1] - origin) / pitch
+        cells = float(np.prod(np.floor(span) + 1 + 2 * MARGIN))
+    if not np.all(np.isfinite(span)) or not cells < math.inf:
+        raise ValueError("workspace points span too large an extent for their pitch")
+    if cells > SEED_CELLS:
+        pitch *= math.ceil((cells / SEED_CELLS) ** (1.0 / 3.0))
+    shape = np.floor((ws.bounds[1] - origin) / pitch) + 1 + 2 * MARGIN
+    return np.full(tuple(int(v) for v in shape), -1, dtype=np.int32), origin, pitch
 
 
 def in_target(ws: Workspace, tips: np.ndarray, targets: np.ndarray, eps: float) -> np.ndarray:
@@ -223,7 +227,7 @@ def estimate(
     m = lengths.shape[0]
     r_min_t = tuple(float(r) for r in check_r_min(r_min, m))
     k_targets = ws.n_targets
-    lut, origin, pitch = _lookup_table(ws)
+    lut, origin, pitch = _grid(ws)
     first_hit = np.full(k_targets, -1, dtype=np.int64)
     cell_sample = np.full(lut.shape, -1, dtype=np.int64)
     cert_k = np.full((k_targets, m), np.nan)

@@ -335,6 +335,109 @@ def case_torque_ik() -> None:
     _clean(lambda: solve(seeds=np.zeros((2, 0, 6))))
 
 
+def _obstacles(scale: float = 1.0, clearance: float = 2.0):
+    import trimesh
+
+    from core.constraints import Obstacle, Obstacles
+
+    mesh = trimesh.creation.box(extents=(10.0 * scale, 10.0 * scale, 10.0 * scale))
+    mesh.apply_translation((40.0 * scale, 60.0 * scale, 0.0))
+    return Obstacles.build([Obstacle(mesh)], clearance)
+
+
+def case_obstacles() -> None:
+    """The distance field, exact distances and clearance kernels of core.constraints."""
+    f0 = _frame()
+    obs = _obstacles()
+    for scale in (1e-100, 1e100, 1e300):
+        _clean(lambda scale=scale: _obstacles(scale))
+    for clearance in (1e-300, 1e300):
+        _clean(lambda clearance=clearance: _obstacles(1.0, clearance))
+    for _, pts in _poked(np.array([[40.0, 60.0, 8.0], [0.0, 0.0, 0.0]])):
+        _clean(lambda pts=pts: obs.distances(pts))
+        _clean(lambda pts=pts: obs.distance_field.lower_bound(pts))
+    k = np.full((2, 3), 0.05)
+    for _, v in _poked(k):
+        _clean(lambda v=v: obs.clear(LENGTHS, v, k, f0))
+        _clean(lambda v=v: obs.clear_fast(LENGTHS, k, v, f0))
+    for _, v in _poked(LENGTHS):
+        _clean(lambda v=v: obs.clear(LENGTHS * 0 + v, k, k, f0))
+    _clean(lambda: obs.clear(LENGTHS, np.zeros((0, 3)), np.zeros((0, 3)), f0))
+
+
+def case_constrained_estimate() -> None:
+    """The constrained FK pass and IK (approach cone and obstacles) of core.constrained."""
+    import dataclasses
+
+    from core.constrained import estimate_constrained
+    from core.constraints import Approach, TaskConstraints
+    from core.reachability import MODES
+    from core.workspace import Workspace
+
+    f0 = _frame()
+    box = _box_workspace()
+    pts = Workspace.from_points([[0.0, 60.0, 5.0], [10.0, 100.0, -20.0]])
+    small = dataclasses.replace(MODES["fast"], n_samples=4096)
+
+    def run(ws, lengths=LENGTHS, r_min=R_MIN, frame=f0, eps=1.0, obstacles=True):
+        tc = TaskConstraints(
+            Approach.uniform((0.0, 1.0, 0.0), 60.0, ws.n_targets),
+            _obstacles() if obstacles else None,
+        )
+        r = estimate_constrained(
+            lengths, r_min, frame, ws, tc, mode="fast", eps=eps, settings=small
+        )
+        _check_reach(r, ws)
+
+    for ws in (box, pts):
+        for obstacles in (False, True):
+            for _, lengths in _poked(LENGTHS):
+                _clean(lambda ws=ws, lengths=lengths, o=obstacles: run(ws, lengths, obstacles=o))
+            _clean(lambda ws=ws, o=obstacles: run(ws, [[1e307, 1e308, 0.0]] * 3, obstacles=o))
+        for _, rm in _poked(np.asarray(R_MIN)):
+            _clean(lambda ws=ws, rm=rm: run(ws, r_min=tuple(rm)))
+        _clean(lambda ws=ws: run(ws, r_min=(1e-300,) * 3))
+        for _, frame in _poked(f0):
+            _clean(lambda ws=ws, frame=frame: run(ws, frame=frame))
+        for v in EXTREMES:
+            _clean(lambda ws=ws, v=v: run(ws, eps=v))
+
+
+def case_constrained_ik() -> None:
+    from core.oriented_ik import constrained_ik
+
+    f0 = _frame()
+    obs = _obstacles()
+    rng = np.random.default_rng(2)
+    targets = np.array([[0.0, 100.0, 10.0], [30.0, 60.0, 0.0]])
+    dirs = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+    sk = rng.random((2, 3, 3)) / np.asarray(R_MIN)
+    st = rng.random((2, 3, 3)) * 6.28
+
+    def ik(tg=targets, k=sk, t=st, d=dirs, angle=30.0, lengths=LENGTHS, eps=1.0, box=0.0):
+        sol = constrained_ik(
+            lengths, R_MIN, f0, tg, k, t, directions=d, max_angle=angle, obstacles=obs,
+            eps=eps, box_half=box, max_iter=20,
+        )  # fmt: skip
+        assert sol.success.shape == (len(tg),)
+
+    for _, v in _poked(targets):
+        _clean(lambda v=v: ik(tg=v))
+    for _, v in _poked(sk):
+        _clean(lambda v=v: ik(k=v))
+        _clean(lambda v=v: ik(t=v))
+    for _, v in _poked(dirs):
+        _clean(lambda v=v: ik(d=v))
+    for _, v in _poked(LENGTHS):
+        _clean(lambda v=v: ik(lengths=v))
+    for v in EXTREMES:
+        _clean(lambda v=v: ik(angle=v))
+        _clean(lambda v=v: ik(eps=v))
+        _clean(lambda v=v: ik(box=v))
+    _clean(lambda: ik(tg=np.zeros((0, 3)), k=np.zeros((0, 3, 3)), t=np.zeros((0, 3, 3)), d=None))
+    _clean(lambda: ik(k=np.zeros((2, 0, 3)), t=np.zeros((2, 0, 3))))
+
+
 def case_workspace_mesh() -> None:
     """The voxeliser's kernels through Workspace.from_mesh, at absurd scales and pitches."""
     import trimesh
@@ -399,7 +502,8 @@ CASES: dict[str, Callable[[], None]] = {
 }
 # kernels owned elsewhere that still crash on these inputs: strict, so a fix shows up
 KNOWN_CRASHES: dict[str, str] = {
-    "workspace_mesh": "core/workspace.py: OverflowError in the volume test of a 1e150 cm mesh",
+    "constrained_estimate": "core/constrained.py: overflowed tips reach the KD tree, whose "
+    "missing-neighbour index (n) is then used as a seed: IndexError",
     "inside_grid_faces": "core/workspace.py: the crossing kernel reads vertices past the end",
     "inside_grid_shape": "core/workspace.py: IndexError for an empty grid shape",
 }

@@ -141,11 +141,11 @@ def test_bad_mode_and_r_min():
 
 def test_fk_hits_kernel_matches_numpy_binning(box):
     """First sample per cell and per target, from forward's tips binned with numpy."""
-    from core.reachability import MARGIN, _lookup_table, fk_hits
+    from core.reachability import MARGIN, _grid, fk_hits
     from core.sampling import samples
 
     s = samples(1, R_MIN, 30_013, "uniform")  # not a multiple of the kernel's block
-    lut, origin, pitch = _lookup_table(box)
+    lut, origin, pitch = _grid(box)
     first_hit = np.full(box.n_targets, -1, dtype=np.int64)
     cells = np.full(lut.shape, -1, dtype=np.int64)
     fk_hits(LENGTHS, s.kappa, s.cos, s.sin, FRAME, origin, 1.0 / pitch, lut, first_hit, cells, 7)
