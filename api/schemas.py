@@ -8,7 +8,17 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from core.runner import DEFAULT_ALGORITHM, DEFAULT_MODE, GenerationRecord
-from core.spec import Generations, Population, ProblemSpec, Seed
+from core.spec import (
+    Alpha,
+    Epsilon,
+    Generations,
+    Pitch,
+    PlacementSpec,
+    Population,
+    ProblemSpec,
+    RobotSpec,
+    Seed,
+)
 from worker.states import JobState
 
 Algorithm = Literal["eda", "ga", "eda-select", "ga-select"]
@@ -89,6 +99,11 @@ class JobPublic(BaseModel):
         description="The design variables in design-vector order (best.x follows it)."
     )
     n_targets: int
+    warnings: list[str] = Field(
+        default_factory=list,
+        description="Hints in words: a workspace over 10 m or under 1 cm across (wrong "
+        "units?), targets beyond the longest reach of any design.",
+    )
     evaluations_done: int
     evaluations_total: int
     best: BestPublic | None = None
@@ -123,7 +138,18 @@ class JobsPublic(BaseModel):
     count: int
 
 
+class PlacementPublic(BaseModel):
+    """Where the file sits in the robot frame: x = R (f x_file) + t (docs/METHOD.md)."""
+
+    units: str | None = Field(description="Unit of the file's numbers; null: cm (or STEP's own).")
+    scale: float
+    rotation: list[list[float]] = Field(description="3x3 rotation matrix, rows.")
+    translation: list[float] = Field(description="cm, robot frame.")
+
+
 class WorkspacePublic(BaseModel):
+    """An uploaded workspace in the robot frame, cm: its file placed and voxelised."""
+
     id: str
     kind: str = Field(description='"mesh" or "points".')
     source: str
@@ -132,6 +158,55 @@ class WorkspacePublic(BaseModel):
     bounds: list[list[float]] = Field(description="Min and max corner of the targets, cm.")
     bodies: int
     volume: float = Field(description="Mesh volume, cm^3.")
+    format: str | None = Field(default=None, description="stl, obj, ply, off, glb, step or csv.")
+    units: str | None = Field(default=None, description="The unit the file was read in.")
+    placement: PlacementPublic | None = None
+    extent: list[float] | None = Field(
+        default=None, description="Span of the placed file per axis, cm."
+    )
+    centroid: list[float] | None = Field(default=None, description="Mean of the targets, cm.")
+    warnings: list[str] = Field(
+        default_factory=list,
+        description="Hints in words: over 10 m or under 1 cm across (with the units that "
+        "would fit), and, in a preview with a robot, targets beyond its reach.",
+    )
+
+
+MAX_PREVIEW_POINTS = 20_000
+
+
+class WorkspacePreview(PlacementSpec):
+    """How to place an uploaded workspace's file for a look before a job: the same
+    placement block (and pitch) as a job's workspace; a field left out takes the upload's."""
+
+    pitch: Pitch | None = Field(default=None, description="Voxel edge, cm; default the upload's.")
+    robot: RobotSpec | None = Field(
+        default=None,
+        description="The robot the job will use: adds its base pose and reach, and the hints "
+        "about targets beyond it.",
+    )
+    epsilon: Epsilon = Field(default=1.0, description="IK tolerance to a target, cm.")
+    alpha: Alpha | None = Field(default=None, description="Required reachability, percent.")
+    points: int = Field(
+        default=2000,
+        strict=True,
+        ge=0,
+        le=MAX_PREVIEW_POINTS,
+        description="How many targets to return for a view (evenly spread over them).",
+    )
+
+
+class BasePublic(BaseModel):
+    position: list[float] = Field(description="cm, robot frame.")
+    tangent: list[float] = Field(description="The base's direction (normalised).")
+    longest_reach: float = Field(description="cm: every length at its upper bound.")
+    nearest_target: float = Field(description="cm from the base.")
+    beyond_reach: int = Field(description="Targets no design can reach.")
+
+
+class WorkspacePreviewPublic(WorkspacePublic):
+    base: BasePublic | None = Field(default=None, description="Given a robot: its base and reach.")
+    points: list[list[float]] = Field(description="Up to the requested number of targets, cm.")
 
 
 class Readiness(BaseModel):

@@ -9,7 +9,16 @@ from typing import Any
 import numpy as np
 
 from core.problem import Problem, Robot
-from core.workspace import Geometry, Placement, Workspace, units_hint
+from core.workspace import (
+    MAX_POINTS,
+    MAX_VOXELS,
+    Geometry,
+    Placement,
+    Workspace,
+    from_geometry,
+    read_file,
+    units_hint,
+)
 
 # A tip reached by the cube test may lie this much beyond the cube's half-diagonal (the
 # kernel's floor of rounded coordinates); it keeps the reach bound on the safe side.
@@ -139,7 +148,8 @@ def summary(
 ) -> dict[str, Any]:
     """What a preview shows, as JSON, in the robot frame, cm: the workspace's summary
     (targets, bounds, bodies, volume), the format, units and placement it was read with
-    (from geometry, the file it came from, when given), its extent, the robot's base pose
+    (from geometry, the file it came from, when given), its extent and the targets'
+    centroid (their mean), the robot's base pose
     and reach when a robot is given, and the hints as warnings."""
     if geometry is not None:
         units, fmt, placement = geometry.units, geometry.format, geometry.placement
@@ -149,6 +159,7 @@ def summary(
         "units": units,
         "placement": placement.to_dict() if placement is not None else None,
         "extent": extent(workspace, geometry).tolist(),
+        "centroid": workspace.points.mean(axis=0).tolist(),
         "base": None,
         "warnings": hints(
             workspace, robot, units=units, fmt=fmt, epsilon=epsilon, alpha=alpha,
@@ -165,3 +176,40 @@ def summary(
             "beyond_reach": r.beyond,
         }
     return out
+
+
+def sample(workspace: Workspace, n: int) -> list[list[float]]:
+    """At most n of the workspace's targets, evenly spread over their order (all of them
+    when there are no more than n): what a view draws of a large workspace."""
+    k = workspace.n_targets
+    if n <= 0:
+        return []
+    if k <= n:
+        return workspace.points.tolist()
+    pick = np.linspace(0, k - 1, n).round().astype(np.int64)
+    return workspace.points[pick].tolist()
+
+
+def place_file(
+    data: bytes,
+    name: str,
+    pitch: float,
+    placement: Placement | None = None,
+    *,
+    max_voxels: int = MAX_VOXELS,
+    max_points: int = MAX_POINTS,
+    robot: Robot | None = None,
+    epsilon: float = 1.0,
+    alpha: float | None = None,
+    points: int = 0,
+) -> tuple[Workspace, dict[str, Any]]:
+    """A file's bytes placed, voxelised and summarised in one plain call (what the service
+    runs for an upload, a preview and a job on an uploaded file): the workspace and its
+    summary (see summary), with up to points of its targets under "points".
+    name : the file's name (the format when the content does not tell; the label).
+    Raises ValueError with a user-facing message for a bad file or placement."""
+    geometry = read_file(data, placement, name=name)
+    ws = from_geometry(geometry, pitch, max_voxels, max_points, label=name)
+    info = summary(ws, geometry, robot=robot, epsilon=epsilon, alpha=alpha)
+    info["points"] = sample(ws, points)
+    return ws, info

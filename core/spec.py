@@ -84,8 +84,9 @@ ID_PATTERN = r"^[0-9a-f]{32}$"
 """Job and workspace ids as the service makes them (uuid4 hex)."""
 
 Objective = ObjectiveName
-WorkspaceResolver = Callable[[str, float], Workspace]
-"""resolver(workspace_id, pitch) -> Workspace: how the service turns a stored id into targets."""
+WorkspaceResolver = Callable[[str, float, Placement], Workspace]
+"""resolver(workspace_id, pitch, placement) -> Workspace: how the service turns a stored id
+(an uploaded file) into targets, placed and voxelised as the workspace block says."""
 
 
 def _number(lo: float | None = None, hi: float | None = None, *, gt: float | None = None) -> Any:
@@ -320,6 +321,8 @@ class PlacementSpec(_Spec):
 
 
 SOURCES = ("builtin", "file", "stl", "points", "id")
+PLACEMENT_FIELDS = ("units", "scale", "rotation", "translation")
+"""The fields of a placement block, in the order they apply."""
 
 
 class WorkspaceSpec(PlacementSpec):
@@ -359,8 +362,10 @@ class WorkspaceSpec(PlacementSpec):
     id: str | None = Field(
         default=None,
         pattern=ID_PATTERN,
-        description="Id of a workspace stored by the service (resolved by the service only); "
-        "it was placed when it was uploaded.",
+        description="Id of a workspace uploaded to the service (resolved by the service "
+        "only). Its file is placed with this block's units, scale, rotation and translation "
+        "and voxelised at this pitch; a field left out takes the value the upload was made "
+        "with.",
     )
     pitch: Pitch = Field(
         default=DEFAULT_PITCH,
@@ -389,11 +394,6 @@ class WorkspaceSpec(PlacementSpec):
         if len(given) != 1:
             got = " and ".join(given) if given else "none"
             raise ValueError(f"give exactly one of builtin, file, points or id (got {got})")
-        if self.id is not None and self.placed:
-            raise ValueError(
-                "an uploaded workspace (id) was placed when it was uploaded: give units, "
-                "scale, rotation and translation to POST /v1/workspaces, not here"
-            )
         widths = {len(p) for p in self.points or ()}
         if len(widths) > 1:
             raise ValueError(
@@ -528,7 +528,7 @@ class WorkspaceSpec(PlacementSpec):
                     f"workspace id {self.id!r} needs the service: stored workspaces are only "
                     "available to jobs submitted over the HTTP API"
                 )
-            ws = resolver(str(self.id), float(self.pitch))
+            ws = resolver(str(self.id), float(self.pitch), placement)
         if max_targets is not None and ws.n_targets > max_targets:
             raise ValueError(
                 f"workspace has {ws.n_targets} targets, more than the limit of {max_targets}"

@@ -6,6 +6,8 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
+from core.problems import geometry
+
 # SI prefixes of STEP length units, by the unit names of core.workspace.UNITS
 STEP_PREFIX = {"mm": ".MILLI.", "cm": ".CENTI.", "m": "$"}
 
@@ -95,3 +97,30 @@ def obj_text(vertices: np.ndarray, faces: np.ndarray) -> bytes:
     lines = ["v " + " ".join(repr(float(x)) for x in v) for v in np.asarray(vertices)]
     lines += ["f " + " ".join(str(int(i) + 1) for i in f) for f in np.asarray(faces)]
     return ("\n".join(lines) + "\n").encode()
+
+
+def corrupt(fmt: str, mesh: trimesh.Trimesh) -> bytes:
+    """A corrupt file of mesh in each format: cut short, or broken inside."""
+    if fmt == "stl":
+        return geometry.stl_bytes(mesh)[:600]
+    if fmt == "step":
+        text = step_text(mesh, "mm")
+        return text.replace("CLOSED_SHELL('',(", "CLOSED_SHELL('',((").encode()
+    if fmt == "csv":
+        return b"x,y,z\n1,2,3\n4,5\n"
+    data = copies(mesh)[fmt]
+    if fmt == "obj":
+        return data.replace(b"f 1", b"f 99", 1)
+    return data[: len(data) // 2]
+
+
+# what the workspace reader says of each corrupt file
+CORRUPT_MESSAGES = {
+    "stl": "not an STL file: expected a binary STL",
+    "obj": "not a valid OBJ file: IndexError",
+    "ply": "not a valid PLY file",
+    "off": "not a valid OFF file",
+    "glb": "not a valid GLB file",
+    "step": "not a valid STEP file, or one without a solid: OpenCASCADE read no surface",
+    "csv": "CSV point file, line 3: 2 values, expected 3",
+}

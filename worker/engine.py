@@ -33,7 +33,8 @@ from core.problem import Problem
 from core.report import best_evaluation, result_dict
 from core.runner import EvalRecord, Run, evaluate_design
 from core.spec import ProblemSpec
-from worker.jobs import job_settings
+from core.workspace import Placement, Workspace
+from worker.jobs import job_settings, stored_workspace
 from worker.settings import Settings as ServiceSettings
 from worker.states import FINAL
 from worker.store import RUNNING, JobStore
@@ -60,11 +61,9 @@ def job_problem(store: JobStore, jid: str, spec: dict[str, Any]) -> Problem:
         _PROBLEMS.move_to_end(jid)
         return _PROBLEMS[jid]
 
-    def resolver(wid: str, pitch: float):
-        ws = store.workspace(wid)
-        if ws is None:
-            raise ValueError(f"workspace {wid} not found")
-        return ws
+    def resolver(wid: str, pitch: float, placement: Placement) -> Workspace:
+        # the API stored the block with the upload's placement filled in
+        return stored_workspace(store, wid, pitch, placement)
 
     problem = ProblemSpec.model_validate(spec["problem"]).to_problem(
         resolver=resolver, allow_paths=False

@@ -7,9 +7,12 @@ from dataclasses import asdict
 from typing import Any
 
 from core.objectives import objective_kind
+from core.preview import hints, place_file
 from core.runner import Settings
-from core.spec import ProblemSpec, WorkspaceResolver
+from core.spec import PLACEMENT_FIELDS, ProblemSpec, WorkspaceResolver, WorkspaceSpec
+from core.workspace import MAX_POINTS, MAX_VOXELS, Placement, Workspace
 from worker.settings import Settings as ServiceSettings
+from worker.store import JobStore
 
 RUN_FIELDS = ("algorithm", "population", "generations", "seed", "mode")
 
@@ -45,6 +48,8 @@ def prepare(
             for n, a, b in zip(built.robot.names, lo, hi, strict=True)
         ],
         "n_targets": built.workspace.n_targets,
+        # in words: a part of the wrong size, targets that no design reaches
+        "warnings": hints(built.workspace, built.robot, epsilon=built.epsilon, alpha=built.alpha),
     }
     return asdict(run), info
 
@@ -52,3 +57,50 @@ def prepare(
 def job_settings(spec: dict[str, Any]) -> Settings:
     """The run settings stored with a job by prepare()."""
     return Settings(**{k: spec[k] for k in RUN_FIELDS})
+
+
+def upload_placement(summary: dict[str, Any]) -> dict[str, Any]:
+    """The workspace-block fields (pitch, units, scale, rotation, translation) an upload
+    was made with, from its stored summary."""
+    placed = summary.get("placement") or {}
+    out = {"pitch": summary["pitch"]}
+    out.update({k: placed[k] for k in PLACEMENT_FIELDS if k in placed})
+    return out
+
+
+def with_upload_placement(block: WorkspaceSpec, summary: dict[str, Any]) -> WorkspaceSpec:
+    """block (a workspace with an uploaded id) with every placement field and the pitch it
+    leaves out taken from the upload's, so that what is stored with a job says in full how
+    its file is placed."""
+    given = block.model_dump(mode="json", exclude_unset=True)
+    return WorkspaceSpec.model_validate({**upload_placement(summary), **given})
+
+
+def stored_workspace(
+    store: JobStore,
+    wid: str,
+    pitch: float,
+    placement: Placement,
+    *,
+    owner: str | None = None,
+    max_targets: int | None = None,
+) -> Workspace:
+    """The targets of uploaded workspace wid placed and voxelised as given: the stored ones
+    when that is how it was uploaded, else its file placed anew (place_file). owner : when
+    given, someone else's workspace is not found. ValueError with a user-facing message."""
+    summary = store.workspace_summary(owner, wid)
+    ws = store.workspace(wid) if summary is not None else None
+    if summary is None or ws is None:
+        raise ValueError(f"workspace id {wid!r} not found")
+    placed = summary.get("placement")
+    same = Placement(**placed) if placed else Placement()
+    data = store.workspace_file(wid)
+    if data is None or (float(pitch) == float(ws.pitch) and placement == same):
+        return ws
+    cap = max_targets
+    ws, _ = place_file(
+        data, ws.source, float(pitch), placement,
+        max_voxels=MAX_VOXELS if cap is None else cap,
+        max_points=MAX_POINTS if cap is None else cap,
+    )  # fmt: skip
+    return ws

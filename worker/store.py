@@ -295,35 +295,49 @@ class JobStore:
             return False
 
     # ---------------------------------------------------------------- workspaces
-    def put_workspace(self, owner: str, ws: Workspace) -> dict[str, Any]:
-        """Store a whole workspace (targets and their grid) under a new id; its summary. It
-        expires after the retention time unless a live job uses it."""
+    def put_workspace(
+        self,
+        owner: str,
+        ws: Workspace,
+        summary: dict[str, Any] | None = None,
+        file: bytes | None = None,
+    ) -> dict[str, Any]:
+        """Store a whole workspace (targets and their grid) under a new id; its summary (ws's
+        own, or the given one, e.g. with its placement and hints). file : the uploaded file
+        it was built from, kept so that a job or a preview can place it anew. It expires
+        after the retention time unless a live job uses it."""
         wid = uuid.uuid4().hex
         buf = io.BytesIO()
         arrays = {"points": ws.points, "origin": ws.origin, "shape": np.asarray(ws.shape)}
         if ws.index is not None:
             arrays["index"] = ws.index
         np.savez(buf, allow_pickle=False, **arrays)
-        summary = {"id": wid, **ws.to_dict()}
+        summary = {"id": wid, **(summary if summary is not None else ws.to_dict())}
         meta = {"pitch": ws.pitch, "kind": ws.kind, "source": ws.source, "bodies": ws.bodies,
                 "volume": ws.volume}  # fmt: skip
+        mapping = {"owner": owner, "summary": _j(summary), "meta": _j(meta),
+                   "arrays": buf.getvalue()}  # fmt: skip
+        if file is not None:
+            mapping["file"] = file
         pipe = self.r.pipeline(transaction=True)
-        pipe.hset(
-            f"{P}ws:{wid}",
-            mapping={"owner": owner, "summary": _j(summary), "meta": _j(meta),
-                     "arrays": buf.getvalue()},
-        )  # fmt: skip
+        pipe.hset(f"{P}ws:{wid}", mapping=mapping)
         if self.retention:
             pipe.expire(f"{P}ws:{wid}", self.retention)
         pipe.execute()
         return summary
 
-    def workspace_summary(self, owner: str, wid: str) -> dict[str, Any] | None:
-        """The summary of owner's workspace wid (None if missing or someone else's)."""
+    def workspace_summary(self, owner: str | None, wid: str) -> dict[str, Any] | None:
+        """The summary of owner's workspace wid (None if missing or someone else's; owner
+        None: whoever's it is)."""
         owner_b, summary = self.r.hmget(f"{P}ws:{wid}", ["owner", "summary"])
-        if owner_b is None or owner_b.decode() != owner:
+        if owner_b is None or (owner is not None and owner_b.decode() != owner):
             return None
         return json.loads(summary)
+
+    def workspace_file(self, wid: str) -> bytes | None:
+        """The file workspace wid was uploaded as (None: missing, or stored without it)."""
+        data: bytes | None = self.r.hget(f"{P}ws:{wid}", "file")
+        return data
 
     def workspace(self, wid: str) -> Workspace | None:
         meta, raw = self.r.hmget(f"{P}ws:{wid}", ["meta", "arrays"])

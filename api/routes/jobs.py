@@ -10,12 +10,13 @@ from functools import partial
 from typing import Annotated, Any
 
 import anyio.to_thread
+import pydantic
 from fastapi import APIRouter, Header, HTTPException, Query, Request, Response, status
 from fastapi.responses import StreamingResponse
 
 from api.deps import Owner, SettingsDep, StoreDep
 from api.schemas import JobCreate, JobPublic, JobsPublic
-from core.workspace import Workspace
+from core.workspace import Placement, Workspace
 from worker import jobs
 from worker.celery_app import app as celery
 from worker.settings import Settings
@@ -63,12 +64,21 @@ def _validated(
     """(the spec with its effective run settings, the job's info for clients), once
     everything a worker would refuse has been refused, before anything is created."""
 
-    def owned_workspace(wid: str, pitch: float) -> Workspace:
-        ws = store.workspace(wid) if store.workspace_summary(owner, wid) else None
-        if ws is None:
-            raise ValueError(f"workspace id {wid!r} not found")
-        return ws
+    def owned_workspace(wid: str, pitch: float, placement: Placement) -> Workspace:
+        return jobs.stored_workspace(
+            store, wid, pitch, placement, owner=owner, max_targets=settings.max_targets
+        )
 
+    block = spec.problem.workspace
+    uploaded = store.workspace_summary(owner, block.id) if block.id is not None else None
+    if uploaded is not None:
+        # stored with the job: the upload's placement and pitch for the fields left out
+        try:
+            block = jobs.with_upload_placement(block, uploaded)
+        except pydantic.ValidationError as exc:
+            raise _unprocessable(str(exc)) from exc
+        problem = spec.problem.model_copy(update={"workspace": block})
+        spec = spec.model_copy(update={"problem": problem})
     given = spec.model_dump(mode="json", exclude={"problem"})
     try:
         run, info = jobs.prepare(spec.problem, given, owned_workspace, settings)

@@ -1,17 +1,24 @@
-"""Workspaces: upload a watertight STL once, refer to it from jobs by id."""
+"""Workspaces: upload a CAD or point file once (placed in the robot frame), preview it placed
+anew, and refer to it from jobs by id."""
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Coroutine
 from typing import Annotated, Any, BinaryIO
 
+import pydantic
 from fastapi import APIRouter, File, Form, HTTPException, Request, Response, UploadFile, status
+from fastapi.exceptions import RequestValidationError
 from fastapi.routing import APIRoute
 from starlette.types import Message
 
 from api.deps import Owner, SettingsDep, StoreDep, get_settings
-from api.schemas import WorkspacePublic
-from core.workspace import DEFAULT_PITCH, Workspace
+from api.schemas import WorkspacePreview, WorkspacePreviewPublic, WorkspacePublic
+from core.preview import place_file
+from core.spec import PLACEMENT_FIELDS, PlacementSpec, WorkspaceSpec
+from core.workspace import DEFAULT_PITCH, FORMATS
+from worker.jobs import upload_placement
 
 CHUNK = 1 << 20
 FORM_OVERHEAD = 64 * 1024  # multipart boundaries, part headers and the pitch field
@@ -65,28 +72,131 @@ def _read(upload: BinaryIO, limit: int) -> bytes:
     return b"".join(chunks)
 
 
+def _invalid(exc: pydantic.ValidationError, where: tuple[str, ...] = ("body",)) -> Exception:
+    errors = exc.errors(include_url=False, include_context=False, include_input=False)
+    return RequestValidationError([{**e, "loc": (*where, *e["loc"])} for e in errors])
+
+
+def _form_list(name: str, text: str | None) -> Any:
+    # a JSON list ("[0, 0, 90]", "[[1,0,0],...]") or bare comma-separated numbers ("0,0,90")
+    if text is None or not text.strip():
+        return None
+    t = text.strip()
+    try:
+        return json.loads(t if t.startswith("[") else f"[{t}]")
+    except ValueError:
+        raise RequestValidationError(
+            [{"type": "json_invalid", "loc": ("body", name),
+              "msg": f"{name} must be a JSON list of numbers, e.g. [0, 0, 90]"}]
+        ) from None  # fmt: skip
+
+
+def _unprocessable(exc: ValueError) -> HTTPException:
+    return HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(exc))
+
+
+def _public(summary: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in summary.items() if k not in ("base", "points")}
+
+
+ROTATION_HELP = (
+    "3 intrinsic XYZ Euler angles in degrees, [x, y, z] (or 0,0,90), or a 3x3 matrix as JSON rows."
+)
+UNITS_HELP = "Unit of the file's numbers: mm, cm, m or in (default cm; a STEP file states its own)."
+
+
 @router.post(
     "",
     status_code=status.HTTP_201_CREATED,
-    responses={413: {"description": "Upload too large"}, 422: {"description": "Bad mesh"}},
+    responses={413: {"description": "Upload too large"}, 422: {"description": "Bad file"}},
 )
 def create_workspace(
     owner: Owner,
     store: StoreDep,
     settings: SettingsDep,
-    file: Annotated[UploadFile, File(description="A watertight STL, binary or ASCII, in cm.")],
+    file: Annotated[
+        UploadFile,
+        File(
+            description=f"A mesh ({', '.join(v for k, v in FORMATS.items() if k != 'csv')}; "
+            "watertight, several bodies allowed) or a CSV point file (x,y,z per line)."
+        ),
+    ],
     pitch: Annotated[
         float, Form(gt=0, allow_inf_nan=False, description="Voxel edge, cm.")
     ] = DEFAULT_PITCH,
+    units: Annotated[str | None, Form(description=UNITS_HELP)] = None,
+    scale: Annotated[float, Form(allow_inf_nan=False, description="Factor after units.")] = 1.0,
+    rotation: Annotated[str | None, Form(description=ROTATION_HELP)] = None,
+    translation: Annotated[
+        str | None, Form(description="cm after the rotation, [x, y, z] (or x,y,z).")
+    ] = None,
 ) -> WorkspacePublic:
-    """Voxelise the STL: the targets are the centres of the cubes inside the mesh."""
+    """Place the file in the robot frame (units, scale, rotation, translation: the same
+    block as a job's workspace) and voxelise it: the targets are the centres of the cubes
+    inside the placed mesh (a point file's points are the targets). Answers with the
+    summary in the robot frame and hints where the size looks wrong."""
     data = _read(file.file, settings.max_upload_bytes)
     label = (file.filename or "upload")[:200]
+    block: dict[str, Any] = {"units": units or None, "scale": scale}
+    for name, text in (("rotation", rotation), ("translation", translation)):
+        value = _form_list(name, text)
+        if value is not None:
+            block[name] = value
     try:
-        ws = Workspace.from_stl(data, pitch=pitch, max_voxels=settings.max_targets, label=label)
+        placement = PlacementSpec.model_validate(block).placement()
+    except pydantic.ValidationError as exc:
+        raise _invalid(exc) from exc
+    try:
+        ws, summary = place_file(
+            data, label, pitch, placement,
+            max_voxels=settings.max_targets, max_points=settings.max_targets,
+        )  # fmt: skip
     except ValueError as exc:
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(exc)) from exc
-    return WorkspacePublic(**store.put_workspace(owner, ws))
+        raise _unprocessable(exc) from exc
+    return WorkspacePublic(**store.put_workspace(owner, ws, _public(summary), file=data))
+
+
+@router.post(
+    "/{workspace_id}/preview",
+    responses={
+        404: {"description": "Not found"},
+        409: {"description": "Stored without its file"},
+        422: {"description": "Bad placement or robot"},
+    },
+)
+def preview_workspace(
+    workspace_id: str, body: WorkspacePreview, owner: Owner, store: StoreDep, settings: SettingsDep
+) -> WorkspacePreviewPublic:
+    """The uploaded file placed as a job's workspace block would place it (a field left out
+    takes the upload's), with the robot's base pose and reach when a robot is given, the
+    hints in words, and up to `points` targets to draw. Nothing is stored."""
+    summary = store.workspace_summary(owner, workspace_id)
+    if summary is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, "workspace not found")
+    data = store.workspace_file(workspace_id)
+    if data is None:
+        raise HTTPException(
+            status.HTTP_409_CONFLICT, "this workspace was stored without its file: upload it again"
+        )
+    given = body.model_dump(mode="json", exclude_unset=True, include={*PLACEMENT_FIELDS, "pitch"})
+    if body.pitch is None:
+        given.pop("pitch", None)
+    try:
+        block = WorkspaceSpec.model_validate(
+            {**upload_placement(summary), **given, "id": workspace_id}
+        )
+    except pydantic.ValidationError as exc:
+        raise _invalid(exc) from exc
+    try:
+        robot = body.robot.to_robot() if body.robot is not None else None
+        _, info = place_file(
+            data, summary["source"], float(block.pitch), block.placement(),
+            max_voxels=settings.max_targets, max_points=settings.max_targets, robot=robot,
+            epsilon=body.epsilon, alpha=body.alpha, points=body.points,
+        )  # fmt: skip
+    except ValueError as exc:
+        raise _unprocessable(exc) from exc
+    return WorkspacePreviewPublic(id=workspace_id, **info)
 
 
 @router.get("/{workspace_id}", responses={404: {"description": "Not found"}})

@@ -1,11 +1,16 @@
-"""STL uploads: voxelised and stored per owner; size-capped while they arrive."""
+"""Uploads of CAD and point files: placed, voxelised and stored per owner; previewed placed
+anew; size-capped while they arrive."""
 
 import json
 
 import anyio
+import numpy as np
 import pytest
 import trimesh
-from api_helpers import ALICE, BOB
+from api_helpers import ALICE, BOB, ROBOT
+from cad_files import CORRUPT_MESSAGES, corrupt, obj_text
+
+from core.problems import DATA
 
 BOX = trimesh.creation.box(extents=(30, 30, 30)).export(file_type="stl")  # 684 bytes
 
@@ -23,10 +28,154 @@ def test_a_box_becomes_1000_targets_at_pitch_3(client):
     assert ws == {
         "id": ws["id"], "kind": "mesh", "source": "box.stl", "n_targets": 1000, "pitch": 3.0,
         "bounds": [[-13.5, -13.5, -13.5], [13.5, 13.5, 13.5]], "bodies": 1,
-        "volume": pytest.approx(27000.0),
+        "volume": pytest.approx(27000.0), "format": "stl", "units": "cm",
+        "placement": IDENTITY, "extent": [30.0, 30.0, 30.0], "centroid": [0.0, 0.0, 0.0],
+        "warnings": [],
     }  # fmt: skip
     assert client.get(f"/v1/workspaces/{ws['id']}", headers=ALICE).json() == ws
     assert upload(client, BOX, pitch="5").json()["n_targets"] == 216
+
+
+IDENTITY = {"units": None, "scale": 1.0, "rotation": [[1, 0, 0], [0, 1, 0], [0, 0, 1]],
+            "translation": [0, 0, 0]}  # fmt: skip
+BOX_MM = obj_text(trimesh.creation.box(extents=(300, 300, 300)).vertices,
+                  trimesh.creation.box(extents=(300, 300, 300)).faces)  # fmt: skip
+POSE = {"units": "mm", "rotation": "0, 0, 90", "translation": "[50, 0, 20]"}
+POSED_BOUNDS = [[36.5, -13.5, 6.5], [63.5, 13.5, 33.5]]  # the cm box, moved by (50, 0, 20)
+
+
+def test_an_mm_obj_with_a_pose_gives_the_cm_boxs_targets_moved(client):
+    r = client.post("/v1/workspaces", files={"file": ("part.obj", BOX_MM)}, data=POSE,
+                    headers=ALICE)  # fmt: skip
+    assert r.status_code == 201, r.text
+    ws = r.json()
+    assert (ws["format"], ws["units"], ws["n_targets"]) == ("obj", "mm", 1000)
+    assert ws["bounds"] == POSED_BOUNDS and ws["centroid"] == pytest.approx([50, 0, 20])
+    assert ws["placement"] == {"units": "mm", "scale": 1.0, "translation": [50, 0, 20],
+                               "rotation": [[0, -1, 0], [1, 0, 0], [0, 0, 1]]}  # fmt: skip
+    assert ws["extent"] == pytest.approx([30, 30, 30]) and ws["warnings"] == []
+
+
+@pytest.mark.parametrize("fmt", list(CORRUPT_MESSAGES))
+def test_a_corrupt_file_of_each_format_is_a_422_naming_the_problem(client, fmt):
+    mesh = trimesh.load(DATA / "mobile_platform.stl", process=True)
+    r = client.post("/v1/workspaces", files={"file": (f"part.{fmt}", corrupt(fmt, mesh))},
+                    headers=ALICE)  # fmt: skip
+    assert r.status_code == 422
+    assert CORRUPT_MESSAGES[fmt] in r.json()["detail"]
+
+
+@pytest.mark.parametrize(
+    ("form", "loc", "message"),
+    [
+        ({"units": "km"}, ["body", "units"], "Input should be 'mm', 'cm', 'm' or 'in'"),
+        ({"translation": "1, 2"}, ["body", "translation"], "Field required"),
+        ({"translation": "[1, 2"}, ["body", "translation"], "translation must be a JSON list"),
+        ({"rotation": "[[1,0,0],[0,1,0],[0,0,-1]]"}, ["body", "rotation"], "determinant +1"),
+        ({"scale": "0"}, ["body", "scale"], "Input should be greater than or equal to 0.000001"),
+    ],
+)
+def test_a_bad_placement_is_a_422_naming_the_field(client, form, loc, message):
+    r = upload(client, BOX, **form)
+    assert r.status_code == 422
+    (err,) = r.json()["detail"]
+    assert err["loc"][:2] == loc and message in err["msg"], err
+
+
+def test_a_part_far_over_10_m_is_hinted_at(client):
+    big = trimesh.creation.box(extents=(1500, 1500, 1500)).export(file_type="stl")
+    ws = upload(client, big, pitch="100").json()
+    assert ws["warnings"] == [
+        "the part spans 1500 x 1500 x 1500 cm, over 10 m read in cm: if its numbers are in "
+        "other units, set units: mm (it then spans 150 x 150 x 150 cm)"
+    ]
+
+
+def test_a_preview_places_the_upload_anew_with_the_robots_reach(client):
+    wid = upload(client, BOX).json()["id"]
+    r = client.post(f"/v1/workspaces/{wid}/preview", json={}, headers=ALICE)
+    same = r.json()  # nothing given: as uploaded
+    assert (r.status_code, same["n_targets"], same["bounds"]) == (200, 1000, BOX_BOUNDS)
+    assert same["base"] is None and len(same["points"]) == 1000
+    body = {"translation": [0, 0, 50], "robot": ROBOT, "points": 10}
+    r = client.post(f"/v1/workspaces/{wid}/preview", json=body, headers=ALICE)
+    moved = r.json()
+    assert r.status_code == 200, r.text
+    assert moved["bounds"] == [[-13.5, -13.5, 36.5], [13.5, 13.5, 63.5]]
+    assert moved["centroid"] == pytest.approx([0, 0, 50]) and moved["pitch"] == 3.0
+    # 10 targets spread from the first to the last, all of them on the grid
+    pts = np.array(moved["points"])
+    assert pts.shape == (10, 3) and pts[0].tolist() == [-13.5, -13.5, 36.5]
+    assert pts[-1].tolist() == [13.5, 13.5, 63.5]
+    assert np.all((pts - pts[0]) % 3 == 0)
+    assert moved["base"] == {
+        "position": [0, 0, 0], "tangent": [0, 0, 1], "longest_reach": 125.0,
+        "nearest_target": pytest.approx(np.sqrt(36.5**2 + 2 * 1.5**2)), "beyond_reach": 0,
+    }  # fmt: skip
+    assert moved["warnings"] == []
+    # far away: the preview and a job with the same block say why no design reaches it
+    body = {"translation": [0, 0, 1000], "robot": ROBOT, "points": 0}
+    far = client.post(f"/v1/workspaces/{wid}/preview", json=body, headers=ALICE).json()
+    reason = (
+        "no target can be reached: the nearest target is 986.5 cm from the robot's base at "
+        "(0, 0, 0), farther than the longest reach of any design, 125 cm (every length at "
+        "its upper bound); check the workspace's units and translation, the base position "
+        "or the length bounds"
+    )
+    assert far["warnings"] == [reason] and far["points"] == []
+    job = {"problem": {"workspace": {"id": wid, "translation": [0, 0, 1000]}, "robot": ROBOT}}
+    r = client.post("/v1/jobs", json=job, headers=ALICE)
+    assert (r.status_code, r.json()) == (422, {"detail": reason})
+
+
+BOX_BOUNDS = [[-13.5, -13.5, -13.5], [13.5, 13.5, 13.5]]
+
+
+def test_a_job_places_the_upload_as_its_block_says(client, store):
+    from worker.jobs import stored_workspace
+
+    wid = client.post("/v1/workspaces", files={"file": ("part.obj", BOX_MM)}, data=POSE,
+                      headers=ALICE).json()["id"]  # fmt: skip
+    robot = {**ROBOT, "base_position": [50, 0, -40]}
+    # the id alone: the upload's placement and pitch, written out in the stored spec
+    r = client.post("/v1/jobs", json={"problem": {"workspace": {"id": wid}, "robot": robot}},
+                    headers=ALICE)  # fmt: skip
+    assert r.status_code == 202, r.text
+    assert (r.json()["n_targets"], r.json()["warnings"]) == (1000, [])
+    spec = store.job(r.json()["id"])["spec"]["problem"]["workspace"]
+    assert spec == {
+        "id": wid, "pitch": 3.0, "units": "mm", "scale": 1.0, "translation": [50, 0, 20],
+        "rotation": [[0, -1, 0], [1, 0, 0], [0, 0, 1]], "builtin": None, "file": None,
+        "stl": None, "points": None, "approach": None,
+    }  # fmt: skip
+    # a new pose and pitch: the file placed anew, the same targets as its preview
+    block = {"units": "mm", "translation": [0, 10, 0], "pitch": 5}
+    preview = client.post(f"/v1/workspaces/{wid}/preview", json=block, headers=ALICE).json()
+    r = client.post("/v1/jobs", json={"problem": {"workspace": {"id": wid, **block},
+                                                  "robot": ROBOT}}, headers=ALICE)  # fmt: skip
+    assert r.status_code == 202, r.text
+    assert r.json()["n_targets"] == preview["n_targets"] == 216
+    spec = store.job(r.json()["id"])["spec"]["problem"]["workspace"]
+    # the rotation left out is the upload's
+    assert spec["rotation"] == [[0, -1, 0], [1, 0, 0], [0, 0, 1]]
+    assert (spec["translation"], spec["pitch"]) == ([0, 10, 0], 5)
+    from core.spec import WorkspaceSpec
+
+    placed = WorkspaceSpec.model_validate(spec)
+    ws = stored_workspace(store, wid, placed.pitch, placed.placement())  # as a worker builds it
+    assert ws.bounds.tolist() == preview["bounds"] == [[-12.5, -2.5, -12.5], [12.5, 22.5, 12.5]]
+    np.testing.assert_array_equal(ws.points, np.array(preview["points"]))
+
+
+def test_previews_of_others_or_bad_blocks_are_refused(client):
+    wid = upload(client, BOX).json()["id"]
+    r = client.post(f"/v1/workspaces/{wid}/preview", json={}, headers=BOB)
+    assert (r.status_code, r.json()) == (404, {"detail": "workspace not found"})
+    r = client.post(f"/v1/workspaces/{wid}/preview", json={"rotation": [0, 90]}, headers=ALICE)
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"][:2] == ["body", "rotation"]
+    r = client.post(f"/v1/workspaces/{wid}/preview", json={"units": "m"}, headers=ALICE)
+    assert r.status_code == 422
+    assert r.json()["detail"].startswith("grid too large: the grid at pitch 3 cm has 1000 x")
 
 
 def test_others_workspaces_are_not_found(client):

@@ -27,7 +27,7 @@ from core.spec import (
     load_spec,
     problem_from_arg,
 )
-from core.workspace import Workspace
+from core.workspace import Placement, Workspace
 
 CUSTOM_YAML = """\
 name: two_joint
@@ -269,12 +269,18 @@ def test_workspace_id_needs_the_service():
         spec.to_problem()
     seen = []
 
-    def resolver(ws_id: str, pitch: float) -> Workspace:
-        seen.append((ws_id, pitch))
+    def resolver(ws_id: str, pitch: float, placement: Placement) -> Workspace:
+        seen.append((ws_id, pitch, placement))
         return Workspace.from_points([[0, 0, 5]], pitch=pitch)
 
     assert spec.to_problem(resolver).workspace.n_targets == 1
-    assert seen == [(WID, 2.0)]
+    # the id's file is placed by the block: here as it is
+    assert seen == [(WID, 2.0, Placement())]
+    placed = ProblemSpec.model_validate(
+        valid(workspace={"id": WID, "units": "mm", "rotation": [0, 0, 90]})
+    )
+    placed.to_problem(resolver)
+    assert seen[-1] == (WID, 3.0, Placement.from_euler([0, 0, 90], units="mm"))
 
 
 def test_max_targets_cap():
@@ -703,10 +709,6 @@ def test_a_builtin_workspace_can_be_moved():
         (
             dict(POINTS, translation=[0, 0, 1e5]),
             "workspace.translation.2: Input should be less than or equal to 10000",
-        ),
-        (
-            {"id": WID, "translation": [1, 0, 0]},
-            "workspace: an uploaded workspace (id) was placed when it was uploaded",
         ),
         (
             {"file": "a.obj", "stl": "b.stl"},

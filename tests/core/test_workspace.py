@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
-from cad_files import copies, obj_text, step_text
+from cad_files import CORRUPT_MESSAGES, copies, corrupt, obj_text, step_text
 
 from core.problems import DATA, geometry
 from core.workspace import (
@@ -824,33 +824,10 @@ def test_the_content_tells_the_format_before_the_name(tmp_path):
 
 
 def _corrupt(fmt: str) -> bytes:
-    """A corrupt file of each format: cut short, or broken inside."""
-    _, mesh = _builtin("mobile_platform")
-    if fmt == "stl":
-        return geometry.stl_bytes(mesh)[:600]
-    if fmt == "step":
-        text = step_text(mesh, "mm")
-        return text.replace("CLOSED_SHELL('',(", "CLOSED_SHELL('',((").encode()
-    if fmt == "csv":
-        return b"x,y,z\n1,2,3\n4,5\n"
-    data = copies(mesh)[fmt]
-    if fmt == "obj":
-        return data.replace(b"f 1", b"f 99", 1)
-    return data[: len(data) // 2]
+    return corrupt(fmt, _builtin("mobile_platform")[1])
 
 
-@pytest.mark.parametrize(
-    ("fmt", "message"),
-    [
-        ("stl", "not an STL file: expected a binary STL"),
-        ("obj", "not a valid OBJ file: IndexError"),
-        ("ply", "not a valid PLY file"),
-        ("off", "not a valid OFF file"),
-        ("glb", "not a valid GLB file"),
-        ("step", "not a valid STEP file, or one without a solid: OpenCASCADE read no surface"),
-        ("csv", "CSV point file, line 3: 2 values, expected 3"),
-    ],
-)
+@pytest.mark.parametrize(("fmt", "message"), list(CORRUPT_MESSAGES.items()))
 def test_a_corrupt_file_of_each_format_names_the_problem(fmt, message):
     with pytest.raises(ValueError, match=message):
         from_file(_corrupt(fmt), name=f"part.{fmt}")
