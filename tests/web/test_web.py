@@ -48,6 +48,9 @@ ARGS = [
 OUTPUT = Path(__file__).parent / "output"
 MOBILE_PLATFORM_TARGETS = 1758
 TIMEOUT_MS = 60_000
+# every expect waits as long as a page action: on a loaded machine a worker's first job
+# (its kernels compiling) takes longer than playwright's default of 5 s
+expect.set_options(timeout=TIMEOUT_MS)
 
 
 @pytest.fixture(scope="module")
@@ -470,3 +473,53 @@ def test_a_job_with_an_obstacle_from_the_form(page: Page, service: Service) -> N
     page.fill("#clearance", "2")
     page.click("#submit-job")
     expect(page.locator('[data-error-for="clearance"]')).to_contain_text("needs obstacles")
+
+
+def test_a_part_in_mm_is_placed_previewed_and_run_where_it_was_shown(page: Page, tmp_path):
+    import trimesh
+    from cad_files import obj_text
+
+    part = trimesh.creation.box(extents=(40, 30, 20))  # mm
+    path = tmp_path / "part.obj"
+    path.write_bytes(obj_text(part.vertices, part.faces))
+    signed_in(page)
+    info, view = page.locator("#ws-info"), page.locator("#ws-view")
+    page.fill("#ws-pitch", "1")
+    page.set_input_files("#stl-file", str(path))
+    # read in cm: 40 x 30 x 20 cm, 24000 targets
+    expect(info).to_have_attribute("data-targets", "24000")
+    expect(info).to_contain_text("OBJ in cm")
+    expect(info).to_have_attribute("data-bounds", "[[-19.5,-14.5,-9.5],[19.5,14.5,9.5]]")
+    expect(view).to_be_visible()
+    expect(view).to_have_attribute("data-targets", "4000")  # the preview's sample
+    # in mm the preview shrinks to 4 x 3 x 2 cm; moved up by 40 cm it follows
+    page.select_option("#ws-units", "mm")
+    expect(info).to_have_attribute("data-targets", "24")
+    expect(info).to_contain_text("OBJ in mm")
+    expect(info).to_have_attribute("data-bounds", "[[-1.5,-1,-0.5],[1.5,1,0.5]]")
+    page.fill("#ws-translation-2", "40")
+    moved = "[[-1.5,-1,39.5],[1.5,1,40.5]]"
+    expect(info).to_have_attribute("data-bounds", moved)
+    expect(info).to_have_attribute("data-centroid", "[0,0,40]")
+    expect(view).to_have_attribute("data-bounds", moved)
+    expect(view).to_have_attribute("data-targets", "24")
+    expect(page.locator("#ws-warnings")).to_be_hidden()
+    # out of the robot's reach: the preview says so in words, and comes back
+    page.fill("#ws-translation-2", "2000")
+    expect(page.locator("#ws-warnings")).to_contain_text("no target can be reached")
+    page.fill("#ws-translation-2", "40")
+    expect(info).to_have_attribute("data-bounds", moved)
+    expect(page.locator("#ws-warnings")).to_be_hidden()
+    OUTPUT.mkdir(exist_ok=True)
+    page.locator("#new-job fieldset").first.screenshot(path=OUTPUT / "workspace-preview.png")
+
+    page.fill("#population", "6")
+    page.fill("#generations", "2")
+    page.click("#submit-job")
+    opened_job_id(page)
+    expect(page.locator("#job-state")).to_have_text("succeeded", timeout=600_000)
+    # the job view draws the workspace where the preview showed it
+    job_view = page.locator("#view3d")
+    expect(job_view).to_have_attribute("data-targets", "24")
+    expect(job_view).to_have_attribute("data-bounds", moved)
+    expect(job_view).to_have_attribute("data-centroid", "[0,0,40]")

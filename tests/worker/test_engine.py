@@ -225,7 +225,7 @@ def test_a_job_whose_evaluation_raises_fails_after_its_attempts(store):
     drain(store, d, random.Random(6), duplicate=False)
     job = store.job(jid)
     assert job["state"] == "failed"
-    assert re.fullmatch(rf"generation 0, design \d: ValueError: workspace {wid} not found "
+    assert re.fullmatch(rf"generation 0, design \d: ValueError: workspace id {wid!r} not found "
                         r"\(in each of 3 attempts\)", job["error"])  # fmt: skip
     assert store.events(jid)[-1][1:] == ("state", {"state": "failed", "error": job["error"]})
     assert store.leases() == {} and store.pending(jid) == []

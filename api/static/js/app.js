@@ -246,6 +246,9 @@ class JobView {
     setText($("#stream-status"), "");
     delete $("#job-view").dataset.transport;
     $("#job-error").hidden = true;
+    $("#job-warnings").hidden = true;
+    $("#job-warnings").replaceChildren();
+    delete $("#job-warnings").dataset.said;
     $("#progress-bar").style.width = "0";
     $("#lengths-table tbody").replaceChildren();
     setText($("#lengths-note"), "");
@@ -454,6 +457,15 @@ class JobView {
     const err = $("#job-error");
     err.hidden = !job.error;
     if (job.error) setText(err, `Error: ${job.error}`);
+    const warnings = $("#job-warnings");
+    const said = JSON.stringify(job.warnings || []);
+    if (warnings.dataset.said !== said) {
+      warnings.dataset.said = said;
+      warnings.replaceChildren(
+        ...(job.warnings || []).map((w) => Object.assign(document.createElement("li"), { textContent: w })),
+      );
+      warnings.hidden = !warnings.children.length;
+    }
     this.renderLengths();
     this.requestPlot();
   }

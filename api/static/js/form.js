@@ -1,9 +1,11 @@
 // The new-job form: pre-filled from a built-in problem (GET /v1/builtins) or an uploaded
-// STL (POST /v1/workspaces), turned into a JobCreate body, with the server's 4xx messages
-// shown next to the fields they name.
+// part (POST /v1/workspaces) placed in the robot frame and previewed with the robot's base
+// (POST /v1/workspaces/{id}/preview) as units and pose are edited, turned into a JobCreate
+// body, with the server's 4xx messages shown next to the fields they name.
 
 import { api, ApiError, cleanMsg, meta } from "./api.js";
 import { $, $$, fmt } from "./util.js";
+import { View3D } from "./view3d.js";
 
 const UPLOAD = "__upload__";
 const VECS = ["base_position", "base_tangent", "base_normal"];
@@ -15,6 +17,9 @@ const MENTIONS = [
   "workspace", "joints", "robot", "seed", "pitch", "max_angle", "approach", "clearance",
   "obstacles",
 ];
+const PREVIEW_POINTS = 4000; // targets a preview draws (the summary counts them all)
+const PREVIEW_DELAY_MS = 250; // after the last edit
+const UPLOAD_LABEL = "uploaded part (choose a file)";
 const ALIASES = {
   robot: "joints", default_design: "joints", pitch: "workspace", approach: "max_angle",
   obstacles: "clearance",
@@ -32,11 +37,25 @@ export class JobForm {
     this.file = $("#stl-file", root);
     this.pitch = $("#ws-pitch", root);
     this.joints = $("#joints-table tbody", root);
+    this.placementBox = $("#ws-placement", root);
+    this.previewCanvas = $("#ws-view", root);
+    this.preview = new View3D(this.previewCanvas);
+    this.previewSeq = 0; // answers to older previews are dropped
+    this.previewTimer = null;
+    this.previewing = null;
     this._fillChoices();
     this.source.addEventListener("change", () => this._sourceChanged());
     this.file.addEventListener("change", () => this._upload());
-    this.pitch.addEventListener("change", () => {
-      if (this.source.value === UPLOAD && this.file.files.length) this._upload();
+    // units, pose, pitch, the base or the joints edited: preview the upload placed anew
+    root.addEventListener("input", (e) => {
+      if (this.upload && this.source.value === UPLOAD && this._movesPreview(e.target)) {
+        this._schedulePreview();
+      }
+    });
+    root.addEventListener("change", (e) => {
+      if (e.target.id === "ws-units" && this.upload && this.source.value === UPLOAD) {
+        this._schedulePreview();
+      }
     });
     $("#add-joint", root).addEventListener("click", () => {
       this._addJoint({ base: 0, spine: [1, 20], top: 0, r_min: 10, mass: 1 });
@@ -50,7 +69,7 @@ export class JobForm {
       const t = e.target;
       const key =
         t.closest("[data-field]")?.dataset.field ||
-        (t === this.source || t === this.pitch || t === this.file ? "workspace" : "") ||
+        (t === this.source || t === this.file || t.id.startsWith("ws-") ? "workspace" : "") ||
         t.id.replace(/-\d$/, "");
       if (key) this._clearError(key);
     });
@@ -80,7 +99,7 @@ export class JobForm {
     for (const name of Object.keys(this.builtins)) {
       this.source.append(new Option(`built-in: ${name}`, name));
     }
-    this.source.append(new Option("uploaded STL (choose a file)", UPLOAD));
+    this.source.append(new Option(UPLOAD_LABEL, UPLOAD));
     const first = Object.keys(this.builtins)[0];
     if (first) {
       this.source.value = first;
@@ -98,6 +117,7 @@ export class JobForm {
     if (name !== UPLOAD && this.builtins[name]) this.fill(this.builtins[name]);
     else if (name === UPLOAD && !this.upload) this.file.click();
     this._wsInfo();
+    if (name === UPLOAD && this.upload) this._preview();
   }
 
   /** Fill every field from a ProblemSpec (JSON). */
@@ -187,14 +207,113 @@ export class JobForm {
     });
   }
 
+  /** The placement fields as a workspace block {units?, scale, rotation, translation}, or
+   * null when one cannot be read (the error shown at the workspace). */
+  _placement({ show = true } = {}) {
+    // an empty field is its default (0, or 1 for the scale); text that is no number, NaN
+    const num = (id, empty = 0) => {
+      const el = $(`#${id}`, this.root);
+      if (el.validity?.badInput) return NaN;
+      const raw = el.value.trim();
+      return raw === "" ? empty : Number(raw);
+    };
+    const out = { scale: num("ws-scale", 1) };
+    const units = $("#ws-units", this.root).value;
+    if (units) out.units = units;
+    out.rotation = [0, 1, 2].map((k) => num(`ws-rotation-${k}`));
+    out.translation = [0, 1, 2].map((k) => num(`ws-translation-${k}`));
+    const bad = [out.scale, ...out.rotation, ...out.translation].some((x) => !Number.isFinite(x));
+    if (bad) {
+      if (show) this._setError("workspace", "scale, rotate and move take numbers");
+      return null;
+    }
+    return out;
+  }
+
+  _movesPreview(t) {
+    return (
+      t.id.startsWith("ws-") ||
+      VECS.some((v) => t.id.startsWith(`${v}-`)) ||
+      Boolean(t.closest?.("#joints-table"))
+    );
+  }
+
+  _schedulePreview() {
+    clearTimeout(this.previewTimer);
+    this.previewTimer = setTimeout(() => this._preview(), PREVIEW_DELAY_MS);
+  }
+
+  /** The upload placed as the form says, with the robot's base and reach (when the robot
+   * fields can be read): summary, hints and the preview view. */
+  async _preview() {
+    clearTimeout(this.previewTimer);
+    if (!this.upload || this.source.value !== UPLOAD) return;
+    const placement = this._placement();
+    if (!placement) return;
+    const body = { ...placement, points: PREVIEW_POINTS };
+    const pitch = this.pitch.value.trim();
+    if (pitch !== "" && Number.isFinite(Number(pitch))) body.pitch = Number(pitch);
+    const robot = this._readBody().body?.problem?.robot;
+    if (robot) body.robot = robot;
+    const seq = ++this.previewSeq;
+    const info = $("#ws-info", this.root);
+    info.dataset.state = "previewing";
+    const job = (async () => {
+      try {
+        const ws = await api(`/v1/workspaces/${encodeURIComponent(this.upload.ws.id)}/preview`, {
+          method: "POST",
+          json: body,
+        });
+        if (seq !== this.previewSeq) return;
+        this._clearError("workspace");
+        this.upload.ws = ws;
+        this._wsInfo();
+        this._showPreview(ws);
+      } catch (err) {
+        if (seq !== this.previewSeq) return;
+        info.dataset.state = "error";
+        if (err instanceof ApiError && err.status === 422 && Array.isArray(err.body?.detail)) {
+          this.showErrors(err, { workspaceForm: true });
+        } else {
+          this._setError("workspace", err.message);
+        }
+      }
+    })();
+    this.previewing = job;
+    await job;
+    if (this.previewing === job) this.previewing = null;
+  }
+
+  _showPreview(ws) {
+    const base = ws.base;
+    this.previewCanvas.hidden = false;
+    this.preview.setView({
+      targets: ws.points || [],
+      base: base ? base.position : null,
+      base_tangent: base ? base.tangent : null,
+    });
+  }
+
+  _hidePreview() {
+    this.previewSeq++;
+    clearTimeout(this.previewTimer);
+    this.previewCanvas.hidden = true;
+    this.preview.setView(null);
+  }
+
   async _upload() {
     const f = this.file.files[0];
     this.clearErrors();
     if (!f) return;
+    const placement = this._placement();
+    if (!placement) return;
     const form = new FormData();
     form.append("file", f, f.name);
     const pitch = this.pitch.value.trim();
     if (pitch) form.append("pitch", pitch);
+    for (const [k, v] of Object.entries(placement)) {
+      form.append(k, Array.isArray(v) ? JSON.stringify(v) : String(v));
+    }
     const info = $("#ws-info", this.root);
     info.classList.remove("ok");
     info.textContent = `uploading ${f.name}…`;
@@ -206,10 +325,11 @@ export class JobForm {
         opt.textContent = `uploaded: ${f.name}`;
         this.source.value = UPLOAD;
         this._wsInfo();
+        await this._preview(); // with the robot's base and the targets to draw
       } catch (err) {
         this.upload = null;
-        this.source.querySelector(`option[value="${UPLOAD}"]`).textContent =
-          "uploaded STL (choose a file)";
+        this._hidePreview();
+        this.source.querySelector(`option[value="${UPLOAD}"]`).textContent = UPLOAD_LABEL;
         info.textContent = "";
         if (err instanceof ApiError && err.status === 422 && Array.isArray(err.body?.detail)) {
           this.showErrors(err, { workspaceForm: true });
@@ -225,23 +345,45 @@ export class JobForm {
 
   _wsInfo() {
     const info = $("#ws-info", this.root);
+    const warnings = $("#ws-warnings", this.root);
     info.classList.remove("ok");
-    if (this.source.value === UPLOAD) {
+    for (const k of ["targets", "bounds", "centroid", "state"]) delete info.dataset[k];
+    warnings.replaceChildren();
+    warnings.hidden = true;
+    const uploaded = this.source.value === UPLOAD;
+    this.placementBox.hidden = !uploaded;
+    if (!uploaded || !this.upload) this._hidePreview();
+    if (uploaded) {
       if (!this.upload) {
-        info.textContent = "choose a watertight STL file (units cm)";
+        info.textContent = "choose a part: a mesh or point file, in any unit (set it below)";
         return;
       }
       const ws = this.upload.ws;
       const [lo, hi] = ws.bounds || [[], []];
       const v = (p) => `[${p.map((x) => fmt(x)).join(", ")}]`;
-      info.textContent =
-        `${ws.n_targets} targets · pitch ${fmt(ws.pitch)} cm · bounds ${v(lo)} – ${v(hi)} cm · ` +
-        `${ws.bodies} ${ws.bodies === 1 ? "body" : "bodies"} · volume ${fmt(ws.volume)} cm³`;
+      const read = ws.format ? `${ws.format.toUpperCase()} in ${ws.units} · ` : "";
+      let text =
+        `${read}${ws.n_targets} targets · pitch ${fmt(ws.pitch)} cm · bounds ${v(lo)} – ` +
+        `${v(hi)} cm (robot frame) · ${ws.bodies} ${ws.bodies === 1 ? "body" : "bodies"} · ` +
+        `volume ${fmt(ws.volume)} cm³`;
+      if (ws.base) {
+        text += ` · nearest target ${fmt(ws.base.nearest_target)} cm from the base, ` +
+          `longest reach ${fmt(ws.base.longest_reach)} cm`;
+      }
+      info.textContent = text;
       info.classList.add("ok");
       info.dataset.targets = String(ws.n_targets);
+      info.dataset.bounds = JSON.stringify(ws.bounds);
+      if (ws.centroid) info.dataset.centroid = JSON.stringify(ws.centroid);
+      info.dataset.state = "ready";
+      for (const w of ws.warnings || []) {
+        const li = document.createElement("li");
+        li.textContent = w;
+        warnings.append(li);
+      }
+      warnings.hidden = !warnings.children.length;
     } else {
       info.textContent = `built-in workspace of ${this.source.value}`;
-      delete info.dataset.targets;
     }
   }
 
@@ -259,13 +401,29 @@ export class JobForm {
 
   /** The JobCreate body, or null when a field cannot be read (errors shown). */
   build() {
+    const { body, errors } = this._readBody();
+    if (errors.length) {
+      for (const [key, msg] of errors) this._setError(key, msg);
+      this._topError("Some fields cannot be read: see the marked fields.");
+      this._focusFirstError();
+      return null;
+    }
+    return body;
+  }
+
+  /** {body, errors}: the JobCreate body the fields give, and the fields that cannot be
+   * read ([key, message] pairs; then body is null). Shows nothing. */
+  _readBody() {
     this._clientErrors = [];
     const problem = structuredClone(this.base || {});
     delete problem.default_design; // the design variables may have changed
     const pitch = this._num(this.pitch, { key: "workspace" });
     if (this.source.value === UPLOAD) {
-      if (!this.upload) this._clientErrors.push(["workspace", "upload a valid STL file first"]);
-      problem.workspace = { id: this.upload?.ws.id ?? "", pitch: pitch ?? 3 };
+      if (!this.upload) this._clientErrors.push(["workspace", "upload a valid file first"]);
+      // the same placement block the preview used
+      const placement = this._placement({ show: false });
+      if (!placement) this._clientErrors.push(["workspace", "scale, rotate and move take numbers"]);
+      problem.workspace = { id: this.upload?.ws.id ?? "", pitch: pitch ?? 3, ...placement };
     } else {
       problem.workspace = { builtin: this.source.value };
       if (pitch !== undefined) problem.workspace.pitch = pitch;
@@ -320,13 +478,8 @@ export class JobForm {
       const v = this._num(`#${key}`, { key });
       if (v !== undefined) body[key] = v;
     }
-    if (this._clientErrors.length) {
-      for (const [key, msg] of this._clientErrors) this._setError(key, msg);
-      this._topError("Some fields cannot be read: see the marked fields.");
-      this._focusFirstError();
-      return null;
-    }
-    return body;
+    const errors = this._clientErrors;
+    return { body: errors.length ? null : body, errors };
   }
 
   async submit() {
@@ -337,6 +490,7 @@ export class JobForm {
       status.textContent = "waiting for the upload…";
       await this.uploading;
     }
+    if (this.previewing) await this.previewing;
     const body = this.build();
     if (!body) return;
     btn.disabled = true;

@@ -8,6 +8,9 @@ const BG = "#0f1620";
 const SHADES = 3; // depth bands per class: far points darker
 const REACHED = ["#1f7a45", "#2aa65c", "#3ddc84"];
 const MISSED = ["#9c2f31", "#d13e40", "#ff5c5c"];
+const PLAIN = ["#2563a8", "#3b82d6", "#60a5fa"]; // targets of a preview: neither yet
+const PALETTES = [MISSED, REACHED, PLAIN];
+const TANGENT = "#38bdf8";
 const POSE_COLORS = ["#ffb020", "#ffd166", "#f59e0b", "#fbbf24", "#fcd34d", "#f97316"];
 const HOME = { yaw: -0.75, pitch: 0.5, zoom: 1 };
 const OBSTACLE_FILL = "rgba(148,163,184,0.16)";
@@ -77,9 +80,13 @@ export class View3D {
     this.request();
   }
 
-  /** view: the result's "view" {targets, reached, base, poses, ...}; null clears. */
+  /** view: the result's "view" {targets, reached, base, base_tangent, poses, ...}; without
+   * reached (a preview) the targets are drawn in one plain colour. null clears. The
+   * canvas's data-bounds and data-centroid say where the targets are (JSON, cm). */
   setView(view) {
     this.view = null;
+    delete this.canvas.dataset.bounds;
+    delete this.canvas.dataset.centroid;
     delete this.canvas.dataset.targets;
     delete this.canvas.dataset.reached;
     delete this.canvas.dataset.poses;
@@ -102,14 +109,21 @@ export class View3D {
       }
     };
     let nReached = 0;
+    const sum = [0, 0, 0];
+    const plain = !view.reached;
     for (let i = 0; i < n; i++) {
       const p = targets[i];
       pts[3 * i] = p[0];
       pts[3 * i + 1] = p[1];
       pts[3 * i + 2] = p[2];
       grow(p);
-      reached[i] = view.reached?.[i] ? 1 : 0;
-      nReached += reached[i];
+      for (let k = 0; k < 3; k++) sum[k] += p[k];
+      reached[i] = plain ? 2 : view.reached[i] ? 1 : 0;
+      nReached += reached[i] === 1 ? 1 : 0;
+    }
+    if (n) {
+      this.canvas.dataset.bounds = JSON.stringify([lo.slice(), hi.slice()]);
+      this.canvas.dataset.centroid = JSON.stringify(sum.map((x) => x / n));
     }
     const poses = (view.poses || []).map((pose) => ({
       points: pose.points || [],
@@ -118,6 +132,7 @@ export class View3D {
     for (const pose of poses) pose.points.forEach(grow);
     const base = view.base || null;
     if (base) grow(base);
+    const tangent = base && view.base_tangent ? view.base_tangent : null;
     if (!Number.isFinite(lo[0])) {
       lo.splice(0, 3, -1, -1, -1);
       hi.splice(0, 3, 1, 1, 1);
@@ -138,8 +153,8 @@ export class View3D {
     const step = dirs ? Math.max(1, Math.ceil(n / MAX_ARROWS)) : 0;
     const arrows = [];
     for (let i = 0; dirs && i < n; i += step) arrows.push(i);
-    this.view = { n, pts, reached, nReached, poses, base, center, radius, spacing, triangles,
-                  dirs, arrows };
+    this.view = { n, pts, reached, nReached, poses, base, tangent, center, radius, spacing,
+                  triangles, dirs, arrows };
     this.request();
   }
 
@@ -223,7 +238,7 @@ export class View3D {
     const band = (d) => Math.max(0, Math.min(SHADES - 1, Math.floor(((r - d) / (2 * r)) * SHADES)));
     // far to near; per band, reached first and missed on top so misses stay visible
     for (let b = 0; b < SHADES; b++) {
-      for (const cls of [1, 0]) {
+      for (const cls of [2, 1, 0]) {
         ctx.beginPath();
         let any = false;
         for (let i = 0; i < n; i++) {
@@ -233,7 +248,7 @@ export class View3D {
           any = true;
         }
         if (any) {
-          ctx.fillStyle = (cls ? REACHED : MISSED)[b];
+          ctx.fillStyle = PALETTES[cls][b];
           ctx.fill();
         }
       }
@@ -272,6 +287,28 @@ export class View3D {
         ctx.fill();
       }
     });
+    if (v.base && v.tangent) {
+      // the base's direction: where the first joint leaves it
+      const len = v.radius / 3;
+      const t = v.tangent;
+      project(v.base[0], v.base[1], v.base[2], tmp);
+      const [x0, y0] = tmp;
+      project(v.base[0] + len * t[0], v.base[1] + len * t[1], v.base[2] + len * t[2], tmp);
+      ctx.strokeStyle = TANGENT;
+      ctx.lineWidth = 2.5;
+      ctx.beginPath();
+      ctx.moveTo(x0, y0);
+      ctx.lineTo(tmp[0], tmp[1]);
+      ctx.stroke();
+      const a = Math.atan2(tmp[1] - y0, tmp[0] - x0);
+      ctx.beginPath();
+      ctx.moveTo(tmp[0], tmp[1]);
+      ctx.lineTo(tmp[0] - 9 * Math.cos(a - 0.4), tmp[1] - 9 * Math.sin(a - 0.4));
+      ctx.lineTo(tmp[0] - 9 * Math.cos(a + 0.4), tmp[1] - 9 * Math.sin(a + 0.4));
+      ctx.closePath();
+      ctx.fillStyle = TANGENT;
+      ctx.fill();
+    }
     if (v.base) {
       project(v.base[0], v.base[1], v.base[2], tmp);
       ctx.fillStyle = "#38bdf8";
