@@ -56,11 +56,12 @@ from core.workspace import (
     UNITS,
     Placement,
     Workspace,
+    _check_coords,
     euler_xyz,
     from_file,
     from_points,
+    load_mesh,
 )
-from core.workspace import _parse_stl as parse_stl
 
 MAX_JOINTS = 12
 MAX_POPULATION = 10_000
@@ -84,6 +85,8 @@ ID_PATTERN = r"^[0-9a-f]{32}$"
 """Job and workspace ids as the service makes them (uuid4 hex)."""
 
 Objective = ObjectiveName
+FileResolver = Callable[[str], tuple[bytes, str]]
+"""files(id) -> (the file's bytes, its name): an uploaded file of the service, by id."""
 WorkspaceResolver = Callable[[str, float, Placement], Workspace]
 """resolver(workspace_id, pitch, placement) -> Workspace: how the service turns a stored id
 (an uploaded file) into targets, placed and voxelised as the workspace block says."""
@@ -206,66 +209,6 @@ class BoxSpec(_Spec):
         return mesh
 
 
-class ObstacleSpec(_Spec):
-    """One obstacle: exactly one of builtin, file or box. The robot's centre line must stay
-    the problem's clearance away from it (docs/METHOD.md, Task constraints)."""
-
-    builtin: str | None = Field(
-        default=None,
-        description="Name of an obstacle mesh shipped with crdesign.",
-        json_schema_extra={"enum": list(problems.OBSTACLES)},
-    )
-    file: str | None = Field(
-        default=None,
-        min_length=1,
-        description="Path to a watertight STL file (units cm); a relative path is resolved "
-        "against the spec file's directory. Not accepted by the HTTP API.",
-    )
-    box: BoxSpec | None = Field(default=None, description="An axis-aligned box.")
-    label: str | None = Field(
-        default=None, max_length=200, description="A name for messages and views."
-    )
-
-    @field_validator("builtin")
-    @classmethod
-    def _known_obstacle(cls, v: str | None) -> str | None:
-        if v is not None and v not in problems.OBSTACLES:
-            raise ValueError(
-                f"unknown built-in obstacle {v!r}; choose one of {', '.join(problems.OBSTACLES)}"
-            )
-        return v
-
-    @model_validator(mode="after")
-    def _exactly_one(self) -> ObstacleSpec:
-        given = [k for k in ("builtin", "file", "box") if getattr(self, k) is not None]
-        if len(given) != 1:
-            got = " and ".join(given) if given else "none"
-            raise ValueError(f"give exactly one of builtin, file or box (got {got})")
-        return self
-
-    def to_obstacle(
-        self, base_dir: str | Path | None = None, *, allow_paths: bool = True
-    ) -> Obstacle:
-        """The Obstacle (ValueError with a user-facing message)."""
-        if self.builtin is not None:
-            return Obstacle(problems.obstacle_mesh(self.builtin), self.label or self.builtin)
-        if self.box is not None:
-            return Obstacle(self.box.mesh(), self.label or "box")
-        assert self.file is not None
-        if not allow_paths:
-            raise ValueError("file: file paths are not accepted here; use builtin or box")
-        path = Path(self.file).expanduser()
-        if not path.is_absolute() and base_dir is not None:
-            path = Path(base_dir) / path
-        try:
-            data = path.read_bytes()
-        except OSError as exc:
-            raise ValueError(f"cannot read STL file {str(path)!r}: {exc.strerror or exc}") from exc
-        vertices, faces = parse_stl(data)
-        mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=True)
-        return Obstacle(mesh, self.label or path.name)
-
-
 class PlacementSpec(_Spec):
     """Where a file's geometry (or a point list) sits in the robot frame. Applied in this
     order: scale about the file's origin (units, then scale), rotate, translate
@@ -318,6 +261,94 @@ class PlacementSpec(_Spec):
             rotation=cast(Any, rotation) if rotation is not None else Placement().rotation,
             translation=_vec(self.translation),
         )
+
+
+class ObstacleSpec(PlacementSpec):
+    """One obstacle: exactly one of builtin, file, id or box, placed by units, scale,
+    rotation and translation as a workspace's file is. The robot's centre line must stay the
+    problem's clearance away from it (docs/METHOD.md, Task constraints)."""
+
+    builtin: str | None = Field(
+        default=None,
+        description="Name of an obstacle mesh shipped with crdesign (cm).",
+        json_schema_extra={"enum": list(problems.OBSTACLES)},
+    )
+    file: str | None = Field(
+        default=None,
+        min_length=1,
+        description="Path to a watertight mesh file (STL, OBJ, PLY, OFF, GLB or STEP; several "
+        "bodies allowed); a relative path is resolved against the spec file's directory. "
+        "Not accepted by the HTTP API: upload the file and use id.",
+    )
+    id: str | None = Field(
+        default=None,
+        pattern=ID_PATTERN,
+        description="Id of a file uploaded to the service (POST /v1/workspaces), placed by "
+        "this block only (the upload's own placement is not used).",
+    )
+    box: BoxSpec | None = Field(
+        default=None, description="An axis-aligned box (before the placement), cm."
+    )
+    label: str | None = Field(
+        default=None, max_length=200, description="A name for messages and views."
+    )
+
+    @field_validator("builtin")
+    @classmethod
+    def _known_obstacle(cls, v: str | None) -> str | None:
+        if v is not None and v not in problems.OBSTACLES:
+            raise ValueError(
+                f"unknown built-in obstacle {v!r}; choose one of {', '.join(problems.OBSTACLES)}"
+            )
+        return v
+
+    @model_validator(mode="after")
+    def _exactly_one(self) -> ObstacleSpec:
+        given = [k for k in ("builtin", "file", "id", "box") if getattr(self, k) is not None]
+        if len(given) != 1:
+            got = " and ".join(given) if given else "none"
+            raise ValueError(f"give exactly one of builtin, file, id or box (got {got})")
+        return self
+
+    def to_obstacle(
+        self,
+        base_dir: str | Path | None = None,
+        *,
+        allow_paths: bool = True,
+        files: FileResolver | None = None,
+    ) -> Obstacle:
+        """The Obstacle, placed (ValueError with a user-facing message). files(id) gives an
+        uploaded file's bytes and name (the service's)."""
+        placement = self.placement()
+        if self.builtin is not None or self.box is not None:
+            if self.builtin is not None:
+                mesh, label = problems.obstacle_mesh(self.builtin), self.builtin
+            else:
+                assert self.box is not None
+                mesh, label = self.box.mesh(), "box"
+            if not placement.is_identity:
+                vertices = placement.apply(mesh.vertices)
+                _check_coords(vertices, "obstacle vertex")
+                mesh = trimesh.Trimesh(vertices=vertices, faces=mesh.faces, process=False)
+            return Obstacle(mesh, self.label or label)
+        if self.id is not None:
+            if files is None:
+                raise ValueError(
+                    f"id: obstacle id {self.id!r} needs the service: uploaded files are only "
+                    "available to jobs submitted over the HTTP API"
+                )
+            data, name = files(self.id)
+            return Obstacle(load_mesh(data, placement, name=name), self.label or name)
+        assert self.file is not None
+        if not allow_paths:
+            raise ValueError(
+                "file: file paths are not accepted here; upload the file (POST "
+                "/v1/workspaces) and refer to it with id, or use builtin or box"
+            )
+        path = Path(self.file).expanduser()
+        if not path.is_absolute() and base_dir is not None:
+            path = Path(base_dir) / path
+        return Obstacle(load_mesh(path, placement), self.label or path.name)
 
 
 SOURCES = ("builtin", "file", "stl", "points", "id")
@@ -935,9 +966,11 @@ class ProblemSpec(_Spec):
         allow_paths: bool = True,
         max_targets: int | None = None,
         check_reach: bool = True,
+        files: FileResolver | None = None,
     ) -> Problem:
-        """Build the Problem. resolver(id, pitch) turns a stored workspace id into a Workspace;
-        base_dir anchors a relative file path (default: the spec file's directory when the
+        """Build the Problem. resolver(id, pitch, placement) turns a stored workspace id into a
+        Workspace, files(id) an uploaded file into its bytes and name (for obstacles); base_dir
+        anchors a relative file path (default: the spec file's directory when the
         spec came from load_spec). See WorkspaceSpec.to_workspace for the other options.
         check_reach=False builds a problem whose targets are all beyond the robot's reach
         (for a preview). Raises ValueError with a user-facing message."""
@@ -961,7 +994,9 @@ class ProblemSpec(_Spec):
             design = ref.default_design
         constraints = TaskConstraints(
             _wrap_any("workspace.approach", lambda: self.workspace.to_approach(workspace)),
-            self._obstacles(ref, self._base_dir if base_dir is None else base_dir, allow_paths),
+            self._obstacles(
+                ref, self._base_dir if base_dir is None else base_dir, allow_paths, files
+            ),
         )
         if constraints.obstacles is not None:
             obstacles = constraints.obstacles
@@ -984,7 +1019,11 @@ class ProblemSpec(_Spec):
         return problem
 
     def _obstacles(
-        self, ref: Problem | None, base_dir: str | Path | None, allow_paths: bool
+        self,
+        ref: Problem | None,
+        base_dir: str | Path | None,
+        allow_paths: bool,
+        files: FileResolver | None = None,
     ) -> Obstacles | None:
         """The problem's obstacles: these specs, else the built-in's (with this clearance)."""
         held = ref.constraints.obstacles if ref is not None and ref.constraints else None
@@ -1002,7 +1041,7 @@ class ProblemSpec(_Spec):
         items: list[Obstacle] = []
         for i, o in enumerate(self.obstacles):
             try:
-                items.append(o.to_obstacle(base_dir, allow_paths=allow_paths))
+                items.append(o.to_obstacle(base_dir, allow_paths=allow_paths, files=files))
             except ValueError as exc:
                 raise ValueError(f"obstacles.{i}: {exc}") from exc
         return _wrap_any("obstacles", lambda: Obstacles.build(items, clearance))

@@ -34,7 +34,7 @@ from core.report import best_evaluation, result_dict
 from core.runner import EvalRecord, Run, evaluate_design
 from core.spec import ProblemSpec
 from core.workspace import Placement, Workspace
-from worker.jobs import job_settings, stored_workspace
+from worker.jobs import job_settings, stored_workspace, uploaded_file
 from worker.settings import Settings as ServiceSettings
 from worker.states import FINAL
 from worker.store import RUNNING, JobStore
@@ -66,7 +66,7 @@ def job_problem(store: JobStore, jid: str, spec: dict[str, Any]) -> Problem:
         return stored_workspace(store, wid, pitch, placement)
 
     problem = ProblemSpec.model_validate(spec["problem"]).to_problem(
-        resolver=resolver, allow_paths=False
+        resolver=resolver, allow_paths=False, files=lambda wid: uploaded_file(store, wid)
     )
     _PROBLEMS[jid] = problem
     while len(_PROBLEMS) > _CACHE_SIZE:

@@ -9,7 +9,13 @@ from typing import Any
 from core.objectives import objective_kind
 from core.preview import hints, place_file
 from core.runner import Settings
-from core.spec import PLACEMENT_FIELDS, ProblemSpec, WorkspaceResolver, WorkspaceSpec
+from core.spec import (
+    PLACEMENT_FIELDS,
+    FileResolver,
+    ProblemSpec,
+    WorkspaceResolver,
+    WorkspaceSpec,
+)
 from core.workspace import MAX_POINTS, MAX_VOXELS, Placement, Workspace
 from worker.settings import Settings as ServiceSettings
 from worker.store import JobStore
@@ -22,11 +28,13 @@ def prepare(
     given: dict[str, Any],
     resolver: WorkspaceResolver,
     limits: ServiceSettings,
+    files: FileResolver | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """(run settings, job info) of a job, or ValueError with a user-facing message.
 
     given : the run settings the client chose (None or missing: the problem's or the
-    defaults, as in-process); resolver : the caller's stored workspaces. The run settings
+    defaults, as in-process); resolver : the caller's stored workspaces; files : the
+    caller's uploaded files (for obstacles given by id). The run settings
     are stored with the job, so every worker runs exactly what was validated here; the info
     (objective, its unit, the design variables and their bounds) is what a client shows.
     """
@@ -38,7 +46,9 @@ def prepare(
         if value > cap:
             raise ValueError(f"{name} {value} exceeds the limit of {cap}")
     # the workspace a worker will build: anything it would refuse is refused now
-    built = problem.to_problem(resolver=resolver, allow_paths=False, max_targets=limits.max_targets)
+    built = problem.to_problem(
+        resolver=resolver, allow_paths=False, max_targets=limits.max_targets, files=files
+    )
     lo, hi = built.robot.bounds
     info = {
         "objective": built.objective,
@@ -104,3 +114,13 @@ def stored_workspace(
         max_points=MAX_POINTS if cap is None else cap,
     )  # fmt: skip
     return ws
+
+
+def uploaded_file(store: JobStore, wid: str, owner: str | None = None) -> tuple[bytes, str]:
+    """(bytes, name) of the file uploaded as workspace wid (an obstacle given by id); owner :
+    when given, someone else's upload is not found. ValueError with a user-facing message."""
+    summary = store.workspace_summary(owner, wid)
+    data = store.workspace_file(wid) if summary is not None else None
+    if summary is None or data is None:
+        raise ValueError(f"uploaded file id {wid!r} not found")
+    return data, str(summary["source"])

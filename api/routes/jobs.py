@@ -81,7 +81,10 @@ def _validated(
         spec = spec.model_copy(update={"problem": problem})
     given = spec.model_dump(mode="json", exclude={"problem"})
     try:
-        run, info = jobs.prepare(spec.problem, given, owned_workspace, settings)
+        run, info = jobs.prepare(
+            spec.problem, given, owned_workspace, settings,
+            files=lambda wid: jobs.uploaded_file(store, wid, owner),
+        )  # fmt: skip
     except ValueError as exc:
         raise _unprocessable(str(exc)) from exc
     return {**spec.model_dump(mode="json"), **run}, info

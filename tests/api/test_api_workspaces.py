@@ -257,3 +257,27 @@ def test_a_chunked_upload_is_cut_off_while_it_arrives(store):
     assert sent[0]["status"] == 413
     assert json.loads(sent[1]["body"]) == LIMIT
     assert received == 3  # 64 KiB of headroom for the form's framing, then no more
+
+
+def test_a_job_takes_an_uploaded_file_as_an_obstacle_placed_by_its_block(client):
+    wid = client.post("/v1/workspaces", files={"file": ("crate.obj", BOX_MM)}, data={"units": "mm"},
+                      headers=ALICE).json()["id"]  # fmt: skip
+    problem = {"workspace": {"points": [[0, 0, 60]]}, "robot": ROBOT}
+
+    def submit(obstacle, headers=ALICE):
+        body = {"problem": {**problem, "obstacles": [obstacle]}}
+        return client.post("/v1/jobs", json=body, headers=headers)
+
+    # the file in mm, 30 cm across about its own origin: around the base unless moved
+    r = submit({"id": wid, "units": "mm"})
+    assert r.status_code == 422
+    assert r.json()["detail"].startswith("obstacles: the robot's base (0, 0, 0) lies inside")
+    r = submit({"id": wid, "units": "mm", "translation": [40, 0, 0]})
+    assert r.status_code == 202, r.text
+    r = submit({"id": wid, "units": "mm", "translation": [40, 0, 0]}, headers=BOB)
+    assert (r.status_code, r.json()) == (
+        422, {"detail": f"obstacles.0: uploaded file id {wid!r} not found"}
+    )  # fmt: skip
+    r = submit({"file": "/etc/crate.stl"})
+    assert r.status_code == 422
+    assert r.json()["detail"].startswith("obstacles.0: file: file paths are not accepted here")

@@ -65,7 +65,7 @@ def test_approach_rejections_name_the_field(workspace, expected):
     ("extra", "expected"),
     [
         ({"obstacles": [{"box": {"min": [0, 0, 0], "max": [1, 0, 1]}}]}, "max must exceed min"),
-        ({"obstacles": [{}]}, "give exactly one of builtin, file or box (got none)"),
+        ({"obstacles": [{}]}, "give exactly one of builtin, file, id or box (got none)"),
         ({"obstacles": [{"builtin": "wall"}]}, "unknown built-in obstacle 'wall'"),
         ({"obstacles": [{"box": {"min": [0, 0, 0], "max": [1, 1, 1]}}], "clearance": 0}, "clear"),
         ({"clearance": 200}, "clearance: Input should be less than or equal to 100"),
@@ -102,6 +102,50 @@ def test_obstacles_build_and_are_checked_against_the_base(tmp_path):
     assert obs.items[0].label == "wall.stl" and len(obs.items[0].mesh.faces) == 48
     with pytest.raises(ValueError, match=r"^obstacles.0: file: file paths are not accepted"):
         loaded.to_problem(allow_paths=False)
+
+
+def test_obstacles_take_the_placement_block(tmp_path):
+    from cad_files import obj_text
+
+    from core.problems import obstacle_mesh
+
+    # a 50 x 100 x 100 mm crate at its own corner, as OBJ; moved 3 cm up the x axis
+    crate = trimesh_box([0, 0, 0], [50, 100, 100])
+    (tmp_path / "crate.obj").write_bytes(obj_text(crate.vertices, crate.faces))
+    placed = {"units": "mm", "rotation": [0, 0, 90], "translation": [13, -5, 10]}
+    moved = [[3, -5, 10], [13, 0, 20]]  # x: -10..0 turned onto x, +13; y: 0..5 -5
+    p = spec(obstacles=[{"file": str(tmp_path / "crate.obj"), **placed}]).to_problem()
+    np.testing.assert_allclose(p.constraints.obstacles.items[0].mesh.bounds, moved, atol=1e-12)
+    # a box and a built-in move the same way
+    box = {"box": {"min": [0, 0, 0], "max": [5, 10, 10]}, "rotation": [0, 0, 90]}
+    p = spec(obstacles=[{**box, "translation": [13, -5, 10]}]).to_problem()
+    np.testing.assert_array_equal(p.constraints.obstacles.items[0].mesh.bounds, moved)
+    wall = spec(obstacles=[{"builtin": "bulkhead", "translation": [0, 0, 100], "scale": 0.5}])
+    got = wall.to_problem().constraints.obstacles.items[0].mesh.bounds
+    np.testing.assert_array_equal(got, obstacle_mesh("bulkhead").bounds * 0.5 + [0, 0, 100])
+    # an uploaded file by id: the service's files, placed by the block
+    wid = "0" * 32
+    seen = []
+
+    def files(fid):
+        seen.append(fid)
+        return obj_text(crate.vertices, crate.faces), "crate.obj"
+
+    p = spec(obstacles=[{"id": wid, **placed}]).to_problem(files=files)
+    np.testing.assert_allclose(p.constraints.obstacles.items[0].mesh.bounds, moved, atol=1e-12)
+    assert seen == [wid] and p.constraints.obstacles.items[0].label == "crate.obj"
+    with pytest.raises(ValueError, match=r"^obstacles.0: id: obstacle id '0{32}' needs the ser"):
+        spec(obstacles=[{"id": wid}]).to_problem()
+    with pytest.raises(ValueError, match=r"^obstacles.0: p.csv: a CSV point file holds points"):
+        spec(obstacles=[{"id": wid}]).to_problem(files=lambda _: (b"1,2,3\n", "p.csv"))
+
+
+def trimesh_box(lo, hi):
+    import trimesh
+
+    mesh = trimesh.creation.box(extents=np.subtract(hi, lo))
+    mesh.apply_translation((np.asarray(lo) + hi) / 2)
+    return mesh
 
 
 def test_builtin_constraints_round_trip_through_the_spec():
