@@ -140,14 +140,6 @@ def test_obstacles_take_the_placement_block(tmp_path):
         spec(obstacles=[{"id": wid}]).to_problem(files=lambda _: (b"1,2,3\n", "p.csv"))
 
 
-def trimesh_box(lo, hi):
-    import trimesh
-
-    mesh = trimesh.creation.box(extents=np.subtract(hi, lo))
-    mesh.apply_translation((np.asarray(lo) + hi) / 2)
-    return mesh
-
-
 def test_builtin_constraints_round_trip_through_the_spec():
     for name in ("spot_welding_oriented", "through_hatch"):
         ref = builtin(name).constraints
