@@ -59,8 +59,10 @@ from core.workspace import (
     _check_coords,
     euler_xyz,
     from_file,
+    from_geometry,
     from_points,
     load_mesh,
+    read_file,
 )
 
 MAX_JOINTS = 12
@@ -370,7 +372,8 @@ class WorkspaceSpec(PlacementSpec):
         min_length=1,
         description=(
             "Path to a mesh file (a watertight STL, OBJ, PLY, OFF, GLB or STEP; several "
-            "bodies allowed) or a CSV point file (x,y,z per line, header optional); the "
+            "bodies allowed) or a CSV point file (x,y,z per line, header optional; "
+            "x,y,z,nx,ny,nz gives each target its approach direction, for approach.max_angle); the "
             "format is read from the content, else from the suffix. A relative path is "
             "resolved against the spec file's directory. Not accepted by the HTTP API: "
             "upload the file and use id."
@@ -446,14 +449,18 @@ class WorkspaceSpec(PlacementSpec):
 
     @property
     def _has_directions(self) -> bool:
+        # whether the targets may carry their own directions (a file: when it is read)
         if self.builtin is not None:
             return self.builtin in problems.ORIENTED
+        if self.file is not None or self.stl is not None:
+            return True
         return self.points is not None and len(self.points[0]) == 6
 
-    def to_approach(self, ws: Workspace) -> Approach | None:
+    def to_approach(self, ws: Workspace, directions: np.ndarray | None = None) -> Approach | None:
         """The approach constraint of the built workspace ws (its targets in order), or None:
-        a uniform direction (robot frame), or the points' own or the built-in's (with this
-        max_angle), turned by the placement's rotation as the targets are."""
+        a uniform direction (robot frame), or the points' own, a point file's (directions,
+        already in the robot frame) or the built-in's (with this max_angle), turned by the
+        placement's rotation as the targets are."""
         ap = self.approach
         ref = problems.constraints(self.builtin) if self.builtin is not None else None
         rotation = self.placement().rotation
@@ -469,6 +476,13 @@ class WorkspaceSpec(PlacementSpec):
             return Approach(turned(ref.approach.directions), ref.approach.max_angle)
         if ap.direction is not None:
             return Approach.uniform(ap.direction, ap.max_angle, ws.n_targets)
+        if self.file is not None or self.stl is not None:
+            if directions is None:
+                raise ValueError(
+                    "approach.direction is needed: this file's targets carry no directions "
+                    "(a CSV point file may give them as columns nx, ny, nz)"
+                )
+            return Approach(directions, ap.max_angle)
         if self.points is not None:
             return Approach(turned(np.array([p[3:] for p in self.points])), ap.max_angle)
         assert ref is not None and ref.approach is not None  # validated
@@ -502,6 +516,19 @@ class WorkspaceSpec(PlacementSpec):
         path; allow_paths=False refuses file paths (for specs from untrusted clients);
         max_targets caps the number of targets. Raises ValueError with a user-facing
         message."""
+        return self.build(resolver, base_dir, allow_paths=allow_paths, max_targets=max_targets)[0]
+
+    def build(
+        self,
+        resolver: WorkspaceResolver | None = None,
+        base_dir: str | Path | None = None,
+        *,
+        allow_paths: bool = True,
+        max_targets: int | None = None,
+    ) -> tuple[Workspace, np.ndarray | None]:
+        """(the workspace, as to_workspace builds it; the (K, 3) directions a point file
+        gives its targets, robot frame, or None)."""
+        directions = None
         cap_voxels = MAX_VOXELS if max_targets is None else max_targets
         cap_points = MAX_POINTS if max_targets is None else max_targets
         placement = self.placement()
@@ -540,16 +567,12 @@ class WorkspaceSpec(PlacementSpec):
                 )
             path = self.file_path(base_dir)
             assert path is not None
+            geometry = _wrap_any(where, lambda: read_file(path, placement))
             ws = _wrap(
                 where,
-                lambda: from_file(
-                    path,
-                    self.pitch,
-                    placement,
-                    cap_voxels,
-                    cap_points,
-                ),
+                lambda: from_geometry(geometry, self.pitch, cap_voxels, cap_points),
             )
+            directions = geometry.directions
         elif self.points is not None:
             pts = [p[:3] for p in self.points]
             ws = _wrap(where, lambda: from_points(pts, self.pitch, cap_points, placement=placement))
@@ -564,7 +587,7 @@ class WorkspaceSpec(PlacementSpec):
             raise ValueError(
                 f"workspace has {ws.n_targets} targets, more than the limit of {max_targets}"
             )
-        return ws
+        return ws, directions
 
 
 def _wrap(where: str, build: Callable[[], Workspace]) -> Workspace:
@@ -981,7 +1004,7 @@ class ProblemSpec(_Spec):
         if robot is None:
             assert ref is not None  # enforced by validation
             robot = ref.robot
-        workspace = self.workspace.to_workspace(
+        workspace, directions = self.workspace.build(
             resolver,
             self._base_dir if base_dir is None else base_dir,
             allow_paths=allow_paths,
@@ -993,7 +1016,9 @@ class ProblemSpec(_Spec):
         elif ref is not None and self.robot is None:
             design = ref.default_design
         constraints = TaskConstraints(
-            _wrap_any("workspace.approach", lambda: self.workspace.to_approach(workspace)),
+            _wrap_any(
+                "workspace.approach", lambda: self.workspace.to_approach(workspace, directions)
+            ),
             self._obstacles(
                 ref, self._base_dir if base_dir is None else base_dir, allow_paths, files
             ),

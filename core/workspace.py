@@ -360,6 +360,8 @@ class Geometry:
     faces : (F, 3) int64 triangles of a mesh (vertices merged); None for a point file.
     units : the unit the file's numbers were read in (a STEP file: its reader's metres).
     placement : the placement applied.
+    directions : (V, 3) unit vectors, robot frame (turned by the placement's rotation): a
+        point file's per-point directions (columns nx, ny, nz); None without.
     """
 
     format: str
@@ -368,6 +370,7 @@ class Geometry:
     faces: np.ndarray | None = field(repr=False)
     units: str
     placement: Placement
+    directions: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def kind(self) -> str:
@@ -468,8 +471,12 @@ def read_file(
     units = placement.units or file_units or DEFAULT_UNITS
     placement.factor(file_units)  # refuses units given for a file that states its own
     if fmt == "csv":
-        points = placement.apply(_parse_csv(data), file_units)
-        return Geometry(fmt, name, points, None, units, placement)
+        table = _parse_csv(data)
+        points = placement.apply(table[:, :3], file_units)
+        directions = None
+        if table.shape[1] == 6:
+            directions = _unit_directions(table[:, 3:]) @ np.asarray(placement.rotation).T
+        return Geometry(fmt, name, points, None, units, placement, directions)
     if fmt == "stl":
         vertices, faces = _parse_stl(data)
     else:
@@ -538,14 +545,16 @@ def _reason(exc: Exception) -> str:
 
 
 def _parse_csv(data: bytes) -> np.ndarray:
-    """(K, 3) points of a CSV point file: columns x, y, z, a header line optional (with
-    one, the columns may come in any order); blank lines and '#' lines are skipped."""
+    """(K, 3) points of a CSV point file, or (K, 6) with each point's direction: columns
+    x, y, z and optionally nx, ny, nz, a header line optional (with one, the columns may
+    come in any order); blank lines and '#' lines are skipped."""
     try:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise ValueError(f"not a valid CSV point file: not UTF-8 text (byte {exc.start})") from exc
     rows = csv.reader(io.StringIO(text))
     columns: list[int] | None = None
+    header: list[int] | None = None
     width = 3
     points: list[list[float]] = []
     for row in rows:
@@ -554,13 +563,21 @@ def _parse_csv(data: bytes) -> np.ndarray:
             continue
         if columns is None:
             header = _csv_header(cells)
-            columns = [0, 1, 2] if header is None else header
-            width = len(cells) if header is not None else 3
-            if header is not None:
+            if header is None:
+                # no header: x,y,z or x,y,z,nx,ny,nz, as the first line has it
+                width = 6 if len(cells) == 6 else 3
+                columns = list(range(width))
+            else:
+                columns, width = header, len(cells)
                 continue
         if len(cells) != width:
+            expected = (
+                f"{width}"
+                if header is not None or len(points)
+                else "3 (x, y, z) or 6 (x, y, z, nx, ny, nz)"
+            )
             raise ValueError(
-                f"CSV point file, line {rows.line_num}: {len(cells)} values, expected {width}"
+                f"CSV point file, line {rows.line_num}: {len(cells)} values, expected {expected}"
             )
         try:
             points.append([float(cells[k]) for k in columns])
@@ -576,6 +593,20 @@ def _parse_csv(data: bytes) -> np.ndarray:
     return np.array(points, dtype=np.float64)
 
 
+def _unit_directions(d: np.ndarray) -> np.ndarray:
+    """Each row normalised; ValueError naming the first that is not a direction."""
+    if not np.all(np.isfinite(d)):
+        raise ValueError("CSV point file: the directions nx, ny, nz must be finite")
+    norm = np.linalg.norm(d, axis=1)
+    short = np.flatnonzero(~(norm >= 1e-6))
+    if short.size:
+        raise ValueError(
+            f"CSV point file: the direction of point {int(short[0]) + 1} (nx, ny, nz) must "
+            "be a non-zero vector (length at least 1e-6)"
+        )
+    return np.asarray(d / norm[:, None], dtype=np.float64)
+
+
 def _is_number(text: str) -> bool:
     try:
         float(text)
@@ -584,18 +615,23 @@ def _is_number(text: str) -> bool:
     return True
 
 
+CSV_COLUMNS = ("x", "y", "z", "nx", "ny", "nz")
+
+
 def _csv_header(cells: list[str]) -> list[int] | None:
-    """The x, y, z column indices of a header line; None when the line holds numbers."""
+    """The column indices of x, y, z (and nx, ny, nz when named) of a header line; None
+    when the line holds numbers."""
     if all(_is_number(c) for c in cells):
         return None
     names = [c.lower() for c in cells]
-    unknown = [c for c in names if c not in ("x", "y", "z")]
-    if unknown or len(set(names)) != len(names) or set(names) != {"x", "y", "z"}:
+    keys = set(names)
+    if len(keys) != len(names) or keys not in ({"x", "y", "z"}, set(CSV_COLUMNS)):
         raise ValueError(
-            "CSV point file: the header must name the columns x, y and z, each once "
-            f"(got {', '.join(cells)}); or leave the header out and give x,y,z per line"
+            "CSV point file: the header must name the columns x, y and z, each once, and "
+            f"optionally a direction nx, ny, nz (got {', '.join(cells)}); or leave the "
+            "header out and give x,y,z (or x,y,z,nx,ny,nz) per line"
         )
-    return [names.index(k) for k in ("x", "y", "z")]
+    return [names.index(k) for k in CSV_COLUMNS if k in keys]
 
 
 def load_mesh(

@@ -140,6 +140,35 @@ def test_obstacles_take_the_placement_block(tmp_path):
         spec(obstacles=[{"id": wid}]).to_problem(files=lambda _: (b"1,2,3\n", "p.csv"))
 
 
+def test_a_point_file_with_directions_gives_the_approach_cone(tmp_path):
+    (tmp_path / "welds.csv").write_text("x,y,z,nx,ny,nz\n0,300,0,0,2,0\n50,300,0,0,3,4\n")
+    ws = {"file": "welds.csv", "units": "mm", "rotation": [0, 0, 90],
+          "approach": {"max_angle": 15}}  # fmt: skip
+    p = spec(workspace=ws).to_problem(base_dir=tmp_path)
+    np.testing.assert_allclose(p.workspace.points, [[-30, 0, 0], [-30, 5, 0]], atol=1e-12)
+    ap = p.constraints.approach  # normalised, turned with the points
+    np.testing.assert_allclose(ap.directions, [[-1, 0, 0], [-0.6, 0, 0.8]], atol=1e-15)
+    assert ap.max_angle == 15.0
+    # the same targets written out in the problem file give the same cone
+    same = spec(
+        workspace={
+            "points": [[0, 30, 0, 0, 1, 0], [5, 30, 0, 0, 0.6, 0.8]],
+            "rotation": [0, 0, 90],
+            "approach": {"max_angle": 15},
+        }
+    ).to_problem()
+    np.testing.assert_allclose(same.constraints.approach.directions, ap.directions, atol=1e-15)
+    # a file without directions needs approach.direction, and says so when it is read
+    (tmp_path / "plain.csv").write_text("0,30,0\n")
+    plain = spec(workspace={"file": "plain.csv", "approach": {"max_angle": 15}})
+    with pytest.raises(ValueError, match=r"^workspace.approach: approach.direction is needed: "
+                                         r"this file's targets carry no directions"):  # fmt: skip
+        plain.to_problem(base_dir=tmp_path)
+    with_dir = {"file": "plain.csv", "approach": {"direction": [0, 1, 0], "max_angle": 15}}
+    p = spec(workspace=with_dir).to_problem(base_dir=tmp_path)
+    np.testing.assert_array_equal(p.constraints.approach.directions, [[0, 1, 0]])
+
+
 def test_builtin_constraints_round_trip_through_the_spec():
     for name in ("spot_welding_oriented", "through_hatch"):
         ref = builtin(name).constraints

@@ -23,12 +23,14 @@ from core.workspace import (
     detect_format,
     euler_xyz,
     from_file,
+    from_geometry,
     from_mesh,
     from_points,
     from_stl,
     grid_cells,
     inside_grid,
     load_mesh,
+    read_file,
     units_hint,
 )
 
@@ -864,6 +866,43 @@ def test_csv_point_files_with_and_without_a_header(text):
     placed = from_file(text, 3.0, Placement.from_euler([0, 0, 90], units="mm",
                                                         translation=(1, 0, 0)))  # fmt: skip
     np.testing.assert_allclose(placed.points, [[0.8, 0.15, 0.3], [-4.0, -0.4, 0.6]], atol=1e-15)
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        b"1.5,2,3,0,0,2\n-4,50,6,3,4,0\n",
+        b"nz,x,ny,y,nx,z\n2,1.5,0,2,0,3\n0,-4,4,50,3,6\n",  # any order, with a header
+    ],
+)
+def test_csv_point_files_may_give_each_point_a_direction(text):
+    geometry = read_file(text, name="targets.csv")
+    np.testing.assert_array_equal(geometry.vertices, [[1.5, 2, 3], [-4, 50, 6]])
+    np.testing.assert_array_equal(geometry.directions, [[0, 0, 1], [0.6, 0.8, 0]])
+    # placed: the points move, the directions turn with them (and only turn)
+    turned = read_file(text, Placement.from_euler([0, 0, 90], units="mm", translation=(1, 0, 0)),
+                       name="targets.csv")  # fmt: skip
+    np.testing.assert_allclose(turned.vertices, [[0.8, 0.15, 0.3], [-4.0, -0.4, 0.6]], atol=1e-15)
+    np.testing.assert_array_equal(turned.directions, [[0, 0, 1], [-0.8, 0.6, 0]])
+    assert read_file(b"1,2,3\n", name="t.csv").directions is None
+    ws = from_geometry(geometry, 3.0)
+    np.testing.assert_array_equal(ws.points, geometry.vertices)  # in the file's order
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        (b"1,2,3,0,0,0\n", "the direction of point 1 \\(nx, ny, nz\\) must be a non-zero"),
+        (b"1,2,3,0,0,1\n4,5,6,0,0,0\n", "the direction of point 2"),
+        (b"1,2,3,0,0,nan\n", "the directions nx, ny, nz must be finite"),
+        (b"x,y,z,nx\n1,2,3,1\n", "optionally a direction nx, ny, nz"),
+        (b"1,2,3,0,0,1\n4,5,6\n", "CSV point file, line 2: 3 values, expected 6"),
+        (b"1,2,3,4,5\n", "line 1: 5 values, expected 3 \\(x, y, z\\) or 6 \\(x, y, z, nx"),
+    ],
+)
+def test_bad_point_directions(text, message):
+    with pytest.raises(ValueError, match=message):
+        read_file(text, name="targets.csv")
 
 
 @pytest.mark.parametrize(
