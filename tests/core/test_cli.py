@@ -215,3 +215,16 @@ def test_optimize_runs_on_the_cad_part_in_mm_with_a_pose(tmp_path):
     assert np.array(view["targets"]).min(axis=0).tolist() == [40.5, 5.5, -8.5]
     assert view["base_tangent"] == [0, 1, 0]
     assert (out / "design.png").stat().st_size > 20_000
+
+
+def test_optimize_refuses_a_part_out_of_reach_with_the_reason(tmp_path, capsys):
+    # the bracket's problem, its part moved 10 m away in the robot frame
+    text = BRACKET.read_text().replace("translation: [60, 5, -9]", "translation: [1000, 5, -9]")
+    assert text != BRACKET.read_text()
+    far = tmp_path / "far.yaml"
+    far.write_text(text.replace("file: bracket_mm.stl", f"file: {BRACKET_STL}"))
+    code, _, err = in_process(capsys, "optimize", str(far), "--out", str(tmp_path / "run"))
+    assert code == 2
+    assert "no target can be reached: the nearest target is 980.5 cm from the robot's base" in err
+    assert "check the workspace's units and translation" in err
+    assert not (tmp_path / "run").exists()
