@@ -16,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from functools import cache
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -28,9 +27,8 @@ from core.constraints import (
     centerline_points,
     config_clear,
     no_geometry,
-    tip_frame_of,
 )
-from core.kinematics import check_lengths, forward
+from core.kinematics import BLOCK, check_lengths, forward, tips_block
 from core.oriented_ik import WEIGHT, constrained_ik
 from core.reachability import MARGIN, MODES, POOL, ModeSettings, Reachability, in_target
 from core.reachability import _lookup_table as lookup_table
@@ -57,31 +55,42 @@ def _direction_bin(tx, ty, tz, bins):  # pragma: no cover - numba
     return 4 if tz >= 0 else 5
 
 
-@cache
-def constrained_hits_kernel(m: int):
-    """The FK-and-bin pass of core.reachability.hits_kernel with the task constraints.
+@njit(cache=True)
+def constrained_hits(
+    lengths, kT, cT, sT, frame0, origin, inv_pitch, lut, first_hit, cell_sample, offset,
+    oriented, dirs, cos_max, has_obst, geo, clearance, spacing,
+):  # fmt: skip # pragma: no cover - numba
+    """The FK-and-bin pass of core.reachability.fk_hits with the task constraints.
 
-    (lengths, kT, cT, sT, frame0, origin, inv_pitch, lut, first_hit, cell_sample, offset,
-    oriented, dirs, cos_max, has_obst, geo, clearance, spacing): cell_sample (gx, gy, gz,
-    bins); dirs (K, 3) target directions (when oriented); geo, clearance, spacing : see
-    constraints.config_clear (when has_obst). A sample's clearance is checked only when it
-    would be recorded.
+    Same arguments as fk_hits, and: cell_sample (gx, gy, gz, bins); oriented, dirs (K, 3)
+    target directions, cos_max; has_obst, geo, clearance, spacing: see
+    constraints.config_clear. The tips and tip tangents come a block at a time from
+    kinematics.tips_block (rows 0:3 and 3:6 of its state); a sample's clearance is checked
+    only when it would be recorded.
     """
-
-    @njit(cache=True)
-    def fk_hits(
-        lengths, kT, cT, sT, frame0, origin, inv_pitch, lut, first_hit, cell_sample, offset,
-        oriented, dirs, cos_max, has_obst, geo, clearance, spacing,
-    ):  # fmt: skip # pragma: no cover - numba
-        gx, gy, gz, bins = cell_sample.shape
-        n_targets = first_hit.shape[0]
-        lo = -float(MARGIN)
-        hx, hy, hz = float(gx - MARGIN), float(gy - MARGIN), float(gz - MARGIN)
-        for q in range(kT.shape[1]):
-            x, y, z, tx, ty, tz = tip_frame_of(m, lengths, kT, cT, sT, frame0, q)
-            fx = (x - origin[0]) * inv_pitch
-            fy = (y - origin[1]) * inv_pitch
-            fz = (z - origin[2]) * inv_pitch
+    gx, gy, gz, bins = cell_sample.shape
+    if (
+        origin.shape[0] != 3
+        or lut.shape[0] != gx
+        or lut.shape[1] != gy
+        or lut.shape[2] != gz
+        or dirs.shape[1] != 3
+    ):
+        raise ValueError("constrained_hits: array shapes do not match")
+    if oriented and dirs.shape[0] != first_hit.shape[0]:
+        raise ValueError("constrained_hits: dirs must have one row per target")
+    n = kT.shape[1]
+    n_targets = first_hit.shape[0]
+    lo = -float(MARGIN)
+    hx, hy, hz = float(gx - MARGIN), float(gy - MARGIN), float(gz - MARGIN)
+    st = np.empty((12, BLOCK))
+    for q0 in range(0, n, BLOCK):
+        nb = min(BLOCK, n - q0)
+        tips_block(lengths, kT, cT, sT, frame0, q0, nb, st)
+        for j in range(nb):
+            fx = (st[0, j] - origin[0]) * inv_pitch
+            fy = (st[1, j] - origin[1]) * inv_pitch
+            fz = (st[2, j] - origin[2]) * inv_pitch
             if not (lo <= fx < hx and lo <= fy < hy and lo <= fz < hz):
                 continue
             ix = math.floor(fx) + MARGIN
@@ -89,6 +98,7 @@ def constrained_hits_kernel(m: int):
             iz = math.floor(fz) + MARGIN
             if not (0 <= ix < gx and 0 <= iy < gy and 0 <= iz < gz):
                 continue
+            tx, ty, tz = st[3, j], st[4, j], st[5, j]
             b = _direction_bin(tx, ty, tz, bins)
             need_seed = cell_sample[ix, iy, iz, b] < 0
             t = lut[ix, iy, iz]
@@ -97,6 +107,7 @@ def constrained_hits_kernel(m: int):
                 need_hit = tx * dirs[t, 0] + ty * dirs[t, 1] + tz * dirs[t, 2] >= cos_max
             if not (need_seed or need_hit):
                 continue
+            q = q0 + j
             if has_obst and not config_clear(
                 lengths, kT[:, q], cT[:, q], sT[:, q], frame0, geo, clearance, spacing
             ):
@@ -106,8 +117,6 @@ def constrained_hits_kernel(m: int):
                 cell_sample[ix, iy, iz, b] = g
             if need_hit:
                 first_hit[t] = g
-
-    return fk_hits
 
 
 def estimate_constrained(
@@ -161,7 +170,7 @@ def estimate_constrained(
     )
     seen_cells = 0
     for chunk in chunks:
-        constrained_hits_kernel(m)(
+        constrained_hits(
             lengths, chunk.kappa, chunk.cos, chunk.sin, frame0, origin, inv_pitch, lut,
             first_hit, cell_sample, chunk.start, oriented, dirs, cos_max, obs is not None, geo,
             clr, spc,

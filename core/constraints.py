@@ -33,7 +33,7 @@ import numpy as np
 import trimesh
 from numba import njit
 
-from core.kinematics import arc_terms, check_lengths, joint_step
+from core.kinematics import arc_terms, check_lengths
 
 MAX_FIELD_NODES = 8_000_000  # float64 nodes of one distance field: 64 MB
 MAX_FIELD_TESTS = 150_000_000  # node-triangle distances to build it: a few seconds
@@ -45,21 +45,6 @@ _HALF_DIAGONAL = math.sqrt(3.0) / 2.0
 
 
 # ----------------------------------------------------------------------------- tip tangents
-
-
-@njit(cache=True, inline="always")
-def tip_frame_of(m, lengths, kT, cT, sT, frame0, q):  # pragma: no cover - numba
-    """Tip (x, y, z) and tip tangent (tx, ty, tz) of sample q of joint-major (m, N) arrays."""
-    rx, ry, rz = frame0[0, 0], frame0[0, 1], frame0[0, 2]
-    tx, ty, tz = frame0[1, 0], frame0[1, 1], frame0[1, 2]
-    ux, uy, uz = frame0[2, 0], frame0[2, 1], frame0[2, 2]
-    wx, wy, wz = frame0[3, 0], frame0[3, 1], frame0[3, 2]
-    for i in range(m):
-        rx, ry, rz, tx, ty, tz, ux, uy, uz, wx, wy, wz = joint_step(
-            lengths[i, 0], lengths[i, 1], lengths[i, 2], kT[i, q], cT[i, q], sT[i, q],
-            rx, ry, rz, tx, ty, tz, ux, uy, uz, wx, wy, wz,
-        )  # fmt: skip
-    return rx, ry, rz, tx, ty, tz
 
 
 def _piece_count(length: np.ndarray | float, spacing: float):

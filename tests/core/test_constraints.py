@@ -14,10 +14,9 @@ from core.constraints import (
     TaskConstraints,
     centerline_points,
     point_triangle_sq,
-    tip_frame_of,
     tip_tangents,
 )
-from core.kinematics import base_frame, forward
+from core.kinematics import base_frame, forward, tips_block
 from core.oriented_ik import tip_tangent_jacobian_into
 
 R_MIN = np.array([10.22, 8.3, 8.3])
@@ -67,18 +66,13 @@ def test_tip_tangent_is_the_derivative_of_the_tip_along_the_backbone():
 
 def test_compiled_tangents_match_the_reference_walk():
     """The FK kernel's tip frame and the IK's tip tangent equal the plain-numpy walk."""
-    from numba import njit
 
     k, t = configs(200, seed=2)
     _, tips, tan = centerline_points(LENGTHS, k, t, FRAME)
 
-    @njit
-    def frames(lengths, kT, cT, sT, frame0, out):
-        for q in range(kT.shape[1]):
-            out[q] = tip_frame_of(3, lengths, kT, cT, sT, frame0, q)
-
-    out = np.empty((200, 6))
-    frames(LENGTHS, k.T.copy(), np.cos(t).T.copy(), np.sin(t).T.copy(), FRAME, out)
+    st = np.empty((12, 200))
+    tips_block(LENGTHS, k.T.copy(), np.cos(t).T.copy(), np.sin(t).T.copy(), FRAME, 0, 200, st)
+    out = st[:6].T
     np.testing.assert_allclose(out[:, :3], tips, atol=1e-12)
     np.testing.assert_allclose(out[:, 3:], tan, atol=1e-14)
     tip, tn, jac, sc = np.empty(3), np.empty(3), np.empty((6, 6)), np.empty((3, 15))
