@@ -28,7 +28,7 @@ from core.constraints import (
     config_clear,
     no_geometry,
 )
-from core.kinematics import BLOCK, check_lengths, forward, tips_block
+from core.kinematics import BLOCK, check_lengths, check_r_min, forward, tips_block
 from core.oriented_ik import WEIGHT, constrained_ik
 from core.reachability import MARGIN, MODES, POOL, ModeSettings, Reachability, in_target
 from core.reachability import _lookup_table as lookup_table
@@ -140,9 +140,7 @@ def estimate_constrained(
     t0 = time.perf_counter()
     lengths = check_lengths(lengths)
     m = lengths.shape[0]
-    r_min_t = tuple(float(r) for r in r_min)
-    if len(r_min_t) != m:
-        raise ValueError(f"r_min must have {m} entries, got {len(r_min_t)}")
+    r_min_t = tuple(float(r) for r in check_r_min(r_min, m))
     k_targets = ws.n_targets
     ap, obs = constraints.approach, constraints.obstacles
     oriented = ap is not None
@@ -214,20 +212,28 @@ def estimate_constrained(
         cand_k = np.concatenate([*seed_k, pool[0]])
         cand_t = np.concatenate([*seed_t, pool[1]])
         _, cand_tips, cand_tan = centerline_points(lengths, cand_k, cand_t, frame0)
+        # a tip that overflowed cannot seed anything (and a KD tree cannot hold it)
+        finite = np.all(np.isfinite(cand_tips), axis=1) & np.all(np.isfinite(cand_tan), axis=1)
+        if not finite.all():
+            cand_k, cand_t = cand_k[finite], cand_t[finite]
+            cand_tips, cand_tan = cand_tips[finite], cand_tan[finite]
         n_first = min(cfg.ik_seeds, cand_k.shape[0])
         n_all = min(cfg.ik_seeds + cfg.ik_retry_seeds, cand_k.shape[0])
-        if oriented:
-            # nearest in position and direction together: WEIGHT cm per unit of |t - d|
-            tree = cKDTree(np.hstack([cand_tips, WEIGHT * cand_tan]))
-            query = np.hstack([ws.points[missed], WEIGHT * dirs[missed]])
-        else:
-            tree = cKDTree(cand_tips)
-            query = ws.points[missed]
-        _, nn = tree.query(query, k=n_all)
-        nn = np.asarray(nn).reshape(missed.size, n_all)
+        nn = np.zeros((missed.size, n_all), dtype=np.int64)
+        if n_all:
+            if oriented:
+                # nearest in position and direction together: WEIGHT cm per unit of |t - d|
+                tree = cKDTree(np.hstack([cand_tips, WEIGHT * cand_tan]))
+                query = np.hstack([ws.points[missed], WEIGHT * dirs[missed]])
+            else:
+                tree = cKDTree(cand_tips)
+                query = ws.points[missed]
+            _, nn = tree.query(query, k=n_all)
+            # a distance that overflows is no neighbour (index n): any seed will do there
+            nn = np.minimum(np.asarray(nn).reshape(missed.size, n_all), cand_k.shape[0] - 1)
         box_half = 0.5 * float(ws.pitch) if ws.index is not None else 0.0
-        passes = [(missed, nn[:, :n_first])]
-        if n_all > n_first:
+        passes = [(missed, nn[:, :n_first])] if n_first else []
+        if n_all > n_first > 0:
             passes.append((missed, nn[:, n_first:]))
         for i, (targets, seeds) in enumerate(passes):
             if i == 1:

@@ -28,7 +28,13 @@ from numba import njit
 
 from core.constraints import Obstacles, config_clear, no_geometry, tip_tangents
 from core.ik import IKSolution, _box_gap, _done
-from core.kinematics import canonical, check_lengths, forward, tip_and_jacobian_into
+from core.kinematics import (
+    canonical,
+    check_lengths,
+    check_r_min,
+    forward,
+    tip_and_jacobian_into,
+)
 
 WEIGHT = 10.0  # cm of position residual per radian of direction residual
 AIM = 0.9  # the solver aims at this share of max_angle, so a replay lands inside the cone
@@ -87,6 +93,8 @@ def _rotation_gap(tan, dx, dy, dz, aim):  # pragma: no cover - numba
         cy = tan[2] * ax - tan[0] * az
         cz = tan[0] * ay - tan[1] * ax
         sn = math.sqrt(cx * cx + cy * cy + cz * cz)
+        if not sn > 0.0:  # no tangent to turn (a degenerate frame): no rotation step
+            return 0.0, 0.0, 0.0, excess
     f = excess / sn
     return cx * f, cy * f, cz * f, excess
 
@@ -318,7 +326,7 @@ def constrained_ik(
     else:
         dirs = np.zeros((n, 3))
         beta = math.pi
-    kmax = 1.0 / np.asarray(r_min, dtype=float).reshape(m)
+    kmax = 1.0 / check_r_min(r_min, m)
     tol = eps / 20.0 if stop_tol is None else stop_tol
     out_k = np.zeros((n, m))
     out_t = np.zeros((n, m))

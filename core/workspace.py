@@ -1058,9 +1058,18 @@ def inside_grid(
     which handles several bodies and inverted normals.
     """
     nx, ny, nz = (int(s) for s in shape)
+    if min(nx, ny, nz) < 1:
+        raise ValueError(f"inside_grid: the grid shape must be positive, got {tuple(shape)}")
     origin = np.asarray(origin, dtype=np.float64)
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.ascontiguousarray(faces, dtype=np.int64)
+    if vertices.ndim != 2 or vertices.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3:
+        raise ValueError(
+            f"inside_grid: vertices must be (V, 3) and faces (F, 3), got {vertices.shape} "
+            f"and {faces.shape}"
+        )
+    if faces.size and (faces.min() < 0 or faces.max() >= vertices.shape[0]):
+        raise ValueError(f"inside_grid: face indices must lie in [0, {vertices.shape[0]})")
     rel = vertices - origin
     centres = [(np.arange(n) + 0.5) * pitch for n in (nx, ny, nz)]
     span = max(float(np.abs(rel).max(initial=0.0)), *(float(c[-1]) for c in centres), 1e-300)
@@ -1102,10 +1111,19 @@ def _accumulate_crossings(vx, vy, vz, faces, cx, cy, cz, scale, diff):  # pragma
     snapped column centres (ascending); cz : (nz,) snapped centre z (float64 integers);
     scale : lattice points per cm; diff : (nx, ny, nz + 1) int32, accumulated in place.
     """
+    n_v = vx.shape[0]
+    if vy.shape[0] != n_v or vz.shape[0] != n_v or faces.shape[1] != 3:
+        raise ValueError("_accumulate_crossings: array shapes do not match")
+    if diff.shape[0] != cx.shape[0] or diff.shape[1] != cy.shape[0]:
+        raise ValueError("_accumulate_crossings: diff does not match the centres")
+    if diff.shape[2] != cz.shape[0] + 1:
+        raise ValueError("_accumulate_crossings: diff does not match the centres")
     for f in range(faces.shape[0]):
         a = faces[f, 0]
         b = faces[f, 1]
         c = faces[f, 2]
+        if not (0 <= a < n_v and 0 <= b < n_v and 0 <= c < n_v):
+            continue  # the wrapper refuses such faces; the kernel never reads past the end
         ax = vx[a]
         ay = vy[a]
         bx = vx[b]

@@ -500,13 +500,6 @@ def case_inside_grid_shape() -> None:
 CASES: dict[str, Callable[[], None]] = {
     name[5:]: fn for name, fn in sorted(globals().items()) if name.startswith("case_")
 }
-# kernels owned elsewhere that still crash on these inputs: strict, so a fix shows up
-KNOWN_CRASHES: dict[str, str] = {
-    "constrained_estimate": "core/constrained.py: overflowed tips reach the KD tree, whose "
-    "missing-neighbour index (n) is then used as a seed: IndexError",
-    "inside_grid_faces": "core/workspace.py: the crossing kernel reads vertices past the end",
-    "inside_grid_shape": "core/workspace.py: IndexError for an empty grid shape",
-}
 
 
 def _child(names: list[str]) -> None:
@@ -563,15 +556,7 @@ def outcomes(request, tmp_path_factory) -> dict[str, str]:
     return out
 
 
-@pytest.mark.parametrize(
-    "name",
-    [
-        pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=KNOWN_CRASHES[n]))
-        if n in KNOWN_CRASHES
-        else n
-        for n in CASES
-    ],
-)
+@pytest.mark.parametrize("name", list(CASES))
 def test_kernel_exits_cleanly_on_extreme_input(outcomes, name):
     assert outcomes[name] == "ok"
 
