@@ -1,6 +1,8 @@
 """``crdesign bench``: speed and accuracy of the engine on this machine, as one JSON object.
 
-Everything runs on one core (numba kernels here are serial). Accuracy is measured on designs
+Everything runs on one core (numba kernels here are serial), except the whole runs
+(``run_fast_s``: mobile_platform 100 x 20; ``run_torque_s``: spot_welding), which use a pool
+of 2 processes as ``crdesign optimize`` does. Accuracy is measured on designs
 near the mobile platform's feasibility boundary, where reachability errors decide whether a
 design counts as feasible: their total length is scaled until the reference reachability is
 close to alpha.
@@ -216,6 +218,47 @@ def torque_run_figures(progress: bool, workers: int = 2) -> dict[str, float]:
     }
 
 
+def run_fast_figures(
+    progress: bool, workers: int = 2, population: int = 100, generations: int = 20
+) -> dict[str, Any]:
+    """One whole mobile_platform run as ``crdesign optimize`` does it (default algorithm,
+    population 100, 20 generations, fast reachability, seed 0) over a pool of 2 processes:
+    wall and CPU seconds, CPU milliseconds per evaluation, how many evaluations were
+    could be estimated (below alpha - retry_band), and whether the best design's evaluation
+    is exact."""
+    from core.report import best_evaluation
+    from core.runner import LocalEvaluator, Run, Settings, run_local, warm_up
+
+    p = builtin("mobile_platform")
+    warm_up()
+    run = Run(p, Settings(population=population, generations=generations, seed=0, mode="fast"))
+    cpu0 = time.process_time()
+    kids0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    with LocalEvaluator(p, mode="fast", workers=workers) as ev:
+        run_local(run, ev, lambda r: _log(progress, f"mobile_platform generation {r.generation}"))
+    wall = time.perf_counter() - t0
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = time.process_time() - cpu0 + (kids.ru_utime - kids0.ru_utime)
+    cpu += kids.ru_stime - kids0.ru_stime
+    n = len(run.evaluations)
+    best = best_evaluation(run)
+    # only an evaluation below alpha - retry_band can be estimated
+    cut = p.alpha / 100.0 - MODES["fast"].retry_band
+    low = sum(r.reachability < cut for r in run.evaluations)
+    _log(progress, f"mobile_platform run: {wall:.1f} s wall, {cpu:.1f} s CPU, {n} evaluations")
+    return {
+        "run_fast_s": wall,
+        "run_fast_cpu_s": cpu,
+        "run_fast_cpu_ms_per_eval": 1000.0 * cpu / max(1, n),
+        "run_fast_workers": workers,
+        "run_fast_evaluations": n,
+        "run_fast_below_band_share": low / max(1, n),
+        "run_fast_best_total_cm": float("nan") if best is None else best.objective,
+        "run_fast_best_exact": None if best is None else not best.estimated,
+    }
+
+
 def _cpu_model() -> str:
     try:
         for line in open("/proc/cpuinfo"):
@@ -277,6 +320,7 @@ def run(quick: bool = False, progress: bool = True) -> dict[str, Any]:
     res.update(constraint_figures(progress, repeats, res["eval_fast_s"]))
     res.update(torque_figures(progress))
     if not quick:
+        res.update(run_fast_figures(progress))
         res.update(torque_run_figures(progress))
     res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return res

@@ -3,9 +3,11 @@
 The solver works in the signed-curvature form (|kappa_i| <= 1/R_min,i, theta free; see
 core.kinematics), where a straight spine is an interior point rather than a bound, with the
 curvature scaled by 1/R_min so that both kinds of variable move a tip by tens of cm per unit.
-Steps are Levenberg-Marquardt-damped and clipped to the bounds; a seed stops when the tip is
-within the stop tolerance, when it stagnates, or after max_iter steps, and a target stops at
-its first successful seed. Results are returned in canonical form (kappa >= 0).
+Steps are Levenberg-Marquardt-damped and clipped to the bounds, with a curvature already at
+its bound held there (its column dropped) while the descent direction points outwards; a seed
+stops when the tip is within the stop tolerance, when it stagnates, when its recent pace
+cannot close the gap within its budget, or after max_iter steps, and a target stops at its
+first successful seed. Results are returned in canonical form (kappa >= 0).
 
 A voxel target is a cube, not a point: with ``box_half`` > 0 the solver drives the tip into
 the cube (aiming at a slightly smaller one so that the tip ends strictly inside), which is
@@ -93,6 +95,8 @@ def _dls_batch(
     out_t,
     out_r,
     out_it,
+    give_up,
+    next_seed_within,
 ):  # pragma: no cover - numba
     m = lengths.shape[0]
     n_dof = 2 * m
@@ -150,6 +154,16 @@ def _dls_batch(
                 for i in range(m):
                     for r in range(3):
                         jac[r, 2 * i] *= kmax[i]
+                    # active set: a curvature at its bound whose descent direction points out
+                    # of the bounds is held there, so the other variables take the whole step
+                    # instead of a clipped one
+                    u0 = k[i] / kmax[i]
+                    if abs(u0) >= 1.0 - 1e-12:
+                        g = jac[0, 2 * i] * ex + jac[1, 2 * i] * ey + jac[2, 2 * i] * ez
+                        if g * u0 > 0.0:
+                            jac[0, 2 * i] = 0.0
+                            jac[1, 2 * i] = 0.0
+                            jac[2, 2 * i] = 0.0
                 # (J J^T + lam^2 I) y = e, dq = J^T y ; 3x3 SPD solved by Cholesky
                 a00 = lam2
                 a01 = 0.0
@@ -198,9 +212,14 @@ def _dls_batch(
                     jac[:, :] = jac_ok  # back to the accepted point's (unscaled) Jacobian
                     if lam2 > 1e8:
                         break
-                # stagnation: less than 2 % progress over 8 steps is a local minimum or a miss
+                # stagnation: less than 2 % progress over 8 steps is a local minimum or a miss;
+                # give up: at give_up times the last 8 steps' pace the budget left cannot
+                # close the gap (a converging miss slows down, a hit speeds up)
                 if it % 8 == 7:
                     if err > 0.98 * last_check:
+                        break
+                    pace = give_up * (last_check - err) / 8.0
+                    if give_up > 0.0 and err - pace * (max_iter - it - 1) > box_aim + stop_tol:
                         break
                     last_check = err
             if done:
@@ -210,8 +229,8 @@ def _dls_batch(
                 for i in range(m):
                     out_k[p, i] = k[i]
                     out_t[p, i] = th[i]
-            if done:
-                break
+            if done or best > next_seed_within:
+                break  # the next seeds start close to this one: far off, they end far off too
         out_r[p] = best
         out_it[p] = iters
 
@@ -228,6 +247,8 @@ def position_ik(
     stop_tol: float | None = None,
     max_iter: int = 40,
     box_half: float = 0.0,
+    give_up: float = 0.7,
+    next_seed_within: float = math.inf,
 ) -> IKSolution:
     """Configurations that bring the tip within eps of each target.
 
@@ -236,6 +257,10 @@ def position_ik(
     eps : cm, success threshold; stop_tol : cm, where a seed stops (default eps / 20)
     box_half : cm, half the edge of each target's cube (0: point targets). Success is then
     the tip strictly inside the cube, or within eps of its centre.
+    give_up : a seed stops early once give_up times its pace over the last 8 steps cannot
+    close its gap in the steps left (0: run the full budget unless it stagnates).
+    next_seed_within : cm; a target whose seeds so far all ended farther than this from its
+    cube (or centre) tries no further seed.
     """
     lengths = check_lengths(lengths)
     m = lengths.shape[0]
@@ -267,6 +292,8 @@ def position_ik(
             out_t,
             out_r,
             out_it,
+            float(give_up),
+            float(next_seed_within),
         )
     kc, tc = canonical(out_k, out_t)
     # the certificate is replayed through forward itself, so success means what it says

@@ -130,6 +130,32 @@ def arc_end_derivs(phi: float, ls: float) -> tuple[float, float]:
 
 
 @njit(cache=True, inline="always")
+def arc_terms_and_derivs(kappa: float, ls: float):
+    """arc_terms and arc_end_derivs together from one sincos (the Jacobian's inner loop)."""
+    phi = kappa * ls
+    sh, ch = sincos(0.5 * phi)
+    s = 2.0 * sh * ch
+    omc = 2.0 * sh * sh
+    c = 1.0 - omc
+    p2 = phi * phi
+    l2 = ls * ls
+    if abs(phi) < _SERIES_PHI:
+        sk = ls * (1.0 - p2 / 6.0 * (1.0 - p2 / 20.0))
+        ck = ls * phi * (0.5 - p2 / 24.0 * (1.0 - p2 / 30.0))
+    else:
+        inv = 1.0 / kappa
+        sk = s * inv
+        ck = omc * inv
+    if abs(phi) < _DERIV_SERIES_PHI:
+        dsk = l2 * phi * (-1.0 / 3.0 + p2 / 30.0 - p2 * p2 / 840.0 + p2 * p2 * p2 / 45360.0)
+        dck = l2 * (0.5 - p2 / 8.0 + p2 * p2 / 144.0 - p2 * p2 * p2 / 5760.0)
+    else:
+        dsk = l2 * (phi * c - s) / p2
+        dck = l2 * (phi * s - omc) / p2
+    return c, s, sk, ck, dsk, dck
+
+
+@njit(cache=True, inline="always")
 def joint_step(lb, ls, lt, kappa, ct, st, rx, ry, rz, tx, ty, tz, ux, uy, uz, wx, wy, wz):
     """One joint of the recursion on the carried state (r, t, n~, w); returns the next state."""
     c, s, sk, ck = arc_terms(kappa, ls)
@@ -251,9 +277,7 @@ def tip_and_jacobian_into(lengths, kappa, theta, frame0, tip, jac, sc):  # pragm
     wx, wy, wz = frame0[3, 0], frame0[3, 1], frame0[3, 2]
     for i in range(m):
         lb, ls, lt = lengths[i, 0], lengths[i, 1], lengths[i, 2]
-        k = kappa[i]
-        c, s, sk, ck = arc_terms(k, ls)
-        dsk, dck = arc_end_derivs(k * ls, ls)
+        c, s, sk, ck, dsk, dck = arc_terms_and_derivs(kappa[i], ls)
         st, ct = sincos(theta[i])
         nx = ct * ux + st * wx
         ny = ct * uy + st * wy

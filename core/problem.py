@@ -106,7 +106,12 @@ class Robot:
 
 @dataclass
 class Evaluation:
-    """One design's evaluation. reachability is a fraction, alpha in the fitness is percent."""
+    """One design's evaluation. reachability is a fraction, alpha in the fitness is percent.
+
+    estimated : reachability is extrapolated from IK on a sample of the misses, on a design
+    certified to lie more than the mode's retry band below alpha (never a feasible one);
+    reached then marks the certified targets only.
+    """
 
     x: np.ndarray
     objective: float
@@ -118,6 +123,7 @@ class Evaluation:
     seconds: float
     detail: Reachability | None = None
     torque: dict[str, Any] | None = None
+    estimated: bool = False
 
     def to_dict(self, mask: bool = False) -> dict:
         d: dict[str, Any] = {
@@ -126,6 +132,7 @@ class Evaluation:
             "reachability": self.reachability,
             "fitness": self.fitness,
             "feasible": self.feasible,
+            "estimated": self.estimated,
             "mode": self.mode,
             "seconds": self.seconds,
         }
@@ -262,8 +269,13 @@ class Problem:
             ik_band_low=self.ik_band_low / 100.0,
             eps=self.epsilon,
         )
+        cheap = objective_kind(self.objective).vectorised
         if self.constraints is None:
-            reach = estimate(lengths, self.robot.r_min, frame0, self.workspace, **kw)
+            # the torque objective runs IK on every target anyway: its count stays exact
+            reach = estimate(
+                lengths, self.robot.r_min, frame0, self.workspace, **kw,
+                allow_estimate=cheap is not None,
+            )  # fmt: skip
         else:
             from core.constrained import estimate_constrained
 
@@ -272,13 +284,16 @@ class Problem:
             )
         reached = reach.reached.copy()
         torque = None
-        cheap = objective_kind(self.objective).vectorised
         if cheap is not None:
             objective = float(cheap(x[None, :])[0])
         else:
             objective, reached, torque = self._torque_objective(lengths, reach)
         n_reached = int(reached.sum())
         fraction = n_reached / self.workspace.n_targets
+        if reach.estimated:
+            # certified below alpha - retry_band (so infeasible); the fraction extrapolated
+            # from the misses IK tried orders such designs in the penalty
+            fraction = reach.fraction
         return Evaluation(
             x=x,
             objective=objective,
@@ -290,4 +305,5 @@ class Problem:
             seconds=time.perf_counter() - t0,
             detail=reach,
             torque=torque,
+            estimated=reach.estimated,
         )

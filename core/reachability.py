@@ -10,7 +10,10 @@ target reached when the replayed tip is within epsilon of the target's centre.
 Modes:
 - ``paper``: 3,000,000 uniform samples; IK only when the FK fraction lies in
   [ik_band_low, alpha), as the paper does.
-- ``fast``: 2**15 scrambled Sobol samples and IK on every miss (tuned by ``crdesign bench``).
+- ``fast``: 2**15 scrambled Sobol samples and IK on every miss (tuned by ``crdesign bench``),
+  except on a design certified to lie more than retry_band below alpha: there IK stops once
+  its failures prove that, and the fraction is extrapolated from the seeded sample of misses
+  tried (``estimated``; docs/METHOD.md, "Estimated reachability far below alpha").
 - ``reference``: the paper's samples extended to 30,000,000 and multi-start IK on every
   remaining target; the ground truth the other two are measured against.
 """
@@ -20,6 +23,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -48,18 +52,36 @@ class ModeSettings:
     ik_retry_seeds: int = 0
     retry_band: float = 1.0
     cached: bool = True
+    # IK on a seeded sample of the misses, stopped once its failures certify the design lies
+    # below alpha - retry_band (then the count is extrapolated and flagged ``estimated``)
+    estimate_far: bool = False
+    ik_give_up: float = 0.7  # see ik.position_ik; the reference runs every seed's budget
+    # the retry pass tries only targets the first pass brought within this many half-widths
+    # of the target (half the cube's edge, or eps for points) of its centre: farther misses
+    # are practically never rescued by more seeds
+    retry_within: float = math.inf
+    # within one pass, a target tries its next seed only while its best tip so far lies
+    # within this many half-widths of the target
+    next_seed_within: float = math.inf
 
 
 MODES: dict[str, ModeSettings] = {
     "paper": ModeSettings(3_000_000, "uniform", False, 3, 40),
-    "fast": ModeSettings(2**15, "sobol", True, 3, 40, ik_retry_seeds=9, retry_band=0.10),
-    "reference": ModeSettings(30_000_000, "uniform", True, 12, 80, ik_retry_seeds=20, cached=False),
+    "fast": ModeSettings(
+        2**15, "sobol", True, 3, 40, ik_retry_seeds=9, retry_band=0.10, estimate_far=True,
+        retry_within=2.0, next_seed_within=6.0,
+    ),
+    "reference": ModeSettings(
+        30_000_000, "uniform", True, 12, 80, ik_retry_seeds=20, cached=False, ik_give_up=0.0
+    ),
 }
 
 MARGIN = 3  # padding cells around the workspace grid where tips are kept as IK seeds
 POOL = 512  # the first samples are always IK seed candidates, for targets far from any tip
 MAX_GRID_CELLS = 2**25  # a voxel grid (padded) the FK pass bins into: 400 MB of tables
 SEED_CELLS = 2**20  # a point list's seed grid is coarsened to at most this many cells
+MIN_BATCH = 64  # the smallest batch of sampled misses IK tries before the stopping test
+SAMPLE_STREAM = 0x5A3D1E  # mixed into the problem's seed for the order misses are sampled in
 
 
 @dataclass
@@ -69,6 +91,9 @@ class Reachability:
     fraction : reached / targets; reached : (K,) bool aligned with workspace.points
     kappa, theta : (K, m) the certificate configuration of each reached target (NaN if not)
     n_fk, n_ik : targets reached by FK samples and by IK; fk_fraction : before IK
+    estimated : fraction is extrapolated from IK on a sample of the misses (only on designs
+    certified to lie below alpha - retry_band); reached then holds the certified targets
+    only, and fraction >= reached.mean(). n_ik_tried : misses IK tried.
     """
 
     mode: str
@@ -83,6 +108,8 @@ class Reachability:
     n_samples: int
     seconds: float
     timings: dict[str, float] = field(default_factory=dict)
+    estimated: bool = False
+    n_ik_tried: int = 0
 
     def to_dict(self, mask: bool = True) -> dict:
         d = {
@@ -94,6 +121,8 @@ class Reachability:
             "n_ik": self.n_ik,
             "fk_fraction": self.fk_fraction,
             "ik_run": self.ik_run,
+            "estimated": self.estimated,
+            "n_ik_tried": self.n_ik_tried,
             "n_samples": self.n_samples,
             "seconds": self.seconds,
             "timings": self.timings,
@@ -212,12 +241,14 @@ def estimate(
     ik_band_low: float = 0.90,
     eps: float = 1.0,
     settings: ModeSettings | None = None,
+    allow_estimate: bool = True,
 ) -> Reachability:
     """Hybrid reachability of the robot with these lengths over the workspace's targets.
 
     lengths : (m, 3) cm; r_min : (m,) cm; frame0 : (4, 3) base frame; alpha, ik_band_low :
     fractions (the paper band [0.90, 0.95)); eps : cm, IK tolerance; seed : the problem's
-    common-random-number seed.
+    common-random-number seed. allow_estimate : False keeps the count exact even where the
+    mode would estimate it far below alpha (the torque objective needs every target's IK).
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {sorted(MODES)}, got {mode!r}")
@@ -296,6 +327,8 @@ def estimate(
 
     run_ik = cfg.ik_every_miss or ws.kind == "points" or ik_band_low <= fk_fraction < alpha
     n_ik = 0
+    n_ik_tried = 0
+    estimate_of: float | None = None  # the extrapolated reached count, when IK stopped early
     missed = np.flatnonzero(~reached)
     if run_ik and missed.size:
         assert pool is not None
@@ -322,18 +355,10 @@ def estimate(
             # a distance that overflows is no neighbour (index n): any seed will do there
             nn = np.minimum(np.asarray(nn).reshape(missed.size, n_all), cand_k.shape[0] - 1)
         box_half = 0.5 * float(ws.pitch) if ws.index is not None else 0.0
-        passes = [(missed, nn[:, :n_first])] if n_first else []
-        if n_all > n_first > 0:
-            passes.append((missed, nn[:, n_first:]))
-        for i, (targets, seeds) in enumerate(passes):
-            if i == 1:
-                # the retry pass only where accuracy can still change the verdict
-                if reached.sum() / k_targets < alpha - cfg.retry_band:
-                    break
-                keep = ~reached[targets]
-                targets, seeds = targets[keep], seeds[keep]
-                if not targets.size:
-                    break
+        residual = np.full(k_targets, np.inf)  # cm, each tried target's best tip distance
+
+        def solve(targets: np.ndarray, seeds: np.ndarray) -> int:
+            """IK on these targets from these candidate seeds; returns how many it reached."""
             sol = position_ik(
                 lengths,
                 r_min_t,
@@ -344,16 +369,36 @@ def estimate(
                 eps=eps,
                 max_iter=cfg.ik_max_iter,
                 box_half=box_half,
+                give_up=cfg.ik_give_up,
+                next_seed_within=cfg.next_seed_within * max(box_half, eps),
             )
+            residual[targets] = sol.residual
             got = targets[sol.success]
             reached[got] = True
             cert_k[got] = sol.kappa[sol.success]
             cert_t[got] = sol.theta[sol.success]
-            n_ik += int(sol.success.sum())
+            return int(sol.success.sum())
+
+        if n_first:
+            if cfg.estimate_far and allow_estimate:
+                n_ik, n_ik_tried, estimate_of = _sampled_first_pass(
+                    solve, missed, nn[:, :n_first], k_targets, n_fk,
+                    alpha - cfg.retry_band, seed,
+                )  # fmt: skip
+            else:
+                n_ik, n_ik_tried = solve(missed, nn[:, :n_first]), missed.size
+        if n_all > n_first > 0 and estimate_of is None:
+            # the retry pass only where accuracy can still change the verdict
+            if reached.sum() / k_targets >= alpha - cfg.retry_band:
+                keep = ~reached[missed]
+                keep &= residual[missed] <= cfg.retry_within * max(box_half, eps)
+                if keep.any():
+                    n_ik += solve(missed[keep], nn[keep, n_first:])
     t_ik = time.perf_counter()
+    n_reached = float(reached.sum()) if estimate_of is None else estimate_of
     return Reachability(
         mode=mode,
-        fraction=float(reached.sum()) / k_targets,
+        fraction=n_reached / k_targets,
         reached=reached,
         kappa=cert_k,
         theta=cert_t,
@@ -369,4 +414,52 @@ def estimate(
             "ik": t_ik - t_verify,
             "seed_cells": float(seen_cells),
         },
+        estimated=estimate_of is not None,
+        n_ik_tried=int(n_ik_tried),
     )
+
+
+def _sampled_first_pass(
+    solve: Callable[[np.ndarray, np.ndarray], int],
+    missed: np.ndarray,
+    seeds: np.ndarray,
+    k_targets: int,
+    n_fk: int,
+    cut: float,
+    seed: int,
+) -> tuple[int, int, float | None]:
+    """The first IK pass over the misses in a seeded random order, in batches, stopped as soon
+    as its failures alone put the design's reachability below the fraction ``cut``.
+
+    However the rest of the misses turned out, the count could then not reach cut, and in
+    particular the design is infeasible and the retry pass would not run: the stop changes no
+    verdict. Per-target IK does not depend on the batch, so a pass that does not stop reaches
+    exactly the targets a single call would. The order is drawn from the problem's common-
+    random-number seed only, so the result is a pure function of (problem, design).
+    Returns (targets reached, misses tried, extrapolated reached count or None if exact).
+    """
+    n = missed.size
+    # the fewest failures f with (k - f) / k < cut, the retry pass's own test negated
+    fails_needed = max(0, math.floor(k_targets * (1.0 - cut)))
+    while fails_needed > 0 and (k_targets - fails_needed + 1) / k_targets < cut:
+        fails_needed -= 1
+    while not (k_targets - fails_needed) / k_targets < cut:
+        fails_needed += 1
+    if fails_needed > n:
+        return solve(missed, seeds), n, None  # the failures can never prove it: exact
+    order = np.random.default_rng([seed, SAMPLE_STREAM]).permutation(n)
+    done = ok = 0
+    while done < n:
+        rest = n - done
+        need = fails_needed - (done - ok)
+        rate = (done - ok) / done if done else 1.0
+        # enough misses for the failures still needed at the failure rate seen so far
+        batch = min(rest, max(MIN_BATCH, math.ceil(need / max(rate, 1.0 / 16.0))))
+        sel = order[done : done + batch]
+        ok += solve(missed[sel], seeds[sel])
+        done += batch
+        if done - ok >= fails_needed:
+            break
+    if done == n:
+        return ok, n, None
+    return ok, done, n_fk + ok + (n - done) * ok / done

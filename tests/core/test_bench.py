@@ -1,6 +1,7 @@
 """The benchmark's measuring pieces: false-positive count and boundary designs."""
 
 import numpy as np
+import pytest
 
 from core.bench import false_positives, fk_rate
 from core.problems import builtin
@@ -40,3 +41,16 @@ def test_constrained_false_positives_are_counted_by_the_exact_checks():
     i = int(np.flatnonzero(ev.reached)[0])
     ev.detail.kappa[i] = [0.0, 0.0, 0.0]  # straight: through the hatch but off the target
     assert constrained_false_positives(p, ev)[1] == 1
+
+
+def test_run_fast_figures_time_a_whole_pooled_run():
+    """A tiny version of the bench's mobile_platform run: every evaluation is counted, the
+    CPU figures are consistent, and a feasible best design is exact."""
+    from core.bench import run_fast_figures
+
+    f = run_fast_figures(progress=False, workers=2, population=6, generations=2)
+    assert f["run_fast_evaluations"] == 12 and f["run_fast_workers"] == 2
+    assert f["run_fast_s"] > 0 and f["run_fast_cpu_s"] > 0
+    assert f["run_fast_cpu_ms_per_eval"] == pytest.approx(1000 * f["run_fast_cpu_s"] / 12)
+    assert 0.0 <= f["run_fast_below_band_share"] <= 1.0
+    assert f["run_fast_best_exact"] in (True, None)

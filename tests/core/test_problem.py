@@ -140,4 +140,38 @@ def test_unreachable_weld_points_make_the_design_infeasible():
     p = builtin("spot_welding")
     ev = p.evaluate(np.array(p.robot.lower), mode="fast")
     assert not ev.feasible and ev.reachability < 1.0
+    assert not ev.estimated  # the torque objective keeps every count exact
     assert len(ev.torque["cost"]) == 32 and ev.objective > 0
+
+
+def test_estimated_evaluations_are_certified_infeasible_and_the_rest_exact():
+    """Random mobile_platform designs: an evaluation flagged estimated is infeasible and its
+    exact reachability lies below alpha - retry_band; every other evaluation, the feasible
+    ones included, equals the exact count. The penalty uses the estimated fraction."""
+    from core.reachability import MODES, estimate
+
+    p = builtin("mobile_platform")
+    lo, hi = p.robot.bounds
+    rng = np.random.default_rng(4)
+    X = lo + rng.random((10, lo.size)) * (hi - lo)
+    X = np.vstack([X, p.default_design])
+    cut = p.alpha / 100.0 - MODES["fast"].retry_band
+    flags = []
+    for x in X:
+        ev = p.evaluate(x, mode="fast")
+        exact = estimate(
+            p.robot.lengths_of(x), p.robot.r_min, p.robot.frame0, p.workspace, mode="fast",
+            seed=p.seed, alpha=p.alpha / 100.0, eps=p.epsilon, allow_estimate=False,
+        )  # fmt: skip
+        flags.append(ev.estimated)
+        assert ev.to_dict()["estimated"] == ev.estimated == ev.detail.estimated
+        if ev.estimated:
+            assert not ev.feasible and exact.fraction < cut and ev.reachability < cut
+            assert np.all(exact.reached[ev.reached])
+            assert abs(ev.reachability - exact.fraction) < 0.05
+        else:
+            assert ev.reachability == exact.fraction
+            np.testing.assert_array_equal(ev.reached, exact.reached)
+        assert ev.fitness == pytest.approx(p.penalty_fitness(ev.objective, ev.reachability))
+    assert any(flags) and not all(flags)
+    assert not flags[-1]  # the default design is feasible: exact

@@ -37,7 +37,11 @@ def replay(k, t, lengths=LENGTHS):
 
 @pytest.mark.parametrize("mode", ["fast", "paper"])
 def test_every_certificate_reaches_its_target(box, mode):
-    r = estimate(LENGTHS, R_MIN, FRAME, box, mode=mode, settings=SMALL if mode == "paper" else None)
+    r = estimate(
+        LENGTHS, R_MIN, FRAME, box, mode=mode, settings=SMALL if mode == "paper" else None,
+        allow_estimate=False,
+    )  # fmt: skip
+    assert not r.estimated
     idx = np.flatnonzero(r.reached)
     assert 0 < idx.size < box.n_targets
     assert r.n_fk + r.n_ik == idx.size
@@ -45,6 +49,58 @@ def test_every_certificate_reaches_its_target(box, mode):
     tips = replay(r.kappa[idx], r.theta[idx])
     assert np.all(in_target(box, tips, idx, 1.0))
     assert np.all(np.isnan(r.kappa[~r.reached]))
+
+
+def test_far_below_alpha_the_fraction_is_estimated_from_a_certified_sample(box):
+    """The box is about 11 % reachable: with alpha 95 % the fast mode stops IK once its
+    failures prove the design lies below alpha - retry_band and extrapolates the sample;
+    the certified targets are a subset of the exact ones and the estimate is close."""
+    exact = estimate(LENGTHS, R_MIN, FRAME, box, mode="fast", alpha=0.95, allow_estimate=False)
+    r = estimate(LENGTHS, R_MIN, FRAME, box, mode="fast", alpha=0.95)
+    k = box.n_targets
+    assert r.estimated and not exact.estimated
+    assert r.n_ik_tried < exact.n_ik_tried
+    assert np.all(exact.reached[r.reached])  # every certified target is one the exact run has
+    assert r.n_fk == exact.n_fk and r.n_fk + r.n_ik == r.reached.sum()
+    # the stop is a proof: the misses IK failed on leave too few targets for alpha - band
+    band = MODES["fast"].retry_band
+    failed = r.n_ik_tried - r.n_ik
+    assert (k - failed) / k < 0.95 - band
+    assert exact.fraction < 0.95 - band
+    assert r.fraction >= r.reached.mean()
+    assert abs(r.fraction - exact.fraction) < 0.03
+    # the extrapolation itself: the share of the sample IK reached, over the untried misses
+    n_miss = k - r.n_fk
+    expect = r.n_fk + r.n_ik + (n_miss - r.n_ik_tried) * r.n_ik / r.n_ik_tried
+    assert r.fraction == pytest.approx(expect / k, rel=1e-12)
+    assert r.to_dict(mask=False)["estimated"] is True
+
+
+def test_near_alpha_the_count_is_exact(box):
+    """With alpha just above the exact fraction (inside the band) nothing is estimated and the
+    result equals the exact run bit for bit, certificates included; the same holds with
+    alpha at or below the fraction (feasible)."""
+    exact = estimate(LENGTHS, R_MIN, FRAME, box, mode="fast", alpha=0.95, allow_estimate=False)
+    for alpha in (exact.fraction + 0.05, exact.fraction + 0.099, exact.fraction, 0.01):
+        e = estimate(LENGTHS, R_MIN, FRAME, box, mode="fast", alpha=alpha, allow_estimate=False)
+        r = estimate(LENGTHS, R_MIN, FRAME, box, mode="fast", alpha=alpha)
+        assert not r.estimated
+        assert r.fraction == e.fraction and r.n_ik_tried == e.n_ik_tried
+        np.testing.assert_array_equal(r.reached, e.reached)
+        np.testing.assert_array_equal(r.kappa, e.kappa)
+        np.testing.assert_array_equal(r.theta, e.theta)
+
+
+def test_the_sample_of_misses_is_seeded_by_the_problem_seed(box):
+    """Same seed, same estimate; the sampled order comes from the seed, not global state."""
+    a = estimate(LENGTHS, R_MIN, FRAME, box, mode="fast", seed=5)
+    np.random.seed(1)
+    np.random.random(100)
+    b = estimate(LENGTHS, R_MIN, FRAME, box, mode="fast", seed=5)
+    assert a.estimated and b.estimated
+    assert a.fraction == b.fraction and a.n_ik_tried == b.n_ik_tried
+    np.testing.assert_array_equal(a.reached, b.reached)
+    np.testing.assert_array_equal(a.kappa, b.kappa)
 
 
 def test_fk_hits_are_in_the_targets_cube(box):
