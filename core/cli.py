@@ -129,7 +129,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             f"(FK {d.n_fk}, IK {d.n_ik}; FK alone {100 * d.fk_fraction:.2f} %)"
         )
     unit = objective_kind(problem.objective).unit
-    print(f"reachability {100 * ev.reachability:.2f} % (required {problem.alpha:g} %)")
+    est = ", estimated: certified far below it" if ev.estimated else ""
+    print(f"reachability {100 * ev.reachability:.2f} % (required {problem.alpha:g} %{est})")
     print(f"objective    {ev.objective:.3f} {unit} ({problem.objective})")
     print(f"fitness      {ev.fitness:.3f}")
     print(f"feasible     {'yes' if ev.feasible else 'no'}")

@@ -22,8 +22,8 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -68,8 +68,16 @@ class ModeSettings:
 MODES: dict[str, ModeSettings] = {
     "paper": ModeSettings(3_000_000, "uniform", False, 3, 40),
     "fast": ModeSettings(
-        2**15, "sobol", True, 3, 40, ik_retry_seeds=9, retry_band=0.10, estimate_far=True,
-        retry_within=2.0, next_seed_within=6.0,
+        2**15,
+        "sobol",
+        True,
+        3,
+        40,
+        ik_retry_seeds=9,
+        retry_band=0.10,
+        estimate_far=True,
+        retry_within=2.0,
+        next_seed_within=6.0,
     ),
     "reference": ModeSettings(
         30_000_000, "uniform", True, 12, 80, ik_retry_seeds=20, cached=False, ik_give_up=0.0

@@ -62,6 +62,9 @@ def result_dict(run: Run, best_eval: Evaluation | None) -> dict[str, Any]:
         }
         if best_eval is not None:
             out["best"]["reached"] = best_eval.reached.astype(int).tolist()
+            # a feasible design's count is always exact (docs/METHOD.md, "Estimated
+            # reachability far below alpha"): False, recorded so that readers need not assume
+            out["best"]["estimated"] = best_eval.estimated
             out["best"].update(certificate_directions(p, best_eval))
             out["view"] = design_view(p, best_eval)
     return out

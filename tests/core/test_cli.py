@@ -69,7 +69,7 @@ def test_optimize_writes_the_report_and_resumes(tmp_path):
                                "mode": "fast"}  # fmt: skip
     best = res["best"]
     assert set(best["lengths"]) == {"l_b1", "l_s1", "l_b2", "l_s2", "l_b3", "l_s3", "l_t3"}
-    assert best["feasible"] and best["reachability"] >= 0.95
+    assert best["feasible"] and best["reachability"] >= 0.95 and best["estimated"] is False
     assert len(best["reached"]) == 1758 and sum(best["reached"]) / 1758 == best["reachability"]
     assert (out / "history.csv").read_text().count("\n") == 3  # header + 2 generations
     # resume to 3 generations equals a straight 3-generation run

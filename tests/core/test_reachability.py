@@ -94,8 +94,8 @@ def test_near_alpha_the_count_is_exact(box):
 def test_the_sample_of_misses_is_seeded_by_the_problem_seed(box):
     """Same seed, same estimate; the sampled order comes from the seed, not global state."""
     a = estimate(LENGTHS, R_MIN, FRAME, box, mode="fast", seed=5)
-    np.random.seed(1)
-    np.random.random(100)
+    np.random.seed(1)  # noqa: NPY002 - disturbs the global state on purpose
+    np.random.random(100)  # noqa: NPY002
     b = estimate(LENGTHS, R_MIN, FRAME, box, mode="fast", seed=5)
     assert a.estimated and b.estimated
     assert a.fraction == b.fraction and a.n_ik_tried == b.n_ik_tried
