@@ -143,7 +143,8 @@ def arc_terms_and_derivs(kappa: float, ls: float):
         sk = ls * (1.0 - p2 / 6.0 * (1.0 - p2 / 20.0))
         ck = ls * phi * (0.5 - p2 / 24.0 * (1.0 - p2 / 30.0))
     else:
-        inv = 1.0 / kappa
+        # kappa is 0 here only with a non-finite length (phi NaN): no division by zero
+        inv = 1.0 / kappa if kappa != 0.0 else 0.0
         sk = s * inv
         ck = omc * inv
     if abs(phi) < _DERIV_SERIES_PHI:
