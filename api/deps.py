@@ -1,13 +1,18 @@
-"""Typed dependencies: the settings, the job store and the caller (from the bearer token)."""
+"""Typed dependencies: the settings, the job store, the build processes and the caller (from
+the bearer token)."""
 
 from __future__ import annotations
 
+import re
 import secrets
 from typing import Annotated
 
-from fastapi import Depends, HTTPException, Request, status
+from fastapi import Depends, HTTPException, Path, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from fastapi.security.utils import get_authorization_scheme_param
 
+from api.builds import BuildPool
+from core.spec import ID_PATTERN
 from worker.settings import Settings
 from worker.store import JobStore
 
@@ -22,10 +27,38 @@ def get_store(request: Request) -> JobStore:
     return store
 
 
+def get_builds(request: Request) -> BuildPool:
+    """The app's build processes (started with the app, or at first use)."""
+    state = request.app.state
+    with state.builds_lock:
+        if state.builds is None:
+            s: Settings = state.settings
+            state.builds = BuildPool(s.build_workers, s.build_time_limit, s.build_memory_mb)
+        pool: BuildPool = state.builds
+    return pool
+
+
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 StoreDep = Annotated[JobStore, Depends(get_store)]
+BuildsDep = Annotated[BuildPool, Depends(get_builds)]
 
 _bearer = HTTPBearer(auto_error=False, description="An API token: `Authorization: Bearer <token>`")
+
+
+def owner_for(settings: Settings, authorization: str) -> str | None:
+    """The owner of an Authorization header's bearer token; None for no known token."""
+    scheme, token = get_authorization_scheme_param(authorization)
+    given = token.encode() if scheme.lower() == "bearer" and token else b""
+    return _owner(settings, given)
+
+
+def _owner(settings: Settings, given: bytes) -> str | None:
+    # compare with every token in constant time: response times must not leak prefixes
+    owner = None
+    for token, who in settings.api_tokens.items():
+        if secrets.compare_digest(token.encode(), given):
+            owner = who
+    return owner
 
 
 def get_owner(
@@ -33,12 +66,7 @@ def get_owner(
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
 ) -> str:
     """The owner the bearer token maps to; 401 without a known token."""
-    given = credentials.credentials.encode() if credentials else b""
-    # compare with every token in constant time: response times must not leak prefixes
-    owner = None
-    for token, who in settings.api_tokens.items():
-        if secrets.compare_digest(token.encode(), given):
-            owner = who
+    owner = _owner(settings, credentials.credentials.encode() if credentials else b"")
     if owner is None:
         raise HTTPException(
             status.HTTP_401_UNAUTHORIZED,
@@ -49,3 +77,13 @@ def get_owner(
 
 
 Owner = Annotated[str, Depends(get_owner)]
+
+JobId = Annotated[str, Path(description="A job id (32 hex digits).")]
+WorkspaceId = Annotated[str, Path(description="A workspace id (32 hex digits).")]
+_ID = re.compile(ID_PATTERN.removeprefix("^").removesuffix("$"))
+
+
+def is_id(value: str) -> bool:
+    """Whether value can be a job or workspace id: checked before it reaches the store
+    (whatever else a client puts in the path is simply not found)."""
+    return _ID.fullmatch(value) is not None

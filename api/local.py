@@ -191,7 +191,7 @@ class Service:
         deadline = time.time() + timeout
         while time.time() < deadline:
             r = httpx.get(f"{self.url}/readyz", timeout=5)
-            if r.json()["redis"] and len(r.json()["workers"]) >= workers:
+            if r.json()["redis"] and r.json()["workers"] >= workers:
                 return
             time.sleep(0.2)
         raise RuntimeError(f"workers not ready: {r.text}")

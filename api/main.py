@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import math
+import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
@@ -13,7 +15,9 @@ from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
-from api.routes import health, jobs, meta, web, workspaces
+from api import guard
+from api.builds import BuildBusy, BuildPool
+from api.routes import docs, health, jobs, meta, web, workspaces
 from worker.settings import Settings, get_settings
 from worker.store import JobStore
 
@@ -21,7 +25,19 @@ DESCRIPTION = """Finds optimal designs of multi-joint continuum robots.
 
 Upload a workspace STL (or use a built-in problem or a point list), submit a job, follow
 it through `GET /v1/jobs/{id}` or the Server-Sent Events of `/v1/jobs/{id}/events`, then
-fetch `/v1/jobs/{id}/result`. Every `/v1` call needs `Authorization: Bearer <token>`."""
+fetch `/v1/jobs/{id}/result`. Every `/v1` call needs `Authorization: Bearer <token>`.
+
+Limits: a request body of at most `CRDESIGN_MAX_BODY_BYTES` (an upload
+`CRDESIGN_MAX_UPLOAD_BYTES`), else 413; a workspace built within `CRDESIGN_BUILD_TIME_LIMIT`
+seconds and `CRDESIGN_BUILD_MEMORY_MB` MiB, else 422; ids are 32 hexadecimal digits."""
+EXCERPT = 100  # characters of an offending input a 422 shows
+MSG = 500  # characters of a message
+MAX_ERRORS = 20  # errors a 422 lists
+Responses = dict[int | str, dict[str, Any]]
+UNAUTHORIZED: Responses = {401: {"description": "No known bearer token"}}
+TOO_LARGE: Responses = {413: {"description": "The request body is over its limit"}}
+BUSY: Responses = {503: {"description": "Every workspace builder is busy, or the job store "
+                         "is unavailable; nothing was created. Retry later"}}  # fmt: skip
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -30,28 +46,84 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        with app.state.builds_lock:  # their processes start now, not at the first upload
+            if app.state.builds is None:
+                app.state.builds = BuildPool(
+                    settings.build_workers, settings.build_time_limit, settings.build_memory_mb
+                )
         yield
         store.r.close()
+        with app.state.builds_lock:
+            if app.state.builds is not None:
+                app.state.builds.close()
+                app.state.builds = None
 
-    app = FastAPI(title="crdesign", description=DESCRIPTION, version="0.1.0", lifespan=lifespan)
+    app = FastAPI(
+        title="crdesign", description=DESCRIPTION, version="0.1.0", lifespan=lifespan,
+        docs_url=None, redoc_url=None,  # served by api.routes.docs, from this package
+    )  # fmt: skip
     app.state.settings = settings
     app.state.store = store
+    app.state.builds = None
+    app.state.builds_lock = threading.Lock()
+    guard.install(app, settings)
     app.add_exception_handler(RequestValidationError, _validation_error)
     app.add_exception_handler(redis.RedisError, _store_error)
+    app.add_exception_handler(BuildBusy, _busy)
+    app.include_router(docs.router)
     app.include_router(health.router)
-    app.include_router(meta.router)
-    app.include_router(workspaces.router)
-    app.include_router(jobs.router)
+    app.include_router(meta.router, responses=UNAUTHORIZED)
+    app.include_router(workspaces.router, responses={**UNAUTHORIZED, **TOO_LARGE, **BUSY})
+    app.include_router(jobs.router, responses={**UNAUTHORIZED, **TOO_LARGE, **BUSY})
     app.include_router(web.router)
     return app
 
 
 async def _validation_error(request: Request, exc: Exception) -> JSONResponse:
-    # FastAPI's own handler, except that inputs such as NaN (which Python's JSON parser
-    # accepts) are echoed as strings: JSON has no NaN and the default would fail with a 500
+    # FastAPI's own handler, except that an offending input is shown as a short excerpt
+    # (a client's megabytes are not echoed back), and inputs such as NaN (which Python's
+    # JSON parser accepts) as strings: JSON has no NaN and the default would fail with a 500
     assert isinstance(exc, RequestValidationError)
-    detail = _finite(jsonable_encoder(exc.errors()))
+    errors = [{**e, **{k: _excerpt(e[k], MSG if k == "msg" else EXCERPT)
+                       for k in ("input", "msg", "ctx") if k in e}}
+              for e in exc.errors()[:MAX_ERRORS]]  # fmt: skip
+    detail = _finite(jsonable_encoder(errors))
     return JSONResponse({"detail": detail}, status_code=422)
+
+
+def _excerpt(v: Any, limit: int) -> Any:
+    """v itself when short, else the start of its text (JSON for containers) and "…"."""
+    if isinstance(v, dict) and len(v) <= 5 and all(isinstance(k, str) for k in v):
+        return {k: _excerpt(x, limit) for k, x in v.items()}  # e.g. ctx, each value alone
+    if v is None or isinstance(v, bool | float) or (isinstance(v, int) and abs(v) < 2**63):
+        return v
+    if isinstance(v, str):
+        return v if len(v) <= limit else v[:limit] + "…"
+    head, cut = _head(v)
+    text = json.dumps(jsonable_encoder(head), default=repr)
+    if not cut and len(text) <= limit:
+        return v
+    return text[:limit] + "…"
+
+
+def _head(v: Any, depth: int = 0) -> tuple[Any, bool]:
+    """(the first items of every (nested) container, whether anything was left out)."""
+    n = 10
+    if isinstance(v, dict | list | tuple) and depth >= 8:
+        return "…", True
+    if isinstance(v, dict):
+        items = [(str(k), _head(x, depth + 1)) for k, x in list(v.items())[:n]]
+        return {k: h for k, (h, _) in items}, len(v) > n or any(c for _, (_, c) in items)
+    if isinstance(v, list | tuple):
+        heads = [_head(x, depth + 1) for x in v[:n]]
+        return [h for h, _ in heads], len(v) > n or any(c for _, c in heads)
+    if isinstance(v, str | bytes):
+        return v[:EXCERPT], len(v) > EXCERPT
+    return v, False
+
+
+async def _busy(request: Request, exc: Exception) -> JSONResponse:
+    return JSONResponse({"detail": str(exc)}, status_code=503, headers={"Retry-After": "10"})
 
 
 async def _store_error(request: Request, exc: Exception) -> JSONResponse:

@@ -211,4 +211,7 @@ class WorkspacePreviewPublic(WorkspacePublic):
 
 class Readiness(BaseModel):
     redis: bool
-    workers: list[str]
+    workers: int = Field(description="Workers alive (a heartbeat within its time to live).")
+    worker_names: list[str] | None = Field(
+        default=None, description="Their names; only with the metrics token."
+    )

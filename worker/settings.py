@@ -29,6 +29,19 @@ class Settings(BaseSettings):
         "its tokens are added to api_tokens when that is set, else they are the tokens",
     )
     max_upload_bytes: int = Field(20 * 2**20, gt=0)
+    # every other request body (a job spec): refused with 413 as its bytes arrive, before
+    # it is parsed
+    max_body_bytes: int = Field(8 * 2**20, gt=0)
+    # the API builds workspaces (uploads, and the targets of a job spec it validates) in
+    # build_workers processes of its own, each limited to build_memory_mb MiB of address
+    # space; a build is stopped after build_time_limit s (and one waiting longer than that
+    # for a free process is refused with 503)
+    build_workers: int = Field(2, ge=1)
+    build_time_limit: float = Field(20.0, gt=0)
+    build_memory_mb: int = Field(3072, ge=256)
+    # /metrics and /readyz show per-owner figures and worker names only to this bearer
+    # token (none: never)
+    metrics_token: str | None = Field(None, min_length=16)
     max_targets: int = Field(50_000, gt=0)
     max_population: int = Field(1_000, gt=1)
     max_generations: int = Field(500, gt=0)

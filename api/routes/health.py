@@ -1,19 +1,42 @@
-"""Liveness, readiness and Prometheus metrics (no token needed)."""
+"""Liveness, readiness and Prometheus metrics (no token needed). Per-owner figures and the
+workers' names (host names) are shown only to the metrics token (CRDESIGN_METRICS_TOKEN)."""
 
 from __future__ import annotations
 
+import secrets
 from collections.abc import Iterator
+from typing import Annotated
 
 import redis
-from fastapi import APIRouter, Response, status
+from fastapi import APIRouter, Depends, Response, status
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from prometheus_client import CONTENT_TYPE_LATEST, CollectorRegistry, generate_latest
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Metric
 
-from api.deps import StoreDep
+from api.deps import SettingsDep, StoreDep
 from api.schemas import Readiness
-from worker.store import JobStore
+from worker.settings import Settings
+from worker.store import JobStore, P
 
 router = APIRouter(tags=["health"])
+_metrics_bearer = HTTPBearer(
+    auto_error=False,
+    scheme_name="MetricsToken",
+    description="The metrics token, for per-owner figures and worker names (optional)",
+)
+
+
+def operator(
+    settings: SettingsDep,
+    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_metrics_bearer)],
+) -> bool:
+    """Whether the caller gave the metrics token (any other token, or none, sees less)."""
+    want = settings.metrics_token
+    given = credentials.credentials if credentials else ""
+    return want is not None and secrets.compare_digest(want.encode(), given.encode())
+
+
+Operator = Annotated[bool, Depends(operator)]
 
 
 @router.get("/healthz")
@@ -22,9 +45,14 @@ def healthz() -> dict[str, str]:
     return {"status": "ok"}
 
 
-@router.get("/readyz", responses={503: {"model": Readiness, "description": "Not ready"}})
-def readyz(store: StoreDep, response: Response) -> Readiness:
-    """Ready when Redis answers and at least one worker sent a heartbeat."""
+@router.get(
+    "/readyz",
+    responses={503: {"model": Readiness, "description": "Not ready"}},
+    response_model_exclude_none=True,
+)
+def readyz(store: StoreDep, response: Response, full: Operator) -> Readiness:
+    """Ready when Redis answers and at least one worker sent a heartbeat; the workers'
+    names only with the metrics token."""
     up = store.ping()
     try:
         workers = store.workers() if up else []
@@ -32,15 +60,16 @@ def readyz(store: StoreDep, response: Response) -> Readiness:
         up, workers = False, []
     if not (up and workers):
         response.status_code = status.HTTP_503_SERVICE_UNAVAILABLE
-    return Readiness(redis=up, workers=workers)
+    return Readiness(redis=up, workers=len(workers), worker_names=workers if full else None)
 
 
 class _StoreCollector:
     """Job counts and evaluation totals, read from the store at every scrape (any API
     process reports the same numbers)."""
 
-    def __init__(self, store: JobStore):
+    def __init__(self, store: JobStore, owners: list[str] | None = None):
         self.store = store
+        self.owners = owners  # None: no per-owner figures
 
     def collect(self) -> Iterator[Metric]:
         jobs = GaugeMetricFamily("crdesign_jobs", "Jobs by state.", labels=["state"])
@@ -56,11 +85,32 @@ class _StoreCollector:
             "Seconds spent in recorded evaluations.",
             totals.get("eval_seconds", 0.0),
         )
+        if self.owners is not None:
+            active = GaugeMetricFamily(
+                "crdesign_owner_active_jobs", "Queued and running jobs by owner.", labels=["owner"]
+            )
+            pipe = self.store.r.pipeline()
+            for owner in self.owners:
+                pipe.scard(f"{P}owner:{owner}:active")
+            for owner, n in zip(self.owners, pipe.execute(), strict=True):
+                active.add_metric([owner], n)
+            yield active
+            live = GaugeMetricFamily(
+                "crdesign_worker_up", "Workers alive, by name.", labels=["worker"]
+            )
+            for name in self.store.workers():
+                live.add_metric([name], 1)
+            yield live
 
 
 @router.get("/metrics", response_class=Response, responses={200: {"content": {"text/plain": {}}}})
-def metrics(store: StoreDep) -> Response:
-    """Prometheus text format."""
+def metrics(store: StoreDep, settings: SettingsDep, full: Operator) -> Response:
+    """Prometheus text format: jobs by state and evaluation totals; with the metrics token
+    also the active jobs of each owner and the live workers by name."""
     registry = CollectorRegistry(auto_describe=False)
-    registry.register(_StoreCollector(store))
+    registry.register(_StoreCollector(store, _owners(settings) if full else None))
     return Response(generate_latest(registry), media_type=CONTENT_TYPE_LATEST)
+
+
+def _owners(settings: Settings) -> list[str]:
+    return sorted(set(settings.api_tokens.values()))

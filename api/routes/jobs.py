@@ -14,8 +14,10 @@ import pydantic
 from fastapi import APIRouter, Header, HTTPException, Query, Request, Response, status
 from fastapi.responses import StreamingResponse
 
-from api.deps import Owner, SettingsDep, StoreDep
+from api.builds import BuildPool
+from api.deps import BuildsDep, JobId, Owner, SettingsDep, StoreDep, is_id
 from api.schemas import JobCreate, JobPublic, JobsPublic
+from core.spec import ProblemSpec
 from core.workspace import Placement, Workspace
 from worker import jobs
 from worker.celery_app import app as celery
@@ -30,7 +32,7 @@ STREAM_ID = r"^\d+(-\d+)?$"
 
 
 def _owned(store: JobStore, owner: str, job_id: str) -> dict[str, Any]:
-    job = store.owned_job(owner, job_id)
+    job = store.owned_job(owner, job_id) if is_id(job_id) else None
     if job is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, "job not found")
     return job
@@ -59,16 +61,11 @@ def _unprocessable(message: str) -> HTTPException:
 
 
 def _validated(
-    spec: JobCreate, owner: str, store: JobStore, settings: Settings
+    spec: JobCreate, owner: str, store: JobStore, settings: Settings, builds: BuildPool
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """(the spec with its effective run settings, the job's info for clients), once
-    everything a worker would refuse has been refused, before anything is created."""
-
-    def owned_workspace(wid: str, pitch: float, placement: Placement) -> Workspace:
-        return jobs.stored_workspace(
-            store, wid, pitch, placement, owner=owner, max_targets=settings.max_targets
-        )
-
+    everything a worker would refuse has been refused, before anything is created. The
+    workspace is built in a build process (time and memory limits), not here."""
     block = spec.problem.workspace
     uploaded = store.workspace_summary(owner, block.id) if block.id is not None else None
     if uploaded is not None:
@@ -81,13 +78,30 @@ def _validated(
         spec = spec.model_copy(update={"problem": problem})
     given = spec.model_dump(mode="json", exclude={"problem"})
     try:
-        run, info = jobs.prepare(
-            spec.problem, given, owned_workspace, settings,
-            files=lambda wid: jobs.uploaded_file(store, wid, owner),
-        )  # fmt: skip
+        run, info = builds.run(_prepare, spec.problem, given, owner, settings)
     except ValueError as exc:
         raise _unprocessable(str(exc)) from exc
     return {**spec.model_dump(mode="json"), **run}, info
+
+
+def _prepare(
+    problem: ProblemSpec, given: dict[str, Any], owner: str, settings: Settings
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """jobs.prepare in a build process, reading the owner's uploads from the store itself."""
+    store = JobStore.from_url(settings.redis_url, retention=settings.retention_seconds)
+
+    def owned_workspace(wid: str, pitch: float, placement: Placement) -> Workspace:
+        return jobs.stored_workspace(
+            store, wid, pitch, placement, owner=owner, max_targets=settings.max_targets
+        )
+
+    try:
+        return jobs.prepare(
+            problem, given, owned_workspace, settings,
+            files=lambda wid: jobs.uploaded_file(store, wid, owner),
+        )  # fmt: skip
+    finally:
+        store.r.close()
 
 
 def _start(settings: Settings, job_id: str) -> None:
@@ -111,6 +125,7 @@ def create_job(
     owner: Owner,
     store: StoreDep,
     settings: SettingsDep,
+    builds: BuildsDep,
     response: Response,
     idempotency_key: Annotated[
         str | None,
@@ -118,7 +133,7 @@ def create_job(
     ] = None,
 ) -> JobPublic:
     """Queue a job. Nothing is created unless the whole spec is valid (422 otherwise)."""
-    spec_json, info = _validated(spec, owner, store, settings)
+    spec_json, info = _validated(spec, owner, store, settings, builds)
     try:
         jid, created = store.create_job(
             owner, spec_json, total=spec_json["population"] * spec_json["generations"],
@@ -161,7 +176,7 @@ def list_jobs(owner: Owner, store: StoreDep) -> JobsPublic:
 
 
 @router.get("/{job_id}", responses=NOT_FOUND)
-def read_job(job_id: str, owner: Owner, store: StoreDep) -> JobPublic:
+def read_job(job_id: JobId, owner: Owner, store: StoreDep) -> JobPublic:
     """A snapshot: state, progress, best design so far and the per-generation history."""
     job = _owned(store, owner, job_id)
     return _public(job, store.history(job_id))
@@ -171,7 +186,7 @@ def read_job(job_id: str, owner: Owner, store: StoreDep) -> JobPublic:
     "/{job_id}/result",
     responses={**NOT_FOUND, 409: {"description": "The job has not succeeded"}},
 )
-def read_result(job_id: str, owner: Owner, store: StoreDep) -> dict[str, Any]:
+def read_result(job_id: JobId, owner: Owner, store: StoreDep) -> dict[str, Any]:
     """The result of a succeeded job: problem, settings, best design, history."""
     job = _owned(store, owner, job_id)
     result = store.result(job_id) if job["state"] == "succeeded" else None
@@ -188,7 +203,7 @@ def read_result(job_id: str, owner: Owner, store: StoreDep) -> dict[str, Any]:
     status_code=status.HTTP_202_ACCEPTED,
     responses={**NOT_FOUND, 409: {"description": "The job has already finished"}},
 )
-def cancel_job(job_id: str, owner: Owner, store: StoreDep) -> JobPublic:
+def cancel_job(job_id: JobId, owner: Owner, store: StoreDep) -> JobPublic:
     """Stop a queued or running job; evaluations in flight finish but count for nothing."""
     _owned(store, owner, job_id)
     if not store.cancel(job_id):  # atomic: the job may finish at this very moment
@@ -213,7 +228,7 @@ def cancel_job(job_id: str, owner: Owner, store: StoreDep) -> JobPublic:
     },
 )
 async def job_events(
-    job_id: str,
+    job_id: JobId,
     request: Request,
     owner: Owner,
     store: StoreDep,

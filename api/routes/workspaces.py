@@ -13,7 +13,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.routing import APIRoute
 from starlette.types import Message
 
-from api.deps import Owner, SettingsDep, StoreDep, get_settings
+from api.deps import BuildsDep, Owner, SettingsDep, StoreDep, WorkspaceId, get_settings, is_id
 from api.schemas import WorkspacePreview, WorkspacePreviewPublic, WorkspacePublic
 from core.preview import place_file
 from core.spec import PLACEMENT_FIELDS, PlacementSpec, WorkspaceSpec
@@ -114,6 +114,7 @@ def create_workspace(
     owner: Owner,
     store: StoreDep,
     settings: SettingsDep,
+    builds: BuildsDep,
     file: Annotated[
         UploadFile,
         File(
@@ -147,8 +148,9 @@ def create_workspace(
     except pydantic.ValidationError as exc:
         raise _invalid(exc) from exc
     try:
-        ws, summary = place_file(
-            data, label, pitch, placement,
+        # in a build process: time and memory limits, the API stays responsive
+        ws, summary = builds.run(
+            place_file, data, label, pitch, placement,
             max_voxels=settings.max_targets, max_points=settings.max_targets,
         )  # fmt: skip
     except ValueError as exc:
@@ -165,12 +167,17 @@ def create_workspace(
     },
 )
 def preview_workspace(
-    workspace_id: str, body: WorkspacePreview, owner: Owner, store: StoreDep, settings: SettingsDep
+    workspace_id: WorkspaceId,
+    body: WorkspacePreview,
+    owner: Owner,
+    store: StoreDep,
+    settings: SettingsDep,
+    builds: BuildsDep,
 ) -> WorkspacePreviewPublic:
     """The uploaded file placed as a job's workspace block would place it (a field left out
     takes the upload's), with the robot's base pose and reach when a robot is given, the
     hints in words, and up to `points` targets to draw. Nothing is stored."""
-    summary = store.workspace_summary(owner, workspace_id)
+    summary = store.workspace_summary(owner, workspace_id) if is_id(workspace_id) else None
     if summary is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, "workspace not found")
     data = store.workspace_file(workspace_id)
@@ -189,8 +196,8 @@ def preview_workspace(
         raise _invalid(exc) from exc
     try:
         robot = body.robot.to_robot() if body.robot is not None else None
-        _, info = place_file(
-            data, summary["source"], float(block.pitch), block.placement(),
+        _, info = builds.run(
+            place_file, data, summary["source"], float(block.pitch), block.placement(),
             max_voxels=settings.max_targets, max_points=settings.max_targets, robot=robot,
             epsilon=body.epsilon, alpha=body.alpha, points=body.points,
         )  # fmt: skip
@@ -200,8 +207,8 @@ def preview_workspace(
 
 
 @router.get("/{workspace_id}", responses={404: {"description": "Not found"}})
-def read_workspace(workspace_id: str, owner: Owner, store: StoreDep) -> WorkspacePublic:
-    summary = store.workspace_summary(owner, workspace_id)
+def read_workspace(workspace_id: WorkspaceId, owner: Owner, store: StoreDep) -> WorkspacePublic:
+    summary = store.workspace_summary(owner, workspace_id) if is_id(workspace_id) else None
     if summary is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, "workspace not found")
     return WorkspacePublic(**summary)

@@ -3,6 +3,9 @@
 import pytest
 from api_helpers import ALICE, JOB, submit
 
+METRICS_TOKEN = "metrics-0123456789abcdef"
+METRICS = {"Authorization": f"Bearer {METRICS_TOKEN}"}
+
 PROTECTED = [
     ("get", "/v1/jobs"),
     ("post", "/v1/jobs"),
@@ -34,15 +37,24 @@ def test_healthz(client):
 
 def test_readyz_needs_a_worker_heartbeat(client, store):
     r = client.get("/readyz")
-    assert (r.status_code, r.json()) == (503, {"redis": True, "workers": []})
-    store.heartbeat("w1", 30)
+    assert (r.status_code, r.json()) == (503, {"redis": True, "workers": 0})
+    store.heartbeat("w1@host-a", 30)
     r = client.get("/readyz")
-    assert (r.status_code, r.json()) == (200, {"redis": True, "workers": ["w1"]})
+    assert (r.status_code, r.json()) == (200, {"redis": True, "workers": 1})
+
+
+def test_readyz_names_the_workers_to_the_metrics_token_only(make_client, store):
+    client = make_client(metrics_token=METRICS_TOKEN)
+    store.heartbeat("w1@host-a", 30)
+    full = {"redis": True, "workers": 1, "worker_names": ["w1@host-a"]}
+    assert client.get("/readyz", headers=METRICS).json() == full
+    for headers in [{}, ALICE, {"Authorization": "Bearer not-the-metrics-token"}]:
+        assert client.get("/readyz", headers=headers).json() == {"redis": True, "workers": 1}
 
 
 def test_readyz_without_redis(make_client):
     r = make_client(redis_url="redis://127.0.0.1:1/0").get("/readyz")
-    assert (r.status_code, r.json()) == (503, {"redis": False, "workers": []})
+    assert (r.status_code, r.json()) == (503, {"redis": False, "workers": 0})
 
 
 def test_metrics_count_jobs_by_state_and_evaluations(client, store):
@@ -63,6 +75,20 @@ def test_metrics_count_jobs_by_state_and_evaluations(client, store):
     assert "crdesign_evaluation_seconds_total 2.5" in lines
     assert "# TYPE crdesign_jobs gauge" in lines
     assert "# TYPE crdesign_evaluations_total counter" in lines
+    assert "alice" not in r.text and "crdesign_worker_up" not in r.text
+
+
+def test_metrics_per_owner_and_workers_with_the_metrics_token(make_client, store):
+    client = make_client(metrics_token=METRICS_TOKEN)
+    for _ in range(2):
+        submit(client)
+    store.heartbeat("w1@host-a", 30)
+    assert "owner" not in client.get("/metrics", headers=ALICE).text
+    lines = set(client.get("/metrics", headers=METRICS).text.splitlines())
+    assert 'crdesign_owner_active_jobs{owner="alice"} 2.0' in lines
+    assert 'crdesign_owner_active_jobs{owner="bob"} 0.0' in lines
+    assert 'crdesign_worker_up{worker="w1@host-a"} 1.0' in lines
+    assert 'crdesign_jobs{state="queued"} 2.0' in lines
 
 
 def test_the_module_app_and_its_docs(client):

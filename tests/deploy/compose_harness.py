@@ -156,16 +156,16 @@ class Stack:
                               timeout=60)  # fmt: skip
         return done.stdout + done.stderr
 
-    def wait_ready(self, workers: int, timeout: float = 300) -> list[str]:
-        """Wait until /readyz answers 200 with at least this many live workers; their names."""
+    def wait_ready(self, workers: int, timeout: float = 300) -> int:
+        """Wait until /readyz answers 200 with at least this many live workers; their count."""
         deadline = time.monotonic() + timeout
         last = "no answer"
         while time.monotonic() < deadline:
             try:
                 r = httpx.get(f"{self.url}/readyz", timeout=5)
                 last = f"{r.status_code} {r.text}"
-                if r.status_code == 200 and len(r.json()["workers"]) >= workers:
-                    return list(r.json()["workers"])
+                if r.status_code == 200 and r.json()["workers"] >= workers:
+                    return int(r.json()["workers"])
             except httpx.HTTPError as exc:
                 last = repr(exc)
             time.sleep(0.5)

@@ -77,11 +77,21 @@ def page(browser, service) -> Iterator[Page]:
     pg = context.new_page()
     errors: list[str] = []
     pg.on("pageerror", lambda exc: errors.append(str(exc)))
+    blocked = csp_violations(pg)
     pg.set_default_timeout(TIMEOUT_MS)
-    pg.goto(service.url + "/")
+    r = pg.goto(service.url + "/")
+    assert r is not None and "script-src 'self';" in r.headers["content-security-policy"]
     yield pg
     context.close()
     assert not errors, f"uncaught errors in the page: {errors}"
+    assert not blocked, f"the Content-Security-Policy blocked: {blocked}"
+
+
+def csp_violations(pg: Page) -> list[str]:
+    """What the page's Content-Security-Policy refused, as Chromium reports it."""
+    seen: list[str] = []
+    pg.on("console", lambda m: seen.append(m.text) if "Content Security Policy" in m.text else None)
+    return seen
 
 
 def sign_in(page: Page, key: str = TOKEN) -> None:
@@ -523,3 +533,33 @@ def test_a_part_in_mm_is_placed_previewed_and_run_where_it_was_shown(page: Page,
     expect(job_view).to_have_attribute("data-targets", "24")
     expect(job_view).to_have_attribute("data-bounds", moved)
     expect(job_view).to_have_attribute("data-centroid", "[0,0,40]")
+
+
+@pytest.mark.parametrize("path, ready", [
+    ("/docs", ".swagger-ui .opblock-tag"),  # Swagger UI drew the operations
+    ("/redoc", "[role=navigation] >> text=jobs"),  # ReDoc drew its menu
+])  # fmt: skip
+def test_the_api_docs_render_offline(browser, service: Service, path: str, ready: str) -> None:
+    """/docs and /redoc load everything from this service (any other host is cut off)
+    and render under their Content-Security-Policy."""
+    context = browser.new_context()
+    elsewhere: list[str] = []
+
+    def only_here(route) -> None:
+        if route.request.url.startswith(service.url):
+            route.continue_()
+        else:
+            elsewhere.append(route.request.url)
+            route.abort()
+
+    context.route("**/*", only_here)
+    pg = context.new_page()
+    errors: list[str] = []
+    pg.on("pageerror", lambda exc: errors.append(str(exc)))
+    blocked = csp_violations(pg)
+    pg.set_default_timeout(TIMEOUT_MS)
+    pg.goto(service.url + path)
+    expect(pg.locator(ready).first).to_be_visible()
+    expect(pg.get_by_text("crdesign").first).to_be_visible()
+    context.close()
+    assert not elsewhere and not errors and not blocked, (elsewhere, errors, blocked)

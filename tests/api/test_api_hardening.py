@@ -1,0 +1,193 @@
+"""Hostile input at the API's edge: bodies capped before parsing, the token checked before
+the body, 422s that echo only an excerpt, ids checked before the store, security headers,
+the docs from this package, and builds stopped at their time and memory limits."""
+
+import json
+import re
+
+import pytest
+import trimesh
+from api_helpers import ALICE, JOB
+
+HEADERS = {
+    "x-content-type-options": "nosniff",
+    "x-frame-options": "DENY",
+    "referrer-policy": "no-referrer",
+}
+
+
+def slabs(n: int, x: float, y: float) -> bytes:
+    """n stacked boxes x by y by 0.5 cm, 4 cm apart: a small file, a costly grid."""
+    parts = [
+        trimesh.creation.box(extents=(x, y, 0.5)).apply_translation((0, 0, 4.0 * i))
+        for i in range(n)
+    ]
+    return trimesh.util.concatenate(parts).export(file_type="stl")
+
+
+def test_a_job_body_over_the_cap_is_refused_as_it_arrives(make_client, store):
+    client = make_client(max_body_bytes=1000)
+    big = {**JOB, "problem": {"workspace": {"points": [[1.0, 2.0, 3.0]] * 100}}}
+    r = client.post("/v1/jobs", json=big, headers=ALICE)
+    limit = {"detail": "request body exceeds the limit of 1000 bytes"}
+    assert (r.status_code, r.json()) == (413, limit)
+    assert r.headers["x-content-type-options"] == "nosniff"
+    assert client.post("/v1/jobs", json=JOB, headers=ALICE).status_code == 202
+
+
+def test_a_body_without_content_length_is_cut_off_at_the_cap(store):
+    """Straight through ASGI: chunks with no Content-Length stop being read at the cap."""
+    import anyio
+
+    from api.main import create_app
+    from worker.settings import Settings
+
+    app = create_app(Settings(max_body_bytes=10_000))
+    received, sent = 0, []
+
+    async def receive():
+        nonlocal received
+        received += 1
+        return {"type": "http.request", "body": b"[" * 4096, "more_body": True}
+
+    async def send(message):
+        sent.append(message)
+
+    scope = {
+        "type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": "POST",
+        "scheme": "http", "path": "/v1/jobs", "raw_path": b"/v1/jobs", "query_string": b"",
+        "root_path": "", "client": ("127.0.0.1", 1), "server": None,
+        "headers": [(b"authorization", ALICE["Authorization"].encode()),
+                    (b"content-type", b"application/json")],
+    }  # fmt: skip
+    anyio.run(app, scope, receive, send)
+    assert sent[0]["status"] == 413
+    assert json.loads(sent[1]["body"]) == {
+        "detail": "request body exceeds the limit of 10000 bytes"
+    }
+    assert received == 3  # 12 KiB read, then no more
+
+
+@pytest.mark.parametrize(
+    "body",
+    [b"{" * 100_000, json.dumps({"problem": {"workspace": {"points": [[0, 0, 0]] * 200_000}}})],
+    ids=["unparseable", "huge"],
+)
+def test_the_token_is_checked_before_the_body_is_read(client, body):
+    for headers in [{}, {"Authorization": "Bearer wrong-token-12345"}]:
+        headers = {**headers, "Content-Type": "application/json"}
+        r = client.post("/v1/jobs", content=body, headers=headers)
+        assert (r.status_code, r.json()) == (401, {"detail": "missing or invalid API token"})
+        assert r.headers["www-authenticate"] == "Bearer"
+
+
+def test_a_422_echoes_only_an_excerpt_of_the_input(client):
+    name = "x" * 100_000
+    r = client.post("/v1/jobs", json={"problem": {"workspace": {"builtin": name}}}, headers=ALICE)
+    assert r.status_code == 422
+    (error,) = r.json()["detail"]
+    assert error["input"] == "x" * 100 + "…"
+    assert error["msg"].startswith("Value error, unknown built-in workspace 'xxx")
+    assert len(error["msg"]) == 501 and error["msg"].endswith("…")
+    points = [[float(i), 0.0, 0.0] for i in range(100_001)]  # one over the cap
+    r = client.post("/v1/jobs", json={"problem": {"workspace": {"points": points}}}, headers=ALICE)
+    assert r.status_code == 422 and len(r.content) < 2000
+    (error,) = r.json()["detail"]
+    assert error["loc"] == ["body", "problem", "workspace", "points"]
+    assert error["input"].startswith("[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], ")
+    assert error["input"].endswith("…") and len(error["input"]) == 101
+    # short inputs are shown as they are
+    r = client.post("/v1/jobs", json={**JOB, "population": "8"}, headers=ALICE)
+    (error,) = r.json()["detail"]
+    assert (error["loc"], error["input"], error["type"]) == (
+        ["body", "population"],
+        "8",
+        "int_type",
+    )
+
+
+@pytest.mark.parametrize("suffix", ["", "/result", "/cancel", "/events"])
+@pytest.mark.parametrize("jid", ["0" * 32 + ":events", "0" * 32 + ":res:0", "*", "0" * 32 + "\n"])
+def test_what_is_no_job_id_is_not_found_before_the_store(client, store, jid, suffix):
+    # the keys such an id would name exist, of another type than a job's hash
+    store.r.xadd(f"crd:job:{'0' * 32}:events", {"x": "1"})
+    store.r.rpush(f"crd:job:{'0' * 32}:res:0", "x")
+    method = "POST" if suffix == "/cancel" else "GET"
+    from urllib.parse import quote
+
+    r = client.request(method, f"/v1/jobs/{quote(jid, safe='')}{suffix}", headers=ALICE)
+    assert (r.status_code, r.json()) == (404, {"detail": "job not found"})
+
+
+def test_what_is_no_workspace_id_is_not_found(client, store):
+    store.r.sadd(f"crd:ws:{'0' * 32}:jobs", "x")
+    r = client.get(f"/v1/workspaces/{'0' * 32}:jobs", headers=ALICE)
+    assert (r.status_code, r.json()) == (404, {"detail": "workspace not found"})
+
+
+@pytest.mark.parametrize(
+    "method, path, status",
+    [("GET", "/", 200), ("GET", "/healthz", 200), ("GET", "/static/style.css", 200),
+     ("GET", "/v1/jobs", 401), ("GET", "/nope", 404), ("GET", "/openapi.json", 200),
+     ("POST", "/v1/jobs", 422)],
+)  # fmt: skip
+def test_security_headers_on_every_response(client, method, path, status):
+    r = client.request(method, path, headers=ALICE if status == 422 else {}, content=b"{}")
+    assert r.status_code == status
+    for k, v in HEADERS.items():
+        assert r.headers[k] == v
+    csp = r.headers["content-security-policy"]
+    assert "default-src 'none'" in csp and "script-src 'self';" in csp
+    assert "frame-ancestors 'none'" in csp and "unsafe" not in csp
+
+
+@pytest.mark.parametrize("page, assets", [
+    ("/docs", ["/static/docs/swagger-ui-bundle.js", "/static/docs/swagger-ui.css"]),
+    ("/redoc", ["/static/docs/redoc.standalone.js"]),
+])  # fmt: skip
+def test_the_docs_load_their_assets_from_this_service(client, page, assets):
+    r = client.get(page)
+    assert r.status_code == 200
+    urls = re.findall(r'(?:src|href)="([^"]+)"', r.text)
+    assert set(assets) <= set(urls)
+    assert not [u for u in urls if "//" in u]  # nothing from another host
+    assert "fonts.googleapis" not in r.text
+    for url in assets:
+        a = client.get(url)
+        assert a.status_code == 200 and len(a.content) > 100_000
+    assert "'unsafe-inline'" in r.headers["content-security-policy"]  # the inline start-up
+
+
+def test_an_upload_whose_voxelising_runs_too_long_is_stopped(make_client, store):
+    client = make_client(build_time_limit=0.3, build_workers=1)
+    data = slabs(25, 4400, 30)  # 15 KB; seconds of voxelising, just under the grid cap
+    r = client.post("/v1/workspaces", files={"file": ("slabs.stl", data)}, data={"pitch": "1"},
+                    headers=ALICE)  # fmt: skip
+    assert (r.status_code, r.json()) == (422, {"detail": (
+        "building the workspace took longer than the limit of 0.3 s: use a coarser pitch, "
+        "or a smaller or simpler part")})  # fmt: skip
+    box = trimesh.creation.box(extents=(30, 30, 30)).export(file_type="stl")
+    r = client.post("/v1/workspaces", files={"file": ("box.stl", box)}, headers=ALICE)
+    assert r.status_code == 201 and r.json()["n_targets"] == 1000  # the builder still works
+    assert list(store.r.scan_iter("crd:ws:*")) == [f"crd:ws:{r.json()['id']}".encode()]
+
+
+def test_an_upload_that_needs_too_much_memory_is_refused(make_client, store):
+    client = make_client(build_memory_mb=1024, build_workers=1)
+    box = trimesh.creation.box(extents=(400, 400, 100)).export(file_type="stl")  # 684 bytes
+    r = client.post("/v1/workspaces", files={"file": ("big.stl", box)}, data={"pitch": "1"},
+                    headers=ALICE)  # 16e6 cells: more than a GiB to voxelise  # fmt: skip
+    assert (r.status_code, r.json()) == (422, {"detail": (
+        "building the workspace needed more than the limit of 1024 MiB of memory: use a "
+        "coarser pitch, or a smaller or simpler part")})  # fmt: skip
+    assert list(store.r.scan_iter("crd:ws:*")) == []
+
+
+def test_a_job_whose_targets_take_too_long_to_build_is_refused(make_client, store):
+    client = make_client(build_time_limit=0.05, build_workers=1)
+    body = {**JOB, "problem": {"workspace": {"builtin": "mobile_platform", "pitch": 0.4}}}
+    r = client.post("/v1/jobs", json=body, headers=ALICE)  # 737,040 voxels: 0.25 s or more
+    assert (r.status_code, r.json()) == (422, {"detail": (
+        "building the workspace took longer than the limit of 0.05 s: use a coarser pitch, "
+        "or a smaller or simpler part")})  # fmt: skip
+    assert client.get("/v1/jobs", headers=ALICE).json()["count"] == 0
