@@ -18,6 +18,7 @@ from fastapi.responses import JSONResponse
 from api import guard
 from api.builds import BuildBusy, BuildPool
 from api.routes import docs, health, jobs, meta, web, workspaces
+from api.schemas import ErrorPublic
 from worker.settings import Settings, get_settings
 from worker.store import JobStore
 
@@ -34,10 +35,14 @@ EXCERPT = 100  # characters of an offending input a 422 shows
 MSG = 500  # characters of a message
 MAX_ERRORS = 20  # errors a 422 lists
 Responses = dict[int | str, dict[str, Any]]
-UNAUTHORIZED: Responses = {401: {"description": "No known bearer token"}}
-TOO_LARGE: Responses = {413: {"description": "The request body is over its limit"}}
-BUSY: Responses = {503: {"description": "Every workspace builder is busy, or the job store "
-                         "is unavailable; nothing was created. Retry later"}}  # fmt: skip
+UNPARSABLE: Responses = {400: {"model": ErrorPublic, "description": "A body that cannot be "
+                              "parsed (not UTF-8, nested too deep)"}}  # fmt: skip
+UNAUTHORIZED: Responses = {401: {"model": ErrorPublic, "description": "No known bearer token"}}
+TOO_LARGE: Responses = {413: {"model": ErrorPublic, "description": "The body is over its limit"}}
+REFUSED: Responses = {422: {"model": ErrorPublic, "description": "Refused: malformed, out of "
+                            "range, or a workspace that cannot be built"}}  # fmt: skip
+BUSY: Responses = {503: {"model": ErrorPublic, "description": "Every workspace builder is "
+                         "busy, or the job store is unavailable; nothing was created"}}  # fmt: skip
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -72,9 +77,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(BuildBusy, _busy)
     app.include_router(docs.router)
     app.include_router(health.router)
+    # every refusal a /v1 route can give, with the body it has
+    refusals = {**UNPARSABLE, **UNAUTHORIZED, **TOO_LARGE, **REFUSED, **BUSY}
     app.include_router(meta.router, responses=UNAUTHORIZED)
-    app.include_router(workspaces.router, responses={**UNAUTHORIZED, **TOO_LARGE, **BUSY})
-    app.include_router(jobs.router, responses={**UNAUTHORIZED, **TOO_LARGE, **BUSY})
+    app.include_router(workspaces.router, responses=refusals)
+    app.include_router(jobs.router, responses=refusals)
     app.include_router(web.router)
     return app
 

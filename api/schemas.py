@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -214,4 +214,14 @@ class Readiness(BaseModel):
     workers: int = Field(description="Workers alive (a heartbeat within its time to live).")
     worker_names: list[str] | None = Field(
         default=None, description="Their names; only with the metrics token."
+    )
+
+
+class ErrorPublic(BaseModel):
+    """A refused request: a message, or (for a request that does not fit the schema) one
+    entry per refused field."""
+
+    detail: str | list[dict[str, Any]] = Field(
+        description="The reason; for a malformed request a list of {loc, msg, type, input} "
+        "(input an excerpt of at most 100 characters)."
     )

@@ -1,11 +1,13 @@
 """Property-based fuzzing of the whole OpenAPI schema against the running service
 (schemathesis over loopback: uvicorn, redis-server, two Celery workers). Every operation
-gets a bounded number of generated requests, with a valid token; no response may be a 5xx
+gets a bounded number of generated requests, valid ones and ones that break the schema,
+with a valid token; no response may be a 5xx
 or disagree with the schema (status code, content type, headers, body), and afterwards
 every worker is alive, /healthz is fast and a valid job succeeds."""
 
 from __future__ import annotations
 
+import itertools
 import statistics
 import time
 from collections import Counter
@@ -15,6 +17,8 @@ import httpx
 import pytest
 import schemathesis
 from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis.errors import Unsatisfiable
+from schemathesis import GenerationMode
 from schemathesis.checks import not_a_server_error
 from schemathesis.specs.openapi.checks import (
     content_type_conformance,
@@ -28,11 +32,11 @@ from api.local import Service
 
 pytestmark = pytest.mark.slow
 
-EXAMPLES = 20  # generated requests per operation (13 operations)
+EXAMPLES = 15  # generated requests per operation and mode (13 operations, valid and not)
 CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance,
           response_headers_conformance, response_schema_conformance]  # fmt: skip
 # small runs: a generated job that is valid must not keep the workers busy for long
-ENV = {"CRDESIGN_MAX_POPULATION": "8", "CRDESIGN_MAX_GENERATIONS": "2",
+ENV = {"CRDESIGN_MAX_POPULATION": "20", "CRDESIGN_MAX_GENERATIONS": "5",
        "CRDESIGN_MAX_JOBS_PER_OWNER": "5", "CRDESIGN_SSE_HEARTBEAT": "1"}  # fmt: skip
 
 
@@ -44,39 +48,57 @@ def service(tmp_path_factory) -> Iterator[Service]:
     svc.stop()
 
 
+def healthz(service, n: int = 20) -> list[float]:
+    """n /healthz latencies, s, over one connection (the server's time, not the client's
+    set-up)."""
+    latencies = []
+    with httpx.Client(timeout=10) as c:
+        for _ in range(n):
+            t = time.perf_counter()
+            assert c.get(f"{service.url}/healthz").status_code == 200
+            latencies.append(time.perf_counter() - t)
+            time.sleep(0.05)
+    return latencies
+
+
 def test_the_whole_schema_fuzzed(service):
     schema = schemathesis.openapi.from_url(f"{service.url}/openapi.json")
     statuses: Counter[str] = Counter()
+    before = healthz(service)
+    unbreakable: list[str] = []
     t0 = time.monotonic()
-    for result in schema.get_all_operations():
-        operation = result.ok()
+    operations = [result.ok() for result in schema.get_all_operations()]
+    for operation, mode in itertools.product(operations, GenerationMode):
 
         @settings(max_examples=EXAMPLES, deadline=None, database=None, derandomize=True,
                   phases=[Phase.explicit, Phase.generate],
                   suppress_health_check=list(HealthCheck))  # fmt: skip
-        @given(case=operation.as_strategy())
+        @given(case=operation.as_strategy(generation_mode=mode))
         def fuzz(case):
             response = case.call(headers=ALICE, timeout=60)
             statuses[f"{case.operation.label} {response.status_code}"] += 1
             case.validate_response(response, checks=CHECKS)
 
-        fuzz()
+        try:
+            fuzz()
+        except Unsatisfiable:  # an operation without parameters has nothing to break
+            assert mode is GenerationMode.NEGATIVE
+            unbreakable.append(operation.label)
+
     took = time.monotonic() - t0
     total = sum(statuses.values())
     print(f"\nschemathesis: {total} requests over {len({k.rsplit(' ', 1)[0] for k in statuses})} "
-          f"operations in {took:.1f} s; by status: {dict(sorted(statuses.items()))}")  # fmt: skip
+          f"operations in {took:.1f} s (no invalid request for {unbreakable}); by status: "
+          f"{dict(sorted(statuses.items()))}")  # fmt: skip
     assert not [k for k in statuses if k.rsplit(" ", 1)[1].startswith("5")]
 
     # afterwards: every worker alive, /healthz fast, a valid job runs
     assert all(p.poll() is None for p in service.workers.values())
     assert service.api is not None and service.api.poll() is None
-    latencies = []
-    for _ in range(20):
-        t = time.perf_counter()
-        assert httpx.get(f"{service.url}/healthz", timeout=10).status_code == 200
-        latencies.append(time.perf_counter() - t)
-    print(f"/healthz after: median {statistics.median(latencies) * 1e3:.1f} ms, "
-          f"max {max(latencies) * 1e3:.1f} ms")  # fmt: skip
+    after = healthz(service)
+    print(f"/healthz before: median {statistics.median(before) * 1e3:.1f} ms, after: median "
+          f"{statistics.median(after) * 1e3:.1f} ms, max {max(after) * 1e3:.1f} ms")  # fmt: skip
+    assert statistics.median(after) < 5 * statistics.median(before)  # a ratio, not a time
     jobs = httpx.get(f"{service.url}/v1/jobs", headers=ALICE, timeout=10).json()["data"]
     for job in jobs:  # what the fuzzing queued makes way
         if job["state"] in ("queued", "running"):
