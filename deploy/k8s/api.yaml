@@ -38,6 +38,12 @@ spec:
                 secretKeyRef:
                   name: crdesign-tokens
                   key: CRDESIGN_API_TOKENS
+            # workspaces are built in the API's own processes: one at a time here, each
+            # within 1 GiB, so the pod stays under its memory limit (a costlier build: 422)
+            - name: CRDESIGN_BUILD_WORKERS
+              value: "1"
+            - name: CRDESIGN_BUILD_MEMORY_MB
+              value: "1024"
           readinessProbe:
             httpGet:
               path: /readyz
@@ -54,9 +60,9 @@ spec:
           resources:
             requests:
               cpu: 250m
-              memory: 256Mi
-            limits:
               memory: 512Mi
+            limits:
+              memory: 2Gi
           securityContext:
             allowPrivilegeEscalation: false
 ---

@@ -4,6 +4,7 @@ the docs from this package, and builds stopped at their time and memory limits."
 
 import json
 import re
+import time
 
 import pytest
 import trimesh
@@ -191,3 +192,36 @@ def test_a_job_whose_targets_take_too_long_to_build_is_refused(make_client, stor
         "building the workspace took longer than the limit of 0.05 s: use a coarser pitch, "
         "or a smaller or simpler part")})  # fmt: skip
     assert client.get("/v1/jobs", headers=ALICE).json()["count"] == 0
+
+
+def test_the_build_pool_refuses_when_busy_and_recovers_from_a_kill():
+    """A build stuck in compiled code (sum over a huge range never returns to Python) is
+    killed after its limit and grace; a build that finds no free process within one time
+    limit is refused as busy; the next build runs in the replaced process."""
+    import threading
+
+    from api.builds import GRACE, BuildBusy, BuildPool, BuildRefused
+
+    pool = BuildPool(1, 0.5, 2048)
+    try:
+        assert pool.run(abs, -3) == 3  # started
+        outcome: list[BaseException] = []
+
+        def stuck() -> None:
+            try:
+                pool.run(sum, range(10**13))
+            except BaseException as exc:
+                outcome.append(exc)
+
+        t = threading.Thread(target=stuck)
+        t.start()
+        while pool._free.qsize():  # until the stuck build holds the one process
+            time.sleep(0.01)
+        with pytest.raises(BuildBusy, match=r"stayed busy for 0\.5 s"):
+            pool.run(abs, -1)
+        t.join(0.5 + GRACE + 30)
+        (exc,) = outcome
+        assert isinstance(exc, BuildRefused) and "longer than the limit of 0.5 s" in str(exc)
+        assert pool.run(abs, -2) == 2
+    finally:
+        pool.close()
