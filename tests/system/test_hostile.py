@@ -144,6 +144,8 @@ class HealthProbe:
 
     def __enter__(self) -> HealthProbe:
         self._thread.start()
+        while not self.latencies:  # answering before the upload starts
+            time.sleep(0.01)
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -537,7 +537,7 @@ def test_a_part_in_mm_is_placed_previewed_and_run_where_it_was_shown(page: Page,
 
 @pytest.mark.parametrize("path, ready", [
     ("/docs", ".swagger-ui .opblock-tag"),  # Swagger UI drew the operations
-    ("/redoc", "[role=navigation] >> text=jobs"),  # ReDoc drew its menu
+    ("/redoc", 'role=menuitem[name="jobs"]'),  # ReDoc drew its menu
 ])  # fmt: skip
 def test_the_api_docs_render_offline(browser, service: Service, path: str, ready: str) -> None:
     """/docs and /redoc load everything from this service (any other host is cut off)
