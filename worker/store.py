@@ -100,7 +100,9 @@ end
 if #a.messages > 0 then
   for _, m in ipairs(a.messages) do redis.call('RPUSH', KEYS[3], m) end
   if not redis.call('LPOS', KEYS[5], a.jid) then redis.call('RPUSH', KEYS[5], a.jid) end
-  if not redis.call('LPOS', KEYS[4], a.owner) then redis.call('RPUSH', KEYS[4], a.owner) end
+  -- an owner that had nothing waiting takes the next turn: a small job does not wait
+  -- behind a busy owner's turn at each of its generations
+  if not redis.call('LPOS', KEYS[4], a.owner) then redis.call('LPUSH', KEYS[4], a.owner) end
 end
 return 1
 """
@@ -176,6 +178,28 @@ end
 return {new, count}
 """
 )
+
+# a job that never started removed with its index entries, idempotency key and hold on its
+# upload: deletions only, which Redis runs even when it is out of memory
+_DELETE = """
+local p, jid, retention = ARGV[1], ARGV[2], tonumber(ARGV[3])
+local owner, ws, idem = unpack(redis.call('HMGET', KEYS[1], 'owner', 'workspace', 'idem'))
+if not owner then return 0 end
+redis.call('DEL', KEYS[1], KEYS[1] .. ':events')
+redis.call('ZREM', p .. 'owner:' .. owner .. ':jobs', jid)
+redis.call('SREM', p .. 'owner:' .. owner .. ':active', jid)
+redis.call('SREM', p .. 'jobs:all', jid)
+redis.call('SREM', p .. 'jobs:active', jid)
+if idem and idem ~= '' then redis.call('DEL', idem) end
+if ws and ws ~= '' then
+  local users = p .. 'ws:' .. ws .. ':jobs'
+  redis.call('SREM', users, jid)
+  if retention > 0 and redis.call('SCARD', users) == 0 then
+    redis.call('EXPIRE', p .. 'ws:' .. ws, retention)
+  end
+end
+return 1
+"""
 
 # hand pending messages to the broker while fewer than `budget` are leased: the owners with
 # pending work take turns, and so do the jobs of each owner; every message handed out gets
@@ -274,6 +298,7 @@ class JobStore:
         self._finish = client.register_script(_FINISH)
         self._record = client.register_script(_RECORD)
         self._release = client.register_script(_RELEASE)
+        self._delete = client.register_script(_DELETE)
         self._take = client.register_script(_TAKE)
 
     @classmethod
@@ -385,22 +410,10 @@ class JobStore:
         return value.decode(), kind == "created"
 
     def delete_job(self, jid: str) -> None:
-        """Remove a job that never started (its start could not be queued) and its holds."""
-        owner, wid, idem = self.r.hmget(f"{P}job:{jid}", ["owner", "workspace", "idem"])
-        if owner is None:
-            return
-        o = owner.decode()
-        pipe = self.r.pipeline(transaction=True)
-        pipe.delete(f"{P}job:{jid}", f"{P}job:{jid}:events")
-        pipe.zrem(f"{P}owner:{o}:jobs", jid)
-        pipe.srem(f"{P}owner:{o}:active", jid)
-        pipe.srem(f"{P}jobs:all", jid)
-        pipe.srem(f"{P}jobs:active", jid)
-        if wid:
-            pipe.srem(f"{P}ws:{wid.decode()}:jobs", jid)
-        if idem:
-            pipe.delete(idem.decode())
-        pipe.execute()
+        """Remove a job that never started (its start could not be queued) and its holds, in
+        one script of commands a full Redis still runs (deletions), so a job refused for lack
+        of memory is not left behind; its upload expires again if no live job uses it."""
+        self._delete(keys=[f"{P}job:{jid}"], args=[P, jid, self.retention])
 
     def job(self, jid: str) -> dict[str, Any] | None:
         raw = self.r.hgetall(f"{P}job:{jid}")

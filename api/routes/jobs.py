@@ -11,6 +11,7 @@ from typing import Annotated, Any
 
 import anyio.to_thread
 import pydantic
+import redis
 from fastapi import APIRouter, Header, HTTPException, Query, Request, Response, status
 from fastapi.responses import StreamingResponse
 
@@ -104,6 +105,15 @@ def _prepare(
         store.r.close()
 
 
+def _cause(exc: BaseException, kind: type[BaseException]) -> BaseException | None:
+    """The exception of that kind in exc's chain of causes (the broker's client wraps
+    Redis's errors in its own), or None."""
+    seen: BaseException | None = exc
+    while seen is not None and not isinstance(seen, kind):
+        seen = seen.__cause__ or seen.__context__
+    return seen
+
+
 def _start(settings: Settings, job_id: str) -> None:
     # a connection to this app's Redis: worker.celery_app took its broker from the
     # environment at import time
@@ -158,6 +168,9 @@ def create_job(
             _start(settings, jid)
         except Exception as exc:  # the broker's own errors, whatever its client calls them
             store.delete_job(jid)  # a job nobody will start is not left behind
+            full = _cause(exc, redis.OutOfMemoryError)
+            if full is not None:  # Redis filled up between the job and its message
+                raise full from exc
             raise HTTPException(
                 status.HTTP_503_SERVICE_UNAVAILABLE,
                 f"the job could not be queued ({type(exc).__name__}); nothing was created. "

@@ -143,7 +143,7 @@ def test_owners_then_their_jobs_take_turns(store):
     d.queue.clear()
     got = [(m[1], m[3][0]) for m in store.release(budget=14)]
     owners = ["alice" if jid in a else "bob" for jid, _ in got]
-    assert owners == ["alice", "bob"] * 6
+    assert owners == ["bob", "alice"] * 6  # bob had nothing waiting: he goes first
     assert [jid for jid, _ in got if jid in a] == [*a, *a]
     assert [i for jid, i in got if jid == b] == [0, 1, 2, 3, 4, 5]
 
@@ -319,6 +319,27 @@ def test_an_upload_expires_after_the_last_live_job_using_it(store):
     assert store.r.ttl(f"{P}ws:{wid}") == -1
     store.cancel(b)
     assert 3590 < store.r.ttl(f"{P}ws:{wid}") <= 3600
+
+
+def test_a_job_taken_back_leaves_nothing_even_when_redis_is_full(store):
+    """What the API does when the job's start message is refused: the job, its index
+    entries, idempotency key and hold on the upload go, in deletions a full Redis runs."""
+    wid = store.put_workspace("alice", builtin("mobile_platform").workspace)["id"]
+    spec = {**SPEC, "problem": {**SPEC["problem"], "workspace": {"id": wid, "pitch": 3.0}}}
+    before = {k for k in store.r.scan_iter(f"{P}*") if not k.startswith(f"{P}ws:".encode())}
+    jid, _ = store.create_job("alice", spec, total=1, idempotency_key="k1")
+    assert store.r.ttl(f"{P}ws:{wid}") == -1
+    store.r.config_set("maxmemory", 1)  # every denyoom write is refused from here
+    try:
+        with pytest.raises(redis.OutOfMemoryError):
+            store.create_job("alice", spec, total=1)
+        store.delete_job(jid)
+    finally:
+        store.r.config_set("maxmemory", 0)
+    after = {k for k in store.r.scan_iter(f"{P}*") if not k.startswith(f"{P}ws:".encode())}
+    assert after == before and store.list_jobs("alice") == []
+    assert 3590 < store.r.ttl(f"{P}ws:{wid}") <= 3600  # no live job holds the upload
+    assert store.create_job("alice", spec, total=1, idempotency_key="k1")[1]  # a new job
 
 
 def test_messages_cover_every_index_once():
