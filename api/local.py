@@ -31,12 +31,14 @@ def free_port() -> int:
 
 
 class RedisServer:
-    """redis-server in a temp dir (AOF optional); restartable on the same port and data."""
+    """redis-server in a temp dir (AOF optional); restartable on the same port and data.
+    maxmemory: its memory limit (a redis-server size such as "20mb"; None: no limit)."""
 
-    def __init__(self, workdir: Path, appendonly: bool = True):
+    def __init__(self, workdir: Path, appendonly: bool = True, maxmemory: str | None = None):
         self.dir = workdir
         self.port = free_port()
         self.appendonly = appendonly
+        self.maxmemory = maxmemory
         self.proc: subprocess.Popen[bytes] | None = None
 
     @property
@@ -49,7 +51,8 @@ class RedisServer:
         exe = shutil.which("redis-server") or "/usr/bin/redis-server"
         return [exe, "--port", str(self.port), "--bind", "127.0.0.1", "--dir", str(self.dir),
                 "--save", "", "--appendonly", "yes" if self.appendonly else "no",
-                "--maxmemory-policy", "noeviction"]  # fmt: skip
+                "--maxmemory-policy", "noeviction",
+                *(["--maxmemory", self.maxmemory] if self.maxmemory else [])]  # fmt: skip
 
     def start(self) -> None:
         self.proc = subprocess.Popen(
