@@ -152,8 +152,11 @@ def cmd_local(args: argparse.Namespace) -> int:
 
 
 def cmd_bench_service(args: argparse.Namespace) -> int:
-    from api.bench_service import run
+    from api.bench_service import memory, run
 
+    if args.memory:
+        print(json.dumps(memory(args.population, args.generations), indent=2))
+        return 0
     if args.rounds < 1:
         print("error: --rounds must be at least 1", file=sys.stderr)
         return 2
@@ -183,6 +186,10 @@ def build_parser() -> argparse.ArgumentParser:
     bs.add_argument("--generations", type=int, default=20)
     bs.add_argument("--pool", choices=("prefork", "solo"), default="prefork")
     bs.add_argument("--rounds", type=int, default=1, help="repeat and report medians")
+    bs.add_argument(
+        "--memory", action="store_true",
+        help="instead: Redis bytes per finished job, before and after its compaction",
+    )  # fmt: skip
     bs.set_defaults(func=cmd_bench_service)
 
     s = sub.add_parser("serve", help="run the HTTP API (uvicorn)")
