@@ -132,7 +132,8 @@ def test_one_owners_eight_jobs_do_not_starve_anothers_one(service):
     try:
         assert final["state"] == "succeeded"
         # Alice's jobs were all running the whole time, and all of them got work done
-        states = [wait(service, a["id"], until=("running",)) for a in alice]
+        states = [httpx.get(f"{service.url}/v1/jobs/{a['id']}", headers=ALICE,
+                            timeout=10).json() for a in alice]  # fmt: skip
         assert all(s["state"] == "running" and s["evaluations_done"] > 0 for s in states)
         assert sum(s["evaluations_done"] for s in states) >= 64  # as much as Bob's job
         res = httpx.get(f"{service.url}/v1/jobs/{shared['id']}/result", headers=BOB,
