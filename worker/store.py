@@ -45,7 +45,29 @@ QUEUED, RUNNING = "queued", "running"
 _FINAL_TEST = " or ".join(f"s == '{s}'" for s in FINAL)
 _IS_FINAL = f"local function final(s) return (not s) or {_FINAL_TEST} end\n"
 
-# a job, its owner's indexes, its idempotency key and its hold on a workspace in one step:
+# the uploads a job holds (its workspace and obstacle files; a job stored before obstacles
+# could be uploads names its workspace alone), and their release: an upload no live job
+# holds any more expires after the retention time
+_UPLOADS = """
+local function uploads(job)
+  local raw = redis.call('HGET', job, 'uploads')
+  if raw then return cjson.decode(raw) end
+  local ws = redis.call('HGET', job, 'workspace')
+  if ws and ws ~= '' then return {ws} end
+  return {}
+end
+local function let_go(p, job, jid, retention)
+  for _, u in ipairs(uploads(job)) do
+    local users = p .. 'ws:' .. u .. ':jobs'
+    redis.call('SREM', users, jid)
+    if retention > 0 and redis.call('SCARD', users) == 0 then
+      redis.call('EXPIRE', p .. 'ws:' .. u, retention)
+    end
+  end
+end
+"""
+
+# a job, its owner's indexes, its idempotency key and its holds on uploads in one step:
 # nothing half-written whatever fails (a full Redis refuses the script's first write)
 _CREATE = (
     _IS_FINAL
@@ -58,16 +80,18 @@ end
 if a.max_active > 0 and redis.call('SCARD', KEYS[5]) >= a.max_active then
   return {'quota', tostring(redis.call('SCARD', KEYS[5]))}
 end
-if a.workspace and redis.call('EXISTS', KEYS[7]) == 0 then return {'workspace', ''} end
+for _, u in ipairs(a.uploads) do
+  if redis.call('EXISTS', a.prefix .. 'ws:' .. u) == 0 then return {'upload', u} end
+end
 for k, v in pairs(a.mapping) do redis.call('HSET', KEYS[1], k, v) end
 redis.call('ZADD', KEYS[2], a.now, a.jid)
 redis.call('SADD', KEYS[3], a.jid)
 redis.call('SADD', KEYS[4], a.jid)
 redis.call('SADD', KEYS[5], a.jid)
 if a.idem then redis.call('SET', KEYS[6], a.jid) end
-if a.workspace then
-  redis.call('PERSIST', KEYS[7])
-  redis.call('SADD', KEYS[8], a.jid)
+for _, u in ipairs(a.uploads) do
+  redis.call('PERSIST', a.prefix .. 'ws:' .. u)
+  redis.call('SADD', a.prefix .. 'ws:' .. u .. ':jobs', a.jid)
 end
 return {'created', a.jid}
 """
@@ -114,12 +138,12 @@ return 1
 # without the events and result that go with it
 _FINISH = (
     _IS_FINAL
+    + _UPLOADS
     + """
 local a = cjson.decode(ARGV[1])
 local job = KEYS[1]
 if final(redis.call('HGET', job, 'state')) then return 0 end
 local owner = redis.call('HGET', job, 'owner')
-local ws = redis.call('HGET', job, 'workspace')
 local idem = redis.call('HGET', job, 'idem')
 for k, v in pairs(a.fields) do redis.call('HSET', job, k, v) end
 for _, e in ipairs(a.events) do redis.call('XADD', KEYS[2], '*', 'event', e[1], 'data', e[2]) end
@@ -140,13 +164,7 @@ for _, mid in ipairs(redis.call('HKEYS', a.prefix .. 'leases')) do
 end
 redis.call('SREM', a.prefix .. 'owner:' .. owner .. ':active', a.jid)
 redis.call('SREM', a.prefix .. 'jobs:active', a.jid)
-if ws and ws ~= '' then
-  local users = a.prefix .. 'ws:' .. ws .. ':jobs'
-  redis.call('SREM', users, a.jid)
-  if a.retention > 0 and redis.call('SCARD', users) == 0 then
-    redis.call('EXPIRE', a.prefix .. 'ws:' .. ws, a.retention)
-  end
-end
+let_go(a.prefix, job, a.jid, a.retention)
 if a.retention > 0 then
   for _, k in ipairs({job, KEYS[2], KEYS[3], base .. ':history'}) do
     redis.call('EXPIRE', k, a.retention)
@@ -181,25 +199,22 @@ return {new, count}
 
 # a job that never started removed with its index entries, idempotency key and hold on its
 # upload: deletions only, which Redis runs even when it is out of memory
-_DELETE = """
+_DELETE = (
+    _UPLOADS
+    + """
 local p, jid, retention = ARGV[1], ARGV[2], tonumber(ARGV[3])
-local owner, ws, idem = unpack(redis.call('HMGET', KEYS[1], 'owner', 'workspace', 'idem'))
+local owner, idem = unpack(redis.call('HMGET', KEYS[1], 'owner', 'idem'))
 if not owner then return 0 end
+let_go(p, KEYS[1], jid, retention)
 redis.call('DEL', KEYS[1], KEYS[1] .. ':events')
 redis.call('ZREM', p .. 'owner:' .. owner .. ':jobs', jid)
 redis.call('SREM', p .. 'owner:' .. owner .. ':active', jid)
 redis.call('SREM', p .. 'jobs:all', jid)
 redis.call('SREM', p .. 'jobs:active', jid)
 if idem and idem ~= '' then redis.call('DEL', idem) end
-if ws and ws ~= '' then
-  local users = p .. 'ws:' .. ws .. ':jobs'
-  redis.call('SREM', users, jid)
-  if retention > 0 and redis.call('SCARD', users) == 0 then
-    redis.call('EXPIRE', p .. 'ws:' .. ws, retention)
-  end
-end
 return 1
 """
+)
 
 # hand pending messages to the broker while fewer than `budget` are leased: the owners with
 # pending work take turns, and so do the jobs of each owner; every message handed out gets
@@ -387,32 +402,40 @@ class JobStore:
         """(job id, created). The same idempotency key of one owner gives the same job.
         info: what clients show of the job besides its spec (objective, unit, variables).
         Raises QuotaExceeded when the owner has max_active queued or running jobs (0: no
-        limit) and WorkspaceGone when the spec's upload no longer exists."""
+        limit) and WorkspaceGone when an upload the spec uses (its workspace, an obstacle's
+        file) no longer exists; the job holds its uploads until it ends."""
         jid = uuid.uuid4().hex
         now = time.time()
-        wid = spec.get("problem", {}).get("workspace", {}).get("id")
+        problem = spec.get("problem", {})
+        wid = problem.get("workspace", {}).get("id")
+        # every upload the job reads: its workspace and its obstacles' files
+        uploads = list(dict.fromkeys(
+            u for u in [wid, *(o.get("id") for o in problem.get("obstacles") or [])] if u
+        ))  # fmt: skip
         idem = f"{P}idem:{owner}:{idempotency_key}" if idempotency_key else ""
         mapping = {"id": jid, "owner": owner, "state": "queued", "spec": _j(spec),
                    "created_at": repr(now), "updated_at": repr(now), "generation": "0",
                    "evaluations_done": "0", "evaluations_total": str(total),
-                   "info": _j(info or {}), "workspace": wid or "", "idem": idem}  # fmt: skip
+                   "info": _j(info or {}), "workspace": wid or "", "uploads": _j(uploads),
+                   "idem": idem}  # fmt: skip
         args = {"mapping": mapping, "jid": jid, "now": now, "max_active": max_active,
-                "idem": bool(idem), "workspace": bool(wid)}  # fmt: skip
+                "idem": bool(idem), "uploads": uploads, "prefix": P}  # fmt: skip
         keys = [f"{P}job:{jid}", f"{P}owner:{owner}:jobs", f"{P}jobs:all", f"{P}jobs:active",
-                f"{P}owner:{owner}:active", idem or f"{P}idem:-", f"{P}ws:{wid}",
-                f"{P}ws:{wid}:jobs"]  # fmt: skip
+                f"{P}owner:{owner}:active", idem or f"{P}idem:-"]  # fmt: skip
         kind, value = self._create(keys=keys, args=[_j(args)])
         kind = kind.decode()
         if kind == "quota":
             raise QuotaExceeded(int(value), max_active)
-        if kind == "workspace":
-            raise WorkspaceGone(f"workspace id {wid!r} not found")
+        if kind == "upload":
+            gone = value.decode()
+            what = "workspace id" if gone == wid else "uploaded file id"
+            raise WorkspaceGone(f"{what} {gone!r} not found")
         return value.decode(), kind == "created"
 
     def delete_job(self, jid: str) -> None:
         """Remove a job that never started (its start could not be queued) and its holds, in
         one script of commands a full Redis still runs (deletions), so a job refused for lack
-        of memory is not left behind; its upload expires again if no live job uses it."""
+        of memory is not left behind; its uploads expire again if no live job uses them."""
         self._delete(keys=[f"{P}job:{jid}"], args=[P, jid, self.retention])
 
     def job(self, jid: str) -> dict[str, Any] | None:

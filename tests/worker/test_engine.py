@@ -18,7 +18,7 @@ from core.spec import ProblemSpec
 from worker import engine
 from worker.jobs import job_settings
 from worker.settings import Settings
-from worker.store import JobStore, P, QuotaExceeded
+from worker.store import JobStore, P, QuotaExceeded, WorkspaceGone
 
 SPEC = {
     "problem": ProblemSpec.builtin("mobile_platform").model_dump(mode="json", exclude_none=True),
@@ -319,6 +319,26 @@ def test_an_upload_expires_after_the_last_live_job_using_it(store):
     assert store.r.ttl(f"{P}ws:{wid}") == -1
     store.cancel(b)
     assert 3590 < store.r.ttl(f"{P}ws:{wid}") <= 3600
+
+
+def test_a_job_holds_its_obstacle_uploads_too(store):
+    ws = builtin("mobile_platform").workspace
+    wid, oid = (store.put_workspace("alice", ws)["id"] for _ in range(2))
+    problem = {**SPEC["problem"], "workspace": {"id": wid, "pitch": 3.0}}
+    with_obstacle = {**SPEC, "problem": {**problem, "obstacles": [{"id": oid}, {"id": oid}]}}
+    missing = {**SPEC, "problem": {**problem, "obstacles": [{"id": "0" * 32}]}}
+    with pytest.raises(WorkspaceGone, match=f"^uploaded file id '{'0' * 32}' not found$"):
+        store.create_job("alice", missing, total=1)
+    assert store.list_jobs("alice") == [] and store.r.ttl(f"{P}ws:{wid}") > 0
+    a, _ = store.create_job("alice", with_obstacle, total=1)
+    b, _ = store.create_job("alice", {**SPEC, "problem": {**SPEC["problem"], "obstacles": [
+        {"id": oid}]}}, total=1)  # fmt: skip
+    assert store.r.ttl(f"{P}ws:{wid}") == store.r.ttl(f"{P}ws:{oid}") == -1
+    store.cancel(a)
+    assert 3590 < store.r.ttl(f"{P}ws:{wid}") <= 3600 and store.r.ttl(f"{P}ws:{oid}") == -1
+    store.cancel(b)
+    assert 3590 < store.r.ttl(f"{P}ws:{oid}") <= 3600
+    assert not store.r.exists(f"{P}ws:{wid}:jobs", f"{P}ws:{oid}:jobs")
 
 
 def test_a_job_taken_back_leaves_nothing_even_when_redis_is_full(store):
