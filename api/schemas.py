@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from core.optim import ALGORITHMS
 from core.runner import DEFAULT_ALGORITHM, DEFAULT_MODE, GenerationRecord
 from core.spec import (
     Alpha,
@@ -21,7 +22,11 @@ from core.spec import (
 )
 from worker.states import JobState
 
-Algorithm = Literal["eda", "ga", "eda-select", "ga-select"]
+if TYPE_CHECKING:
+    Algorithm = str
+else:
+    # the registry's names, in its order (core/optim)
+    Algorithm = Literal[tuple(ALGORITHMS)]
 # the reference mode is for benchmarks, not jobs
 ServiceMode = Literal["fast", "paper"]
 
@@ -36,7 +41,7 @@ class JobCreate(BaseModel):
             "examples": [
                 {
                     "problem": {"workspace": {"builtin": "mobile_platform"}},
-                    "algorithm": "eda",
+                    "algorithm": DEFAULT_ALGORITHM,
                     "population": 20,
                     "generations": 5,
                     "seed": 1,

@@ -141,7 +141,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def cmd_study(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from core.runner import ALGORITHMS, Settings
+    from core.optim import ALGORITHMS
+    from core.runner import Settings
     from core.study import study
 
     algorithms = [a.strip() for a in args.algorithms.split(",") if a.strip()]
@@ -323,16 +324,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def add_run_options(o: argparse.ArgumentParser) -> None:
     """The run settings shared by optimize and submit."""
+    from core.optim import ALGORITHMS, DEFAULT_ALGORITHM, DEFAULT_POPULATION
     from core.reachability import MODES
-    from core.runner import (
-        ALGORITHMS,
-        DEFAULT_ALGORITHM,
-        DEFAULT_GENERATIONS,
-        DEFAULT_MODE,
-        DEFAULT_POPULATION,
-    )  # fmt: skip
+    from core.runner import DEFAULT_GENERATIONS, DEFAULT_MODE
 
-    o.add_argument("--algorithm", choices=ALGORITHMS, help=f"default {DEFAULT_ALGORITHM}")
+    o.add_argument("--algorithm", choices=list(ALGORITHMS), help=f"default {DEFAULT_ALGORITHM}")
     o.add_argument(
         "--population", type=int, help=f"designs per generation (default {DEFAULT_POPULATION})"
     )
@@ -346,7 +342,9 @@ def add_run_options(o: argparse.ArgumentParser) -> None:
 
 def add_commands(sub) -> None:
     """The in-process commands (the service adds its own next to them)."""
+    from core.optim import ALGORITHMS
     from core.reachability import MODES
+    from core.study import STUDY_ALGORITHMS
 
     o = sub.add_parser("optimize", help="optimise a design in-process and write a report")
     o.add_argument("problem", help="built-in problem name or problem spec file (YAML/JSON)")
@@ -360,7 +358,11 @@ def add_commands(sub) -> None:
     st = sub.add_parser("study", help="repeated seeded runs per algorithm, with statistics")
     st.add_argument("problem", help="built-in problem name or problem spec file (YAML/JSON)")
     st.add_argument("--runs", type=int, default=20)
-    st.add_argument("--algorithms", default="eda,ga,eda-select,ga-select")
+    st.add_argument(
+        "--algorithms", default=",".join(STUDY_ALGORITHMS),
+        help=f"comma-separated, any of {', '.join(ALGORITHMS)} (default: the default, the "
+        "paper's two and the outside peers)",
+    )  # fmt: skip
     st.add_argument("--population", type=int)
     st.add_argument("--generations", type=int)
     st.add_argument("--seed", type=int, default=0, help="seed of run 0 (run r: seed + r)")

@@ -11,6 +11,7 @@ import numpy as np
 from core.constraints import TaskConstraints
 from core.kinematics import base_frame
 from core.objectives import DEFAULT_OBJECTIVE, objective_kind
+from core.optim.base import penalty_fitness
 from core.reachability import MODES, Reachability, estimate
 from core.workspace import Workspace
 
@@ -198,7 +199,7 @@ class Problem:
 
     def penalty_fitness(self, objective: float, reachability: float) -> float:
         """f + sigma * max(0, alpha - Theta), alpha and Theta in percent (docs/METHOD.md)."""
-        return float(objective + self.sigma * max(0.0, self.alpha - 100.0 * reachability))
+        return float(penalty_fitness(objective, reachability, self.alpha, self.sigma))
 
     def is_feasible(self, n_reached: int) -> bool:
         # integer comparison: 100 * reached / K >= alpha without rounding trouble at 100 %

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from core.objectives import OBJECTIVES, objective_kind
-from core.optim import DEFAULT_ALGORITHM
+from core.optim import ALGORITHMS, DEFAULT_ALGORITHM, DEFAULT_POPULATION, best_feasible_index
 from core.optim import make as make_optimizer
 from core.optim.base import Optimizer
 from core.problem import Problem
@@ -32,8 +32,6 @@ from core.reachability import MODES
 if TYPE_CHECKING:
     from core.spec import ProblemSpec
 
-ALGORITHMS = ("eda", "ga", "eda-select", "ga-select")
-DEFAULT_POPULATION = 100
 DEFAULT_GENERATIONS = 20
 DEFAULT_MODE = "fast"
 
@@ -197,7 +195,7 @@ class Settings:
     def check_objective(self, objective: str) -> None:
         """ValueError unless this algorithm can optimise the objective (select generation
         screens candidates with a cheap vectorised objective)."""
-        if self.algorithm.endswith("select") and not objective_kind(objective).select_applies:
+        if ALGORITHMS[self.algorithm].select and not objective_kind(objective).select_applies:
             cheap = [o.name for o in OBJECTIVES.values() if o.select_applies]
             raise ValueError(
                 f"select generation needs a cheap objective; use it with {' or '.join(cheap)} only"
@@ -274,11 +272,9 @@ class Run:
 
     def best_so_far(self) -> EvalRecord | None:
         """Lowest-objective feasible evaluation so far (ties: the earliest)."""
-        best = None
-        for r in self.evaluations:
-            if r.feasible and (best is None or r.objective < best.objective):
-                best = r
-        return best
+        i = best_feasible_index([r.objective for r in self.evaluations],
+                                [r.feasible for r in self.evaluations])  # fmt: skip
+        return None if i is None else self.evaluations[i]
 
     def to_state(self, evaluations: bool = True) -> dict[str, Any]:
         """JSON-friendly state: everything needed to resume (not the problem itself). A

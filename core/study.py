@@ -3,12 +3,16 @@
 Run r of every algorithm uses seed base_seed + r, so all algorithms of one run index start
 from the same initial population, as in the paper. Whole runs are spread over a local
 process pool (each run evaluates serially), and every finished run is saved, so a study
-that is interrupted picks up where it stopped.
+that is interrupted picks up where it stopped. Any registered algorithms can be compared,
+the outside peers among them; each is tested against a reference (the default algorithm
+when it is in the study, else the first listed) with Welch's t-test and the Mann-Whitney U
+test, both two-sided. The study records its evaluator's fingerprint (fingerprint()), and
+saved runs of another evaluator are never mixed in.
 """
 
 from __future__ import annotations
 
-import itertools
+import hashlib
 import json
 import math
 import multiprocessing as mp
@@ -22,9 +26,15 @@ import numpy as np
 from scipy import stats
 
 from core.objectives import objective_kind
+from core.optim import ALGORITHMS, DEFAULT_ALGORITHM, best_feasible_index
 from core.problem import Problem
 from core.report import plot_convergence
 from core.runner import LocalEvaluator, Run, Settings, run_local
+
+# what `crdesign study` compares by default: the default, the paper's two and the peers
+STUDY_ALGORITHMS = tuple(
+    dict.fromkeys([DEFAULT_ALGORITHM, "eda", "ga", *(a for a in ALGORITHMS if ALGORITHMS[a].peer)])
+)
 
 _PROBLEM: Problem | None = None
 
@@ -39,11 +49,30 @@ def compact(state: dict[str, Any]) -> dict[str, Any]:
     state also holds every evaluation, ~100x the size)."""
     if "evaluations" not in state:
         return state
-    best = None
-    for e in state["evaluations"]:
-        if e["feasible"] and (best is None or e["objective"] < best["objective"]):
-            best = e
+    ev = state["evaluations"]
+    i = best_feasible_index([e["objective"] for e in ev], [e["feasible"] for e in ev])
+    best = None if i is None else ev[i]
     return {k: state[k] for k in ("settings", "history", "wall_seconds")} | {"best": best}
+
+
+def fingerprint(problem: Problem, mode: str) -> str:
+    """A 16-hex-digit fingerprint of what the evaluator computes for this problem: a hash of
+    the problem's name, objective, alpha, sigma, bounds and target count, the mode, and the
+    exact results of evaluating four probe designs (the default design, both bounds and their
+    middle). It does not depend on git: any change to the problem or to the evaluator's
+    results (a new sampling, a changed kernel) changes it; a change of speed alone does not."""
+    lo, hi = problem.robot.bounds
+    probes = [problem.default_design, lo, hi, (np.asarray(lo) + np.asarray(hi)) / 2]
+    results = []
+    for x in probes:
+        e = problem.evaluate(np.asarray(x, dtype=float), mode=mode)
+        results.append([repr(float(e.objective)), repr(float(e.reachability)), bool(e.feasible)])
+    data = {
+        "problem": problem.name, "objective": problem.objective, "alpha": problem.alpha,
+        "sigma": problem.sigma, "lower": [float(v) for v in lo], "upper": [float(v) for v in hi],
+        "targets": int(problem.workspace.n_targets), "mode": mode, "probes": results,
+    }  # fmt: skip
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def _one_run(settings: Settings) -> dict[str, Any]:
@@ -57,14 +86,23 @@ def final_objective(run: dict[str, Any]) -> float:
     return math.nan if run["best"] is None else float(run["best"]["objective"])
 
 
+def reference(algorithms: list[str]) -> str:
+    """The algorithm the others are tested against: the default if present, else the first."""
+    return DEFAULT_ALGORITHM if DEFAULT_ALGORITHM in algorithms else algorithms[0]
+
+
 def summarise(problem: Problem, runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
-    """Mean / SD of the final best feasible objective per algorithm and pairwise p-values."""
+    """Mean / SD of the final best feasible objective per algorithm, and each algorithm's
+    two-sided Welch t-test and Mann-Whitney U p-values against the reference (over the
+    runs that found a feasible design)."""
     table = {}
     finals = {}
+    ref = reference(list(runs))
     for alg, rs in runs.items():
         f = np.array([final_objective(r) for r in rs])
         finals[alg] = f[np.isfinite(f)]
         table[alg] = {
+            "peer": ALGORITHMS[alg].peer,
             "runs": len(rs),
             "feasible_runs": int(np.isfinite(f).sum()),
             "mean": float(np.mean(finals[alg])) if finals[alg].size else None,
@@ -74,9 +112,11 @@ def summarise(problem: Problem, runs: dict[str, list[dict[str, Any]]]) -> dict[s
             "final": [None if not math.isfinite(v) else v for v in f.tolist()],
         }
     pairs = []
-    for a, b in itertools.combinations(runs, 2):
-        fa, fb = finals[a], finals[b]
-        row: dict[str, Any] = {"a": a, "b": b, "welch_p": None, "mann_whitney_p": None}
+    for alg in runs:
+        if alg == ref:
+            continue
+        fa, fb = finals[ref], finals[alg]
+        row: dict[str, Any] = {"a": ref, "b": alg, "welch_p": None, "mann_whitney_p": None}
         if fa.size > 1 and fb.size > 1:
             row["welch_p"] = float(stats.ttest_ind(fa, fb, equal_var=False).pvalue)
             row["mann_whitney_p"] = float(
@@ -84,7 +124,7 @@ def summarise(problem: Problem, runs: dict[str, list[dict[str, Any]]]) -> dict[s
             )
         pairs.append(row)
     return {"problem": problem.name, "unit": objective_kind(problem.objective).unit, "table": table,
-            "pairs": pairs}  # fmt: skip
+            "reference": ref, "pairs": pairs}  # fmt: skip
 
 
 def _fmt(v: float | None, digits: int = 2) -> str:
@@ -97,26 +137,31 @@ def _fmt_p(v: float | None) -> str:
 
 def markdown(summary: dict[str, Any], settings: dict[str, Any]) -> str:
     unit = summary["unit"]
+    ref = summary["reference"]
     last_seed = settings["seed"] + settings["runs"] - 1
+    p = {row["b"]: row for row in summary["pairs"]}
     lines = [
         f"### {summary['problem']}",
         "",
         f"population {settings['population']}, {settings['generations']} generations, "
-        f"mode {settings['mode']}, seeds {settings['seed']}..{last_seed}",
+        f"mode {settings['mode']}, seeds {settings['seed']}..{last_seed}, "
+        f"evaluator fingerprint {settings.get('fingerprint', 'n/a')}",
         "",
-        f"| algorithm | runs (feasible) | mean ({unit}) | SD | best | wall s / run |",
-        "|---|---|---|---|---|---|",
+        f"| algorithm | runs (feasible) | mean ({unit}) | SD | best | Welch p vs {ref} | "
+        f"Mann-Whitney p vs {ref} | wall s / run |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for alg, t in summary["table"].items():
+        label = f"{alg} (peer)" if t.get("peer") else alg
+        welch = "-" if alg == ref else _fmt_p(p[alg]["welch_p"])
+        mw = "-" if alg == ref else _fmt_p(p[alg]["mann_whitney_p"])
         lines.append(
-            f"| {alg} | {t['runs']} ({t['feasible_runs']}) | {_fmt(t['mean'])} | "
-            f"{_fmt(t['sd'])} | {_fmt(t['min'])} | {_fmt(t['wall_seconds_per_run'], 1)} |"
+            f"| {label} | {t['runs']} ({t['feasible_runs']}) | {_fmt(t['mean'])} | "
+            f"{_fmt(t['sd'])} | {_fmt(t['min'])} | {welch} | {mw} | "
+            f"{_fmt(t['wall_seconds_per_run'], 1)} |"
         )
-    lines += ["", "| pair | Welch t-test p | Mann-Whitney U p |", "|---|---|---|"]
-    for p in summary["pairs"]:
-        lines.append(
-            f"| {p['a']} vs {p['b']} | {_fmt_p(p['welch_p'])} | {_fmt_p(p['mann_whitney_p'])} |"
-        )
+    lines += ["", "p-values: two-sided, over the runs with a feasible design; (peer): an "
+              "outside library's algorithm with its defaults."]  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
@@ -143,12 +188,14 @@ def study(
         for alg in algorithms
         for r in range(runs)
     }  # fmt: skip
+    fp = fingerprint(problem, mode)
     states: dict[tuple[str, int], dict[str, Any]] = {}
     for key in jobs:
         f = out / "runs" / f"{key[0]}-{key[1]:02d}.json"
         if f.exists():
             st = compact(json.loads(f.read_text()))
-            if st["settings"] == vars(jobs[key]):
+            # a saved run counts only for the same settings and the same evaluator
+            if st["settings"] == vars(jobs[key]) and st.get("fingerprint") == fp:
                 states[key] = st
     todo = [k for k in jobs if k not in states]
     say = progress or (lambda s: print(s, file=sys.stderr, flush=True))
@@ -162,7 +209,7 @@ def study(
             futs = {pool.submit(_one_run, jobs[k]): k for k in todo}
             for i, fut in enumerate(as_completed(futs), 1):
                 k = futs[fut]
-                st = fut.result()
+                st = fut.result() | {"fingerprint": fp}
                 (out / "runs" / f"{k[0]}-{k[1]:02d}.json").write_text(json.dumps(st))
                 states[k] = st
                 say(f"  [{i}/{len(todo)}] {k[0]} run {k[1]}: final {_fmt(final_objective(st))}"
@@ -170,7 +217,7 @@ def study(
     by_alg = {alg: [states[(alg, r)] for r in range(runs)] for alg in algorithms}
     summary = summarise(problem, by_alg)
     settings = {"population": pop, "generations": gens, "mode": mode, "seed": seed,
-                "runs": runs, "workers": n_workers}  # fmt: skip
+                "runs": runs, "workers": n_workers, "fingerprint": fp}  # fmt: skip
     summary["settings"] = settings
     (out / "study.json").write_text(json.dumps(summary, indent=1))
     (out / "study.md").write_text(markdown(summary, settings))

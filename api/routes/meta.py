@@ -10,7 +10,8 @@ from fastapi import APIRouter
 from api.deps import Owner
 from api.schemas import MetaPublic, ObjectivePublic, ServiceMode
 from core.objectives import DEFAULT_OBJECTIVE, OBJECTIVES
-from core.runner import ALGORITHMS, DEFAULT_ALGORITHM, DEFAULT_MODE
+from core.optim import ALGORITHMS, DEFAULT_ALGORITHM
+from core.runner import DEFAULT_MODE
 from worker.states import FINAL, STATES
 
 router = APIRouter(prefix="/v1/meta", tags=["meta"])

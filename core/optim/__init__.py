@@ -1,24 +1,100 @@
-"""Ask/tell optimisers (EDA, GA, with or without select generation) and the make() factory."""
+"""Ask/tell optimisers and their one registry: ALGORITHMS (name -> Algorithm), DEFAULT_ALGORITHM
+and make(). The runner, the CLI, the HTTP API's schemas and GET /v1/meta all read the names
+from here (docs/METHOD.md, "Optimisers")."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import Any
 
-from .base import Objective, Optimizer, best_feasible, penalty_fitness, truncation_size
+from .base import (
+    DEFAULT_POPULATION,
+    Objective,
+    Optimizer,
+    best_feasible,
+    best_feasible_index,
+    penalty_fitness,
+    truncation_size,
+)
 from .eda import EDA
 from .ga import GA, polynomial_mutation, polynomial_mutation_values, sbx, sbx_children
+from .library import (
+    CMAES,
+    FeasibleCMA,
+    LibraryOptimizer,
+    PymooDE,
+    PymooGA,
+    ScreenedCMA,
+    feasibility_ranks,
+)
 
-ALGORITHMS = ("eda", "ga", "eda-select", "ga-select")
-DEFAULT_ALGORITHM = "eda"
+
+@dataclass(frozen=True)
+class Algorithm:
+    """One optimiser a run can use. ``options`` are fixed keyword arguments of ``cls``;
+    ``select`` says it screens candidates with the cheap objective (select generation), so
+    it suits only objectives whose select_applies is true; ``peer`` marks an outside
+    library's algorithm with its library defaults, kept for comparison."""
+
+    name: str
+    cls: type[Optimizer]
+    description: str
+    options: dict[str, Any] = field(default_factory=dict)
+    select: bool = False
+    peer: bool = False
+
+    def make(self, lower: Any, upper: Any, **kwargs: Any) -> Optimizer:
+        if self.select and kwargs.get("select") is False:
+            raise ValueError(f"{self.name!r} means select=True, but select=False was given")
+        if self.select:
+            kwargs["select"] = True
+        return self.cls(lower, upper, **(self.options | kwargs))
+
+
+ALGORITHMS: dict[str, Algorithm] = {
+    a.name: a
+    for a in (
+        Algorithm("cma-feasible", FeasibleCMA,
+                  "CMA-ES ranking by the feasibility rules, with the best design so far kept "
+                  "in every generation (crdesign's default)"),
+        Algorithm("cma-screen", ScreenedCMA,
+                  "cma-feasible that evaluates only samples whose cheap objective can improve "
+                  "the best feasible design"),
+        Algorithm("eda", EDA, "the paper's univariate normal EDA on the penalty fitness"),
+        Algorithm("ga", GA, "the paper's GA baseline: truncation, SBX, polynomial mutation"),
+        Algorithm("eda-select", EDA, "the paper's EDA with select generation", select=True),
+        Algorithm("ga-select", GA, "the paper's GA with select generation", select=True),
+        Algorithm("cma-es", CMAES, "the cma package's CMA-ES on the penalty fitness, library "
+                  "defaults", peer=True),
+        Algorithm("pymoo-ga", PymooGA, "pymoo's GA on the penalty fitness, library defaults",
+                  peer=True),
+        Algorithm("pymoo-de", PymooDE, "pymoo's DE/rand/1/bin on the penalty fitness, library "
+                  "defaults", peer=True),
+    )
+}  # fmt: skip
+# chosen by measurement: the lowest mean best feasible objective on the built-in problems
+# (docs/RESULTS.md, "Optimisers compared")
+DEFAULT_ALGORITHM = "cma-feasible"
+assert DEFAULT_ALGORITHM in ALGORITHMS
 
 __all__ = [
     "ALGORITHMS",
+    "CMAES",
     "DEFAULT_ALGORITHM",
+    "DEFAULT_POPULATION",
     "EDA",
     "GA",
+    "Algorithm",
+    "FeasibleCMA",
+    "LibraryOptimizer",
     "Objective",
     "Optimizer",
+    "PymooDE",
+    "PymooGA",
+    "ScreenedCMA",
     "best_feasible",
+    "best_feasible_index",
+    "feasibility_ranks",
     "make",
     "penalty_fitness",
     "polynomial_mutation",
@@ -30,17 +106,8 @@ __all__ = [
 
 
 def make(name: str, lower: Any, upper: Any, **kwargs: Any) -> Optimizer:
-    """The optimiser called name ("eda", "ga", "eda-select", "ga-select") for the bounds.
-
-    The "-select" names turn on select generation; kwargs go to the class (population, seed,
-    max_tries, truncation, and the GA's operator settings).
-    """
-    base, _, suffix = name.partition("-")
-    classes: dict[str, type[Optimizer]] = {"eda": EDA, "ga": GA}
-    if base not in classes or suffix not in ("", "select"):
+    """The optimiser registered as name (ALGORITHMS) for the bounds; kwargs go to its class
+    (population, seed, and the class's own settings)."""
+    if name not in ALGORITHMS:
         raise ValueError(f"unknown optimiser {name!r}; choose from {', '.join(ALGORITHMS)}")
-    if suffix:
-        if kwargs.get("select") is False:
-            raise ValueError(f"{name!r} means select=True, but select=False was given")
-        kwargs["select"] = True
-    return classes[base](lower, upper, **kwargs)
+    return ALGORITHMS[name].make(lower, upper, **kwargs)

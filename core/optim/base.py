@@ -12,6 +12,7 @@ import numpy as np
 Objective = Callable[[np.ndarray], np.ndarray]
 
 STATE_VERSION = 1
+DEFAULT_POPULATION = 100
 
 # name -> class, filled by Optimizer.__init_subclass__ so from_state can dispatch on the base
 _REGISTRY: dict[str, type[Optimizer]] = {}
@@ -34,21 +35,35 @@ def penalty_fitness(
     return np.asarray(f + np.asarray(sigma, dtype=float) * shortfall, dtype=float)
 
 
+def best_feasible_index(objective: Any, feasible: Any) -> int | None:
+    """Index of the feasible design with the lowest objective, or None if there is none.
+
+    Ties go to the lowest index; non-finite objectives never count as the best. The one
+    definition of "best feasible" of the optimisers, the runner and studies.
+    """
+    f = np.asarray(objective, dtype=float).reshape(-1)
+    ok = np.asarray(feasible, dtype=bool).reshape(-1)
+    if ok.size != f.size:
+        raise ValueError(f"objective {f.shape} and feasible {ok.shape} do not match")
+    ok = ok & np.isfinite(f)
+    if not ok.any():
+        return None
+    return int(np.flatnonzero(ok)[np.argmin(f[ok])])
+
+
 def best_feasible(
     X: np.ndarray, objective: np.ndarray, feasible: np.ndarray
 ) -> tuple[np.ndarray | None, float]:
-    """The feasible design with the lowest objective and that objective, or (None, inf).
-
-    Ties go to the lowest index; non-finite objectives never count as the best.
-    """
+    """The feasible design with the lowest objective and that objective, or (None, inf)
+    (best_feasible_index's choice)."""
     X = np.asarray(X, dtype=float)
     f = np.asarray(objective, dtype=float).reshape(-1)
-    ok = np.asarray(feasible, dtype=bool).reshape(-1) & np.isfinite(f)
+    ok = np.asarray(feasible, dtype=bool).reshape(-1)
     if X.ndim != 2 or X.shape[0] != f.size or ok.size != f.size:
         raise ValueError(f"X {X.shape}, objective {f.shape}, feasible {ok.shape} do not match")
-    if not ok.any():
+    i = best_feasible_index(f, ok)
+    if i is None:
         return None, math.inf
-    i = int(np.flatnonzero(ok)[np.argmin(f[ok])])
     return X[i].copy(), float(f[i])
 
 
@@ -132,7 +147,7 @@ class Optimizer:
         self,
         lower: Any,
         upper: Any,
-        population: int = 100,
+        population: int = DEFAULT_POPULATION,
         seed: int = 0,
         select: bool = False,
         max_tries: int = 10_000,
@@ -264,12 +279,16 @@ class Optimizer:
         keep = order[: truncation_size(m, self.truncation)]
         self.elite = X[keep].copy()
         self.elite_fitness = fit[keep].copy()
+        self._update_best(g, X, obj, feas)
+        self._fit(self.elite)
+
+    def _update_best(self, g: int, X: np.ndarray, obj: np.ndarray, feas: np.ndarray) -> None:
+        """f_best and x_best after generation g's designs; g becomes the last told."""
         x, f = best_feasible(X, obj, feas)
         if x is not None and f < self.f_best:
             self.f_best = f
             self.x_best = x
         self.generation = g
-        self._fit(self.elite)
 
     # ---- state ----------------------------------------------------------------------------
     def state(self) -> dict[str, Any]:
@@ -294,7 +313,15 @@ class Optimizer:
             "last_tries": self.last_tries,
             "last_accepted": self.last_accepted,
             "model": self._model_state(),
+            "extra": self._extra_state(),
         }
+
+    def _extra_state(self) -> dict[str, Any] | None:
+        """What a subclass needs beyond the elite to resume (the library optimisers' tells)."""
+        return None
+
+    def _load_extra(self, extra: dict[str, Any] | None) -> None:
+        """Restore _extra_state()'s data (called last by from_state)."""
 
     def _model_state(self) -> dict[str, Any] | None:
         """Informational view of the fitted model (the resume rebuilds it from the elite)."""
@@ -334,4 +361,5 @@ class Optimizer:
             opt.elite = _dec(state["elite"]).reshape(-1, opt.n)
             opt.elite_fitness = _dec(state["elite_fitness"])
             opt._fit(opt.elite)
+        opt._load_extra(state.get("extra"))
         return opt

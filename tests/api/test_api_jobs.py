@@ -7,15 +7,27 @@ from typing import get_args
 import pytest
 from api_helpers import ALICE, BOB, JOB, QUEUE, ROBOT, submit
 
-from api.schemas import Algorithm
-from core.runner import ALGORITHMS, GenerationRecord
+from api.cli import build_parser
+from api.schemas import Algorithm, JobCreate
+from core.optim import ALGORITHMS, DEFAULT_ALGORITHM
+from core.runner import GenerationRecord, Settings
 from worker import engine
 from worker.jobs import job_settings
 from worker.states import STATES
 
 
-def test_schema_literals_match_the_core():
-    assert set(get_args(Algorithm)) == set(ALGORITHMS)
+def test_one_algorithm_registry_for_the_schemas_the_runner_the_cli_and_meta(client):
+    names = list(ALGORITHMS)
+    assert list(get_args(Algorithm)) == names
+    enum = JobCreate.model_json_schema()["properties"]["algorithm"]["anyOf"][0]["enum"]
+    assert enum == names
+    assert client.get("/v1/meta", headers=ALICE).json()["algorithms"] == names
+    assert client.get("/v1/meta", headers=ALICE).json()["default_algorithm"] == DEFAULT_ALGORITHM
+    for name in names:
+        assert Settings(algorithm=name).algorithm == name
+    optimize = build_parser()._subparsers._group_actions[0].choices["optimize"]
+    (action,) = [a for a in optimize._actions if a.dest == "algorithm"]
+    assert list(action.choices) == names
 
 
 def test_create_queues_one_start_message_and_stores_a_spec_the_worker_reads(client, store):
@@ -247,7 +259,7 @@ def test_a_job_says_what_it_optimises(client):
     body = {"problem": {"workspace": {"builtin": "spot_welding"}}, "population": 4,
             "generations": 1}  # fmt: skip
     job = submit(client, body)
-    assert (job["algorithm"], job["seed"], job["mode"]) == ("eda", 0, "fast")
+    assert (job["algorithm"], job["seed"], job["mode"]) == (DEFAULT_ALGORITHM, 0, "fast")
     assert (job["objective"], job["unit"], job["n_targets"]) == ("total_min_torque", "N m", 32)
     assert job["variables"] == [
         {"name": n, "lower": lo, "upper": hi}

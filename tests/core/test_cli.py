@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from core.optim import DEFAULT_ALGORITHM
 from core.problems import builtin
 
 # the console script pyproject.toml installs next to this interpreter (./dev installs it)
@@ -65,8 +66,8 @@ def test_optimize_writes_the_report_and_resumes(tmp_path):
         assert (out / name).stat().st_size > 0, name
     res = json.loads((out / "result.json").read_text())
     assert res["generations_done"] == 2 and res["evaluations_done"] == 24
-    assert res["settings"] == {"algorithm": "eda", "population": 12, "generations": 2, "seed": 3,
-                               "mode": "fast"}  # fmt: skip
+    assert res["settings"] == {"algorithm": DEFAULT_ALGORITHM, "population": 12, "generations": 2,
+                               "seed": 3, "mode": "fast"}  # fmt: skip
     best = res["best"]
     assert set(best["lengths"]) == {"l_b1", "l_s1", "l_b2", "l_s2", "l_b3", "l_s3", "l_t3"}
     assert best["feasible"] and best["reachability"] >= 0.95 and best["estimated"] is False

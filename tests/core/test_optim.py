@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from core.optim import (
+    ALGORITHMS,
     EDA,
     GA,
     Optimizer,
@@ -22,7 +23,7 @@ from core.optim import (
     truncation_size,
 )
 
-ALL = ("eda", "ga", "eda-select", "ga-select")
+ALL = tuple(ALGORITHMS)  # the paper's four, the outside peers and crdesign's default
 LO7 = -5.0 * np.ones(7)
 HI7 = 5.0 * np.ones(7)
 

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from core.optim import ALGORITHMS, DEFAULT_ALGORITHM
 from core.problems import builtin
 from core.runner import LocalEvaluator, Run, Settings, run_local
 from core.spec import ProblemSpec
@@ -26,11 +27,15 @@ def problem():
     return builtin("mobile_platform")
 
 
-def small(algorithm="eda", generations=3, seed=2):
-    return Settings(algorithm=algorithm, population=16, generations=generations, seed=seed)
+PEERS = [a for a in ALGORITHMS if ALGORITHMS[a].peer]
 
 
-@pytest.mark.parametrize("algorithm", ["eda", "ga-select"])
+def small(algorithm="eda", generations=3, seed=2, population=16):
+    return Settings(algorithm=algorithm, population=population, generations=generations,
+                    seed=seed)  # fmt: skip
+
+
+@pytest.mark.parametrize("algorithm", ["eda", "ga-select", DEFAULT_ALGORITHM, "pymoo-ga"])
 def test_pool_equals_serial(problem, algorithm):
     runs = []
     for workers in (1, 2):
@@ -40,15 +45,21 @@ def test_pool_equals_serial(problem, algorithm):
     assert len(runs[0].evaluations) == 3 * 16
 
 
-def test_resume_equals_straight_through(problem):
+@pytest.mark.parametrize("algorithm", dict.fromkeys(["eda", DEFAULT_ALGORITHM, "cma-screen", *PEERS]))
+def test_resume_equals_straight_through(problem, algorithm):
+    settings = {"algorithm": algorithm, "population": 8}
     with LocalEvaluator(problem, "fast", 1) as ev:
-        straight = run_local(Run(problem, small(generations=4)), ev)
-        part = run_local(Run(problem, small(generations=2)), ev)
+        straight = run_local(Run(problem, small(generations=4, **settings)), ev)
+        part = run_local(Run(problem, small(generations=2, **settings)), ev)
         state = json.loads(json.dumps(part.to_state()))  # through JSON, as on disk
         resumed = Run.from_state(problem, state)
         resumed.settings.generations = 4
         run_local(resumed, ev)
     assert strip_times(resumed.to_state()) == strip_times(straight.to_state())
+    # generation 0 is the shared uniform population whatever the algorithm
+    x0 = [e.x for e in straight.evaluations if e.generation == 0]
+    want = Run(problem, small(generations=4, algorithm="eda", population=8)).ask()
+    np.testing.assert_array_equal(np.array(x0), want)
 
 
 def test_history_tracks_best_feasible_and_quantiles(problem):
@@ -79,7 +90,7 @@ def test_short_mobile_platform_run_ends_with_a_feasible_design(problem):
 
 
 def test_bad_settings_and_select_with_torque():
-    with pytest.raises(ValueError, match="algorithm must be one of"):
+    with pytest.raises(ValueError, match="algorithm must be one of cma-feasible, eda, ga, "):
         Settings(algorithm="cmaes")
     with pytest.raises(ValueError, match="population must be at least 2"):
         Settings(population=1)
@@ -98,7 +109,7 @@ def test_settings_for_problem_given_then_suggested_then_defaults():
     spot = ProblemSpec.builtin("spot_welding")
     s = Settings.for_problem(spot)
     assert (s.algorithm, s.population, s.generations, s.seed, s.mode) == (
-        "eda", 100, 30, 0, "fast",
+        DEFAULT_ALGORITHM, 100, 30, 0, "fast",
     )  # fmt: skip
     s = Settings.for_problem(spot, algorithm="ga", population=8, generations=2, seed=5,
                              mode="paper")  # fmt: skip

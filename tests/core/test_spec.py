@@ -14,6 +14,7 @@ import pytest
 import trimesh
 
 from core.objectives import OBJECTIVES
+from core.optim import DEFAULT_ALGORITHM
 from core.problem import Robot
 from core.problems import GENERATIONS, NAMES, builtin
 from core.runner import Settings
@@ -197,7 +198,9 @@ def test_custom_defaults(tmp_path):
         0,
     )
     run = Settings.for_problem(spec)
-    assert (run.generations, run.population, run.algorithm, run.mode) == (20, 100, "eda", "fast")
+    assert (run.generations, run.population, run.algorithm, run.mode) == (
+        20, 100, DEFAULT_ALGORITHM, "fast",
+    )  # fmt: skip
     assert p.robot.lengths == ((0.0, 0.0, 0.0),)
     assert p.robot.joint_masses == (1.0,) and p.robot.payload == 1.0
     assert p.robot.base_tangent == (0.0, 0.0, 1.0)

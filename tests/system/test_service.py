@@ -11,6 +11,7 @@ import httpx
 import pytest
 from service_harness import ALICE, BOB
 
+from core.optim import ALGORITHMS, DEFAULT_ALGORITHM
 from core.problems import builtin
 from core.runner import LocalEvaluator, Run, run_local
 from core.spec import ProblemSpec
@@ -18,11 +19,13 @@ from worker.jobs import job_settings
 from worker.store import JobStore
 
 pytestmark = pytest.mark.slow
+PEERS = [a for a in ALGORITHMS if ALGORITHMS[a].peer]
 
 
-def job_body(population=10, generations=3, seed=1, mode="fast", problem="mobile_platform"):
+def job_body(population=10, generations=3, seed=1, mode="fast", problem="mobile_platform",
+             algorithm="eda"):  # fmt: skip
     spec = ProblemSpec.builtin(problem).model_dump(mode="json", exclude_none=True)
-    return {"problem": spec, "algorithm": "eda", "population": population,
+    return {"problem": spec, "algorithm": algorithm, "population": population,
             "generations": generations, "seed": seed, "mode": mode}  # fmt: skip
 
 
@@ -86,8 +89,11 @@ def service_targets() -> int:
     return builtin("mobile_platform").workspace.n_targets
 
 
-def test_a_job_over_http_equals_the_in_process_run(service):
-    body = job_body(seed=1)
+@pytest.mark.parametrize("algorithm", ["eda", DEFAULT_ALGORITHM, *PEERS])
+def test_a_job_over_http_equals_the_in_process_run(service, algorithm):
+    # each generation's asks go to the Celery workers; the library optimisers' state is
+    # rebuilt by replay wherever a generation is recorded
+    body = job_body(seed=1, algorithm=algorithm)
     job = submit(service, body)
     assert_matches_in_process(service, job["id"], body)
 

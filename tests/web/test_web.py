@@ -16,6 +16,7 @@ import httpx
 import pytest
 
 from api.local import Service
+from core.optim import ALGORITHMS, DEFAULT_ALGORITHM
 
 CHROMIUM = Path("/usr/bin/chromium")
 if not CHROMIUM.exists():
@@ -211,9 +212,8 @@ def test_builtin_job_runs_live_to_a_drawn_design(page: Page, service: Service) -
     rows = page.locator("#jobs-table tbody tr").count()
     expect(page.locator("#jobs-count")).to_have_text(f"({rows})")
     # the choices are the service's (GET /v1/meta), its default selected
-    assert page.locator("#algorithm option").all_inner_texts() == [
-        "eda", "ga", "eda-select", "ga-select"
-    ]  # fmt: skip
+    assert page.locator("#algorithm option").all_inner_texts() == list(ALGORITHMS)
+    assert page.locator("#algorithm").input_value() == DEFAULT_ALGORITHM
     assert page.locator("#objective option").all_inner_texts() == [
         "total_length (cm)", "total_min_torque (N m)"
     ]  # fmt: skip
