@@ -55,11 +55,12 @@ ALGORITHMS: dict[str, Algorithm] = {
     a.name: a
     for a in (
         Algorithm("cma-feasible", FeasibleCMA,
-                  "CMA-ES ranking by the feasibility rules, with the best design so far kept "
-                  "in every generation (crdesign's default)"),
+                  "CMA-ES ranking by the feasibility rules, the best fifth of each generation "
+                  "as parents, the best design so far kept in every generation (the default)"),
         Algorithm("cma-screen", ScreenedCMA,
-                  "cma-feasible that evaluates only samples whose cheap objective can improve "
-                  "the best feasible design"),
+                  "CMA-ES ranking by the feasibility rules (half the generation as parents) "
+                  "that evaluates only samples whose cheap objective can improve the best "
+                  "feasible design", {"parents": 0.5}),
         Algorithm("eda", EDA, "the paper's univariate normal EDA on the penalty fitness"),
         Algorithm("ga", GA, "the paper's GA baseline: truncation, SBX, polynomial mutation"),
         Algorithm("eda-select", EDA, "the paper's EDA with select generation", select=True),
@@ -68,12 +69,12 @@ ALGORITHMS: dict[str, Algorithm] = {
                   "defaults", peer=True),
         Algorithm("pymoo-ga", PymooGA, "pymoo's GA on the penalty fitness, library defaults",
                   peer=True),
-        Algorithm("pymoo-de", PymooDE, "pymoo's DE/rand/1/bin on the penalty fitness, library "
-                  "defaults", peer=True),
+        Algorithm("pymoo-de", PymooDE, "pymoo's DE (DE/best/1/bin) on the penalty fitness, "
+                  "library defaults", peer=True),
     )
 }  # fmt: skip
-# chosen by measurement: the lowest mean best feasible objective on the built-in problems
-# (docs/RESULTS.md, "Optimisers compared")
+# chosen by measurement: the lowest mean best feasible length on mobile_platform and
+# deep_sea_mining of the algorithms compared (docs/RESULTS.md, "Optimisers compared")
 DEFAULT_ALGORITHM = "cma-feasible"
 assert DEFAULT_ALGORITHM in ALGORITHMS
 

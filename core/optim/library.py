@@ -23,7 +23,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .base import Objective, Optimizer, _check_int, _dec, _enc
+from .base import Objective, Optimizer, _check_int, _check_prob, _dec, _enc
 
 # sigma0 of the CMA-ES, as a share of each variable's range (the cma documentation's advice:
 # about a quarter of the interval the optimum is expected in)
@@ -52,6 +52,10 @@ def feasibility_ranks(
     ranks = np.empty(m, dtype=float)
     ranks[order] = np.arange(m, dtype=float)
     return ranks
+
+
+def _check_share(name: str, value: float) -> float:
+    return _check_prob(name, value, open_low=True)
 
 
 def _finite(values: np.ndarray) -> np.ndarray:
@@ -315,12 +319,37 @@ class CMAES(LibraryOptimizer):
 class FeasibleCMA(CMAES):
     """crdesign's CMA-ES for reachability-constrained design: the ``cma`` package's CMA-ES
     (as ``cma-es``) ranking each generation by the feasibility rules instead of the penalty
-    fitness (feasible designs by objective, then infeasible ones by shortfall), with
-    elitism: the best design found so far (by the same rules) is injected into every
-    generation, so the search distribution keeps sampling around it."""
+    fitness (feasible designs by objective, then infeasible ones by shortfall), recombining
+    the best ``parents`` share of each generation (cma's CMA_mu; the package's default is
+    half, 0.2 pushes harder towards the shortest feasible designs), with elitism: the best
+    design found so far (by the same rules) is injected into every generation, so the
+    search distribution keeps sampling around it."""
 
     algorithm: ClassVar[str] = "cma-feasible"
     name = "cma-feasible"
+
+    def __init__(
+        self,
+        lower: Any,
+        upper: Any,
+        population: int = 100,
+        seed: int = 0,
+        select: bool = False,
+        max_tries: int = 10_000,
+        truncation: float = 0.5,
+        parents: float = 0.2,
+    ) -> None:
+        super().__init__(lower, upper, population, seed, select, max_tries, truncation)
+        self.parents = _check_share("parents", parents)
+
+    def _params(self) -> dict[str, Any]:
+        return {"parents": self.parents}
+
+    def _options(self) -> dict[str, Any]:
+        # the share of the ranked generation recombined into the new mean (cma's CMA_mu;
+        # its default is half the population)
+        mu = max(1, min(self.population // 2, round(self.parents * self.population)))
+        return super()._options() | {"CMA_mu": mu}
 
     def _ranking_values(self, told: dict[str, np.ndarray]) -> np.ndarray:
         return feasibility_ranks(told["fitness"], told["objective"], told["feasible"])
@@ -417,7 +446,7 @@ class PymooGA(_Pymoo):
 
 
 class PymooDE(_Pymoo):
-    """pymoo's differential evolution (DE/rand/1/bin) with its defaults."""
+    """pymoo's differential evolution with its defaults (DE/best/1/bin, F 0.5, CR 0.2)."""
 
     algorithm: ClassVar[str] = "pymoo-de"
     name = "pymoo-de"
@@ -439,6 +468,24 @@ class ScreenedCMA(FeasibleCMA):
     algorithm: ClassVar[str] = "cma-screen"
     name = "cma-screen"
 
+    def __init__(
+        self,
+        lower: Any,
+        upper: Any,
+        population: int = 100,
+        seed: int = 0,
+        select: bool = False,
+        max_tries: int = 10_000,
+        truncation: float = 0.5,
+        parents: float = 0.5,
+        screened: float = 1.0,
+    ) -> None:
+        super().__init__(lower, upper, population, seed, select, max_tries, truncation, parents)
+        self.screened = _check_share("screened", screened)
+
+    def _params(self) -> dict[str, Any]:
+        return super()._params() | {"screened": self.screened}
+
     def _ask(self, lib: Any) -> np.ndarray:
         self._inject_elite(lib)
         Z = np.array(lib.ask(SCREEN_BATCH * self.population), dtype=float)
@@ -450,6 +497,7 @@ class ScreenedCMA(FeasibleCMA):
         if objective is None or not math.isfinite(self.f_best):
             return np.arange(P)
         f = np.asarray(objective(X[1:]), dtype=float).reshape(-1)
-        passed = 1 + np.flatnonzero(f < self.f_best)
-        rest = 1 + np.flatnonzero(~(f < self.f_best))
+        k = round(self.screened * (P - 1))  # places for screened samples
+        passed = 1 + np.flatnonzero(f < self.f_best)[:k]
+        rest = np.setdiff1d(np.arange(1, X.shape[0]), passed)  # in sample order
         return np.concatenate([[0], passed, rest])[:P]

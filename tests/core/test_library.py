@@ -172,3 +172,14 @@ def test_screened_cma_evaluates_only_designs_that_can_improve_the_best_feasible(
     a = make("cma-screen", LO, HI, population=10, seed=6)
     b = make("cma-feasible", LO, HI, population=10, seed=6)
     np.testing.assert_array_equal(drive(a, 2)[1], drive(b, 2)[1])
+
+
+def test_cma_settings_are_checked_and_kept_in_the_state():
+    with pytest.raises(ValueError, match=r"parents must be in \(0, 1\]"):
+        make("cma-feasible", LO, HI, parents=0.0)
+    with pytest.raises(ValueError, match=r"screened must be in \(0, 1\]"):
+        make("cma-screen", LO, HI, screened=1.5)
+    opt = make("cma-screen", LO, HI, population=10, seed=1, parents=0.2, screened=0.5)
+    assert opt._options()["CMA_mu"] == 2
+    back = Optimizer.from_state(json.loads(json.dumps(opt.state())))
+    assert (back.parents, back.screened) == (0.2, 0.5)

@@ -90,7 +90,7 @@ def test_short_mobile_platform_run_ends_with_a_feasible_design(problem):
 
 
 def test_bad_settings_and_select_with_torque():
-    with pytest.raises(ValueError, match="algorithm must be one of cma-feasible, eda, ga, "):
+    with pytest.raises(ValueError, match=f"algorithm must be one of {', '.join(ALGORITHMS)}$"):
         Settings(algorithm="cmaes")
     with pytest.raises(ValueError, match="population must be at least 2"):
         Settings(population=1)
