@@ -463,7 +463,7 @@ class ScreenedCMA(FeasibleCMA):
     generation is the best design so far followed by the first samples whose objective is
     strictly below the best feasible one, filled up with the next samples if too few pass.
     No sample that cannot improve the best feasible design is evaluated while enough can.
-    Without a cheap objective, or before any feasible design, it is ``cma-feasible``."""
+    Without a cheap objective, or before any feasible design, nothing is screened."""
 
     algorithm: ClassVar[str] = "cma-screen"
     name = "cma-screen"

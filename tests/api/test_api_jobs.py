@@ -50,7 +50,7 @@ def test_create_queues_one_start_message_and_stores_a_spec_the_worker_reads(clie
     assert (body["history"], body["error"]) == ([], None)
 
     spec = store.job(job["id"])["spec"]
-    assert spec["algorithm"] == "eda" and spec["seed"] == 2 and spec["mode"] == "fast"
+    assert spec["algorithm"] == DEFAULT_ALGORITHM and spec["seed"] == 2 and spec["mode"] == "fast"
     settings = job_settings(spec)
     assert (settings.population, settings.generations, settings.seed) == (10, 3, 2)
 
@@ -289,8 +289,9 @@ def test_meta_gives_the_names_clients_share(client):
              "reaches each"},
         ],
         "default_objective": "total_length",
-        "algorithms": ["eda", "ga", "eda-select", "ga-select"],
-        "default_algorithm": "eda",
+        "algorithms": ["cma-feasible", "cma-screen", "eda", "ga", "eda-select", "ga-select",
+                       "cma-es", "pymoo-ga", "pymoo-de"],
+        "default_algorithm": "cma-feasible",
         "modes": ["fast", "paper"],
         "default_mode": "fast",
     }  # fmt: skip

@@ -144,12 +144,13 @@ def test_default_keeps_the_best_design_so_far_in_every_generation():
             best = X[i]
 
 
-def below_best(name: str) -> tuple[int, list[np.ndarray]]:
-    """Designs of generations 1..5 below the best feasible objective at their ask."""
-    opt = make(name, LO, HI, population=10, seed=6)
+def below_best(screen: bool) -> tuple[int, list[np.ndarray]]:
+    """cma-screen's designs of generations 1..5 below the best feasible objective at their
+    ask, given the cheap objective (screen) or not."""
+    opt = make("cma-screen", LO, HI, population=30, seed=6)
     below, gens = 0, []
     for g in range(6):
-        X = opt.ask(g, sphere)
+        X = opt.ask(g, sphere if screen else None)
         f = sphere(X)
         if g > 0:
             assert f[0] == opt.f_best  # the best design so far comes first, exactly
@@ -161,16 +162,16 @@ def below_best(name: str) -> tuple[int, list[np.ndarray]]:
 
 
 def test_screened_cma_evaluates_only_designs_that_can_improve_the_best_feasible():
-    screened, gens = below_best("cma-screen")
-    plain, _ = below_best("cma-feasible")
-    assert screened > 2 * plain
+    screened, gens = below_best(True)
+    plain, _ = below_best(False)
+    assert screened > 3 * plain  # measured: 30 against 6
     for b in gens:
         # those below first; the rest fill up only when too few of the batch were below
         assert np.all(np.diff(b.astype(int)) <= 0)
     # without a cheap objective nothing is screened: the first samples are the generation,
-    # the same as cma-feasible's (numpy draws the batch's rows in order)
+    # the same as cma-feasible's with as many parents (numpy draws the batch's rows in order)
     a = make("cma-screen", LO, HI, population=10, seed=6)
-    b = make("cma-feasible", LO, HI, population=10, seed=6)
+    b = make("cma-feasible", LO, HI, population=10, seed=6, parents=0.5)
     np.testing.assert_array_equal(drive(a, 2)[1], drive(b, 2)[1])
 
 

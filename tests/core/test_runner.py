@@ -45,7 +45,10 @@ def test_pool_equals_serial(problem, algorithm):
     assert len(runs[0].evaluations) == 3 * 16
 
 
-@pytest.mark.parametrize("algorithm", dict.fromkeys(["eda", DEFAULT_ALGORITHM, "cma-screen", *PEERS]))
+RESUMED = dict.fromkeys(["eda", DEFAULT_ALGORITHM, "cma-screen", *PEERS])
+
+
+@pytest.mark.parametrize("algorithm", RESUMED)
 def test_resume_equals_straight_through(problem, algorithm):
     settings = {"algorithm": algorithm, "population": 8}
     with LocalEvaluator(problem, "fast", 1) as ev:
