@@ -301,7 +301,8 @@ def test_cli_submit_watch_status_and_result(service, tmp_path):
     assert r.returncode == 0 and f"report written to {out}/" in r.stdout
     for name in ("result.json", "history.csv", "convergence.png", "design.png"):
         assert (out / name).stat().st_size > 0
-    body = job_body(population=8, generations=2, seed=9)
+    # submit without --algorithm runs the default
+    body = job_body(population=8, generations=2, seed=9, algorithm=DEFAULT_ALGORITHM)
     res = json.loads((out / "result.json").read_text())
     assert strip(res["history"]) == strip(in_process(body)["history"])
     bad = crdesign("status", jid, "--server", service.url, "--token", "wrong")
