@@ -160,16 +160,20 @@ def test_the_docs_load_their_assets_from_this_service(client, page, assets):
 
 
 def test_an_upload_whose_voxelising_runs_too_long_is_stopped(make_client, store):
-    client = make_client(build_time_limit=0.3, build_workers=1)
-    data = slabs(25, 4400, 30)  # 15 KB; seconds of voxelising, just under the grid cap
+    # the slabs take about 0.35 s to voxelise on an idle core with warm caches, the box
+    # below a few ms: a limit of 0.05 s stops the one and lets the other through, on a fast
+    # machine as on a loaded one
+    client = make_client(build_time_limit=0.05, build_workers=1)
+    data = slabs(25, 4400, 30)  # 15 KB; a costly grid, just under the grid cap
     r = client.post("/v1/workspaces", files={"file": ("slabs.stl", data)}, data={"pitch": "1"},
                     headers=ALICE)  # fmt: skip
     assert (r.status_code, r.json()) == (422, {"detail": (
-        "building the workspace took longer than the limit of 0.3 s: use a coarser pitch, "
+        "building the workspace took longer than the limit of 0.05 s: use a coarser pitch, "
         "or a smaller or simpler part")})  # fmt: skip
     box = trimesh.creation.box(extents=(30, 30, 30)).export(file_type="stl")
-    r = client.post("/v1/workspaces", files={"file": ("box.stl", box)}, headers=ALICE)
-    assert r.status_code == 201 and r.json()["n_targets"] == 1000  # the builder still works
+    r = client.post("/v1/workspaces", files={"file": ("box.stl", box)}, data={"pitch": "10"},
+                    headers=ALICE)  # fmt: skip
+    assert r.status_code == 201 and r.json()["n_targets"] == 27  # the builder still works
     assert list(store.r.scan_iter("crd:ws:*")) == [f"crd:ws:{r.json()['id']}".encode()]
 
 
@@ -185,11 +189,14 @@ def test_an_upload_that_needs_too_much_memory_is_refused(make_client, store):
 
 
 def test_a_job_whose_targets_take_too_long_to_build_is_refused(make_client, store):
-    client = make_client(build_time_limit=0.05, build_workers=1)
+    # a limit far below the time that loading and voxelising the part takes (tens of ms
+    # even with warm caches), so the limit, not the target cap checked after voxelising,
+    # refuses it on a fast machine as on a loaded one
+    client = make_client(build_time_limit=0.001, build_workers=1)
     body = {**JOB, "problem": {"workspace": {"builtin": "mobile_platform", "pitch": 0.4}}}
-    r = client.post("/v1/jobs", json=body, headers=ALICE)  # 737,040 voxels: 0.25 s or more
+    r = client.post("/v1/jobs", json=body, headers=ALICE)  # 737,040 voxels
     assert (r.status_code, r.json()) == (422, {"detail": (
-        "building the workspace took longer than the limit of 0.05 s: use a coarser pitch, "
+        "building the workspace took longer than the limit of 0.001 s: use a coarser pitch, "
         "or a smaller or simpler part")})  # fmt: skip
     assert client.get("/v1/jobs", headers=ALICE).json()["count"] == 0
 

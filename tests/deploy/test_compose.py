@@ -40,11 +40,12 @@ from worker.jobs import job_settings
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(2400)]
 
 TOKEN = {"Authorization": "Bearer change-me-alice"}  # docker-compose.yml's placeholder
-# mobile_platform in fast mode: long enough (about 30 s on 2 idle cores) that scaling and a
-# kill land mid-job; every job here runs this spec, so one in-process run is the reference.
+# mobile_platform in fast mode: long enough (about 20 s with 2 worker containers on 2 idle
+# cores) that a third worker container joins mid-job and a kill lands mid-job; every job
+# here runs this spec, so one in-process run is the reference.
 BODY = {
     "problem": ProblemSpec.builtin("mobile_platform").model_dump(mode="json", exclude_none=True),
-    "algorithm": "eda", "population": 24, "generations": 10, "seed": 11, "mode": "fast",
+    "algorithm": "eda", "population": 24, "generations": 30, "seed": 11, "mode": "fast",
 }  # fmt: skip
 TOTAL = BODY["population"] * BODY["generations"]
 RECOVERY_BOUND = 30.0  # s from a worker's death to its job's end (docs/DEPLOY.md)
