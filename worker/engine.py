@@ -243,17 +243,23 @@ def run_message(
     return stored
 
 
+# A finalise takes tens of ms; a process killed while holding the job's finalise lock blocks
+# the job's next generation until the lock expires, so the lock lives seconds, not minutes
+# (a second finalise of the same generation is refused by the commit's generation check).
+FINALIZE_LOCK_TTL = 10.0
+
+
 def finalize(
     store: JobStore, jid: str, g: int, dispatch: Dispatch, settings: ServiceSettings,
     wait: float = 2.0,
 ) -> bool:  # fmt: skip
     """Record generation g and queue g + 1 (or finish); whether this call did. Safe to call
     any number of times; waits up to `wait` s while another process holds the job's lock."""
-    token = store.lock(f"finalize:{jid}", ttl=120)
+    token = store.lock(f"finalize:{jid}", ttl=FINALIZE_LOCK_TTL)
     deadline = time.monotonic() + wait
     while token is None and time.monotonic() < deadline:
         time.sleep(0.1)
-        token = store.lock(f"finalize:{jid}", ttl=120)
+        token = store.lock(f"finalize:{jid}", ttl=FINALIZE_LOCK_TTL)
     if token is None:
         return False  # another process is finalising this job
     try:
