@@ -108,6 +108,24 @@ def _check_prob(name: str, value: float, *, open_low: bool = False) -> float:
     return v
 
 
+def told_arrays(
+    n: int, X: Any, fitness: Any, objective: Any, feasible: Any
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """tell()'s arguments checked and converted: X (m >= 1, n) float and the (m,) fitness,
+    objective (float) and feasible (bool) of its designs."""
+    X = np.array(X, dtype=float)
+    if X.ndim != 2 or X.shape[1] != n or X.shape[0] < 1:
+        raise ValueError(f"X must be (m >= 1, {n}), got {X.shape}")
+    m = X.shape[0]
+    fit = np.asarray(fitness, dtype=float).reshape(-1)
+    obj = np.asarray(objective, dtype=float).reshape(-1)
+    feas = np.asarray(feasible, dtype=bool).reshape(-1)
+    for label, a in (("fitness", fit), ("objective", obj), ("feasible", feas)):
+        if a.size != m:
+            raise ValueError(f"{label} has {a.size} values for {m} designs")
+    return X, fit, obj, feas
+
+
 class Optimizer:
     """Base of the ask/tell optimisers: bounds, generation 0, truncation, f_best, select generation.
 
@@ -265,16 +283,8 @@ class Optimizer:
     ) -> None:
         """Rank by fitness (stable: ties by index, NaN last), keep the elite, update f_best."""
         g = _check_int("generation", generation, 0)
-        X = np.array(X, dtype=float)
-        if X.ndim != 2 or X.shape[1] != self.n or X.shape[0] < 1:
-            raise ValueError(f"X must be (m >= 1, {self.n}), got {X.shape}")
+        X, fit, obj, feas = told_arrays(self.n, X, fitness, objective, feasible)
         m = X.shape[0]
-        fit = np.asarray(fitness, dtype=float).reshape(-1)
-        obj = np.asarray(objective, dtype=float).reshape(-1)
-        feas = np.asarray(feasible, dtype=bool).reshape(-1)
-        for label, a in (("fitness", fit), ("objective", obj), ("feasible", feas)):
-            if a.size != m:
-                raise ValueError(f"{label} has {a.size} values for {m} designs")
         order = np.argsort(fit, kind="stable")
         keep = order[: truncation_size(m, self.truncation)]
         self.elite = X[keep].copy()

@@ -23,7 +23,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .base import Objective, Optimizer, _check_int, _check_prob, _dec, _enc
+from .base import Objective, Optimizer, _check_int, _check_prob, _dec, _enc, told_arrays
 
 # sigma0 of the CMA-ES, as a share of each variable's range (the cma documentation's advice:
 # about a quarter of the interval the optimum is expected in)
@@ -217,16 +217,7 @@ class LibraryOptimizer(Optimizer):
         feasible: np.ndarray,
     ) -> None:
         g = _check_int("generation", generation, 0)
-        X = np.array(X, dtype=float)
-        if X.ndim != 2 or X.shape[1] != self.n or X.shape[0] < 1:
-            raise ValueError(f"X must be (m >= 1, {self.n}), got {X.shape}")
-        m = X.shape[0]
-        fit = np.asarray(fitness, dtype=float).reshape(-1)
-        obj = np.asarray(objective, dtype=float).reshape(-1)
-        feas = np.asarray(feasible, dtype=bool).reshape(-1)
-        for label, a in (("fitness", fit), ("objective", obj), ("feasible", feas)):
-            if a.size != m:
-                raise ValueError(f"{label} has {a.size} values for {m} designs")
+        X, fit, obj, feas = told_arrays(self.n, X, fitness, objective, feasible)
         if g != len(self._told):
             raise RuntimeError(f"tell({g}) after {len(self._told)} told generations")
         record: dict[str, Any] = {
