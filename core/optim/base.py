@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any, ClassVar
+from typing import Any, ClassVar, TypedDict
 
 import numpy as np
 
@@ -108,6 +108,22 @@ def _check_prob(name: str, value: float, *, open_low: bool = False) -> float:
     return v
 
 
+def _check_share(name: str, value: float) -> float:
+    """A share of something: a number in (0, 1]."""
+    return _check_prob(name, value, open_low=True)
+
+
+class CommonSettings(TypedDict, total=False):
+    """Optimizer.__init__'s settings, which every optimiser takes; a subclass's constructor
+    names only its own and passes these on."""
+
+    population: int
+    seed: int
+    select: bool
+    max_tries: int
+    truncation: float
+
+
 def told_arrays(
     n: int, X: Any, fitness: Any, objective: Any, feasible: Any
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -150,7 +166,10 @@ class Optimizer:
     rows in a generation.
 
     Subclasses set ``algorithm`` and implement ``_fit`` (build the model from the elite) and
-    ``_generate`` (k candidates from the model), plus ``_params`` for their extra settings.
+    ``_generate`` (k candidates from the model), plus ``_params`` for their extra settings
+    (their constructors take those and pass CommonSettings on). One that keeps its model
+    otherwise (the library optimisers) replaces ``_propose`` and ``_learn`` instead: ask and
+    tell check their arguments and hand generation 1 on, and tell's values, to those.
     """
 
     algorithm: ClassVar[str] = ""
@@ -191,7 +210,7 @@ class Optimizer:
         self.population = _check_int("population", population, 2)
         self.seed = _check_int("seed", seed, 0)
         self.max_tries = _check_int("max_tries", max_tries, 0)
-        self.truncation = _check_prob("truncation", truncation, open_low=True)
+        self.truncation = _check_share("truncation", truncation)
         self.select = bool(select)
         self.name = self.algorithm + ("-select" if self.select else "")
         self.f_best = math.inf
@@ -229,6 +248,10 @@ class Optimizer:
         self.last_accepted = 0
         if g == 0:
             return self.initial_population()
+        return self._propose(g, objective)
+
+    def _propose(self, g: int, objective: Objective | None) -> np.ndarray:
+        """Generation g >= 1 from the model (ask has checked its arguments)."""
         if self.elite is None:
             raise RuntimeError(f"ask({g}) before any tell(): only generation 0 needs no model")
         rng = np.random.default_rng([self.seed, g])
@@ -281,9 +304,15 @@ class Optimizer:
         objective: np.ndarray,
         feasible: np.ndarray,
     ) -> None:
-        """Rank by fitness (stable: ties by index, NaN last), keep the elite, update f_best."""
+        """Generation g's designs X (as asked) and their (m,) fitness, objective and feasible
+        values, checked and handed to _learn."""
         g = _check_int("generation", generation, 0)
-        X, fit, obj, feas = told_arrays(self.n, X, fitness, objective, feasible)
+        self._learn(g, *told_arrays(self.n, X, fitness, objective, feasible))
+
+    def _learn(
+        self, g: int, X: np.ndarray, fit: np.ndarray, obj: np.ndarray, feas: np.ndarray
+    ) -> None:
+        """Rank by fitness (stable: ties by index, NaN last), keep the elite, update f_best."""
         m = X.shape[0]
         order = np.argsort(fit, kind="stable")
         keep = order[: truncation_size(m, self.truncation)]

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Unpack
 
 import numpy as np
 
-from .base import Optimizer
+from .base import CommonSettings, Optimizer
 
 
 class EDA(Optimizer):
@@ -23,17 +23,8 @@ class EDA(Optimizer):
     algorithm: ClassVar[str] = "eda"
     name = "eda"  # the instance name becomes "eda-select" with select=True
 
-    def __init__(
-        self,
-        lower: Any,
-        upper: Any,
-        population: int = 100,
-        seed: int = 0,
-        select: bool = False,
-        max_tries: int = 10_000,
-        truncation: float = 0.5,
-    ) -> None:
-        super().__init__(lower, upper, population, seed, select, max_tries, truncation)
+    def __init__(self, lower: Any, upper: Any, **common: Unpack[CommonSettings]) -> None:
+        super().__init__(lower, upper, **common)
         self.mean_: np.ndarray | None = None
         self.std_: np.ndarray | None = None
 

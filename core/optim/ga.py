@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Unpack
 
 import numpy as np
 
-from .base import Optimizer, _check_prob
+from .base import CommonSettings, Optimizer, _check_prob
 
 # parents closer than this are not crossed (Deb's NSGA-II code uses the same EPS)
 EPS = 1e-14
@@ -152,18 +152,15 @@ class GA(Optimizer):
         self,
         lower: Any,
         upper: Any,
-        population: int = 100,
-        seed: int = 0,
-        select: bool = False,
-        max_tries: int = 10_000,
-        truncation: float = 0.5,
+        *,
         eta_c: float = 15.0,
         eta_m: float = 20.0,
         crossover_prob: float = 0.9,
         var_crossover_prob: float = 0.5,
         mutation_prob: float = 0.1,
+        **common: Unpack[CommonSettings],
     ) -> None:
-        super().__init__(lower, upper, population, seed, select, max_tries, truncation)
+        super().__init__(lower, upper, **common)
         for label, eta in (("eta_c", eta_c), ("eta_m", eta_m)):
             if not (np.isfinite(eta) and eta >= 0):
                 raise ValueError(f"{label} must be a non-negative number, got {eta!r}")

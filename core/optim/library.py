@@ -19,11 +19,11 @@ import hashlib
 import math
 import random
 from collections.abc import Iterator
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Unpack
 
 import numpy as np
 
-from .base import Objective, Optimizer, _check_int, _check_prob, _dec, _enc, told_arrays
+from .base import CommonSettings, Objective, Optimizer, _check_share, _dec, _enc
 
 # sigma0 of the CMA-ES, as a share of each variable's range (the cma documentation's advice:
 # about a quarter of the interval the optimum is expected in)
@@ -54,10 +54,6 @@ def feasibility_ranks(
     return ranks
 
 
-def _check_share(name: str, value: float) -> float:
-    return _check_prob(name, value, open_low=True)
-
-
 def _finite(values: np.ndarray) -> np.ndarray:
     """Non-finite values replaced by a finite value worse than every finite one, for libraries
     that cannot take inf or NaN; the order among finite values is kept."""
@@ -85,18 +81,9 @@ class LibraryOptimizer(Optimizer):
     ``_start`` (build the library object from generation 0's designs and values), ``_ask``
     and ``_tell`` in the library's coordinates (the free variables)."""
 
-    def __init__(
-        self,
-        lower: Any,
-        upper: Any,
-        population: int = 100,
-        seed: int = 0,
-        select: bool = False,
-        max_tries: int = 10_000,
-        truncation: float = 0.5,
-    ) -> None:
-        super().__init__(lower, upper, population, seed, False, max_tries, truncation)
-        if select:
+    def __init__(self, lower: Any, upper: Any, **common: Unpack[CommonSettings]) -> None:
+        super().__init__(lower, upper, **(common | {"select": False}))
+        if common.get("select"):
             raise ValueError(f"{self.algorithm} has no select generation")
         self._free = np.flatnonzero(self.upper > self.lower)
         self._told: list[dict[str, Any]] = []  # per generation: values and the designs' digest
@@ -195,29 +182,17 @@ class LibraryOptimizer(Optimizer):
                     self._pending = np.asarray(self._ask(lib), dtype=float)
         return self._pending
 
-    # ---- ask / tell -------------------------------------------------------------------------
-    def ask(self, generation: int, objective: Objective | None = None) -> np.ndarray:
-        g = _check_int("generation", generation, 0)
-        self.last_tries = 0
-        self.last_accepted = 0
-        if g == 0:
-            return self.initial_population()
+    # ---- ask / tell (Optimizer.ask and tell have checked the arguments) ----------------------
+    def _propose(self, g: int, objective: Objective | None) -> np.ndarray:
         if g != len(self._told):
             raise RuntimeError(f"ask({g}) after {len(self._told)} told generations")
         X = self._from_lib(self._candidates())
         idx = self._choose(X, objective)
         return X[idx]
 
-    def tell(
-        self,
-        generation: int,
-        X: np.ndarray,
-        fitness: np.ndarray,
-        objective: np.ndarray,
-        feasible: np.ndarray,
+    def _learn(
+        self, g: int, X: np.ndarray, fit: np.ndarray, obj: np.ndarray, feas: np.ndarray
     ) -> None:
-        g = _check_int("generation", generation, 0)
-        X, fit, obj, feas = told_arrays(self.n, X, fitness, objective, feasible)
         if g != len(self._told):
             raise RuntimeError(f"tell({g}) after {len(self._told)} told generations")
         record: dict[str, Any] = {
@@ -320,17 +295,9 @@ class FeasibleCMA(CMAES):
     name = "cma-feasible"
 
     def __init__(
-        self,
-        lower: Any,
-        upper: Any,
-        population: int = 100,
-        seed: int = 0,
-        select: bool = False,
-        max_tries: int = 10_000,
-        truncation: float = 0.5,
-        parents: float = 0.2,
+        self, lower: Any, upper: Any, *, parents: float = 0.2, **common: Unpack[CommonSettings]
     ) -> None:
-        super().__init__(lower, upper, population, seed, select, max_tries, truncation)
+        super().__init__(lower, upper, **common)
         self.parents = _check_share("parents", parents)
 
     def _params(self) -> dict[str, Any]:
@@ -463,15 +430,12 @@ class ScreenedCMA(FeasibleCMA):
         self,
         lower: Any,
         upper: Any,
-        population: int = 100,
-        seed: int = 0,
-        select: bool = False,
-        max_tries: int = 10_000,
-        truncation: float = 0.5,
+        *,
         parents: float = 0.5,
         screened: float = 1.0,
+        **common: Unpack[CommonSettings],
     ) -> None:
-        super().__init__(lower, upper, population, seed, select, max_tries, truncation, parents)
+        super().__init__(lower, upper, parents=parents, **common)
         self.screened = _check_share("screened", screened)
 
     def _params(self) -> dict[str, Any]:
