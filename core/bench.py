@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from core.kinematics import base_frame, forward, tips_kernel
+from core.optim import DEFAULT_ALGORITHM
 from core.problem import Evaluation, Problem
 from core.problems import builtin
 from core.reachability import MODES, Reachability, in_target
@@ -190,72 +191,54 @@ def constraint_figures(progress: bool, repeats: int, eval_fast_s: float) -> dict
     return out
 
 
-def torque_run_figures(progress: bool, workers: int = 2) -> dict[str, float]:
-    """One whole spot_welding run, as ``crdesign optimize`` does it: the paper's EDA,
-    population 100, 30 generations, fast reachability, seed 0, over a pool of 2 processes.
-    Wall and CPU seconds (this process and the pool's), and the best design's torque."""
-    from core.runner import LocalEvaluator, Run, Settings, run_local, warm_up
-
-    p = builtin("spot_welding")
-    warm_up()
-    run = Run(p, Settings(algorithm="eda", population=100, generations=30, seed=0, mode="fast"))
-    cpu0 = time.process_time()
-    kids0 = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t0 = time.perf_counter()
-    with LocalEvaluator(p, mode="fast", workers=workers) as ev:
-        run_local(run, ev, lambda r: _log(progress, f"spot_welding generation {r.generation}"))
-    wall = time.perf_counter() - t0
-    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
-    cpu = time.process_time() - cpu0 + (kids.ru_utime - kids0.ru_utime)
-    cpu += kids.ru_stime - kids0.ru_stime
-    best = run.best_so_far()
-    _log(progress, f"spot_welding run: {wall:.1f} s wall, {cpu:.1f} s CPU")
-    return {
-        "run_torque_s": wall,
-        "run_torque_cpu_s": cpu,
-        "run_torque_workers": workers,
-        "run_torque_best_nm": float("nan") if best is None else best.objective,
-    }
-
-
-def run_fast_figures(
-    progress: bool, workers: int = 2, population: int = 100, generations: int = 20
+def run_figures(
+    progress: bool,
+    problem: str = "mobile_platform",
+    key: str = "fast",
+    best: str = "best_total_cm",
+    algorithm: str = DEFAULT_ALGORITHM,
+    population: int = 100,
+    generations: int = 20,
+    workers: int = 2,
 ) -> dict[str, Any]:
-    """One whole mobile_platform run as ``crdesign optimize`` does it (default algorithm,
-    population 100, 20 generations, fast reachability, seed 0) over a pool of 2 processes:
-    wall and CPU seconds, CPU milliseconds per evaluation, how many evaluations were
-    could be estimated (below alpha - retry_band), and whether the best design's evaluation
-    is exact."""
+    """One whole run of the built-in problem as ``crdesign optimize`` does it (fast
+    reachability, seed 0) over a pool of workers processes, as run_<key>_* figures: wall and
+    CPU seconds (this process and the pool's), CPU milliseconds per evaluation, how many
+    evaluations there were and the share below alpha - retry_band (those fast mode may
+    estimate, where the objective allows it: the torque objective never is), the best
+    design's objective (run_<key>_<best>) and whether its evaluation is exact."""
     from core.report import best_evaluation
     from core.runner import LocalEvaluator, Run, Settings, run_local, warm_up
 
-    p = builtin("mobile_platform")
+    p = builtin(problem)
     warm_up()
-    run = Run(p, Settings(population=population, generations=generations, seed=0, mode="fast"))
+    settings = Settings(algorithm=algorithm, population=population, generations=generations,
+                        seed=0, mode="fast")  # fmt: skip
+    run = Run(p, settings)
     cpu0 = time.process_time()
     kids0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     with LocalEvaluator(p, mode="fast", workers=workers) as ev:
-        run_local(run, ev, lambda r: _log(progress, f"mobile_platform generation {r.generation}"))
+        run_local(run, ev, lambda r: _log(progress, f"{problem} generation {r.generation}"))
     wall = time.perf_counter() - t0
     kids = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = time.process_time() - cpu0 + (kids.ru_utime - kids0.ru_utime)
     cpu += kids.ru_stime - kids0.ru_stime
     n = len(run.evaluations)
-    best = best_evaluation(run)
+    found = best_evaluation(run)
     # only an evaluation below alpha - retry_band can be estimated
     cut = p.alpha / 100.0 - MODES["fast"].retry_band
     low = sum(r.reachability < cut for r in run.evaluations)
-    _log(progress, f"mobile_platform run: {wall:.1f} s wall, {cpu:.1f} s CPU, {n} evaluations")
+    _log(progress, f"{problem} run: {wall:.1f} s wall, {cpu:.1f} s CPU, {n} evaluations")
     return {
-        "run_fast_s": wall,
-        "run_fast_cpu_s": cpu,
-        "run_fast_cpu_ms_per_eval": 1000.0 * cpu / max(1, n),
-        "run_fast_workers": workers,
-        "run_fast_evaluations": n,
-        "run_fast_below_band_share": low / max(1, n),
-        "run_fast_best_total_cm": float("nan") if best is None else best.objective,
-        "run_fast_best_exact": None if best is None else not best.estimated,
+        f"run_{key}_s": wall,
+        f"run_{key}_cpu_s": cpu,
+        f"run_{key}_cpu_ms_per_eval": 1000.0 * cpu / max(1, n),
+        f"run_{key}_workers": workers,
+        f"run_{key}_evaluations": n,
+        f"run_{key}_below_band_share": low / max(1, n),
+        f"run_{key}_{best}": float("nan") if found is None else found.objective,
+        f"run_{key}_best_exact": None if found is None else not found.estimated,
     }
 
 
@@ -320,7 +303,8 @@ def run(quick: bool = False, progress: bool = True) -> dict[str, Any]:
     res.update(constraint_figures(progress, repeats, res["eval_fast_s"]))
     res.update(torque_figures(progress))
     if not quick:
-        res.update(run_fast_figures(progress))
-        res.update(torque_run_figures(progress))
+        res.update(run_figures(progress))  # mobile_platform, 100 x 20
+        res.update(run_figures(progress, "spot_welding", "torque", "best_nm", algorithm="eda",
+                               generations=30))  # fmt: skip
     res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return res

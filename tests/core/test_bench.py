@@ -43,14 +43,21 @@ def test_constrained_false_positives_are_counted_by_the_exact_checks():
     assert constrained_false_positives(p, ev)[1] == 1
 
 
-def test_run_fast_figures_time_a_whole_pooled_run():
-    """A tiny version of the bench's mobile_platform run: every evaluation is counted, the
-    CPU figures are consistent, and a feasible best design is exact."""
-    from core.bench import run_fast_figures
+@pytest.mark.parametrize(
+    "problem, key, best, algorithm",
+    [("mobile_platform", "fast", "best_total_cm", "cma-feasible"),
+     ("spot_welding", "torque", "best_nm", "eda")],
+)  # fmt: skip
+def test_run_figures_time_a_whole_pooled_run(problem, key, best, algorithm):
+    """Tiny versions of the bench's mobile_platform and spot_welding runs: every evaluation
+    is counted, the CPU figures are consistent, and a feasible best design is exact."""
+    from core.bench import run_figures
 
-    f = run_fast_figures(progress=False, workers=2, population=6, generations=2)
-    assert f["run_fast_evaluations"] == 12 and f["run_fast_workers"] == 2
-    assert f["run_fast_s"] > 0 and f["run_fast_cpu_s"] > 0
-    assert f["run_fast_cpu_ms_per_eval"] == pytest.approx(1000 * f["run_fast_cpu_s"] / 12)
-    assert 0.0 <= f["run_fast_below_band_share"] <= 1.0
-    assert f["run_fast_best_exact"] in (True, None)
+    f = run_figures(False, problem, key, best, algorithm, population=6, generations=2, workers=2)
+    assert set(f) == {f"run_{key}_{k}" for k in ("s", "cpu_s", "cpu_ms_per_eval", "workers",
+                      "evaluations", "below_band_share", best, "best_exact")}  # fmt: skip
+    assert f[f"run_{key}_evaluations"] == 12 and f[f"run_{key}_workers"] == 2
+    assert f[f"run_{key}_s"] > 0 and f[f"run_{key}_cpu_s"] > 0
+    assert f[f"run_{key}_cpu_ms_per_eval"] == pytest.approx(1000 * f[f"run_{key}_cpu_s"] / 12)
+    assert 0.0 <= f[f"run_{key}_below_band_share"] <= 1.0
+    assert f[f"run_{key}_best_exact"] in (True, None)
