@@ -4,6 +4,8 @@ they load without a CDN, offline, and under the page's Content-Security-Policy."
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from functools import partial
 from importlib.resources import files
 from pathlib import Path
 
@@ -19,29 +21,26 @@ router = APIRouter(include_in_schema=False)
 router.mount(PREFIX, StaticFiles(directory=ASSETS), name="docs-assets")
 
 
-def _root(request: Request) -> str:
-    return str(request.scope.get("root_path", ""))
+def _page(
+    request: Request, render: Callable[..., HTMLResponse], name: str, **assets: str
+) -> HTMLResponse:
+    """One docs page: render's HTML for this app's schema, titled after the app, with its
+    assets (keyword -> file under PREFIX) served from here, under the request's root path."""
+    root = str(request.scope.get("root_path", ""))
+    return render(
+        openapi_url=f"{root}{request.app.openapi_url}",
+        title=f"{request.app.title} - {name}",
+        **{k: f"{root}{PREFIX}/{file}" for k, file in assets.items()},
+    )
 
 
 @router.get("/docs")
 def swagger_ui(request: Request) -> HTMLResponse:
-    root = _root(request)
-    return get_swagger_ui_html(
-        openapi_url=f"{root}{request.app.openapi_url}",
-        title=f"{request.app.title} - Swagger UI",
-        swagger_js_url=f"{root}{PREFIX}/swagger-ui-bundle.js",
-        swagger_css_url=f"{root}{PREFIX}/swagger-ui.css",
-        swagger_favicon_url=f"{root}{PREFIX}/favicon.png",
-    )
+    return _page(request, get_swagger_ui_html, "Swagger UI", swagger_js_url="swagger-ui-bundle.js",
+                 swagger_css_url="swagger-ui.css", swagger_favicon_url="favicon.png")  # fmt: skip
 
 
 @router.get("/redoc")
 def redoc(request: Request) -> HTMLResponse:
-    root = _root(request)
-    return get_redoc_html(
-        openapi_url=f"{root}{request.app.openapi_url}",
-        title=f"{request.app.title} - ReDoc",
-        redoc_js_url=f"{root}{PREFIX}/redoc.standalone.js",
-        redoc_favicon_url=f"{root}{PREFIX}/favicon.png",
-        with_google_fonts=False,
-    )
+    return _page(request, partial(get_redoc_html, with_google_fonts=False), "ReDoc",
+                 redoc_js_url="redoc.standalone.js", redoc_favicon_url="favicon.png")  # fmt: skip
