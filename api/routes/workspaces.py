@@ -4,16 +4,13 @@ anew, and refer to it from jobs by id."""
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Coroutine
 from typing import Annotated, Any, BinaryIO
 
 import pydantic
-from fastapi import APIRouter, File, Form, HTTPException, Request, Response, UploadFile, status
+from fastapi import APIRouter, File, Form, HTTPException, UploadFile, status
 from fastapi.exceptions import RequestValidationError
-from fastapi.routing import APIRoute
-from starlette.types import Message
 
-from api.deps import BuildsDep, Owner, SettingsDep, StoreDep, WorkspaceId, get_settings, is_id
+from api.deps import BuildsDep, Owner, SettingsDep, StoreDep, WorkspaceId, is_id
 from api.schemas import WorkspacePreview, WorkspacePreviewPublic, WorkspacePublic
 from core.preview import place_file
 from core.spec import PLACEMENT_FIELDS, PlacementSpec, WorkspaceSpec
@@ -21,7 +18,6 @@ from core.workspace import DEFAULT_PITCH, FORMATS
 from worker.jobs import upload_placement
 
 CHUNK = 1 << 20
-FORM_OVERHEAD = 64 * 1024  # multipart boundaries, part headers and the pitch field
 
 
 def _too_large(limit: int) -> HTTPException:
@@ -30,36 +26,9 @@ def _too_large(limit: int) -> HTTPException:
     )
 
 
-class _UploadLimitRoute(APIRoute):
-    """Counts request body bytes as they arrive and refuses the request once they pass the
-    upload limit (plus the form's framing), before the multipart parser has spooled the
-    whole body to disk; a declared Content-Length over it is refused before reading."""
-
-    def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
-        handler = super().get_route_handler()
-
-        async def limited(request: Request) -> Response:
-            limit = get_settings(request).max_upload_bytes
-            cap = limit + FORM_OVERHEAD
-            declared = request.headers.get("content-length", "")
-            if declared.isdigit() and int(declared) > cap:
-                raise _too_large(limit)
-            receive, seen = request.receive, 0
-
-            async def counted() -> Message:
-                nonlocal seen
-                message = await receive()
-                seen += len(message.get("body", b""))
-                if seen > cap:
-                    raise _too_large(limit)
-                return message
-
-            return await handler(Request(request.scope, counted))
-
-        return limited
-
-
-router = APIRouter(prefix="/v1/workspaces", tags=["workspaces"], route_class=_UploadLimitRoute)
+# the whole request is capped (max_upload_bytes plus the form's framing) as it arrives, by
+# api.guard's middleware; _read holds the file itself to max_upload_bytes
+router = APIRouter(prefix="/v1/workspaces", tags=["workspaces"])
 
 
 def _read(upload: BinaryIO, limit: int) -> bytes:
