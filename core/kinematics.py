@@ -94,15 +94,31 @@ def sincos(x: float) -> tuple[float, float]:
 
 
 @njit(cache=True, inline="always")
-def arc_terms(kappa: float, ls: float) -> tuple[float, float, float, float]:
-    """cos(phi), sin(phi), sin(phi)/kappa, (1 - cos(phi))/kappa for phi = kappa * ls."""
-    phi = kappa * ls
-    # half-angle form: 1 - cos(phi) = 2 sin^2(phi / 2) has no cancellation anywhere, and one
-    # sincos and one division serve all four terms
+def half_angle_terms(phi: float) -> tuple[float, float, float]:
+    """cos(phi), sin(phi) and 1 - cos(phi) from one sincos of phi / 2.
+
+    Half-angle form: 1 - cos(phi) = 2 sin^2(phi / 2) has no cancellation anywhere.
+    """
     sh, ch = sincos(0.5 * phi)
     s = 2.0 * sh * ch
     omc = 2.0 * sh * sh
-    c = 1.0 - omc
+    return 1.0 - omc, s, omc
+
+
+@njit(cache=True, inline="always")
+def arc_derivs_series(phi: float, p2: float, l2: float) -> tuple[float, float]:
+    """Taylor series of :func:`arc_end_derivs` (p2 = phi^2, l2 = l_s^2), small |phi|."""
+    dsk = l2 * phi * (-1.0 / 3.0 + p2 / 30.0 - p2 * p2 / 840.0 + p2 * p2 * p2 / 45360.0)
+    dck = l2 * (0.5 - p2 / 8.0 + p2 * p2 / 144.0 - p2 * p2 * p2 / 5760.0)
+    return dsk, dck
+
+
+@njit(cache=True, inline="always")
+def arc_terms(kappa: float, ls: float) -> tuple[float, float, float, float]:
+    """cos(phi), sin(phi), sin(phi)/kappa, (1 - cos(phi))/kappa for phi = kappa * ls."""
+    phi = kappa * ls
+    # one sincos and one division serve all four terms
+    c, s, omc = half_angle_terms(phi)
     p2 = phi * phi
     inv = 1.0 / kappa if kappa != 0.0 else 0.0
     small = abs(phi) < _SERIES_PHI
@@ -119,10 +135,7 @@ def arc_end_derivs(phi: float, ls: float) -> tuple[float, float]:
     """
     l2 = ls * ls
     if abs(phi) < _DERIV_SERIES_PHI:
-        p2 = phi * phi
-        dsk = l2 * phi * (-1.0 / 3.0 + p2 / 30.0 - p2 * p2 / 840.0 + p2 * p2 * p2 / 45360.0)
-        dck = l2 * (0.5 - p2 / 8.0 + p2 * p2 / 144.0 - p2 * p2 * p2 / 5760.0)
-        return dsk, dck
+        return arc_derivs_series(phi, phi * phi, l2)
     s, c = sincos(phi)
     sh, _ = sincos(0.5 * phi)
     p2 = phi * phi
@@ -133,10 +146,7 @@ def arc_end_derivs(phi: float, ls: float) -> tuple[float, float]:
 def arc_terms_and_derivs(kappa: float, ls: float):
     """arc_terms and arc_end_derivs together from one sincos (the Jacobian's inner loop)."""
     phi = kappa * ls
-    sh, ch = sincos(0.5 * phi)
-    s = 2.0 * sh * ch
-    omc = 2.0 * sh * sh
-    c = 1.0 - omc
+    c, s, omc = half_angle_terms(phi)
     p2 = phi * phi
     l2 = ls * ls
     if abs(phi) < _SERIES_PHI:
@@ -148,37 +158,58 @@ def arc_terms_and_derivs(kappa: float, ls: float):
         sk = s * inv
         ck = omc * inv
     if abs(phi) < _DERIV_SERIES_PHI:
-        dsk = l2 * phi * (-1.0 / 3.0 + p2 / 30.0 - p2 * p2 / 840.0 + p2 * p2 * p2 / 45360.0)
-        dck = l2 * (0.5 - p2 / 8.0 + p2 * p2 / 144.0 - p2 * p2 * p2 / 5760.0)
+        dsk, dck = arc_derivs_series(phi, p2, l2)
     else:
         dsk = l2 * (phi * c - s) / p2
         dck = l2 * (phi * s - omc) / p2
     return c, s, sk, ck, dsk, dck
 
 
+# The carried state's algebra, shared by every compiled walk along the chain (FK, the
+# Jacobian, statics, the clearance check) so that all of them compute the same floating-point
+# operations in the same order. Vectors are passed and returned as scalar triples.
+
+
+@njit(cache=True, inline="always")
+def frame_state(frame0):
+    """The carried state (r, t, n~, w) of a (4, 3) base frame as 12 scalars."""
+    return (
+        frame0[0, 0], frame0[0, 1], frame0[0, 2], frame0[1, 0], frame0[1, 1], frame0[1, 2],
+        frame0[2, 0], frame0[2, 1], frame0[2, 2], frame0[3, 0], frame0[3, 1], frame0[3, 2],
+    )  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def rotate(c, s, ax, ay, az, bx, by, bz):
+    """The pair (a, b) turned in its plane by the angle of cosine c and sine s: (c a + s b,
+    c b - s a). With theta it gives a joint's (n, b) from (n~, w); with the spine's phi, the
+    next tangent and carried normal from (t, n)."""
+    return (
+        c * ax + s * bx, c * ay + s * by, c * az + s * bz,
+        c * bx - s * ax, c * by - s * ay, c * bz - s * az,
+    )  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def along(px, py, pz, a, tx, ty, tz):
+    """p + a t."""
+    return px + a * tx, py + a * ty, pz + a * tz
+
+
+@njit(cache=True, inline="always")
+def plane_point(px, py, pz, a, tx, ty, tz, d, nx, ny, nz):
+    """p + a t + d n, summed left to right: (p + a t) + d n."""
+    return px + a * tx + d * nx, py + a * ty + d * ny, pz + a * tz + d * nz
+
+
 @njit(cache=True, inline="always")
 def joint_step(lb, ls, lt, kappa, ct, st, rx, ry, rz, tx, ty, tz, ux, uy, uz, wx, wy, wz):
     """One joint of the recursion on the carried state (r, t, n~, w); returns the next state."""
     c, s, sk, ck = arc_terms(kappa, ls)
-    nx = ct * ux + st * wx
-    ny = ct * uy + st * wy
-    nz = ct * uz + st * wz
-    a = lb + sk + lt * c
-    d = ck + lt * s
-    return (
-        rx + a * tx + d * nx,
-        ry + a * ty + d * ny,
-        rz + a * tz + d * nz,
-        c * tx + s * nx,
-        c * ty + s * ny,
-        c * tz + s * nz,
-        c * nx - s * tx,
-        c * ny - s * ty,
-        c * nz - s * tz,
-        ct * wx - st * ux,
-        ct * wy - st * uy,
-        ct * wz - st * uz,
-    )
+    nx, ny, nz, bx, by, bz = rotate(ct, st, ux, uy, uz, wx, wy, wz)
+    r2x, r2y, r2z = plane_point(rx, ry, rz, lb + sk + lt * c, tx, ty, tz, ck + lt * s, nx, ny, nz)
+    t2x, t2y, t2z, u2x, u2y, u2z = rotate(c, s, tx, ty, tz, nx, ny, nz)
+    return r2x, r2y, r2z, t2x, t2y, t2z, u2x, u2y, u2z, bx, by, bz
 
 
 BLOCK = 256  # samples per pass of the FK block loop: the block's 12 state rows stay in L1
@@ -272,39 +303,22 @@ def tip_and_jacobian_into(lengths, kappa, theta, frame0, tip, jac, sc):  # pragm
     ):
         raise ValueError("tip_and_jacobian: array shapes do not match")
     # per joint: r_b (0:3), t (3:6), b (6:9), e (9:12), de/dkappa (12:15)
-    rx, ry, rz = frame0[0, 0], frame0[0, 1], frame0[0, 2]
-    tx, ty, tz = frame0[1, 0], frame0[1, 1], frame0[1, 2]
-    ux, uy, uz = frame0[2, 0], frame0[2, 1], frame0[2, 2]
-    wx, wy, wz = frame0[3, 0], frame0[3, 1], frame0[3, 2]
+    rx, ry, rz, tx, ty, tz, ux, uy, uz, wx, wy, wz = frame_state(frame0)
     for i in range(m):
         lb, ls, lt = lengths[i, 0], lengths[i, 1], lengths[i, 2]
         c, s, sk, ck, dsk, dck = arc_terms_and_derivs(kappa[i], ls)
         st, ct = sincos(theta[i])
-        nx = ct * ux + st * wx
-        ny = ct * uy + st * wy
-        nz = ct * uz + st * wz
-        bx = ct * wx - st * ux
-        by = ct * wy - st * uy
-        bz = ct * wz - st * uz
+        nx, ny, nz, bx, by, bz = rotate(ct, st, ux, uy, uz, wx, wy, wz)
         sc[i, 0], sc[i, 1], sc[i, 2] = rx, ry, rz
         sc[i, 3], sc[i, 4], sc[i, 5] = tx, ty, tz
         sc[i, 6], sc[i, 7], sc[i, 8] = bx, by, bz
-        ex = rx + (lb + sk) * tx + ck * nx
-        ey = ry + (lb + sk) * ty + ck * ny
-        ez = rz + (lb + sk) * tz + ck * nz
+        ex, ey, ez = plane_point(rx, ry, rz, lb + sk, tx, ty, tz, ck, nx, ny, nz)
         sc[i, 9], sc[i, 10], sc[i, 11] = ex, ey, ez
         sc[i, 12] = dsk * tx + dck * nx
         sc[i, 13] = dsk * ty + dck * ny
         sc[i, 14] = dsk * tz + dck * nz
-        t2x = c * tx + s * nx
-        t2y = c * ty + s * ny
-        t2z = c * tz + s * nz
-        rx = ex + lt * t2x
-        ry = ey + lt * t2y
-        rz = ez + lt * t2z
-        ux = c * nx - s * tx
-        uy = c * ny - s * ty
-        uz = c * nz - s * tz
+        t2x, t2y, t2z, ux, uy, uz = rotate(c, s, tx, ty, tz, nx, ny, nz)
+        rx, ry, rz = along(ex, ey, ez, lt, t2x, t2y, t2z)
         tx, ty, tz = t2x, t2y, t2z
         wx, wy, wz = bx, by, bz
     tip[0] = rx
