@@ -13,7 +13,17 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from core.kinematics import arc_end_derivs, arc_terms, base_frame, check_lengths, sincos
+from core.kinematics import (
+    along,
+    arc_end_derivs,
+    arc_terms,
+    base_frame,
+    check_lengths,
+    frame_state,
+    plane_point,
+    rotate,
+    sincos,
+)
 
 CM_TO_M = 0.01
 DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
@@ -94,10 +104,7 @@ def frames_centroids_kernel(lengths, kappa, theta, frame0, ws):  # pragma: no co
     """
     _check_chain(lengths, kappa, theta, frame0, ws)
     m = lengths.shape[0]
-    rx, ry, rz = frame0[0, 0], frame0[0, 1], frame0[0, 2]
-    tx, ty, tz = frame0[1, 0], frame0[1, 1], frame0[1, 2]
-    ux, uy, uz = frame0[2, 0], frame0[2, 1], frame0[2, 2]
-    wx, wy, wz = frame0[3, 0], frame0[3, 1], frame0[3, 2]
+    rx, ry, rz, tx, ty, tz, ux, uy, uz, wx, wy, wz = frame_state(frame0)
     for i in range(m):
         lb, ls, lt = lengths[i, 0], lengths[i, 1], lengths[i, 2]
         k = kappa[i]
@@ -106,21 +113,16 @@ def frames_centroids_kernel(lengths, kappa, theta, frame0, ws):  # pragma: no co
         dsk, dck = arc_end_derivs(phi, ls)
         f, df, g, dg = arc_centroid_terms(phi)
         sn, cs = sincos(theta[i])
-        nx = cs * ux + sn * wx
-        ny = cs * uy + sn * wy
-        nz = cs * uz + sn * wz
-        bx = cs * wx - sn * ux
-        by = cs * wy - sn * uy
-        bz = cs * wz - sn * uz
+        nx, ny, nz, bx, by, bz = rotate(cs, sn, ux, uy, uz, wx, wy, wz)
         row = ws[i]
         row[_RB], row[_RB + 1], row[_RB + 2] = rx, ry, rz
         row[_T], row[_T + 1], row[_T + 2] = tx, ty, tz
         row[_N], row[_N + 1], row[_N + 2] = nx, ny, nz
         row[_B], row[_B + 1], row[_B + 2] = bx, by, bz
-        # spine start a, spine end e, new tangent t2 and top end r2
-        ax, ay, az = rx + lb * tx, ry + lb * ty, rz + lb * tz
-        ex, ey, ez = ax + sk * tx + ck * nx, ay + sk * ty + ck * ny, az + sk * tz + ck * nz
-        t2x, t2y, t2z = c * tx + s * nx, c * ty + s * ny, c * tz + s * nz
+        # spine start a, spine end e, the turned frame (t2, u2) and the top end
+        ax, ay, az = along(rx, ry, rz, lb, tx, ty, tz)
+        ex, ey, ez = plane_point(ax, ay, az, sk, tx, ty, tz, ck, nx, ny, nz)
+        t2x, t2y, t2z, u2x, u2y, u2z = rotate(c, s, tx, ty, tz, nx, ny, nz)
         row[_E], row[_E + 1], row[_E + 2] = ex, ey, ez
         row[_DE] = dsk * tx + dck * nx
         row[_DE + 1] = dsk * ty + dck * ny
@@ -146,22 +148,15 @@ def frames_centroids_kernel(lengths, kappa, theta, frame0, ws):  # pragma: no co
             dt_t = l2 * df
             dt_n = l2 * dg
             q = ht * ls
-            row[_DC] = (
-                ls * (dt_t * tx + dt_n * nx) + lt * (row[_DE] + q * (c * nx - s * tx))
-            ) * inv
-            row[_DC + 1] = (
-                ls * (dt_t * ty + dt_n * ny) + lt * (row[_DE + 1] + q * (c * ny - s * ty))
-            ) * inv
-            row[_DC + 2] = (
-                ls * (dt_t * tz + dt_n * nz) + lt * (row[_DE + 2] + q * (c * nz - s * tz))
-            ) * inv
+            row[_DC] = (ls * (dt_t * tx + dt_n * nx) + lt * (row[_DE] + q * u2x)) * inv
+            row[_DC + 1] = (ls * (dt_t * ty + dt_n * ny) + lt * (row[_DE + 1] + q * u2y)) * inv
+            row[_DC + 2] = (ls * (dt_t * tz + dt_n * nz) + lt * (row[_DE + 2] + q * u2z)) * inv
         else:
             # a zero-length joint has its mass at its base point
             row[_C], row[_C + 1], row[_C + 2] = rx, ry, rz
             row[_DC], row[_DC + 1], row[_DC + 2] = 0.0, 0.0, 0.0
-        rx, ry, rz = ex + lt * t2x, ey + lt * t2y, ez + lt * t2z
-        ux, uy, uz = c * nx - s * tx, c * ny - s * ty, c * nz - s * tz
-        tx, ty, tz = t2x, t2y, t2z
+        rx, ry, rz = along(ex, ey, ez, lt, t2x, t2y, t2z)
+        tx, ty, tz, ux, uy, uz = t2x, t2y, t2z, u2x, u2y, u2z
         wx, wy, wz = bx, by, bz
     ws[m, 0], ws[m, 1], ws[m, 2] = rx, ry, rz
 
