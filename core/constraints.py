@@ -33,7 +33,14 @@ import numpy as np
 import trimesh
 from numba import njit
 
-from core.kinematics import arc_terms, check_lengths
+from core.kinematics import (
+    along,
+    arc_terms,
+    check_lengths,
+    frame_state,
+    plane_point,
+    rotate,
+)
 
 MAX_FIELD_NODES = 8_000_000  # float64 nodes of one distance field: 64 MB
 MAX_FIELD_TESTS = 150_000_000  # node-triangle distances to build it: a few seconds
@@ -204,6 +211,13 @@ def _seg_sq(px, py, pz, ax, ay, az, bx, by, bz):  # pragma: no cover - numba
     return ex * ex + ey * ey + ez * ez
 
 
+@njit(cache=True, inline="always")
+def _offset_dots(px, py, pz, vx, vy, vz, abx, aby, abz, acx, acy, acz):  # pragma: no cover
+    """q = p - v and its dot products with the edges ab and ac: (q, ab . q, ac . q)."""
+    qx, qy, qz = px - vx, py - vy, pz - vz
+    return qx, qy, qz, abx * qx + aby * qy + abz * qz, acx * qx + acy * qy + acz * qz
+
+
 @njit(cache=True)
 def point_triangle_sq(px, py, pz, tri):  # pragma: no cover - numba
     """Squared distance from p to the triangle tri (3, 3) (Ericson's Voronoi-region test)."""
@@ -221,22 +235,16 @@ def point_triangle_sq(px, py, pz, tri):  # pragma: no cover - numba
             _seg_sq(px, py, pz, bx, by, bz, cx, cy, cz),
             _seg_sq(px, py, pz, cx, cy, cz, ax, ay, az),
         )
-    apx, apy, apz = px - ax, py - ay, pz - az
-    d1 = abx * apx + aby * apy + abz * apz
-    d2 = acx * apx + acy * apy + acz * apz
+    apx, apy, apz, d1, d2 = _offset_dots(px, py, pz, ax, ay, az, abx, aby, abz, acx, acy, acz)
     if d1 <= 0.0 and d2 <= 0.0:
         return apx * apx + apy * apy + apz * apz
-    bpx, bpy, bpz = px - bx, py - by, pz - bz
-    d3 = abx * bpx + aby * bpy + abz * bpz
-    d4 = acx * bpx + acy * bpy + acz * bpz
+    bpx, bpy, bpz, d3, d4 = _offset_dots(px, py, pz, bx, by, bz, abx, aby, abz, acx, acy, acz)
     if d3 >= 0.0 and d4 <= d3:
         return bpx * bpx + bpy * bpy + bpz * bpz
     vc = d1 * d4 - d3 * d2
     if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
         return _seg_sq(px, py, pz, ax, ay, az, bx, by, bz)
-    cpx, cpy, cpz = px - cx, py - cy, pz - cz
-    d5 = abx * cpx + aby * cpy + abz * cpz
-    d6 = acx * cpx + acy * cpy + acz * cpz
+    cpx, cpy, cpz, d5, d6 = _offset_dots(px, py, pz, cx, cy, cz, abx, aby, abz, acx, acy, acz)
     if d6 >= 0.0 and d5 <= d6:
         return cpx * cpx + cpy * cpy + cpz * cpz
     vb = d5 * d2 - d1 * d6
@@ -381,78 +389,47 @@ def config_clear(lengths, k, c, s, frame0, geo, clearance, spacing):  # pragma: 
     skips those an earlier point's distance covers (both are 1-Lipschitz lower bounds).
     """
     m = lengths.shape[0]
-    rx, ry, rz = frame0[0, 0], frame0[0, 1], frame0[0, 2]
-    tx, ty, tz = frame0[1, 0], frame0[1, 1], frame0[1, 2]
-    ux, uy, uz = frame0[2, 0], frame0[2, 1], frame0[2, 2]
-    wx, wy, wz = frame0[3, 0], frame0[3, 1], frame0[3, 2]
+    rx, ry, rz, tx, ty, tz, ux, uy, uz, wx, wy, wz = frame_state(frame0)
     d = clearance_at(geo, rx, ry, rz)
     if d < clearance:
         return False
     free = d - clearance  # arc length ahead that this bound proves clear
     for i in range(m):
         lb, ls, lt = lengths[i, 0], lengths[i, 1], lengths[i, 2]
-        ct, st = c[i], s[i]
-        nx = ct * ux + st * wx
-        ny = ct * uy + st * wy
-        nz = ct * uz + st * wz
-        if lb > 0.0:
-            n = math.ceil(lb / spacing)
-            step = lb / n
-            for j in range(1, n + 1):
-                free -= step
-                if free < 0.0:
-                    sg = lb * j / n
-                    d = clearance_at(geo, rx + sg * tx, ry + sg * ty, rz + sg * tz)
-                    if d < clearance:
-                        return False
-                    free = d - clearance
-        ax = rx + lb * tx
-        ay = ry + lb * ty
-        az = rz + lb * tz
         kk = k[i]
-        if ls > 0.0:
-            n = math.ceil(ls / spacing)
-            step = ls / n
-            for j in range(1, n + 1):
-                free -= step
-                if free < 0.0:
-                    sg = ls * j / n
-                    _, _, sk, ck = arc_terms(kk, sg)
-                    d = clearance_at(
-                        geo, ax + sk * tx + ck * nx, ay + sk * ty + ck * ny, az + sk * tz + ck * nz
-                    )
-                    if d < clearance:
-                        return False
-                    free = d - clearance
+        nx, ny, nz, bx, by, bz = rotate(c[i], s[i], ux, uy, uz, wx, wy, wz)
+        ax, ay, az = along(rx, ry, rz, lb, tx, ty, tz)
         co, si, sk, ck = arc_terms(kk, ls)
-        ex = ax + sk * tx + ck * nx
-        ey = ay + sk * ty + ck * ny
-        ez = az + sk * tz + ck * nz
-        t2x = co * tx + si * nx
-        t2y = co * ty + si * ny
-        t2z = co * tz + si * nz
-        if lt > 0.0:
-            n = math.ceil(lt / spacing)
-            step = lt / n
-            for j in range(1, n + 1):
-                free -= step
-                if free < 0.0:
-                    sg = lt * j / n
-                    d = clearance_at(geo, ex + sg * t2x, ey + sg * t2y, ez + sg * t2z)
-                    if d < clearance:
-                        return False
-                    free = d - clearance
-        rx = ex + lt * t2x
-        ry = ey + lt * t2y
-        rz = ez + lt * t2z
-        bx = ct * wx - st * ux
-        by = ct * wy - st * uy
-        bz = ct * wz - st * uz
-        ux = co * nx - si * tx
-        uy = co * ny - si * ty
-        uz = co * nz - si * tz
-        wx, wy, wz = bx, by, bz
+        ex, ey, ez = plane_point(ax, ay, az, sk, tx, ty, tz, ck, nx, ny, nz)
+        t2x, t2y, t2z, ux, uy, uz = rotate(co, si, tx, ty, tz, nx, ny, nz)
+        # the joint's pieces: the base from r along t, the spine's arc from a in the plane
+        # (t, n), the top from e along t2
+        for piece in range(3):
+            if piece == 0:
+                length, px, py, pz, vx, vy, vz = lb, rx, ry, rz, tx, ty, tz
+            elif piece == 1:
+                length, px, py, pz, vx, vy, vz = ls, ax, ay, az, tx, ty, tz
+            else:
+                length, px, py, pz, vx, vy, vz = lt, ex, ey, ez, t2x, t2y, t2z
+            if length > 0.0:
+                n = math.ceil(length / spacing)
+                step = length / n
+                for j in range(1, n + 1):
+                    free -= step
+                    if free < 0.0:
+                        sg = length * j / n
+                        if piece == 1:
+                            _, _, ska, cka = arc_terms(kk, sg)
+                            x, y, z = plane_point(px, py, pz, ska, vx, vy, vz, cka, nx, ny, nz)
+                        else:
+                            x, y, z = along(px, py, pz, sg, vx, vy, vz)
+                        d = clearance_at(geo, x, y, z)
+                        if d < clearance:
+                            return False
+                        free = d - clearance
+        rx, ry, rz = along(ex, ey, ez, lt, t2x, t2y, t2z)
         tx, ty, tz = t2x, t2y, t2z
+        wx, wy, wz = bx, by, bz
     return True
 
 
