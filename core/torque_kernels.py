@@ -44,7 +44,7 @@ LM_MAX = 1e4
 
 # Newton descent on the manifold
 DESCENT_MAX_STEP = 1.0  # rad (scaled variables)
-FD_STEP = 1e-5  # central-difference step of the Lagrangian Hessian, scaled variables
+FD_STEP = 1e-7  # forward-difference step of the Lagrangian Hessian, scaled variables
 RANK_REL = 1e-10  # singular values below this fraction of the largest span no direction
 QR_RCOND = 1e-6  # below this ratio of R's diagonal entries an SVD decides the rank instead
 RELEASE_REL = 1e-9  # a bound's wrong-sign multiplier must exceed this, relative to |grad|
@@ -52,6 +52,7 @@ RELEASES_PER_ITER = 4  # bound releases allowed per descent iteration (no cyclin
 EIG_FLOOR_REL = 1e-8  # eigenvalues of the reduced Hessian are at least this x the largest
 EIG_FLOOR_ABS = 1e-12
 DECREMENT_REL = 1e-12  # Newton decrement below this x (1 + h): converged
+POLISH_REL = 1e-6  # a whole convex Newton step from a decrement below this x (1 + h) is the last
 ARMIJO = 1e-4  # sufficient-decrease constant of the line search
 HALVINGS = 30  # line-search step halvings before giving up
 JACOBI_SWEEPS = 50  # sweeps of the small symmetric eigensolver (it needs about 5)
@@ -422,27 +423,43 @@ def _reduced_gradient(u, gs, rank, nz):  # pragma: no cover - numba
 
 @njit(cache=True)
 def _reduced_hessian(
-    lengths, frame0, masses, payload, gravity, q, lam, u, rank, free, nf, dscale, ws, sc
+    lengths,
+    frame0,
+    masses,
+    payload,
+    gravity,
+    q,
+    grad,
+    jac,
+    lam,
+    u,
+    rank,
+    free,
+    nf,
+    dscale,
+    ws,
+    sc,
 ):  # pragma: no cover - numba
     """Z^T W Z (nz, nz), symmetrised, for the tangent basis Z = u[:, rank:] and W the
-    Lagrangian Hessian in scaled variables: central differences of the analytic Lagrangian
-    gradient along each tangent direction (2 nz gradients, where the full W needs 2 nf).
-    sc holds scratch (qp, gp, gm, tip, jac, tau, jtau, wz (2m, 2m))."""
-    qp, gp, gm, tip, jac, tau, jtau, wz = sc
+    Lagrangian Hessian in scaled variables: forward differences of the analytic Lagrangian
+    gradient along each tangent direction from its value grad + J^T lam at q (nz gradients,
+    where central differences need 2 nz and the full W 2 nf).
+    sc holds scratch (qp, gp, g0, tip, jac, tau, jtau, wz (2m, 2m))."""
+    qp, gp, g0, tip_s, jac_s, tau, jtau, wz = sc
     nz = nf - rank
+    for j in range(q.shape[0]):
+        g0[j] = grad[j] + jac[0, j] * lam[0] + jac[1, j] * lam[1] + jac[2, j] * lam[2]
     for b in range(nz):
         qp[:] = q
         for a in range(nf):
             j = free[a]
             qp[j] = q[j] + FD_STEP * dscale[j] * u[a, rank + b]
-        _lagr_grad(lengths, frame0, masses, payload, gravity, qp, lam, ws, tip, jac, tau, jtau, gp)
-        for a in range(nf):
-            j = free[a]
-            qp[j] = q[j] - FD_STEP * dscale[j] * u[a, rank + b]
-        _lagr_grad(lengths, frame0, masses, payload, gravity, qp, lam, ws, tip, jac, tau, jtau, gm)
+        _lagr_grad(
+            lengths, frame0, masses, payload, gravity, qp, lam, ws, tip_s, jac_s, tau, jtau, gp
+        )
         for a in range(nf):
             k = free[a]
-            wz[a, b] = (gp[k] - gm[k]) * dscale[k] / (2.0 * FD_STEP)
+            wz[a, b] = (gp[k] - g0[k]) * dscale[k] / FD_STEP
     hr = np.empty((nz, nz))
     for b1 in range(nz):
         for b2 in range(b1, nz):
@@ -501,16 +518,20 @@ def _sym_eig(a):  # pragma: no cover - numba
 
 @njit(cache=True)
 def _newton_direction(hr, gr):  # pragma: no cover - numba
-    """Tangent Newton step dz = -|H|^-1 g (eigenvalues made positive and floored) and the
-    decrement -g . dz it promises."""
+    """Tangent Newton step dz = -|H|^-1 g (eigenvalues made positive and floored), the
+    decrement -g . dz it promises, and whether H itself was positive definite (no eigenvalue
+    flipped or floored: dz is the plain Newton step)."""
     nz = gr.shape[0]
     ev, evec = _sym_eig(hr)
     emax = 0.0
     for b in range(nz):
         emax = max(emax, abs(ev[b]))
     efloor = max(EIG_FLOOR_REL * emax, EIG_FLOOR_ABS)
+    convex = True
     dz = np.zeros(nz)
     for b in range(nz):
+        if ev[b] < efloor:
+            convex = False
         coef = 0.0
         for b2 in range(nz):
             coef += evec[b2, b] * gr[b2]
@@ -520,7 +541,7 @@ def _newton_direction(hr, gr):  # pragma: no cover - numba
     dec = 0.0
     for b in range(nz):
         dec -= gr[b] * dz[b]
-    return dz, dec
+    return dz, dec, convex
 
 
 @njit(cache=True)
@@ -572,9 +593,11 @@ def _line_search(
     sc,
 ):  # pragma: no cover - numba
     """Backtracking along q + alpha dq, each trial projected back onto the manifold: the
-    first with an Armijo decrease of h goes into (qt, fixed_t); False if none does.
-    sc holds scratch (tip, jac, qs, tips, jacs, dxs, tip3, tau3)."""
-    tip2, jac2, qs, tips, jacs, dxs, tip3, tau3 = sc
+    first with an Armijo decrease of h goes into (qt, fixed_t), its tip, tip Jacobian and
+    gradient of h into sc's (tip_t, jac_t, grad_t), so the descent need not evaluate them
+    again. Returns (alpha, h there), alpha 0 if no trial passes.
+    sc holds those and scratch (tip_t, jac_t, grad_t, qs, tips, jacs, dxs, tau, jtau, zero3)."""
+    tip_t, jac_t, grad_t, qs, tips, jacs, dxs, tau, jtau, zero3 = sc
     n = q.shape[0]
     alpha = 1.0
     for _ in range(HALVINGS):
@@ -596,21 +619,22 @@ def _line_search(
             PROJECT_LAMBDA0,
             DESCENT_MAX_STEP,
             ws,
-            tip2,
-            jac2,
+            tip_t,
+            jac_t,
             qs,
             tips,
             jacs,
             dxs,
         )
         if res <= tol:
-            ht = tip_torques_kernel(
-                lengths, qt[0::2], qt[1::2], frame0, masses, payload, gravity, ws, tip3, tau3
-            )
+            ht = _lagr_grad(
+                lengths, frame0, masses, payload, gravity, qt, zero3, ws, tip_t, jac_t, tau,
+                jtau, grad_t,
+            )  # fmt: skip
             if ht <= h + ARMIJO * alpha * slope:
-                return True
+                return alpha, ht
         alpha *= 0.5
-    return False
+    return 0.0, h
 
 
 @njit(cache=True)
@@ -642,9 +666,10 @@ def _descend(
         np.empty((3 * m, n)), np.empty((n, n)),
     )  # fmt: skip
     search_sc = (
-        np.empty(3), np.empty((3, n)), np.empty(n), np.empty(3), np.empty((3, n)), np.empty(n),
-        np.empty(3), np.empty((m, 3)),
+        np.empty(3), np.empty((3, n)), np.empty(n), np.empty(n), np.empty(3), np.empty((3, n)),
+        np.empty(n), tau, jtau, zero3,
     )  # fmt: skip
+    tip_t, jac_t, grad_t = search_sc[0], search_sc[1], search_sc[2]
 
     _mark_bounds(q, kmax, fixed)
     h = _lagr_grad(
@@ -652,6 +677,7 @@ def _descend(
     )
     it = 0
     releases = 0
+    polished = False
     # absurd inputs (lengths near the float range) give non-finite torques: stop there
     while it < max_iter and _all_finite(h, grad, jac):
         it += 1
@@ -665,27 +691,34 @@ def _descend(
             it -= 1
             continue
         nz = nf - rank
-        if nz == 0:
+        if nz == 0 or polished:
             break
         gr = _reduced_gradient(u, gs, rank, nz)
         hr = _reduced_hessian(
-            lengths, frame0, masses, payload, gravity, q, lam, u, rank, free, nf, dscale, ws,
-            hess_sc,
+            lengths, frame0, masses, payload, gravity, q, grad, jac, lam, u, rank, free, nf,
+            dscale, ws, hess_sc,
         )  # fmt: skip
-        dz, dec = _newton_direction(hr, gr)
+        dz, dec, convex = _newton_direction(hr, gr)
         if dec <= DECREMENT_REL * (1.0 + h):
             break
         scale = _tangent_step(u, rank, pinv, nf, dz, tip, target, free, dscale, dxf, dq)
-        if not _line_search(
+        alpha, h_t = _line_search(
             lengths, kmax, frame0, masses, payload, gravity, target, q, fixed, dq, h,
             -scale * dec, dscale, tol, ws, qt, fixed_t, search_sc,
-        ):  # fmt: skip
+        )  # fmt: skip
+        if alpha == 0.0:
             break
+        # a whole Newton step from a small decrement on a convex patch lands within about
+        # dec^2 of the minimum: only the bounds' multipliers are checked once more
+        polished = convex and scale == 1.0 and alpha == 1.0 and dec <= POLISH_REL * (1.0 + h)
+        for j in range(n):
+            polished = polished and fixed_t[j] == fixed[j]
         q[:] = qt
         fixed[:] = fixed_t
-        h = _lagr_grad(
-            lengths, frame0, masses, payload, gravity, q, zero3, ws, tip, jac, tau, jtau, grad
-        )
+        h = h_t
+        tip[:] = tip_t
+        jac[:, :] = jac_t
+        grad[:] = grad_t
     res = _norm3(tip[0] - target[0], tip[1] - target[1], tip[2] - target[2])
     return h, res, it
 
