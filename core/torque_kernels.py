@@ -443,9 +443,11 @@ def _reduced_hessian(
     """Z^T W Z (nz, nz), symmetrised, for the tangent basis Z = u[:, rank:] and W the
     Lagrangian Hessian in scaled variables: forward differences of the analytic Lagrangian
     gradient along each tangent direction from its value grad + J^T lam at q (nz gradients,
-    where central differences need 2 nz and the full W 2 nf).
-    sc holds scratch (qp, gp, g0, tip, jac, tau, jtau, wz (2m, 2m))."""
-    qp, gp, g0, tip_s, jac_s, tau, jtau, wz = sc
+    where central differences need 2 nz and the full W 2 nf). The same evaluations give the
+    tip Jacobian's derivatives along the tangent directions, jz[b] (3, 2m), for
+    :func:`_curvature_correction`.
+    sc holds scratch (qp, gp, g0, tip, jac, tau, jtau, wz (2m, 2m), jz (2m, 3, 2m))."""
+    qp, gp, g0, tip_s, jac_s, tau, jtau, wz, jz = sc
     nz = nf - rank
     for j in range(q.shape[0]):
         g0[j] = grad[j] + jac[0, j] * lam[0] + jac[1, j] * lam[1] + jac[2, j] * lam[2]
@@ -460,6 +462,9 @@ def _reduced_hessian(
         for a in range(nf):
             k = free[a]
             wz[a, b] = (gp[k] - g0[k]) * dscale[k] / FD_STEP
+        for r in range(3):
+            for j in range(q.shape[0]):
+                jz[b, r, j] = (jac_s[r, j] - jac[r, j]) / FD_STEP
     hr = np.empty((nz, nz))
     for b1 in range(nz):
         for b2 in range(b1, nz):
@@ -572,6 +577,38 @@ def _tangent_step(
 
 
 @njit(cache=True)
+def _curvature_correction(jz, dz, scale, dq, u, rank, pinv, free, nf, dscale, d2):
+    # pragma: no cover - numba
+    """d2 (2m,): the min-norm step that cancels the second-order tip change 1/2 dq' D2tip dq
+    of the tangent step dq (scale Z dz), from the Jacobian's tangent derivatives jz; the
+    line search moves along q + alpha dq + alpha^2 d2, which leaves the manifold by
+    O(|dq|^3) instead of O(|dq|^2) and so needs fewer projection steps. Zero where the
+    correction would exceed the step itself (far outside the quadratic model)."""
+    n = dq.shape[0]
+    nz = dz.shape[0]
+    c0 = c1 = c2 = 0.0
+    for b in range(nz):
+        w = 0.5 * scale * dz[b]
+        for j in range(n):
+            c0 += w * jz[b, 0, j] * dq[j]
+            c1 += w * jz[b, 1, j] * dq[j]
+            c2 += w * jz[b, 2, j] * dq[j]
+    d2[:] = 0.0
+    n2 = 0.0
+    nq = 0.0
+    for a in range(nf):
+        acc = 0.0
+        for r in range(rank):
+            acc -= u[a, r] * (pinv[0, r] * c0 + pinv[1, r] * c1 + pinv[2, r] * c2)
+        j = free[a]
+        d2[j] = acc * dscale[j]
+        n2 += acc * acc
+        nq += (dq[j] / dscale[j]) ** 2
+    if n2 > nq:
+        d2[:] = 0.0
+
+
+@njit(cache=True)
 def _line_search(
     lengths,
     kmax,
@@ -583,6 +620,7 @@ def _line_search(
     q,
     fixed,
     dq,
+    d2,
     h,
     slope,
     dscale,
@@ -592,17 +630,17 @@ def _line_search(
     fixed_t,
     sc,
 ):  # pragma: no cover - numba
-    """Backtracking along q + alpha dq, each trial projected back onto the manifold: the
-    first with an Armijo decrease of h goes into (qt, fixed_t), its tip, tip Jacobian and
-    gradient of h into sc's (tip_t, jac_t, grad_t), so the descent need not evaluate them
-    again. Returns (alpha, h there), alpha 0 if no trial passes.
+    """Backtracking along the arc q + alpha dq + alpha^2 d2, each trial projected back onto
+    the manifold: the first with an Armijo decrease of h goes into (qt, fixed_t), its tip,
+    tip Jacobian and gradient of h into sc's (tip_t, jac_t, grad_t), so the descent need not
+    evaluate them again. Returns (alpha, h there), alpha 0 if no trial passes.
     sc holds those and scratch (tip_t, jac_t, grad_t, qs, tips, jacs, dxs, tau, jtau, zero3)."""
     tip_t, jac_t, grad_t, qs, tips, jacs, dxs, tau, jtau, zero3 = sc
     n = q.shape[0]
     alpha = 1.0
     for _ in range(HALVINGS):
         for j in range(n):
-            qt[j] = q[j] + alpha * dq[j]
+            qt[j] = q[j] + alpha * (dq[j] + alpha * d2[j])
             fixed_t[j] = fixed[j]
         _clip(qt, kmax, fixed_t, True)
         res, _ = _reach(
@@ -663,8 +701,10 @@ def _descend(
     free = np.empty(n, dtype=np.int64)
     hess_sc = (
         np.empty(n), np.empty(n), np.empty(n), np.empty(3), np.empty((3, n)), np.empty((m, 3)),
-        np.empty((3 * m, n)), np.empty((n, n)),
+        np.empty((3 * m, n)), np.empty((n, n)), np.empty((n, 3, n)),
     )  # fmt: skip
+    jz = hess_sc[8]
+    d2 = np.empty(n)
     search_sc = (
         np.empty(3), np.empty((3, n)), np.empty(n), np.empty(n), np.empty(3), np.empty((3, n)),
         np.empty(n), tau, jtau, zero3,
@@ -702,8 +742,9 @@ def _descend(
         if dec <= DECREMENT_REL * (1.0 + h):
             break
         scale = _tangent_step(u, rank, pinv, nf, dz, tip, target, free, dscale, dxf, dq)
+        _curvature_correction(jz, dz, scale, dq, u, rank, pinv, free, nf, dscale, d2)
         alpha, h_t = _line_search(
-            lengths, kmax, frame0, masses, payload, gravity, target, q, fixed, dq, h,
+            lengths, kmax, frame0, masses, payload, gravity, target, q, fixed, dq, d2, h,
             -scale * dec, dscale, tol, ws, qt, fixed_t, search_sc,
         )  # fmt: skip
         if alpha == 0.0:
