@@ -34,6 +34,9 @@ REACH_MAX_STEP = 1.0  # rad (scaled variables)
 # projecting a trial point back onto the manifold: a few nearly undamped Gauss-Newton steps
 PROJECT_ITER = 20
 PROJECT_LAMBDA0 = 1e-8
+# within this (cm) of the target, the projection's last Gauss-Newton step (residual ~ r^2 / cm)
+# is taken unchecked: the trial's torque evaluation checks it
+PROJECT_LAST_STEP = 3e-5
 # damping of the Levenberg-Marquardt steps: decrease and increase factors, floor, the value a
 # rejected step restarts from, and the ceiling past which the step gives up
 LM_DECREASE = 0.1
@@ -634,9 +637,11 @@ def _line_search(
     the manifold: the first with an Armijo decrease of h goes into (qt, fixed_t), its tip,
     tip Jacobian and gradient of h into sc's (tip_t, jac_t, grad_t), so the descent need not
     evaluate them again. Returns (alpha, h there), alpha 0 if no trial passes.
-    sc holds those and scratch (tip_t, jac_t, grad_t, qs, tips, jacs, dxs, tau, jtau, zero3)."""
-    tip_t, jac_t, grad_t, qs, tips, jacs, dxs, tau, jtau, zero3 = sc
+    sc holds those and scratch (tip_t, jac_t, grad_t, qs, tips, jacs, dxs, tau, jtau, zero3,
+    a (3, 3), rhs, y (3,), use (2m,) bool)."""
+    tip_t, jac_t, grad_t, qs, tips, jacs, dxs, tau, jtau, zero3, a, rhs, y, use = sc
     n = q.shape[0]
+    loose = max(tol, PROJECT_LAST_STEP)
     alpha = 1.0
     for _ in range(HALVINGS):
         for j in range(n):
@@ -644,33 +649,40 @@ def _line_search(
             fixed_t[j] = fixed[j]
         _clip(qt, kmax, fixed_t, True)
         res, _ = _reach(
-            lengths,
-            kmax,
-            frame0,
-            target,
-            qt,
-            fixed_t,
-            True,
-            dscale,
-            PROJECT_ITER,
-            tol,
-            PROJECT_LAMBDA0,
-            DESCENT_MAX_STEP,
-            ws,
-            tip_t,
-            jac_t,
-            qs,
-            tips,
-            jacs,
-            dxs,
-        )
-        if res <= tol:
+            lengths, kmax, frame0, target, qt, fixed_t, True, dscale, PROJECT_ITER, loose,
+            PROJECT_LAMBDA0, DESCENT_MAX_STEP, ws, tip_t, jac_t, qs, tips, jacs, dxs,
+        )  # fmt: skip
+        if tol < res <= loose:
+            # the last Gauss-Newton step, checked by the evaluation at its end
+            c0, c1, c2 = tip_t[0] - target[0], tip_t[1] - target[1], tip_t[2] - target[2]
+            if _dls_step(
+                jac_t, c0, c1, c2, qt, kmax, fixed_t, dscale, PROJECT_LAMBDA0, a, rhs, y, use, dxs
+            ):
+                for j in range(n):
+                    qt[j] += dscale[j] * dxs[j]
+                _clip(qt, kmax, fixed_t, True)
             ht = _lagr_grad(
                 lengths, frame0, masses, payload, gravity, qt, zero3, ws, tip_t, jac_t, tau,
                 jtau, grad_t,
             )  # fmt: skip
-            if ht <= h + ARMIJO * alpha * slope:
-                return alpha, ht
+            res = _norm3(tip_t[0] - target[0], tip_t[1] - target[1], tip_t[2] - target[2])
+            if res > tol:  # it fell short: project as usual from there
+                res, _ = _reach(
+                    lengths, kmax, frame0, target, qt, fixed_t, True, dscale, PROJECT_ITER, tol,
+                    PROJECT_LAMBDA0, DESCENT_MAX_STEP, ws, tip_t, jac_t, qs, tips, jacs, dxs,
+                )  # fmt: skip
+                if res <= tol:
+                    ht = _lagr_grad(
+                        lengths, frame0, masses, payload, gravity, qt, zero3, ws, tip_t, jac_t,
+                        tau, jtau, grad_t,
+                    )  # fmt: skip
+        elif res <= tol:
+            ht = _lagr_grad(
+                lengths, frame0, masses, payload, gravity, qt, zero3, ws, tip_t, jac_t, tau,
+                jtau, grad_t,
+            )  # fmt: skip
+        if res <= tol and ht <= h + ARMIJO * alpha * slope:
+            return alpha, ht
         alpha *= 0.5
     return 0.0, h
 
@@ -707,7 +719,8 @@ def _descend(
     d2 = np.empty(n)
     search_sc = (
         np.empty(3), np.empty((3, n)), np.empty(n), np.empty(n), np.empty(3), np.empty((3, n)),
-        np.empty(n), tau, jtau, zero3,
+        np.empty(n), tau, jtau, zero3, np.empty((3, 3)), np.empty(3), np.empty(3),
+        np.empty(n, dtype=np.bool_),
     )  # fmt: skip
     tip_t, jac_t, grad_t = search_sc[0], search_sc[1], search_sc[2]
 
