@@ -107,13 +107,15 @@ def prepare(lengths, r_min, frame0, targets, payload, joint_masses, gravity):
 @lru_cache(maxsize=8)
 def _seed_pool(m: int, kmax: tuple[float, ...], pool: int, rng_seed: int):
     """The fixed random pool (pool, m) of signed curvatures and rotations, drawn once: every
-    evaluation of a problem seeds from the same pool, only its tips change with the design."""
+    evaluation of a problem seeds from the same pool, only its tips change with the design.
+    Also the joint-major kappa, cos theta and sin theta (m, pool) the FK kernel takes."""
     rng = np.random.default_rng(rng_seed)
     kap = rng.uniform(-1.0, 1.0, (pool, m)) * np.asarray(kmax)
     th = rng.uniform(0.0, 2 * np.pi, (pool, m))
-    kap.flags.writeable = False
-    th.flags.writeable = False
-    return kap, th
+    out = (kap, th, *(np.ascontiguousarray(a.T) for a in (kap, np.cos(th), np.sin(th))))
+    for a in out:
+        a.flags.writeable = False
+    return out
 
 
 def default_seeds(
@@ -133,17 +135,11 @@ def default_seeds(
         raise ValueError(f"targets must have shape (P, 3), got {np.shape(targets)}")
     if int(pool) < 1 or int(n_seeds) < 1:
         raise ValueError(f"pool and n_seeds must be positive, got {pool} and {n_seeds}")
-    kap, th = _seed_pool(m, tuple(kmax.tolist()), int(pool), int(rng_seed))
-    tips = kinematics.forward(
-        lengths=lengths,
-        kappa=kap,
-        theta=th,
-        base_position=frame0[0],
-        base_tangent=frame0[1],
-        base_normal=frame0[2],
-    )
+    kap, th, k_t, c_t, s_t = _seed_pool(m, tuple(kmax.tolist()), int(pool), int(rng_seed))
+    tips = np.empty((kap.shape[0], 3))
+    kinematics.tips_kernel(lengths, k_t, c_t, s_t, frame0, tips)
     idx = np.empty((tg.shape[0], min(int(n_seeds), int(pool))), dtype=np.int64)
-    nearest_kernel(np.ascontiguousarray(tips), tg, idx)
+    nearest_kernel(tips, tg, idx)
     np.maximum(idx, 0, out=idx)  # too few finite tips (absurd lengths): any pool entry will do
     seeds = np.empty((tg.shape[0], idx.shape[1], 2 * m))
     seeds[:, :, 0::2] = kap[idx]
