@@ -289,17 +289,18 @@ def _free_indices(fixed, free):  # pragma: no cover - numba
 
 
 @njit(cache=True)
-def _householder_qr(a, q, r):  # pragma: no cover - numba
-    """a (nf, 3) = q r with q (nf, nf) orthogonal and r (3, 3) upper triangular (nf >= 3).
+def _householder_qr(a, nf, q, r, w, v):  # pragma: no cover - numba
+    """a[:nf] (nf, 3) = q r with q[:nf, :nf] orthogonal and r (3, 3) upper triangular
+    (nf >= 3); w (>= nf, 3) and v (>= nf,) are scratch.
 
     Returns min |r_kk| / max |r_kk|, 0 when a column vanishes.
     """
-    nf = a.shape[0]
-    w = a.copy()
+    for i in range(nf):
+        for j in range(3):
+            w[i, j] = a[i, j]
     for i in range(nf):
         for j in range(nf):
             q[i, j] = 1.0 if i == j else 0.0
-    v = np.empty(nf)
     for k in range(3):
         norm = 0.0
         for i in range(k, nf):
@@ -340,28 +341,36 @@ def _householder_qr(a, q, r):  # pragma: no cover - numba
 
 
 @njit(cache=True)
-def _split_range_null(jac, grad, dscale, free, nf):  # pragma: no cover - numba
-    """Orthonormal bases of the scaled free Jacobian's row space and null space.
+def _linear_scratch(n):  # pragma: no cover - numba
+    """Scratch of :func:`_split_range_null` for n variables, allocated once per descent:
+    (jt (n, 3), gs (n,), u (n, n), tri (3, 3), pinv (3, 3), w (n, 3), v (n,))."""
+    return (
+        np.empty((n, 3)), np.empty(n), np.empty((n, n)), np.empty((3, 3)), np.empty((3, 3)),
+        np.empty((n, 3)), np.empty(n),
+    )  # fmt: skip
 
-    Returns (u, rank, pinv, gs): the first ``rank`` columns of u (nf, nf) span the
-    constraint normals, the rest the manifold's tangent space; pinv (3, rank) maps range
-    coordinates to the tip, so that the multipliers are -pinv u_r^T g and the min-norm step
-    onto tip + c is -u_r pinv^T c. gs is the scaled free gradient. A Householder QR serves
-    the well-conditioned case; an SVD decides the rank when the Jacobian is nearly singular.
+
+@njit(cache=True)
+def _split_range_null(jac, grad, dscale, free, nf, lin):  # pragma: no cover - numba
+    """Orthonormal bases of the scaled free Jacobian's row space and null space, into the
+    scratch lin (see :func:`_linear_scratch`); returns rank.
+
+    The first ``rank`` columns of u[:nf, :nf] span the constraint normals, the rest the
+    manifold's tangent space; pinv[:, :rank] maps range coordinates to the tip, so that the
+    multipliers are -pinv u_r^T g and the min-norm step onto tip + c is -u_r pinv^T c. gs[:nf]
+    is the scaled free gradient. A Householder QR serves the well-conditioned case; an SVD
+    decides the rank when the Jacobian is nearly singular.
     """
-    jt = np.empty((nf, 3))
-    gs = np.empty(nf)
+    jt, gs, u, tri, pinv, w, v = lin[0], lin[1], lin[2], lin[3], lin[4], lin[5], lin[6]
     for a in range(nf):
         j = free[a]
         for r in range(3):
             jt[a, r] = jac[r, j] * dscale[j]
         gs[a] = grad[j] * dscale[j]
     if nf >= 3:
-        u = np.empty((nf, nf))
-        tri = np.empty((3, 3))
-        if _householder_qr(jt, u, tri) > QR_RCOND:
+        if _householder_qr(jt, nf, u, tri, w, v) > QR_RCOND:
             # jt = u_r tri, so pinv = tri^-1 (back substitution of the upper triangle)
-            pinv = np.zeros((3, 3))
+            pinv[:, :] = 0.0
             for k in range(2, -1, -1):
                 pinv[k, k] = 1.0 / tri[k, k]
                 for j in range(k + 1, 3):
@@ -369,26 +378,26 @@ def _split_range_null(jac, grad, dscale, free, nf):  # pragma: no cover - numba
                     for t in range(k + 1, j + 1):
                         acc += tri[k, t] * pinv[t, j]
                     pinv[k, j] = -acc / tri[k, k]
-            return u, 3, pinv, gs
-    u, sv, vt = np.linalg.svd(jt)
+            return 3
+    us, sv, vt = np.linalg.svd(jt[:nf])
+    u[:nf, :nf] = us
     rank = 0
     for k in range(sv.shape[0]):
         if sv[k] > RANK_REL * sv[0]:
             rank += 1
-    pinv = np.empty((3, rank))
     for k in range(rank):
         for s in range(3):
             pinv[s, k] = vt[k, s] / sv[k]
-    return u, rank, pinv, gs
+    return rank
 
 
 @njit(cache=True)
-def _multipliers(u, rank, pinv, gs, lam):  # pragma: no cover - numba
+def _multipliers(u, rank, pinv, gs, nf, lam):  # pragma: no cover - numba
     """Least-squares multipliers of the tip constraint: lam = -pinv u_r^T g."""
     lam[:] = 0.0
     for k in range(rank):
         coef = 0.0
-        for a in range(gs.shape[0]):
+        for a in range(nf):
             coef += u[a, k] * gs[a]
         for s in range(3):
             lam[s] -= pinv[s, k] * coef
@@ -413,15 +422,13 @@ def _release_wrong_sign(q, grad, jac, lam, dscale, fixed, gl):  # pragma: no cov
 
 
 @njit(cache=True)
-def _reduced_gradient(u, gs, rank, nz):  # pragma: no cover - numba
-    """The gradient's coordinates in the tangent basis u[:, rank:], (nz,)."""
-    gr = np.empty(nz)
+def _reduced_gradient(u, gs, rank, nf, nz, gr):  # pragma: no cover - numba
+    """gr[:nz]: the gradient's coordinates in the tangent basis u[:nf, rank:nf]."""
     for b in range(nz):
         acc = 0.0
-        for a in range(gs.shape[0]):
+        for a in range(nf):
             acc += u[a, rank + b] * gs[a]
         gr[b] = acc
-    return gr
 
 
 @njit(cache=True)
@@ -449,8 +456,10 @@ def _reduced_hessian(
     where central differences need 2 nz and the full W 2 nf). The same evaluations give the
     tip Jacobian's derivatives along the tangent directions, jz[b] (3, 2m), for
     :func:`_curvature_correction`.
-    sc holds scratch (qp, gp, g0, tip, jac, tau, jtau, wz (2m, 2m), jz (2m, 3, 2m))."""
-    qp, gp, g0, tip_s, jac_s, tau, jtau, wz, jz = sc
+    The result goes into hr[:nz, :nz].
+    sc holds scratch (qp, gp, g0, tip, jac, tau, jtau, wz (2m, 2m), jz (2m, 3, 2m)) and hr
+    (2m, 2m)."""
+    qp, gp, g0, tip_s, jac_s, tau, jtau, wz, jz = sc[:9]
     nz = nf - rank
     for j in range(q.shape[0]):
         g0[j] = grad[j] + jac[0, j] * lam[0] + jac[1, j] * lam[1] + jac[2, j] * lam[2]
@@ -468,7 +477,7 @@ def _reduced_hessian(
         for r in range(3):
             for j in range(q.shape[0]):
                 jz[b, r, j] = (jac_s[r, j] - jac[r, j]) / FD_STEP
-    hr = np.empty((nz, nz))
+    hr = sc[9]
     for b1 in range(nz):
         for b2 in range(b1, nz):
             acc = 0.0
@@ -476,17 +485,15 @@ def _reduced_hessian(
                 acc += u[a, rank + b1] * wz[a, b2] + u[a, rank + b2] * wz[a, b1]
             hr[b1, b2] = 0.5 * acc
             hr[b2, b1] = 0.5 * acc
-    return hr
 
 
 @njit(cache=True)
-def _sym_eig(a):  # pragma: no cover - numba
-    """Eigenvalues (n,) and eigenvectors (the columns of (n, n)) of a small symmetric matrix
-    by cyclic Jacobi rotations; a is overwritten."""
-    n = a.shape[0]
-    v = np.zeros((n, n))
+def _sym_eig(a, n, ev, v):  # pragma: no cover - numba
+    """Eigenvalues ev[:n] and eigenvectors (the columns of v[:n, :n]) of the small symmetric
+    matrix a[:n, :n] by cyclic Jacobi rotations; a is overwritten."""
     for i in range(n):
-        v[i, i] = 1.0
+        for j in range(n):
+            v[i, j] = 1.0 if i == j else 0.0
     for _ in range(JACOBI_SWEEPS):
         off = 0.0
         diag = 0.0
@@ -518,25 +525,22 @@ def _sym_eig(a):  # pragma: no cover - numba
                     vkp, vkr = v[k, p], v[k, r]
                     v[k, p] = c * vkp - s * vkr
                     v[k, r] = s * vkp + c * vkr
-    ev = np.empty(n)
     for i in range(n):
         ev[i] = a[i, i]
-    return ev, v
 
 
 @njit(cache=True)
-def _newton_direction(hr, gr):  # pragma: no cover - numba
-    """Tangent Newton step dz = -|H|^-1 g (eigenvalues made positive and floored), the
-    decrement -g . dz it promises, and whether H itself was positive definite (no eigenvalue
-    flipped or floored: dz is the plain Newton step)."""
-    nz = gr.shape[0]
-    ev, evec = _sym_eig(hr)
+def _newton_direction(hr, gr, nz, dz, ev, evec):  # pragma: no cover - numba
+    """Tangent Newton step dz[:nz] = -|H|^-1 g (eigenvalues made positive and floored); returns
+    the decrement -g . dz it promises and whether H itself was positive definite (no
+    eigenvalue flipped or floored: dz is the plain Newton step). ev, evec are scratch."""
+    _sym_eig(hr, nz, ev, evec)
     emax = 0.0
     for b in range(nz):
         emax = max(emax, abs(ev[b]))
     efloor = max(EIG_FLOOR_REL * emax, EIG_FLOOR_ABS)
     convex = True
-    dz = np.zeros(nz)
+    dz[:nz] = 0.0
     for b in range(nz):
         if ev[b] < efloor:
             convex = False
@@ -549,16 +553,15 @@ def _newton_direction(hr, gr):  # pragma: no cover - numba
     dec = 0.0
     for b in range(nz):
         dec -= gr[b] * dz[b]
-    return dz, dec, convex
+    return dec, convex
 
 
 @njit(cache=True)
 def _tangent_step(
-    u, rank, pinv, nf, dz, tip, target, free, dscale, dxf, dq
+    u, rank, pinv, nf, dz, nz, tip, target, free, dscale, dxf, dq
 ):  # pragma: no cover - numba
     """dq (2m,): the tangent step Z dz plus the min-norm correction of the current small tip
     residual, bounded to DESCENT_MAX_STEP in scaled variables; returns the bound's factor."""
-    nz = dz.shape[0]
     c0, c1, c2 = tip[0] - target[0], tip[1] - target[1], tip[2] - target[2]
     for a in range(nf):
         acc = 0.0
@@ -580,7 +583,7 @@ def _tangent_step(
 
 
 @njit(cache=True)
-def _curvature_correction(jz, dz, scale, dq, u, rank, pinv, free, nf, dscale, d2):
+def _curvature_correction(jz, dz, nz, scale, dq, u, rank, pinv, free, nf, dscale, d2):
     # pragma: no cover - numba
     """d2 (2m,): the min-norm step that cancels the second-order tip change 1/2 dq' D2tip dq
     of the tangent step dq (scale Z dz), from the Jacobian's tangent derivatives jz; the
@@ -588,7 +591,6 @@ def _curvature_correction(jz, dz, scale, dq, u, rank, pinv, free, nf, dscale, d2
     O(|dq|^3) instead of O(|dq|^2) and so needs fewer projection steps. Zero where the
     correction would exceed the step itself (far outside the quadratic model)."""
     n = dq.shape[0]
-    nz = dz.shape[0]
     c0 = c1 = c2 = 0.0
     for b in range(nz):
         w = 0.5 * scale * dz[b]
@@ -713,8 +715,12 @@ def _descend(
     free = np.empty(n, dtype=np.int64)
     hess_sc = (
         np.empty(n), np.empty(n), np.empty(n), np.empty(3), np.empty((3, n)), np.empty((m, 3)),
-        np.empty((3 * m, n)), np.empty((n, n)), np.empty((n, 3, n)),
+        np.empty((3 * m, n)), np.empty((n, n)), np.empty((n, 3, n)), np.empty((n, n)),
     )  # fmt: skip
+    hr = hess_sc[9]
+    lin = _linear_scratch(n)
+    u, pinv, gs = lin[2], lin[4], lin[1]
+    gr, dz, ev, evec = np.empty(n), np.empty(n), np.empty(n), np.empty((n, n))
     jz = hess_sc[8]
     d2 = np.empty(n)
     search_sc = (
@@ -735,8 +741,8 @@ def _descend(
     while it < max_iter and _all_finite(h, grad, jac):
         it += 1
         nf = _free_indices(fixed, free)
-        u, rank, pinv, gs = _split_range_null(jac, grad, dscale, free, nf)
-        _multipliers(u, rank, pinv, gs, lam)
+        rank = _split_range_null(jac, grad, dscale, free, nf, lin)
+        _multipliers(u, rank, pinv, gs, nf, lam)
         if releases < RELEASES_PER_ITER * max_iter and _release_wrong_sign(
             q, grad, jac, lam, dscale, fixed, gl
         ):
@@ -746,16 +752,16 @@ def _descend(
         nz = nf - rank
         if nz == 0 or polished:
             break
-        gr = _reduced_gradient(u, gs, rank, nz)
-        hr = _reduced_hessian(
+        _reduced_gradient(u, gs, rank, nf, nz, gr)
+        _reduced_hessian(
             lengths, frame0, masses, payload, gravity, q, grad, jac, lam, u, rank, free, nf,
             dscale, ws, hess_sc,
         )  # fmt: skip
-        dz, dec, convex = _newton_direction(hr, gr)
+        dec, convex = _newton_direction(hr, gr, nz, dz, ev, evec)
         if dec <= DECREMENT_REL * (1.0 + h):
             break
-        scale = _tangent_step(u, rank, pinv, nf, dz, tip, target, free, dscale, dxf, dq)
-        _curvature_correction(jz, dz, scale, dq, u, rank, pinv, free, nf, dscale, d2)
+        scale = _tangent_step(u, rank, pinv, nf, dz, nz, tip, target, free, dscale, dxf, dq)
+        _curvature_correction(jz, dz, nz, scale, dq, u, rank, pinv, free, nf, dscale, d2)
         alpha, h_t = _line_search(
             lengths, kmax, frame0, masses, payload, gravity, target, q, fixed, dq, d2, h,
             -scale * dec, dscale, tol, ws, qt, fixed_t, search_sc,
