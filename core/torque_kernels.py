@@ -615,26 +615,9 @@ def _curvature_correction(jz, dz, nz, scale, dq, u, rank, pinv, free, nf, dscale
 
 @njit(cache=True)
 def _line_search(
-    lengths,
-    kmax,
-    frame0,
-    masses,
-    payload,
-    gravity,
-    target,
-    q,
-    fixed,
-    dq,
-    d2,
-    h,
-    slope,
-    dscale,
-    tol,
-    ws,
-    qt,
-    fixed_t,
-    sc,
-):  # pragma: no cover - numba
+    lengths, kmax, frame0, masses, payload, gravity, target, q, fixed, dq, d2, h, slope, dscale,
+    tol, ws, qt, fixed_t, sc,
+):  # fmt: skip  # pragma: no cover - numba
     """Backtracking along the arc q + alpha dq + alpha^2 d2, each trial projected back onto
     the manifold: the first with an Armijo decrease of h goes into (qt, fixed_t), its tip,
     tip Jacobian and gradient of h into sc's (tip_t, jac_t, grad_t), so the descent need not
