@@ -15,6 +15,7 @@ from functools import lru_cache
 import numpy as np
 
 from core import kinematics, statics
+from core.ik import IKSolution
 from core.statics import DEFAULT_GRAVITY
 from core.torque_kernels import nearest_kernel, solve_batch_kernel
 
@@ -25,25 +26,17 @@ DEFAULT_POOL = 4096
 
 
 @dataclass
-class TorqueIKResult:
-    """Per-target results (P targets, m joints).
+class TorqueIKResult(IKSolution):
+    """Per-target results (P targets, m joints): an IKSolution (canonical kappa, theta (P, m);
+    tip (P, 3) cm; residual (P,) cm = |tip - p|; success (P,) residual <= eps; iterations (P,)
+    solver iterations summed over seeds, fast: reach + descent steps) plus its torques.
 
-    kappa, theta : (P, m) canonical configuration (1/cm >= 0, rad in [0, 2 pi))
-    tip : (P, 3) cm, residual : (P,) cm = |tip - p|
     cost : (P,) N m, sum_i ||tau_i||; half_sq : (P,) N^2 m^2, 1/2 sum_i ||tau_i||^2
-    success : (P,) bool, residual <= eps
-    iterations : (P,) int, solver iterations summed over seeds (fast: reach + descent steps)
     seconds : wall time of the solve, seed generation included
     """
 
-    kappa: np.ndarray
-    theta: np.ndarray
-    tip: np.ndarray
-    residual: np.ndarray
     cost: np.ndarray
     half_sq: np.ndarray
-    success: np.ndarray
-    iterations: np.ndarray
     seconds: float = 0.0
 
     @property
@@ -59,23 +52,22 @@ class TorqueIKResult:
     def to_dict(self) -> dict:
         """JSON-friendly lists."""
         return {
-            "kappa": self.kappa.tolist(),
-            "theta": self.theta.tolist(),
-            "tip": self.tip.tolist(),
-            "residual": self.residual.tolist(),
+            **super().to_dict(),
             "cost": self.cost.tolist(),
             "half_sq": self.half_sq.tolist(),
-            "success": self.success.tolist(),
-            "iterations": self.iterations.tolist(),
             "seconds": self.seconds,
             "total_cost": self.total_cost,
             "feasible": self.feasible,
         }
 
 
-def prepare(lengths, r_min, frame0, targets, payload, joint_masses, gravity):
-    """Validated solver inputs: (lengths, kmax = 1 / r_min, frame0, targets (P, 3), payload,
-    masses (m,), gravity (3,)), contiguous float arrays."""
+def prepare(
+    lengths, r_min, frame0, targets, seeds=None, payload=1.0, joint_masses=1.0,
+    gravity=DEFAULT_GRAVITY,
+):  # fmt: skip
+    """Validated solver inputs, as :func:`min_torque_ik` takes them: (lengths, kmax = 1 / r_min,
+    frame0, targets (P, 3), seeds (P, S, 2m) (see :func:`check_seeds`), payload, masses (m,),
+    gravity (3,)), contiguous float arrays."""
     lengths = kinematics.check_lengths(lengths)
     m = lengths.shape[0]
     frame0 = statics.check_frame(frame0)
@@ -93,15 +85,9 @@ def prepare(lengths, r_min, frame0, targets, payload, joint_masses, gravity):
         raise ValueError("targets must be finite")
     masses = statics.check_masses(joint_masses, m)
     g = statics.check_gravity(gravity)
-    return (
-        lengths,
-        1.0 / rm,
-        frame0,
-        np.ascontiguousarray(tg),
-        statics.check_payload(payload),
-        masses,
-        g,
-    )
+    tg = np.ascontiguousarray(tg)
+    sd = check_seeds(seeds, lengths, rm, frame0, tg)
+    return lengths, 1.0 / rm, frame0, tg, sd, statics.check_payload(payload), masses, g
 
 
 @lru_cache(maxsize=8)
@@ -202,10 +188,9 @@ def min_torque_ik(
     itself drives the tip to within tol (cm) of it whenever it can.
     """
     t0 = time.perf_counter()
-    lengths, kmax, frame0, tg, payload, masses, g = prepare(
-        lengths, r_min, frame0, targets, payload, joint_masses, gravity
+    lengths, kmax, frame0, tg, sd, payload, masses, g = prepare(
+        lengths, r_min, frame0, targets, seeds, payload, joint_masses, gravity
     )
-    sd = check_seeds(seeds, lengths, 1.0 / kmax, frame0, tg)
     p, n = tg.shape[0], 2 * lengths.shape[0]
     q = np.zeros((p, n))
     h = np.empty(p)

@@ -11,8 +11,8 @@ import numpy as np
 from scipy.optimize import BFGS, Bounds, NonlinearConstraint, minimize
 
 from core import kinematics, statics
-from core.statics import DEFAULT_GRAVITY, tip_torques_jac_kernel
-from core.torque_ik import TorqueIKResult, check_seeds, prepare, result_from_q
+from core.statics import tip_torques_jac_kernel
+from core.torque_ik import TorqueIKResult, prepare, result_from_q
 
 
 def min_torque_ik_reference(
@@ -21,9 +21,7 @@ def min_torque_ik_reference(
     frame0,
     targets,
     seeds=None,
-    payload=1.0,
-    joint_masses=1.0,
-    gravity=DEFAULT_GRAVITY,
+    *,
     eps=1.0,
     max_iter=2000,
     tol=1e-6,
@@ -31,9 +29,11 @@ def min_torque_ik_reference(
     xtol=1e-10,
     hessian="2-point",
     scaled=True,
+    **statics_args,
 ) -> TorqueIKResult:
     """Reference torque IK with scipy's trust-constr (the paper's solver); same I/O as
-    :func:`min_torque_ik`.
+    :func:`min_torque_ik` (statics_args: its payload, joint_masses and gravity, which
+    core.torque_ik.prepare takes).
 
     Per target and seed: minimise h(q) (analytic gradient) s.t. tip(q) = p (NonlinearConstraint
     with the analytic Jacobian from kinematics.tip_and_jacobian) and |kappa_i| <= 1/R_min,i
@@ -43,10 +43,9 @@ def min_torque_ik_reference(
     max_iter, gtol, xtol go to trust-constr. The best seed is the least h among those ending
     within tol (cm) of the target, else the least residual.
     """
-    lengths, kmax, frame0, tg, payload, masses, g = prepare(
-        lengths, r_min, frame0, targets, payload, joint_masses, gravity
+    lengths, kmax, frame0, tg, sd, payload, masses, g = prepare(
+        lengths, r_min, frame0, targets, seeds, **statics_args
     )
-    sd = check_seeds(seeds, lengths, 1.0 / kmax, frame0, tg)
     m = lengths.shape[0]
     n = 2 * m
     ws = statics.workspace(m)
