@@ -6,12 +6,13 @@ theta free).
 
 Per seed: damped least squares (:func:`_reach`) brings the tip onto p; then Newton's method
 on the solution manifold {tip(q) = p} (:func:`_descend`): the tangent step solves the reduced
-KKT system with the Lagrangian Hessian (central differences of the analytic Lagrangian
-gradient), eigenvalues made positive; each trial point is projected back onto the manifold
+KKT system with the reduced Lagrangian Hessian (forward differences of the analytic Lagrangian
+gradient along the tangent directions), eigenvalues made positive; trial points follow the arc
+that also cancels the step's second-order tip change, are projected back onto the manifold
 (min-norm Gauss-Newton) and accepted on an Armijo decrease of the torque objective, so
-iterates stay feasible and h decreases monotonically. Active curvature bounds are fixed and
-released when their multiplier has the wrong sign. The best seed wins
-(:func:`solve_batch_kernel`).
+iterates stay feasible and h decreases monotonically. A whole Newton step from a small
+decrement on a convex patch is the last one. Active curvature bounds are fixed and released
+when their multiplier has the wrong sign. The best seed wins (:func:`solve_batch_kernel`).
 
 Steps are taken in scaled variables (kappa_i l_s,i, theta_i): both are angles in radians, so
 one step bound and one finite-difference step suit every variable; ``dscale`` maps them back.

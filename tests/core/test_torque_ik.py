@@ -10,6 +10,7 @@ import pytest
 from scipy.linalg import null_space
 
 from core import kinematics, statics, torque_ik, torque_reference
+from core.ik import IKSolution
 
 SPOT_LENGTHS = np.array([[20.0, 30.0, 0.0], [15.0, 25.0, 0.0], [10.0, 25.0, 50.0]])
 SPOT_RMIN = np.array([10.22, 8.3, 8.3])
@@ -97,6 +98,9 @@ def test_spot_welding_fast_reaches_every_target(fast_spot):
     assert np.all(res.cost > 10) and np.all(res.cost < 40)
     d = res.to_dict()
     assert len(d["cost"]) == 32 and d["feasible"] is True
+    assert isinstance(res, IKSolution)  # its fields and their lists as the position IK's
+    assert d["kappa"] == res.kappa.tolist() and d["iterations"] == res.iterations.tolist()
+    assert d["total_cost"] == res.total_cost and d["seconds"] == res.seconds
 
 
 def test_spot_welding_solutions_are_constrained_local_minima(fast_spot):
