@@ -23,7 +23,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from core.statics import WS_COLS, tip_jac_kernel, tip_torques_jac_kernel, tip_torques_kernel
+from core.kinematics import tip_and_jacobian_into
+from core.statics import WS_COLS, tip_torques_jac_kernel, tip_torques_kernel
 
 # |kappa| within this fraction of 1/R_min counts as on the bound
 BOUND_REL = 1e-12
@@ -180,7 +181,7 @@ def _reach(
     tol,
     lam0,
     max_step,
-    ws,
+    ksc,
     tip,
     jac,
     qt,
@@ -193,12 +194,13 @@ def _reach(
     q (2m,) is updated in place. Curvatures are clipped to their bounds; a variable on its
     bound whose step points outwards is left out of that step. With persistent, a curvature
     clipped in an accepted step stays fixed (used when projecting onto the manifold).
-    dscale (2m,) maps scaled steps (angles: theta, kappa l_s) to q; tip, jac, qt, tipt, jact,
-    dx are scratch. Returns (|c|, iterations).
+    dscale (2m,) maps scaled steps (angles: theta, kappa l_s) to q; ksc (m, 15) is the tip
+    kernel's scratch (kinematics.tip_and_jacobian_into: no centroids, which the tip does not
+    need); tip, jac, qt, tipt, jact, dx are scratch. Returns (|c|, iterations).
     """
     n = q.shape[0]
     m = n // 2
-    tip_jac_kernel(lengths, q[0::2], q[1::2], frame0, ws, tip, jac)
+    tip_and_jacobian_into(lengths, q[0::2], q[1::2], frame0, tip, jac, ksc)
     c0, c1, c2 = tip[0] - target[0], tip[1] - target[1], tip[2] - target[2]
     f = _norm3(c0, c1, c2)
     lam = lam0
@@ -224,7 +226,7 @@ def _reach(
         for j in range(n):
             qt[j] = q[j] + sc * dscale[j] * dx[j]
         _clip(qt, kmax, fixed, False)
-        tip_jac_kernel(lengths, qt[0::2], qt[1::2], frame0, ws, tipt, jact)
+        tip_and_jacobian_into(lengths, qt[0::2], qt[1::2], frame0, tipt, jact, ksc)
         t0, t1, t2 = tipt[0] - target[0], tipt[1] - target[1], tipt[2] - target[2]
         ft = _norm3(t0, t1, t2)
         if ft < f:
@@ -624,8 +626,8 @@ def _line_search(
     tip Jacobian and gradient of h into sc's (tip_t, jac_t, grad_t), so the descent need not
     evaluate them again. Returns (alpha, h there), alpha 0 if no trial passes.
     sc holds those and scratch (tip_t, jac_t, grad_t, qs, tips, jacs, dxs, tau, jtau, zero3,
-    a (3, 3), rhs, y (3,), use (2m,) bool)."""
-    tip_t, jac_t, grad_t, qs, tips, jacs, dxs, tau, jtau, zero3, a, rhs, y, use = sc
+    a (3, 3), rhs, y (3,), use (2m,) bool, ksc (m, 15))."""
+    tip_t, jac_t, grad_t, qs, tips, jacs, dxs, tau, jtau, zero3, a, rhs, y, use, ksc = sc
     n = q.shape[0]
     loose = max(tol, PROJECT_LAST_STEP)
     alpha = 1.0
@@ -636,7 +638,7 @@ def _line_search(
         _clip(qt, kmax, fixed_t, True)
         res, _ = _reach(
             lengths, kmax, frame0, target, qt, fixed_t, True, dscale, PROJECT_ITER, loose,
-            PROJECT_LAMBDA0, DESCENT_MAX_STEP, ws, tip_t, jac_t, qs, tips, jacs, dxs,
+            PROJECT_LAMBDA0, DESCENT_MAX_STEP, ksc, tip_t, jac_t, qs, tips, jacs, dxs,
         )  # fmt: skip
         if tol < res <= loose:
             # the last Gauss-Newton step, checked by the evaluation at its end
@@ -655,7 +657,7 @@ def _line_search(
             if res > tol:  # it fell short: project as usual from there
                 res, _ = _reach(
                     lengths, kmax, frame0, target, qt, fixed_t, True, dscale, PROJECT_ITER, tol,
-                    PROJECT_LAMBDA0, DESCENT_MAX_STEP, ws, tip_t, jac_t, qs, tips, jacs, dxs,
+                    PROJECT_LAMBDA0, DESCENT_MAX_STEP, ksc, tip_t, jac_t, qs, tips, jacs, dxs,
                 )  # fmt: skip
                 if res <= tol:
                     ht = _lagr_grad(
@@ -710,7 +712,7 @@ def _descend(
     search_sc = (
         np.empty(3), np.empty((3, n)), np.empty(n), np.empty(n), np.empty(3), np.empty((3, n)),
         np.empty(n), tau, jtau, zero3, np.empty((3, 3)), np.empty(3), np.empty(3),
-        np.empty(n, dtype=np.bool_),
+        np.empty(n, dtype=np.bool_), np.empty((m, 15)),
     )  # fmt: skip
     tip_t, jac_t, grad_t = search_sc[0], search_sc[1], search_sc[2]
 
@@ -805,6 +807,7 @@ def solve_batch_kernel(
     if h_out.shape[0] != npt or res_out.shape[0] != npt or it_out.shape[0] != npt:
         raise ValueError("h_out, res_out and it_out must have shape (P,)")
     ws = np.zeros((m + 1, WS_COLS))
+    ksc = np.empty((m, 15))
     dscale = np.ones(n)
     for i in range(m):
         ls = lengths[i, 1]
@@ -829,7 +832,7 @@ def solve_batch_kernel(
             _clip(q, kmax, fixed, False)
             res, it1 = _reach(
                 lengths, kmax, frame0, target, q, fixed, False, dscale, REACH_ITER, tol,
-                REACH_LAMBDA0, REACH_MAX_STEP, ws, tip, jac, qt, tipt, jact, dx,
+                REACH_LAMBDA0, REACH_MAX_STEP, ksc, tip, jac, qt, tipt, jact, dx,
             )  # fmt: skip
             iters += it1
             if res <= tol:
