@@ -271,18 +271,15 @@ class Problem:
             eps=self.epsilon,
         )
         cheap = objective_kind(self.objective).vectorised
-        if self.constraints is None:
-            # the torque objective runs IK on every target anyway: its count stays exact
-            reach = estimate(
-                lengths, self.robot.r_min, frame0, self.workspace, **kw,
-                allow_estimate=cheap is not None,
-            )  # fmt: skip
-        else:
-            from core.constrained import estimate_constrained
+        if self.constraints is not None:
+            from core.constrained import ConstrainedTask
 
-            reach = estimate_constrained(
-                lengths, self.robot.r_min, frame0, self.workspace, self.constraints, **kw
-            )
+            kw["task"] = ConstrainedTask(self.constraints, self.workspace)
+        # the torque objective runs IK on every target anyway: its count stays exact
+        reach = estimate(
+            lengths, self.robot.r_min, frame0, self.workspace, **kw,
+            allow_estimate=cheap is not None,
+        )  # fmt: skip
         reached = reach.reached.copy()
         torque = None
         if cheap is not None:

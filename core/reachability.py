@@ -140,6 +140,32 @@ class Reachability:
         return d
 
 
+@njit(cache=True, inline="always")
+def tip_cell(st, q, origin, inv_pitch, gx, gy, gz):  # pragma: no cover - numba
+    """The cell (ix, iy, iz) of a (gx, gy, gz) grid padded by MARGIN that tip q of a
+    kinematics.tips_block state (rows 0:3) lies in; ix is -1 for a tip outside the grid.
+
+    The in-grid test is written so that NaN fails it, and it runs on the float before any
+    conversion: a huge or non-finite tip never becomes an index.
+    """
+    lo = -float(MARGIN)
+    fx = (st[0, q] - origin[0]) * inv_pitch
+    fy = (st[1, q] - origin[1]) * inv_pitch
+    fz = (st[2, q] - origin[2]) * inv_pitch
+    if not (
+        lo <= fx < float(gx - MARGIN)
+        and lo <= fy < float(gy - MARGIN)
+        and lo <= fz < float(gz - MARGIN)
+    ):
+        return -1, 0, 0
+    ix = math.floor(fx) + MARGIN
+    iy = math.floor(fy) + MARGIN
+    iz = math.floor(fz) + MARGIN
+    if not (0 <= ix < gx and 0 <= iy < gy and 0 <= iz < gz):
+        return -1, 0, 0
+    return ix, iy, iz
+
+
 @njit(cache=True)
 def fk_hits(
     lengths, kT, cT, sT, frame0, origin, inv_pitch, lut, first_hit, cell_sample, offset
@@ -157,24 +183,13 @@ def fk_hits(
     n = kT.shape[1]
     gx, gy, gz = lut.shape
     n_targets = first_hit.shape[0]
-    lo = -float(MARGIN)
-    # the in-grid test is written so that NaN fails it, and it runs on the float before
-    # any conversion: a huge or non-finite tip never becomes an index
-    hx, hy, hz = float(gx - MARGIN), float(gy - MARGIN), float(gz - MARGIN)
     st = np.empty((12, BLOCK))
     for q0 in range(0, n, BLOCK):
         nb = min(BLOCK, n - q0)
         tips_block(lengths, kT, cT, sT, frame0, q0, nb, st)
         for q in range(nb):
-            fx = (st[0, q] - origin[0]) * inv_pitch
-            fy = (st[1, q] - origin[1]) * inv_pitch
-            fz = (st[2, q] - origin[2]) * inv_pitch
-            if not (lo <= fx < hx and lo <= fy < hy and lo <= fz < hz):
-                continue
-            ix = math.floor(fx) + MARGIN
-            iy = math.floor(fy) + MARGIN
-            iz = math.floor(fz) + MARGIN
-            if not (0 <= ix < gx and 0 <= iy < gy and 0 <= iz < gz):
+            ix, iy, iz = tip_cell(st, q, origin, inv_pitch, gx, gy, gz)
+            if ix < 0:
                 continue
             g = offset + q0 + q
             if cell_sample[ix, iy, iz] < 0:
@@ -237,6 +252,70 @@ def in_target(ws: Workspace, tips: np.ndarray, targets: np.ndarray, eps: float) 
     return ok & finite
 
 
+class PositionTask:
+    """The parts of :func:`estimate` a problem without task constraints plugs in: the plain
+    FK-and-bin pass, every certificate replayed by the tip alone, IK seeds nearest in position
+    and the position IK of core.ik. core.constrained's ConstrainedTask has the same methods
+    for approach directions and obstacles."""
+
+    def cell_table(self, lut: np.ndarray) -> np.ndarray:
+        """The table of each cell's first sample (-1: none yet) the FK pass fills."""
+        return np.full(lut.shape, -1, dtype=np.int64)
+
+    def fk(self, lengths, chunk, frame0, origin, inv_pitch, lut, first_hit, cell_sample):
+        fk_hits(
+            lengths,
+            chunk.kappa,
+            chunk.cos,
+            chunk.sin,
+            frame0,
+            origin,
+            inv_pitch,
+            lut,
+            first_hit,
+            cell_sample,
+            chunk.start,
+        )
+
+    def replay(self, lengths, kappa, theta, frame0, targets) -> np.ndarray:
+        """(N,) bool: the task's exact checks of certificates whose tips already passed."""
+        return np.ones(len(targets), dtype=bool)
+
+    def seed_keys(self, lengths, kappa, theta, frame0) -> np.ndarray:
+        """(N, D) what the KD tree of IK seed candidates is built on: the tips."""
+        return forward(
+            lengths=lengths,
+            kappa=kappa,
+            theta=theta,
+            base_position=frame0[0],
+            base_tangent=frame0[1],
+            base_normal=frame0[2],
+        )
+
+    def queries(self, ws: Workspace, targets: np.ndarray) -> np.ndarray:
+        """(P, D) the KD tree queries of these targets: their points."""
+        return ws.points[targets]
+
+    def solve(self, lengths, r_min, frame0, ws, targets, sk, st, *, eps, cfg, box_half):
+        """IK of these targets from seeds sk, st (P, S, m): an IKSolution."""
+        return position_ik(
+            lengths,
+            r_min,
+            frame0,
+            ws.points[targets],
+            sk,
+            st,
+            eps=eps,
+            max_iter=cfg.ik_max_iter,
+            box_half=box_half,
+            give_up=cfg.ik_give_up,
+            next_seed_within=cfg.next_seed_within * max(box_half, eps),
+        )
+
+
+POSITION = PositionTask()
+
+
 def estimate(
     lengths,
     r_min,
@@ -250,6 +329,7 @@ def estimate(
     eps: float = 1.0,
     settings: ModeSettings | None = None,
     allow_estimate: bool = True,
+    task: PositionTask = POSITION,
 ) -> Reachability:
     """Hybrid reachability of the robot with these lengths over the workspace's targets.
 
@@ -257,6 +337,8 @@ def estimate(
     fractions (the paper band [0.90, 0.95)); eps : cm, IK tolerance; seed : the problem's
     common-random-number seed. allow_estimate : False keeps the count exact even where the
     mode would estimate it far below alpha (the torque objective needs every target's IK).
+    task : what a target's reach means beyond its tip position (core.constrained's
+    ConstrainedTask for approach directions and obstacles).
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {sorted(MODES)}, got {mode!r}")
@@ -268,7 +350,7 @@ def estimate(
     k_targets = ws.n_targets
     lut, origin, pitch = _grid(ws)
     first_hit = np.full(k_targets, -1, dtype=np.int64)
-    cell_sample = np.full(lut.shape, -1, dtype=np.int64)
+    cell_sample = task.cell_table(lut)
     cert_k = np.full((k_targets, m), np.nan)
     cert_t = np.full((k_targets, m), np.nan)
     inv_pitch = 1.0 / pitch
@@ -285,19 +367,7 @@ def estimate(
     )
     seen_cells = 0
     for chunk in chunks:
-        fk_hits(
-            lengths,
-            chunk.kappa,
-            chunk.cos,
-            chunk.sin,
-            frame0,
-            origin,
-            inv_pitch,
-            lut,
-            first_hit,
-            cell_sample,
-            chunk.start,
-        )
+        task.fk(lengths, chunk, frame0, origin, inv_pitch, lut, first_hit, cell_sample)
         lo, hi = chunk.start, chunk.start + chunk.n
         new = np.flatnonzero((first_hit >= lo) & (first_hit < hi))
         if new.size:
@@ -314,7 +384,8 @@ def estimate(
         del chunk  # a streamed chunk must be freed before the next one is generated
     t_fk = time.perf_counter()
 
-    # replay every certificate through forward: only what forward confirms counts
+    # replay every certificate through forward, then the task's exact checks: only what they
+    # confirm counts
     hit = np.flatnonzero(first_hit >= 0)
     reached = np.zeros(k_targets, dtype=bool)
     if hit.size:
@@ -326,7 +397,9 @@ def estimate(
             base_tangent=frame0[1],
             base_normal=frame0[2],
         )
-        reached[hit[in_target(ws, tips, hit, eps)]] = True
+        ok = in_target(ws, tips, hit, eps)
+        ok[ok] = task.replay(lengths, cert_k[hit[ok]], cert_t[hit[ok]], frame0, hit[ok])
+        reached[hit[ok]] = True
     cert_k[~reached] = np.nan
     cert_t[~reached] = np.nan
     n_fk = int(reached.sum())
@@ -343,23 +416,16 @@ def estimate(
         pk, pt = pool
         cand_k = np.concatenate([*seed_k, pk])
         cand_t = np.concatenate([*seed_t, pt])
-        cand_tips = forward(
-            lengths=lengths,
-            kappa=cand_k,
-            theta=cand_t,
-            base_position=frame0[0],
-            base_tangent=frame0[1],
-            base_normal=frame0[2],
-        )
+        keys = task.seed_keys(lengths, cand_k, cand_t, frame0)
         # a tip that overflowed cannot seed anything (and a KD tree cannot hold it)
-        finite = np.all(np.isfinite(cand_tips), axis=1)
+        finite = np.all(np.isfinite(keys), axis=1)
         if not finite.all():
-            cand_k, cand_t, cand_tips = cand_k[finite], cand_t[finite], cand_tips[finite]
+            cand_k, cand_t, keys = cand_k[finite], cand_t[finite], keys[finite]
         n_first = min(cfg.ik_seeds, cand_k.shape[0])
         n_all = min(cfg.ik_seeds + cfg.ik_retry_seeds, cand_k.shape[0])
         nn = np.zeros((missed.size, n_all), dtype=np.int64)
         if n_all:
-            _, nn = cKDTree(cand_tips).query(ws.points[missed], k=n_all)
+            _, nn = cKDTree(keys).query(task.queries(ws, missed), k=n_all)
             # a distance that overflows is no neighbour (index n): any seed will do there
             nn = np.minimum(np.asarray(nn).reshape(missed.size, n_all), cand_k.shape[0] - 1)
         box_half = 0.5 * float(ws.pitch) if ws.index is not None else 0.0
@@ -367,19 +433,10 @@ def estimate(
 
         def solve(targets: np.ndarray, seeds: np.ndarray) -> int:
             """IK on these targets from these candidate seeds; returns how many it reached."""
-            sol = position_ik(
-                lengths,
-                r_min_t,
-                frame0,
-                ws.points[targets],
-                cand_k[seeds],
-                cand_t[seeds],
-                eps=eps,
-                max_iter=cfg.ik_max_iter,
-                box_half=box_half,
-                give_up=cfg.ik_give_up,
-                next_seed_within=cfg.next_seed_within * max(box_half, eps),
-            )
+            sol = task.solve(
+                lengths, r_min_t, frame0, ws, targets, cand_k[seeds], cand_t[seeds],
+                eps=eps, cfg=cfg, box_half=box_half,
+            )  # fmt: skip
             residual[targets] = sol.residual
             got = targets[sol.success]
             reached[got] = True
