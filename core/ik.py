@@ -79,6 +79,46 @@ def _done(tip, px, py, pz, box_ok, stop_tol):  # pragma: no cover - numba
     return box_ok > 0.0 and abs(dx) < box_ok and abs(dy) < box_ok and abs(dz) < box_ok
 
 
+@njit(cache=True, inline="always")
+def chain_reach(lengths):  # pragma: no cover - numba
+    """cm, the straight robot's length: no target farther from the base can be reached."""
+    reach = 0.0
+    for i in range(lengths.shape[0]):
+        reach += lengths[i, 0] + lengths[i, 1] + lengths[i, 2]
+    return reach
+
+
+@njit(cache=True, inline="always")
+def load_seed(seeds_k, seeds_t, p, s, k, th):  # pragma: no cover - numba
+    """Seed s of target p into k, th."""
+    for i in range(k.shape[0]):
+        k[i] = seeds_k[p, s, i]
+        th[i] = seeds_t[p, s, i]
+
+
+@njit(cache=True, inline="always")
+def damp(lam2, accepted):  # pragma: no cover - numba
+    """Levenberg-Marquardt damping after a step: (next lam2, whether the seed gives up)."""
+    if accepted:
+        return max(lam2 * 0.25, 1e-6), False
+    lam2 *= 8.0
+    return lam2, lam2 > 1e8
+
+
+@njit(cache=True, inline="always")
+def keep_best(done, err, best, k, th, out_k, out_t, p):  # pragma: no cover - numba
+    """A seed's end: its configuration becomes target p's answer if it is the best so far
+    (a seed that is done counts as error 0); returns the best error."""
+    if done:
+        err = 0.0
+    if err < best:
+        best = err
+        for i in range(k.shape[0]):
+            out_k[p, i] = k[i]
+            out_t[p, i] = th[i]
+    return best
+
+
 @njit(cache=True)
 def _dls_batch(
     lengths,
@@ -115,9 +155,7 @@ def _dls_batch(
         or out_it.shape[0] != n_targets
     ):
         raise ValueError("position IK kernel: array shapes do not match")
-    reach = 0.0
-    for i in range(m):
-        reach += lengths[i, 0] + lengths[i, 1] + lengths[i, 2]
+    reach = chain_reach(lengths)
     tip = np.empty(3)
     jac = np.empty((3, n_dof))
     jac_ok = np.empty((3, n_dof))  # the Jacobian at the accepted point, kept for rejections
@@ -137,9 +175,7 @@ def _dls_batch(
             out_k[p, :] = 0.0
             out_t[p, :] = 0.0
         for s in range(n_seeds):
-            for i in range(m):
-                k[i] = seeds_k[p, s, i]
-                th[i] = seeds_t[p, s, i]
+            load_seed(seeds_k, seeds_t, p, s, k, th)
             tip_and_jacobian_into(lengths, k, th, frame0, tip, jac, sc)
             ex, ey, ez, err = _box_gap(tip[0], tip[1], tip[2], px, py, pz, box_aim)
             done = _done(tip, px, py, pz, box_ok, stop_tol)
@@ -200,18 +236,17 @@ def _dls_batch(
                     th2[i] = th[i] + dth
                 tip_and_jacobian_into(lengths, k2, th2, frame0, tip, jac, sc)
                 fx, fy, fz, err2 = _box_gap(tip[0], tip[1], tip[2], px, py, pz, box_aim)
-                if err2 < err:
-                    for i in range(m):
-                        k[i] = k2[i]
-                        th[i] = th2[i]
+                accepted = err2 < err
+                if accepted:
+                    k[:] = k2
+                    th[:] = th2
                     ex, ey, ez, err = fx, fy, fz, err2
                     done = _done(tip, px, py, pz, box_ok, stop_tol)
-                    lam2 = max(lam2 * 0.25, 1e-6)
                 else:
-                    lam2 *= 8.0
                     jac[:, :] = jac_ok  # back to the accepted point's (unscaled) Jacobian
-                    if lam2 > 1e8:
-                        break
+                lam2, quit_seed = damp(lam2, accepted)
+                if quit_seed:
+                    break
                 # stagnation: less than 2 % progress over 8 steps is a local minimum or a miss;
                 # give up: at give_up times the last 8 steps' pace the budget left cannot
                 # close the gap (a converging miss slows down, a hit speeds up)
@@ -222,13 +257,7 @@ def _dls_batch(
                     if give_up > 0.0 and err - pace * (max_iter - it - 1) > box_aim + stop_tol:
                         break
                     last_check = err
-            if done:
-                err = 0.0
-            if err < best:
-                best = err
-                for i in range(m):
-                    out_k[p, i] = k[i]
-                    out_t[p, i] = th[i]
+            best = keep_best(done, err, best, k, th, out_k, out_t, p)
             if done or best > next_seed_within:
                 break  # the next seeds start close to this one: far off, they end far off too
         out_r[p] = best
@@ -262,14 +291,8 @@ def position_ik(
     next_seed_within : cm; a target whose seeds so far all ended farther than this from its
     cube (or centre) tries no further seed.
     """
-    lengths = check_lengths(lengths)
-    m = lengths.shape[0]
-    targets = np.ascontiguousarray(targets, dtype=float).reshape(-1, 3)
-    sk = np.ascontiguousarray(seeds_kappa, dtype=float)
-    st = np.ascontiguousarray(seeds_theta, dtype=float)
-    n = targets.shape[0]
-    if sk.ndim != 3 or sk.shape[0] != n or sk.shape[2] != m or st.shape != sk.shape:
-        raise ValueError(f"seeds must have shape ({n}, S, {m}), got {sk.shape} and {st.shape}")
+    lengths, targets, sk, st = ik_inputs(lengths, targets, seeds_kappa, seeds_theta)
+    m, n = lengths.shape[0], targets.shape[0]
     kmax = 1.0 / check_r_min(r_min, m)
     tol = eps / 20.0 if stop_tol is None else stop_tol
     out_k = np.zeros((n, m))
@@ -296,21 +319,40 @@ def position_ik(
             float(next_seed_within),
         )
     kc, tc = canonical(out_k, out_t)
-    # the certificate is replayed through forward itself, so success means what it says
-    tip = (
-        forward(
-            lengths=lengths,
-            kappa=kc,
-            theta=tc,
-            base_position=frame0[0],
-            base_tangent=frame0[1],
-            base_normal=frame0[2],
-        )
-        if n
-        else np.zeros((0, 3))
+    tip, residual, success = replayed(lengths, kc, tc, frame0, targets, eps, box_half)
+    return IKSolution(kc, tc, tip, residual, success, out_it)
+
+
+def ik_inputs(lengths, targets, seeds_kappa, seeds_theta):
+    """Checked, contiguous (lengths (m, 3), targets (P, 3), seeds_kappa, seeds_theta
+    (P, S, m)) of an IK call; ValueError on mismatched shapes."""
+    lengths = check_lengths(lengths)
+    m = lengths.shape[0]
+    targets = np.ascontiguousarray(targets, dtype=float).reshape(-1, 3)
+    sk = np.ascontiguousarray(seeds_kappa, dtype=float)
+    st = np.ascontiguousarray(seeds_theta, dtype=float)
+    n = targets.shape[0]
+    if sk.ndim != 3 or sk.shape[0] != n or sk.shape[2] != m or st.shape != sk.shape:
+        raise ValueError(f"seeds must have shape ({n}, S, {m}), got {sk.shape} and {st.shape}")
+    return lengths, targets, sk, st
+
+
+def replayed(lengths, kappa, theta, frame0, targets, eps: float, box_half: float):
+    """(tip (P, 3), residual (P,) cm to each target's centre, success (P,)) of IK answers
+    replayed through forward itself, so that success means what it says: the tip within eps
+    of the target, or strictly inside its cube (box_half > 0)."""
+    if not len(targets):
+        return np.zeros((0, 3)), np.zeros(0), np.zeros(0, dtype=bool)
+    tip = forward(
+        lengths=lengths,
+        kappa=kappa,
+        theta=theta,
+        base_position=frame0[0],
+        base_tangent=frame0[1],
+        base_normal=frame0[2],
     )
-    residual = np.linalg.norm(tip - targets, axis=1) if n else np.zeros(0)
+    residual = np.linalg.norm(tip - targets, axis=1)
     success = residual <= eps
     if box_half > 0:
         success |= np.all(np.abs(tip - targets) < 0.99 * box_half, axis=1)
-    return IKSolution(kc, tc, tip, residual, success, out_it)
+    return tip, residual, success

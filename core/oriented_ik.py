@@ -27,12 +27,20 @@ import numpy as np
 from numba import njit
 
 from core.constraints import Obstacles, config_clear, no_geometry, tip_tangents
-from core.ik import IKSolution, _box_gap, _done
+from core.ik import (
+    IKSolution,
+    _box_gap,
+    _done,
+    chain_reach,
+    damp,
+    ik_inputs,
+    keep_best,
+    load_seed,
+    replayed,
+)
 from core.kinematics import (
     canonical,
-    check_lengths,
     check_r_min,
-    forward,
     tip_and_jacobian_into,
 )
 
@@ -167,9 +175,7 @@ def constrained_dls_batch(
     m = lengths.shape[0]
     n_dof = 2 * m
     rows = 6 if oriented else 3
-    reach = 0.0
-    for i in range(m):
-        reach += lengths[i, 0] + lengths[i, 1] + lengths[i, 2]
+    reach = chain_reach(lengths)
     tip = np.empty(3)
     tan = np.empty(3)
     jac = np.empty((6, n_dof))
@@ -198,9 +204,7 @@ def constrained_dls_batch(
         if dist0 > reach + stop_tol:
             n_seeds = 0  # farther than the straight robot: no configuration reaches it
         for s in range(n_seeds):
-            for i in range(m):
-                k[i] = seeds_k[p, s, i]
-                th[i] = seeds_t[p, s, i]
+            load_seed(seeds_k, seeds_t, p, s, k, th)
             tip_tangent_jacobian_into(lengths, k, th, frame0, tip, tan, jac, sc)
             err = _residual(tip, tan, px, py, pz, dx, dy, dz, box_aim, aim, weight, oriented, e)
             done = _done(tip, px, py, pz, box_ok, stop_tol) and (
@@ -245,22 +249,21 @@ def constrained_dls_batch(
                 err2 = _residual(
                     tip, tan, px, py, pz, dx, dy, dz, box_aim, aim, weight, oriented, e2
                 )
-                if err2 < err:
-                    for i in range(m):
-                        k[i] = k2[i]
-                        th[i] = th2[i]
+                accepted = err2 < err
+                if accepted:
+                    k[:] = k2
+                    th[:] = th2
                     e[:] = e2
                     err = err2
                     done = _done(tip, px, py, pz, box_ok, stop_tol) and (
                         not oriented or tan[0] * dx + tan[1] * dy + tan[2] * dz >= cos_done
                     )
-                    lam2 = max(lam2 * 0.25, 1e-6)
                 else:
-                    lam2 *= 8.0
                     jac[:, :] = jac_ok
                     tan[:] = tan_ok
-                    if lam2 > 1e8:
-                        break
+                lam2, quit_seed = damp(lam2, accepted)
+                if quit_seed:
+                    break
                 if it % 8 == 7:
                     if err > 0.98 * last_check:
                         break
@@ -272,13 +275,7 @@ def constrained_dls_batch(
                 if not config_clear(lengths, k, cs, sn, frame0, geo, clearance, spacing):
                     done = False  # on target but through an obstacle: try the next seed
                     err = np.inf
-            if done:
-                err = 0.0
-            if err < best:
-                best = err
-                for i in range(m):
-                    out_k[p, i] = k[i]
-                    out_t[p, i] = th[i]
+            best = keep_best(done, err, best, k, th, out_k, out_t, p)
             if done:
                 break
         out_it[p] = iters
@@ -309,14 +306,8 @@ def constrained_ik(
     criterion, its tangent lies within max_angle of the direction and the exact centre-line
     distances keep the clearance.
     """
-    lengths = check_lengths(lengths)
-    m = lengths.shape[0]
-    tg = np.ascontiguousarray(targets, dtype=float).reshape(-1, 3)
-    n = tg.shape[0]
-    sk = np.ascontiguousarray(seeds_kappa, dtype=float)
-    st = np.ascontiguousarray(seeds_theta, dtype=float)
-    if sk.ndim != 3 or sk.shape[0] != n or sk.shape[2] != m or st.shape != sk.shape:
-        raise ValueError(f"seeds must have shape ({n}, S, {m}), got {sk.shape} and {st.shape}")
+    lengths, tg, sk, st = ik_inputs(lengths, targets, seeds_kappa, seeds_theta)
+    m, n = lengths.shape[0], tg.shape[0]
     oriented = directions is not None
     if oriented:
         dirs = np.ascontiguousarray(directions, dtype=float).reshape(n, 3)
@@ -340,18 +331,10 @@ def constrained_ik(
             obstacles is not None, geo, clr, spc, out_k, out_t, out_it,
         )  # fmt: skip
     kc, tc = canonical(out_k, out_t)
+    tip, residual, success = replayed(lengths, kc, tc, frame0, tg, eps, box_half)
     if not n:
-        z = np.zeros((0, 3))
-        return OrientedIKSolution(kc, tc, z, np.zeros(0), np.zeros(0, bool), out_it, z)
-    tip = forward(
-        lengths=lengths, kappa=kc, theta=tc, base_position=frame0[0], base_tangent=frame0[1],
-        base_normal=frame0[2],
-    )  # fmt: skip
+        return OrientedIKSolution(kc, tc, tip, residual, success, out_it, np.zeros((0, 3)))
     tangent = tip_tangents(lengths, kc, tc, frame0)
-    residual = np.linalg.norm(tip - tg, axis=1)
-    success = residual <= eps
-    if box_half > 0:
-        success |= np.all(np.abs(tip - tg) < 0.99 * box_half, axis=1)
     if oriented:
         success &= np.einsum("ij,ij->i", tangent, dirs) >= math.cos(beta)
     if obstacles is not None and success.any():
