@@ -17,17 +17,14 @@ import dataclasses
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numba import njit
 
 from core.constraints import (
     TaskConstraints,
     centerline_points,
-    config_clear,
     no_geometry,
 )
-from core.kinematics import BLOCK, tips_block
 from core.oriented_ik import WEIGHT, constrained_ik
-from core.reachability import PositionTask, Reachability, estimate, tip_cell
+from core.reachability import PositionTask, Reachability, estimate
 
 if TYPE_CHECKING:
     from core.problem import Robot
@@ -35,74 +32,6 @@ if TYPE_CHECKING:
     from core.workspace import Workspace
 
 SEED_CELL_LIMIT = 2**25  # cells x direction bins of the seed table (8 bytes each)
-
-
-@njit(cache=True, inline="always")
-def _direction_bin(tx, ty, tz, bins):  # pragma: no cover - numba
-    """Which of the six sextants (+-x, +-y, +-z: the largest component) t points into."""
-    if bins == 1:
-        return 0
-    ax, ay, az = abs(tx), abs(ty), abs(tz)
-    if ax >= ay and ax >= az:
-        return 0 if tx >= 0 else 1
-    if ay >= az:
-        return 2 if ty >= 0 else 3
-    return 4 if tz >= 0 else 5
-
-
-@njit(cache=True)
-def constrained_hits(
-    lengths, kT, cT, sT, frame0, origin, inv_pitch, lut, first_hit, cell_sample, offset,
-    oriented, dirs, cos_max, has_obst, geo, clearance, spacing,
-):  # fmt: skip # pragma: no cover - numba
-    """The FK-and-bin pass of core.reachability.fk_hits with the task constraints.
-
-    Same arguments as fk_hits, and: cell_sample (gx, gy, gz, bins); oriented, dirs (K, 3)
-    target directions, cos_max; has_obst, geo, clearance, spacing: see
-    constraints.config_clear. The tips and tip tangents come a block at a time from
-    kinematics.tips_block (rows 0:3 and 3:6 of its state); a sample's clearance is checked
-    only when it would be recorded.
-    """
-    gx, gy, gz, bins = cell_sample.shape
-    if (
-        origin.shape[0] != 3
-        or lut.shape[0] != gx
-        or lut.shape[1] != gy
-        or lut.shape[2] != gz
-        or dirs.shape[1] != 3
-    ):
-        raise ValueError("constrained_hits: array shapes do not match")
-    if oriented and dirs.shape[0] != first_hit.shape[0]:
-        raise ValueError("constrained_hits: dirs must have one row per target")
-    n = kT.shape[1]
-    n_targets = first_hit.shape[0]
-    st = np.empty((12, BLOCK))
-    for q0 in range(0, n, BLOCK):
-        nb = min(BLOCK, n - q0)
-        tips_block(lengths, kT, cT, sT, frame0, q0, nb, st)
-        for j in range(nb):
-            ix, iy, iz = tip_cell(st, j, origin, inv_pitch, gx, gy, gz)
-            if ix < 0:
-                continue
-            tx, ty, tz = st[3, j], st[4, j], st[5, j]
-            b = _direction_bin(tx, ty, tz, bins)
-            need_seed = cell_sample[ix, iy, iz, b] < 0
-            t = lut[ix, iy, iz]
-            need_hit = 0 <= t < n_targets and first_hit[t] < 0
-            if need_hit and oriented:
-                need_hit = tx * dirs[t, 0] + ty * dirs[t, 1] + tz * dirs[t, 2] >= cos_max
-            if not (need_seed or need_hit):
-                continue
-            q = q0 + j
-            if has_obst and not config_clear(
-                lengths, kT[:, q], cT[:, q], sT[:, q], frame0, geo, clearance, spacing
-            ):
-                continue
-            g = offset + q
-            if need_seed:
-                cell_sample[ix, iy, iz, b] = g
-            if need_hit:
-                first_hit[t] = g
 
 
 class ConstrainedTask(PositionTask):
@@ -115,23 +44,21 @@ class ConstrainedTask(PositionTask):
         ap, obs = constraints.approach, constraints.obstacles
         self.oriented = ap is not None
         self.dirs = ap.directions if ap is not None else np.zeros((ws.n_targets, 3))
-        self.cos_max = ap.cos_max if ap is not None else -2.0
         self.max_angle = ap.max_angle if ap is not None else None
         self.obstacles = obs
-        self.geo = obs.geometry(False) if obs is not None else no_geometry()
-        self.clr, self.spc = (obs.clearance, obs.spacing) if obs is not None else (0.0, 1.0)
+        self.kernel_args = (
+            self.oriented,
+            self.dirs,
+            ap.cos_max if ap is not None else -2.0,
+            obs is not None,
+            obs.geometry(False) if obs is not None else no_geometry(),
+            *((obs.clearance, obs.spacing) if obs is not None else (0.0, 1.0)),
+        )
 
     def cell_table(self, lut: np.ndarray) -> np.ndarray:
         # per direction sextant when oriented, while the table stays small
         bins = 6 if self.oriented and lut.size * 6 <= SEED_CELL_LIMIT else 1
         return np.full((*lut.shape, bins), -1, dtype=np.int64)
-
-    def fk(self, lengths, chunk, frame0, origin, inv_pitch, lut, first_hit, cell_sample):
-        constrained_hits(
-            lengths, chunk.kappa, chunk.cos, chunk.sin, frame0, origin, inv_pitch, lut,
-            first_hit, cell_sample, chunk.start, self.oriented, self.dirs, self.cos_max,
-            self.obstacles is not None, self.geo, self.clr, self.spc,
-        )  # fmt: skip
 
     def replay(self, lengths, kappa, theta, frame0, targets) -> np.ndarray:
         return self.constraints.replay(lengths, kappa, theta, frame0, targets)[0]

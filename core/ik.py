@@ -106,6 +106,18 @@ def damp(lam2, accepted):  # pragma: no cover - numba
 
 
 @njit(cache=True, inline="always")
+def stalled(err, last_check, give_up, steps_left, floor):  # pragma: no cover - numba
+    """The check every 8 steps: a seed stops when it made less than 2 % progress since the
+    last check (a local minimum or a miss), or, with give_up > 0, when give_up times that
+    pace over the steps left cannot bring err down to floor (a converging miss slows down,
+    a hit speeds up)."""
+    if err > 0.98 * last_check:
+        return True
+    pace = give_up * (last_check - err) / 8.0
+    return give_up > 0.0 and err - pace * steps_left > floor
+
+
+@njit(cache=True, inline="always")
 def keep_best(done, err, best, k, th, out_k, out_t, p):  # pragma: no cover - numba
     """A seed's end: its configuration becomes target p's answer if it is the best so far
     (a seed that is done counts as error 0); returns the best error."""
@@ -247,14 +259,8 @@ def _dls_batch(
                 lam2, quit_seed = damp(lam2, accepted)
                 if quit_seed:
                     break
-                # stagnation: less than 2 % progress over 8 steps is a local minimum or a miss;
-                # give up: at give_up times the last 8 steps' pace the budget left cannot
-                # close the gap (a converging miss slows down, a hit speeds up)
                 if it % 8 == 7:
-                    if err > 0.98 * last_check:
-                        break
-                    pace = give_up * (last_check - err) / 8.0
-                    if give_up > 0.0 and err - pace * (max_iter - it - 1) > box_aim + stop_tol:
+                    if stalled(err, last_check, give_up, max_iter - it - 1, box_aim + stop_tol):
                         break
                     last_check = err
             best = keep_best(done, err, best, k, th, out_k, out_t, p)

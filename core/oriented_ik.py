@@ -37,6 +37,7 @@ from core.ik import (
     keep_best,
     load_seed,
     replayed,
+    stalled,
 )
 from core.kinematics import (
     canonical,
@@ -265,7 +266,7 @@ def constrained_dls_batch(
                 if quit_seed:
                     break
                 if it % 8 == 7:
-                    if err > 0.98 * last_check:
+                    if stalled(err, last_check, 0.0, max_iter - it - 1, 0.0):
                         break
                     last_check = err
             if done and has_obst:

@@ -30,6 +30,7 @@ import numpy as np
 from numba import njit
 from scipy.spatial import cKDTree
 
+from core.constraints import config_clear, no_geometry
 from core.ik import position_ik
 from core.kinematics import BLOCK, check_lengths, check_r_min, forward, tips_block
 from core.sampling import iter_samples, samples
@@ -166,37 +167,82 @@ def tip_cell(st, q, origin, inv_pitch, gx, gy, gz):  # pragma: no cover - numba
     return ix, iy, iz
 
 
+@njit(cache=True, inline="always")
+def _direction_bin(tx, ty, tz, bins):  # pragma: no cover - numba
+    """Which of the six sextants (+-x, +-y, +-z: the largest component) t points into."""
+    if bins == 1:
+        return 0
+    ax, ay, az = abs(tx), abs(ty), abs(tz)
+    if ax >= ay and ax >= az:
+        return 0 if tx >= 0 else 1
+    if ay >= az:
+        return 2 if ty >= 0 else 3
+    return 4 if tz >= 0 else 5
+
+
 @njit(cache=True)
 def fk_hits(
-    lengths, kT, cT, sT, frame0, origin, inv_pitch, lut, first_hit, cell_sample, offset
-):  # pragma: no cover - numba
+    lengths, kT, cT, sT, frame0, origin, inv_pitch, lut, first_hit, cell_sample, offset,
+    oriented, dirs, cos_max, has_obst, geo, clearance, spacing,
+):  # fmt: skip # pragma: no cover - numba
     """Compiled FK-and-bin pass over one chunk of samples.
 
     lengths (m, 3); kT, cT, sT (m, N) joint-major kappa, cos and sin theta; frame0 (4, 3);
     lut : (gx, gy, gz) int32 target id per cell of the workspace grid padded by MARGIN
     (-1: no target); first_hit : (K,) first sample whose tip is in each target's cube;
-    cell_sample : (gx, gy, gz) first sample whose tip is in each cell; -1 means none yet.
-    Sample q of this chunk has the global index offset + q.
+    cell_sample : (gx, gy, gz, bins) first sample whose tip is in each cell (and, with
+    bins 6, whose tip tangent points into each sextant); -1 means none yet. Sample q of this
+    chunk has the global index offset + q.
+    Task constraints (core.constrained; PLAIN for none): oriented, dirs (K, 3) target
+    directions and cos_max: a hit must also have its tip tangent t with t . d >= cos_max;
+    has_obst, geo, clearance, spacing (see constraints.config_clear): a sample is recorded
+    only if its centre line is clear, checked only when it would be recorded. The tips and
+    tip tangents come a block at a time from kinematics.tips_block (rows 0:3 and 3:6).
     """
-    if origin.shape[0] != 3 or cell_sample.shape != lut.shape:
+    gx, gy, gz, bins = cell_sample.shape
+    if (
+        origin.shape[0] != 3
+        or lut.shape[0] != gx
+        or lut.shape[1] != gy
+        or lut.shape[2] != gz
+        or dirs.shape[1] != 3
+    ):
         raise ValueError("fk_hits: array shapes do not match")
+    if oriented and dirs.shape[0] != first_hit.shape[0]:
+        raise ValueError("fk_hits: dirs must have one row per target")
     n = kT.shape[1]
-    gx, gy, gz = lut.shape
     n_targets = first_hit.shape[0]
     st = np.empty((12, BLOCK))
     for q0 in range(0, n, BLOCK):
         nb = min(BLOCK, n - q0)
         tips_block(lengths, kT, cT, sT, frame0, q0, nb, st)
-        for q in range(nb):
-            ix, iy, iz = tip_cell(st, q, origin, inv_pitch, gx, gy, gz)
+        for j in range(nb):
+            ix, iy, iz = tip_cell(st, j, origin, inv_pitch, gx, gy, gz)
             if ix < 0:
                 continue
-            g = offset + q0 + q
-            if cell_sample[ix, iy, iz] < 0:
-                cell_sample[ix, iy, iz] = g
+            tx, ty, tz = st[3, j], st[4, j], st[5, j]
+            b = _direction_bin(tx, ty, tz, bins)
+            need_seed = cell_sample[ix, iy, iz, b] < 0
             t = lut[ix, iy, iz]
-            if 0 <= t < n_targets and first_hit[t] < 0:
+            need_hit = 0 <= t < n_targets and first_hit[t] < 0
+            if need_hit and oriented:
+                need_hit = tx * dirs[t, 0] + ty * dirs[t, 1] + tz * dirs[t, 2] >= cos_max
+            if not (need_seed or need_hit):
+                continue
+            q = q0 + j
+            if has_obst and not config_clear(
+                lengths, kT[:, q], cT[:, q], sT[:, q], frame0, geo, clearance, spacing
+            ):
+                continue
+            g = offset + q
+            if need_seed:
+                cell_sample[ix, iy, iz, b] = g
+            if need_hit:
                 first_hit[t] = g
+
+
+# fk_hits's task arguments for a problem without task constraints
+PLAIN = (False, np.zeros((0, 3)), -2.0, False, no_geometry(), 0.0, 1.0)
 
 
 def _lookup_table(ws: Workspace) -> np.ndarray:
@@ -258,24 +304,17 @@ class PositionTask:
     and the position IK of core.ik. core.constrained's ConstrainedTask has the same methods
     for approach directions and obstacles."""
 
+    kernel_args = PLAIN  # fk_hits's task arguments
+
     def cell_table(self, lut: np.ndarray) -> np.ndarray:
         """The table of each cell's first sample (-1: none yet) the FK pass fills."""
-        return np.full(lut.shape, -1, dtype=np.int64)
+        return np.full((*lut.shape, 1), -1, dtype=np.int64)
 
     def fk(self, lengths, chunk, frame0, origin, inv_pitch, lut, first_hit, cell_sample):
         fk_hits(
-            lengths,
-            chunk.kappa,
-            chunk.cos,
-            chunk.sin,
-            frame0,
-            origin,
-            inv_pitch,
-            lut,
-            first_hit,
-            cell_sample,
-            chunk.start,
-        )
+            lengths, chunk.kappa, chunk.cos, chunk.sin, frame0, origin, inv_pitch, lut,
+            first_hit, cell_sample, chunk.start, *self.kernel_args,
+        )  # fmt: skip
 
     def replay(self, lengths, kappa, theta, frame0, targets) -> np.ndarray:
         """(N,) bool: the task's exact checks of certificates whose tips already passed."""

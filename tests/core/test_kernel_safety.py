@@ -189,7 +189,7 @@ def case_estimate() -> None:
 
 def case_hits_kernel() -> None:
     """The FK-and-bin kernel refuses mismatched arrays and drops out-of-grid tips."""
-    from core.reachability import fk_hits
+    from core.reachability import PLAIN, fk_hits
     from core.sampling import samples
 
     f0 = _frame()
@@ -200,22 +200,25 @@ def case_hits_kernel() -> None:
     kern = fk_hits
     args = (LENGTHS, s.kappa, s.cos, s.sin, f0)
     for origin, inv in ((np.zeros(3), 1e-300), (np.full(3, -60.0), 0.03), (np.zeros(3), 1e300)):
-        cells = np.full(lut.shape, -1, dtype=np.int64)
-        kern(*args, origin, inv, lut, first_hit, cells, 0)
+        cells = np.full((*lut.shape, 1), -1, dtype=np.int64)
+        kern(*args, origin, inv, lut, first_hit, cells, 0, *PLAIN)
         assert np.all(first_hit == -1)
-    for bad_cells, bad_origin in ((np.full((2, 2, 2), -1, np.int64), np.zeros(3)),):
+    for bad_cells, bad_origin in ((np.full((2, 2, 2, 1), -1, np.int64), np.zeros(3)),):
         try:
-            kern(*args, bad_origin, 1.0, lut, first_hit, bad_cells, 0)
+            kern(*args, bad_origin, 1.0, lut, first_hit, bad_cells, 0, *PLAIN)
             raise AssertionError("a cell table of the wrong shape was accepted")
         except ValueError:
             pass
     for _, v in _poked(np.zeros(3)):
-        cells = np.full(lut.shape, -1, dtype=np.int64)
-        kern(*args, v, 1.0, lut, first_hit, cells, 0)
-        kern(*args, np.zeros(3), float(v[0]), lut, first_hit, cells, 0)
+        cells = np.full((*lut.shape, 1), -1, dtype=np.int64)
+        kern(*args, v, 1.0, lut, first_hit, cells, 0, *PLAIN)
+        kern(*args, np.zeros(3), float(v[0]), lut, first_hit, cells, 0, *PLAIN)
     for _, lengths in _poked(LENGTHS):
-        cells = np.full(lut.shape, -1, dtype=np.int64)
-        kern(lengths, s.kappa, s.cos, s.sin, f0, np.full(3, -60.0), 0.03, lut, first_hit, cells, 0)
+        cells = np.full((*lut.shape, 1), -1, dtype=np.int64)
+        kern(
+            lengths, s.kappa, s.cos, s.sin, f0, np.full(3, -60.0), 0.03, lut, first_hit, cells, 0,
+            *PLAIN,
+        )  # fmt: skip
 
 
 def case_position_ik() -> None:

@@ -197,14 +197,16 @@ def test_bad_mode_and_r_min():
 
 def test_fk_hits_kernel_matches_numpy_binning(box):
     """First sample per cell and per target, from forward's tips binned with numpy."""
-    from core.reachability import MARGIN, _grid, fk_hits
+    from core.reachability import MARGIN, PLAIN, _grid, fk_hits
     from core.sampling import samples
 
     s = samples(1, R_MIN, 30_013, "uniform")  # not a multiple of the kernel's block
     lut, origin, pitch = _grid(box)
     first_hit = np.full(box.n_targets, -1, dtype=np.int64)
-    cells = np.full(lut.shape, -1, dtype=np.int64)
-    fk_hits(LENGTHS, s.kappa, s.cos, s.sin, FRAME, origin, 1.0 / pitch, lut, first_hit, cells, 7)
+    cells = np.full((*lut.shape, 1), -1, dtype=np.int64)
+    fk_hits(
+        LENGTHS, s.kappa, s.cos, s.sin, FRAME, origin, 1.0 / pitch, lut, first_hit, cells, 7, *PLAIN
+    )
     tips = replay(s.kappa.T, s.theta.T)
     idx = np.floor((tips - origin) * (1.0 / pitch)).astype(np.int64) + MARGIN
     inside = np.all((idx >= 0) & (idx < lut.shape), axis=1)
@@ -216,5 +218,5 @@ def test_fk_hits_kernel_matches_numpy_binning(box):
         if lut[c] >= 0:
             ref_hit[lut[c]] = q + 7
     assert (ref_hit >= 0).sum() > 10
-    np.testing.assert_array_equal(cells, ref_cells)
+    np.testing.assert_array_equal(cells[..., 0], ref_cells)
     np.testing.assert_array_equal(first_hit, ref_hit)
