@@ -38,7 +38,11 @@ DEFAULT_MODE = "fast"
 
 @dataclass
 class EvalRecord:
-    """One design's evaluation inside a run (lengths in cm; reachability a fraction)."""
+    """One design's evaluation inside a run (lengths in cm; reachability a fraction).
+
+    estimated : the reachability was extrapolated (a design certified to lie far below
+    alpha, docs/METHOD.md "Estimated reachability far below alpha"); otherwise it is exact.
+    """
 
     generation: int
     index: int
@@ -48,6 +52,7 @@ class EvalRecord:
     fitness: float
     feasible: bool
     seconds: float
+    estimated: bool = False
 
 
 @dataclass
@@ -79,6 +84,7 @@ def evaluate_design(problem: Problem, generation: int, index: int, x, mode: str)
         fitness=float(ev.fitness),
         feasible=bool(ev.feasible),
         seconds=float(ev.seconds),
+        estimated=bool(ev.estimated),
     )
 
 

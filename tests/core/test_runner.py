@@ -133,3 +133,20 @@ def test_warm_up_evaluates_both_objectives():
     from core.runner import warm_up
 
     assert warm_up() >= 0.0
+
+
+def test_records_say_which_evaluations_were_estimated(problem):
+    """A run's records carry each evaluation's estimated flag, as Problem.evaluate gives it,
+    through the saved state; an old state without the field reads as exact."""
+    with LocalEvaluator(problem, "fast", 1) as ev:
+        run = run_local(Run(problem, small(algorithm="eda", generations=1, seed=5)), ev)
+    flags = [e.estimated for e in run.evaluations]
+    assert any(flags) and not all(flags)  # random designs: some far below alpha, some not
+    for e in run.evaluations[:6]:
+        assert e.estimated == problem.evaluate(np.asarray(e.x), mode="fast").estimated
+    state = json.loads(json.dumps(run.to_state()))
+    assert [e["estimated"] for e in state["evaluations"]] == flags
+    assert [e.estimated for e in Run.from_state(problem, state).evaluations] == flags
+    for e in state["evaluations"]:
+        del e["estimated"]
+    assert not any(e.estimated for e in Run.from_state(problem, state).evaluations)
