@@ -29,7 +29,7 @@ from core.kinematics import (
     canonical,
     check_lengths,
     check_r_min,
-    forward,
+    forward_from,
     tip_and_jacobian_into,
 )
 
@@ -349,14 +349,7 @@ def replayed(lengths, kappa, theta, frame0, targets, eps: float, box_half: float
     of the target, or strictly inside its cube (box_half > 0)."""
     if not len(targets):
         return np.zeros((0, 3)), np.zeros(0), np.zeros(0, dtype=bool)
-    tip = forward(
-        lengths=lengths,
-        kappa=kappa,
-        theta=theta,
-        base_position=frame0[0],
-        base_tangent=frame0[1],
-        base_normal=frame0[2],
-    )
+    tip = forward_from(lengths, kappa, theta, frame0)
     residual = np.linalg.norm(tip - targets, axis=1)
     success = residual <= eps
     if box_half > 0:

@@ -423,6 +423,18 @@ def forward(*, lengths, kappa, theta, base_position, base_tangent, base_normal) 
     return out
 
 
+def forward_from(lengths, kappa, theta, frame0: np.ndarray) -> np.ndarray:
+    """:func:`forward` with the base given as a (4, 3) frame from :func:`base_frame`."""
+    return forward(
+        lengths=lengths,
+        kappa=kappa,
+        theta=theta,
+        base_position=frame0[0],
+        base_tangent=frame0[1],
+        base_normal=frame0[2],
+    )
+
+
 def canonical(kappa, theta) -> tuple[np.ndarray, np.ndarray]:
     """Map signed curvatures to kappa >= 0, theta in [0, 2 pi) with the same shape of robot.
 

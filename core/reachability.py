@@ -32,7 +32,7 @@ from scipy.spatial import cKDTree
 
 from core.constraints import config_clear, no_geometry
 from core.ik import position_ik
-from core.kinematics import BLOCK, check_lengths, check_r_min, forward, tips_block
+from core.kinematics import BLOCK, check_lengths, check_r_min, forward_from, tips_block
 from core.sampling import iter_samples, samples
 
 if TYPE_CHECKING:
@@ -322,14 +322,7 @@ class PositionTask:
 
     def seed_keys(self, lengths, kappa, theta, frame0) -> np.ndarray:
         """(N, D) what the KD tree of IK seed candidates is built on: the tips."""
-        return forward(
-            lengths=lengths,
-            kappa=kappa,
-            theta=theta,
-            base_position=frame0[0],
-            base_tangent=frame0[1],
-            base_normal=frame0[2],
-        )
+        return forward_from(lengths, kappa, theta, frame0)
 
     def queries(self, ws: Workspace, targets: np.ndarray) -> np.ndarray:
         """(P, D) the KD tree queries of these targets: their points."""
@@ -428,14 +421,7 @@ def estimate(
     hit = np.flatnonzero(first_hit >= 0)
     reached = np.zeros(k_targets, dtype=bool)
     if hit.size:
-        tips = forward(
-            lengths=lengths,
-            kappa=cert_k[hit],
-            theta=cert_t[hit],
-            base_position=frame0[0],
-            base_tangent=frame0[1],
-            base_normal=frame0[2],
-        )
+        tips = forward_from(lengths, cert_k[hit], cert_t[hit], frame0)
         ok = in_target(ws, tips, hit, eps)
         ok[ok] = task.replay(lengths, cert_k[hit[ok]], cert_t[hit[ok]], frame0, hit[ok])
         reached[hit[ok]] = True
