@@ -56,11 +56,11 @@ ALGORITHMS: dict[str, Algorithm] = {
     for a in (
         Algorithm("cma-feasible", FeasibleCMA,
                   "CMA-ES ranking by the feasibility rules, the best fifth of each generation "
-                  "as parents, the best design so far kept in every generation (the default)"),
+                  "as parents, the best design so far kept in every generation"),
         Algorithm("cma-screen", ScreenedCMA,
                   "CMA-ES ranking by the feasibility rules (half the generation as parents) "
                   "that evaluates only samples whose cheap objective can improve the best "
-                  "feasible design", {"parents": 0.5}),
+                  "feasible design (the default)", {"parents": 0.5}),
         Algorithm("eda", EDA, "the paper's univariate normal EDA on the penalty fitness"),
         Algorithm("ga", GA, "the paper's GA baseline: truncation, SBX, polynomial mutation"),
         Algorithm("eda-select", EDA, "the paper's EDA with select generation", select=True),
@@ -74,8 +74,9 @@ ALGORITHMS: dict[str, Algorithm] = {
     )
 }  # fmt: skip
 # chosen by measurement: the lowest mean best feasible length on mobile_platform and
-# deep_sea_mining of the algorithms compared (docs/RESULTS.md, "Optimisers compared")
-DEFAULT_ALGORITHM = "cma-feasible"
+# deep_sea_mining over 20 seeds of the algorithms compared (docs/RESULTS.md, "Optimisers
+# compared")
+DEFAULT_ALGORITHM = "cma-screen"
 assert DEFAULT_ALGORITHM in ALGORITHMS
 
 __all__ = [

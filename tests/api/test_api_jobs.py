@@ -291,7 +291,7 @@ def test_meta_gives_the_names_clients_share(client):
         "default_objective": "total_length",
         "algorithms": ["cma-feasible", "cma-screen", "eda", "ga", "eda-select", "ga-select",
                        "cma-es", "pymoo-ga", "pymoo-de"],
-        "default_algorithm": "cma-feasible",
+        "default_algorithm": "cma-screen",
         "modes": ["fast", "paper"],
         "default_mode": "fast",
     }  # fmt: skip

@@ -45,7 +45,7 @@ def test_pool_equals_serial(problem, algorithm):
     assert len(runs[0].evaluations) == 3 * 16
 
 
-RESUMED = dict.fromkeys(["eda", DEFAULT_ALGORITHM, "cma-screen", *PEERS])
+RESUMED = dict.fromkeys(["eda", DEFAULT_ALGORITHM, "cma-feasible", "cma-screen", *PEERS])
 
 
 @pytest.mark.parametrize("algorithm", RESUMED)
