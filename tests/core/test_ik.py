@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from core.ik import position_ik
-from core.kinematics import base_frame, forward
+from core.kinematics import base_frame, forward_from
 
 R_MIN = np.array([10.22, 8.3, 8.3])
 LENGTHS = np.array([[10.0, 25.0, 0.0], [10.0, 20.0, 0.0], [10.0, 20.0, 45.0]])
@@ -12,14 +12,7 @@ FRAME = base_frame([1.0, -2.0, 3.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0])
 
 
 def fk(k, t, lengths=LENGTHS, frame=FRAME):
-    return forward(
-        lengths=lengths,
-        kappa=k,
-        theta=t,
-        base_position=frame[0],
-        base_tangent=frame[1],
-        base_normal=frame[2],
-    )
+    return forward_from(lengths, k, t, frame)
 
 
 def random_configs(rng, n):

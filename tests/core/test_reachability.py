@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from core.kinematics import base_frame, forward
+from core.kinematics import base_frame, forward_from
 from core.reachability import MODES, estimate, in_target
 from core.workspace import Workspace
 
@@ -25,14 +25,7 @@ def box():
 
 
 def replay(k, t, lengths=LENGTHS):
-    return forward(
-        lengths=lengths,
-        kappa=k,
-        theta=t,
-        base_position=FRAME[0],
-        base_tangent=FRAME[1],
-        base_normal=FRAME[2],
-    )
+    return forward_from(lengths, k, t, FRAME)
 
 
 @pytest.mark.parametrize("mode", ["fast", "paper"])

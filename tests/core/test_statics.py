@@ -179,14 +179,7 @@ def test_batched_equals_loop():
     tips, taus = statics.tip_and_torques(SPOT_LENGTHS, k, th, SPOT_FRAME, 0.7, [1.0, 2.0, 0.5])
     cens = statics.joint_centroids(SPOT_LENGTHS, k, th, SPOT_FRAME)
     assert tips.shape == (50, 3) and taus.shape == (50, 3, 3) and cens.shape == (50, 3, 3)
-    fk = kinematics.forward(
-        lengths=SPOT_LENGTHS,
-        kappa=k,
-        theta=th,
-        base_position=SPOT_FRAME[0],
-        base_tangent=SPOT_FRAME[1],
-        base_normal=SPOT_FRAME[2],
-    )
+    fk = kinematics.forward_from(SPOT_LENGTHS, k, th, SPOT_FRAME)
     np.testing.assert_allclose(tips, fk, atol=1e-10)
     for q in range(50):
         tip1, tau1 = statics.tip_and_torques(
