@@ -218,16 +218,28 @@ class Run:
     history: list[GenerationRecord] = field(default_factory=list)
     evaluations: list[EvalRecord] = field(default_factory=list)
     wall_seconds: float = 0.0
+    # the optimiser object behind optimizer_state, kept while that state is current: a
+    # library optimiser rebuilt from its state replays every told generation, so rebuilding
+    # it for each ask and record would make a run's optimiser time grow with the square of
+    # its generations
+    _live: tuple[dict[str, Any] | None, Optimizer] | None = field(
+        default=None, init=False, repr=False, compare=False
+    )
 
     def __post_init__(self) -> None:
         self.settings.check_objective(self.problem.objective)
 
     def _optimizer(self) -> Optimizer:
+        if self._live is not None and self._live[0] is self.optimizer_state:
+            return self._live[1]
         if self.optimizer_state is not None:
-            return Optimizer.from_state(self.optimizer_state)
-        s = self.settings
-        lo, hi = self.problem.robot.bounds
-        return make_optimizer(s.algorithm, lo, hi, population=s.population, seed=s.seed)
+            opt = Optimizer.from_state(self.optimizer_state)
+        else:
+            s = self.settings
+            lo, hi = self.problem.robot.bounds
+            opt = make_optimizer(s.algorithm, lo, hi, population=s.population, seed=s.seed)
+        self._live = (self.optimizer_state, opt)
+        return opt
 
     @property
     def generation(self) -> int:
@@ -255,8 +267,13 @@ class Run:
         obj = np.array([r.objective for r in results])
         feas = np.array([r.feasible for r in results])
         opt = self._optimizer()
-        opt.tell(g, np.asarray(X, dtype=float), fit, obj, feas)
+        try:
+            opt.tell(g, np.asarray(X, dtype=float), fit, obj, feas)
+        except BaseException:
+            self._live = None  # a failed tell may have changed the object: rebuild it
+            raise
         self.optimizer_state = opt.state()
+        self._live = (self.optimizer_state, opt)
         self.evaluations.extend(results)
         best = self.best_so_far()
         q = np.quantile(fit, [0.0, 0.25, 0.5, 0.75, 1.0])

@@ -227,7 +227,7 @@ class LibraryOptimizer(Optimizer):
 
     # ---- state ------------------------------------------------------------------------------
     def _extra_state(self) -> dict[str, Any] | None:
-        return {"told": self._told}
+        return {"told": list(self._told)}  # a copy: later tells must not change this state
 
     def _load_extra(self, extra: dict[str, Any] | None) -> None:
         self._told = [] if extra is None else list(extra["told"])

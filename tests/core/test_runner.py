@@ -150,3 +150,31 @@ def test_records_say_which_evaluations_were_estimated(problem):
     for e in state["evaluations"]:
         del e["estimated"]
     assert not any(e.estimated for e in Run.from_state(problem, state).evaluations)
+
+
+def test_run_keeps_its_optimiser_and_states_stay_as_recorded(problem, monkeypatch):
+    """A live run asks and tells one optimiser object: rebuilding a library optimiser from
+    its state replays every told generation, so a rebuild per generation would cost time
+    quadratic in the generations. Each recorded state stays what it was when recorded."""
+    from core.optim.base import Optimizer
+
+    rebuilt = []
+    real = Optimizer.from_state.__func__
+    monkeypatch.setattr(Optimizer, "from_state",
+                        classmethod(lambda cls, s: rebuilt.append(1) or real(cls, s)))  # fmt: skip
+    run = Run(problem, small(algorithm="cma-screen", generations=4, population=8))
+    states = []
+    with LocalEvaluator(problem, "fast", 1) as ev:
+        while not run.done:
+            run.record(run.ask(), ev.map(run.generation, run.ask()), 0.0)
+            states.append((run.optimizer_state, json.dumps(run.optimizer_state)))
+    assert rebuilt == []
+    for state, text in states:
+        assert json.dumps(state) == text
+    assert [len(s["extra"]["told"]) for s, _ in states] == [1, 2, 3, 4]
+    # a run resumed from a state rebuilds once, then keeps that object
+    resumed = Run.from_state(problem, json.loads(json.dumps(run.to_state())))
+    resumed.settings.generations = 6
+    with LocalEvaluator(problem, "fast", 1) as ev:
+        run_local(resumed, ev)
+    assert rebuilt == [1]
