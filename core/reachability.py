@@ -448,11 +448,19 @@ def estimate(
             cand_k, cand_t, keys = cand_k[finite], cand_t[finite], keys[finite]
         n_first = min(cfg.ik_seeds, cand_k.shape[0])
         n_all = min(cfg.ik_seeds + cfg.ik_retry_seeds, cand_k.shape[0])
-        nn = np.zeros((missed.size, n_all), dtype=np.int64)
-        if n_all:
-            _, nn = cKDTree(keys).query(task.queries(ws, missed), k=n_all)
+        tree = cKDTree(keys) if n_all else None
+
+        def nearest(targets: np.ndarray, k: int) -> np.ndarray:
+            """(len(targets), k) indices of each target's k nearest seed candidates."""
+            if tree is None or k == 0:
+                return np.zeros((targets.size, k), dtype=np.int64)
+            _, nn = tree.query(task.queries(ws, targets), k=k)
             # a distance that overflows is no neighbour (index n): any seed will do there
-            nn = np.minimum(np.asarray(nn).reshape(missed.size, n_all), cand_k.shape[0] - 1)
+            return np.minimum(np.asarray(nn).reshape(targets.size, k), cand_k.shape[0] - 1)
+
+        # every miss needs its first seeds; only the few the retry pass tries need the rest
+        # (the query's cost grows with k)
+        first_seeds = nearest(missed, n_first)
         box_half = 0.5 * float(ws.pitch) if ws.index is not None else 0.0
         residual = np.full(k_targets, np.inf)  # cm, each tried target's best tip distance
 
@@ -472,18 +480,18 @@ def estimate(
         if n_first:
             if cfg.estimate_far and allow_estimate:
                 n_ik, n_ik_tried, estimate_of = _sampled_first_pass(
-                    solve, missed, nn[:, :n_first], k_targets, n_fk,
+                    solve, missed, first_seeds, k_targets, n_fk,
                     alpha - cfg.retry_band, seed,
                 )  # fmt: skip
             else:
-                n_ik, n_ik_tried = solve(missed, nn[:, :n_first]), missed.size
+                n_ik, n_ik_tried = solve(missed, first_seeds), missed.size
         if n_all > n_first > 0 and estimate_of is None:
             # the retry pass only where accuracy can still change the verdict
             if reached.sum() / k_targets >= alpha - cfg.retry_band:
                 keep = ~reached[missed]
                 keep &= residual[missed] <= cfg.retry_within * max(box_half, eps)
                 if keep.any():
-                    n_ik += solve(missed[keep], nn[keep, n_first:])
+                    n_ik += solve(missed[keep], nearest(missed[keep], n_all)[:, n_first:])
     t_ik = time.perf_counter()
     n_reached = float(reached.sum()) if estimate_of is None else estimate_of
     return Reachability(
