@@ -234,6 +234,74 @@ class LibraryOptimizer(Optimizer):
         self._lib, self._lib_told, self._pending = None, 0, None
 
 
+def linquad_rows(tf: Any, Y: np.ndarray) -> np.ndarray:
+    """cma's BoxConstraintsLinQuadTransformation applied to every row of Y at once: the
+    library's own per-solution arithmetic (the same operations in the same order, so the
+    same bits), for a whole population instead of one solution per call."""
+    lb, ub, al, au = (np.broadcast_to(v, Y.shape) for v in (tf._lb, tf._ub, tf._al, tf._au))
+    y = np.array(Y, dtype=float)
+    idx = (y < lb - 2 * al - (ub - lb) / 2.0) | (y > ub + 2 * au + (ub - lb) / 2.0)
+    if idx.any():
+        r = 2 * (ub[idx] - lb[idx] + al[idx] + au[idx])  # period
+        s = lb[idx] - 2 * al[idx] - (ub[idx] - lb[idx]) / 2.0  # start
+        y[idx] -= r * ((y[idx] - s) // r)  # shift
+    idx = y > ub + au
+    y[idx] -= 2 * (y[idx] - ub[idx] - au[idx])
+    idx = y < lb - al
+    y[idx] += 2 * (lb[idx] - al[idx] - y[idx])
+    idx = y < lb + al
+    y[idx] = lb[idx] + (y[idx] - (lb[idx] - al[idx])) ** 2 / 4 / al[idx]
+    idx = y > ub - au
+    y[idx] = ub[idx] - (y[idx] - (ub[idx] + au[idx])) ** 2 / 4 / au[idx]
+    return y
+
+
+def _batch_bounds(es: Any) -> None:
+    """Make es.ask map its samples into the bounds in one vectorised pass.
+
+    cma's ask maps each sample through the bound transformation in its own Python call,
+    about 25 us per sample: 25 ms for each of cma-screen's 1,000-sample asks, and a resumed
+    run (or the service, which rebuilds the optimiser for each generation) replays every
+    ask. Here ask_geno transforms its whole population with linquad_rows and the per-sample
+    repair returns those rows: the same values, and the same object where the library leaves
+    a sample unchanged. Any other call of repair goes to the library's own."""
+    import cma.boundary_handler as bh
+    import cma.transformations as tr
+
+    handler = es.boundary_handler
+    if type(handler) is not bh.BoundTransform or type(handler.bounds_tf) is not (
+        tr.BoxConstraintsLinQuadTransformation
+    ) or not es.gp.isidentity:
+        return  # not the configuration linquad_rows reproduces: keep the library's path
+    tf, own_repair, own_ask_geno = handler.bounds_tf, handler.repair, es.ask_geno
+    done: dict[bytes, np.ndarray | None] = {}  # a sample's bytes -> its row (None: unchanged)
+
+    def ask_geno(*args: Any, **kwargs: Any) -> Any:
+        pop = own_ask_geno(*args, **kwargs)
+        done.clear()
+        G = np.asarray(pop)
+        if G.ndim != 2 or G.dtype != np.float64 or G.shape[0] == 0:
+            return pop
+        if tf._lb is None or len(tf._lb) != G.shape[1]:
+            tf.initialize(G.shape[1])
+        Y = linquad_rows(tf, G)
+        inner = ~np.any((G < tf._lb + tf._al) | (G > tf._ub - tf._au), axis=1)
+        for g, y, same in zip(G, Y, inner, strict=True):
+            done[g.tobytes()] = None if same else y
+        return pop
+
+    def repair(x: Any, copy_if_changed: bool = True) -> Any:
+        if copy_if_changed and isinstance(x, np.ndarray) and x.dtype == np.float64:
+            key = x.tobytes()
+            if key in done:
+                y = done[key]
+                return x if y is None else y.copy()
+        return own_repair(x, copy_if_changed)
+
+    es.ask_geno = ask_geno
+    handler.repair = repair
+
+
 class CMAES(LibraryOptimizer):
     """The ``cma`` package's CMAEvolutionStrategy with its defaults except popsize =
     population and the bounds; it minimises the penalty fitness. Variables are scaled to
@@ -271,6 +339,7 @@ class CMAES(LibraryOptimizer):
         x0 = self._scale(U0[best : best + 1])[0]
         es = cma.CMAEvolutionStrategy(x0, CMA_SIGMA0, self._options())
         es._crdesign_asked = None
+        _batch_bounds(es)
         return es
 
     def _ask(self, lib: Any) -> np.ndarray:

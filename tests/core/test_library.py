@@ -184,3 +184,46 @@ def test_cma_settings_are_checked_and_kept_in_the_state():
     assert opt._options()["CMA_mu"] == 2
     back = Optimizer.from_state(json.loads(json.dumps(opt.state())))
     assert (back.parents, back.screened) == (0.2, 0.5)
+
+
+def test_the_vectorised_bound_transformation_equals_cma_per_sample():
+    """linquad_rows is cma's own per-solution bound transformation over a whole population:
+    bit for bit, inside, near and far outside the bounds (the periodic shift)."""
+    import cma.transformations as tr
+
+    from core.optim.library import linquad_rows
+
+    tf = tr.BoxConstraintsLinQuadTransformation([[0.0, 1.0], [0.0, 1.0], [-2.0, 5.0]])
+    rng = np.random.default_rng(3)
+    Y = np.concatenate([rng.uniform(-0.1, 1.1, (500, 3)), rng.normal(0.5, 4.0, (500, 3)),
+                        [[0.0, 1.0, -2.0], [1e6, -1e6, 12.0]]])  # fmt: skip
+    tf.initialize(3)
+    want = np.array([tf(y.copy()) for y in Y])
+    np.testing.assert_array_equal(linquad_rows(tf, Y), want)
+    assert np.all((want >= [0, 0, -2]) & (want <= [1, 1, 5]))
+
+
+def test_batched_asks_equal_cma_own_asks():
+    """The optimisers' cma objects (with _batch_bounds) ask exactly what cma's own ask gives,
+    injected elite included, generation after generation."""
+    import cma
+
+    from core.optim.library import _batch_bounds
+
+    opts = {"popsize": 20, "bounds": [0.0, 1.0], "seed": 5, "verbose": -9, "verb_log": 0,
+            "verb_disp": 0}  # fmt: skip
+    state = np.random.get_state()  # noqa: NPY002
+    ours, plain = (cma.CMAEvolutionStrategy([0.9, 0.05, 0.5], 0.4, opts) for _ in range(2))
+    _batch_bounds(ours)
+    for g in range(6):
+        got = []
+        for es in (ours, plain):
+            np.random.seed(100 + g)  # noqa: NPY002
+            es.inject([es.boundary_handler.inverse(np.array([0.99, 0.0, 0.5]))], force=True)
+            Z = np.array(es.ask(200))
+            got.append(Z)
+            es.tell(list(Z[:20]), np.sum((Z[:20] - 0.97) ** 2, axis=1).tolist())
+        np.testing.assert_array_equal(got[0], got[1])
+        assert np.any((got[0] < 0.01) | (got[0] > 0.99))  # some samples were transformed
+    np.testing.assert_array_equal(ours.mean, plain.mean)
+    np.random.set_state(state)  # noqa: NPY002
