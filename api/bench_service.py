@@ -1,7 +1,8 @@
 """``crdesign bench-service``: the service against the in-process run, on this machine.
 
 Prints one JSON object: wall time of the mobile_platform fast run (population 100, 20
-generations) in-process with a 2-process pool, through the service with 2 workers and with
+generations, the default algorithm unless --algorithm says otherwise) in-process with a
+2-process pool, through the service with 2 workers and with
 1 worker (from POST to succeeded), the ratio service/in-process (target <= 1.25) and the
 throughput ratio of 2 workers over 1 (target >= 1.7). All on this machine; with --rounds R
 the medians of R rounds, each round's figures under "per_round".
@@ -26,6 +27,7 @@ import redis
 
 from api.client import Client, watch
 from api.local import Service
+from core.optim import DEFAULT_ALGORITHM
 from core.problems import builtin
 from core.runner import LocalEvaluator, Run, Settings, run_local
 from core.spec import ProblemSpec
@@ -58,9 +60,9 @@ def service_run(workdir: Path, workers: int, body: dict[str, Any], pool: str) ->
         svc.stop()
 
 
-def in_process_run(population: int, generations: int, seed: int) -> float:
+def in_process_run(population: int, generations: int, seed: int, algorithm: str) -> float:
     problem = builtin("mobile_platform")
-    settings = Settings("eda", population, generations, seed, "fast")
+    settings = Settings(algorithm, population, generations, seed, "fast")
     with LocalEvaluator(problem, "fast", workers=2) as ev:
         run_local(Run(problem, Settings("eda", 4, 1, seed, "fast")), ev)  # warm the pool
         t0 = time.perf_counter()
@@ -74,6 +76,7 @@ def run(
     seed: int = 0,
     pool: str = "prefork",
     rounds: int = 1,
+    algorithm: str = DEFAULT_ALGORITHM,
 ) -> dict[str, Any]:
     """Each round runs the three configurations back to back; the ratios are taken within
     a round and their medians reported, so that a slow spell of a shared machine moves one
@@ -82,12 +85,12 @@ def run(
         raise ValueError("rounds must be at least 1")
     body = {
         "problem": ProblemSpec.builtin("mobile_platform").model_dump(mode="json"),
-        "algorithm": "eda", "population": population, "generations": generations,
+        "algorithm": algorithm, "population": population, "generations": generations,
         "seed": seed, "mode": "fast",
     }  # fmt: skip
     per_round = []
     for r in range(rounds):
-        t_in = in_process_run(population, generations, seed)
+        t_in = in_process_run(population, generations, seed, algorithm)
         _log(f"round {r + 1}/{rounds}: in-process, 2 processes: {t_in:.1f} s")
         with tempfile.TemporaryDirectory() as tmp:
             t2 = service_run(Path(tmp) / "w2", 2, body, pool)
@@ -106,6 +109,7 @@ def run(
     median = {k: statistics.median(d[k] for d in per_round) for k in per_round[0]}
     return {
         "problem": "mobile_platform",
+        "algorithm": algorithm,
         "population": population,
         "generations": generations,
         "worker_pool": pool,

@@ -11,6 +11,7 @@ from typing import Any
 
 from api.client import Client, job_request, watch
 from core.cli import add_commands, add_run_options
+from core.optim import ALGORITHMS, DEFAULT_ALGORITHM
 
 
 def _fail(msg: str) -> int:
@@ -160,7 +161,8 @@ def cmd_bench_service(args: argparse.Namespace) -> int:
     if args.rounds < 1:
         print("error: --rounds must be at least 1", file=sys.stderr)
         return 2
-    result = run(args.population, args.generations, pool=args.pool, rounds=args.rounds)
+    result = run(args.population, args.generations, pool=args.pool, rounds=args.rounds,
+                 algorithm=args.algorithm)
     print(json.dumps(result, indent=2))
     return 0
 
@@ -186,6 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
     bs.add_argument("--generations", type=int, default=20)
     bs.add_argument("--pool", choices=("prefork", "solo"), default="prefork")
     bs.add_argument("--rounds", type=int, default=1, help="repeat and report medians")
+    bs.add_argument("--algorithm", choices=list(ALGORITHMS), default=DEFAULT_ALGORITHM)
     bs.add_argument(
         "--memory", action="store_true",
         help="instead: Redis bytes per finished job, before and after its compaction",
