@@ -161,8 +161,13 @@ def cmd_bench_service(args: argparse.Namespace) -> int:
     if args.rounds < 1:
         print("error: --rounds must be at least 1", file=sys.stderr)
         return 2
-    result = run(args.population, args.generations, pool=args.pool, rounds=args.rounds,
-                 algorithm=args.algorithm)
+    result = run(
+        args.population,
+        args.generations,
+        pool=args.pool,
+        rounds=args.rounds,
+        algorithm=args.algorithm,
+    )
     print(json.dumps(result, indent=2))
     return 0
 

@@ -269,9 +269,11 @@ def _batch_bounds(es: Any) -> None:
     import cma.transformations as tr
 
     handler = es.boundary_handler
-    if type(handler) is not bh.BoundTransform or type(handler.bounds_tf) is not (
-        tr.BoxConstraintsLinQuadTransformation
-    ) or not es.gp.isidentity:
+    if (
+        type(handler) is not bh.BoundTransform
+        or type(handler.bounds_tf) is not (tr.BoxConstraintsLinQuadTransformation)
+        or not es.gp.isidentity
+    ):
         return  # not the configuration linquad_rows reproduces: keep the library's path
     tf, own_repair, own_ask_geno = handler.bounds_tf, handler.repair, es.ask_geno
     done: dict[bytes, np.ndarray | None] = {}  # a sample's bytes -> its row (None: unchanged)
