@@ -202,9 +202,10 @@ def place_file(
     epsilon: float = 1.0,
     alpha: float | None = None,
     points: int = 0,
-) -> tuple[Workspace, dict[str, Any]]:
+) -> tuple[Workspace, np.ndarray | None, dict[str, Any]]:
     """A file's bytes placed, voxelised and summarised in one plain call (what the service
-    runs for an upload, a preview and a job on an uploaded file): the workspace and its
+    runs for an upload, a preview and a job on an uploaded file): the workspace, the (K, 3)
+    approach directions a point file gives its targets (robot frame; None without) and its
     summary (see summary), with up to points of its targets under "points".
     name : the file's name (the format when the content does not tell; the label).
     Raises ValueError with a user-facing message for a bad file or placement."""
@@ -212,4 +213,4 @@ def place_file(
     ws = from_geometry(geometry, pitch, max_voxels, max_points, label=name)
     info = summary(ws, geometry, robot=robot, epsilon=epsilon, alpha=alpha)
     info["points"] = sample(ws, points)
-    return ws, info
+    return ws, geometry.directions, info

@@ -89,9 +89,10 @@ ID_PATTERN = r"^[0-9a-f]{32}$"
 Objective = ObjectiveName
 FileResolver = Callable[[str], tuple[bytes, str]]
 """files(id) -> (the file's bytes, its name): an uploaded file of the service, by id."""
-WorkspaceResolver = Callable[[str, float, Placement], Workspace]
-"""resolver(workspace_id, pitch, placement) -> Workspace: how the service turns a stored id
-(an uploaded file) into targets, placed and voxelised as the workspace block says."""
+WorkspaceResolver = Callable[[str, float, Placement], tuple[Workspace, np.ndarray | None]]
+"""resolver(workspace_id, pitch, placement) -> (Workspace, directions): how the service turns
+a stored id (an uploaded file) into targets, placed and voxelised as the workspace block
+says, with the (K, 3) approach directions a point file gives them (robot frame) or None."""
 
 
 def _number(lo: float | None = None, hi: float | None = None, *, gt: float | None = None) -> Any:
@@ -185,7 +186,8 @@ class ApproachSpec(_Spec):
         default=None,
         description="Direction the tool travels into every target, robot frame (non-zero; "
         "normalised). Leave it out when the targets carry their own: points given as "
-        "[x, y, z, nx, ny, nz], or a built-in with directions.",
+        "[x, y, z, nx, ny, nz], a CSV point file (a file or an upload) with columns nx, "
+        "ny, nz, or a built-in with directions.",
     )
     max_angle: MaxAngle = Field(
         description="Largest angle between the tip tangent and the direction, degrees, in (0, 180]."
@@ -449,18 +451,19 @@ class WorkspaceSpec(PlacementSpec):
 
     @property
     def _has_directions(self) -> bool:
-        # whether the targets may carry their own directions (a file: when it is read)
+        # whether the targets may carry their own directions (a file or an upload: known
+        # when it is read)
         if self.builtin is not None:
             return self.builtin in problems.ORIENTED
-        if self.file is not None or self.stl is not None:
+        if self.file is not None or self.stl is not None or self.id is not None:
             return True
         return self.points is not None and len(self.points[0]) == 6
 
     def to_approach(self, ws: Workspace, directions: np.ndarray | None = None) -> Approach | None:
         """The approach constraint of the built workspace ws (its targets in order), or None:
-        a uniform direction (robot frame), or the points' own, a point file's (directions,
-        already in the robot frame) or the built-in's (with this max_angle), turned by the
-        placement's rotation as the targets are."""
+        a uniform direction (robot frame), or the points' own, a point file's or an upload's
+        (directions, already in the robot frame) or the built-in's (with this max_angle),
+        turned by the placement's rotation as the targets are."""
         ap = self.approach
         ref = problems.constraints(self.builtin) if self.builtin is not None else None
         rotation = self.placement().rotation
@@ -476,7 +479,7 @@ class WorkspaceSpec(PlacementSpec):
             return Approach(turned(ref.approach.directions), ref.approach.max_angle)
         if ap.direction is not None:
             return Approach.uniform(ap.direction, ap.max_angle, ws.n_targets)
-        if self.file is not None or self.stl is not None:
+        if self.file is not None or self.stl is not None or self.id is not None:
             if directions is None:
                 raise ValueError(
                     "approach.direction is needed: this file's targets carry no directions "
@@ -526,8 +529,8 @@ class WorkspaceSpec(PlacementSpec):
         allow_paths: bool = True,
         max_targets: int | None = None,
     ) -> tuple[Workspace, np.ndarray | None]:
-        """(the workspace, as to_workspace builds it; the (K, 3) directions a point file
-        gives its targets, robot frame, or None)."""
+        """(the workspace, as to_workspace builds it; the (K, 3) directions a point file or
+        an uploaded one gives its targets, robot frame, or None)."""
         directions = None
         cap_voxels = MAX_VOXELS if max_targets is None else max_targets
         cap_points = MAX_POINTS if max_targets is None else max_targets
@@ -582,7 +585,7 @@ class WorkspaceSpec(PlacementSpec):
                     f"workspace id {self.id!r} needs the service: stored workspaces are only "
                     "available to jobs submitted over the HTTP API"
                 )
-            ws = resolver(str(self.id), float(self.pitch), placement)
+            ws, directions = resolver(str(self.id), float(self.pitch), placement)
         if max_targets is not None and ws.n_targets > max_targets:
             raise ValueError(
                 f"workspace has {ws.n_targets} targets, more than the limit of {max_targets}"

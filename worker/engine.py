@@ -27,6 +27,7 @@ from collections import OrderedDict
 from dataclasses import asdict
 from typing import Any, Protocol
 
+import numpy as np
 import redis
 
 from core.problem import Problem
@@ -61,7 +62,9 @@ def job_problem(store: JobStore, jid: str, spec: dict[str, Any]) -> Problem:
         _PROBLEMS.move_to_end(jid)
         return _PROBLEMS[jid]
 
-    def resolver(wid: str, pitch: float, placement: Placement) -> Workspace:
+    def resolver(
+        wid: str, pitch: float, placement: Placement
+    ) -> tuple[Workspace, np.ndarray | None]:
         # the API stored the block with the upload's placement filled in
         return stored_workspace(store, wid, pitch, placement)
 

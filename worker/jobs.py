@@ -6,6 +6,8 @@ from __future__ import annotations
 from dataclasses import asdict
 from typing import Any
 
+import numpy as np
+
 from core.objectives import objective_kind
 from core.preview import hints, place_file
 from core.runner import Settings
@@ -94,9 +96,11 @@ def stored_workspace(
     *,
     owner: str | None = None,
     max_targets: int | None = None,
-) -> Workspace:
-    """The targets of uploaded workspace wid placed and voxelised as given: the stored ones
-    when that is how it was uploaded, else its file placed anew (place_file). owner : when
+) -> tuple[Workspace, np.ndarray | None]:
+    """(the targets of uploaded workspace wid placed and voxelised as given, the (K, 3)
+    approach directions its point file gives them or None): a mesh's stored targets when
+    that is how it was uploaded, else its file placed anew (place_file); a point file is
+    always read anew, which is cheap and is where its directions are kept. owner : when
     given, someone else's workspace is not found. ValueError with a user-facing message."""
     summary = store.workspace_summary(owner, wid)
     ws = store.workspace(wid) if summary is not None else None
@@ -105,15 +109,17 @@ def stored_workspace(
     placed = summary.get("placement")
     same = Placement(**placed) if placed else Placement()
     data = store.workspace_file(wid)
-    if data is None or (float(pitch) == float(ws.pitch) and placement == same):
-        return ws
+    if data is None or (
+        ws.kind == "mesh" and float(pitch) == float(ws.pitch) and placement == same
+    ):
+        return ws, None
     cap = max_targets
-    ws, _ = place_file(
+    ws, directions, _ = place_file(
         data, ws.source, float(pitch), placement,
         max_voxels=MAX_VOXELS if cap is None else cap,
         max_points=MAX_POINTS if cap is None else cap,
     )  # fmt: skip
-    return ws
+    return ws, directions
 
 
 def uploaded_file(store: JobStore, wid: str, owner: str | None = None) -> tuple[bytes, str]:

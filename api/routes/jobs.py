@@ -10,6 +10,7 @@ from functools import partial
 from typing import Annotated, Any
 
 import anyio.to_thread
+import numpy as np
 import pydantic
 import redis
 from fastapi import APIRouter, Header, HTTPException, Query, Request, Response, status
@@ -91,7 +92,9 @@ def _prepare(
     """jobs.prepare in a build process, reading the owner's uploads from the store itself."""
     store = JobStore.from_url(settings.redis_url, retention=settings.retention_seconds)
 
-    def owned_workspace(wid: str, pitch: float, placement: Placement) -> Workspace:
+    def owned_workspace(
+        wid: str, pitch: float, placement: Placement
+    ) -> tuple[Workspace, np.ndarray | None]:
         return jobs.stored_workspace(
             store, wid, pitch, placement, owner=owner, max_targets=settings.max_targets
         )

@@ -118,7 +118,7 @@ def create_workspace(
         raise _invalid(exc) from exc
     try:
         # in a build process: time and memory limits, the API stays responsive
-        ws, summary = builds.run(
+        ws, _, summary = builds.run(
             place_file, data, label, pitch, placement,
             max_voxels=settings.max_targets, max_points=settings.max_targets,
         )  # fmt: skip
@@ -165,7 +165,7 @@ def preview_workspace(
         raise _invalid(exc) from exc
     try:
         robot = body.robot.to_robot() if body.robot is not None else None
-        _, info = builds.run(
+        _, _, info = builds.run(
             place_file, data, summary["source"], float(block.pitch), block.placement(),
             max_voxels=settings.max_targets, max_points=settings.max_targets, robot=robot,
             epsilon=body.epsilon, alpha=body.alpha, points=body.points,

@@ -162,7 +162,9 @@ def test_a_job_places_the_upload_as_its_block_says(client, store):
     from core.spec import WorkspaceSpec
 
     placed = WorkspaceSpec.model_validate(spec)
-    ws = stored_workspace(store, wid, placed.pitch, placed.placement())  # as a worker builds it
+    # as a worker builds it (a mesh gives no directions)
+    ws, directions = stored_workspace(store, wid, placed.pitch, placed.placement())
+    assert directions is None
     assert ws.bounds.tolist() == preview["bounds"] == [[-12.5, -2.5, -12.5], [12.5, 22.5, 12.5]]
     np.testing.assert_array_equal(ws.points, np.array(preview["points"]))
 
@@ -281,3 +283,47 @@ def test_a_job_takes_an_uploaded_file_as_an_obstacle_placed_by_its_block(client)
     r = submit({"file": "/etc/crate.stl"})
     assert r.status_code == 422
     assert r.json()["detail"].startswith("obstacles.0: file: file paths are not accepted here")
+
+
+WELDS = b"x,y,z,nx,ny,nz\n0,300,0,0,2,0\n50,300,0,0,3,4\n"  # mm; directions not unit
+
+
+def test_an_uploaded_point_files_directions_reach_the_workers_approach(client, store):
+    from worker import engine
+
+    r = client.post("/v1/workspaces", files={"file": ("welds.csv", WELDS)},
+                    data={"units": "mm"}, headers=ALICE)  # fmt: skip
+    assert r.status_code == 201, r.text
+    wid = r.json()["id"]
+    robot = {**ROBOT, "base_position": [0, 0, 0]}
+    for block, points, directions in [
+        # as uploaded: the targets with their directions, normalised
+        ({}, [[0, 30, 0], [5, 30, 0]], [[0, 1, 0], [0, 0.6, 0.8]]),
+        # placed anew: the directions turn with the points
+        ({"rotation": [0, 0, 90]}, [[-30, 0, 0], [-30, 5, 0]], [[-1, 0, 0], [-0.6, 0, 0.8]]),
+    ]:
+        ws = {"id": wid, **block, "approach": {"max_angle": 15}}
+        r = client.post("/v1/jobs", json={"problem": {"workspace": ws, "robot": robot}},
+                        headers=ALICE)  # fmt: skip
+        assert r.status_code == 202, r.text
+        jid = r.json()["id"]
+        engine._PROBLEMS.clear()  # a fresh worker process
+        problem = engine.job_problem(store, jid, store.job(jid)["spec"])
+        np.testing.assert_allclose(problem.workspace.points, points, atol=1e-12)
+        ap = problem.constraints.approach
+        np.testing.assert_allclose(ap.directions, directions, atol=1e-15)
+        assert ap.max_angle == 15.0
+    # a point file without directions, or a mesh, needs approach.direction, and says so
+    plain = client.post("/v1/workspaces", files={"file": ("plain.csv", b"0,30,0\n")},
+                        headers=ALICE).json()["id"]  # fmt: skip
+    for wid in (plain, upload(client, BOX).json()["id"]):
+        ws = {"id": wid, "approach": {"max_angle": 15}}
+        r = client.post("/v1/jobs", json={"problem": {"workspace": ws, "robot": robot}},
+                        headers=ALICE)  # fmt: skip
+        assert (r.status_code, r.json()) == (422, {"detail": NO_DIRECTIONS})
+
+
+NO_DIRECTIONS = (
+    "workspace.approach: approach.direction is needed: this file's targets carry no "
+    "directions (a CSV point file may give them as columns nx, ny, nz)"
+)

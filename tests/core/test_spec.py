@@ -272,9 +272,9 @@ def test_workspace_id_needs_the_service():
         spec.to_problem()
     seen = []
 
-    def resolver(ws_id: str, pitch: float, placement: Placement) -> Workspace:
+    def resolver(ws_id: str, pitch: float, placement: Placement) -> tuple[Workspace, None]:
         seen.append((ws_id, pitch, placement))
-        return Workspace.from_points([[0, 0, 5]], pitch=pitch)
+        return Workspace.from_points([[0, 0, 5]], pitch=pitch), None
 
     assert spec.to_problem(resolver).workspace.n_targets == 1
     # the id's file is placed by the block: here as it is
