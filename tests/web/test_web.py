@@ -373,6 +373,42 @@ def test_a_bad_stl_shows_the_servers_message(page: Page, tmp_path: Path) -> None
     expect(page.locator("#ws-info")).not_to_contain_text("targets")
 
 
+def test_a_previews_errors_appear_at_the_fields_they_are_about(page: Page, tmp_path) -> None:
+    """The preview of an upload sends the robot too: what it refuses about the robot shows
+    at the robot's field, what it refuses about the placement at the workspace."""
+    import trimesh
+
+    box = tmp_path / "box.stl"
+    trimesh.creation.box(extents=(30, 30, 30)).export(box)
+    signed_in(page)
+    page.set_input_files("#stl-file", str(box))
+    info = page.locator("#ws-info")
+    expect(info).to_have_attribute("data-targets", "1000")
+    at_workspace = page.locator('[data-error-for="workspace"]')
+    # a joint's free length with its bounds the wrong way round
+    page.fill("#joint-0-base", "[30, 4]")
+    at_joint = page.locator('[data-error-for="joints.0.base"]')
+    expect(at_joint).to_have_text("lower bound 30 > upper bound 4")
+    expect(page.locator("#joint-0-base")).to_have_class(re.compile(r"\binvalid\b"))
+    expect(info).to_have_attribute("data-state", "error")
+    expect(at_workspace).to_be_empty()
+    page.fill("#joint-0-base", "[4, 30]")
+    expect(info).to_have_attribute("data-state", "ready")
+    expect(at_joint).to_be_empty()
+    # a base tangent of zero length
+    page.fill("#base_tangent-1", "0")
+    at_tangent = page.locator('[data-error-for="base_tangent"]')
+    expect(at_tangent).to_have_text("must be a non-zero vector (length >= 1e-6)")
+    expect(page.locator("#base_tangent-1")).to_have_class(re.compile(r"\binvalid\b"))
+    expect(at_workspace).to_be_empty()
+    page.fill("#base_tangent-1", "1")
+    expect(at_tangent).to_be_empty()
+    # the placement's own errors stay at the workspace
+    page.fill("#ws-scale", "0")
+    expect(at_workspace).to_have_text("Input should be greater than or equal to 0.000001")
+    expect(at_tangent).to_be_empty()
+
+
 def test_a_422_appears_next_to_the_field_it_names(page: Page) -> None:
     signed_in(page)
     fill_job(page, population=8, generations=3, mode="fast")

@@ -273,7 +273,7 @@ export class JobForm {
         if (seq !== this.previewSeq) return;
         info.dataset.state = "error";
         if (err instanceof ApiError && err.status === 422 && Array.isArray(err.body?.detail)) {
-          this.showErrors(err, { workspaceForm: true });
+          this.showErrors(err, { fieldOf: (loc) => this.previewFieldFor(loc) });
         } else {
           this._setError("workspace", err.message);
         }
@@ -332,7 +332,7 @@ export class JobForm {
         this.source.querySelector(`option[value="${UPLOAD}"]`).textContent = UPLOAD_LABEL;
         info.textContent = "";
         if (err instanceof ApiError && err.status === 422 && Array.isArray(err.body?.detail)) {
-          this.showErrors(err, { workspaceForm: true });
+          this.showErrors(err, { fieldOf: () => "workspace" }); // the upload's form fields
         } else {
           this._setError("workspace", `${f.name}: ${err.message}`);
         }
@@ -531,6 +531,15 @@ export class JobForm {
     return null;
   }
 
+  /** The form field a preview's refusal names (POST /v1/workspaces/{id}/preview): the
+   * robot's field for its robot (the base, the joints), else the workspace's (the
+   * placement and pitch). */
+  previewFieldFor(loc) {
+    const p = loc.filter((x) => x !== "body");
+    if (p[0] !== "robot") return "workspace";
+    return this.fieldFor(["problem", ...p]) || "joints";
+  }
+
   /** The field a plain message names (the first field name it mentions), or null. */
   fieldMentioned(msg) {
     let best = null;
@@ -547,14 +556,15 @@ export class JobForm {
     return this._errorEl(key) ? key : null;
   }
 
-  /** Show an ApiError: FastAPI's list next to the fields, a plain detail where it belongs. */
-  showErrors(err, { workspaceForm = false } = {}) {
+  /** Show an ApiError: FastAPI's list next to the fields (fieldOf(loc) names the field of
+   * an entry; default a job's), a plain detail where it belongs. */
+  showErrors(err, { fieldOf = (loc) => this.fieldFor(loc) } = {}) {
     const detail = err instanceof ApiError ? err.body?.detail : undefined;
     const top = [];
     if (Array.isArray(detail)) {
       for (const e of detail) {
         const loc = Array.isArray(e.loc) ? e.loc : [];
-        const key = workspaceForm ? "workspace" : this.fieldFor(loc);
+        const key = fieldOf(loc);
         const msg = cleanMsg(e.msg);
         if (key) this._setError(key, msg);
         else top.push(`${loc.filter((x) => x !== "body").join(".") || "request"}: ${msg}`);
