@@ -95,6 +95,18 @@ def csp_violations(pg: Page) -> list[str]:
     return seen
 
 
+def result_of(service: Service, job_id: str) -> dict:
+    """GET /v1/jobs/{id}/result, waiting for the answer as long as a page action may take
+    (httpx's own default of 5 s gives up while a loaded machine keeps the API waiting)."""
+    r = httpx.get(
+        f"{service.url}/v1/jobs/{job_id}/result",
+        headers={"Authorization": f"Bearer {TOKEN}"},
+        timeout=TIMEOUT_MS / 1000,
+    )
+    assert r.status_code == 200, r.text
+    return r.json()
+
+
 def sign_in(page: Page, key: str = TOKEN) -> None:
     page.fill("#api-key", key)
     page.click("#login-btn")
@@ -219,10 +231,7 @@ def test_builtin_job_runs_live_to_a_drawn_design(page: Page, service: Service) -
     ]  # fmt: skip
 
     # the same numbers as the API's result
-    r = httpx.get(
-        f"{service.url}/v1/jobs/{job_id}/result", headers={"Authorization": f"Bearer {TOKEN}"}
-    )
-    result = r.json()
+    result = result_of(service, job_id)
     assert result["view"]["reached"].count(1) == reached
     assert len(result["view"]["poses"]) == poses
 
@@ -510,10 +519,7 @@ def test_a_job_with_an_obstacle_from_the_form(page: Page, service: Service) -> N
     # the worker may compile the constrained kernels first
     expect(page.locator("#job-state")).to_have_text("succeeded", timeout=600_000)
     expect(page.locator("#view3d")).to_have_attribute("data-obstacles", "48")
-    r = httpx.get(
-        f"{service.url}/v1/jobs/{job_id}/result", headers={"Authorization": f"Bearer {TOKEN}"}
-    )
-    assert r.json()["problem"]["constraints"]["clearance"] == 1.25
+    assert result_of(service, job_id)["problem"]["constraints"]["clearance"] == 1.25
     page.select_option("#ws-source", "mobile_platform")
     expect(page.locator("#constraints-info")).to_have_text("none")
     page.fill("#clearance", "2")
