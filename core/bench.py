@@ -304,7 +304,7 @@ def run(quick: bool = False, progress: bool = True) -> dict[str, Any]:
     res.update(torque_figures(progress))
     if not quick:
         res.update(run_figures(progress))  # mobile_platform, 100 x 20
-        res.update(run_figures(progress, "spot_welding", "torque", "best_nm", algorithm="eda",
-                               generations=30))  # fmt: skip
+        # spot_welding at the paper's budget, 100 x 30
+        res.update(run_figures(progress, "spot_welding", "torque", "best_nm", generations=30))
     res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return res
