@@ -17,6 +17,7 @@ import pytest
 
 from api.local import Service
 from core.optim import ALGORITHMS, DEFAULT_ALGORITHM
+from core.runner import warm_up
 
 CHROMIUM = Path("/usr/bin/chromium")
 if not CHROMIUM.exists():
@@ -30,10 +31,9 @@ Page = sync_api.Page
 
 TOKEN = "tok-web-0123456789"
 TOKENS = {TOKEN: "web"}
-# as tests/system/service_harness.py: a fast watchdog and heartbeat
+# as tests/system/service_harness.py: a deployment's watchdog and stall settings (a 4 s stall
+# limit here re-sent evaluations that had only waited in a loaded machine's queue)
 ENV = {
-    "CRDESIGN_STALL_SECONDS": "4",
-    "CRDESIGN_WATCHDOG_INTERVAL": "1",
     "CRDESIGN_SSE_HEARTBEAT": "1",
     "CRDESIGN_MAX_POPULATION": "200",
 }
@@ -56,6 +56,9 @@ expect.set_options(timeout=TIMEOUT_MS)
 
 @pytest.fixture(scope="module")
 def service(tmp_path_factory) -> Iterator[Service]:
+    # compile (or load) the kernels here first: with an empty numba cache the workers would
+    # compile them while the first job's page waits (about a minute on a loaded 2-core machine)
+    warm_up()
     svc = Service(tmp_path_factory.mktemp("web-service"), 2, tokens=TOKENS, extra_env=ENV)
     try:
         svc.start()
