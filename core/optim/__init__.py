@@ -74,8 +74,8 @@ ALGORITHMS: dict[str, Algorithm] = {
     )
 }  # fmt: skip
 # chosen by measurement: the lowest mean best feasible length on mobile_platform and
-# deep_sea_mining over 20 seeds of the algorithms compared (docs/RESULTS.md, "Optimisers
-# compared")
+# deep_sea_mining over 20 seeds of the algorithms compared, and below every outside peer on
+# spot_welding (docs/RESULTS.md, "Optimisers compared")
 DEFAULT_ALGORITHM = "cma-screen"
 assert DEFAULT_ALGORITHM in ALGORITHMS
 
