@@ -271,7 +271,7 @@ def _batch_bounds(es: Any) -> None:
     handler = es.boundary_handler
     if (
         type(handler) is not bh.BoundTransform
-        or type(handler.bounds_tf) is not (tr.BoxConstraintsLinQuadTransformation)
+        or type(handler.bounds_tf) is not tr.BoxConstraintsLinQuadTransformation
         or not es.gp.isidentity
     ):
         return  # not the configuration linquad_rows reproduces: keep the library's path
