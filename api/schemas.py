@@ -125,6 +125,19 @@ class ObjectivePublic(BaseModel):
     select_applies: bool = Field(description="Whether the -select algorithms can be used.")
 
 
+class WorkspaceMetaPublic(BaseModel):
+    """What a workspace file may be and how it is read, for a client's file form."""
+
+    formats: dict[str, str] = Field(description="Format keys and the names messages use.")
+    suffixes: list[str] = Field(description="File name suffixes read by their format.")
+    units: list[str] = Field(description="Length units a file may be read in.")
+    default_units: str = Field(description="The units of a file that states none.")
+    step_units: str = Field(description="The units a STEP file's numbers arrive in.")
+    default_pitch: float = Field(description="cm.")
+    min_pitch: float = Field(description="cm.")
+    max_pitch: float = Field(description="cm.")
+
+
 class MetaPublic(BaseModel):
     """The names the service's layers share, for clients that render them."""
 
@@ -136,6 +149,7 @@ class MetaPublic(BaseModel):
     default_algorithm: str
     modes: list[str]
     default_mode: str
+    workspace: WorkspaceMetaPublic
 
 
 class JobsPublic(BaseModel):

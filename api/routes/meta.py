@@ -1,5 +1,6 @@
-"""The shared vocabulary: job states, objectives with their units, algorithms and modes, so
-that clients (the web page among them) render them without keeping a copy."""
+"""The shared vocabulary: job states, objectives with their units, algorithms and modes, the
+workspace files' formats, units and pitch, so that clients (the web page among them) render
+them without keeping a copy."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ from typing import get_args
 from fastapi import APIRouter
 
 from api.deps import Owner
-from api.schemas import MetaPublic, ObjectivePublic, ServiceMode
+from api.schemas import MetaPublic, ObjectivePublic, ServiceMode, WorkspaceMetaPublic
+from core import workspace
 from core.objectives import DEFAULT_OBJECTIVE, OBJECTIVES
 from core.optim import ALGORITHMS, DEFAULT_ALGORITHM
 from core.runner import DEFAULT_MODE
@@ -37,4 +39,14 @@ def read_meta(owner: Owner) -> MetaPublic:
         default_algorithm=DEFAULT_ALGORITHM,
         modes=list(get_args(ServiceMode)),
         default_mode=DEFAULT_MODE,
+        workspace=WorkspaceMetaPublic(
+            formats=workspace.FORMATS,
+            suffixes=list(workspace.SUFFIXES),
+            units=list(workspace.UNITS),
+            default_units=workspace.DEFAULT_UNITS,
+            step_units=workspace.STEP_UNITS,
+            default_pitch=workspace.DEFAULT_PITCH,
+            min_pitch=workspace.MIN_PITCH,
+            max_pitch=workspace.MAX_PITCH,
+        ),
     )

@@ -294,4 +294,15 @@ def test_meta_gives_the_names_clients_share(client):
         "default_algorithm": "cma-screen",
         "modes": ["fast", "paper"],
         "default_mode": "fast",
+        "workspace": {
+            "formats": {"stl": "STL", "obj": "OBJ", "ply": "PLY", "off": "OFF", "glb": "GLB",
+                        "step": "STEP", "csv": "CSV point"},
+            "suffixes": [".stl", ".obj", ".ply", ".off", ".glb", ".step", ".stp", ".csv"],
+            "units": ["mm", "cm", "m", "in"],
+            "default_units": "cm",
+            "step_units": "m",
+            "default_pitch": 3.0,
+            "min_pitch": 0.1,
+            "max_pitch": 100.0,
+        },
     }  # fmt: skip

@@ -385,6 +385,77 @@ def test_a_bad_stl_shows_the_servers_message(page: Page, tmp_path: Path) -> None
     expect(page.locator("#ws-info")).not_to_contain_text("targets")
 
 
+def test_a_refused_upload_is_never_submitted_as_a_built_in(
+    page: Page, service: Service, tmp_path: Path
+) -> None:
+    """A part the service refuses keeps the form on that part (it used to fall back to the
+    built-in problem while the file name stayed on screen, and Submit ran that problem):
+    Submit sends nothing until the file is read, a changed pitch reads it again, and the job
+    then runs on the part."""
+    import trimesh
+
+    box = tmp_path / "bracket.stl"
+    trimesh.creation.box(extents=(30, 30, 30)).export(box)
+    signed_in(page)
+    posted: list[dict] = []
+
+    def on_request(r) -> None:
+        if r.method == "POST" and r.url.endswith("/v1/jobs"):
+            posted.append(r.post_data_json)
+
+    page.on("request", on_request)
+    expect(page.locator("#ws-units")).to_be_visible()  # set before the file is chosen
+    # the units, formats and default pitch are the service's (GET /v1/meta)
+    units = page.locator("#ws-units option")
+    expect(units).to_have_text(["cm (a STEP file: its own)", "mm", "cm", "m", "in"])
+    expect(page.locator("#ws-formats")).to_have_text(
+        "A watertight mesh (STL, OBJ, PLY, OFF, GLB or STEP) or a CSV point file (x,y,z)"
+    )
+    expect(page.locator("#ws-pitch")).to_have_value("3")
+    expect(page.locator("#ws-source")).to_have_value("mobile_platform")
+    page.fill("#ws-pitch", "0.5")  # 216,000 targets, over the service's 50,000
+    page.set_input_files("#stl-file", str(box))
+    at_workspace = page.locator('[data-error-for="workspace"]')
+    expect(at_workspace).to_contain_text("exceed the limit of 50000")
+    info = page.locator("#ws-info")
+    expect(info).to_have_attribute("data-state", "refused")
+    expect(info).to_contain_text("bracket.stl was refused")
+    expect(page.locator("#ws-source")).to_have_value("__upload__")
+    expect(page.locator("#ws-source option:checked")).to_have_text("not read: bracket.stl")
+    expect(page.locator("#name")).to_have_value("bracket")
+    page.fill("#population", "6")
+    page.fill("#generations", "2")
+    page.click("#submit-job")
+    expect(at_workspace).to_have_text("bracket.stl was not accepted: fix it or choose another file")
+    expect(page.locator("#job-view")).to_be_hidden()
+    assert posted == []
+
+    # a coarser pitch reads the same file again, and the job runs on the part
+    page.fill("#ws-pitch", "3")
+    expect(info).to_have_attribute("data-targets", "1000")
+    expect(page.locator("#ws-source option:checked")).to_have_text("uploaded: bracket.stl")
+    expect(at_workspace).to_be_empty()
+    page.click("#submit-job")
+    opened_job_id(page)
+    assert len(posted) == 1
+    workspace = posted[0]["problem"]["workspace"]
+    assert "builtin" not in workspace
+    assert workspace["pitch"] == 3
+    assert re.fullmatch(r"[0-9a-f]{32}", workspace["id"])
+    assert posted[0]["problem"]["name"] == "bracket"
+    expect(page.locator("#job-state")).to_have_text("succeeded")
+
+    # choosing a built-in by hand leaves no unread file on screen
+    plate = tmp_path / "plate.stl"
+    trimesh.creation.box(extents=(40, 40, 4)).export(plate)
+    page.fill("#ws-pitch", "0.1")
+    page.set_input_files("#stl-file", str(plate))
+    expect(info).to_have_attribute("data-state", "refused")
+    expect(page.locator("#ws-source option:checked")).to_have_text("not read: plate.stl")
+    page.select_option("#ws-source", "mobile_platform")
+    assert page.eval_on_selector("#stl-file", "el => el.files.length") == 0
+
+
 def test_a_previews_errors_appear_at_the_fields_they_are_about(page: Page, tmp_path) -> None:
     """The preview of an upload sends the robot too: what it refuses about the robot shows
     at the robot's field, what it refuses about the placement at the workspace."""

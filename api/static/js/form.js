@@ -20,6 +20,7 @@ const MENTIONS = [
 const PREVIEW_POINTS = 4000; // targets a preview draws (the summary counts them all)
 const PREVIEW_DELAY_MS = 250; // after the last edit
 const UPLOAD_LABEL = "uploaded part (choose a file)";
+const REREAD_DELAY_MS = 400; // a refused file is read again this long after the last edit
 const ALIASES = {
   robot: "joints", default_design: "joints", pitch: "workspace", approach: "max_angle",
   obstacles: "clearance",
@@ -33,11 +34,11 @@ export class JobForm {
     this.base = null; // the spec the form was filled from (keeps fields the form lacks)
     this.upload = null; // {workspace summary, file name} of the last good upload
     this.uploading = null;
+    this.rereadTimer = null;
     this.source = $("#ws-source", root);
     this.file = $("#stl-file", root);
     this.pitch = $("#ws-pitch", root);
     this.joints = $("#joints-table tbody", root);
-    this.placementBox = $("#ws-placement", root);
     this.previewCanvas = $("#ws-view", root);
     this.preview = new View3D(this.previewCanvas);
     this.previewSeq = 0; // answers to older previews are dropped
@@ -45,17 +46,17 @@ export class JobForm {
     this.previewing = null;
     this._fillChoices();
     this.source.addEventListener("change", () => this._sourceChanged());
-    this.file.addEventListener("change", () => this._upload());
-    // units, pose, pitch, the base or the joints edited: preview the upload placed anew
-    root.addEventListener("input", (e) => {
-      if (this.upload && this.source.value === UPLOAD && this._movesPreview(e.target)) {
-        this._schedulePreview();
-      }
-    });
+    this.file.addEventListener("change", () => this._fileChosen());
+    // units, pose, pitch, the base or the joints edited: preview the upload placed anew; a
+    // file the service refused is read again when its pitch or placement changes
+    const edited = (t) => {
+      if (this.source.value !== UPLOAD) return;
+      if (this.upload && this._movesPreview(t)) this._schedulePreview();
+      else if (!this.upload && this.file.files[0] && t.id.startsWith("ws-")) this._scheduleReread();
+    };
+    root.addEventListener("input", (e) => edited(e.target));
     root.addEventListener("change", (e) => {
-      if (e.target.id === "ws-units" && this.upload && this.source.value === UPLOAD) {
-        this._schedulePreview();
-      }
+      if (e.target.id === "ws-units") edited(e.target);
     });
     $("#add-joint", root).addEventListener("click", () => {
       this._addJoint({ base: 0, spine: [1, 20], top: 0, r_min: 10, mass: 1 });
@@ -75,7 +76,8 @@ export class JobForm {
     });
   }
 
-  /** The objective, mode and algorithm choices: the service's own names (GET /v1/meta). */
+  /** The objective, mode, algorithm and file-unit choices, the file formats and the default
+   * pitch: the service's own names and values (GET /v1/meta). */
   _fillChoices() {
     const choose = (id, options, value) => {
       const select = $(id, this.root);
@@ -86,6 +88,14 @@ export class JobForm {
     choose("#objective", objectives, meta.default_objective);
     choose("#mode", meta.modes.map((m) => new Option(m, m)), meta.default_mode);
     choose("#algorithm", meta.algorithms.map((a) => new Option(a, a)), meta.default_algorithm);
+    const ws = meta.workspace;
+    const own = `${ws.default_units} (a ${ws.formats.step} file: its own)`;
+    choose("#ws-units", [new Option(own, ""), ...ws.units.map((u) => new Option(u, u))], "");
+    const meshes = Object.entries(ws.formats).filter(([k]) => k !== "csv").map(([, v]) => v);
+    $("#ws-formats", this.root).textContent =
+      `A watertight mesh (${meshes.slice(0, -1).join(", ")} or ${meshes.at(-1)}) or a ` +
+      `${ws.formats.csv} file (x,y,z)`;
+    this.file.accept = [...ws.suffixes, "application/octet-stream"].join(",");
   }
 
   async loadBuiltins() {
@@ -106,7 +116,10 @@ export class JobForm {
       this.fill(this.builtins[first]);
     } else {
       this.source.value = UPLOAD;
-      this.fill({ workspace: { pitch: 3 }, robot: { joints: [{ spine: [1, 20], r_min: 10 }] } });
+      this.fill({
+        workspace: { pitch: meta.workspace.default_pitch },
+        robot: { joints: [{ spine: [1, 20], r_min: 10 }] },
+      });
     }
     this._wsInfo();
   }
@@ -114,6 +127,11 @@ export class JobForm {
   _sourceChanged() {
     this.clearErrors();
     const name = this.source.value;
+    if (name !== UPLOAD) {
+      // a built-in chosen by hand: a file that was never read is no longer on screen
+      clearTimeout(this.rereadTimer);
+      if (!this.upload) this.file.value = "";
+    }
     if (name !== UPLOAD && this.builtins[name]) this.fill(this.builtins[name]);
     else if (name === UPLOAD && !this.upload) this.file.click();
     this._wsInfo();
@@ -124,7 +142,7 @@ export class JobForm {
   fill(spec) {
     this.base = structuredClone(spec);
     const robot = spec.robot || {};
-    this.pitch.value = spec.workspace?.pitch ?? 3;
+    this.pitch.value = spec.workspace?.pitch ?? meta.workspace.default_pitch;
     $("#name", this.root).value = spec.name ?? "";
     for (const vec of VECS) {
       const v = robot[vec] || [];
@@ -301,7 +319,33 @@ export class JobForm {
     this.preview.setView(null);
   }
 
+  /** A file chosen: from now on the form is about that file, whether or not the service
+   * accepts it; it never falls back to a built-in problem on its own. */
+  _fileChosen() {
+    const f = this.file.files[0];
+    if (!f) return;
+    this.upload = null;
+    this.source.value = UPLOAD;
+    this._uploadLabel(`reading ${f.name}…`);
+    const name = $("#name", this.root);
+    const stem = f.name.replace(/\.[^.]*$/, "");
+    if (!name.value.trim() || this.builtins[name.value.trim()]) name.value = stem;
+    this._wsInfo();
+    this._upload();
+  }
+
+  _uploadLabel(text) {
+    this.source.querySelector(`option[value="${UPLOAD}"]`).textContent = text;
+  }
+
+  _scheduleReread() {
+    clearTimeout(this.rereadTimer);
+    this.rereadTimer = setTimeout(() => this._upload(), REREAD_DELAY_MS);
+  }
+
   async _upload() {
+    clearTimeout(this.rereadTimer);
+    this.rereadTimer = null;
     const f = this.file.files[0];
     this.clearErrors();
     if (!f) return;
@@ -321,16 +365,19 @@ export class JobForm {
       try {
         const ws = await api("/v1/workspaces", { method: "POST", form });
         this.upload = { ws, file: f.name };
-        const opt = this.source.querySelector(`option[value="${UPLOAD}"]`);
-        opt.textContent = `uploaded: ${f.name}`;
+        this._uploadLabel(`uploaded: ${f.name}`);
         this.source.value = UPLOAD;
         this._wsInfo();
         await this._preview(); // with the robot's base and the targets to draw
       } catch (err) {
         this.upload = null;
         this._hidePreview();
-        this.source.querySelector(`option[value="${UPLOAD}"]`).textContent = UPLOAD_LABEL;
-        info.textContent = "";
+        // the form stays on this file: Submit refuses until it is read
+        this._uploadLabel(`not read: ${f.name}`);
+        info.dataset.state = "refused";
+        info.textContent =
+          `${f.name} was refused: fix the marked field (units, pitch or placement) and it ` +
+          "is read again";
         if (err instanceof ApiError && err.status === 422 && Array.isArray(err.body?.detail)) {
           this.showErrors(err, { fieldOf: () => "workspace" }); // the upload's form fields
         } else {
@@ -351,11 +398,13 @@ export class JobForm {
     warnings.replaceChildren();
     warnings.hidden = true;
     const uploaded = this.source.value === UPLOAD;
-    this.placementBox.hidden = !uploaded;
     if (!uploaded || !this.upload) this._hidePreview();
     if (uploaded) {
       if (!this.upload) {
-        info.textContent = "choose a part: a mesh or point file, in any unit (set it below)";
+        const f = this.file.files[0];
+        info.textContent = f
+          ? `reading ${f.name}…`
+          : "choose a part: a mesh or point file, in any unit (set it below)";
         return;
       }
       const ws = this.upload.ws;
@@ -419,11 +468,21 @@ export class JobForm {
     delete problem.default_design; // the design variables may have changed
     const pitch = this._num(this.pitch, { key: "workspace" });
     if (this.source.value === UPLOAD) {
-      if (!this.upload) this._clientErrors.push(["workspace", "upload a valid file first"]);
+      if (!this.upload) {
+        const f = this.file.files[0];
+        this._clientErrors.push([
+          "workspace",
+          f ? `${f.name} was not accepted: fix it or choose another file` : "choose a part file first",
+        ]);
+      }
       // the same placement block the preview used
       const placement = this._placement({ show: false });
       if (!placement) this._clientErrors.push(["workspace", "scale, rotate and move take numbers"]);
-      problem.workspace = { id: this.upload?.ws.id ?? "", pitch: pitch ?? 3, ...placement };
+      problem.workspace = {
+        id: this.upload?.ws.id ?? "",
+        pitch: pitch ?? meta.workspace.default_pitch,
+        ...placement,
+      };
     } else {
       problem.workspace = { builtin: this.source.value };
       if (pitch !== undefined) problem.workspace.pitch = pitch;
@@ -486,6 +545,7 @@ export class JobForm {
     const btn = $("#submit-job", this.root);
     const status = $("#form-status", this.root);
     this.clearErrors();
+    if (this.rereadTimer) this._upload(); // an edit the refused file has not been read with
     if (this.uploading) {
       status.textContent = "waiting for the upload…";
       await this.uploading;
