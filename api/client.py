@@ -47,8 +47,10 @@ def job_request(
     population: int | None = None,
     generations: int | None = None,
 ) -> dict[str, Any]:
-    """The POST /v1/jobs body for a built-in name or a spec file (its STL uploaded first);
-    population and generations left out take the problem's defaults on the server."""
+    """The POST /v1/jobs body for a built-in name or a problem file; every file the problem
+    names (its workspace's, its obstacles') is uploaded first and named by its id, with the
+    file's placement block kept. population and generations left out take the problem's
+    defaults on the server."""
     from core.problems import NAMES
     from core.spec import ProblemSpec, load_spec
 
@@ -59,21 +61,51 @@ def job_request(
         spec = load_spec(problem)
         base_dir = Path(problem).resolve().parent
     body = spec.model_dump(mode="json", exclude_none=True)
-    stl = spec.workspace.stl
-    if stl is not None:
-        path = Path(stl) if Path(stl).is_absolute() else base_dir / stl
-        with path.open("rb") as fh:
-            ws = client.call(
-                "POST", "/v1/workspaces", files={"file": (path.name, fh, "model/stl")},
-                data={"pitch": str(spec.workspace.pitch)},
-            )  # fmt: skip
-        body["workspace"] = {"id": ws["id"], "pitch": spec.workspace.pitch}
+    ws = body["workspace"]
+    name = ws.pop("file", None) or ws.pop("stl", None)
+    if name is not None:
+        ws["id"] = upload(client, base_dir / name, ws, pitch=spec.workspace.pitch)
+    for i, obstacle in enumerate(body.get("obstacles") or []):
+        name = obstacle.pop("file", None)
+        if name is not None:
+            # an obstacle is placed by its own block in the job: the upload keeps the file
+            try:
+                obstacle["id"] = upload(client, base_dir / name, {})
+            except RuntimeError as exc:
+                raise RuntimeError(f"obstacles.{i}.file {name}: {exc}") from exc
     req: dict[str, Any] = {"problem": body, "algorithm": algorithm, "seed": seed, "mode": mode}
     if population:
         req["population"] = population
     if generations:
         req["generations"] = generations
     return req
+
+
+PLACEMENT = ("units", "scale", "rotation", "translation")
+
+
+def upload(
+    client: Client, path: Path, placement: dict[str, Any], pitch: float | None = None
+) -> str:
+    """POST /v1/workspaces with a file and its placement block (units, scale, rotation,
+    translation, as a problem file gives them); the upload's id."""
+    data = {
+        k: json.dumps(v) if isinstance(v, list) else str(v)
+        for k in PLACEMENT
+        if (v := placement.get(k)) is not None
+    }
+    if pitch is not None:
+        data["pitch"] = str(pitch)
+    try:
+        fh = path.open("rb")
+    except OSError as exc:
+        raise ValueError(f"cannot read {path}: {exc.strerror}") from exc
+    with fh:
+        answer = client.call(
+            "POST", "/v1/workspaces", files={"file": (path.name, fh, "application/octet-stream")},
+            data=data,
+        )  # fmt: skip
+    return str(answer["id"])
 
 
 def watch(client: Client, jid: str, quiet: bool = False) -> dict[str, Any]:

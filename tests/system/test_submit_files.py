@@ -1,0 +1,79 @@
+"""`crdesign submit` of a problem file that names files: they are uploaded, placed as the
+file says, and the job equals the in-process run of the same file."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import httpx
+import pytest
+import trimesh
+import yaml
+from service_harness import ALICE
+
+from core.problems import DATA
+from core.runner import LocalEvaluator, Run, Settings, run_local
+from core.spec import load_spec
+from worker.store import JobStore
+
+pytestmark = pytest.mark.slow
+TOKEN = ALICE["Authorization"].removeprefix("Bearer ")
+
+
+def crdesign(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "api.cli", *args], capture_output=True,
+                          text=True, timeout=300)  # fmt: skip
+
+
+def test_submit_uploads_the_files_a_problem_file_names(service, tmp_path: Path) -> None:
+    shutil.copy(DATA / "bracket_mm.stl", tmp_path / "bracket_mm.stl")
+    # a post beside the robot, in mm, placed by its own block
+    trimesh.creation.box(extents=(40, 40, 400)).export(tmp_path / "post_mm.stl")
+    spec = yaml.safe_load((DATA / "bracket.yaml").read_text())
+    spec["workspace"]["pitch"] = 3.0
+    spec["obstacles"] = [{"file": "post_mm.stl", "units": "mm", "translation": [-30, 10, 0],
+                          "label": "post"}]  # fmt: skip
+    spec["clearance"] = 1.0
+    problem_file = tmp_path / "problem.yaml"
+    problem_file.write_text(yaml.safe_dump(spec))
+
+    auth = ["--server", service.url, "--token", TOKEN]
+    p = crdesign("submit", str(problem_file), "--population", "6", "--generations", "2",
+                 "--seed", "4", "--algorithm", "eda", "--watch", "--quiet", *auth)  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    jid = p.stdout.strip().splitlines()[0]
+    job = httpx.get(f"{service.url}/v1/jobs/{jid}", headers=ALICE, timeout=30).json()
+    assert job["state"] == "succeeded"
+    stored = JobStore.from_url(service.redis.url).spec(jid)
+    assert stored is not None
+    ws = stored["problem"]["workspace"]
+    assert ws["file"] is None and len(ws["id"]) == 32
+    assert (ws["units"], ws["pitch"], ws["translation"]) == ("mm", 3.0, [60.0, 5.0, -9.0])
+    (obstacle,) = stored["problem"]["obstacles"]
+    assert obstacle["file"] is None and len(obstacle["id"]) == 32
+    assert (obstacle["units"], obstacle["translation"]) == ("mm", [-30.0, 10.0, 0.0])
+
+    # the same file in-process: the same targets, the same run
+    local = load_spec(problem_file)
+    problem = local.to_problem()
+    assert job["n_targets"] == problem.workspace.n_targets
+    settings = Settings.for_problem(local, algorithm="eda", population=6, generations=2,
+                                    seed=4, mode="fast")  # fmt: skip
+    with LocalEvaluator(problem, settings.mode, workers=1) as ev:
+        run = run_local(Run(problem, settings), ev)
+    result = httpx.get(f"{service.url}/v1/jobs/{jid}/result", headers=ALICE, timeout=30).json()
+    strip = lambda hs: [{k: v for k, v in h.items() if k != "eval_seconds"} for h in hs]  # noqa: E731
+    assert strip(result["history"]) == strip(json.loads(json.dumps(run.to_state()))["history"])
+
+
+def test_submit_names_a_missing_file(service, tmp_path: Path) -> None:
+    spec = yaml.safe_load((DATA / "bracket.yaml").read_text())
+    problem_file = tmp_path / "problem.yaml"
+    problem_file.write_text(yaml.safe_dump(spec))  # bracket_mm.stl is not beside it
+    p = crdesign("submit", str(problem_file), "--server", service.url, "--token", TOKEN)
+    assert p.returncode == 2
+    assert f"cannot read {tmp_path / 'bracket_mm.stl'}: No such file or directory" in p.stderr
