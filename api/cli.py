@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from api.client import Client, job_request, watch
-from core.cli import add_commands, add_run_options
+from core.cli import add_commands, add_run_options, glue_vectors
 from core.optim import ALGORITHMS, DEFAULT_ALGORITHM
 
 
@@ -243,7 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    args = build_parser().parse_args(glue_vectors(sys.argv[1:] if argv is None else argv))
     return int(args.func(args))
 
 

@@ -24,6 +24,28 @@ def _spec(arg: str):
     return spec_from_arg(arg)
 
 
+# options whose value is a comma-separated vector that may start with a minus sign
+VECTOR_OPTIONS = ("--translate", "--rotate", "--rotation-matrix", "--x")
+NUMBER_START = set("0123456789.")
+
+
+def glue_vectors(argv: list[str]) -> list[str]:
+    """argv with ``--translate -10,45,-15`` written ``--translate=-10,45,-15``: argparse
+    takes a value that starts with "-" and is not one plain number for an option."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        arg = argv[i]
+        nxt = argv[i + 1] if i + 1 < len(argv) else None
+        if arg in VECTOR_OPTIONS and nxt and nxt[0] == "-" and nxt[1:2] in NUMBER_START:
+            out.append(f"{arg}={nxt}")
+            i += 2
+            continue
+        out.append(arg)
+        i += 1
+    return out
+
+
 def _fail(msg: str) -> int:
     print(f"error: {msg}", file=sys.stderr)
     return 2
@@ -344,6 +366,7 @@ def add_commands(sub) -> None:
     """The in-process commands (the service adds its own next to them)."""
     from core.optim import ALGORITHMS
     from core.reachability import MODES
+    from core.runner import DEFAULT_MODE
     from core.study import STUDY_ALGORITHMS
 
     o = sub.add_parser("optimize", help="optimise a design in-process and write a report")
@@ -366,7 +389,8 @@ def add_commands(sub) -> None:
     st.add_argument("--population", type=int)
     st.add_argument("--generations", type=int)
     st.add_argument("--seed", type=int, default=0, help="seed of run 0 (run r: seed + r)")
-    st.add_argument("--mode", choices=sorted(MODES), default="fast")
+    st.add_argument("--mode", choices=sorted(MODES), default=DEFAULT_MODE,
+                    help=f"default {DEFAULT_MODE}")  # fmt: skip
     st.add_argument("--workers", type=int, help="parallel runs (default: one per core)")
     st.add_argument("--out", help="study folder (default runs/study-PROBLEM)")
     st.set_defaults(func=cmd_study)
@@ -374,7 +398,11 @@ def add_commands(sub) -> None:
     e = sub.add_parser("evaluate", help="evaluate one design's reachability and objective")
     e.add_argument("problem", help="built-in problem name or problem spec file (YAML/JSON)")
     e.add_argument("--x", help="design lengths, comma-separated, cm (default: the problem's)")
-    e.add_argument("--mode", choices=sorted(MODES), default="paper")
+    e.add_argument(
+        "--mode", choices=sorted(MODES), default=DEFAULT_MODE,
+        help=f"default {DEFAULT_MODE}, as optimize reports (paper: the paper's 3,000,000 "
+        "samples with IK only near alpha)",
+    )  # fmt: skip
     e.add_argument("--json", action="store_true", help="print the evaluation as JSON")
     e.add_argument("--mask", action="store_true", help="with --json: include the reached mask")
     e.set_defaults(func=cmd_evaluate)

@@ -229,3 +229,30 @@ def test_optimize_refuses_a_part_out_of_reach_with_the_reason(tmp_path, capsys):
     assert "no target can be reached: the nearest target is 980.5 cm from the robot's base" in err
     assert "check the workspace's units and translation" in err
     assert not (tmp_path / "run").exists()
+
+
+def test_a_vector_option_may_start_with_a_minus_sign(tmp_path):
+    """--translate -10,45,-15 is a value, not an unknown option ("expected one argument")."""
+    out = tmp_path / "w.png"
+    p = crdesign("workspace", "mobile_platform", "--json", "--out", str(out))
+    ref = json.loads(p.stdout)
+    moved = tmp_path / "moved.png"
+    stl = str(Path(__file__).resolve().parents[2] / "core/problems/data/mobile_platform.stl")
+    p = crdesign("workspace", stl, "--translate", "-10,45,-15", "--rotate", "-90,0,0",
+                 "--json", "--out", str(moved))  # fmt: skip
+    info = json.loads(p.stdout)
+    assert info["placement"]["translation"] == [-10.0, 45.0, -15.0]
+    assert info["placement"]["rotation"] == [[1, 0, 0], [0, 0, 1], [0, -1, 0]]
+    assert info["n_targets"] > 0 and ref["n_targets"] > 0
+
+
+def test_evaluate_defaults_to_the_mode_optimize_reports():
+    """The design optimize reports feasible is feasible in evaluate without options (paper
+    mode called a 95.6 % design 1.7 %)."""
+    p = crdesign("evaluate", "mobile_platform", "--json")
+    fast = crdesign("evaluate", "mobile_platform", "--json", "--mode", "fast")
+    got, want = json.loads(p.stdout), json.loads(fast.stdout)
+    assert got["detail"]["mode"] == "fast"
+    for key in ("x", "objective", "reachability", "feasible", "fitness"):
+        assert got[key] == want[key], key
+    assert "default fast" in crdesign("evaluate", "--help").stdout
