@@ -49,6 +49,7 @@ def _job_request(args: argparse.Namespace, client: Client) -> dict[str, Any]:
     return job_request(
         args.problem, client, algorithm=args.algorithm, seed=args.seed, mode=args.mode,
         population=args.population, generations=args.generations,
+        allow_infeasible=args.allow_infeasible,
     )  # fmt: skip
 
 

@@ -46,6 +46,7 @@ def job_request(
     mode: str = "fast",
     population: int | None = None,
     generations: int | None = None,
+    allow_infeasible: bool = False,
 ) -> dict[str, Any]:
     """The POST /v1/jobs body for a built-in name or a problem file; every file the problem
     names (its workspace's, its obstacles') is uploaded first and named by its id, with the
@@ -78,6 +79,8 @@ def job_request(
         req["population"] = population
     if generations:
         req["generations"] = generations
+    if allow_infeasible:
+        req["allow_infeasible"] = True
     return req
 
 

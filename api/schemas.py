@@ -66,6 +66,11 @@ class JobCreate(BaseModel):
     mode: ServiceMode | None = Field(
         default=None, description=f"Reachability evaluation mode (default {DEFAULT_MODE})."
     )
+    allow_infeasible: bool = Field(
+        default=False,
+        description="Run even when the workspace shows that no design can reach alpha (more "
+        "targets beyond the longest reach of any design than alpha leaves out); otherwise 422.",
+    )
 
 
 class BestPublic(BaseModel):

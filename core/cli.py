@@ -57,6 +57,7 @@ def cmd_optimize(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from core.objectives import objective_kind
+    from core.preview import check_feasible
     from core.report import write_report
     from core.runner import LocalEvaluator, Run, Settings, run_local
 
@@ -67,6 +68,8 @@ def cmd_optimize(args: argparse.Namespace) -> int:
             generations=args.generations, seed=args.seed, mode=args.mode,
         )  # fmt: skip
         problem = spec.to_problem()
+        if not args.allow_infeasible:
+            check_feasible(problem, "--allow-infeasible")
         out = Path(args.out or f"runs/{problem.name}-{settings.algorithm}-s{settings.seed}")
         state_file = out / "run-state.json"
         if args.resume and state_file.exists():
@@ -106,7 +109,9 @@ def cmd_optimize(args: argparse.Namespace) -> int:
     write_report(run, out)
     best = run.best_so_far()
     if best is None:
-        print("no feasible design found", file=sys.stderr)
+        _print_infeasible(out)
+        print(f"wall time {run.wall_seconds:.1f} s; report written to {out}/")
+        return 1
     else:
         print(f"best feasible: {best.objective:.3f} {unit}, reachability "
               f"{100 * best.reachability:.2f} %", file=sys.stderr)  # fmt: skip
@@ -114,6 +119,28 @@ def cmd_optimize(args: argparse.Namespace) -> int:
             print(f"  {name:<6} {v:8.3f} cm", file=sys.stderr)
     print(f"wall time {run.wall_seconds:.1f} s; report written to {out}/")
     return 0
+
+
+def _print_infeasible(out) -> None:
+    """What a run that found no feasible design left: its best infeasible design and why
+    its missed targets were missed (from the report it wrote)."""
+    res = json.loads((out / "result.json").read_text())
+    print("no feasible design found", file=sys.stderr)
+    best = res.get("best_infeasible")
+    if best is None:
+        return
+    print(f"best infeasible: reachability {100 * best['reachability']:.2f} % (alpha "
+          f"{res['problem']['alpha']:g} %), {best['objective']:.3f} {res['problem']['unit']}",
+          file=sys.stderr)  # fmt: skip
+    why = best.get("unreached", {})
+    words = {
+        "out_of_reach": "beyond the longest reach of any design",
+        "constraints": "reached by this design only without the approach cone and obstacles",
+        "design": "within reach, missed by this design",
+    }
+    for key, text in words.items():
+        if why.get(key):
+            print(f"  {len(why[key])} targets {text}", file=sys.stderr)
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -360,6 +387,10 @@ def add_run_options(o: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     o.add_argument("--seed", type=int, default=0)
     o.add_argument("--mode", choices=sorted(MODES), help=f"default {DEFAULT_MODE}")
+    o.add_argument(
+        "--allow-infeasible", action="store_true",
+        help="run even when the workspace shows that no design can reach alpha",
+    )  # fmt: skip
 
 
 def add_commands(sub) -> None:

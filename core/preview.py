@@ -3,12 +3,12 @@ and the robot do not fit (a part over 10 m or under 1 cm, targets beyond any des
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
-from core.problem import Problem, Robot
+from core.problem import Evaluation, Problem, Robot
 from core.workspace import (
     MAX_POINTS,
     MAX_VOXELS,
@@ -57,12 +57,18 @@ def reach(robot: Robot, workspace: Workspace, epsilon: float = 1.0) -> Reach:
     """The reach bound of robot over workspace; epsilon : cm, the IK tolerance (a target
     counts as reached within epsilon of its centre, or anywhere in its cube for a mesh)."""
     d = np.linalg.norm(workspace.points - np.asarray(robot.base_position), axis=1)
+    beyond = int(np.count_nonzero(beyond_reach(robot, workspace, epsilon)))
+    return Reach(longest_reach(robot), float(d.min()), beyond, workspace.n_targets)
+
+
+def beyond_reach(robot: Robot, workspace: Workspace, epsilon: float = 1.0) -> np.ndarray:
+    """(n,) bool: the targets no design of robot can reach (farther from the base than its
+    longest reach plus the distance at which a target counts as reached)."""
+    d = np.linalg.norm(workspace.points - np.asarray(robot.base_position), axis=1)
     slack = float(epsilon)
     if workspace.index is not None:
         slack = max(slack, 0.5 * np.sqrt(3.0) * workspace.pitch)
-    longest = longest_reach(robot)
-    beyond = int(np.count_nonzero(d - slack - _ROUNDING > longest))
-    return Reach(longest, float(d.min()), beyond, workspace.n_targets)
+    return np.asarray(d - slack - _ROUNDING > longest_reach(robot))
 
 
 def extent(workspace: Workspace, geometry: Geometry | None = None) -> np.ndarray:
@@ -133,6 +139,41 @@ def check_reachable(problem: Problem) -> None:
     r = reach(problem.robot, problem.workspace, problem.epsilon)
     if r.none_reachable:
         raise ValueError(_unreachable(r, problem.robot))
+
+
+def check_feasible(problem: Problem, run_anyway: str) -> None:
+    """ValueError when no design can be feasible: more targets lie beyond the longest reach
+    of any design than alpha leaves out. run_anyway : how the caller's user overrides it
+    (an option's or a field's name), quoted in the message."""
+    r = reach(problem.robot, problem.workspace, problem.epsilon)
+    share = 100.0 * (r.n_targets - r.beyond) / r.n_targets
+    if share < problem.alpha:
+        raise ValueError(
+            f"no design can be feasible: {r.beyond} of {r.n_targets} targets lie farther "
+            f"from the base than the longest reach of any design ({r.longest:.4g} cm), so at "
+            f"most {share:.1f} % can be reached, less than alpha ({problem.alpha:g} %); "
+            "lower alpha, move the workspace or the base, or raise the length bounds "
+            f"({run_anyway} runs it anyway)"
+        )
+
+
+def unreached_reasons(problem: Problem, ev: Evaluation) -> dict[str, list[int]]:
+    """Why each target ev did not reach was missed: "out_of_reach" (beyond the longest
+    reach of any design), "constraints" (this design reaches it without the problem's
+    approach cone and obstacles, not with them) or "design" (within reach, not reached by
+    this design). Target indices per reason; costs one evaluation with constraints."""
+    missed = np.flatnonzero(~ev.reached)
+    far = beyond_reach(problem.robot, problem.workspace, problem.epsilon)[missed]
+    out: dict[str, list[int]] = {"out_of_reach": missed[far].tolist(), "constraints": [],
+                                 "design": []}  # fmt: skip
+    rest = missed[~far]
+    if rest.size and problem.constraints is not None and problem.constraints.active:
+        free = replace(problem, constraints=None).evaluate(ev.x, mode=ev.mode)
+        blocked = free.reached[rest]
+        out["constraints"] = rest[blocked].tolist()
+        rest = rest[~blocked]
+    out["design"] = rest.tolist()
+    return out
 
 
 def summary(

@@ -12,13 +12,15 @@ import numpy as np
 
 from core.kinematics import centerline
 from core.objectives import objective_kind
+from core.preview import unreached_reasons
 from core.problem import Evaluation, Problem
 from core.runner import Run
 
 
 def best_evaluation(run: Run) -> Evaluation | None:
-    """The best feasible design re-evaluated (deterministic) for its mask and certificates."""
-    best = run.best_so_far()
+    """The best feasible design re-evaluated (deterministic) for its mask and certificates;
+    without one, the best infeasible design."""
+    best = run.best_so_far() or run.best_infeasible()
     if best is None:
         return None
     return run.problem.evaluate(np.asarray(best.x), mode=run.settings.mode)
@@ -50,8 +52,11 @@ def result_dict(run: Run, best_eval: Evaluation | None) -> dict[str, Any]:
         "best": None,
         "history": run.to_state()["history"],
     }
+    # without a feasible design, the best infeasible one (best stays null), with the
+    # reasons its missed targets were missed
+    key, best = ("best", best) if best is not None else ("best_infeasible", run.best_infeasible())
     if best is not None:
-        out["best"] = {
+        out[key] = {
             "lengths": dict(zip(names, best.x, strict=True)),
             "x": best.x,
             "objective": best.objective,
@@ -61,11 +66,13 @@ def result_dict(run: Run, best_eval: Evaluation | None) -> dict[str, Any]:
             "index": best.index,
         }
         if best_eval is not None:
-            out["best"]["reached"] = best_eval.reached.astype(int).tolist()
+            out[key]["reached"] = best_eval.reached.astype(int).tolist()
             # a feasible design's count is always exact (docs/METHOD.md, "Estimated
             # reachability far below alpha"): False, recorded so that readers need not assume
-            out["best"]["estimated"] = best_eval.estimated
-            out["best"].update(certificate_directions(p, best_eval))
+            out[key]["estimated"] = best_eval.estimated
+            out[key].update(certificate_directions(p, best_eval))
+            if not best.feasible:
+                out[key]["unreached"] = unreached_reasons(p, best_eval)
             out["view"] = design_view(p, best_eval)
     return out
 

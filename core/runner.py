@@ -299,6 +299,13 @@ class Run:
                                 [r.feasible for r in self.evaluations])  # fmt: skip
         return None if i is None else self.evaluations[i]
 
+    def best_infeasible(self) -> EvalRecord | None:
+        """Lowest-fitness evaluation so far (ties: the earliest), for a run that found no
+        feasible design: the one closest to alpha by the penalty."""
+        if not self.evaluations:
+            return None
+        return min(self.evaluations, key=lambda r: r.fitness)
+
     def to_state(self, evaluations: bool = True) -> dict[str, Any]:
         """JSON-friendly state: everything needed to resume (not the problem itself). A
         store that keeps the evaluations elsewhere leaves them out."""

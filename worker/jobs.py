@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from core.objectives import objective_kind
-from core.preview import hints, place_file
+from core.preview import check_feasible, hints, place_file
 from core.runner import Settings
 from core.spec import (
     PLACEMENT_FIELDS,
@@ -51,6 +51,8 @@ def prepare(
     built = problem.to_problem(
         resolver=resolver, allow_paths=False, max_targets=limits.max_targets, files=files
     )
+    if not given.get("allow_infeasible"):
+        check_feasible(built, "allow_infeasible: true")
     lo, hi = built.robot.bounds
     info = {
         "objective": built.objective,

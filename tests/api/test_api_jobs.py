@@ -211,6 +211,8 @@ def test_invalid_specs_are_refused_field_by_field(client, store, body, loc, msg)
     assert_nothing_created(client, store)
 
 
+# ten targets 40 cm from the base, two 5 m away: ROBOT reaches at most 125 cm
+FAR_POINTS = [[x, 0, 40] for x in range(-5, 5)] + [[500, 0, 0], [0, 500, 0]]
 # (body, settings, the exact detail) for what only building the problem and the run finds
 UNBUILDABLE = {
     "unknown workspace id": (
@@ -236,7 +238,21 @@ UNBUILDABLE = {
     "a builtin above max_targets": (
         _problem(), {"max_targets": 100},
         "workspace has 1758 targets, more than the limit of 100"),
+    "no design can be feasible": (
+        {"problem": {"workspace": {"points": FAR_POINTS}, "robot": ROBOT}}, {},
+        "no design can be feasible: 2 of 12 targets lie farther from the base than the longest "
+        "reach of any design (125 cm), so at most 83.3 % can be reached, less than alpha "
+        "(95 %); lower alpha, move the workspace or the base, or raise the length bounds "
+        "(allow_infeasible: true runs it anyway)"),
 }  # fmt: skip
+
+
+def test_allow_infeasible_queues_what_no_design_can_make_feasible(client):
+    body = {"problem": {"workspace": {"points": FAR_POINTS}, "robot": ROBOT},
+            "allow_infeasible": True, "population": 4, "generations": 1}  # fmt: skip
+    job = submit(client, body)
+    assert job["state"] == "queued"
+    assert "at most 83.3 % of the targets can be reached" in " ".join(job["warnings"])
 
 
 @pytest.mark.parametrize("body, settings, detail", UNBUILDABLE.values(), ids=UNBUILDABLE.keys())

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from core.optim import DEFAULT_ALGORITHM
 from core.problems import builtin
@@ -256,3 +257,50 @@ def test_evaluate_defaults_to_the_mode_optimize_reports():
     for key in ("x", "objective", "reachability", "feasible", "fitness"):
         assert got[key] == want[key], key
     assert "default fast" in crdesign("evaluate", "--help").stdout
+
+
+def _far_points_problem(tmp_path: Path) -> Path:
+    """Ten targets in front of the paper's robot and two 5 m away: at most 10 / 12 = 83.3 %
+    can be reached, below alpha 95."""
+    near = [[x, 40.0, z] for x in (-10.0, 0.0, 10.0, 20.0, 30.0) for z in (-5.0, 5.0)]
+    spec = yaml.safe_load(BRACKET.read_text())
+    spec["workspace"] = {"points": [*near, [500.0, 0.0, 0.0], [0.0, 0.0, -500.0]]}
+    path = tmp_path / "far.yaml"
+    path.write_text(yaml.safe_dump(spec))
+    return path
+
+
+def test_optimize_refuses_a_problem_no_design_can_make_feasible(tmp_path, capsys):
+    far = _far_points_problem(tmp_path)
+    code, _, err = in_process(capsys, "optimize", str(far), "--out", str(tmp_path / "run"))
+    assert code == 2
+    assert (
+        "no design can be feasible: 2 of 12 targets lie farther from the base than the longest "
+        "reach of any design (234.3 cm), so at most 83.3 % can be reached, less than alpha "
+        "(95 %)" in err
+    )
+    assert "(--allow-infeasible runs it anyway)" in err
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_run_that_ends_infeasible_exits_1_with_its_best_infeasible_design(tmp_path, capsys):
+    far = _far_points_problem(tmp_path)
+    out = tmp_path / "run"
+    code, _, err = in_process(capsys, "optimize", str(far), "--allow-infeasible", "--population",
+                              "6", "--generations", "2", "--workers", "1", "--quiet",
+                              "--out", str(out))  # fmt: skip
+    assert code == 1
+    res = json.loads((out / "result.json").read_text())
+    assert res["best"] is None
+    best = res["best_infeasible"]
+    assert best["feasible"] is False
+    reached = np.array(best["reached"], dtype=bool)
+    assert best["reachability"] == reached.mean()
+    why = best["unreached"]
+    assert why["out_of_reach"] == [10, 11]
+    assert why["constraints"] == []
+    assert sorted(why["out_of_reach"] + why["design"]) == np.flatnonzero(~reached).tolist()
+    assert "no feasible design found" in err
+    assert f"best infeasible: reachability {100 * best['reachability']:.2f} % (alpha 95 %)" in err
+    assert "  2 targets beyond the longest reach of any design" in err
+    assert (out / "design.png").stat().st_size > 0
