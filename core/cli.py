@@ -103,6 +103,7 @@ def cmd_optimize(args: argparse.Namespace) -> int:
         bar.set_postfix_str(f"{rate:.0f} evals/s, best feasible {best}")
         bar.update(1)
 
+    _load_kernels(quiet=args.quiet)
     with LocalEvaluator(problem, mode=s.mode, workers=args.workers) as ev:
         run_local(run, ev, on_generation)
     bar.close()
@@ -119,6 +120,34 @@ def cmd_optimize(args: argparse.Namespace) -> int:
             print(f"  {name:<6} {v:8.3f} cm", file=sys.stderr)
     print(f"wall time {run.wall_seconds:.1f} s; report written to {out}/")
     return 0
+
+
+COMPILE_NOTICE_S = 1.5  # a kernel load slower than this is a compilation: say so
+
+
+def _load_kernels(quiet: bool) -> None:
+    """Load the compiled kernels here before the pool forks (its workers inherit them), and
+    say so when that means compiling them: a first run on a machine does it once, for tens of
+    seconds, and would otherwise sit at 0 % without a word."""
+    import threading
+    import time
+
+    from core.runner import warm_up
+
+    def notice() -> None:
+        text = ("compiling the engine's kernels: the first run on this machine does it once "
+                "(about half a minute); later runs load them in a second")  # fmt: skip
+        print(text, file=sys.stderr)
+
+    timer = threading.Timer(COMPILE_NOTICE_S, notice)
+    if not quiet:
+        timer.start()
+    t0 = time.perf_counter()
+    warm_up()
+    timer.cancel()
+    took = time.perf_counter() - t0
+    if not quiet and took > COMPILE_NOTICE_S:
+        print(f"kernels ready in {took:.0f} s", file=sys.stderr)
 
 
 def _print_infeasible(out) -> None:

@@ -304,3 +304,21 @@ def test_a_run_that_ends_infeasible_exits_1_with_its_best_infeasible_design(tmp_
     assert f"best infeasible: reachability {100 * best['reachability']:.2f} % (alpha 95 %)" in err
     assert "  2 targets beyond the longest reach of any design" in err
     assert (out / "design.png").stat().st_size > 0
+
+
+def test_a_slow_kernel_load_is_announced_as_a_compilation(monkeypatch, capsys):
+    """A first run compiles the kernels for tens of seconds: it says so instead of sitting
+    at 0 %; a cached load (well under the notice's delay) says nothing."""
+    import time
+
+    import core.runner
+    from core.cli import COMPILE_NOTICE_S, _load_kernels
+
+    monkeypatch.setattr(core.runner, "warm_up", lambda: time.sleep(COMPILE_NOTICE_S + 0.5))
+    _load_kernels(quiet=False)
+    err = capsys.readouterr().err
+    assert err.startswith("compiling the engine's kernels: the first run on this machine")
+    assert "kernels ready in 2 s" in err
+    monkeypatch.setattr(core.runner, "warm_up", lambda: None)
+    _load_kernels(quiet=False)
+    assert capsys.readouterr().err == ""
