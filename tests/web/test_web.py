@@ -601,6 +601,54 @@ def test_a_job_with_an_obstacle_from_the_form(page: Page, service: Service) -> N
     expect(page.locator('[data-error-for="clearance"]')).to_contain_text("needs obstacles")
 
 
+def test_the_form_states_an_approach_direction_and_box_obstacles(
+    page: Page, service: Service, tmp_path: Path
+) -> None:
+    """The task is stated on the form: an approach direction with its angle and a box
+    obstacle, both drawn in the upload's preview and sent with the job; an angle without
+    a direction is refused at the approach's own field."""
+    import trimesh
+
+    part = tmp_path / "part.stl"
+    trimesh.creation.box(extents=(12, 12, 12)).apply_translation((0, 45, 0)).export(part)
+    signed_in(page)
+    page.fill("#ws-pitch", "3")
+    page.set_input_files("#stl-file", str(part))
+    view = page.locator("#ws-view")
+    expect(page.locator("#ws-info")).to_have_attribute("data-targets", "64")
+    expect(view).to_have_attribute("data-arrows", "0")
+    expect(view).to_have_attribute("data-obstacles", "0")
+
+    # an angle with no direction: the server's 422 shows at the approach
+    page.fill("#max_angle", "30")
+    page.fill("#population", "4")
+    page.fill("#generations", "1")
+    page.click("#submit-job")
+    expect(page.locator('[data-error-for="approach"]')).to_contain_text("direction")
+    expect(page.locator("#job-view")).to_be_hidden()
+
+    for k, v in enumerate(("0", "1", "0")):
+        page.fill(f"#approach-{k}", v)
+    expect(view).to_have_attribute("data-arrows", "64")
+    page.click("#add-obstacle")
+    for corner, xyz in (("min", (-30, 20, -5)), ("max", (-25, 25, 5))):
+        for k, v in enumerate(xyz):
+            page.fill(f"#obstacle-0-{corner}-{k}", str(v))
+    page.fill("#obstacle-0-label", "post")
+    expect(view).to_have_attribute("data-obstacles", "12")
+    posted: list[dict] = []
+    page.on("request", lambda r: posted.append(r.post_data_json)
+            if r.method == "POST" and r.url.endswith("/v1/jobs") else None)  # fmt: skip
+    page.click("#submit-job")
+    opened_job_id(page)
+    problem = posted[0]["problem"]
+    assert problem["workspace"]["approach"] == {"max_angle": 30, "direction": [0, 1, 0]}
+    assert problem["obstacles"] == [{"box": {"min": [-30, 20, -5], "max": [-25, 25, 5]},
+                                     "label": "post"}]  # fmt: skip
+    expect(page.locator("#job-state")).to_have_text("succeeded", timeout=600_000)
+    expect(page.locator("#view3d")).to_have_attribute("data-obstacles", "12")
+
+
 def test_a_part_in_mm_is_placed_previewed_and_run_where_it_was_shown(page: Page, tmp_path):
     import trimesh
     from cad_files import obj_text

@@ -21,10 +21,9 @@ const PREVIEW_POINTS = 4000; // targets a preview draws (the summary counts them
 const PREVIEW_DELAY_MS = 250; // after the last edit
 const UPLOAD_LABEL = "uploaded part (choose a file)";
 const REREAD_DELAY_MS = 400; // a refused file is read again this long after the last edit
-const ALIASES = {
-  robot: "joints", default_design: "joints", pitch: "workspace", approach: "max_angle",
-  obstacles: "clearance",
-};
+const ALIASES = { robot: "joints", default_design: "joints", pitch: "workspace" };
+// a box obstacle's corners, as its table row's inputs hold them
+const CORNERS = ["min", "max"];
 
 export class JobForm {
   constructor(root, { onSubmitted }) {
@@ -58,6 +57,11 @@ export class JobForm {
     root.addEventListener("change", (e) => {
       if (e.target.id === "ws-units") edited(e.target);
     });
+    this.obstacles = $("#obstacles-table tbody", root);
+    $("#add-obstacle", root).addEventListener("click", () => {
+      this._addObstacle({ box: { min: ["", "", ""], max: ["", "", ""] } });
+      this._renumberObstacles();
+    });
     $("#add-joint", root).addEventListener("click", () => {
       this._addJoint({ base: 0, spine: [1, 20], top: 0, r_min: 10, mass: 1 });
       this._renumber();
@@ -70,6 +74,7 @@ export class JobForm {
       const t = e.target;
       const key =
         t.closest("[data-field]")?.dataset.field ||
+        (t.closest("#obstacles-table") ? "obstacles" : "") ||
         (t === this.source || t === this.file || t.id.startsWith("ws-") ? "workspace" : "") ||
         t.id.replace(/-\d$/, "");
       if (key) this._clearError(key);
@@ -154,14 +159,91 @@ export class JobForm {
     this._renumber();
     $("#objective", this.root).value = spec.objective ?? meta.default_objective;
     $("#alpha", this.root).value = spec.alpha ?? "";
-    $("#max_angle", this.root).value = spec.workspace?.approach?.max_angle ?? "";
+    const approach = spec.workspace?.approach;
+    $("#max_angle", this.root).value = approach?.max_angle ?? "";
+    for (let k = 0; k < 3; k++) $(`#approach-${k}`, this.root).value = approach?.direction?.[k] ?? "";
     $("#clearance", this.root).value = spec.clearance ?? "";
-    const held = [];
-    if (spec.workspace?.approach) held.push("each target has an approach direction");
-    for (const o of spec.obstacles || []) held.push(`obstacle ${o.label || o.builtin || "box"}`);
-    $("#constraints-info", this.root).textContent = held.length ? held.join(" · ") : "none";
+    // boxes are edited in the table; a built-in's or an uploaded obstacle is kept as it is
+    this.obstacles.replaceChildren();
+    for (const o of spec.obstacles || []) if (o.box) this._addObstacle(o);
+    this._renumberObstacles();
+    this._showHeld(spec);
     if (spec.population) $("#population", this.root).value = spec.population;
     if (spec.generations) $("#generations", this.root).value = spec.generations;
+  }
+
+  /** The task constraints the form keeps from its spec without a field of their own. */
+  _showHeld(spec) {
+    const held = [];
+    const approach = spec.workspace?.approach;
+    if (approach && !approach.direction) held.push("each target has an approach direction");
+    for (const o of spec.obstacles || []) {
+      if (!o.box) held.push(`obstacle ${o.label || o.builtin || o.id || "mesh"}`);
+    }
+    $("#constraints-info", this.root).textContent = held.length ? held.join(" · ") : "none";
+  }
+
+  _addObstacle(o) {
+    const tr = document.createElement("tr");
+    const label = document.createElement("input");
+    label.type = "text";
+    label.dataset.part = "label";
+    label.placeholder = "label";
+    label.value = o.label ?? "";
+    const td0 = document.createElement("td");
+    td0.append(label);
+    tr.append(td0);
+    for (const corner of CORNERS) {
+      const td = document.createElement("td");
+      td.className = "vec3";
+      for (let k = 0; k < 3; k++) {
+        const input = document.createElement("input");
+        input.type = "number";
+        input.step = "any";
+        input.dataset.part = `${corner}-${k}`;
+        input.value = o.box[corner]?.[k] ?? "";
+        td.append(input);
+      }
+      tr.append(td);
+    }
+    const del = document.createElement("td");
+    const btn = document.createElement("button");
+    btn.type = "button";
+    btn.className = "secondary small";
+    btn.textContent = "×";
+    btn.title = "remove this obstacle";
+    btn.addEventListener("click", () => {
+      tr.remove();
+      this._renumberObstacles();
+      this._schedulePreview();
+    });
+    del.append(btn);
+    tr.append(del);
+    this.obstacles.append(tr);
+  }
+
+  _renumberObstacles() {
+    $$("tr", this.obstacles).forEach((tr, i) => {
+      tr.dataset.obstacle = String(i);
+      for (const input of tr.querySelectorAll("input")) input.id = `obstacle-${i}-${input.dataset.part}`;
+    });
+  }
+
+  /** The box obstacles of the table, [{box: {min, max}, label?}] (errors collected). */
+  _boxes() {
+    return $$("tr", this.obstacles).map((tr, i) => {
+      const box = {};
+      for (const corner of CORNERS) {
+        box[corner] = [0, 1, 2].map((k) =>
+          this._num(`#obstacle-${i}-${corner}-${k}`, { required: true, key: "obstacles" }),
+        );
+        if (box[corner].some((v) => v === null)) {
+          this._clientErrors.push(["obstacles", `obstacle ${i + 1}: give all six corner numbers`]);
+        }
+      }
+      const label = $(`#obstacle-${i}-label`, tr).value.trim();
+      return label ? { box, label } : { box };
+    });
   }
 
   _addJoint(j) {
@@ -251,8 +333,10 @@ export class JobForm {
   _movesPreview(t) {
     return (
       t.id.startsWith("ws-") ||
+      t.id.startsWith("approach-") ||
       VECS.some((v) => t.id.startsWith(`${v}-`)) ||
-      Boolean(t.closest?.("#joints-table"))
+      Boolean(t.closest?.("#joints-table")) ||
+      Boolean(t.closest?.("#obstacles-table"))
     );
   }
 
@@ -304,12 +388,42 @@ export class JobForm {
 
   _showPreview(ws) {
     const base = ws.base;
+    const targets = ws.points || [];
     this.previewCanvas.hidden = false;
-    this.preview.setView({
-      targets: ws.points || [],
+    const view = {
+      targets,
       base: base ? base.position : null,
       base_tangent: base ? base.tangent : null,
-    });
+      obstacles: this._previewBoxes(),
+    };
+    // one approach direction for every target: an arrow at each drawn one
+    const dir = [0, 1, 2].map((k) => Number($(`#approach-${k}`, this.root).value));
+    const norm = Math.hypot(...dir);
+    const given = [0, 1, 2].every((k) => $(`#approach-${k}`, this.root).value.trim() !== "");
+    if (given && norm > 0) view.directions = targets.map(() => dir.map((v) => v / norm));
+    this.preview.setView(view);
+  }
+
+  /** The table's boxes as meshes for the preview ({vertices, faces}); unreadable rows are
+   * left out (Submit names them). */
+  _previewBoxes() {
+    const out = [];
+    for (const tr of $$("tr", this.obstacles)) {
+      const read = (corner) =>
+        [0, 1, 2].map((k) => Number(tr.querySelector(`[data-part="${corner}-${k}"]`).value));
+      const lo = read("min");
+      const hi = read("max");
+      if (![...lo, ...hi].every(Number.isFinite)) continue;
+      const vertices = [];
+      for (let i = 0; i < 8; i++) {
+        vertices.push([i & 1 ? hi[0] : lo[0], i & 2 ? hi[1] : lo[1], i & 4 ? hi[2] : lo[2]]);
+      }
+      // two triangles per face of the cube whose corners are numbered by their bits
+      const quads = [[0, 1, 3, 2], [4, 6, 7, 5], [0, 4, 5, 1], [2, 3, 7, 6], [0, 2, 6, 4], [1, 5, 7, 3]];
+      const faces = quads.flatMap(([a, b, c, d]) => [[a, b, c], [a, c, d]]);
+      out.push({ vertices, faces });
+    }
+    return out;
   }
 
   _hidePreview() {
@@ -524,7 +638,18 @@ export class JobForm {
     if (alpha === undefined) delete problem.alpha;
     else problem.alpha = alpha;
     const maxAngle = this._num("#max_angle", { key: "max_angle" });
-    if (maxAngle !== undefined) problem.workspace.approach = { max_angle: maxAngle };
+    const direction = [0, 1, 2].map((k) => this._num(`#approach-${k}`, { key: "approach" }));
+    const given = direction.filter((v) => v !== undefined).length;
+    if (given && given < 3) this._clientErrors.push(["approach", "give x, y and z, or none"]);
+    if (maxAngle !== undefined) {
+      problem.workspace.approach = { max_angle: maxAngle };
+      if (given === 3) problem.workspace.approach.direction = direction;
+    } else if (given === 3) {
+      this._clientErrors.push(["max_angle", "an approach direction needs a max angle"]);
+    }
+    const boxes = this._boxes();
+    const kept = (problem.obstacles || []).filter((o) => !o.box);
+    if (boxes.length || problem.obstacles) problem.obstacles = [...kept, ...boxes];
     const clearance = this._num("#clearance", { key: "clearance" });
     if (clearance === undefined) delete problem.clearance;
     else problem.clearance = clearance;
@@ -580,8 +705,10 @@ export class JobForm {
       if (p[0] === "robot") {
         p.shift();
         if (!p.length) return "joints";
-      } else if (p[0] === "workspace") return p[1] === "approach" ? "max_angle" : "workspace";
-      else if (p[0] === "obstacles") return "clearance";
+      } else if (p[0] === "workspace") {
+        if (p[1] !== "approach") return "workspace";
+        return p[2] === "max_angle" ? "max_angle" : "approach";
+      } else if (p[0] === "obstacles") return "obstacles";
       else if (p[0] === "default_design") return "joints";
     }
     for (let n = p.length; n > 0; n--) {
@@ -608,6 +735,9 @@ export class JobForm {
       if (m && (best === null || m.index < best.index)) best = { index: m.index, word };
     }
     if (!best) return null;
+    // a dotted path is the most specific mention ("workspace: approach.direction is needed")
+    const approach = /approach\.(direction|max_angle)/.exec(msg);
+    if (approach) return approach[1] === "direction" ? "approach" : "max_angle";
     const joint = /joints\.(\d+)\.(base|spine|top|r_min|mass)/.exec(msg);
     if (joint && this._errorEl(`joints.${joint[1]}.${joint[2]}`)) {
       return `joints.${joint[1]}.${joint[2]}`;
@@ -656,7 +786,10 @@ export class JobForm {
     const cell = this.root.querySelector(`td[data-field="${CSS.escape(key)}"]`);
     if (cell) return $$("input", cell);
     if (key === "workspace") return [this.source, this.pitch];
-    if (VECS.includes(key)) return [0, 1, 2].map((k) => $(`#${key}-${k}`, this.root));
+    if (VECS.includes(key) || key === "approach") {
+      return [0, 1, 2].map((k) => $(`#${key}-${k}`, this.root));
+    }
+    if (key === "obstacles") return $$("input", this.obstacles);
     const el = $(`#${CSS.escape(key)}`, this.root);
     return el ? [el] : [];
   }
