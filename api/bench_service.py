@@ -28,8 +28,8 @@ import redis
 from api.client import Client, watch
 from api.local import Service
 from core.optim import DEFAULT_ALGORITHM
-from core.problems import builtin
-from core.runner import LocalEvaluator, Run, Settings, run_local
+from core.problem.builtins import builtin
+from core.run import LocalEvaluator, Run, Settings, run_local
 from core.spec import ProblemSpec
 from worker.states import FINAL
 from worker.store import P

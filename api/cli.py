@@ -10,8 +10,8 @@ from pathlib import Path
 from typing import Any
 
 from api.client import Client, job_request, watch
-from core.cli import add_commands, add_run_options
 from core.optim import ALGORITHMS, DEFAULT_ALGORITHM
+from core.run.cli import add_commands, add_run_options
 
 
 def _fail(msg: str) -> int:
@@ -97,7 +97,7 @@ def cmd_status(args: argparse.Namespace) -> int:
 
 
 def cmd_result(args: argparse.Namespace) -> int:
-    from core.report import write_report_files
+    from core.run import write_report_files
 
     try:
         result = _client(args).call("GET", f"/v1/jobs/{args.job}/result")

@@ -49,7 +49,7 @@ def job_request(
 ) -> dict[str, Any]:
     """The POST /v1/jobs body for a built-in name or a spec file (its STL uploaded first);
     population and generations left out take the problem's defaults on the server."""
-    from core.problems import NAMES
+    from core.problem.builtins import NAMES
     from core.spec import ProblemSpec, load_spec
 
     if problem in NAMES:

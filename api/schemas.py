@@ -7,8 +7,8 @@ from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from core.optim import ALGORITHMS
-from core.runner import DEFAULT_ALGORITHM, DEFAULT_MODE, GenerationRecord
+from core.optim import ALGORITHMS, DEFAULT_ALGORITHM
+from core.run import DEFAULT_MODE, GenerationRecord
 from core.spec import (
     Alpha,
     Epsilon,

@@ -33,7 +33,7 @@ USER 10001:10001
 # numba's kernels compiled once, into the image (as the service user, who may add to the cache):
 # otherwise every new container, each scaled-out worker too, compiles them before its first
 # job, for minutes on a busy machine. A host with another CPU compiles its own on first use.
-RUN python -c "from core.problems import builtin; from core.runner import warm_up; \
+RUN python -c "from core.problem.builtins import builtin; from core.run import warm_up; \
 builtin('mobile_platform'); warm_up()"
 
 EXPOSE 8000 5555

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from core.problems import geometry
+from core.problem.builtins import geometry
 
 # SI prefixes of STEP length units, by the unit names of core.workspace.UNITS
 STEP_PREFIX = {"mm": ".MILLI.", "cm": ".CENTI.", "m": "$"}

@@ -31,8 +31,7 @@ import numpy as np
 import redis
 
 from core.problem import Problem
-from core.report import best_evaluation, result_dict
-from core.runner import EvalRecord, Run, evaluate_design
+from core.run import EvalRecord, Run, best_evaluation, evaluate_design, result_dict
 from core.spec import ProblemSpec
 from core.workspace import Placement, Workspace
 from worker.jobs import job_settings, stored_workspace, uploaded_file

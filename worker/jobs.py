@@ -8,9 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from core.objectives import objective_kind
-from core.preview import hints, place_file
-from core.runner import Settings
+from core.problem import hints, objective_kind, place_file
+from core.run import Settings
 from core.spec import (
     PLACEMENT_FIELDS,
     FileResolver,

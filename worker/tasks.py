@@ -71,7 +71,7 @@ def evaluate_some(self, jid: str, g: int, indices: list[int]) -> int:
 @worker_process_init.connect
 def _warm_up(**_: object) -> None:
     # each pool process loads the compiled kernels before it takes its first task
-    from core.runner import warm_up
+    from core.run import warm_up
 
     log.info("kernels loaded in %.2f s", warm_up())
 

@@ -9,9 +9,9 @@ from fastapi import APIRouter
 
 from api.deps import Owner
 from api.schemas import MetaPublic, ObjectivePublic, ServiceMode
-from core.objectives import DEFAULT_OBJECTIVE, OBJECTIVES
 from core.optim import ALGORITHMS, DEFAULT_ALGORITHM
-from core.runner import DEFAULT_MODE
+from core.problem import DEFAULT_OBJECTIVE, OBJECTIVES
+from core.run import DEFAULT_MODE
 from worker.states import FINAL, STATES
 
 router = APIRouter(prefix="/v1/meta", tags=["meta"])

@@ -12,7 +12,7 @@ from fastapi import APIRouter
 from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 
-from core import problems
+from core.problem import builtins as problems
 from core.spec import ProblemSpec
 
 STATIC = Path(__file__).parents[1] / "static"

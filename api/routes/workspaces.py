@@ -12,7 +12,7 @@ from fastapi.exceptions import RequestValidationError
 
 from api.deps import BuildsDep, Owner, SettingsDep, StoreDep, WorkspaceId, is_id
 from api.schemas import WorkspacePreview, WorkspacePreviewPublic, WorkspacePublic
-from core.preview import place_file
+from core.problem import place_file
 from core.spec import PLACEMENT_FIELDS, PlacementSpec, WorkspaceSpec
 from core.workspace import DEFAULT_PITCH, FORMATS
 from worker.jobs import upload_placement

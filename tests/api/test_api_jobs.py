@@ -10,7 +10,7 @@ from api_helpers import ALICE, BOB, JOB, QUEUE, ROBOT, submit
 from api.cli import build_parser
 from api.schemas import Algorithm, JobCreate
 from core.optim import ALGORITHMS, DEFAULT_ALGORITHM
-from core.runner import GenerationRecord, Settings
+from core.run import GenerationRecord, Settings
 from worker import engine
 from worker.jobs import job_settings
 from worker.states import STATES

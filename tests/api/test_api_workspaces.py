@@ -10,7 +10,7 @@ import trimesh
 from api_helpers import ALICE, BOB, ROBOT
 from cad_files import CORRUPT_MESSAGES, corrupt, obj_text
 
-from core.problems import DATA
+from core.problem.builtins import DATA
 
 BOX = trimesh.creation.box(extents=(30, 30, 30)).export(file_type="stl")  # 684 bytes
 

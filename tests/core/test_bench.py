@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from core.bench import false_positives, fk_rate
-from core.problems import builtin
+from core.problem.builtins import builtin
+from core.run.bench import false_positives, fk_rate
 
 
 def test_false_positive_count_catches_a_wrong_certificate():
@@ -26,7 +26,7 @@ def test_fk_rate_is_a_positive_rate():
 def test_constrained_false_positives_are_counted_by_the_exact_checks():
     """The constrained built-ins' default designs report no false positive; a pose swapped
     for a straight one (off its target) is counted."""
-    from core.bench import constrained_false_positives
+    from core.run.bench import constrained_false_positives
 
     for name in ("through_hatch", "spot_welding_oriented"):
         p = builtin(name)
@@ -51,7 +51,7 @@ def test_constrained_false_positives_are_counted_by_the_exact_checks():
 def test_run_figures_time_a_whole_pooled_run(problem, key, best, algorithm):
     """Tiny versions of the bench's mobile_platform and spot_welding runs: every evaluation
     is counted, the CPU figures are consistent, and a feasible best design is exact."""
-    from core.bench import run_figures
+    from core.run.bench import run_figures
 
     f = run_figures(False, problem, key, best, algorithm, population=6, generations=2, workers=2)
     assert set(f) == {f"run_{key}_{k}" for k in ("s", "cpu_s", "cpu_ms_per_eval", "workers",

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from core.optim import DEFAULT_ALGORITHM
-from core.problems import builtin
+from core.problem.builtins import builtin
 
 # the console script pyproject.toml installs next to this interpreter (./dev installs it)
 CRDESIGN = Path(sys.executable).with_name("crdesign")
@@ -127,7 +127,7 @@ def test_optimize_constrained_builtins_end_to_end(tmp_path, name):
         assert len(view["directions"]) == 32 and view["obstacles"] == []
 
 
-BRACKET = Path(__file__).parents[2] / "core" / "problems" / "data" / "bracket.yaml"
+BRACKET = Path(__file__).parents[2] / "core" / "problem" / "builtins" / "data" / "bracket.yaml"
 BRACKET_STL = BRACKET.with_name("bracket_mm.stl")
 PLACED = ["--units", "mm", "--rotate", "0,0,90", "--translate", "60,5,-9", "--pitch", "1"]
 

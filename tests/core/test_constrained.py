@@ -7,7 +7,6 @@ import pytest
 import trimesh
 from scipy.spatial import cKDTree
 
-from core.constrained import estimate_constrained
 from core.constraints import (
     Approach,
     DistanceField,
@@ -17,11 +16,10 @@ from core.constraints import (
     centerline_points,
     tip_tangents,
 )
-from core.kinematics import base_frame, forward
-from core.oriented_ik import constrained_ik
+from core.ik import constrained_ik
+from core.kinematics import base_frame, forward, samples
 from core.problem import Problem, Robot
-from core.reachability import MODES, in_target
-from core.sampling import samples
+from core.reachability import MODES, estimate_constrained, in_target
 from core.workspace import Workspace
 
 R_MIN = (10.22, 8.3, 8.3)

@@ -16,8 +16,8 @@ from core.constraints import (
     point_triangle_sq,
     tip_tangents,
 )
+from core.ik import tip_tangent_jacobian_into
 from core.kinematics import base_frame, forward, tips_block
-from core.oriented_ik import tip_tangent_jacobian_into
 
 R_MIN = np.array([10.22, 8.3, 8.3])
 LENGTHS = np.array([[10.0, 25.0, 0.0], [10.0, 20.0, 0.0], [10.0, 20.0, 45.0]])

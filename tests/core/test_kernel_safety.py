@@ -189,8 +189,8 @@ def case_estimate() -> None:
 
 def case_hits_kernel() -> None:
     """The FK-and-bin kernel refuses mismatched arrays and drops out-of-grid tips."""
+    from core.kinematics import samples
     from core.reachability import PLAIN, fk_hits
-    from core.sampling import samples
 
     f0 = _frame()
     s = samples(0, R_MIN, 4096, "sobol")
@@ -259,7 +259,7 @@ def case_evaluate() -> None:
     """A whole evaluation of the built-in problems with absurd designs and settings."""
     import dataclasses
 
-    from core.problems import builtin
+    from core.problem.builtins import builtin
 
     for name in ("mobile_platform", "spot_welding"):
         p = builtin(name)
@@ -277,8 +277,8 @@ def case_evaluate() -> None:
 
 
 def case_statics() -> None:
-    """Torque kernels of core.statics through their public functions."""
-    from core import statics
+    """Torque kernels of core.torque.statics through their public functions."""
+    from core.torque import statics
 
     f0 = _frame()
     k = np.full((2, 3), 0.05)
@@ -304,8 +304,8 @@ def case_statics() -> None:
 
 
 def case_torque_ik() -> None:
-    """Torque-minimising IK of core.torque_ik through its public functions."""
-    from core import torque_ik
+    """Torque-minimising IK of core.torque.solve through its public functions."""
+    from core.torque import solve as torque_ik
 
     f0 = _frame()
     targets = np.array([[0.0, 100.0, 10.0], [30.0, 60.0, 0.0]])
@@ -369,12 +369,12 @@ def case_obstacles() -> None:
 
 
 def case_constrained_estimate() -> None:
-    """The constrained FK pass and IK (approach cone and obstacles) of core.constrained."""
+    """The constrained FK pass and IK (approach cone and obstacles) of
+    core.reachability.constrained."""
     import dataclasses
 
-    from core.constrained import estimate_constrained
     from core.constraints import Approach, TaskConstraints
-    from core.reachability import MODES
+    from core.reachability import MODES, estimate_constrained
     from core.workspace import Workspace
 
     f0 = _frame()
@@ -407,7 +407,7 @@ def case_constrained_estimate() -> None:
 
 
 def case_constrained_ik() -> None:
-    from core.oriented_ik import constrained_ik
+    from core.ik import constrained_ik
 
     f0 = _frame()
     obs = _obstacles()

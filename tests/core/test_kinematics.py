@@ -21,7 +21,7 @@ import pytest
 from numba import njit
 
 from core.kinematics import (
-    _SERIES_PHI,
+    SERIES_PHI,
     base_frame,
     canonical,
     centerline,
@@ -331,7 +331,7 @@ def test_tiny_curvature_continuity():
     "f", [1 - 1e-2, 1 - 1e-6, 1 - 1e-12, 1 - 1e-15, 1.0, 1 + 1e-15, 1 + 1e-12, 1 + 1e-6, 1 + 1e-2]
 )
 def test_series_threshold_accuracy(f):
-    """kappa_i l_s,i = f * _SERIES_PHI on both sides of the Taylor switch, vs extended precision.
+    """kappa_i l_s,i = f * SERIES_PHI on both sides of the Taylor switch, vs extended precision.
 
     Error relative to the robot's total length (see test_arc_bend_component_relative_accuracy
     for the component along the bending normal).
@@ -342,7 +342,7 @@ def test_series_threshold_accuracy(f):
         lengths, _, theta = random_robot(rng, m)
         lengths[:, 1] = rng.uniform(0.5, 40.0, m)
         r, t, n = random_base(rng)
-        kap = f * _SERIES_PHI / lengths[:, 1] * rng.choice([-1.0, 1.0], m)
+        kap = f * SERIES_PHI / lengths[:, 1] * rng.choice([-1.0, 1.0], m)
         tip = fk(lengths, kap, theta, r, t, n)[0]
         ref = longdouble_tip(lengths, kap, theta, r, t, n).astype(float)
         np.testing.assert_allclose(tip, ref, rtol=0, atol=1e-12 * lengths.sum())
@@ -353,7 +353,7 @@ def test_series_threshold_no_jump():
     for _ in range(50):
         lengths, _, theta = random_robot(rng, 2)
         lengths[:, 1] = rng.uniform(0.5, 40.0, 2)
-        k0 = _SERIES_PHI / lengths[:, 1]
+        k0 = SERIES_PHI / lengths[:, 1]
         lo = fk(lengths, k0 * (1 - 1e-13), theta)[0]
         hi = fk(lengths, k0 * (1 + 1e-13), theta)[0]
         assert np.linalg.norm(hi - lo) <= 1e-13 * lengths.sum()
@@ -365,7 +365,7 @@ def test_arc_bend_component_relative_accuracy():
     ls = 30.0
     errs = []
     for f in (1 + 1e-12, 1 + 1e-9, 1 + 1e-6, 1.1, 1.5, 2.0, 3.0):
-        k = f * _SERIES_PHI / ls
+        k = f * SERIES_PHI / ls
         x = fk([[0.0, ls, 0.0]], [k], [0.0])[0, 0]
         ref = 2 * np.sin(LD(k) * LD(ls) / 2) ** 2 / LD(k)
         errs.append(float(abs((LD(x) - ref) / ref)))
@@ -449,7 +449,7 @@ def test_kernel_matches_numpy_reference(m):
     kappa[rng.random((N, m)) < 0.1] = 0.0
     near = rng.random((N, m)) < 0.05  # around the series switch
     ls_safe = np.where(lengths[:, 1] > 0, lengths[:, 1], 1.0)
-    kappa[near] = (_SERIES_PHI / ls_safe * rng.uniform(0.5, 1.5, (N, m)))[near]
+    kappa[near] = (SERIES_PHI / ls_safe * rng.uniform(0.5, 1.5, (N, m)))[near]
     theta = rng.uniform(0, TWO_PI, (N, m))
     tips = fk(lengths, kappa, theta, r, t, n)
     assert tips.shape == (N, 3)
@@ -512,7 +512,7 @@ def test_jacobian_matches_finite_differences():
         kappa = rng.uniform(-0.2, 0.2, m)
         kappa[rng.random(m) < 0.3] = 0.0
         if j % 5 == 0 and lengths[0, 1] > 0:
-            kappa[0] = _SERIES_PHI / lengths[0, 1] * rng.choice([0.99, 1.01, -0.99, -1.01])
+            kappa[0] = SERIES_PHI / lengths[0, 1] * rng.choice([0.99, 1.01, -0.99, -1.01])
         tip, jac = jacobian(lengths, kappa, theta, r, t, n)
         np.testing.assert_allclose(tip, fk(lengths, kappa, theta, r, t, n)[0], rtol=0, atol=1e-12)
         fd = np.empty_like(jac)

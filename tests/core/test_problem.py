@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from core.problem import Problem, Robot
-from core.problems import GENERATIONS, NAMES, builtin
+from core.problem.builtins import GENERATIONS, NAMES, builtin
 from core.workspace import Workspace
 
 ROBOT = dict(
@@ -117,7 +117,7 @@ def test_longest_mobile_platform_robot_reaches_everything_and_shortest_nothing()
 def test_torque_objective_improves_on_the_reaching_configurations():
     """Each point's least torque is at most the torque of the configuration that reached it,
     and the objective is their sum (N m)."""
-    from core.statics import tip_and_torques, torque_objective
+    from core.torque import tip_and_torques, torque_objective
 
     p = builtin("spot_welding")
     x = np.array(p.default_design)

@@ -190,8 +190,9 @@ def test_bad_mode_and_r_min():
 
 def test_fk_hits_kernel_matches_numpy_binning(box):
     """First sample per cell and per target, from forward's tips binned with numpy."""
-    from core.reachability import MARGIN, PLAIN, _grid, fk_hits
-    from core.sampling import samples
+    from core.kinematics import samples
+    from core.reachability import MARGIN, PLAIN, fk_hits
+    from core.reachability.hybrid import _grid
 
     s = samples(1, R_MIN, 30_013, "uniform")  # not a multiple of the kernel's block
     lut, origin, pitch = _grid(box)

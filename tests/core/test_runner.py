@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from core.optim import ALGORITHMS, DEFAULT_ALGORITHM
-from core.problems import builtin
-from core.runner import LocalEvaluator, Run, Settings, run_local
+from core.problem.builtins import builtin
+from core.run import LocalEvaluator, Run, Settings, run_local
 from core.spec import ProblemSpec
 
 
@@ -130,7 +130,7 @@ def test_settings_for_problem_given_then_suggested_then_defaults():
 
 
 def test_warm_up_evaluates_both_objectives():
-    from core.runner import warm_up
+    from core.run import warm_up
 
     assert warm_up() >= 0.0
 

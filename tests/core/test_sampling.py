@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from core.sampling import CHUNK, iter_samples, samples
+from core.kinematics import CHUNK, iter_samples, samples
 
 R_MIN = (10.22, 8.3, 8.3)
 

@@ -13,11 +13,10 @@ import pydantic
 import pytest
 import trimesh
 
-from core.objectives import OBJECTIVES
 from core.optim import DEFAULT_ALGORITHM
-from core.problem import Robot
-from core.problems import GENERATIONS, NAMES, builtin
-from core.runner import Settings
+from core.problem import OBJECTIVES, Robot
+from core.problem.builtins import GENERATIONS, NAMES, builtin
+from core.run import Settings
 from core.spec import (
     LengthSpec,
     Objective,
@@ -657,7 +656,7 @@ def test_the_placement_block_places_points_scale_rotate_translate():
 def test_a_mesh_file_in_mm_with_a_pose(tmp_path):
     from cad_files import obj_text
 
-    from core.problems import DATA
+    from core.problem.builtins import DATA
     from core.workspace import from_stl
 
     mesh = trimesh.load(DATA / "mobile_platform.stl", process=True)

@@ -8,8 +8,8 @@ import pydantic
 import pytest
 
 from core.constraints import Obstacles
-from core.problems import builtin, constraints
-from core.problems.geometry import through_hatch_bulkhead
+from core.problem.builtins import builtin, constraints
+from core.problem.builtins.geometry import through_hatch_bulkhead
 from core.spec import ProblemSpec, format_validation_error, load_spec
 
 ROBOT = {"joints": [{"base": 5, "spine": [5, 30], "top": 5, "r_min": 10}]}
@@ -88,7 +88,7 @@ def test_obstacles_build_and_are_checked_against_the_base(tmp_path):
         spec(clearance=2.0).to_problem()
     # an STL file next to the spec, by a relative path; refused where paths are
     (tmp_path / "wall.stl").write_bytes(
-        __import__("core.problems.geometry", fromlist=["stl_bytes"]).stl_bytes(
+        __import__("core.problem.builtins.geometry", fromlist=["stl_bytes"]).stl_bytes(
             through_hatch_bulkhead()
         )
     )
@@ -107,7 +107,7 @@ def test_obstacles_build_and_are_checked_against_the_base(tmp_path):
 def test_obstacles_take_the_placement_block(tmp_path):
     from cad_files import obj_text
 
-    from core.problems import obstacle_mesh
+    from core.problem.builtins import obstacle_mesh
 
     # a 50 x 100 x 100 mm crate at its own corner, as OBJ; moved 3 cm up the x axis
     crate = trimesh_box([0, 0, 0], [50, 100, 100])
@@ -246,7 +246,7 @@ def test_readme_constraint_example_is_valid(tmp_path):
 
     import yaml
 
-    from core.problems.geometry import stl_bytes
+    from core.problem.builtins.geometry import stl_bytes
     from core.spec import ProblemSpec
 
     readme = (Path(__file__).parents[2] / "README.md").read_text()

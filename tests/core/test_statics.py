@@ -1,4 +1,5 @@
-"""Tests of core.statics: joint centroids, gravity torques at joint bases and their Jacobian."""
+"""Tests of core.torque.statics: joint centroids, gravity torques at joint bases and their
+Jacobian."""
 
 from __future__ import annotations
 
@@ -7,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from core import kinematics, statics
+from core.kinematics import fk as kinematics
+from core.torque import statics
 
 G = 9.81
 SPOT_LENGTHS = np.array([[20.0, 30.0, 0.0], [15.0, 25.0, 0.0], [10.0, 25.0, 50.0]])

@@ -9,8 +9,8 @@ import pytest
 from scipy import stats
 
 from core.optim import DEFAULT_ALGORITHM
-from core.problems import builtin
-from core.study import STUDY_ALGORITHMS, fingerprint, study
+from core.problem.builtins import builtin
+from core.run.study import STUDY_ALGORITHMS, fingerprint, study
 
 ALGS = ["eda", DEFAULT_ALGORITHM, "pymoo-de"]
 

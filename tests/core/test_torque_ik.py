@@ -1,4 +1,4 @@
-"""Tests of core.torque_ik: torque-minimising IK, fast solver against scipy's trust-constr."""
+"""Tests of core.torque.solve: torque-minimising IK, fast solver against scipy's trust-constr."""
 
 from __future__ import annotations
 
@@ -9,8 +9,11 @@ import numpy as np
 import pytest
 from scipy.linalg import null_space
 
-from core import kinematics, statics, torque_ik, torque_reference
 from core.ik import IKSolution
+from core.kinematics import fk as kinematics
+from core.torque import reference as torque_reference
+from core.torque import solve as torque_ik
+from core.torque import statics
 
 SPOT_LENGTHS = np.array([[20.0, 30.0, 0.0], [15.0, 25.0, 0.0], [10.0, 25.0, 50.0]])
 SPOT_RMIN = np.array([10.22, 8.3, 8.3])
@@ -265,7 +268,7 @@ def test_input_validation():
 
 
 def test_kernels_refuse_arrays_that_disagree_and_survive_extreme_values():
-    from core.torque_kernels import nearest_kernel, solve_batch_kernel
+    from core.torque.kernels import nearest_kernel, solve_batch_kernel
 
     kmax, masses, g = 1 / SPOT_RMIN, np.ones(3), np.array([0.0, 0.0, -9.81])
     tg, seeds = SPOT_TARGETS[:2], np.zeros((2, 3, 6))

@@ -11,7 +11,7 @@ import pytest
 import trimesh
 from cad_files import CORRUPT_MESSAGES, copies, corrupt, obj_text, step_text
 
-from core.problems import DATA, geometry
+from core.problem.builtins import DATA, geometry
 from core.workspace import (
     GRID_MARGIN,
     MAX_CELLS,
@@ -631,7 +631,7 @@ def test_stacked_slabs_that_cost_minutes_to_voxelise_are_refused_at_once():
 
 
 def test_margin_matches_reachability():
-    from core import reachability
+    from core.reachability import hybrid as reachability
 
     assert reachability.MARGIN <= GRID_MARGIN
 

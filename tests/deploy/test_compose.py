@@ -33,7 +33,7 @@ from compose_harness import (
 )
 from support import free_port
 
-from core.runner import LocalEvaluator, Run, run_local
+from core.run import LocalEvaluator, Run, run_local
 from core.spec import ProblemSpec
 from worker.jobs import job_settings
 

@@ -12,8 +12,8 @@ import pytest
 from service_harness import ALICE, BOB
 
 from core.optim import ALGORITHMS, DEFAULT_ALGORITHM
-from core.problems import builtin
-from core.runner import LocalEvaluator, Run, run_local
+from core.problem.builtins import builtin
+from core.run import LocalEvaluator, Run, run_local
 from core.spec import ProblemSpec
 from worker.jobs import job_settings
 from worker.store import JobStore

@@ -17,7 +17,7 @@ import pytest
 
 from api.local import Service
 from core.optim import ALGORITHMS, DEFAULT_ALGORITHM
-from core.runner import warm_up
+from core.run import warm_up
 
 CHROMIUM = Path("/usr/bin/chromium")
 if not CHROMIUM.exists():

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import redis
 
-from core.problems import builtin
-from core.runner import LocalEvaluator, Run, run_local
+from core.problem.builtins import builtin
+from core.run import LocalEvaluator, Run, run_local
 from core.spec import ProblemSpec
 from worker import engine
 from worker.jobs import job_settings

@@ -38,7 +38,7 @@ function csvCell(v) {
   return /[",\n]/.test(s) ? `"${s.replace(/"/g, '""')}"` : s;
 }
 
-/** history.csv as core.report writes it: one row per generation, best_<name> columns. */
+/** history.csv as core.run.report writes it: one row per generation, best_<name> columns. */
 export function historyCsv(history, names) {
   const n = names.length || Math.max(0, ...history.map((h) => (h.best_x ? h.best_x.length : 0)));
   const cols = names.length ? names : Array.from({ length: n }, (_, i) => `x${i + 1}`);

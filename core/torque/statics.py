@@ -30,7 +30,7 @@ DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
 
 # Below this |phi| the centroid and derivative terms use Taylor series (truncation < 1e-16);
 # above it the closed forms lose at most ~1e-12 relative to cancellation.
-_SERIES_PHI = 0.05
+SERIES_PHI = 0.05
 
 # Workspace columns per joint row (rows 0..m-1; row m holds the tip in columns 0:3).
 _RB, _T, _N, _B, _E, _DE, _C, _DC, _S, _M, _V = 0, 3, 6, 9, 12, 15, 18, 21, 24, 27, 28
@@ -50,7 +50,7 @@ def arc_centroid_terms(phi: float) -> tuple[float, float, float, float]:
     t (1 - cos phi) / (kappa phi) + n (1 - sin(phi) / phi) / kappa, and its kappa-derivative is
     l_s^2 (f'(phi) t + g'(phi) n).
     """
-    if abs(phi) < _SERIES_PHI:
+    if abs(phi) < SERIES_PHI:
         p2 = phi * phi
         f = 0.5 - p2 / 24.0 + p2 * p2 / 720.0 - p2 * p2 * p2 / 40320.0
         df = phi * (-1.0 / 12.0 + p2 / 180.0 - p2 * p2 / 6720.0)

@@ -1,6 +1,6 @@
 """The reference torque IK: scipy's trust-constr (the paper's solver) on the fast solver's problem.
 
-Slow and thorough; tests and ``crdesign bench`` measure core.torque_ik against it.
+Slow and thorough; tests and ``crdesign bench`` measure core.torque.solve against it.
 """
 
 from __future__ import annotations
@@ -10,9 +10,10 @@ import time
 import numpy as np
 from scipy.optimize import BFGS, Bounds, NonlinearConstraint, minimize
 
-from core import kinematics, statics
-from core.statics import tip_torques_jac_kernel
-from core.torque_ik import TorqueIKResult, prepare, result_from_q
+from core.kinematics import fk as kinematics
+from core.torque import statics
+from core.torque.solve import TorqueIKResult, prepare, result_from_q
+from core.torque.statics import tip_torques_jac_kernel
 
 
 def min_torque_ik_reference(
@@ -33,7 +34,7 @@ def min_torque_ik_reference(
 ) -> TorqueIKResult:
     """Reference torque IK with scipy's trust-constr (the paper's solver); same I/O as
     :func:`min_torque_ik` (statics_args: its payload, joint_masses and gravity, which
-    core.torque_ik.prepare takes).
+    core.torque.solve.prepare takes).
 
     Per target and seed: minimise h(q) (analytic gradient) s.t. tip(q) = p (NonlinearConstraint
     with the analytic Jacobian from kinematics.tip_and_jacobian) and |kappa_i| <= 1/R_min,i

@@ -27,7 +27,7 @@ import numpy as np
 from numba import njit
 
 from core.constraints import Obstacles, config_clear, no_geometry, tip_tangents
-from core.ik import (
+from core.ik.position import (
     IKSolution,
     _box_gap,
     _done,

@@ -32,8 +32,15 @@ from scipy.spatial import cKDTree
 
 from core.constraints import config_clear, no_geometry
 from core.ik import position_ik
-from core.kinematics import BLOCK, check_lengths, check_r_min, forward_from, tips_block
-from core.sampling import iter_samples, samples
+from core.kinematics import (
+    BLOCK,
+    check_lengths,
+    check_r_min,
+    forward_from,
+    iter_samples,
+    samples,
+    tips_block,
+)
 
 if TYPE_CHECKING:
     from core.workspace import Workspace
@@ -193,7 +200,7 @@ def fk_hits(
     cell_sample : (gx, gy, gz, bins) first sample whose tip is in each cell (and, with
     bins 6, whose tip tangent points into each sextant); -1 means none yet. Sample q of this
     chunk has the global index offset + q.
-    Task constraints (core.constrained; PLAIN for none): oriented, dirs (K, 3) target
+    Task constraints (core.reachability.constrained; PLAIN for none): oriented, dirs (K, 3) target
     directions and cos_max: a hit must also have its tip tangent t with t . d >= cos_max;
     has_obst, geo, clearance, spacing (see constraints.config_clear): a sample is recorded
     only if its centre line is clear, checked only when it would be recorded. The tips and
@@ -301,8 +308,8 @@ def in_target(ws: Workspace, tips: np.ndarray, targets: np.ndarray, eps: float) 
 class PositionTask:
     """The parts of :func:`estimate` a problem without task constraints plugs in: the plain
     FK-and-bin pass, every certificate replayed by the tip alone, IK seeds nearest in position
-    and the position IK of core.ik. core.constrained's ConstrainedTask has the same methods
-    for approach directions and obstacles."""
+    and the position IK of core.ik. core.reachability.constrained's ConstrainedTask has the
+    same methods for approach directions and obstacles."""
 
     kernel_args = PLAIN  # fk_hits's task arguments
 
@@ -369,7 +376,7 @@ def estimate(
     fractions (the paper band [0.90, 0.95)); eps : cm, IK tolerance; seed : the problem's
     common-random-number seed. allow_estimate : False keeps the count exact even where the
     mode would estimate it far below alpha (the torque objective needs every target's IK).
-    task : what a target's reach means beyond its tip position (core.constrained's
+    task : what a target's reach means beyond its tip position (core.reachability.constrained's
     ConstrainedTask for approach directions and obstacles).
     """
     if mode not in MODES:

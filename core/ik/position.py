@@ -14,7 +14,7 @@ the cube (aiming at a slightly smaller one so that the tip ends strictly inside)
 what an FK sample landing in the cube shows too. A cube whose centre lies just beyond the
 robot's reach can then be reached by IK exactly as it can by sampling.
 
-The torque-minimising solvers live in core.torque_ik.
+The torque-minimising solvers live in core.torque.solve.
 """
 
 from __future__ import annotations

@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit
 
 from core.kinematics import tip_and_jacobian_into
-from core.statics import WS_COLS, tip_torques_jac_kernel, tip_torques_kernel
+from core.torque.statics import WS_COLS, tip_torques_jac_kernel, tip_torques_kernel
 
 # |kappa| within this fraction of 1/R_min counts as on the bound
 BOUND_REL = 1e-12

@@ -19,12 +19,11 @@ from typing import Any
 
 import numpy as np
 
-from core.kinematics import base_frame, forward, tips_kernel
+from core.kinematics import base_frame, forward, samples, tips_kernel
 from core.optim import DEFAULT_ALGORITHM
 from core.problem import Evaluation, Problem
-from core.problems import builtin
+from core.problem.builtins import builtin
 from core.reachability import MODES, Reachability, in_target
-from core.sampling import samples
 
 # lengths proportions of designs to scale towards the feasibility boundary (l_b1 .. l_t3)
 DIRECTIONS = (
@@ -102,8 +101,8 @@ def boundary_designs(problem: Problem, count: int, progress: bool) -> list[np.nd
 
 
 def torque_figures(progress: bool) -> dict[str, float]:
-    from core.torque_ik import min_torque_ik
-    from core.torque_reference import min_torque_ik_reference
+    from core.torque import min_torque_ik
+    from core.torque.reference import min_torque_ik_reference
 
     p = builtin("spot_welding")
     rb = p.robot
@@ -207,8 +206,8 @@ def run_figures(
     evaluations there were and the share below alpha - retry_band (those fast mode may
     estimate, where the objective allows it: the torque objective never is), the best
     design's objective (run_<key>_<best>) and whether its evaluation is exact."""
-    from core.report import best_evaluation
-    from core.runner import LocalEvaluator, Run, Settings, run_local, warm_up
+    from core.run.report import best_evaluation
+    from core.run.runner import LocalEvaluator, Run, Settings, run_local, warm_up
 
     p = builtin(problem)
     warm_up()

@@ -10,7 +10,7 @@ from pathlib import Path
 import trimesh
 
 from core.constraints import Approach, Obstacle, Obstacles, TaskConstraints
-from core.problem import Problem, Robot
+from core.problem.problem import Problem, Robot
 from core.workspace import Workspace
 
 DATA = Path(__file__).parent / "data"
@@ -66,7 +66,7 @@ def workspace(name: str) -> Workspace:
 @cache
 def constraints(name: str) -> TaskConstraints | None:
     """The built-in problem's task constraints (None for the paper's three), built once."""
-    from core.problems.geometry import SPOT_WELDING_MAX_ANGLE, spot_welding_normal
+    from core.problem.builtins.geometry import SPOT_WELDING_MAX_ANGLE, spot_welding_normal
 
     if name == "spot_welding_oriented":
         n = workspace(name).n_targets
@@ -79,13 +79,13 @@ def constraints(name: str) -> TaskConstraints | None:
 
 def obstacle_mesh(name: str) -> trimesh.Trimesh:
     """A shipped obstacle mesh by name (one of OBSTACLES), cm."""
-    from core.workspace import _parse_stl
+    from core.workspace import parse_stl
 
     if name not in OBSTACLES:
         raise ValueError(
             f"unknown built-in obstacle {name!r}; choose one of {', '.join(OBSTACLES)}"
         )
-    vertices, faces = _parse_stl((DATA / "through_hatch_bulkhead.stl").read_bytes())
+    vertices, faces = parse_stl((DATA / "through_hatch_bulkhead.stl").read_bytes())
     return trimesh.Trimesh(vertices=vertices, faces=faces, process=True)
 
 

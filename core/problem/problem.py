@@ -10,8 +10,8 @@ import numpy as np
 
 from core.constraints import TaskConstraints
 from core.kinematics import base_frame
-from core.objectives import DEFAULT_OBJECTIVE, objective_kind
 from core.optim.base import penalty_fitness
+from core.problem.objectives import DEFAULT_OBJECTIVE, objective_kind
 from core.reachability import MODES, Reachability, estimate
 from core.workspace import Workspace
 
@@ -153,7 +153,7 @@ class Problem:
     default_design : (n_free,) cm, the design to evaluate when none is given (default: the
     middle of the bounds). constraints : approach directions and obstacles (docs/METHOD.md,
     "Task constraints"), or None. How a run searches (population, generations, ...) is not
-    part of the problem: see core.runner.Settings."""
+    part of the problem: see core.run.Settings."""
 
     name: str
     robot: Robot
@@ -214,10 +214,9 @@ class Problem:
         target) and the nearest samples of a fixed pool. A target only the position IK
         reached keeps its certificate's torque; one nobody reached is costed at the closest
         configuration found, so dropping a hard target cannot lower the objective. With task
-        constraints every pose keeps them (core.constrained.keep_constraints).
+        constraints every pose keeps them (core.reachability.constrained.keep_constraints).
         """
-        from core.statics import tip_and_torques, torque_objective
-        from core.torque_ik import default_seeds, min_torque_ik
+        from core.torque import default_seeds, min_torque_ik, tip_and_torques, torque_objective
 
         rb = self.robot
         frame0 = rb.frame0
@@ -233,7 +232,7 @@ class Problem:
             payload=rb.payload, joint_masses=rb.masses, gravity=rb.gravity, eps=self.epsilon,
         )  # fmt: skip
         if self.constraints is not None:
-            from core.constrained import keep_constraints
+            from core.reachability import keep_constraints
 
             res = keep_constraints(res, reach, lengths, rb, pts, self.constraints, self.epsilon)
         cost = res.cost.copy()
@@ -272,7 +271,7 @@ class Problem:
         )
         cheap = objective_kind(self.objective).vectorised
         if self.constraints is not None:
-            from core.constrained import ConstrainedTask
+            from core.reachability import ConstrainedTask
 
             kw["task"] = ConstrainedTask(self.constraints, self.workspace)
         # the torque objective runs IK on every target anyway: its count stays exact

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from core.problem import Problem, Robot
+from core.problem.problem import Problem, Robot
 from core.workspace import (
     MAX_POINTS,
     MAX_VOXELS,

@@ -1,8 +1,8 @@
 """Torque-minimising inverse kinematics (paper Eq. opt): the Python API over the compiled solver.
 
 Per target, the configuration that reaches it with the least static joint torque,
-1/2 sum_i ||tau_i||^2, within the curvature bounds; the solver is in core.torque_kernels and
-scipy's trust-constr reference in core.torque_reference. Results are canonical (kappa >= 0,
+1/2 sum_i ||tau_i||^2, within the curvature bounds; the solver is in core.torque.kernels and
+scipy's trust-constr reference in core.torque.reference. Results are canonical (kappa >= 0,
 theta in [0, 2 pi)).
 """
 
@@ -14,10 +14,11 @@ from functools import lru_cache
 
 import numpy as np
 
-from core import kinematics, statics
 from core.ik import IKSolution
-from core.statics import DEFAULT_GRAVITY
-from core.torque_kernels import nearest_kernel, solve_batch_kernel
+from core.kinematics import fk as kinematics
+from core.torque import statics
+from core.torque.kernels import nearest_kernel, solve_batch_kernel
+from core.torque.statics import DEFAULT_GRAVITY
 
 # Iterates count as on the manifold below this tip error (cm).
 TOL_ON_TARGET = 1e-9

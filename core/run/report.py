@@ -11,9 +11,8 @@ from typing import Any
 import numpy as np
 
 from core.kinematics import centerline
-from core.objectives import objective_kind
-from core.problem import Evaluation, Problem
-from core.runner import Run
+from core.problem import Evaluation, Problem, objective_kind
+from core.run.runner import Run
 
 
 def best_evaluation(run: Run) -> Evaluation | None:

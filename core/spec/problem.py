@@ -29,7 +29,6 @@ from pydantic import (
 from pydantic.json_schema import JsonSchemaValue
 from pydantic_core import CoreSchema
 
-from core import problems
 from core.constraints import (
     DEFAULT_CLEARANCE,
     MAX_OBSTACLES,
@@ -39,9 +38,8 @@ from core.constraints import (
     TaskConstraints,
 )
 from core.kinematics import base_frame
-from core.objectives import DEFAULT_OBJECTIVE, ObjectiveName
-from core.preview import check_reachable
-from core.problem import PARTS, Problem, Robot
+from core.problem import DEFAULT_OBJECTIVE, PARTS, ObjectiveName, Problem, Robot, check_reachable
+from core.problem import builtins as problems
 from core.workspace import (
     DEFAULT_PITCH,
     MAX_ANGLE,
@@ -56,7 +54,7 @@ from core.workspace import (
     UNITS,
     Placement,
     Workspace,
-    _check_coords,
+    check_coords,
     euler_xyz,
     from_file,
     from_geometry,
@@ -332,7 +330,7 @@ class ObstacleSpec(PlacementSpec):
                 mesh, label = self.box.mesh(), "box"
             if not placement.is_identity:
                 vertices = placement.apply(mesh.vertices)
-                _check_coords(vertices, "obstacle vertex")
+                check_coords(vertices, "obstacle vertex")
                 mesh = trimesh.Trimesh(vertices=vertices, faces=mesh.faces, process=False)
             return Obstacle(mesh, self.label or label)
         if self.id is not None:
@@ -937,7 +935,7 @@ class ProblemSpec(_Spec):
 
     @classmethod
     def builtin(cls, name: str, seed: int = 0) -> ProblemSpec:
-        """The spec equivalent to core.problems.builtin(name, seed)."""
+        """The spec equivalent to core.problem.builtins.builtin(name, seed)."""
         p = problems.builtin(name, seed=seed)
         tc = p.constraints
         ap, obs = (None, None) if tc is None else (tc.approach, tc.obstacles)

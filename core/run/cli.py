@@ -34,9 +34,9 @@ def cmd_optimize(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from core.objectives import objective_kind
-    from core.report import write_report
-    from core.runner import LocalEvaluator, Run, Settings, run_local
+    from core.problem import objective_kind
+    from core.run.report import write_report
+    from core.run.runner import LocalEvaluator, Run, Settings, run_local
 
     try:
         spec = _spec(args.problem)
@@ -95,7 +95,7 @@ def cmd_optimize(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from core.objectives import objective_kind
+    from core.problem import objective_kind
 
     try:
         problem = _problem(args.problem)
@@ -142,8 +142,8 @@ def cmd_study(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from core.optim import ALGORITHMS
-    from core.runner import Settings
-    from core.study import study
+    from core.run.runner import Settings
+    from core.run.study import study
 
     algorithms = [a.strip() for a in args.algorithms.split(",") if a.strip()]
     bad = [a for a in algorithms if a not in ALGORITHMS]
@@ -216,9 +216,9 @@ def cmd_workspace(args: argparse.Namespace) -> int:
 
     from pydantic import ValidationError
 
-    from core import problems
-    from core.preview import summary
-    from core.report import plot_workspace
+    from core.problem import builtins as problems
+    from core.problem import summary
+    from core.run.report import plot_workspace
     from core.spec import format_validation_error
     from core.workspace import (
         DEFAULT_PITCH,
@@ -316,7 +316,7 @@ def _print_summary(info: dict[str, Any]) -> None:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from core.bench import run
+    from core.run.bench import run
 
     print(json.dumps(run(quick=args.quick, progress=not args.no_progress), indent=2))
     return 0
@@ -326,7 +326,7 @@ def add_run_options(o: argparse.ArgumentParser) -> None:
     """The run settings shared by optimize and submit."""
     from core.optim import ALGORITHMS, DEFAULT_ALGORITHM, DEFAULT_POPULATION
     from core.reachability import MODES
-    from core.runner import DEFAULT_GENERATIONS, DEFAULT_MODE
+    from core.run.runner import DEFAULT_GENERATIONS, DEFAULT_MODE
 
     o.add_argument("--algorithm", choices=list(ALGORITHMS), help=f"default {DEFAULT_ALGORITHM}")
     o.add_argument(
@@ -344,7 +344,7 @@ def add_commands(sub) -> None:
     """The in-process commands (the service adds its own next to them)."""
     from core.optim import ALGORITHMS
     from core.reachability import MODES
-    from core.study import STUDY_ALGORITHMS
+    from core.run.study import STUDY_ALGORITHMS
 
     o = sub.add_parser("optimize", help="optimise a design in-process and write a report")
     o.add_argument("problem", help="built-in problem name or problem spec file (YAML/JSON)")

@@ -25,11 +25,10 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from core.objectives import objective_kind
 from core.optim import ALGORITHMS, DEFAULT_ALGORITHM, best_feasible_index
-from core.problem import Problem
-from core.report import plot_convergence
-from core.runner import LocalEvaluator, Run, Settings, run_local
+from core.problem import Problem, objective_kind
+from core.run.report import plot_convergence
+from core.run.runner import LocalEvaluator, Run, Settings, run_local
 
 # what `crdesign study` compares by default: the default, the paper's two and the peers
 STUDY_ALGORITHMS = tuple(

@@ -125,7 +125,7 @@ class Workspace:
         object.__setattr__(self, "shape", tuple(int(s) for s in self.shape))
         # every way in (constructors, a stored workspace) meets the same limits
         _check_pitch(self.pitch)
-        _check_coords(pts, "target")
+        check_coords(pts, "target")
         _check_cells([float(n) for n in self.shape], self.pitch, MAX_CELLS, "workspace")
         bounds = np.stack([pts.min(axis=0), pts.max(axis=0)])
         bounds.setflags(write=False)
@@ -478,7 +478,7 @@ def read_file(
             directions = _unit_directions(table[:, 3:]) @ np.asarray(placement.rotation).T
         return Geometry(fmt, name, points, None, units, placement, directions)
     if fmt == "stl":
-        vertices, faces = _parse_stl(data)
+        vertices, faces = parse_stl(data)
     else:
         vertices, faces = _load_with_trimesh(data, fmt)
     if not np.all(np.isfinite(vertices)):
@@ -486,7 +486,7 @@ def read_file(
     if len(faces) and (faces.min() < 0 or faces.max() >= len(vertices)):
         raise ValueError(f"not a valid {FORMATS[fmt]} file: a face refers to a missing vertex")
     if placement.is_identity:
-        _check_coords(vertices, "mesh vertex")
+        check_coords(vertices, "mesh vertex")
     # Files may store every triangle with its own vertices (STL always does): merge them,
     # in the file's own numbers, to recover the topology.
     merged = trimesh.Trimesh(vertices=vertices, faces=faces, process=True)
@@ -755,7 +755,7 @@ def _closed_volume(
         raise ValueError("mesh has non-finite vertex coordinates (NaN or inf)")
     used = np.unique(faces)
     try:
-        _check_coords(vertices[used], "mesh vertex")
+        check_coords(vertices[used], "mesh vertex")
     except ValueError as exc:
         size = vertices[used].max(axis=0) - vertices[used].min(axis=0)
         raise ValueError(f"{exc}{units_hint(size, units or DEFAULT_UNITS, fmt)}") from None
@@ -893,7 +893,7 @@ def from_points(
         raise ValueError(f"too many points: {len(pts)} exceed the limit of {max_points}")
     if placement is not None and not placement.is_identity:
         pts = placement.apply(pts)
-    _check_coords(pts, "point")
+    check_coords(pts, "point")
     origin = pts.min(axis=0) - 0.5 * pitch
     # Cells [origin + i * pitch, origin + (i + 1) * pitch) covering every point; counted in
     # floats and checked before any integer grid exists.
@@ -925,7 +925,7 @@ def _check_pitch(pitch: float) -> None:
         raise ValueError(f"pitch must lie in [{MIN_PITCH:g}, {MAX_PITCH:g}] cm (got {pitch!r})")
 
 
-def _check_coords(xyz: np.ndarray, what: str) -> None:
+def check_coords(xyz: np.ndarray, what: str) -> None:
     """Every coordinate within +-MAX_COORD cm (the caller has checked they are finite)."""
     if xyz.size and not float(np.abs(xyz).max()) <= MAX_COORD:
         raise ValueError(
@@ -977,7 +977,7 @@ def column_tests(
     return float(np.prod(np.maximum(last - first, 0.0), axis=1).sum())
 
 
-def _parse_stl(data: bytes) -> tuple[np.ndarray, np.ndarray]:
+def parse_stl(data: bytes) -> tuple[np.ndarray, np.ndarray]:
     """(V, 3) float64 vertices and (F, 3) int64 faces of a binary or ASCII STL."""
     n = int.from_bytes(data[80:84], "little") if len(data) >= 84 else -1
     # Binary STL: the triangle count in the header matches the file size exactly.

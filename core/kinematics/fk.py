@@ -25,7 +25,7 @@ from numba import njit
 
 # Below this |phi| = |kappa * l_s| the arc terms use their Taylor series; at phi = 0 they are
 # exactly (l_s, 0), the straight limit, with no division.
-_SERIES_PHI = 1e-3
+SERIES_PHI = 1e-3
 # the derivative formulas cancel more (a division by phi^2): their series reach further
 _DERIV_SERIES_PHI = 0.05
 
@@ -121,7 +121,7 @@ def arc_terms(kappa: float, ls: float) -> tuple[float, float, float, float]:
     c, s, omc = half_angle_terms(phi)
     p2 = phi * phi
     inv = 1.0 / kappa if kappa != 0.0 else 0.0
-    small = abs(phi) < _SERIES_PHI
+    small = abs(phi) < SERIES_PHI
     sk = ls * (1.0 - p2 / 6.0 * (1.0 - p2 / 20.0)) if small else s * inv
     ck = ls * phi * (0.5 - p2 / 24.0 * (1.0 - p2 / 30.0)) if small else omc * inv
     return c, s, sk, ck
@@ -149,7 +149,7 @@ def arc_terms_and_derivs(kappa: float, ls: float):
     c, s, omc = half_angle_terms(phi)
     p2 = phi * phi
     l2 = ls * ls
-    if abs(phi) < _SERIES_PHI:
+    if abs(phi) < SERIES_PHI:
         sk = ls * (1.0 - p2 / 6.0 * (1.0 - p2 / 20.0))
         ck = ls * phi * (0.5 - p2 / 24.0 * (1.0 - p2 / 30.0))
     else:

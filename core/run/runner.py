@@ -22,11 +22,10 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from core.objectives import OBJECTIVES, objective_kind
 from core.optim import ALGORITHMS, DEFAULT_ALGORITHM, DEFAULT_POPULATION, best_feasible_index
 from core.optim import make as make_optimizer
 from core.optim.base import Optimizer
-from core.problem import Problem
+from core.problem import OBJECTIVES, Problem, objective_kind
 from core.reachability import MODES
 
 if TYPE_CHECKING:

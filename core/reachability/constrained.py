@@ -23,12 +23,12 @@ from core.constraints import (
     centerline_points,
     no_geometry,
 )
-from core.oriented_ik import WEIGHT, constrained_ik
-from core.reachability import PositionTask, Reachability, estimate
+from core.ik import WEIGHT, constrained_ik
+from core.reachability.hybrid import PositionTask, Reachability, estimate
 
 if TYPE_CHECKING:
     from core.problem import Robot
-    from core.torque_ik import TorqueIKResult
+    from core.torque import TorqueIKResult
     from core.workspace import Workspace
 
 SEED_CELL_LIMIT = 2**25  # cells x direction bins of the seed table (8 bytes each)
@@ -108,7 +108,7 @@ def keep_constraints(
     its reachability certificate has the lower torque; with neither, it is not reached.
     Every configuration returned as a success passes the exact replay.
     """
-    from core.statics import tip_and_torques, torque_objective
+    from core.torque import tip_and_torques, torque_objective
 
     frame0 = robot.frame0
     idx = np.flatnonzero(res.success)

@@ -1,0 +1,14 @@
+"""Inverse kinematics: the tip onto a target cell by position (position) and by position and
+approach direction with obstacle clearance (oriented)."""
+
+from .oriented import WEIGHT, OrientedIKSolution, constrained_ik, tip_tangent_jacobian_into
+from .position import IKSolution, position_ik
+
+__all__ = [
+    "WEIGHT",
+    "IKSolution",
+    "OrientedIKSolution",
+    "constrained_ik",
+    "position_ik",
+    "tip_tangent_jacobian_into",
+]
