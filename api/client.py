@@ -52,7 +52,7 @@ def job_request(
     names (its workspace's, its obstacles') is uploaded first and named by its id, with the
     file's placement block kept. population and generations left out take the problem's
     defaults on the server."""
-    from core.problems import NAMES
+    from core.problem.builtins import NAMES
     from core.spec import ProblemSpec, load_spec
 
     if problem in NAMES:

@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from core.optim import DEFAULT_ALGORITHM
-from core.problems import builtin
+from core.problem.builtins import builtin
 
 # the console script pyproject.toml installs next to this interpreter (./dev installs it)
 CRDESIGN = Path(sys.executable).with_name("crdesign")
@@ -128,7 +128,7 @@ def test_optimize_constrained_builtins_end_to_end(tmp_path, name):
         assert len(view["directions"]) == 32 and view["obstacles"] == []
 
 
-BRACKET = Path(__file__).parents[2] / "core" / "problems" / "data" / "bracket.yaml"
+BRACKET = Path(__file__).parents[2] / "core" / "problem" / "builtins" / "data" / "bracket.yaml"
 BRACKET_STL = BRACKET.with_name("bracket_mm.stl")
 PLACED = ["--units", "mm", "--rotate", "0,0,90", "--translate", "60,5,-9", "--pitch", "1"]
 
@@ -238,7 +238,7 @@ def test_a_vector_option_may_start_with_a_minus_sign(tmp_path):
     p = crdesign("workspace", "mobile_platform", "--json", "--out", str(out))
     ref = json.loads(p.stdout)
     moved = tmp_path / "moved.png"
-    stl = str(Path(__file__).resolve().parents[2] / "core/problems/data/mobile_platform.stl")
+    stl = str(BRACKET.with_name("mobile_platform.stl"))
     p = crdesign("workspace", stl, "--translate", "-10,45,-15", "--rotate", "-90,0,0",
                  "--json", "--out", str(moved))  # fmt: skip
     info = json.loads(p.stdout)
@@ -311,14 +311,14 @@ def test_a_slow_kernel_load_is_announced_as_a_compilation(monkeypatch, capsys):
     at 0 %; a cached load (well under the notice's delay) says nothing."""
     import time
 
-    import core.runner
-    from core.cli import COMPILE_NOTICE_S, _load_kernels
+    import core.run.runner
+    from core.run.cli import COMPILE_NOTICE_S, _load_kernels
 
-    monkeypatch.setattr(core.runner, "warm_up", lambda: time.sleep(COMPILE_NOTICE_S + 0.5))
+    monkeypatch.setattr(core.run.runner, "warm_up", lambda: time.sleep(COMPILE_NOTICE_S + 0.5))
     _load_kernels(quiet=False)
     err = capsys.readouterr().err
     assert err.startswith("compiling the engine's kernels: the first run on this machine")
     assert "kernels ready in 2 s" in err
-    monkeypatch.setattr(core.runner, "warm_up", lambda: None)
+    monkeypatch.setattr(core.run.runner, "warm_up", lambda: None)
     _load_kernels(quiet=False)
     assert capsys.readouterr().err == ""

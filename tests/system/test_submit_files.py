@@ -15,8 +15,8 @@ import trimesh
 import yaml
 from service_harness import ALICE
 
-from core.problems import DATA
-from core.runner import LocalEvaluator, Run, Settings, run_local
+from core.problem.builtins import DATA
+from core.run import LocalEvaluator, Run, Settings, run_local
 from core.spec import load_spec
 from worker.store import JobStore
 
