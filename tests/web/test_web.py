@@ -205,6 +205,9 @@ def test_builtin_job_runs_live_to_a_drawn_design(page: Page, service: Service) -
     expect(page.locator("#plot")).to_have_attribute("data-points", "3")
     expect(page.locator("#job-state")).to_have_text("succeeded")
     expect(page.locator("#job-view")).to_have_attribute("data-transport", "stream")
+    # nothing on the page still speaks of the job as it was before it succeeded
+    expect(page.locator("#lengths-note")).to_be_empty()
+    expect(page.locator("#form-status")).to_have_text(f"submitted job {job_id[:8]}")
     seen = [int(t) for t in page.evaluate("window.__seen") if t.strip().isdigit()]
     assert seen == sorted(seen) and seen[-1] == 3, seen
     assert len(set(seen)) >= 2, f"the generations did not arrive one by one: {seen}"

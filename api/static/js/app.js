@@ -478,6 +478,12 @@ class JobView {
     else if (best?.x) {
       rows = best.x.map((v, i) => [this.names[i] || `x${i + 1}`, v]);
     }
+    // the note follows the state even when the lengths have not changed
+    const state = this.job?.state;
+    setText(
+      $("#lengths-note"),
+      !rows.length ? "(no feasible design yet)" : state === "succeeded" ? "" : "(best so far)",
+    );
     const key = JSON.stringify(rows) + JSON.stringify(this.bounds);
     if (tbody.dataset.key === key) return;
     tbody.dataset.key = key;
@@ -493,11 +499,6 @@ class JobView {
         }
         return tr;
       }),
-    );
-    const state = this.job?.state;
-    setText(
-      $("#lengths-note"),
-      !rows.length ? "(no feasible design yet)" : state === "succeeded" ? "" : "(best so far)",
     );
   }
 

@@ -682,7 +682,7 @@ export class JobForm {
     status.textContent = "submitting…";
     try {
       const job = await api("/v1/jobs", { method: "POST", json: body });
-      status.textContent = `job ${job.id.slice(0, 8)} queued`;
+      status.textContent = `submitted job ${job.id.slice(0, 8)}`; // its state is the job view's
       this.onSubmitted?.(job, body);
     } catch (err) {
       status.textContent = "";
