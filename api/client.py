@@ -54,7 +54,13 @@ def job_request(
     defaults on the server."""
     from core.problem.builtins import NAMES
     from core.spec import ProblemSpec, load_spec
+    from core.spec.counts import count_specs
 
+    if count_specs(problem) is not None:
+        raise ValueError(
+            f"{problem}: a joint-count range runs in-process for now (crdesign optimize); "
+            "submit one count's problem file"
+        )
     if problem in NAMES:
         spec = ProblemSpec.builtin(problem)
         base_dir = Path.cwd()

@@ -54,6 +54,23 @@ def _fail(msg: str) -> int:
 def cmd_optimize(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from core.spec.counts import count_specs
+
+    try:
+        counts = count_specs(args.problem)
+        if counts is not None:
+            return _optimise_counts(counts, args)
+        spec = _spec(args.problem)
+    except ValueError as exc:
+        return _fail(str(exc))
+    return _optimise(spec, args, Path(args.out) if args.out else None)
+
+
+def _optimise(spec, args: argparse.Namespace, out, quiet_summary: bool = False) -> int:
+    """One run of spec as optimize's options say, its report written to out (None: the
+    default folder); the exit status (0 feasible, 1 none, 2 refused)."""
+    from pathlib import Path
+
     from tqdm import tqdm
 
     from core.problem import check_feasible, objective_kind
@@ -61,7 +78,6 @@ def cmd_optimize(args: argparse.Namespace) -> int:
     from core.run.runner import LocalEvaluator, Run, Settings, run_local
 
     try:
-        spec = _spec(args.problem)
         settings = Settings.for_problem(
             spec, algorithm=args.algorithm, population=args.population,
             generations=args.generations, seed=args.seed, mode=args.mode,
@@ -69,7 +85,7 @@ def cmd_optimize(args: argparse.Namespace) -> int:
         problem = spec.to_problem()
         if not args.allow_infeasible:
             check_feasible(problem, "--allow-infeasible")
-        out = Path(args.out or f"runs/{problem.name}-{settings.algorithm}-s{settings.seed}")
+        out = Path(out or f"runs/{problem.name}-{settings.algorithm}-s{settings.seed}")
         state_file = out / "run-state.json"
         if args.resume and state_file.exists():
             run = Run.from_state(problem, json.loads(state_file.read_text()))
@@ -112,12 +128,49 @@ def cmd_optimize(args: argparse.Namespace) -> int:
         _print_infeasible(out)
         print(f"wall time {run.wall_seconds:.1f} s; report written to {out}/")
         return 1
-    else:
-        print(f"best feasible: {best.objective:.3f} {unit}, reachability "
-              f"{100 * best.reachability:.2f} %", file=sys.stderr)  # fmt: skip
-        for name, v in zip(problem.robot.names, best.x, strict=True):
-            print(f"  {name:<6} {v:8.3f} cm", file=sys.stderr)
+    print(f"best feasible: {best.objective:.3f} {unit}, reachability "
+          f"{100 * best.reachability:.2f} %", file=sys.stderr)  # fmt: skip
+    for name, v in zip(problem.robot.names, best.x, strict=True):
+        print(f"  {name:<6} {v:8.3f} cm", file=sys.stderr)
     print(f"wall time {run.wall_seconds:.1f} s; report written to {out}/")
+    return 0
+
+
+def _optimise_counts(counts: dict, args: argparse.Namespace) -> int:
+    """One run per joint count, each with its own report in out/joints-N/, and the summary
+    (result.json, joint_counts.png) in out; 0 when some count has a feasible design."""
+    from pathlib import Path
+
+    from core.run.counts import count_folder, write_summary
+
+    name = next(iter(counts.values())).name.rsplit("-", 1)[0]
+    out = Path(args.out or f"runs/{name}")
+    lo, hi = min(counts), max(counts)
+    print(f"{name}: one run per joint count, {lo} to {hi}", file=sys.stderr)
+    results = {}
+    for n, spec in counts.items():
+        folder = count_folder(out, n)
+        code = _optimise(spec, args, folder)
+        if code == 2:
+            print(f"  {n} joints: not run (above)", file=sys.stderr)
+            continue
+        results[n] = json.loads((folder / "result.json").read_text())
+    if not results:
+        return _fail("no joint count could be run")
+    s = write_summary(name, results, out)
+    unit = s["problem"]["unit"]
+    print(f"{'joints':>6}  {'best':>12}  reachability", file=sys.stderr)
+    for row in s["by_joint_count"]:
+        value = "none feasible" if row["objective"] is None else f"{row['objective']:.3f} {unit}"
+        reach = "" if row["reachability"] is None else f"{100 * row['reachability']:.2f} %"
+        print(f"{row['joints']:>6}  {value:>12}  {reach}", file=sys.stderr)
+    best = s["best"]
+    if best is None:
+        print("no joint count has a feasible design", file=sys.stderr)
+        print(f"summary written to {out}/")
+        return 1
+    print(f"best: {best['joints']} joints, {best['objective']:.3f} {unit}", file=sys.stderr)
+    print(f"summary written to {out}/ (each count's report in {out}/joints-N/)")
     return 0
 
 

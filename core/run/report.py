@@ -75,7 +75,8 @@ def result_dict(run: Run, best_eval: Evaluation | None) -> dict[str, Any]:
     return out
 
 
-def _plt():
+def pyplot():
+    """matplotlib.pyplot on the file-only Agg backend (no display needed)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -90,7 +91,7 @@ def plot_convergence(
     """Best feasible objective per generation, the mean over runs for each label; with a
     single run, the population's fitness quartile band too. histories: label -> runs ->
     per-generation records (GenerationRecord as dicts)."""
-    plt = _plt()
+    plt = pyplot()
     from matplotlib.ticker import MaxNLocator
 
     fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
@@ -234,7 +235,7 @@ def design_view(problem: Problem, ev: Evaluation, n_poses: int = 4) -> dict[str,
 
 def plot_design(view: dict[str, Any], path: Path) -> None:
     """3D view: targets reached / missed by the design, robot drawn in reaching poses."""
-    plt = _plt()
+    plt = pyplot()
     pts = np.asarray(view["targets"], dtype=float)
     r = np.asarray(view["reached"], dtype=bool)
     base = np.asarray(view["base"], dtype=float)
@@ -290,7 +291,7 @@ def plot_workspace(
 ) -> None:
     """The targets of a workspace before a run (points (K, 3) cm, robot frame), with the
     robot's base pose: its position and, as an arrow, its tangent."""
-    plt = _plt()
+    plt = pyplot()
     pts = np.asarray(points, dtype=float).reshape(-1, 3)
     fig = plt.figure(figsize=(7, 6), dpi=120)
     ax = fig.add_subplot(projection="3d")

@@ -1118,6 +1118,14 @@ def load_spec(path: str | Path) -> ProblemSpec:
     raise ValueError; an invalid spec raises pydantic.ValidationError (also a ValueError).
     A relative workspace.stl is resolved against the file's directory by to_problem()."""
     path = Path(path)
+    spec = ProblemSpec.model_validate(read_problem_file(path))
+    spec._base_dir = path.resolve().parent
+    return spec
+
+
+def read_problem_file(path: Path) -> dict[str, Any]:
+    """The fields a problem file holds, not yet validated; ValueError for a file that cannot
+    be read or parsed, or that holds no mapping."""
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError as exc:
@@ -1144,9 +1152,7 @@ def load_spec(path: str | Path) -> ProblemSpec:
             f"{path}: a problem file must hold a mapping of fields (name, workspace, robot, "
             f"...), got {type(data).__name__}"
         )
-    spec = ProblemSpec.model_validate(data)
-    spec._base_dir = path.resolve().parent
-    return spec
+    return data
 
 
 def problem_from_arg(arg: str) -> Problem:
