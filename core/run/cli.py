@@ -61,6 +61,8 @@ def cmd_optimize(args: argparse.Namespace) -> int:
         if counts is not None:
             return _optimise_counts(counts, args)
         spec = _spec(args.problem)
+        if args.objectives:
+            return _optimise_front(spec, args)
     except ValueError as exc:
         return _fail(str(exc))
     return _optimise(spec, args, Path(args.out) if args.out else None)
@@ -136,6 +138,51 @@ def _optimise(spec, args: argparse.Namespace, out, quiet_summary: bool = False) 
     return 0
 
 
+def _optimise_front(spec, args: argparse.Namespace) -> int:
+    """A multi-objective run of spec (--objectives) and its front, written to out."""
+    from dataclasses import replace
+    from pathlib import Path
+
+    from tqdm import tqdm
+
+    from core.run.front import parse_objectives, run_front, write_front
+    from core.run.runner import Settings
+
+    names = parse_objectives(args.objectives)
+    settings = Settings.for_problem(
+        spec, algorithm=args.algorithm, population=args.population,
+        generations=args.generations, seed=args.seed, mode=args.mode,
+    )  # fmt: skip
+    problem = spec.to_problem()
+    if args.alpha is not None:
+        problem = replace(problem, alpha=float(args.alpha))
+    out = Path(args.out or f"runs/{problem.name}-front-s{settings.seed}")
+    print(f"front of {problem.name} over {', '.join(names)} (reachability >= {problem.alpha:g} "
+          f"%): NSGA-II, population {settings.population}, {settings.generations} "
+          f"generations, seed {settings.seed}, mode {settings.mode}", file=sys.stderr)  # fmt: skip
+    bar = tqdm(total=settings.generations, unit="gen", file=sys.stderr, disable=args.quiet)
+
+    def on_generation(r) -> None:
+        bar.set_postfix_str(f"front {len(r.front)} designs")
+        bar.update(1)
+
+    _load_kernels(quiet=args.quiet)
+    result = run_front(
+        problem, names, population=settings.population, generations=settings.generations,
+        seed=settings.seed, mode=settings.mode, workers=args.workers, on_generation=on_generation,
+    )  # fmt: skip
+    bar.close()
+    d = write_front(result, out)
+    units = {o["name"]: o["unit"] for o in d["objectives"]}
+    print("  ".join(f"{n} ({units[n]})" for n in names), file=sys.stderr)
+    for pt in d["front"]:
+        print("  ".join(f"{pt['objectives'][n]:>{len(n) + len(units[n]) + 3}.3f}" for n in names),
+              file=sys.stderr)  # fmt: skip
+    print(f"{len(d['front'])} non-dominated feasible designs; wall time "
+          f"{result.wall_seconds:.1f} s; front written to {out}/")  # fmt: skip
+    return 0 if d["front"] else 1
+
+
 def _optimise_counts(counts: dict, args: argparse.Namespace) -> int:
     """One run per joint count, each with its own report in out/joints-N/, and the summary
     (result.json, joint_counts.png) in out; 0 when some count has a feasible design."""
@@ -160,9 +207,10 @@ def _optimise_counts(counts: dict, args: argparse.Namespace) -> int:
     s = write_summary(name, results, out)
     unit = s["problem"]["unit"]
     print(f"{'joints':>6}  {'best':>12}  reachability", file=sys.stderr)
-    for row in s["by_joint_count"]:
-        value = "none feasible" if row["objective"] is None else f"{row['objective']:.3f} {unit}"
-        reach = "" if row["reachability"] is None else f"{100 * row['reachability']:.2f} %"
+    for row in s["by_joints"]:
+        b = row["best"]
+        value = "none feasible" if b is None else f"{b['objective']:.3f} {unit}"
+        reach = "" if b is None else f"{100 * b['reachability']:.2f} %"
         print(f"{row['joints']:>6}  {value:>12}  {reach}", file=sys.stderr)
     best = s["best"]
     if best is None:
@@ -488,6 +536,16 @@ def add_commands(sub) -> None:
     o.add_argument("--out", help="report folder (default runs/PROBLEM-ALGORITHM-sSEED)")
     o.add_argument("--resume", action="store_true", help="continue the run saved in --out")
     o.add_argument("--quiet", action="store_true", help="no progress bar")
+    o.add_argument(
+        "--objectives",
+        help="a front instead of one best: two or three of total_length, total_min_torque, "
+        "reach (e.g. total_length,reach), searched with NSGA-II",
+    )
+    o.add_argument(
+        "--alpha", type=float,
+        help="with --objectives: the lowest reachability on the front, percent (default the "
+        "problem's)",
+    )  # fmt: skip
     o.set_defaults(func=cmd_optimize)
 
     st = sub.add_parser("study", help="repeated seeded runs per algorithm, with statistics")

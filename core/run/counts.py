@@ -36,21 +36,23 @@ def summary(name: str, results: dict[int, dict[str, Any]]) -> dict[str, Any]:
         best = res["best"]
         rows.append({
             "joints": count,
-            "folder": count_folder(Path("."), count).as_posix(),
-            "feasible": best is not None,
-            "objective": None if best is None else best["objective"],
-            "reachability": None if best is None else best["reachability"],
-            "lengths": None if best is None else best["lengths"],
+            "best": None if best is None else {
+                k: best[k] for k in ("objective", "reachability", "lengths", "x")
+            },
+            "result": f"{count_folder(Path('.'), count).as_posix()}/result.json",
             "evaluations": res["evaluations_done"],
             "wall_seconds": res["wall_seconds"],
         })  # fmt: skip
-    feasible = [r for r in rows if r["feasible"]]
-    overall = min(feasible, key=lambda r: (r["objective"], r["joints"])) if feasible else None
-    best = None if overall is None else {**overall, "result": f"{overall['folder']}/result.json"}
+    feasible = [r for r in rows if r["best"] is not None]
+    key = lambda r: (r["best"]["objective"], r["joints"])  # noqa: E731
+    overall = min(feasible, key=key) if feasible else None
+    best = None if overall is None else {
+        "joints": overall["joints"], **overall["best"], "result": overall["result"]
+    }  # fmt: skip
     return {
         "problem": {"name": name, **{k: problem[k] for k in ("objective", "unit", "alpha")}},
         "joint_counts": [r["joints"] for r in rows],
-        "by_joint_count": rows,
+        "by_joints": rows,
         "best": best,
         "evaluations_done": sum(r["evaluations"] for r in rows),
         "wall_seconds": sum(r["wall_seconds"] for r in rows),
@@ -72,9 +74,9 @@ def plot_counts(s: dict[str, Any], path: Path) -> None:
     plt = pyplot()
     from matplotlib.ticker import MaxNLocator
 
-    rows = s["by_joint_count"]
+    rows = s["by_joints"]
     counts = np.array([r["joints"] for r in rows])
-    values = np.array([np.nan if r["objective"] is None else r["objective"] for r in rows])
+    values = np.array([np.nan if r["best"] is None else r["best"]["objective"] for r in rows])
     fig, ax = plt.subplots(figsize=(6, 3.8), dpi=120)
     ax.plot(counts, values, marker="o", color="tab:blue", label="best feasible design")
     for c, v in zip(counts, values, strict=True):

@@ -81,7 +81,7 @@ def test_an_ordinary_problem_file_is_not_a_range(tmp_path):
 
 def _result(objective, reach=1.0, evaluations=10):
     best = None if objective is None else {"objective": objective, "reachability": reach,
-                                           "lengths": {"l_b1": 1.0}}  # fmt: skip
+                                           "lengths": {"l_b1": 1.0}, "x": [1.0]}  # fmt: skip
     return {"problem": {"name": "x", "objective": "total_length", "unit": "cm", "alpha": 95},
             "best": best, "evaluations_done": evaluations, "wall_seconds": 1.5}  # fmt: skip
 
@@ -90,7 +90,10 @@ def test_the_summary_picks_the_lowest_feasible_best_and_the_fewer_joints_on_a_ti
     s = summary("x", {2: _result(None), 3: _result(90.0), 4: _result(85.0), 5: _result(85.0)})
     assert s["best"]["joints"] == 4
     assert s["best"]["result"] == "joints-4/result.json"
-    assert [r["feasible"] for r in s["by_joint_count"]] == [False, True, True, True]
+    assert [r["best"] is not None for r in s["by_joints"]] == [False, True, True, True]
+    best = {"joints": 4, "objective": 85.0, "reachability": 1.0, "lengths": {"l_b1": 1.0},
+            "x": [1.0], "result": "joints-4/result.json"}  # fmt: skip
+    assert s["best"] == best
     assert s["evaluations_done"] == 40 and s["wall_seconds"] == 6.0
     assert summary("x", {2: _result(None)})["best"] is None
 
@@ -121,8 +124,8 @@ def test_optimize_runs_every_count_and_each_equals_its_own_run(tmp_path, capsys)
         if best is not None:
             assert res["best"]["x"] == best.x and res["best"]["objective"] == best.objective
             bests[n] = best.objective
-    row = {r["joints"]: r for r in s["by_joint_count"]}
-    assert {n: row[n]["objective"] for n in bests} == bests
+    row = {r["joints"]: r for r in s["by_joints"]}
+    assert {n: row[n]["best"]["objective"] for n in bests} == bests
     if bests:
         n = min(bests, key=lambda k: (bests[k], k))
         assert s["best"]["joints"] == n and s["best"]["objective"] == bests[n]

@@ -1,0 +1,239 @@
+"""Several objectives, one front: the trade-off between total length, total minimum torque
+and reach (the fraction of targets reached, maximised), searched with pymoo's NSGA-II
+through its ask/tell interface, every design evaluated by the same engine as a single
+objective run.
+
+The front holds only feasible designs (reachability >= alpha, so every point's count is
+exact and carries its certificates) that no other feasible design evaluated in the run
+dominates. With ``reach`` among the objectives, alpha is the lowest reachability the front
+goes down to.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from core.problem import Problem, objective_kind
+from core.run.report import design_view, plot_design, pyplot
+from core.run.runner import EvalRecord, LocalEvaluator
+
+# objective name -> (unit, sense: +1 minimised, -1 maximised)
+FRONT_OBJECTIVES = {
+    "total_length": ("cm", 1.0),
+    "total_min_torque": ("N m", 1.0),
+    "reach": ("%", -1.0),
+}
+
+
+def parse_objectives(text: str) -> list[str]:
+    """The objectives of a front from "a,b[,c]"; ValueError naming the choices."""
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    bad = [n for n in names if n not in FRONT_OBJECTIVES]
+    if bad or len(names) < 2 or len(set(names)) != len(names):
+        raise ValueError(
+            f"--objectives: give two or three different names of {', '.join(FRONT_OBJECTIVES)}"
+            f" (got {text!r})"
+        )
+    return names
+
+
+@dataclass
+class FrontRun:
+    """A multi-objective run's outcome: every evaluation and the front's indices into it."""
+
+    problem: Problem
+    objectives: list[str]
+    mode: str = "fast"
+    records: list[EvalRecord] = field(default_factory=list)
+    values: list[dict[str, float]] = field(default_factory=list)
+    front: list[int] = field(default_factory=list)
+    history: list[dict[str, Any]] = field(default_factory=list)
+    wall_seconds: float = 0.0
+
+
+def _values(problem: Problem, names: list[str], rec: EvalRecord) -> dict[str, float]:
+    """The objectives of one evaluation; the engine's objective is the torque when the front
+    asks for it (its reachability is then exact too), else the length."""
+    out = {}
+    for n in names:
+        if n == "total_length":
+            out[n] = float(np.sum(rec.x))
+        elif n == "total_min_torque":
+            out[n] = rec.objective
+        else:
+            out[n] = 100.0 * rec.reachability
+    return out
+
+
+def non_dominated(F: np.ndarray) -> np.ndarray:
+    """(k,) indices of the rows of F (n, m), all minimised, that no other row dominates;
+    of identical rows the first is kept."""
+    keep: list[int] = []
+    for i in range(len(F)):
+        dominated = np.any(np.all(F <= F[i], axis=1) & np.any(F < F[i], axis=1))
+        duplicate = any(np.array_equal(F[j], F[i]) for j in keep)
+        if not dominated and not duplicate:
+            keep.append(i)
+    return np.array(keep, dtype=int)
+
+
+def hypervolume(F: np.ndarray, ref: np.ndarray) -> float:
+    """The hypervolume (pymoo's) of the minimised points F against the reference point."""
+    from pymoo.indicators.hv import HV
+
+    return 0.0 if len(F) == 0 else float(HV(ref_point=ref)(F))
+
+
+def run_front(
+    problem: Problem,
+    objectives: list[str],
+    *,
+    population: int,
+    generations: int,
+    seed: int,
+    mode: str = "fast",
+    workers: int | None = None,
+    on_generation=None,
+) -> FrontRun:
+    """NSGA-II (pymoo's, its defaults but pop_size) over the problem's design bounds, with
+    the constraint reachability >= alpha; the same seed gives the same run, serially or in
+    a pool."""
+    import time
+
+    from pymoo.algorithms.moo.nsga2 import NSGA2
+    from pymoo.core.evaluator import Evaluator
+    from pymoo.core.problem import Problem as PymooProblem
+    from pymoo.core.termination import NoTermination
+    from pymoo.problems.static import StaticProblem
+
+    engine = "total_min_torque" if "total_min_torque" in objectives else "total_length"
+    if objective_kind(problem.objective).name != engine:
+        problem = replace(problem, objective=engine)
+    lo, hi = (np.asarray(b, dtype=float) for b in problem.robot.bounds)
+    space = PymooProblem(n_var=len(lo), n_obj=len(objectives), n_ieq_constr=1, xl=lo, xu=hi)
+    algorithm = NSGA2(pop_size=population)
+    algorithm.setup(space, termination=NoTermination(), seed=seed)
+    sense = np.array([FRONT_OBJECTIVES[n][1] for n in objectives])
+    result = FrontRun(problem, list(objectives), mode)
+    t0 = time.perf_counter()
+    with LocalEvaluator(problem, mode=mode, workers=workers) as ev:
+        for g in range(generations):
+            pop = algorithm.ask()
+            X = np.clip(pop.get("X"), lo, hi)
+            recs = ev.map(g, X)
+            vals = [_values(problem, objectives, r) for r in recs]
+            F = np.array([[v[n] for n in objectives] for v in vals]) * sense
+            # the torque of a design that misses a target is infinite: rank it last
+            F = np.where(np.isfinite(F), F, 1e12)
+            G = np.array([[problem.alpha - 100.0 * r.reachability] for r in recs])
+            Evaluator().eval(StaticProblem(space, F=F, G=G), pop)
+            algorithm.tell(infills=pop)
+            result.records += recs
+            result.values += vals
+            result.front = _front(result, sense)
+            result.history.append({"generation": g, "front_size": len(result.front)})
+            if on_generation is not None:
+                on_generation(result)
+    result.wall_seconds = time.perf_counter() - t0
+    return result
+
+
+def _front(result: FrontRun, sense: np.ndarray) -> list[int]:
+    feasible = [i for i, r in enumerate(result.records) if r.feasible]
+    if not feasible:
+        return []
+    F = np.array([[result.values[i][n] for n in result.objectives] for i in feasible]) * sense
+    return [feasible[k] for k in non_dominated(F)]
+
+
+def front_dict(result: FrontRun, certify: bool = True) -> dict[str, Any]:
+    """The result.json of a front: the problem, the objectives with units, and the front
+    (sorted by its first objective), each point re-evaluated for its reached mask."""
+    p = result.problem
+    names = p.robot.names
+    points = []
+    for i in sorted(result.front, key=lambda i: result.values[i][result.objectives[0]]):
+        rec = result.records[i]
+        point: dict[str, Any] = {
+            "x": rec.x,
+            "lengths": dict(zip(names, rec.x, strict=True)),
+            "objectives": result.values[i],
+            "reachability": rec.reachability,
+            "feasible": rec.feasible,
+            "generation": rec.generation,
+            "index": rec.index,
+        }
+        if certify:
+            ev = p.evaluate(np.asarray(rec.x), mode=result.mode)
+            point["reached"] = ev.reached.astype(int).tolist()
+        points.append(point)
+    return {
+        "problem": {
+            "name": p.name,
+            "alpha": p.alpha,
+            "design_variables": names,
+            "workspace": p.workspace.to_dict(),
+        },
+        "objectives": [
+            {
+                "name": n,
+                "unit": FRONT_OBJECTIVES[n][0],
+                "sense": "max" if FRONT_OBJECTIVES[n][1] < 0 else "min",
+            }
+            for n in result.objectives
+        ],
+        "evaluations_done": len(result.records),
+        "wall_seconds": result.wall_seconds,
+        "history": result.history,
+        "front": points,
+    }
+
+
+def write_front(result: FrontRun, out: Path) -> dict[str, Any]:
+    """result.json, front.csv, front.png and the first front point's design.png in out."""
+    d = front_dict(result)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "result.json").write_text(json.dumps(d, indent=1))
+    names = result.problem.robot.names
+    with (out / "front.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow([*result.objectives, "reachability", *names])
+        for pt in d["front"]:
+            w.writerow([*(pt["objectives"][n] for n in result.objectives),
+                        pt["reachability"], *pt["x"]])  # fmt: skip
+    plot_front(d, out / "front.png")
+    if d["front"]:
+        first = d["front"][0]
+        ev = result.problem.evaluate(np.asarray(first["x"]), mode=result.mode)
+        plot_design(design_view(result.problem, ev), out / "design.png")
+    return d
+
+
+def plot_front(d: dict[str, Any], path: Path) -> None:
+    """The front on its first two objectives (a third as the colour), with every point."""
+    plt = pyplot()
+    objs = d["objectives"]
+    pts = d["front"]
+    fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=120)
+    if pts:
+        a = [p["objectives"][objs[0]["name"]] for p in pts]
+        b = [p["objectives"][objs[1]["name"]] for p in pts]
+        if len(objs) > 2:
+            c = [p["objectives"][objs[2]["name"]] for p in pts]
+            sc = ax.scatter(a, b, c=c, cmap="viridis", zorder=3)
+            fig.colorbar(sc, label=f"{objs[2]['name']} ({objs[2]['unit']})")
+        else:
+            ax.plot(a, b, marker="o", color="tab:blue", zorder=3)
+    ax.set_xlabel(f"{objs[0]['name']} ({objs[0]['unit']}, {objs[0]['sense']})")
+    ax.set_ylabel(f"{objs[1]['name']} ({objs[1]['unit']}, {objs[1]['sense']})")
+    ax.set_title(f"{d['problem']['name']}: {len(pts)} non-dominated feasible designs")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

@@ -1,0 +1,103 @@
+"""Several objectives, one front: non-dominated feasible designs, each certified, the same
+for the same seed serially and in a pool."""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from core.problem.builtins import builtin
+from core.run.front import non_dominated, parse_objectives, run_front
+
+OBJECTIVES = ["total_length", "reach"]
+
+
+def test_non_dominated_equals_pymoos_first_front():
+    from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
+
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        F = rng.integers(0, 6, size=(40, 2)).astype(float)  # ties and duplicates on purpose
+        ours = non_dominated(F)
+        theirs = NonDominatedSorting().do(F, only_non_dominated_front=True)
+        # pymoo keeps every copy of a duplicate row; we keep the first of each
+        assert {tuple(F[i]) for i in ours} == {tuple(F[i]) for i in theirs}
+        assert len(ours) == len({tuple(F[i]) for i in ours})
+
+
+@pytest.mark.parametrize(("text", "ok"), [
+    ("total_length,reach", True), ("total_length,total_min_torque,reach", True),
+    ("total_length", False), ("total_length,total_length", False), ("length,reach", False),
+])  # fmt: skip
+def test_parse_objectives(text, ok):
+    if ok:
+        assert parse_objectives(text) == text.split(",")
+    else:
+        with pytest.raises(ValueError, match="give two or three different names of"):
+            parse_objectives(text)
+
+
+@pytest.fixture(scope="module")
+def front_run():
+    problem = replace(builtin("mobile_platform"), alpha=80.0)
+    return run_front(problem, OBJECTIVES, population=12, generations=3, seed=5, workers=1)
+
+
+def test_the_front_is_feasible_non_dominated_and_certified(front_run):
+    r = front_run
+    assert len(r.records) == 36 and r.front
+    feasible = [i for i, rec in enumerate(r.records) if rec.feasible]
+    F = {i: np.array([r.values[i]["total_length"], -r.values[i]["reach"]]) for i in feasible}
+    for i in r.front:
+        assert r.records[i].feasible and r.records[i].reachability >= 0.80
+        assert not any(np.all(F[j] <= F[i]) and np.any(F[j] < F[i]) for j in feasible)
+        # the objectives are the design's own: its length and its exact reached count
+        rec = r.records[i]
+        assert r.values[i]["total_length"] == pytest.approx(sum(rec.x), rel=1e-12)
+        ev = r.problem.evaluate(np.asarray(rec.x), mode="fast")
+        assert not ev.estimated
+        assert ev.reachability == rec.reachability
+        assert 100.0 * int(ev.reached.sum()) / r.problem.workspace.n_targets == r.values[i]["reach"]
+    # every feasible design off the front is dominated by one on it
+    for j in set(feasible) - set(r.front):
+        assert any(np.all(F[i] <= F[j]) for i in r.front)
+
+
+def test_the_same_seed_gives_the_same_front_serially_and_in_a_pool(front_run):
+    problem = front_run.problem
+    pooled = run_front(problem, OBJECTIVES, population=12, generations=3, seed=5, workers=2)
+    assert [rec.x for rec in pooled.records] == [rec.x for rec in front_run.records]
+    assert pooled.front == front_run.front
+    other = run_front(problem, OBJECTIVES, population=12, generations=3, seed=6, workers=1)
+    assert [rec.x for rec in other.records] != [rec.x for rec in front_run.records]
+
+
+def test_optimize_writes_the_front(tmp_path, capsys):
+    from api.cli import main
+
+    out = tmp_path / "front"
+    code = main(["optimize", "mobile_platform", "--objectives", "total_length,reach",
+                 "--alpha", "80", "--population", "12", "--generations", "3", "--seed", "5",
+                 "--workers", "1", "--quiet", "--out", str(out)])  # fmt: skip
+    said = capsys.readouterr()
+    assert code == 0, said.err
+    d = json.loads((out / "result.json").read_text())
+    assert [o["name"] for o in d["objectives"]] == OBJECTIVES
+    assert [o["sense"] for o in d["objectives"]] == ["min", "max"]
+    lengths = [p["objectives"]["total_length"] for p in d["front"]]
+    assert lengths == sorted(lengths)
+    for p in d["front"]:
+        assert p["feasible"] and p["reachability"] >= 0.8
+        assert np.mean(p["reached"]) == p["reachability"]  # the re-evaluated, certified mask
+    with (out / "front.csv").open() as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0][:3] == ["total_length", "reach", "reachability"] and len(rows) == 1 + len(
+        lengths
+    )
+    assert (out / "front.png").stat().st_size > 0 and (out / "design.png").stat().st_size > 0
+    assert f"{len(lengths)} non-dominated feasible designs" in said.out
+    assert said.err.count("\n") >= len(lengths) + 2  # the heading and one row per design
