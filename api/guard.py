@@ -1,8 +1,8 @@
-"""ASGI middleware in front of every route: the bearer token of a /v1 request with a body is
-checked before a byte of the body is read, the body is capped as it arrives (413, also
-without a Content-Length) before anything parses it, and every response carries the
-security headers (a Content-Security-Policy under which the web page and the API docs
-work, nosniff, no framing, no referrer)."""
+"""ASGI middleware in front of every route: the bearer token of any request that may carry a
+body (whatever its path) is checked before a byte of the body is read, the body is capped
+as it arrives (413, also without a Content-Length) before anything parses it, and every
+response carries the security headers (a Content-Security-Policy under which the web page
+and the API docs work, nosniff, no framing, no referrer)."""
 
 from __future__ import annotations
 
@@ -16,8 +16,11 @@ from worker.settings import Settings
 
 UPLOAD_PATH = "/v1/workspaces"
 FORM_OVERHEAD = 64 * 1024  # multipart boundaries, part headers and the form's other fields
-# /v1 paths that need no token (GET only; they have no body)
-PUBLIC = ("/v1/builtins",)
+# paths whose requests with a body need no token, matched exactly: none takes a body (the
+# public routes, /v1/builtins, /healthz and the page, are GET only). Anything else that may
+# carry a body is refused with 401 before it is read: an unauthenticated client cannot make
+# the API buffer megabytes on /healthz or a path that only starts like a public one
+PUBLIC: frozenset[str] = frozenset()
 BODYLESS = ("GET", "HEAD", "OPTIONS")
 
 # The page loads its own scripts, styles and images only; it calls this origin only.
@@ -75,7 +78,7 @@ class RequestGuard:
             return
         path: str = scope["path"]
         headers = {k.lower(): v for k, v in scope["headers"]}
-        if path.startswith("/v1/") and not path.startswith(PUBLIC):
+        if path not in PUBLIC:
             given = headers.get(b"authorization", b"").decode("latin-1")
             if owner_for(self.settings, given) is None:
                 for m in _json(401, "missing or invalid API token",

@@ -232,3 +232,35 @@ def test_the_build_pool_refuses_when_busy_and_recovers_from_a_kill():
         assert pool.run(abs, -2) == 2
     finally:
         pool.close()
+
+
+@pytest.mark.parametrize("path", ["/healthz", "/v1/builtinsZZ", "/v1/builtins", "/nope"])
+def test_a_body_without_a_token_is_refused_unread_on_every_path(store, path):
+    """Straight through ASGI: no path (a public one, one that only starts like it, one that
+    does not exist) reads a byte of a body before its token is checked."""
+    import anyio
+
+    from api.main import create_app
+    from worker.settings import Settings
+
+    app = create_app(Settings())
+    received, sent = 0, []
+
+    async def receive():
+        nonlocal received
+        received += 1
+        return {"type": "http.request", "body": b"x" * 4096, "more_body": True}
+
+    async def send(message):
+        sent.append(message)
+
+    scope = {
+        "type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": "POST",
+        "scheme": "http", "path": path, "raw_path": path.encode(), "query_string": b"",
+        "root_path": "", "client": ("127.0.0.1", 1), "server": None,
+        "headers": [(b"content-type", b"application/json")],
+    }  # fmt: skip
+    anyio.run(app, scope, receive, send)
+    assert (sent[0]["status"], received) == (401, 0)
+    assert json.loads(sent[1]["body"]) == {"detail": "missing or invalid API token"}
+    assert (b"x-content-type-options", b"nosniff") in sent[0]["headers"]
