@@ -94,7 +94,7 @@ async def _validation_error(request: Request, exc: Exception) -> JSONResponse:
     errors = [{**e, **{k: _excerpt(e[k], MSG if k == "msg" else EXCERPT)
                        for k in ("input", "msg", "ctx") if k in e}}
               for e in exc.errors()[:MAX_ERRORS]]  # fmt: skip
-    detail = _finite(jsonable_encoder(errors))
+    detail = _encodable(jsonable_encoder(errors))
     return JSONResponse({"detail": detail}, status_code=422)
 
 
@@ -147,13 +147,18 @@ async def _store_error(request: Request, exc: Exception) -> JSONResponse:
     return JSONResponse({"detail": detail}, status_code=503, headers={"Retry-After": "10"})
 
 
-def _finite(v: Any) -> Any:
+def _encodable(v: Any) -> Any:
+    """v with what JSON in UTF-8 cannot hold spelled out: NaN and infinities as strings, a
+    lone surrogate (JSON's "\\ud800", which Python decodes but cannot encode) as the text
+    \\ud800, so a 422 about it is still a 422 and not a 500 without the security headers."""
     if isinstance(v, float) and not math.isfinite(v):
         return str(v)
+    if isinstance(v, str):
+        return v.encode("utf-8", "backslashreplace").decode("utf-8")
     if isinstance(v, dict):
-        return {k: _finite(x) for k, x in v.items()}
+        return {_encodable(k): _encodable(x) for k, x in v.items()}
     if isinstance(v, list):
-        return [_finite(x) for x in v]
+        return [_encodable(x) for x in v]
     return v
 
 

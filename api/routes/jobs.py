@@ -31,6 +31,7 @@ router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 NOT_FOUND: dict[int | str, dict[str, Any]] = {404: {"description": "No such job of the caller's"}}
 START_TASK = "crdesign.start_job"
 STREAM_ID = r"^\d+(-\d+)?$"
+U64 = 2**64 - 1  # a Redis stream id is two unsigned 64-bit numbers, milliseconds-sequence
 
 
 def _owned(store: JobStore, owner: str, job_id: str) -> dict[str, Any]:
@@ -60,6 +61,18 @@ def _public(job: dict[str, Any], history: list[dict[str, Any]] | None = None) ->
 
 def _unprocessable(message: str) -> HTTPException:
     return HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, message)
+
+
+def _event_id(value: str) -> str:
+    """An event id (matching STREAM_ID) that Redis accepts as a stream id to read after:
+    both parts within 64 bits, and not the largest id (nothing can come after it)."""
+    ms, _, seq = value.partition("-")
+    if int(ms) > U64 or int(seq or 0) > U64 or (int(ms), int(seq or 0)) == (U64, U64):
+        raise _unprocessable(
+            f"event id {value[:50]!r} is out of range: an event id is two numbers below "
+            f"2**64, MILLISECONDS-SEQUENCE, as the id of an event this stream sent"
+        )
+    return value
 
 
 def _validated(
@@ -257,7 +270,8 @@ async def job_events(
 ) -> StreamingResponse:
     """The job's events from the start, or after the given event id."""
     await anyio.to_thread.run_sync(_owned, store, owner, job_id)
-    stream = _event_stream(request, store, job_id, last_event_id or after or "0-0", settings)
+    start = _event_id(last_event_id or after or "0-0")
+    stream = _event_stream(request, store, job_id, start, settings)
     return StreamingResponse(
         stream,
         media_type="text/event-stream",

@@ -119,3 +119,24 @@ def test_heartbeats_while_nothing_happens(make_client, store):
     assert not t.is_alive()
     assert 3 <= lines.count(": ping") <= 7
     assert set(lines) == {": ping", ""}
+
+
+@pytest.mark.parametrize(
+    "eid", ["99999999999999999999999-1", "1-18446744073709551616", "18446744073709551616",
+            "18446744073709551615-18446744073709551615"],
+)  # fmt: skip
+def test_event_ids_outside_redis_range_are_refused(client, finished, eid):
+    jid, _ = finished
+    for kwargs in ({"headers": {**ALICE, "Last-Event-ID": eid}},
+                   {"headers": ALICE, "params": {"last_event_id": eid}}):  # fmt: skip
+        r = client.get(f"/v1/jobs/{jid}/events", **kwargs)
+        assert r.status_code == 422, r.text
+        assert "out of range" in r.json()["detail"]
+
+
+def test_the_largest_usable_event_id_ends_a_finished_stream(client, finished):
+    jid, _ = finished
+    r = client.get(
+        f"/v1/jobs/{jid}/events", headers={**ALICE, "Last-Event-ID": "18446744073709551615-0"}
+    )
+    assert (r.status_code, parse(r.text)[0]) == (200, [])

@@ -264,3 +264,17 @@ def test_a_body_without_a_token_is_refused_unread_on_every_path(store, path):
     assert (sent[0]["status"], received) == (401, 0)
     assert json.loads(sent[1]["body"]) == {"detail": "missing or invalid API token"}
     assert (b"x-content-type-options", b"nosniff") in sent[0]["headers"]
+
+
+@pytest.mark.parametrize(
+    "body",
+    [b'{"problem":{"name":"\\ud800"}}',
+     json.dumps({**JOB, "problem": {**JOB["problem"], "name": "\ud800"}}).encode()],
+    ids=["alone", "in-a-job"],
+)  # fmt: skip
+def test_a_lone_surrogate_is_a_422_with_the_security_headers(client, body):
+    r = client.post("/v1/jobs", content=body, headers={**ALICE, "Content-Type": "application/json"})
+    assert r.status_code == 422
+    assert r.headers["content-type"] == "application/json"
+    assert "\\ud800" in r.text or "\\\\ud800" in r.text
+    assert all(r.headers[k] == v for k, v in HEADERS.items())
