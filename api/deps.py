@@ -1,5 +1,6 @@
 """Typed dependencies: the settings, the job store, the build processes and the caller (from
-the bearer token)."""
+the bearer token). Those that do not block are async: they run on the event loop, so an
+async route (the event stream, readiness) never waits for one of the shared threads."""
 
 from __future__ import annotations
 
@@ -12,19 +13,31 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from fastapi.security.utils import get_authorization_scheme_param
 
 from api.builds import BuildPool
+from api.streams import StreamSlots
 from core.spec import ID_PATTERN
 from worker.settings import Settings
-from worker.store import JobStore
+from worker.store import JobStore, StreamReader
 
 
-def get_settings(request: Request) -> Settings:
+async def get_settings(request: Request) -> Settings:
     settings: Settings = request.app.state.settings
     return settings
 
 
-def get_store(request: Request) -> JobStore:
+async def get_store(request: Request) -> JobStore:
     store: JobStore = request.app.state.store
     return store
+
+
+async def get_reader(request: Request) -> StreamReader:
+    """The async reads of the event streams (a blocking read waits up to a heartbeat)."""
+    reader: StreamReader = request.app.state.stream_reader
+    return reader
+
+
+async def get_slots(request: Request) -> StreamSlots:
+    slots: StreamSlots = request.app.state.stream_slots
+    return slots
 
 
 def get_builds(request: Request) -> BuildPool:
@@ -41,6 +54,8 @@ def get_builds(request: Request) -> BuildPool:
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 StoreDep = Annotated[JobStore, Depends(get_store)]
 BuildsDep = Annotated[BuildPool, Depends(get_builds)]
+ReaderDep = Annotated[StreamReader, Depends(get_reader)]
+SlotsDep = Annotated[StreamSlots, Depends(get_slots)]
 
 _bearer = HTTPBearer(auto_error=False, description="An API token: `Authorization: Bearer <token>`")
 
@@ -61,7 +76,7 @@ def _owner(settings: Settings, given: bytes) -> str | None:
     return owner
 
 
-def get_owner(
+async def get_owner(
     settings: SettingsDep,
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
 ) -> str:

@@ -19,8 +19,9 @@ from api import guard
 from api.builds import BuildBusy, BuildPool
 from api.routes import docs, health, jobs, meta, web, workspaces
 from api.schemas import ErrorPublic
+from api.streams import StreamSlots
 from worker.settings import Settings, get_settings
-from worker.store import JobStore
+from worker.store import JobStore, StreamReader
 
 DESCRIPTION = """Finds optimal designs of multi-joint continuum robots.
 
@@ -48,6 +49,12 @@ BUSY: Responses = {503: {"model": ErrorPublic, "description": "Every workspace b
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
     store = JobStore.from_url(settings.redis_url, retention=settings.retention_seconds, patience=2)
+    # a stream's blocking read waits up to a heartbeat; readiness answers within redis_timeout
+    # (each waiting stream holds a connection: as many as Redis's default maxclients)
+    stream_reader = StreamReader.from_url(
+        settings.redis_url, settings.sse_heartbeat + settings.redis_timeout, connections=10_000
+    )
+    reader = StreamReader.from_url(settings.redis_url, timeout=settings.redis_timeout)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -58,6 +65,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 )
         yield
         store.r.close()
+        await stream_reader.close()
+        await reader.close()
         with app.state.builds_lock:
             if app.state.builds is not None:
                 app.state.builds.close()
@@ -69,6 +78,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )  # fmt: skip
     app.state.settings = settings
     app.state.store = store
+    app.state.stream_reader = stream_reader
+    app.state.reader = reader
+    app.state.stream_slots = StreamSlots(settings.max_streams_per_owner)
     app.state.builds = None
     app.state.builds_lock = threading.Lock()
     guard.install(app, settings)

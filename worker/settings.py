@@ -64,6 +64,8 @@ class Settings(BaseSettings):
     stall_factor: float = Field(10.0, gt=0)
     max_attempts: int = Field(3, ge=1)
     redis_patience: float = Field(30.0, ge=0, description="s a worker rides out a Redis outage")
+    # s the API waits for one Redis command before it answers 503 (a hung or paused Redis)
+    redis_timeout: float = Field(1.0, gt=0)
     # sharing: messages handed to the broker per worker process (owners and their jobs take
     # turns for them), and the queued + running jobs an owner may have (0: no limit)
     dispatch_slack: int = Field(2, ge=1)
@@ -72,6 +74,9 @@ class Settings(BaseSettings):
     # finished jobs and unused uploads are deleted this long after they finished (0: kept)
     retention_days: float = Field(30.0, ge=0)
     sse_heartbeat: float = Field(15.0, gt=0)
+    # event streams (GET /v1/jobs/{id}/events) one owner may hold open at once in one API
+    # process; one more gets 429 with Retry-After: quota_retry_after (0: no limit)
+    max_streams_per_owner: int = Field(20, ge=0)
 
     @model_validator(mode="after")
     def _no_placeholders_in_production(self) -> Settings:

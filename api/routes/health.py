@@ -8,7 +8,7 @@ from collections.abc import Iterator
 from typing import Annotated
 
 import redis
-from fastapi import APIRouter, Depends, Response, status
+from fastapi import APIRouter, Depends, Request, Response, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from prometheus_client import CONTENT_TYPE_LATEST, CollectorRegistry, generate_latest
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Metric
@@ -16,7 +16,7 @@ from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Metri
 from api.deps import SettingsDep, StoreDep
 from api.schemas import Readiness
 from worker.settings import Settings
-from worker.store import JobStore, P
+from worker.store import JobStore, P, StreamReader
 
 router = APIRouter(tags=["health"])
 _metrics_bearer = HTTPBearer(
@@ -26,7 +26,7 @@ _metrics_bearer = HTTPBearer(
 )
 
 
-def operator(
+async def operator(
     settings: SettingsDep,
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_metrics_bearer)],
 ) -> bool:
@@ -40,8 +40,8 @@ Operator = Annotated[bool, Depends(operator)]
 
 
 @router.get("/healthz")
-def healthz() -> dict[str, str]:
-    """The process answers."""
+async def healthz() -> dict[str, str]:
+    """The process answers (on the event loop: it waits for no thread and no Redis)."""
     return {"status": "ok"}
 
 
@@ -50,12 +50,14 @@ def healthz() -> dict[str, str]:
     responses={503: {"model": Readiness, "description": "Not ready"}},
     response_model_exclude_none=True,
 )
-def readyz(store: StoreDep, response: Response, full: Operator) -> Readiness:
+async def readyz(request: Request, response: Response, full: Operator) -> Readiness:
     """Ready when Redis answers and at least one worker sent a heartbeat; the workers'
-    names only with the metrics token."""
-    up = store.ping()
+    names only with the metrics token. Read over the async client (each command within
+    CRDESIGN_REDIS_TIMEOUT): it waits for no thread."""
+    reader: StreamReader = request.app.state.reader
+    up = await reader.ping()
     try:
-        workers = store.workers() if up else []
+        workers = await reader.workers() if up else []
     except redis.RedisError:
         up, workers = False, []
     if not (up and workers):

@@ -3,30 +3,30 @@
 from __future__ import annotations
 
 import json
-import time
+import logging
 from collections.abc import AsyncIterator
 from datetime import UTC, datetime
-from functools import partial
 from typing import Annotated, Any
 
-import anyio.to_thread
 import numpy as np
 import pydantic
 import redis
-from fastapi import APIRouter, Header, HTTPException, Query, Request, Response, status
+from fastapi import APIRouter, Header, HTTPException, Query, Response, status
 from fastapi.responses import StreamingResponse
 
 from api.builds import BuildPool
-from api.deps import BuildsDep, JobId, Owner, SettingsDep, StoreDep, is_id
+from api.deps import BuildsDep, JobId, Owner, ReaderDep, SettingsDep, SlotsDep, StoreDep, is_id
 from api.schemas import JobCreate, JobPublic, JobsPublic
+from api.streams import SlotStreamingResponse
 from core.spec import ProblemSpec
 from core.workspace import Placement, Workspace
 from worker import jobs
 from worker.celery_app import app as celery
 from worker.settings import Settings
 from worker.states import FINAL
-from worker.store import JobStore, QuotaExceeded, WorkspaceGone
+from worker.store import JobStore, QuotaExceeded, StreamReader, WorkspaceGone
 
+log = logging.getLogger("crdesign.api")
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 NOT_FOUND: dict[int | str, dict[str, Any]] = {404: {"description": "No such job of the caller's"}}
 START_TASK = "crdesign.start_job"
@@ -254,13 +254,14 @@ def cancel_job(job_id: JobId, owner: Owner, store: StoreDep) -> JobPublic:
             "ends after the state event of a finished job",
             "content": {"text/event-stream": {"schema": {"type": "string"}}},
         },
+        429: {"description": "The caller has as many event streams open as allowed"},
     },
 )
 async def job_events(
     job_id: JobId,
-    request: Request,
     owner: Owner,
-    store: StoreDep,
+    reader: ReaderDep,
+    slots: SlotsDep,
     settings: SettingsDep,
     last_event_id: Annotated[str | None, Header(alias="Last-Event-ID", pattern=STREAM_ID)] = None,
     after: Annotated[
@@ -269,40 +270,45 @@ async def job_events(
     ] = None,
 ) -> StreamingResponse:
     """The job's events from the start, or after the given event id."""
-    await anyio.to_thread.run_sync(_owned, store, owner, job_id)
     start = _event_id(last_event_id or after or "0-0")
-    stream = _event_stream(request, store, job_id, start, settings)
-    return StreamingResponse(
-        stream,
+    if not is_id(job_id) or await reader.owner(job_id) != owner:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, "job not found")
+    if not slots.take(owner):
+        raise HTTPException(
+            status.HTTP_429_TOO_MANY_REQUESTS,
+            f"you have {slots.limit} event streams open, the limit; close one (or poll "
+            "GET /v1/jobs/{id}) and retry",
+            headers={"Retry-After": str(settings.quota_retry_after)},
+        )
+    return SlotStreamingResponse(
+        _event_stream(reader, job_id, start, settings.sse_heartbeat),
+        slots=slots,
+        owner=owner,
         media_type="text/event-stream",
         headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
     )
 
 
 async def _event_stream(
-    request: Request, store: JobStore, job_id: str, after: str, settings: Settings
+    reader: StreamReader, job_id: str, after: str, heartbeat: float
 ) -> AsyncIterator[str]:
-    heartbeat = settings.sse_heartbeat
-    # short blocking reads in a thread: the event loop stays free and a disconnected
-    # client or a due heartbeat is noticed within a second
-    wait_ms = max(1, round(min(heartbeat, 1.0) * 1000))
-    quiet_since = time.monotonic()
-    while not await request.is_disconnected():
-        batch = await anyio.to_thread.run_sync(store.events, job_id, after)
-        if not batch:
-            if await anyio.to_thread.run_sync(store.state, job_id) in FINAL:
-                return  # a finished job's history has been replayed: nothing more will come
-            batch = await anyio.to_thread.run_sync(
-                partial(store.events, job_id, after, block_ms=wait_ms)
-            )
-        for eid, kind, data in batch:
-            yield f"id: {eid}\nevent: {kind}\ndata: {json.dumps(data)}\n\n"
-            after = eid
-            if kind == "state" and data.get("state") in FINAL:
-                return
-        now = time.monotonic()
-        if batch:
-            quiet_since = now
-        elif now - quiet_since >= heartbeat:
-            yield ": ping\n\n"
-            quiet_since = now
+    # one blocking read of up to a heartbeat at a time, over the async client: a quiet
+    # stream holds a socket, not a thread; Starlette cancels it when its client goes away
+    block_ms = max(1, round(heartbeat * 1000))
+    try:
+        while True:
+            batch = await reader.events(job_id, after)
+            if not batch:
+                if await reader.state(job_id) in FINAL:
+                    return  # a finished job's history has been replayed: nothing more comes
+                batch = await reader.events(job_id, after, block_ms=block_ms)
+                if not batch:
+                    yield ": ping\n\n"
+                    continue
+            for eid, kind, data in batch:
+                yield f"id: {eid}\nevent: {kind}\ndata: {json.dumps(data)}\n\n"
+                after = eid
+                if kind == "state" and data.get("state") in FINAL:
+                    return
+    except redis.RedisError as exc:  # the store went away: the client resumes from `after`
+        log.warning("event stream of %s ended: %s", job_id, exc)

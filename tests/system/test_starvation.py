@@ -4,26 +4,32 @@ stays flat), and /healthz keeps answering at once whatever clients hold open."""
 
 from __future__ import annotations
 
+import asyncio
 import socket
 import threading
 import time
 from collections.abc import Iterator
+from contextlib import AsyncExitStack
 from pathlib import Path
 
 import httpx
 import pytest
-from service_harness import make_service
+from service_harness import ALICE, BOB, ENV, TOKENS
 
 from api.local import Service
 
 pytestmark = pytest.mark.slow
 MiB = 2**20
+STREAMS = 200  # per owner: the cap of this service
+JOB = {"problem": {"workspace": {"builtin": "mobile_platform"}}, "population": 6,
+       "generations": 1, "seed": 1}  # fmt: skip
 
 
 @pytest.fixture(scope="module")
 def api_only(tmp_path_factory) -> Iterator[Service]:
     """redis-server and the API, no workers: jobs stay queued, their streams stay quiet."""
-    svc = make_service(tmp_path_factory.mktemp("starve"), n_workers=0)
+    env = {**ENV, "CRDESIGN_MAX_STREAMS_PER_OWNER": str(STREAMS)}
+    svc = Service(tmp_path_factory.mktemp("starve"), 0, tokens=TOKENS, extra_env=env)
     svc.start()
     yield svc
     svc.stop()
@@ -93,3 +99,63 @@ def test_unauthenticated_bodies_are_refused_before_they_are_read(api_only):
     assert len(statuses) == 60
     assert all(s == "HTTP/1.1 401 Unauthorized" for s in statuses), statuses[:5]
     assert grown < 100
+
+
+async def _timed_gets(c: httpx.AsyncClient, url: str, n: int, headers=None) -> list[float]:
+    times = []
+    for _ in range(n):
+        t = time.perf_counter()
+        r = await c.get(url, headers=headers)
+        assert r.status_code == 200, r.text
+        times.append(time.perf_counter() - t)
+    return times
+
+
+def test_idle_streams_hold_no_thread_and_are_capped_per_owner(api_only):
+    """Finding 2: 400 open streams on quiet (queued) jobs, 200 of each owner, heartbeats
+    every second: /healthz and GET job answer at once, and the owner's next stream gets
+    429 with Retry-After."""
+    url = api_only.url
+    jobs = {}
+    for name, h in (("alice", ALICE), ("bob", BOB)):
+        r = httpx.post(f"{url}/v1/jobs", json=JOB, headers=h, timeout=60)
+        assert r.status_code == 202, r.text
+        jobs[name] = (r.json()["id"], h)
+
+    async def run() -> dict[str, object]:
+        limits = httpx.Limits(max_connections=None, max_keepalive_connections=None)
+        async with (
+            httpx.AsyncClient(limits=limits, timeout=60) as c,
+            AsyncExitStack() as stack,
+        ):
+            t0 = time.perf_counter()
+            opening = [
+                stack.enter_async_context(c.stream("GET", f"{url}/v1/jobs/{jid}/events",
+                                                   headers=h))
+                for jid, h in jobs.values() for _ in range(STREAMS)
+            ]  # fmt: skip
+            streams = await asyncio.gather(*opening)
+            opened = time.perf_counter() - t0
+            await asyncio.sleep(2)  # every stream in its blocking read, heartbeats flowing
+            async with httpx.AsyncClient(timeout=60) as probe:
+                health = await _timed_gets(probe, f"{url}/healthz", 100)
+                jid, h = jobs["alice"]
+                job = await _timed_gets(probe, f"{url}/v1/jobs/{jid}", 20, headers=h)
+                extra = await probe.get(f"{url}/v1/jobs/{jid}/events", headers=h)
+            return {"statuses": [s.status_code for s in streams], "opened": opened,
+                    "health": health, "job": job, "extra": extra}  # fmt: skip
+
+    out = asyncio.run(run())
+    health, job, extra = out["health"], out["job"], out["extra"]
+    print(f"\n{2 * STREAMS} idle streams opened in {out['opened']:.2f} s; /healthz p50 "
+          f"{sorted(health)[50] * 1000:.1f} ms, p99 {p99(health) * 1000:.1f} ms; GET job "
+          f"p99 {p99(job) * 1000:.1f} ms")  # fmt: skip
+    assert out["statuses"] == [200] * (2 * STREAMS)
+    assert p99(health) < 1.0 and p99(job) < 1.0
+    assert extra.status_code == 429, extra.text
+    assert int(extra.headers["retry-after"]) > 0
+    assert "event streams open" in extra.json()["detail"]
+    # the slots come back when the streams close
+    with httpx.stream("GET", f"{url}/v1/jobs/{jobs['alice'][0]}/events",
+                      headers=ALICE, timeout=30) as r:  # fmt: skip
+        assert r.status_code == 200
