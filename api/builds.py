@@ -3,6 +3,12 @@ validate it) runs in a small pool of processes of the API's own, each limited in
 space and stopped at a time limit, so the API's event loop and threads stay free
 (/healthz answers at once) whatever a client sends.
 
+A request waits for its build on the event loop (holding no thread), in a queue of bounded
+length where the owners take turns: one owner runs at most `running_per_owner` builds at
+once (fewer than the processes, so one owner always leaves one to the others) and holds
+at most `per_owner` running or waiting ones; beyond that it is refused at once
+(BuildQuota, 429), and when the whole queue is full so is everyone (BuildBusy, 503).
+
 A build that runs past its time limit is interrupted (SIGALRM) or, when it sits in
 compiled code that does not return, its process is killed and replaced; one that runs
 out of memory gets MemoryError; one whose process dies is refused too. The pool's
@@ -12,13 +18,15 @@ is ready within a fraction of a second.
 
 from __future__ import annotations
 
+import asyncio
+import math
 import multiprocessing
 import os
-import queue
 import resource
 import signal
+from collections import Counter, deque
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, TypeVar
 
@@ -36,7 +44,15 @@ class BuildRefused(ValueError):
 
 
 class BuildBusy(Exception):
-    """Every build process stayed busy for a whole time limit: retry later (503)."""
+    """The queue of builds is full: retry later (503)."""
+
+    def __init__(self, message: str, retry_after: int):
+        super().__init__(message)
+        self.retry_after = retry_after
+
+
+class BuildQuota(BuildBusy):
+    """The owner has as many builds running or waiting as allowed: retry later (429)."""
 
 
 class _TimeLimit(BaseException):
@@ -69,6 +85,14 @@ def _call(fn: Callable[..., T], args: tuple[Any, ...], kwargs: dict[str, Any], l
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, previous)
+
+
+def _shielded(future: Future[T]) -> asyncio.Future[T]:
+    """A process's future to await with a timeout: the timeout does not cancel it (the
+    build is killed instead), and its outcome, once nobody waits for it, is dropped."""
+    wrapped = asyncio.wrap_future(future)
+    wrapped.add_done_callback(lambda f: f.cancelled() or f.exception())
+    return asyncio.shield(wrapped)
 
 
 def _ready() -> int:
@@ -104,34 +128,100 @@ class _Slot:
 
 
 class BuildPool:
-    """workers processes; run() blocks the calling thread (never the event loop) until
-    its build is done, refused or timed out."""
+    """workers processes; run() waits on the event loop (never in a thread) until its build
+    is done, refused or timed out. Used from the event loop only: it needs no lock."""
 
-    def __init__(self, workers: int, time_limit: float, memory_mb: int):
+    def __init__(
+        self, workers: int, time_limit: float, memory_mb: int, *, queue: int = 16,
+        per_owner: int = 4, running_per_owner: int = 1,
+    ):  # fmt: skip
         self.time_limit = time_limit
         self.memory_mb = memory_mb
+        self.queue, self.per_owner = queue, per_owner
+        self.running_per_owner = running_per_owner
         context = multiprocessing.get_context("forkserver")
         context.set_forkserver_preload(PRELOAD)
-        self._free: queue.Queue[_Slot] = queue.Queue()
         self._slots = [_Slot(context, memory_mb * 2**20) for _ in range(workers)]
-        for slot in self._slots:
-            self._free.put(slot)
+        self._free: list[_Slot] = list(self._slots)
+        # each owner's waiting builds, and when it was last given a process (turns: the
+        # owner served longest ago goes first)
+        self._waiting: dict[str, deque[asyncio.Future[_Slot]]] = {}
+        self._served: dict[str, int] = {}
+        self._turns = 0
+        self._running: Counter[str] = Counter()
+        self._held: Counter[str] = Counter()  # running or waiting, per owner
 
-    def run(self, fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
-        """fn(*args, **kwargs) in a pool process (fn and its arguments picklable). Raises
-        what fn raises, BuildRefused at a limit, BuildBusy when no process came free."""
-        try:
-            slot = self._free.get(timeout=self.time_limit)
-        except queue.Empty:
+    @property
+    def retry_after(self) -> int:
+        return max(1, math.ceil(self.time_limit / 2))
+
+    async def run(self, owner: str, fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
+        """fn(*args, **kwargs) in a pool process (fn and its arguments picklable), owner's
+        turn coming. Raises what fn raises, BuildRefused at a limit, BuildQuota or
+        BuildBusy at once when owner's share or the queue is full."""
+        if self._held[owner] >= self.per_owner:
+            raise BuildQuota(
+                f"you have {self._held[owner]} workspace builds running or waiting, the "
+                "limit; retry when one has finished", self.retry_after,
+            )  # fmt: skip
+        if sum(len(q) for q in self._waiting.values()) >= self.queue:
             raise BuildBusy(
-                f"every workspace builder stayed busy for {self.time_limit:g} s; retry later"
-            ) from None
+                f"{self.queue} workspace builds are waiting for a builder, the limit; "
+                "retry later", self.retry_after,
+            )  # fmt: skip
+        self._held[owner] += 1
         try:
-            return self._run(slot, fn, args, kwargs)
+            slot = await self._turn(owner)
+            try:
+                return await self._run(slot, fn, args, kwargs)
+            finally:
+                self._running[owner] -= 1
+                self._free.append(slot)
+                self._dispatch()
         finally:
-            self._free.put(slot)
+            self._held[owner] -= 1
+            if self._held[owner] <= 0:
+                del self._held[owner]
 
-    def _run(self, slot: _Slot, fn: Callable[..., T], args: Any, kwargs: Any) -> T:
+    async def _turn(self, owner: str) -> _Slot:
+        future: asyncio.Future[_Slot] = asyncio.get_running_loop().create_future()
+        self._waiting.setdefault(owner, deque()).append(future)
+        self._dispatch()
+        try:
+            return await future
+        except asyncio.CancelledError:  # the request went away while it waited
+            if future.done() and not future.cancelled():  # its slot had just been given
+                self._running[owner] -= 1
+                self._free.append(future.result())
+            else:
+                waiting = self._waiting.get(owner)
+                if waiting is not None and future in waiting:
+                    waiting.remove(future)
+                    if not waiting:
+                        del self._waiting[owner]
+            self._dispatch()
+            raise
+
+    def _dispatch(self) -> None:
+        """Give free processes to the waiting builds, owners in turn; an owner at its
+        running share waits for one of its own builds to end."""
+        while self._free:
+            ready = [o for o in self._waiting if self._running[o] < self.running_per_owner]
+            if not ready:
+                return
+            owner = min(ready, key=lambda o: self._served.get(o, -1))
+            waiting = self._waiting[owner]
+            future = waiting.popleft()
+            if not waiting:
+                del self._waiting[owner]
+            self._turns += 1
+            self._served[owner] = self._turns
+            if not self._held[owner] > 1:
+                self._served.pop(owner)  # nothing more of its own: forgotten
+            self._running[owner] += 1
+            future.set_result(self._free.pop())
+
+    async def _run(self, slot: _Slot, fn: Callable[..., T], args: Any, kwargs: Any) -> T:
         limit = self.time_limit
         too_long = BuildRefused(
             f"building the workspace took longer than the limit of {limit:g} s: use a "
@@ -141,14 +231,14 @@ class BuildPool:
             "the workspace builder stopped on this input (its process died): use a "
             "coarser pitch, or a smaller or simpler part"
         )
-        try:
-            slot.pid.result(timeout=START)  # started (at once but for the first builds)
+        try:  # started (at once but for the first builds)
+            await asyncio.wait_for(_shielded(slot.pid), START)
             future = slot.executor.submit(_call, fn, args, kwargs, limit)
         except (BrokenProcessPool, TimeoutError):  # killed from outside, or did not start
             slot.replace()
             raise died from None
         try:
-            return future.result(timeout=limit + GRACE)
+            return await asyncio.wait_for(_shielded(future), limit + GRACE)
         except TimeoutError:  # the build's own (SIGALRM), or it sat in compiled code
             if not future.done():
                 slot.replace(kill=True)

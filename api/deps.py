@@ -40,13 +40,20 @@ async def get_slots(request: Request) -> StreamSlots:
     return slots
 
 
-def get_builds(request: Request) -> BuildPool:
+def new_builds(s: Settings) -> BuildPool:
+    """The build processes and their queue, as the settings say."""
+    return BuildPool(
+        s.build_workers, s.build_time_limit, s.build_memory_mb, queue=s.build_queue,
+        per_owner=s.build_queue_per_owner, running_per_owner=s.build_running_per_owner,
+    )  # fmt: skip
+
+
+async def get_builds(request: Request) -> BuildPool:
     """The app's build processes (started with the app, or at first use)."""
     state = request.app.state
     with state.builds_lock:
         if state.builds is None:
-            s: Settings = state.settings
-            state.builds = BuildPool(s.build_workers, s.build_time_limit, s.build_memory_mb)
+            state.builds = new_builds(state.settings)
         pool: BuildPool = state.builds
     return pool
 

@@ -16,7 +16,8 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
 from api import guard
-from api.builds import BuildBusy, BuildPool
+from api.builds import BuildBusy, BuildQuota
+from api.deps import new_builds
 from api.routes import docs, health, jobs, meta, web, workspaces
 from api.schemas import ErrorPublic
 from api.streams import StreamSlots
@@ -42,8 +43,12 @@ UNAUTHORIZED: Responses = {401: {"model": ErrorPublic, "description": "No known 
 TOO_LARGE: Responses = {413: {"model": ErrorPublic, "description": "The body is over its limit"}}
 REFUSED: Responses = {422: {"model": ErrorPublic, "description": "Refused: malformed, out of "
                             "range, or a workspace that cannot be built"}}  # fmt: skip
-BUSY: Responses = {503: {"model": ErrorPublic, "description": "Every workspace builder is "
-                         "busy, or the job store is unavailable; nothing was created"}}  # fmt: skip
+BUSY: Responses = {
+    429: {"model": ErrorPublic, "description": "The caller has as many workspace builds "
+          "running or waiting as allowed (or as many jobs, or event streams)"},
+    503: {"model": ErrorPublic, "description": "The queue of workspace builds is full, or "
+          "the job store is unavailable; nothing was created"},
+}  # fmt: skip
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -60,9 +65,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         with app.state.builds_lock:  # their processes start now, not at the first upload
             if app.state.builds is None:
-                app.state.builds = BuildPool(
-                    settings.build_workers, settings.build_time_limit, settings.build_memory_mb
-                )
+                app.state.builds = new_builds(settings)
         yield
         store.r.close()
         await stream_reader.close()
@@ -142,7 +145,11 @@ def _head(v: Any, depth: int = 0) -> tuple[Any, bool]:
 
 
 async def _busy(request: Request, exc: Exception) -> JSONResponse:
-    return JSONResponse({"detail": str(exc)}, status_code=503, headers={"Retry-After": "10"})
+    assert isinstance(exc, BuildBusy)
+    code = 429 if isinstance(exc, BuildQuota) else 503
+    return JSONResponse(
+        {"detail": str(exc)}, status_code=code, headers={"Retry-After": str(exc.retry_after)}
+    )
 
 
 async def _store_error(request: Request, exc: Exception) -> JSONResponse:

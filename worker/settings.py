@@ -34,11 +34,16 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(8 * 2**20, gt=0)
     # the API builds workspaces (uploads, and the targets of a job spec it validates) in
     # build_workers processes of its own, each limited to build_memory_mb MiB of address
-    # space; a build is stopped after build_time_limit s (and one waiting longer than that
-    # for a free process is refused with 503)
+    # space; a build is stopped after build_time_limit s. Requests wait for a builder on
+    # the event loop, owners taking turns: an owner runs at most build_running_per_owner
+    # builds at once and holds at most build_queue_per_owner running or waiting (one more:
+    # 429), and at most build_queue builds wait in all (one more: 503)
     build_workers: int = Field(2, ge=1)
     build_time_limit: float = Field(20.0, gt=0)
     build_memory_mb: int = Field(3072, ge=256)
+    build_running_per_owner: int = Field(1, ge=1)
+    build_queue_per_owner: int = Field(4, ge=1)
+    build_queue: int = Field(16, ge=0)
     # /metrics and /readyz show per-owner figures and worker names only to this bearer
     # token (none: never)
     metrics_token: str | None = Field(None, min_length=16)

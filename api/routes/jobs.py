@@ -12,6 +12,7 @@ import numpy as np
 import pydantic
 import redis
 from fastapi import APIRouter, Header, HTTPException, Query, Response, status
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
 from api.builds import BuildPool
@@ -75,14 +76,17 @@ def _event_id(value: str) -> str:
     return value
 
 
-def _validated(
+async def _validated(
     spec: JobCreate, owner: str, store: JobStore, settings: Settings, builds: BuildPool
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """(the spec with its effective run settings, the job's info for clients), once
     everything a worker would refuse has been refused, before anything is created. The
     workspace is built in a build process (time and memory limits), not here."""
     block = spec.problem.workspace
-    uploaded = store.workspace_summary(owner, block.id) if block.id is not None else None
+    if block.id is not None:
+        uploaded = await run_in_threadpool(store.workspace_summary, owner, block.id)
+    else:
+        uploaded = None
     if uploaded is not None:
         # stored with the job: the upload's placement and pitch for the fields left out
         try:
@@ -93,7 +97,7 @@ def _validated(
         spec = spec.model_copy(update={"problem": problem})
     given = spec.model_dump(mode="json", exclude={"problem"})
     try:
-        run, info = builds.run(_prepare, spec.problem, given, owner, settings)
+        run, info = await builds.run(owner, _prepare, spec.problem, given, owner, settings)
     except ValueError as exc:
         raise _unprocessable(str(exc)) from exc
     return {**spec.model_dump(mode="json"), **run}, info
@@ -146,7 +150,7 @@ def _start(settings: Settings, job_id: str) -> None:
         503: {"description": "The job store is full or unreachable; nothing was created"},
     },
 )
-def create_job(
+async def create_job(
     spec: JobCreate,
     owner: Owner,
     store: StoreDep,
@@ -159,7 +163,18 @@ def create_job(
     ] = None,
 ) -> JobPublic:
     """Queue a job. Nothing is created unless the whole spec is valid (422 otherwise)."""
-    spec_json, info = _validated(spec, owner, store, settings, builds)
+    # awaited on the event loop: the build; in a thread, only the short writes that follow
+    spec_json, info = await _validated(spec, owner, store, settings, builds)
+    job = await run_in_threadpool(_create, spec_json, info, owner, store, settings, idempotency_key)
+    response.headers["Location"] = f"/v1/jobs/{job['id']}"
+    return _public(job)
+
+
+def _create(
+    spec_json: dict[str, Any], info: dict[str, Any], owner: str, store: JobStore,
+    settings: Settings, idempotency_key: str | None,
+) -> dict[str, Any]:  # fmt: skip
+    """The validated job created (or the one of its idempotency key) and its start queued."""
     try:
         jid, created = store.create_job(
             owner, spec_json, total=spec_json["population"] * spec_json["generations"],
@@ -193,8 +208,7 @@ def create_job(
                 "Retry in a moment",
                 headers={"Retry-After": "10"},
             ) from exc
-    response.headers["Location"] = f"/v1/jobs/{jid}"
-    return _public(job)
+    return job
 
 
 @router.get("")

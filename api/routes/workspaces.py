@@ -8,6 +8,7 @@ from typing import Annotated, Any, BinaryIO
 
 import pydantic
 from fastapi import APIRouter, File, Form, HTTPException, UploadFile, status
+from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
 
 from api.deps import BuildsDep, Owner, SettingsDep, StoreDep, WorkspaceId, is_id
@@ -16,6 +17,7 @@ from core.preview import place_file
 from core.spec import PLACEMENT_FIELDS, PlacementSpec, WorkspaceSpec
 from core.workspace import DEFAULT_PITCH, FORMATS
 from worker.jobs import upload_placement
+from worker.store import JobStore
 
 CHUNK = 1 << 20
 
@@ -64,6 +66,13 @@ def _unprocessable(exc: ValueError) -> HTTPException:
     return HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(exc))
 
 
+def _summary_and_file(
+    store: JobStore, owner: str, wid: str
+) -> tuple[dict[str, Any] | None, bytes | None]:
+    summary = store.workspace_summary(owner, wid) if is_id(wid) else None
+    return summary, store.workspace_file(wid) if summary is not None else None
+
+
 def _public(summary: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in summary.items() if k not in ("base", "points")}
 
@@ -79,7 +88,7 @@ UNITS_HELP = "Unit of the file's numbers: mm, cm, m or in (default cm; a STEP fi
     status_code=status.HTTP_201_CREATED,
     responses={413: {"description": "Upload too large"}, 422: {"description": "Bad file"}},
 )
-def create_workspace(
+async def create_workspace(
     owner: Owner,
     store: StoreDep,
     settings: SettingsDep,
@@ -105,7 +114,8 @@ def create_workspace(
     block as a job's workspace) and voxelise it: the targets are the centres of the cubes
     inside the placed mesh (a point file's points are the targets). Answers with the
     summary in the robot frame and hints where the size looks wrong."""
-    data = _read(file.file, settings.max_upload_bytes)
+    # the request's threads only for the short reads and writes; the build is awaited
+    data = await run_in_threadpool(_read, file.file, settings.max_upload_bytes)
     label = (file.filename or "upload")[:200]
     block: dict[str, Any] = {"units": units or None, "scale": scale}
     for name, text in (("rotation", rotation), ("translation", translation)):
@@ -118,13 +128,14 @@ def create_workspace(
         raise _invalid(exc) from exc
     try:
         # in a build process: time and memory limits, the API stays responsive
-        ws, _, summary = builds.run(
-            place_file, data, label, pitch, placement,
+        ws, _, summary = await builds.run(
+            owner, place_file, data, label, pitch, placement,
             max_voxels=settings.max_targets, max_points=settings.max_targets,
         )  # fmt: skip
     except ValueError as exc:
         raise _unprocessable(exc) from exc
-    return WorkspacePublic(**store.put_workspace(owner, ws, _public(summary), file=data))
+    stored = await run_in_threadpool(store.put_workspace, owner, ws, _public(summary), file=data)
+    return WorkspacePublic(**stored)
 
 
 @router.post(
@@ -135,7 +146,7 @@ def create_workspace(
         422: {"description": "Bad placement or robot"},
     },
 )
-def preview_workspace(
+async def preview_workspace(
     workspace_id: WorkspaceId,
     body: WorkspacePreview,
     owner: Owner,
@@ -146,10 +157,9 @@ def preview_workspace(
     """The uploaded file placed as a job's workspace block would place it (a field left out
     takes the upload's), with the robot's base pose and reach when a robot is given, the
     hints in words, and up to `points` targets to draw. Nothing is stored."""
-    summary = store.workspace_summary(owner, workspace_id) if is_id(workspace_id) else None
+    summary, data = await run_in_threadpool(_summary_and_file, store, owner, workspace_id)
     if summary is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, "workspace not found")
-    data = store.workspace_file(workspace_id)
     if data is None:
         raise HTTPException(
             status.HTTP_409_CONFLICT, "this workspace was stored without its file: upload it again"
@@ -165,8 +175,8 @@ def preview_workspace(
         raise _invalid(exc) from exc
     try:
         robot = body.robot.to_robot() if body.robot is not None else None
-        _, _, info = builds.run(
-            place_file, data, summary["source"], float(block.pitch), block.placement(),
+        _, _, info = await builds.run(
+            owner, place_file, data, summary["source"], float(block.pitch), block.placement(),
             max_voxels=settings.max_targets, max_points=settings.max_targets, robot=robot,
             epsilon=body.epsilon, alpha=body.alpha, points=body.points,
         )  # fmt: skip

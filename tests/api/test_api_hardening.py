@@ -203,33 +203,65 @@ def test_a_job_whose_targets_take_too_long_to_build_is_refused(make_client, stor
 
 def test_the_build_pool_refuses_when_busy_and_recovers_from_a_kill():
     """A build stuck in compiled code (sum over a huge range never returns to Python) is
-    killed after its limit and grace; a build that finds no free process within one time
-    limit is refused as busy; the next build runs in the replaced process."""
-    import threading
+    killed after its limit and grace; builds waiting meanwhile wait on the event loop, the
+    owner's beyond its share are refused at once (429), and so is everyone's when the
+    queue is full (503); the next build runs in the replaced process."""
+    import asyncio
 
-    from api.builds import GRACE, BuildBusy, BuildPool, BuildRefused
+    from api.builds import GRACE, BuildBusy, BuildPool, BuildQuota, BuildRefused
 
-    pool = BuildPool(1, 0.5, 2048)
+    pool = BuildPool(1, 0.5, 2048, queue=1, per_owner=2)
+
+    async def scenario() -> None:
+        assert await pool.run("a", abs, -3) == 3  # started
+        stuck = asyncio.create_task(pool.run("a", sum, range(10**13)))
+        await asyncio.sleep(0.1)  # it holds the one process
+        waiting = asyncio.create_task(pool.run("a", abs, -1))  # a's second: it waits
+        await asyncio.sleep(0.05)
+        t0 = time.monotonic()
+        with pytest.raises(BuildQuota, match="2 workspace builds running or waiting"):
+            await pool.run("a", abs, -1)
+        with pytest.raises(BuildBusy, match="1 workspace builds are waiting") as busy:
+            await pool.run("b", abs, -1)
+        assert not isinstance(busy.value, BuildQuota) and busy.value.retry_after >= 1
+        assert time.monotonic() - t0 < 0.1  # refused at once
+        with pytest.raises(BuildRefused, match=r"longer than the limit of 0\.5 s"):
+            await asyncio.wait_for(stuck, 0.5 + GRACE + 30)
+        assert await asyncio.wait_for(waiting, 30) == 1  # in the replaced process
+        assert await pool.run("b", abs, -2) == 2
+
     try:
-        assert pool.run(abs, -3) == 3  # started
-        outcome: list[BaseException] = []
+        asyncio.run(scenario())
+    finally:
+        pool.close()
 
-        def stuck() -> None:
-            try:
-                pool.run(sum, range(10**13))
-            except BaseException as exc:
-                outcome.append(exc)
 
-        t = threading.Thread(target=stuck)
-        t.start()
-        while pool._free.qsize():  # until the stuck build holds the one process
-            time.sleep(0.01)
-        with pytest.raises(BuildBusy, match=r"stayed busy for 0\.5 s"):
-            pool.run(abs, -1)
-        t.join(0.5 + GRACE + 30)
-        (exc,) = outcome
-        assert isinstance(exc, BuildRefused) and "longer than the limit of 0.5 s" in str(exc)
-        assert pool.run(abs, -2) == 2
+def test_one_owner_leaves_a_builder_to_the_others():
+    """Two processes, one build of an owner at a time: b's build runs at once while a's
+    second waits for a's first."""
+    import asyncio
+
+    from api.builds import BuildPool
+
+    pool = BuildPool(2, 5.0, 2048)
+
+    async def scenario() -> list[str]:
+        done: list[str] = []
+
+        async def build(owner: str, seconds: float) -> None:
+            await pool.run(owner, time.sleep, seconds)
+            done.append(owner)
+
+        await pool.run("a", abs, -1)  # both started
+        await pool.run("b", abs, -1)
+        tasks = [asyncio.create_task(build("a", 1.0)), asyncio.create_task(build("a", 0.1))]
+        await asyncio.sleep(0.05)
+        tasks.append(asyncio.create_task(build("b", 0.1)))
+        await asyncio.gather(*tasks)
+        return done
+
+    try:
+        assert asyncio.run(scenario()) == ["b", "a", "a"]
     finally:
         pool.close()
 

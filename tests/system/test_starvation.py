@@ -14,6 +14,7 @@ from pathlib import Path
 
 import httpx
 import pytest
+import trimesh
 from service_harness import ALICE, BOB, ENV, TOKENS
 
 from api.local import Service
@@ -21,6 +22,7 @@ from api.local import Service
 pytestmark = pytest.mark.slow
 MiB = 2**20
 STREAMS = 200  # per owner: the cap of this service
+BUILD_LIMIT = 1.0  # s: each costly upload of the flood holds a builder this long
 JOB = {"problem": {"workspace": {"builtin": "mobile_platform"}}, "population": 6,
        "generations": 1, "seed": 1}  # fmt: skip
 
@@ -28,7 +30,8 @@ JOB = {"problem": {"workspace": {"builtin": "mobile_platform"}}, "population": 6
 @pytest.fixture(scope="module")
 def api_only(tmp_path_factory) -> Iterator[Service]:
     """redis-server and the API, no workers: jobs stay queued, their streams stay quiet."""
-    env = {**ENV, "CRDESIGN_MAX_STREAMS_PER_OWNER": str(STREAMS)}
+    env = {**ENV, "CRDESIGN_MAX_STREAMS_PER_OWNER": str(STREAMS),
+           "CRDESIGN_BUILD_TIME_LIMIT": str(BUILD_LIMIT)}  # fmt: skip
     svc = Service(tmp_path_factory.mktemp("starve"), 0, tokens=TOKENS, extra_env=env)
     svc.start()
     yield svc
@@ -159,3 +162,90 @@ def test_idle_streams_hold_no_thread_and_are_capped_per_owner(api_only):
     with httpx.stream("GET", f"{url}/v1/jobs/{jobs['alice'][0]}/events",
                       headers=ALICE, timeout=30) as r:  # fmt: skip
         assert r.status_code == 200
+
+
+def slabs(n: int, x: float, y: float) -> bytes:
+    """n stacked boxes x by y by 0.5 cm, 4 cm apart: a small file, a costly grid."""
+    parts = [
+        trimesh.creation.box(extents=(x, y, 0.5)).apply_translation((0, 0, 4.0 * i))
+        for i in range(n)
+    ]
+    return trimesh.util.concatenate(parts).export(file_type="stl")
+
+
+def _bob_submits(url: str, n: int) -> list[float]:
+    times = []
+    with httpx.Client(timeout=120) as c:
+        for _ in range(n):
+            t = time.perf_counter()
+            r = c.post(f"{url}/v1/jobs", json=JOB, headers=BOB)
+            times.append(time.perf_counter() - t)
+            assert r.status_code == 202, r.text
+            c.post(f"{url}/v1/jobs/{r.json()['id']}/cancel", headers=BOB)
+    return times
+
+
+def test_a_build_flood_leaves_health_and_the_other_owner_alone(api_only):
+    """Finding 1: alice floods the builders, 6 clients uploading parts that take the whole
+    build time limit for 10 s (each at most 100 requests, 0.2 s apart after a 429) and 40
+    clients sending 2 jobs each; /healthz answers at once, bob's submissions take a
+    builder at once, and alice's requests beyond her share are refused at once with 429
+    and Retry-After."""
+    url = api_only.url
+    part = slabs(25, 4400, 30)  # about 1 s at pitch 1 cm alone, longer under the flood
+    alone = _bob_submits(url, 5)
+    stop = threading.Event()
+    answers: list[tuple[str, int, float, str | None]] = []  # (kind, status, s, Retry-After)
+
+    def flood(kind: str) -> None:
+        with httpx.Client(timeout=120) as c:
+            for _ in range(100 if kind == "upload" else 2):
+                if stop.is_set():
+                    return
+                t = time.perf_counter()
+                if kind == "upload":
+                    r = c.post(f"{url}/v1/workspaces", files={"file": ("part.stl", part)},
+                               data={"pitch": "1"}, headers=ALICE)  # fmt: skip
+                else:
+                    r = c.post(f"{url}/v1/jobs", json=JOB, headers=ALICE)
+                answers.append((kind, r.status_code, time.perf_counter() - t,
+                                r.headers.get("retry-after")))  # fmt: skip
+                if r.status_code == 202:  # room for the next job: cancel it
+                    c.post(f"{url}/v1/jobs/{r.json()['id']}/cancel", headers=ALICE)
+                elif r.status_code == 429:
+                    stop.wait(0.2)
+
+    threads = [threading.Thread(target=flood, args=(k,), daemon=True)
+               for k in ["upload"] * 6 + ["job"] * 40]  # fmt: skip
+    for t in threads:
+        t.start()
+    time.sleep(0.5)  # the builders busy with alice's parts
+    health: list[float] = []
+    bob: list[float] = []
+    t_end = time.monotonic() + 9.0
+    with httpx.Client(timeout=120) as c:
+        while time.monotonic() < t_end and len(bob) < 20:
+            bob += _bob_submits(url, 1)
+            for _ in range(10):
+                t = time.perf_counter()
+                assert c.get(f"{url}/healthz").status_code == 200
+                health.append(time.perf_counter() - t)
+                time.sleep(0.02)
+    stop.set()
+    for t in threads:
+        t.join(BUILD_LIMIT * 10 + 60)
+    refused = [a for a in answers if a[1] == 429]
+    codes = sorted({a[1] for a in answers})
+    print(f"\nbuild flood: alice {len(answers)} answers {codes}, {len(refused)} x 429 "
+          f"(p99 {p99([a[2] for a in refused]) * 1000:.0f} ms); bob's submissions: alone "
+          f"median {sorted(alone)[2] * 1000:.0f} ms, in the flood {len(bob)}, median "
+          f"{sorted(bob)[len(bob) // 2] * 1000:.0f} ms, max {max(bob) * 1000:.0f} ms; "
+          f"/healthz p99 {p99(health) * 1000:.1f} ms")  # fmt: skip
+    assert refused and all(a[3] is not None and int(a[3]) >= 1 for a in refused)
+    assert set(codes) <= {202, 422, 429}, codes  # no 503: the queue never filled
+    assert p99([a[2] for a in refused]) < 1.0  # refused at once, not after a wait
+    assert p99(health) < 1.0
+    # bob never waits behind alice's builds (each holds a builder for the 1 s limit): his
+    # submissions take about as long as alone, on a machine the flood keeps busy
+    assert sorted(bob)[len(bob) // 2] < 2 * sorted(alone)[2] + 0.5
+    assert max(bob) < 3.0
