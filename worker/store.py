@@ -16,6 +16,8 @@ Keys (prefix crd:):
 - workers (names), worker:{name} (a heartbeat with a TTL: the process instance, its pool size)
 - metrics, lock:{name}
 
+The atomic steps are Lua scripts in worker/lua/ (one file each, read once at import).
+
 When a job finishes, its per-generation keys, run state and pending messages are deleted
 and the rest (status, history, events, result) expires after the retention time; an upload
 expires the retention time after the last live job that uses it has finished.
@@ -28,6 +30,7 @@ import json
 import time
 import uuid
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -46,241 +49,27 @@ QUEUED, RUNNING = "queued", "running"
 _FINAL_TEST = " or ".join(f"s == '{s}'" for s in FINAL)
 _IS_FINAL = f"local function final(s) return (not s) or {_FINAL_TEST} end\n"
 
-# the uploads a job holds (its workspace and obstacle files; a job stored before obstacles
-# could be uploads names its workspace alone), and their release: an upload no live job
-# holds any more expires after the retention time
-_UPLOADS = """
-local function uploads(job)
-  local raw = redis.call('HGET', job, 'uploads')
-  if raw then return cjson.decode(raw) end
-  local ws = redis.call('HGET', job, 'workspace')
-  if ws and ws ~= '' then return {ws} end
-  return {}
-end
-local function let_go(p, job, jid, retention)
-  for _, u in ipairs(uploads(job)) do
-    local users = p .. 'ws:' .. u .. ':jobs'
-    redis.call('SREM', users, jid)
-    if retention > 0 and redis.call('SCARD', users) == 0 then
-      redis.call('EXPIRE', p .. 'ws:' .. u, retention)
-    end
-  end
-end
-"""
+_LUA = Path(__file__).with_name("lua")  # package data (pyproject.toml)
 
-# a job, its owner's indexes, its idempotency key and its holds on uploads in one step:
-# nothing half-written whatever fails (a full Redis refuses the script's first write)
-_CREATE = (
-    _IS_FINAL
-    + """
-local a = cjson.decode(ARGV[1])
-if a.idem then
-  local old = redis.call('GET', KEYS[6])
-  if old then return {'exists', old} end
-end
-if a.max_active > 0 and redis.call('SCARD', KEYS[5]) >= a.max_active then
-  return {'quota', tostring(redis.call('SCARD', KEYS[5]))}
-end
-for _, u in ipairs(a.uploads) do
-  if redis.call('EXISTS', a.prefix .. 'ws:' .. u) == 0 then return {'upload', u} end
-end
-for k, v in pairs(a.mapping) do redis.call('HSET', KEYS[1], k, v) end
-redis.call('ZADD', KEYS[2], a.now, a.jid)
-redis.call('SADD', KEYS[3], a.jid)
-redis.call('SADD', KEYS[4], a.jid)
-redis.call('SADD', KEYS[5], a.jid)
-if a.idem then redis.call('SET', KEYS[6], a.jid) end
-for _, u in ipairs(a.uploads) do
-  redis.call('PERSIST', a.prefix .. 'ws:' .. u)
-  redis.call('SADD', a.prefix .. 'ws:' .. u .. ':jobs', a.jid)
-end
-return {'created', a.jid}
-"""
-)
 
-# the steps of a running job (start, each generation) in one atomic, guarded write: the
-# designs, run state, status fields, events and the generation's messages appear together
-# or not at all, once (a retried call finds the guard changed), never after the job ended
-_COMMIT = (
-    _IS_FINAL
-    + """
-local a = cjson.decode(ARGV[1])
-if final(redis.call('HGET', KEYS[1], 'state')) then return 0 end
-if redis.call('HGET', KEYS[1], a.guard[1]) ~= a.guard[2] then return 0 end
-for k, v in pairs(a.set) do redis.call('SET', k, v) end
-for k, v in pairs(a.hset) do redis.call('HSET', KEYS[1], k, v) end
-for _, e in ipairs(a.events) do redis.call('XADD', KEYS[2], '*', 'event', e[1], 'data', e[2]) end
-if a.done >= 0 then  -- the generation is recorded: its waiting messages and leases are over
-  local later = {}
-  for _, m in ipairs(redis.call('LRANGE', KEYS[3], 0, -1)) do
-    if cjson.decode(m)[1] > a.done then table.insert(later, m) end
-  end
-  redis.call('DEL', KEYS[3])
-  for _, m in ipairs(later) do redis.call('RPUSH', KEYS[3], m) end
-  local mine = a.jid .. ':' .. a.done .. ':'
-  for _, mid in ipairs(redis.call('HKEYS', KEYS[6])) do
-    if string.sub(mid, 1, #mine) == mine then redis.call('HDEL', KEYS[6], mid) end
-  end
-end
-if #a.messages > 0 then
-  for _, m in ipairs(a.messages) do redis.call('RPUSH', KEYS[3], m) end
-  if not redis.call('LPOS', KEYS[5], a.jid) then redis.call('RPUSH', KEYS[5], a.jid) end
-  -- an owner that had nothing waiting takes the next turn: a small job does not wait
-  -- behind a busy owner's turn at each of its generations
-  if not redis.call('LPOS', KEYS[4], a.owner) then redis.call('LPUSH', KEYS[4], a.owner) end
-end
-return 1
-"""
-)
+def _script(name: str, *, final: bool = False, uploads: bool = False) -> str:
+    """The Lua script worker/lua/{name}.lua, read once at import, after what it uses:
+    final(s), whether a job state is final (made from FINAL), and uploads.lua."""
+    head = _IS_FINAL if final else ""
+    if uploads:
+        head += _LUA.joinpath("uploads.lua").read_text()
+    return head + _LUA.joinpath(f"{name}.lua").read_text()
 
-# a job's end: final status and events, its result, the per-generation records and pending
-# work deleted, its leases and holds released, expiry set; one atomic step, so a cancel
-# racing the last generation has exactly one winner and a reader never sees a final state
-# without the events and result that go with it
-_FINISH = (
-    _IS_FINAL
-    + _UPLOADS
-    + """
-local a = cjson.decode(ARGV[1])
-local job = KEYS[1]
-if final(redis.call('HGET', job, 'state')) then return 0 end
-local owner = redis.call('HGET', job, 'owner')
-local idem = redis.call('HGET', job, 'idem')
-for k, v in pairs(a.fields) do redis.call('HSET', job, k, v) end
-for _, e in ipairs(a.events) do redis.call('XADD', KEYS[2], '*', 'event', e[1], 'data', e[2]) end
-if a.result ~= '' then redis.call('SET', KEYS[3], a.result) end
-local base = a.prefix .. 'job:' .. a.jid
-if a.history ~= '' then redis.call('SET', base .. ':history', a.history) end
-local g = 0
-while redis.call('DEL', base .. ':pop:' .. g, base .. ':res:' .. g) > 0 do g = g + 1 end
-redis.call('DEL', base .. ':run', base .. ':pending')
-local rotation = a.prefix .. 'sched:owner:' .. owner
-redis.call('LREM', rotation, 0, a.jid)
-if redis.call('LLEN', rotation) == 0 then
-  redis.call('LREM', a.prefix .. 'sched:owners', 0, owner)
-end
-local mine = a.jid .. ':'
-for _, mid in ipairs(redis.call('HKEYS', a.prefix .. 'leases')) do
-  if string.sub(mid, 1, #mine) == mine then redis.call('HDEL', a.prefix .. 'leases', mid) end
-end
-redis.call('SREM', a.prefix .. 'owner:' .. owner .. ':active', a.jid)
-redis.call('SREM', a.prefix .. 'jobs:active', a.jid)
-let_go(a.prefix, job, a.jid, a.retention)
-if a.retention > 0 then
-  for _, k in ipairs({job, KEYS[2], KEYS[3], base .. ':history'}) do
-    redis.call('EXPIRE', k, a.retention)
-  end
-  if idem and idem ~= '' then redis.call('EXPIRE', idem, a.retention) end
-  redis.call('ZADD', a.prefix .. 'jobs:expiry', a.now + a.retention,
-             cjson.encode({owner, a.jid}))
-end
-return 1
-"""
-)
 
-# store one evaluation once (not after the job ended), count it once, and report how many
-# of its generation are in
-_RECORD = (
-    _IS_FINAL
-    + """
-if final(redis.call('HGET', KEYS[1], 'state')) then return {0, 0} end
-local new = redis.call('HSETNX', KEYS[2], ARGV[1], ARGV[2])
-local count = redis.call('HLEN', KEYS[2])
-redis.call('HSET', KEYS[1], 'progress_at', ARGV[3])
-if new == 1 then
-  redis.call('HINCRBY', KEYS[1], 'evaluations_done', 1)
-  local longest = tonumber(redis.call('HGET', KEYS[1], 'eval_max') or '0')
-  if tonumber(ARGV[4]) > longest then redis.call('HSET', KEYS[1], 'eval_max', ARGV[4]) end
-  redis.call('HINCRBY', KEYS[3], 'evaluations', 1)
-  redis.call('HINCRBYFLOAT', KEYS[3], 'eval_seconds', ARGV[4])
-end
-return {new, count}
-"""
-)
-
-# a job that never started removed with its index entries, idempotency key and hold on its
-# upload: deletions only, which Redis runs even when it is out of memory
-_DELETE = (
-    _UPLOADS
-    + """
-local p, jid, retention = ARGV[1], ARGV[2], tonumber(ARGV[3])
-local owner, idem = unpack(redis.call('HMGET', KEYS[1], 'owner', 'idem'))
-if not owner then return 0 end
-let_go(p, KEYS[1], jid, retention)
-redis.call('DEL', KEYS[1], KEYS[1] .. ':events')
-redis.call('ZREM', p .. 'owner:' .. owner .. ':jobs', jid)
-redis.call('SREM', p .. 'owner:' .. owner .. ':active', jid)
-redis.call('SREM', p .. 'jobs:all', jid)
-redis.call('SREM', p .. 'jobs:active', jid)
-if idem and idem ~= '' then redis.call('DEL', idem) end
-return 1
-"""
-)
-
-# hand pending messages to the broker while fewer than `budget` are leased: the owners with
-# pending work take turns, and so do the jobs of each owner; every message handed out gets
-# a lease. Each pass either leases a message or drops an empty job or owner, so it ends.
-_RELEASE = """
-local budget, now, p = tonumber(ARGV[1]), tonumber(ARGV[2]), ARGV[3]
-local leases, owners = p .. 'leases', p .. 'sched:owners'
-local out = {}
-while redis.call('HLEN', leases) < budget do
-  local owner = redis.call('LMOVE', owners, owners, 'LEFT', 'RIGHT')
-  if not owner then break end
-  local rotation = p .. 'sched:owner:' .. owner
-  local jid = redis.call('LMOVE', rotation, rotation, 'LEFT', 'RIGHT')
-  local msg = jid and redis.call('LPOP', p .. 'job:' .. jid .. ':pending')
-  if msg then
-    local m = cjson.decode(msg)
-    local mid = jid .. ':' .. m[1] .. ':' .. m[2][1]
-    local lease = {jid = jid, owner = owner, g = m[1], indices = m[2], attempts = 0,
-                   state = 'queued', at = now}
-    local old = redis.call('HGET', leases, mid)
-    if old then lease.attempts = cjson.decode(old).attempts end
-    redis.call('HSET', leases, mid, cjson.encode(lease))
-    table.insert(out, mid)
-    table.insert(out, msg)
-  else
-    if jid then redis.call('LREM', rotation, 0, jid) end
-    if redis.call('LLEN', rotation) == 0 then redis.call('LREM', owners, 0, owner) end
-  end
-end
-return out
-"""
-
-# a worker takes a message: what of it is left to do, and its lease marked as running here
-# with one more attempt, unless it has been started max_attempts times already (poison)
-_TAKE = (
-    _IS_FINAL
-    + """
-local a = cjson.decode(ARGV[1])
-local state, cancel = unpack(redis.call('HMGET', KEYS[2], 'state', 'cancel_requested'))
-local todo = {}
-if not (final(state) or cancel == '1') then
-  for _, i in ipairs(a.indices) do
-    if redis.call('HEXISTS', KEYS[3], tostring(i)) == 0 then table.insert(todo, i) end
-  end
-end
-if #todo == 0 then
-  redis.call('HDEL', KEYS[1], a.mid)
-  return {'skip', '[]', '{}'}
-end
-local raw = redis.call('HGET', KEYS[1], a.mid)
-local lease
-if raw then lease = cjson.decode(raw) else
-  lease = {jid = a.jid, owner = redis.call('HGET', KEYS[2], 'owner'), g = a.g, attempts = 0}
-end
-lease.indices = a.indices
-if lease.attempts >= a.max_attempts then
-  return {'poison', cjson.encode(todo), cjson.encode(lease)}
-end
-lease.attempts = lease.attempts + 1
-lease.state, lease.at = 'running', a.now
-lease.worker, lease.instance, lease.pid = a.worker, a.instance, a.pid
-redis.call('HSET', KEYS[1], a.mid, cjson.encode(lease))
-return {'run', cjson.encode(todo), cjson.encode(lease)}
-"""
-)
+# the store's atomic steps, each described at the top of its file
+_CREATE = _script("create", final=True)
+_COMMIT = _script("commit", final=True)
+_FINISH = _script("finish", final=True, uploads=True)
+_RECORD = _script("record", final=True)
+_DELETE = _script("delete", uploads=True)
+_RELEASE = _script("release")
+_TAKE = _script("take", final=True)
+_UNLOCK = _script("unlock")
 
 
 def _j(v: Any) -> str:
@@ -324,6 +113,7 @@ class JobStore:
         self._release = client.register_script(_RELEASE)
         self._delete = client.register_script(_DELETE)
         self._take = client.register_script(_TAKE)
+        self._unlock = client.register_script(_UNLOCK)
 
     @classmethod
     def from_url(cls, url: str, retention: float = 0.0, patience: float = 0.0) -> JobStore:
@@ -695,14 +485,7 @@ class JobStore:
         return token if ok else None
 
     def unlock(self, name: str, token: str) -> None:
-        # delete only our own lock (it may have expired and been taken by someone else)
-        self.r.eval(
-            "if redis.call('get', KEYS[1]) == ARGV[1] then return redis.call('del', KEYS[1]) "
-            "end return 0",
-            1,
-            f"{P}lock:{name}",
-            token,
-        )
+        self._unlock(keys=[f"{P}lock:{name}"], args=[token])
 
     def touch(self, jid: str) -> None:
         """Mark progress on a job (the watchdog measures stalls from the last mark)."""

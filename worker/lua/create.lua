@@ -1,0 +1,24 @@
+-- a job, its owner's indexes, its idempotency key and its holds on uploads in one step:
+-- nothing half-written whatever fails (a full Redis refuses the script's first write)
+local a = cjson.decode(ARGV[1])
+if a.idem then
+  local old = redis.call('GET', KEYS[6])
+  if old then return {'exists', old} end
+end
+if a.max_active > 0 and redis.call('SCARD', KEYS[5]) >= a.max_active then
+  return {'quota', tostring(redis.call('SCARD', KEYS[5]))}
+end
+for _, u in ipairs(a.uploads) do
+  if redis.call('EXISTS', a.prefix .. 'ws:' .. u) == 0 then return {'upload', u} end
+end
+for k, v in pairs(a.mapping) do redis.call('HSET', KEYS[1], k, v) end
+redis.call('ZADD', KEYS[2], a.now, a.jid)
+redis.call('SADD', KEYS[3], a.jid)
+redis.call('SADD', KEYS[4], a.jid)
+redis.call('SADD', KEYS[5], a.jid)
+if a.idem then redis.call('SET', KEYS[6], a.jid) end
+for _, u in ipairs(a.uploads) do
+  redis.call('PERSIST', a.prefix .. 'ws:' .. u)
+  redis.call('SADD', a.prefix .. 'ws:' .. u .. ':jobs', a.jid)
+end
+return {'created', a.jid}
