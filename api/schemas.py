@@ -152,6 +152,15 @@ class PlacementPublic(BaseModel):
     translation: list[float] = Field(description="cm, robot frame.")
 
 
+class UploadQuotaPublic(BaseModel):
+    """The caller's stored uploads against their quota (0: no limit)."""
+
+    uploads: int
+    max_uploads: int
+    bytes: int = Field(description="Stored: each upload's file and its targets.")
+    max_bytes: int
+
+
 class WorkspacePublic(BaseModel):
     """An uploaded workspace in the robot frame, cm: its file placed and voxelised."""
 
@@ -174,6 +183,9 @@ class WorkspacePublic(BaseModel):
         default_factory=list,
         description="Hints in words: over 10 m or under 1 cm across (with the units that "
         "would fit), and, in a preview with a robot, targets beyond its reach.",
+    )
+    quota: UploadQuotaPublic | None = Field(
+        default=None, description="The caller's stored uploads against their quota, now."
     )
 
 

@@ -29,6 +29,10 @@ class Settings(BaseSettings):
         "its tokens are added to api_tokens when that is set, else they are the tokens",
     )
     max_upload_bytes: int = Field(20 * 2**20, gt=0)
+    # the uploads one owner may keep stored at once, and their bytes (each upload's file and
+    # targets); one more is refused with 429 (0: no limit)
+    max_uploads_per_owner: int = Field(50, ge=0)
+    max_upload_bytes_per_owner: int = Field(128 * 2**20, ge=0)
     # every other request body (a job spec): refused with 413 as its bytes arrive, before
     # it is parsed
     max_body_bytes: int = Field(8 * 2**20, gt=0)

@@ -2,7 +2,8 @@
 
 Keys (prefix crd:):
 
-- ws:{id} (owner, summary, targets); ws:{id}:jobs (the live jobs that use it)
+- ws:{id} (owner, summary, targets); ws:{id}:jobs (the live jobs that use it);
+  owner:{o}:uploads (the owner's uploads and their bytes, for the quota)
 - job:{id} (status hash), job:{id}:run (the Run state after the last recorded generation),
   job:{id}:history, job:{id}:pop:{g} (generation g's designs), job:{id}:res:{g} (index ->
   evaluation; written with HSETNX so a duplicate task cannot count twice), job:{id}:pending
@@ -70,6 +71,8 @@ _DELETE = _script("delete", uploads=True)
 _RELEASE = _script("release")
 _TAKE = _script("take", final=True)
 _UNLOCK = _script("unlock")
+_PUT_UPLOAD = _script("put_upload")
+_DELETE_UPLOAD = _script("delete_upload")
 
 
 def _j(v: Any) -> str:
@@ -95,6 +98,22 @@ class QuotaExceeded(Exception):
         self.active, self.limit = active, limit
 
 
+class UploadQuotaExceeded(Exception):
+    """The owner's stored uploads are at their count or size limit."""
+
+    def __init__(self, uploads: int, used: int, size: int, max_count: int, max_bytes: int):
+        super().__init__(
+            f"your {uploads} stored uploads take {used} bytes; with this one of {size} bytes "
+            f"that is over your quota of {max_count or 'any number of'} uploads and "
+            f"{max_bytes or 'any number of'} bytes: delete one (DELETE /v1/workspaces/{{id}}) "
+            "or wait until an unused one expires"
+        )
+
+
+class WorkspaceInUse(Exception):
+    """A queued or running job holds the upload."""
+
+
 class WorkspaceGone(Exception):
     """The job's uploaded workspace expired or was deleted before the job was created."""
 
@@ -114,6 +133,8 @@ class JobStore:
         self._delete = client.register_script(_DELETE)
         self._take = client.register_script(_TAKE)
         self._unlock = client.register_script(_UNLOCK)
+        self._put_upload = client.register_script(_PUT_UPLOAD)
+        self._delete_upload = client.register_script(_DELETE_UPLOAD)
 
     @classmethod
     def from_url(cls, url: str, retention: float = 0.0, patience: float = 0.0) -> JobStore:
@@ -140,11 +161,16 @@ class JobStore:
         ws: Workspace,
         summary: dict[str, Any] | None = None,
         file: bytes | None = None,
+        max_count: int = 0,
+        max_bytes: int = 0,
     ) -> dict[str, Any]:
         """Store a whole workspace (targets and their grid) under a new id; its summary (ws's
         own, or the given one, e.g. with its placement and hints). file : the uploaded file
         it was built from, kept so that a job or a preview can place it anew. It expires
-        after the retention time unless a live job uses it."""
+        after the retention time unless a live job uses it. Raises UploadQuotaExceeded
+        when the owner's stored uploads would be more than max_count or take more than
+        max_bytes (file and arrays; 0: no limit). Returns the summary with the owner's
+        quota use after it (`quota`, not stored)."""
         wid = uuid.uuid4().hex
         buf = io.BytesIO()
         arrays = {"points": ws.points, "origin": ws.origin, "shape": np.asarray(ws.shape)}
@@ -154,16 +180,44 @@ class JobStore:
         summary = {"id": wid, **(summary if summary is not None else ws.to_dict())}
         meta = {"pitch": ws.pitch, "kind": ws.kind, "source": ws.source, "bodies": ws.bodies,
                 "volume": ws.volume}  # fmt: skip
-        mapping = {"owner": owner, "summary": _j(summary), "meta": _j(meta),
-                   "arrays": buf.getvalue()}  # fmt: skip
-        if file is not None:
-            mapping["file"] = file
-        pipe = self.r.pipeline(transaction=True)
-        pipe.hset(f"{P}ws:{wid}", mapping=mapping)
-        if self.retention:
-            pipe.expire(f"{P}ws:{wid}", self.retention)
-        pipe.execute()
-        return summary
+        packed = buf.getvalue()
+        size = len(packed) + len(file or b"")
+        args = {"owner": owner, "summary": _j(summary), "meta": _j(meta), "wid": wid,
+                "size": size, "has_file": file is not None, "retention": self.retention,
+                "max_count": max_count, "max_bytes": max_bytes, "prefix": P}  # fmt: skip
+        kind, count, used = self._put_upload(
+            keys=[f"{P}ws:{wid}", f"{P}owner:{owner}:uploads"],
+            args=[_j(args), packed, file or b""],
+        )
+        if kind == b"quota":
+            raise UploadQuotaExceeded(int(count), int(used), size, max_count, max_bytes)
+        quota = {"uploads": int(count), "max_uploads": max_count, "bytes": int(used),
+                 "max_bytes": max_bytes}  # fmt: skip
+        return {**summary, "quota": quota}
+
+    def upload_use(self, owner: str) -> tuple[int, int]:
+        """(uploads, bytes) the owner has stored now (expired ones not counted)."""
+        index = self.r.hgetall(f"{P}owner:{owner}:uploads")
+        wids = [w.decode() for w in index]
+        pipe = self.r.pipeline(transaction=False)
+        for w in wids:
+            pipe.exists(f"{P}ws:{w}")
+        live = [w for w, e in zip(wids, pipe.execute(), strict=True) if e]
+        return len(live), sum(int(index[w.encode()]) for w in live)
+
+    def delete_workspace(self, owner: str, wid: str) -> bool:
+        """Delete owner's upload wid; False when there is none. Raises WorkspaceInUse when
+        a queued or running job holds it."""
+        kind, users = self._delete_upload(
+            keys=[f"{P}ws:{wid}", f"{P}ws:{wid}:jobs", f"{P}owner:{owner}:uploads"],
+            args=[owner, wid],
+        )
+        if kind == b"busy":
+            raise WorkspaceInUse(
+                f"{users} queued or running jobs use this upload: cancel them or wait until "
+                "they have finished"
+            )
+        return bool(kind == b"deleted")
 
     def workspace_summary(self, owner: str | None, wid: str) -> dict[str, Any] | None:
         """The summary of owner's workspace wid (None if missing or someone else's; owner

@@ -4,6 +4,7 @@ anew, and refer to it from jobs by id."""
 from __future__ import annotations
 
 import json
+from functools import partial
 from typing import Annotated, Any, BinaryIO
 
 import pydantic
@@ -12,12 +13,18 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
 
 from api.deps import BuildsDep, Owner, SettingsDep, StoreDep, WorkspaceId, is_id
-from api.schemas import WorkspacePreview, WorkspacePreviewPublic, WorkspacePublic
+from api.schemas import (
+    UploadQuotaPublic,
+    WorkspacePreview,
+    WorkspacePreviewPublic,
+    WorkspacePublic,
+)  # fmt: skip
 from core.preview import place_file
 from core.spec import PLACEMENT_FIELDS, PlacementSpec, WorkspaceSpec
 from core.workspace import DEFAULT_PITCH, FORMATS
 from worker.jobs import upload_placement
-from worker.store import JobStore
+from worker.settings import Settings
+from worker.store import JobStore, UploadQuotaExceeded, WorkspaceInUse
 
 CHUNK = 1 << 20
 
@@ -86,7 +93,11 @@ UNITS_HELP = "Unit of the file's numbers: mm, cm, m or in (default cm; a STEP fi
 @router.post(
     "",
     status_code=status.HTTP_201_CREATED,
-    responses={413: {"description": "Upload too large"}, 422: {"description": "Bad file"}},
+    responses={
+        413: {"description": "Upload too large"},
+        422: {"description": "Bad file"},
+        429: {"description": "The caller's stored uploads are at their quota"},
+    },
 )
 async def create_workspace(
     owner: Owner,
@@ -134,7 +145,17 @@ async def create_workspace(
         )  # fmt: skip
     except ValueError as exc:
         raise _unprocessable(exc) from exc
-    stored = await run_in_threadpool(store.put_workspace, owner, ws, _public(summary), file=data)
+    try:
+        stored = await run_in_threadpool(
+            partial(store.put_workspace, owner, ws, _public(summary), file=data,
+                    max_count=settings.max_uploads_per_owner,
+                    max_bytes=settings.max_upload_bytes_per_owner)
+        )  # fmt: skip
+    except UploadQuotaExceeded as exc:
+        raise HTTPException(
+            status.HTTP_429_TOO_MANY_REQUESTS, str(exc),
+            headers={"Retry-After": str(settings.quota_retry_after)},
+        ) from exc  # fmt: skip
     return WorkspacePublic(**stored)
 
 
@@ -186,8 +207,38 @@ async def preview_workspace(
 
 
 @router.get("/{workspace_id}", responses={404: {"description": "Not found"}})
-def read_workspace(workspace_id: WorkspaceId, owner: Owner, store: StoreDep) -> WorkspacePublic:
+def read_workspace(
+    workspace_id: WorkspaceId, owner: Owner, store: StoreDep, settings: SettingsDep
+) -> WorkspacePublic:
+    """The upload's summary, with the caller's quota use now."""
     summary = store.workspace_summary(owner, workspace_id) if is_id(workspace_id) else None
     if summary is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, "workspace not found")
-    return WorkspacePublic(**summary)
+    return WorkspacePublic(**summary, quota=_quota(store, owner, settings))
+
+
+@router.delete(
+    "/{workspace_id}",
+    status_code=status.HTTP_204_NO_CONTENT,
+    responses={
+        404: {"description": "Not found"},
+        409: {"description": "A queued or running job uses it"},
+    },
+)
+def delete_workspace(workspace_id: WorkspaceId, owner: Owner, store: StoreDep) -> None:
+    """Delete an upload (its file and targets), freeing its share of the caller's quota;
+    refused while a queued or running job uses it. Finished jobs keep their results."""
+    try:
+        deleted = is_id(workspace_id) and store.delete_workspace(owner, workspace_id)
+    except WorkspaceInUse as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from exc
+    if not deleted:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, "workspace not found")
+
+
+def _quota(store: JobStore, owner: str, settings: Settings) -> UploadQuotaPublic:
+    uploads, used = store.upload_use(owner)
+    return UploadQuotaPublic(
+        uploads=uploads, max_uploads=settings.max_uploads_per_owner, bytes=used,
+        max_bytes=settings.max_upload_bytes_per_owner,
+    )  # fmt: skip

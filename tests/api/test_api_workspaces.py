@@ -30,7 +30,8 @@ def test_a_box_becomes_1000_targets_at_pitch_3(client):
         "bounds": [[-13.5, -13.5, -13.5], [13.5, 13.5, 13.5]], "bodies": 1,
         "volume": pytest.approx(27000.0), "format": "stl", "units": "cm",
         "placement": IDENTITY, "extent": [30.0, 30.0, 30.0], "centroid": [0.0, 0.0, 0.0],
-        "warnings": [],
+        "warnings": [], "quota": {"uploads": 1, "max_uploads": 50, "bytes": ws["quota"]["bytes"],
+                                  "max_bytes": 128 * 2**20},
     }  # fmt: skip
     assert client.get(f"/v1/workspaces/{ws['id']}", headers=ALICE).json() == ws
     assert upload(client, BOX, pitch="5").json()["n_targets"] == 216
@@ -327,3 +328,47 @@ NO_DIRECTIONS = (
     "workspace.approach: approach.direction is needed: this file's targets carry no "
     "directions (a CSV point file may give them as columns nx, ny, nz)"
 )
+
+
+def test_the_upload_quota_refuses_the_ninth_and_a_deletion_makes_room(make_client):
+    """Finding 3: an owner's stored uploads are capped in bytes (here room for eight) and
+    in number; the use is shown in the upload's metadata; another owner is unaffected."""
+    one = upload(make_client(), BOX, pitch="3").json()
+    size = one["quota"]["bytes"]
+    assert one["quota"]["uploads"] == 1 and size > len(BOX)
+    client = make_client(max_upload_bytes_per_owner=9 * size - 1, max_uploads_per_owner=20)
+    ids = [one["id"]]
+    for n in range(2, 9):
+        r = upload(client, BOX, pitch="3")
+        assert r.status_code == 201, r.text
+        assert r.json()["quota"] == {"uploads": n, "max_uploads": 20, "bytes": n * size,
+                                     "max_bytes": 9 * size - 1}  # fmt: skip
+        ids.append(r.json()["id"])
+    r = upload(client, BOX, pitch="3")
+    assert r.status_code == 429 and int(r.headers["retry-after"]) > 0
+    assert r.json()["detail"].startswith(f"your 8 stored uploads take {8 * size} bytes")
+    assert upload(client, BOX, headers=BOB, pitch="3").status_code == 201
+    assert client.delete(f"/v1/workspaces/{ids[0]}", headers=ALICE).status_code == 204
+    r = upload(client, BOX, pitch="3")
+    assert r.status_code == 201 and r.json()["quota"]["uploads"] == 8
+    got = client.get(f"/v1/workspaces/{ids[1]}", headers=ALICE).json()
+    assert got["quota"] == {**r.json()["quota"]}
+    counted = make_client(max_uploads_per_owner=8)
+    assert upload(counted, BOX, pitch="3").status_code == 429  # the ninth by count
+
+
+def test_deleting_an_upload(client, store):
+    wid = upload(client, BOX, pitch="3").json()["id"]
+    assert client.delete(f"/v1/workspaces/{wid}", headers=BOB).status_code == 404
+    job = client.post("/v1/jobs", json={"problem": {"workspace": {"id": wid}, "robot": ROBOT}},
+                      headers=ALICE)  # fmt: skip
+    assert job.status_code == 202, job.text
+    r = client.delete(f"/v1/workspaces/{wid}", headers=ALICE)
+    assert r.status_code == 409
+    assert r.json()["detail"].startswith("1 queued or running jobs use this upload")
+    assert client.post(f"/v1/jobs/{job.json()['id']}/cancel", headers=ALICE).status_code == 202
+    assert client.delete(f"/v1/workspaces/{wid}", headers=ALICE).status_code == 204
+    assert client.get(f"/v1/workspaces/{wid}", headers=ALICE).status_code == 404
+    assert client.delete(f"/v1/workspaces/{wid}", headers=ALICE).status_code == 404
+    assert client.delete("/v1/workspaces/not-an-id", headers=ALICE).status_code == 404
+    assert not store.r.exists(f"crd:ws:{wid}", f"crd:ws:{wid}:jobs")
