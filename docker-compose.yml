@@ -24,9 +24,12 @@ x-crdesign-env: &crdesign-env
 services:
   redis:
     image: redis:7
-    # AOF keeps jobs and queued tasks across restarts; noeviction because results never expire
-    # and an evicted task or job would be silently lost.
-    command: ["redis-server", "--appendonly", "yes", "--maxmemory-policy", "noeviction"]
+    # AOF keeps jobs and queued tasks across restarts; noeviction because an evicted task or
+    # job would be silently lost: at maxmemory writes are refused (the API answers 503) and
+    # reads go on. Keep maxmemory below the container's memory (an override file can raise
+    # it with the container's limit; docs/DEPLOY.md).
+    command: ["redis-server", "--appendonly", "yes", "--maxmemory-policy", "noeviction",
+              "--maxmemory", "1gb"]
     healthcheck:
       test: ["CMD", "redis-cli", "ping"]
       interval: 5s

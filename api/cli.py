@@ -111,7 +111,7 @@ def cmd_result(args: argparse.Namespace) -> int:
 def cmd_local(args: argparse.Namespace) -> int:
     import signal
 
-    from api.local import Service, read_tokens
+    from api.local import MAXMEMORY, Service, read_tokens
 
     try:
         tokens, tokens_file = read_tokens(args.tokens, args.token)
@@ -129,7 +129,10 @@ def cmd_local(args: argparse.Namespace) -> int:
     signals = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
     for sig in signals:
         signal.signal(sig, stop)
-    svc = Service(Path(args.dir), args.workers, tokens=tokens, tokens_file=tokens_file)
+    svc = Service(
+        Path(args.dir), args.workers, tokens=tokens, tokens_file=tokens_file,
+        maxmemory=args.redis_maxmemory or MAXMEMORY,
+    )  # fmt: skip
     svc.api_port = args.port
     try:
         svc.start()
@@ -186,6 +189,11 @@ def build_parser() -> argparse.ArgumentParser:
         help='tokens -> owners as a JSON object (\'{"tok-a": "alice"}\') or a JSON file of one',
     )  # fmt: skip
     lo.add_argument("--dir", default="runs/local", help="Redis data and logs")
+    lo.add_argument(
+        "--redis-maxmemory",
+        help="redis-server's maxmemory, e.g. 2gb (default 1gb, as docker-compose.yml; "
+        "noeviction: a full Redis refuses writes with 503)",
+    )  # fmt: skip
     lo.set_defaults(func=cmd_local)
 
     bs = sub.add_parser("bench-service", help="service vs in-process wall time, 2 vs 1 worker")

@@ -22,6 +22,7 @@ import httpx
 import redis
 
 CRDESIGN = [sys.executable, "-m", "api.cli"]
+MAXMEMORY = "1gb"  # as docker-compose.yml's redis
 
 
 def free_port() -> int:
@@ -32,9 +33,10 @@ def free_port() -> int:
 
 class RedisServer:
     """redis-server in a temp dir (AOF optional); restartable on the same port and data.
-    maxmemory: its memory limit (a redis-server size such as "20mb"; None: no limit)."""
+    maxmemory: its memory limit (a redis-server size such as "20mb"; None: no limit), with
+    noeviction: a full Redis refuses writes (503) instead of dropping jobs or messages."""
 
-    def __init__(self, workdir: Path, appendonly: bool = True, maxmemory: str | None = None):
+    def __init__(self, workdir: Path, appendonly: bool = True, maxmemory: str | None = MAXMEMORY):
         self.dir = workdir
         self.port = free_port()
         self.appendonly = appendonly
@@ -117,13 +119,14 @@ class Service:
         tokens: dict[str, str] | None = None,
         extra_env: dict[str, str] | None = None,
         tokens_file: Path | None = None,
+        maxmemory: str | None = MAXMEMORY,
     ):
         self.dir = workdir
         self.tokens = tokens or dict(DEFAULT_TOKENS)
         self.tokens_file = tokens_file
         self.pool = "prefork"
         self.extra_env = extra_env or {}
-        self.redis = RedisServer(workdir / "redis")
+        self.redis = RedisServer(workdir / "redis", maxmemory=maxmemory)
         self.api_port = free_port()
         self.n_workers = n_workers
         self.workers: dict[str, subprocess.Popen[bytes]] = {}

@@ -53,7 +53,11 @@ BUSY: Responses = {
 
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
-    store = JobStore.from_url(settings.redis_url, retention=settings.retention_seconds, patience=2)
+    # a hung Redis: 503 after redis_timeout (restarts are still ridden out for 2 s)
+    store = JobStore.from_url(
+        settings.redis_url, retention=settings.retention_seconds, patience=2,
+        timeout=settings.redis_timeout,
+    )  # fmt: skip
     # a stream's blocking read waits up to a heartbeat; readiness answers within redis_timeout
     # (each waiting stream holds a connection: as many as Redis's default maxclients)
     stream_reader = StreamReader.from_url(

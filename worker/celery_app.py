@@ -17,6 +17,10 @@ app.conf.update(
     broker_transport_options={"visibility_timeout": settings.visibility_timeout},
     broker_connection_retry_on_startup=True,
     broker_connection_max_retries=None,
+    # a full Redis (OutOfMemoryError, a ResponseError: a channel error to kombu) stops the
+    # consumer like a lost connection, which reconnects with backoff, instead of ending
+    # the worker with "Unrecoverable error"
+    broker_channel_error_retry=True,
     task_ignore_result=True,  # results live in the job store, not in a result backend
     # the soft limit raises in the task (a failed attempt of its message); a message still
     # running at the hard limit is killed and put back in the queue, as if its worker died

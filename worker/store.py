@@ -37,7 +37,8 @@ from typing import Any
 import numpy as np
 import redis
 import redis.asyncio
-from redis.backoff import ConstantBackoff
+import redis.asyncio.retry
+from redis.backoff import ConstantBackoff, NoBackoff
 from redis.retry import Retry
 
 from core.workspace import Workspace
@@ -125,6 +126,7 @@ class JobStore:
         # tests check the values
         self.r: Any = client
         self.retention = round(retention)
+        self.timeout: float | None = None  # see from_url
         self._create = client.register_script(_CREATE)
         self._commit = client.register_script(_COMMIT)
         self._finish = client.register_script(_FINISH)
@@ -137,16 +139,27 @@ class JobStore:
         self._delete_upload = client.register_script(_DELETE_UPLOAD)
 
     @classmethod
-    def from_url(cls, url: str, retention: float = 0.0, patience: float = 0.0) -> JobStore:
+    def from_url(
+        cls, url: str, retention: float = 0.0, patience: float = 0.0,
+        timeout: float | None = None,
+    ) -> JobStore:  # fmt: skip
         """patience: seconds a command keeps retrying while Redis is unreachable or loading
-        (a restart), before it raises."""
+        (a restart), before it raises. timeout: seconds one command (or a connection) may
+        take, after which it raises TimeoutError at once, without retrying (a hung or
+        paused Redis; the API answers 503 then); None: 10 s, retried with the patience."""
         step = 0.25
-        retry = Retry(ConstantBackoff(step), retries=int(patience / step))
+        retried: list[type[Exception]] = [redis.ConnectionError, redis.BusyLoadingError]
+        if timeout is None:
+            retried.append(redis.TimeoutError)
+        # (Retry's own default would retry timeouts too)
+        retry = Retry(ConstantBackoff(step), int(patience / step), supported_errors=tuple(retried))
         client = redis.Redis.from_url(
-            url, socket_timeout=10, socket_connect_timeout=5, retry=retry,
-            retry_on_error=[redis.ConnectionError, redis.TimeoutError, redis.BusyLoadingError],
+            url, socket_timeout=timeout or 10, socket_connect_timeout=timeout or 5,
+            retry=retry, retry_on_error=retried,
         )  # fmt: skip
-        return cls(client, retention)
+        store = cls(client, retention)
+        store.timeout = timeout
+        return store
 
     def ping(self) -> bool:
         try:
@@ -271,14 +284,20 @@ class JobStore:
                    "evaluations_done": "0", "evaluations_total": str(total),
                    "info": _j(info or {}), "workspace": wid or "", "uploads": _j(uploads),
                    "idem": idem}  # fmt: skip
+        # a client that gives up after `timeout` was told nothing was created: a script that
+        # only runs later (Redis was paused) creates nothing either
+        deadline = now + self.timeout if self.timeout else 0
         args = {"mapping": mapping, "jid": jid, "now": now, "max_active": max_active,
-                "idem": bool(idem), "uploads": uploads, "prefix": P}  # fmt: skip
+                "idem": bool(idem), "uploads": uploads, "prefix": P,
+                "deadline": deadline}  # fmt: skip
         keys = [f"{P}job:{jid}", f"{P}owner:{owner}:jobs", f"{P}jobs:all", f"{P}jobs:active",
                 f"{P}owner:{owner}:active", idem or f"{P}idem:-"]  # fmt: skip
         kind, value = self._create(keys=keys, args=[_j(args)])
         kind = kind.decode()
         if kind == "quota":
             raise QuotaExceeded(int(value), max_active)
+        if kind == "late":
+            raise redis.TimeoutError("Redis ran the job's creation after its deadline")
         if kind == "upload":
             gone = value.decode()
             what = "workspace id" if gone == wid else "uploaded file id"
@@ -613,9 +632,10 @@ class StreamReader:
     def from_url(cls, url: str, timeout: float, connections: int = 100) -> StreamReader:
         """timeout: seconds any command may take (a blocking read's own wait included);
         connections: how many may be open at once (each waiting stream holds one)."""
+        # no retries: a stream that fails ends (its client resumes), readiness says no
         client = redis.asyncio.Redis.from_url(
             url, socket_timeout=timeout, socket_connect_timeout=timeout,
-            max_connections=connections,
+            max_connections=connections, retry=redis.asyncio.retry.Retry(NoBackoff(), 0),
         )  # fmt: skip
         return cls(client)
 

@@ -136,8 +136,10 @@ def _cause(exc: BaseException, kind: type[BaseException]) -> BaseException | Non
 
 def _start(settings: Settings, job_id: str) -> None:
     # a connection to this app's Redis: worker.celery_app took its broker from the
-    # environment at import time
-    with celery.connection_for_write(settings.redis_url) as conn:
+    # environment at import time; within the API's Redis timeout, as the store's writes
+    options = {**celery.conf.broker_transport_options, "socket_timeout": settings.redis_timeout,
+               "socket_connect_timeout": settings.redis_timeout}  # fmt: skip
+    with celery.connection_for_write(settings.redis_url, transport_options=options) as conn:
         celery.send_task(START_TASK, args=[job_id], connection=conn)
 
 

@@ -104,7 +104,8 @@ def test_local_stack_redis_persists_as_compose_does(services, tmp_path):
     local_args = RedisServer(tmp_path).command()[1:]
     compose_opts = dict(zip(compose_args[::2], compose_args[1::2], strict=True))
     local_opts = dict(zip(local_args[::2], local_args[1::2], strict=True))
-    assert compose_opts == {"--appendonly": "yes", "--maxmemory-policy": "noeviction"}
+    assert compose_opts == {"--appendonly": "yes", "--maxmemory-policy": "noeviction",
+                            "--maxmemory": "1gb"}  # fmt: skip
     assert {k: local_opts.get(k) for k in compose_opts} == compose_opts
     # only a private port, loopback, a temp dir and no RDB snapshots on top of compose's
     assert set(local_opts) - set(compose_opts) == {"--port", "--bind", "--dir", "--save"}

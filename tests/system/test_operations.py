@@ -4,6 +4,7 @@ with 503; one owner's many jobs do not starve another owner's one."""
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Iterator
 
 import httpx
@@ -98,6 +99,42 @@ def test_a_full_redis_refuses_jobs_and_uploads_with_503_and_writes_nothing(small
     again = submit(svc, body, headers={**ALICE, "Idempotency-Key": "full"})
     assert again["id"] != done["id"]
     assert_matches_in_process(svc, again["id"], body)
+
+
+def test_workers_survive_a_full_redis_and_the_job_ends_as_in_process(small_redis):
+    """Redis fills while a job runs (issue 24 finding 5: Celery's main process exited with
+    "Unrecoverable error: OutOfMemoryError"): the worker stays up for 15 s of a full Redis
+    (its consumer reconnects with backoff), and once Redis has room the job ends with the
+    in-process result."""
+    svc = small_redis
+    r = redis.Redis.from_url(svc.redis.url)
+    if "w0" not in svc.workers:
+        svc.start_worker("w0")
+    svc.wait_ready(1)
+    body = job_body(population=8, generations=8, seed=23)
+    jid = submit(svc, body)["id"]
+    wait(svc, jid, until=(), predicate=lambda j: j["generation"] >= 1)
+    ballast = fill(r, 2**16, "run")
+    ballast += fill(r, 16, "run-small")
+    exits = []
+    try:
+        t_end = time.monotonic() + 15
+        while time.monotonic() < t_end:
+            exits += [
+                f"{n}: {p.returncode}" for n, p in svc.workers.items() if p.poll() is not None
+            ]
+            if exits:
+                break
+            time.sleep(0.25)
+    finally:
+        for k in range(0, len(ballast), 1000):
+            r.delete(*ballast[k : k + 1000])
+    log = (svc.logs / "w0.log").read_text()
+    print(f"\nfull Redis for 15 s: worker exits {exits or 'none'}; 'Unrecoverable error' "
+          f"{log.count('Unrecoverable error')} times in its log")  # fmt: skip
+    assert not exits and "Unrecoverable error" not in log
+    assert_matches_in_process(svc, jid, body)
+    assert all(p.poll() is None for p in svc.workers.values())
 
 
 @pytest.fixture(scope="module")

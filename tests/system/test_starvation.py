@@ -5,6 +5,8 @@ stays flat), and /healthz keeps answering at once whatever clients hold open."""
 from __future__ import annotations
 
 import asyncio
+import os
+import signal
 import socket
 import threading
 import time
@@ -249,3 +251,42 @@ def test_a_build_flood_leaves_health_and_the_other_owner_alone(api_only):
     # submissions take about as long as alone, on a machine the flood keeps busy
     assert sorted(bob)[len(bob) // 2] < 2 * sorted(alone)[2] + 0.5
     assert max(bob) < 3.0
+
+
+def test_a_paused_redis_gives_503_within_2_s_and_creates_nothing_later(api_only):
+    """Finding 5: with the test's redis-server stopped (SIGSTOP), reads, a submission and
+    /readyz answer 503 within 2 s (/healthz at once); the job submitted meanwhile is not
+    created when Redis comes back."""
+    url = api_only.url
+    jid = httpx.post(f"{url}/v1/jobs", json=JOB, headers=ALICE, timeout=60).json()["id"]
+    before = httpx.get(f"{url}/v1/jobs", headers=ALICE, timeout=10).json()["count"]
+    calls = {
+        "GET job": lambda c: c.get(f"{url}/v1/jobs/{jid}", headers=ALICE),
+        "POST job": lambda c: c.post(f"{url}/v1/jobs", json=JOB, headers=ALICE),
+        "cancel": lambda c: c.post(f"{url}/v1/jobs/{jid}/cancel", headers=ALICE),
+        "readyz": lambda c: c.get(f"{url}/readyz"),
+    }
+    took: dict[str, float] = {}
+    assert api_only.redis.proc is not None
+    os.kill(api_only.redis.proc.pid, signal.SIGSTOP)
+    try:
+        with httpx.Client(timeout=30) as c:
+            for name, call in calls.items():
+                t = time.perf_counter()
+                r = call(c)
+                took[name] = time.perf_counter() - t
+                assert r.status_code == 503, (name, r.text)
+                if name == "readyz":
+                    assert r.json()["redis"] is False
+                else:
+                    assert "unavailable" in r.json()["detail"] and r.headers["retry-after"]
+            health = healthz_times(url, 20)
+    finally:
+        os.kill(api_only.redis.proc.pid, signal.SIGCONT)
+    print("\nRedis paused: " + ", ".join(f"{k} 503 in {v:.2f} s" for k, v in took.items())
+          + f"; /healthz p99 {p99(health) * 1000:.1f} ms")  # fmt: skip
+    assert max(took.values()) < 2.0 and p99(health) < 1.0
+    time.sleep(1.0)  # Redis runs what was sent to it meanwhile
+    with httpx.Client(timeout=30) as c:
+        assert c.get(f"{url}/v1/jobs", headers=ALICE).json()["count"] == before
+        assert c.get(f"{url}/v1/jobs/{jid}", headers=ALICE).status_code == 200

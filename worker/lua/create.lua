@@ -1,6 +1,10 @@
 -- a job, its owner's indexes, its idempotency key and its holds on uploads in one step:
 -- nothing half-written whatever fails (a full Redis refuses the script's first write)
 local a = cjson.decode(ARGV[1])
+if a.deadline > 0 then
+  local t = redis.call('TIME')
+  if tonumber(t[1]) + tonumber(t[2]) / 1e6 > a.deadline then return {'late', ''} end
+end
 if a.idem then
   local old = redis.call('GET', KEYS[6])
   if old then return {'exists', old} end
