@@ -16,11 +16,13 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
 from api import guard
-from api.builds import BuildBusy, BuildPool
+from api.builds import BuildBusy, BuildQuota
+from api.deps import new_builds
 from api.routes import docs, health, jobs, meta, web, workspaces
 from api.schemas import ErrorPublic
+from api.streams import StreamSlots
 from worker.settings import Settings, get_settings
-from worker.store import JobStore
+from worker.store import JobStore, StreamReader
 
 DESCRIPTION = """Finds optimal designs of multi-joint continuum robots.
 
@@ -41,23 +43,37 @@ UNAUTHORIZED: Responses = {401: {"model": ErrorPublic, "description": "No known 
 TOO_LARGE: Responses = {413: {"model": ErrorPublic, "description": "The body is over its limit"}}
 REFUSED: Responses = {422: {"model": ErrorPublic, "description": "Refused: malformed, out of "
                             "range, or a workspace that cannot be built"}}  # fmt: skip
-BUSY: Responses = {503: {"model": ErrorPublic, "description": "Every workspace builder is "
-                         "busy, or the job store is unavailable; nothing was created"}}  # fmt: skip
+BUSY: Responses = {
+    429: {"model": ErrorPublic, "description": "The caller has as many workspace builds "
+          "running or waiting as allowed (or as many jobs, or event streams)"},
+    503: {"model": ErrorPublic, "description": "The queue of workspace builds is full, or "
+          "the job store is unavailable; nothing was created"},
+}  # fmt: skip
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
-    store = JobStore.from_url(settings.redis_url, retention=settings.retention_seconds, patience=2)
+    # a hung Redis: 503 after redis_timeout (restarts are still ridden out for 2 s)
+    store = JobStore.from_url(
+        settings.redis_url, retention=settings.retention_seconds, patience=2,
+        timeout=settings.redis_timeout,
+    )  # fmt: skip
+    # a stream's blocking read waits up to a heartbeat; readiness answers within redis_timeout
+    # (each waiting stream holds a connection: as many as Redis's default maxclients)
+    stream_reader = StreamReader.from_url(
+        settings.redis_url, settings.sse_heartbeat + settings.redis_timeout, connections=10_000
+    )
+    reader = StreamReader.from_url(settings.redis_url, timeout=settings.redis_timeout)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         with app.state.builds_lock:  # their processes start now, not at the first upload
             if app.state.builds is None:
-                app.state.builds = BuildPool(
-                    settings.build_workers, settings.build_time_limit, settings.build_memory_mb
-                )
+                app.state.builds = new_builds(settings)
         yield
         store.r.close()
+        await stream_reader.close()
+        await reader.close()
         with app.state.builds_lock:
             if app.state.builds is not None:
                 app.state.builds.close()
@@ -69,6 +85,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )  # fmt: skip
     app.state.settings = settings
     app.state.store = store
+    app.state.stream_reader = stream_reader
+    app.state.reader = reader
+    app.state.stream_slots = StreamSlots(settings.max_streams_per_owner)
     app.state.builds = None
     app.state.builds_lock = threading.Lock()
     guard.install(app, settings)
@@ -94,7 +113,7 @@ async def _validation_error(request: Request, exc: Exception) -> JSONResponse:
     errors = [{**e, **{k: _excerpt(e[k], MSG if k == "msg" else EXCERPT)
                        for k in ("input", "msg", "ctx") if k in e}}
               for e in exc.errors()[:MAX_ERRORS]]  # fmt: skip
-    detail = _finite(jsonable_encoder(errors))
+    detail = _encodable(jsonable_encoder(errors))
     return JSONResponse({"detail": detail}, status_code=422)
 
 
@@ -130,7 +149,11 @@ def _head(v: Any, depth: int = 0) -> tuple[Any, bool]:
 
 
 async def _busy(request: Request, exc: Exception) -> JSONResponse:
-    return JSONResponse({"detail": str(exc)}, status_code=503, headers={"Retry-After": "10"})
+    assert isinstance(exc, BuildBusy)
+    code = 429 if isinstance(exc, BuildQuota) else 503
+    return JSONResponse(
+        {"detail": str(exc)}, status_code=code, headers={"Retry-After": str(exc.retry_after)}
+    )
 
 
 async def _store_error(request: Request, exc: Exception) -> JSONResponse:
@@ -147,13 +170,18 @@ async def _store_error(request: Request, exc: Exception) -> JSONResponse:
     return JSONResponse({"detail": detail}, status_code=503, headers={"Retry-After": "10"})
 
 
-def _finite(v: Any) -> Any:
+def _encodable(v: Any) -> Any:
+    """v with what JSON in UTF-8 cannot hold spelled out: NaN and infinities as strings, a
+    lone surrogate (JSON's "\\ud800", which Python decodes but cannot encode) as the text
+    \\ud800, so a 422 about it is still a 422 and not a 500 without the security headers."""
     if isinstance(v, float) and not math.isfinite(v):
         return str(v)
+    if isinstance(v, str):
+        return v.encode("utf-8", "backslashreplace").decode("utf-8")
     if isinstance(v, dict):
-        return {k: _finite(x) for k, x in v.items()}
+        return {_encodable(k): _encodable(x) for k, x in v.items()}
     if isinstance(v, list):
-        return [_finite(x) for x in v]
+        return [_encodable(x) for x in v]
     return v
 
 

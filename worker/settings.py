@@ -29,16 +29,25 @@ class Settings(BaseSettings):
         "its tokens are added to api_tokens when that is set, else they are the tokens",
     )
     max_upload_bytes: int = Field(20 * 2**20, gt=0)
+    # the uploads one owner may keep stored at once, and their bytes (each upload's file and
+    # targets); one more is refused with 429 (0: no limit)
+    max_uploads_per_owner: int = Field(50, ge=0)
+    max_upload_bytes_per_owner: int = Field(128 * 2**20, ge=0)
     # every other request body (a job spec): refused with 413 as its bytes arrive, before
     # it is parsed
     max_body_bytes: int = Field(8 * 2**20, gt=0)
     # the API builds workspaces (uploads, and the targets of a job spec it validates) in
     # build_workers processes of its own, each limited to build_memory_mb MiB of address
-    # space; a build is stopped after build_time_limit s (and one waiting longer than that
-    # for a free process is refused with 503)
+    # space; a build is stopped after build_time_limit s. Requests wait for a builder on
+    # the event loop, owners taking turns: an owner runs at most build_running_per_owner
+    # builds at once and holds at most build_queue_per_owner running or waiting (one more:
+    # 429), and at most build_queue builds wait in all (one more: 503)
     build_workers: int = Field(2, ge=1)
     build_time_limit: float = Field(20.0, gt=0)
     build_memory_mb: int = Field(3072, ge=256)
+    build_running_per_owner: int = Field(1, ge=1)
+    build_queue_per_owner: int = Field(4, ge=1)
+    build_queue: int = Field(16, ge=0)
     # /metrics and /readyz show per-owner figures and worker names only to this bearer
     # token (none: never)
     metrics_token: str | None = Field(None, min_length=16)
@@ -64,6 +73,8 @@ class Settings(BaseSettings):
     stall_factor: float = Field(10.0, gt=0)
     max_attempts: int = Field(3, ge=1)
     redis_patience: float = Field(30.0, ge=0, description="s a worker rides out a Redis outage")
+    # s the API waits for one Redis command before it answers 503 (a hung or paused Redis)
+    redis_timeout: float = Field(1.0, gt=0)
     # sharing: messages handed to the broker per worker process (owners and their jobs take
     # turns for them), and the queued + running jobs an owner may have (0: no limit)
     dispatch_slack: int = Field(2, ge=1)
@@ -72,6 +83,9 @@ class Settings(BaseSettings):
     # finished jobs and unused uploads are deleted this long after they finished (0: kept)
     retention_days: float = Field(30.0, ge=0)
     sse_heartbeat: float = Field(15.0, gt=0)
+    # event streams (GET /v1/jobs/{id}/events) one owner may hold open at once in one API
+    # process; one more gets 429 with Retry-After: quota_retry_after (0: no limit)
+    max_streams_per_owner: int = Field(20, ge=0)
 
     @model_validator(mode="after")
     def _no_placeholders_in_production(self) -> Settings:

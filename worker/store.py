@@ -2,7 +2,8 @@
 
 Keys (prefix crd:):
 
-- ws:{id} (owner, summary, targets); ws:{id}:jobs (the live jobs that use it)
+- ws:{id} (owner, summary, targets); ws:{id}:jobs (the live jobs that use it);
+  owner:{o}:uploads (the owner's uploads and their bytes, for the quota)
 - job:{id} (status hash), job:{id}:run (the Run state after the last recorded generation),
   job:{id}:history, job:{id}:pop:{g} (generation g's designs), job:{id}:res:{g} (index ->
   evaluation; written with HSETNX so a duplicate task cannot count twice), job:{id}:pending
@@ -16,6 +17,8 @@ Keys (prefix crd:):
 - workers (names), worker:{name} (a heartbeat with a TTL: the process instance, its pool size)
 - metrics, lock:{name}
 
+The atomic steps are Lua scripts in worker/lua/ (one file each, read once at import).
+
 When a job finishes, its per-generation keys, run state and pending messages are deleted
 and the rest (status, history, events, result) expires after the retention time; an upload
 expires the retention time after the last live job that uses it has finished.
@@ -28,11 +31,14 @@ import json
 import time
 import uuid
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import redis
-from redis.backoff import ConstantBackoff
+import redis.asyncio
+import redis.asyncio.retry
+from redis.backoff import ConstantBackoff, NoBackoff
 from redis.retry import Retry
 
 from core.workspace import Workspace
@@ -45,245 +51,41 @@ QUEUED, RUNNING = "queued", "running"
 _FINAL_TEST = " or ".join(f"s == '{s}'" for s in FINAL)
 _IS_FINAL = f"local function final(s) return (not s) or {_FINAL_TEST} end\n"
 
-# the uploads a job holds (its workspace and obstacle files; a job stored before obstacles
-# could be uploads names its workspace alone), and their release: an upload no live job
-# holds any more expires after the retention time
-_UPLOADS = """
-local function uploads(job)
-  local raw = redis.call('HGET', job, 'uploads')
-  if raw then return cjson.decode(raw) end
-  local ws = redis.call('HGET', job, 'workspace')
-  if ws and ws ~= '' then return {ws} end
-  return {}
-end
-local function let_go(p, job, jid, retention)
-  for _, u in ipairs(uploads(job)) do
-    local users = p .. 'ws:' .. u .. ':jobs'
-    redis.call('SREM', users, jid)
-    if retention > 0 and redis.call('SCARD', users) == 0 then
-      redis.call('EXPIRE', p .. 'ws:' .. u, retention)
-    end
-  end
-end
-"""
+_LUA = Path(__file__).with_name("lua")  # package data (pyproject.toml)
 
-# a job, its owner's indexes, its idempotency key and its holds on uploads in one step:
-# nothing half-written whatever fails (a full Redis refuses the script's first write)
-_CREATE = (
-    _IS_FINAL
-    + """
-local a = cjson.decode(ARGV[1])
-if a.idem then
-  local old = redis.call('GET', KEYS[6])
-  if old then return {'exists', old} end
-end
-if a.max_active > 0 and redis.call('SCARD', KEYS[5]) >= a.max_active then
-  return {'quota', tostring(redis.call('SCARD', KEYS[5]))}
-end
-for _, u in ipairs(a.uploads) do
-  if redis.call('EXISTS', a.prefix .. 'ws:' .. u) == 0 then return {'upload', u} end
-end
-for k, v in pairs(a.mapping) do redis.call('HSET', KEYS[1], k, v) end
-redis.call('ZADD', KEYS[2], a.now, a.jid)
-redis.call('SADD', KEYS[3], a.jid)
-redis.call('SADD', KEYS[4], a.jid)
-redis.call('SADD', KEYS[5], a.jid)
-if a.idem then redis.call('SET', KEYS[6], a.jid) end
-for _, u in ipairs(a.uploads) do
-  redis.call('PERSIST', a.prefix .. 'ws:' .. u)
-  redis.call('SADD', a.prefix .. 'ws:' .. u .. ':jobs', a.jid)
-end
-return {'created', a.jid}
-"""
-)
 
-# the steps of a running job (start, each generation) in one atomic, guarded write: the
-# designs, run state, status fields, events and the generation's messages appear together
-# or not at all, once (a retried call finds the guard changed), never after the job ended
-_COMMIT = (
-    _IS_FINAL
-    + """
-local a = cjson.decode(ARGV[1])
-if final(redis.call('HGET', KEYS[1], 'state')) then return 0 end
-if redis.call('HGET', KEYS[1], a.guard[1]) ~= a.guard[2] then return 0 end
-for k, v in pairs(a.set) do redis.call('SET', k, v) end
-for k, v in pairs(a.hset) do redis.call('HSET', KEYS[1], k, v) end
-for _, e in ipairs(a.events) do redis.call('XADD', KEYS[2], '*', 'event', e[1], 'data', e[2]) end
-if a.done >= 0 then  -- the generation is recorded: its waiting messages and leases are over
-  local later = {}
-  for _, m in ipairs(redis.call('LRANGE', KEYS[3], 0, -1)) do
-    if cjson.decode(m)[1] > a.done then table.insert(later, m) end
-  end
-  redis.call('DEL', KEYS[3])
-  for _, m in ipairs(later) do redis.call('RPUSH', KEYS[3], m) end
-  local mine = a.jid .. ':' .. a.done .. ':'
-  for _, mid in ipairs(redis.call('HKEYS', KEYS[6])) do
-    if string.sub(mid, 1, #mine) == mine then redis.call('HDEL', KEYS[6], mid) end
-  end
-end
-if #a.messages > 0 then
-  for _, m in ipairs(a.messages) do redis.call('RPUSH', KEYS[3], m) end
-  if not redis.call('LPOS', KEYS[5], a.jid) then redis.call('RPUSH', KEYS[5], a.jid) end
-  -- an owner that had nothing waiting takes the next turn: a small job does not wait
-  -- behind a busy owner's turn at each of its generations
-  if not redis.call('LPOS', KEYS[4], a.owner) then redis.call('LPUSH', KEYS[4], a.owner) end
-end
-return 1
-"""
-)
+def _script(name: str, *, final: bool = False, uploads: bool = False) -> str:
+    """The Lua script worker/lua/{name}.lua, read once at import, after what it uses:
+    final(s), whether a job state is final (made from FINAL), and uploads.lua."""
+    head = _IS_FINAL if final else ""
+    if uploads:
+        head += _LUA.joinpath("uploads.lua").read_text()
+    return head + _LUA.joinpath(f"{name}.lua").read_text()
 
-# a job's end: final status and events, its result, the per-generation records and pending
-# work deleted, its leases and holds released, expiry set; one atomic step, so a cancel
-# racing the last generation has exactly one winner and a reader never sees a final state
-# without the events and result that go with it
-_FINISH = (
-    _IS_FINAL
-    + _UPLOADS
-    + """
-local a = cjson.decode(ARGV[1])
-local job = KEYS[1]
-if final(redis.call('HGET', job, 'state')) then return 0 end
-local owner = redis.call('HGET', job, 'owner')
-local idem = redis.call('HGET', job, 'idem')
-for k, v in pairs(a.fields) do redis.call('HSET', job, k, v) end
-for _, e in ipairs(a.events) do redis.call('XADD', KEYS[2], '*', 'event', e[1], 'data', e[2]) end
-if a.result ~= '' then redis.call('SET', KEYS[3], a.result) end
-local base = a.prefix .. 'job:' .. a.jid
-if a.history ~= '' then redis.call('SET', base .. ':history', a.history) end
-local g = 0
-while redis.call('DEL', base .. ':pop:' .. g, base .. ':res:' .. g) > 0 do g = g + 1 end
-redis.call('DEL', base .. ':run', base .. ':pending')
-local rotation = a.prefix .. 'sched:owner:' .. owner
-redis.call('LREM', rotation, 0, a.jid)
-if redis.call('LLEN', rotation) == 0 then
-  redis.call('LREM', a.prefix .. 'sched:owners', 0, owner)
-end
-local mine = a.jid .. ':'
-for _, mid in ipairs(redis.call('HKEYS', a.prefix .. 'leases')) do
-  if string.sub(mid, 1, #mine) == mine then redis.call('HDEL', a.prefix .. 'leases', mid) end
-end
-redis.call('SREM', a.prefix .. 'owner:' .. owner .. ':active', a.jid)
-redis.call('SREM', a.prefix .. 'jobs:active', a.jid)
-let_go(a.prefix, job, a.jid, a.retention)
-if a.retention > 0 then
-  for _, k in ipairs({job, KEYS[2], KEYS[3], base .. ':history'}) do
-    redis.call('EXPIRE', k, a.retention)
-  end
-  if idem and idem ~= '' then redis.call('EXPIRE', idem, a.retention) end
-  redis.call('ZADD', a.prefix .. 'jobs:expiry', a.now + a.retention,
-             cjson.encode({owner, a.jid}))
-end
-return 1
-"""
-)
 
-# store one evaluation once (not after the job ended), count it once, and report how many
-# of its generation are in
-_RECORD = (
-    _IS_FINAL
-    + """
-if final(redis.call('HGET', KEYS[1], 'state')) then return {0, 0} end
-local new = redis.call('HSETNX', KEYS[2], ARGV[1], ARGV[2])
-local count = redis.call('HLEN', KEYS[2])
-redis.call('HSET', KEYS[1], 'progress_at', ARGV[3])
-if new == 1 then
-  redis.call('HINCRBY', KEYS[1], 'evaluations_done', 1)
-  local longest = tonumber(redis.call('HGET', KEYS[1], 'eval_max') or '0')
-  if tonumber(ARGV[4]) > longest then redis.call('HSET', KEYS[1], 'eval_max', ARGV[4]) end
-  redis.call('HINCRBY', KEYS[3], 'evaluations', 1)
-  redis.call('HINCRBYFLOAT', KEYS[3], 'eval_seconds', ARGV[4])
-end
-return {new, count}
-"""
-)
-
-# a job that never started removed with its index entries, idempotency key and hold on its
-# upload: deletions only, which Redis runs even when it is out of memory
-_DELETE = (
-    _UPLOADS
-    + """
-local p, jid, retention = ARGV[1], ARGV[2], tonumber(ARGV[3])
-local owner, idem = unpack(redis.call('HMGET', KEYS[1], 'owner', 'idem'))
-if not owner then return 0 end
-let_go(p, KEYS[1], jid, retention)
-redis.call('DEL', KEYS[1], KEYS[1] .. ':events')
-redis.call('ZREM', p .. 'owner:' .. owner .. ':jobs', jid)
-redis.call('SREM', p .. 'owner:' .. owner .. ':active', jid)
-redis.call('SREM', p .. 'jobs:all', jid)
-redis.call('SREM', p .. 'jobs:active', jid)
-if idem and idem ~= '' then redis.call('DEL', idem) end
-return 1
-"""
-)
-
-# hand pending messages to the broker while fewer than `budget` are leased: the owners with
-# pending work take turns, and so do the jobs of each owner; every message handed out gets
-# a lease. Each pass either leases a message or drops an empty job or owner, so it ends.
-_RELEASE = """
-local budget, now, p = tonumber(ARGV[1]), tonumber(ARGV[2]), ARGV[3]
-local leases, owners = p .. 'leases', p .. 'sched:owners'
-local out = {}
-while redis.call('HLEN', leases) < budget do
-  local owner = redis.call('LMOVE', owners, owners, 'LEFT', 'RIGHT')
-  if not owner then break end
-  local rotation = p .. 'sched:owner:' .. owner
-  local jid = redis.call('LMOVE', rotation, rotation, 'LEFT', 'RIGHT')
-  local msg = jid and redis.call('LPOP', p .. 'job:' .. jid .. ':pending')
-  if msg then
-    local m = cjson.decode(msg)
-    local mid = jid .. ':' .. m[1] .. ':' .. m[2][1]
-    local lease = {jid = jid, owner = owner, g = m[1], indices = m[2], attempts = 0,
-                   state = 'queued', at = now}
-    local old = redis.call('HGET', leases, mid)
-    if old then lease.attempts = cjson.decode(old).attempts end
-    redis.call('HSET', leases, mid, cjson.encode(lease))
-    table.insert(out, mid)
-    table.insert(out, msg)
-  else
-    if jid then redis.call('LREM', rotation, 0, jid) end
-    if redis.call('LLEN', rotation) == 0 then redis.call('LREM', owners, 0, owner) end
-  end
-end
-return out
-"""
-
-# a worker takes a message: what of it is left to do, and its lease marked as running here
-# with one more attempt, unless it has been started max_attempts times already (poison)
-_TAKE = (
-    _IS_FINAL
-    + """
-local a = cjson.decode(ARGV[1])
-local state, cancel = unpack(redis.call('HMGET', KEYS[2], 'state', 'cancel_requested'))
-local todo = {}
-if not (final(state) or cancel == '1') then
-  for _, i in ipairs(a.indices) do
-    if redis.call('HEXISTS', KEYS[3], tostring(i)) == 0 then table.insert(todo, i) end
-  end
-end
-if #todo == 0 then
-  redis.call('HDEL', KEYS[1], a.mid)
-  return {'skip', '[]', '{}'}
-end
-local raw = redis.call('HGET', KEYS[1], a.mid)
-local lease
-if raw then lease = cjson.decode(raw) else
-  lease = {jid = a.jid, owner = redis.call('HGET', KEYS[2], 'owner'), g = a.g, attempts = 0}
-end
-lease.indices = a.indices
-if lease.attempts >= a.max_attempts then
-  return {'poison', cjson.encode(todo), cjson.encode(lease)}
-end
-lease.attempts = lease.attempts + 1
-lease.state, lease.at = 'running', a.now
-lease.worker, lease.instance, lease.pid = a.worker, a.instance, a.pid
-redis.call('HSET', KEYS[1], a.mid, cjson.encode(lease))
-return {'run', cjson.encode(todo), cjson.encode(lease)}
-"""
-)
+# the store's atomic steps, each described at the top of its file
+_CREATE = _script("create", final=True)
+_COMMIT = _script("commit", final=True)
+_FINISH = _script("finish", final=True, uploads=True)
+_RECORD = _script("record", final=True)
+_DELETE = _script("delete", uploads=True)
+_RELEASE = _script("release")
+_TAKE = _script("take", final=True)
+_UNLOCK = _script("unlock")
+_PUT_UPLOAD = _script("put_upload")
+_DELETE_UPLOAD = _script("delete_upload")
 
 
 def _j(v: Any) -> str:
     return json.dumps(v, allow_nan=False)
+
+
+def _decode_events(raw: Any) -> list[tuple[str, str, dict[str, Any]]]:
+    out = []
+    for eid, fields in raw:
+        f = {k.decode(): v.decode() for k, v in fields.items()}
+        out.append((eid.decode(), f["event"], json.loads(f["data"])))
+    return out
 
 
 class QuotaExceeded(Exception):
@@ -297,6 +99,22 @@ class QuotaExceeded(Exception):
         self.active, self.limit = active, limit
 
 
+class UploadQuotaExceeded(Exception):
+    """The owner's stored uploads are at their count or size limit."""
+
+    def __init__(self, uploads: int, used: int, size: int, max_count: int, max_bytes: int):
+        super().__init__(
+            f"your {uploads} stored uploads take {used} bytes; with this one of {size} bytes "
+            f"that is over your quota of {max_count or 'any number of'} uploads and "
+            f"{max_bytes or 'any number of'} bytes: delete one (DELETE /v1/workspaces/{{id}}) "
+            "or wait until an unused one expires"
+        )
+
+
+class WorkspaceInUse(Exception):
+    """A queued or running job holds the upload."""
+
+
 class WorkspaceGone(Exception):
     """The job's uploaded workspace expired or was deleted before the job was created."""
 
@@ -308,6 +126,7 @@ class JobStore:
         # tests check the values
         self.r: Any = client
         self.retention = round(retention)
+        self.timeout: float | None = None  # see from_url
         self._create = client.register_script(_CREATE)
         self._commit = client.register_script(_COMMIT)
         self._finish = client.register_script(_FINISH)
@@ -315,18 +134,32 @@ class JobStore:
         self._release = client.register_script(_RELEASE)
         self._delete = client.register_script(_DELETE)
         self._take = client.register_script(_TAKE)
+        self._unlock = client.register_script(_UNLOCK)
+        self._put_upload = client.register_script(_PUT_UPLOAD)
+        self._delete_upload = client.register_script(_DELETE_UPLOAD)
 
     @classmethod
-    def from_url(cls, url: str, retention: float = 0.0, patience: float = 0.0) -> JobStore:
+    def from_url(
+        cls, url: str, retention: float = 0.0, patience: float = 0.0,
+        timeout: float | None = None,
+    ) -> JobStore:  # fmt: skip
         """patience: seconds a command keeps retrying while Redis is unreachable or loading
-        (a restart), before it raises."""
+        (a restart), before it raises. timeout: seconds one command (or a connection) may
+        take, after which it raises TimeoutError at once, without retrying (a hung or
+        paused Redis; the API answers 503 then); None: 10 s, retried with the patience."""
         step = 0.25
-        retry = Retry(ConstantBackoff(step), retries=int(patience / step))
+        retried: list[type[Exception]] = [redis.ConnectionError, redis.BusyLoadingError]
+        if timeout is None:
+            retried.append(redis.TimeoutError)
+        # (Retry's own default would retry timeouts too)
+        retry = Retry(ConstantBackoff(step), int(patience / step), supported_errors=tuple(retried))
         client = redis.Redis.from_url(
-            url, socket_timeout=10, socket_connect_timeout=5, retry=retry,
-            retry_on_error=[redis.ConnectionError, redis.TimeoutError, redis.BusyLoadingError],
+            url, socket_timeout=timeout or 10, socket_connect_timeout=timeout or 5,
+            retry=retry, retry_on_error=retried,
         )  # fmt: skip
-        return cls(client, retention)
+        store = cls(client, retention)
+        store.timeout = timeout
+        return store
 
     def ping(self) -> bool:
         try:
@@ -341,11 +174,16 @@ class JobStore:
         ws: Workspace,
         summary: dict[str, Any] | None = None,
         file: bytes | None = None,
+        max_count: int = 0,
+        max_bytes: int = 0,
     ) -> dict[str, Any]:
         """Store a whole workspace (targets and their grid) under a new id; its summary (ws's
         own, or the given one, e.g. with its placement and hints). file : the uploaded file
         it was built from, kept so that a job or a preview can place it anew. It expires
-        after the retention time unless a live job uses it."""
+        after the retention time unless a live job uses it. Raises UploadQuotaExceeded
+        when the owner's stored uploads would be more than max_count or take more than
+        max_bytes (file and arrays; 0: no limit). Returns the summary with the owner's
+        quota use after it (`quota`, not stored)."""
         wid = uuid.uuid4().hex
         buf = io.BytesIO()
         arrays = {"points": ws.points, "origin": ws.origin, "shape": np.asarray(ws.shape)}
@@ -355,16 +193,44 @@ class JobStore:
         summary = {"id": wid, **(summary if summary is not None else ws.to_dict())}
         meta = {"pitch": ws.pitch, "kind": ws.kind, "source": ws.source, "bodies": ws.bodies,
                 "volume": ws.volume}  # fmt: skip
-        mapping = {"owner": owner, "summary": _j(summary), "meta": _j(meta),
-                   "arrays": buf.getvalue()}  # fmt: skip
-        if file is not None:
-            mapping["file"] = file
-        pipe = self.r.pipeline(transaction=True)
-        pipe.hset(f"{P}ws:{wid}", mapping=mapping)
-        if self.retention:
-            pipe.expire(f"{P}ws:{wid}", self.retention)
-        pipe.execute()
-        return summary
+        packed = buf.getvalue()
+        size = len(packed) + len(file or b"")
+        args = {"owner": owner, "summary": _j(summary), "meta": _j(meta), "wid": wid,
+                "size": size, "has_file": file is not None, "retention": self.retention,
+                "max_count": max_count, "max_bytes": max_bytes, "prefix": P}  # fmt: skip
+        kind, count, used = self._put_upload(
+            keys=[f"{P}ws:{wid}", f"{P}owner:{owner}:uploads"],
+            args=[_j(args), packed, file or b""],
+        )
+        if kind == b"quota":
+            raise UploadQuotaExceeded(int(count), int(used), size, max_count, max_bytes)
+        quota = {"uploads": int(count), "max_uploads": max_count, "bytes": int(used),
+                 "max_bytes": max_bytes}  # fmt: skip
+        return {**summary, "quota": quota}
+
+    def upload_use(self, owner: str) -> tuple[int, int]:
+        """(uploads, bytes) the owner has stored now (expired ones not counted)."""
+        index = self.r.hgetall(f"{P}owner:{owner}:uploads")
+        wids = [w.decode() for w in index]
+        pipe = self.r.pipeline(transaction=False)
+        for w in wids:
+            pipe.exists(f"{P}ws:{w}")
+        live = [w for w, e in zip(wids, pipe.execute(), strict=True) if e]
+        return len(live), sum(int(index[w.encode()]) for w in live)
+
+    def delete_workspace(self, owner: str, wid: str) -> bool:
+        """Delete owner's upload wid; False when there is none. Raises WorkspaceInUse when
+        a queued or running job holds it."""
+        kind, users = self._delete_upload(
+            keys=[f"{P}ws:{wid}", f"{P}ws:{wid}:jobs", f"{P}owner:{owner}:uploads"],
+            args=[owner, wid],
+        )
+        if kind == b"busy":
+            raise WorkspaceInUse(
+                f"{users} queued or running jobs use this upload: cancel them or wait until "
+                "they have finished"
+            )
+        return bool(kind == b"deleted")
 
     def workspace_summary(self, owner: str | None, wid: str) -> dict[str, Any] | None:
         """The summary of owner's workspace wid (None if missing or someone else's; owner
@@ -418,14 +284,20 @@ class JobStore:
                    "evaluations_done": "0", "evaluations_total": str(total),
                    "info": _j(info or {}), "workspace": wid or "", "uploads": _j(uploads),
                    "idem": idem}  # fmt: skip
+        # a client that gives up after `timeout` was told nothing was created: a script that
+        # only runs later (Redis was paused) creates nothing either
+        deadline = now + self.timeout if self.timeout else 0
         args = {"mapping": mapping, "jid": jid, "now": now, "max_active": max_active,
-                "idem": bool(idem), "uploads": uploads, "prefix": P}  # fmt: skip
+                "idem": bool(idem), "uploads": uploads, "prefix": P,
+                "deadline": deadline}  # fmt: skip
         keys = [f"{P}job:{jid}", f"{P}owner:{owner}:jobs", f"{P}jobs:all", f"{P}jobs:active",
                 f"{P}owner:{owner}:active", idem or f"{P}idem:-"]  # fmt: skip
         kind, value = self._create(keys=keys, args=[_j(args)])
         kind = kind.decode()
         if kind == "quota":
             raise QuotaExceeded(int(value), max_active)
+        if kind == "late":
+            raise redis.TimeoutError("Redis ran the job's creation after its deadline")
         if kind == "upload":
             gone = value.decode()
             what = "workspace id" if gone == wid else "uploaded file id"
@@ -686,14 +558,7 @@ class JobStore:
         return token if ok else None
 
     def unlock(self, name: str, token: str) -> None:
-        # delete only our own lock (it may have expired and been taken by someone else)
-        self.r.eval(
-            "if redis.call('get', KEYS[1]) == ARGV[1] then return redis.call('del', KEYS[1]) "
-            "end return 0",
-            1,
-            f"{P}lock:{name}",
-            token,
-        )
+        self._unlock(keys=[f"{P}lock:{name}"], args=[token])
 
     def touch(self, jid: str) -> None:
         """Mark progress on a job (the watchdog measures stalls from the last mark)."""
@@ -718,11 +583,7 @@ class JobStore:
         else:
             got = self.r.xread({key: after}, count=count, block=block_ms)
             raw = got[0][1] if got else []
-        out = []
-        for eid, fields in raw:
-            f = {k.decode(): v.decode() for k, v in fields.items()}
-            out.append((eid.decode(), f["event"], json.loads(f["data"])))
-        return out
+        return _decode_events(raw)
 
     # ---------------------------------------------------------------- workers, metrics
     def heartbeat(self, name: str, ttl: float, instance: str = "", concurrency: int = 1) -> None:
@@ -758,3 +619,58 @@ class JobStore:
     def metrics(self) -> dict[str, float]:
         raw = self.r.hgetall(f"{P}metrics")
         return {k.decode(): float(v) for k, v in raw.items()}
+
+
+class StreamReader:
+    """What the API's event streams and readiness read, over redis.asyncio: a stream waiting
+    for its job's next event holds a socket, not one of the API's threads."""
+
+    def __init__(self, client: Any):
+        self.r: Any = client
+
+    @classmethod
+    def from_url(cls, url: str, timeout: float, connections: int = 100) -> StreamReader:
+        """timeout: seconds any command may take (a blocking read's own wait included);
+        connections: how many may be open at once (each waiting stream holds one)."""
+        # no retries: a stream that fails ends (its client resumes), readiness says no
+        client = redis.asyncio.Redis.from_url(
+            url, socket_timeout=timeout, socket_connect_timeout=timeout,
+            max_connections=connections, retry=redis.asyncio.retry.Retry(NoBackoff(), 0),
+        )  # fmt: skip
+        return cls(client)
+
+    async def owner(self, jid: str) -> str | None:
+        o = await self.r.hget(f"{P}job:{jid}", "owner")
+        return None if o is None else str(o.decode())
+
+    async def state(self, jid: str) -> str | None:
+        s = await self.r.hget(f"{P}job:{jid}", "state")
+        return None if s is None else str(s.decode())
+
+    async def events(
+        self, jid: str, after: str = "0-0", block_ms: int | None = None, count: int = 100
+    ) -> list[tuple[str, str, dict[str, Any]]]:
+        """As JobStore.events."""
+        key = f"{P}job:{jid}:events"
+        if block_ms is None:
+            raw = await self.r.xrange(key, min=f"({after}" if after != "0-0" else "-", count=count)
+        else:
+            got = await self.r.xread({key: after}, count=count, block=block_ms)
+            raw = got[0][1] if got else []
+        return _decode_events(raw)
+
+    async def ping(self) -> bool:
+        try:
+            return bool(await self.r.ping())
+        except redis.RedisError:
+            return False
+
+    async def workers(self) -> list[str]:
+        """The names of the workers whose heartbeat has not expired (as JobStore.workers,
+        without dropping the expired names)."""
+        names = sorted(n.decode() for n in await self.r.smembers(f"{P}workers"))
+        values = await self.r.mget([f"{P}worker:{n}" for n in names]) if names else []
+        return [n for n, v in zip(names, values, strict=True) if v is not None]
+
+    async def close(self) -> None:
+        await self.r.aclose()

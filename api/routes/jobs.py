@@ -3,34 +3,36 @@
 from __future__ import annotations
 
 import json
-import time
+import logging
 from collections.abc import AsyncIterator
 from datetime import UTC, datetime
-from functools import partial
 from typing import Annotated, Any
 
-import anyio.to_thread
 import numpy as np
 import pydantic
 import redis
-from fastapi import APIRouter, Header, HTTPException, Query, Request, Response, status
+from fastapi import APIRouter, Header, HTTPException, Query, Response, status
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
 from api.builds import BuildPool
-from api.deps import BuildsDep, JobId, Owner, SettingsDep, StoreDep, is_id
+from api.deps import BuildsDep, JobId, Owner, ReaderDep, SettingsDep, SlotsDep, StoreDep, is_id
 from api.schemas import JobCreate, JobPublic, JobsPublic
+from api.streams import SlotStreamingResponse
 from core.spec import ProblemSpec
 from core.workspace import Placement, Workspace
 from worker import jobs
 from worker.celery_app import app as celery
 from worker.settings import Settings
 from worker.states import FINAL
-from worker.store import JobStore, QuotaExceeded, WorkspaceGone
+from worker.store import JobStore, QuotaExceeded, StreamReader, WorkspaceGone
 
+log = logging.getLogger("crdesign.api")
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 NOT_FOUND: dict[int | str, dict[str, Any]] = {404: {"description": "No such job of the caller's"}}
 START_TASK = "crdesign.start_job"
 STREAM_ID = r"^\d+(-\d+)?$"
+U64 = 2**64 - 1  # a Redis stream id is two unsigned 64-bit numbers, milliseconds-sequence
 
 
 def _owned(store: JobStore, owner: str, job_id: str) -> dict[str, Any]:
@@ -62,14 +64,29 @@ def _unprocessable(message: str) -> HTTPException:
     return HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, message)
 
 
-def _validated(
+def _event_id(value: str) -> str:
+    """An event id (matching STREAM_ID) that Redis accepts as a stream id to read after:
+    both parts within 64 bits, and not the largest id (nothing can come after it)."""
+    ms, _, seq = value.partition("-")
+    if int(ms) > U64 or int(seq or 0) > U64 or (int(ms), int(seq or 0)) == (U64, U64):
+        raise _unprocessable(
+            f"event id {value[:50]!r} is out of range: an event id is two numbers below "
+            f"2**64, MILLISECONDS-SEQUENCE, as the id of an event this stream sent"
+        )
+    return value
+
+
+async def _validated(
     spec: JobCreate, owner: str, store: JobStore, settings: Settings, builds: BuildPool
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """(the spec with its effective run settings, the job's info for clients), once
     everything a worker would refuse has been refused, before anything is created. The
     workspace is built in a build process (time and memory limits), not here."""
     block = spec.problem.workspace
-    uploaded = store.workspace_summary(owner, block.id) if block.id is not None else None
+    if block.id is not None:
+        uploaded = await run_in_threadpool(store.workspace_summary, owner, block.id)
+    else:
+        uploaded = None
     if uploaded is not None:
         # stored with the job: the upload's placement and pitch for the fields left out
         try:
@@ -80,7 +97,7 @@ def _validated(
         spec = spec.model_copy(update={"problem": problem})
     given = spec.model_dump(mode="json", exclude={"problem"})
     try:
-        run, info = builds.run(_prepare, spec.problem, given, owner, settings)
+        run, info = await builds.run(owner, _prepare, spec.problem, given, owner, settings)
     except ValueError as exc:
         raise _unprocessable(str(exc)) from exc
     return {**spec.model_dump(mode="json"), **run}, info
@@ -119,8 +136,10 @@ def _cause(exc: BaseException, kind: type[BaseException]) -> BaseException | Non
 
 def _start(settings: Settings, job_id: str) -> None:
     # a connection to this app's Redis: worker.celery_app took its broker from the
-    # environment at import time
-    with celery.connection_for_write(settings.redis_url) as conn:
+    # environment at import time; within the API's Redis timeout, as the store's writes
+    options = {**celery.conf.broker_transport_options, "socket_timeout": settings.redis_timeout,
+               "socket_connect_timeout": settings.redis_timeout}  # fmt: skip
+    with celery.connection_for_write(settings.redis_url, transport_options=options) as conn:
         celery.send_task(START_TASK, args=[job_id], connection=conn)
 
 
@@ -133,7 +152,7 @@ def _start(settings: Settings, job_id: str) -> None:
         503: {"description": "The job store is full or unreachable; nothing was created"},
     },
 )
-def create_job(
+async def create_job(
     spec: JobCreate,
     owner: Owner,
     store: StoreDep,
@@ -146,7 +165,18 @@ def create_job(
     ] = None,
 ) -> JobPublic:
     """Queue a job. Nothing is created unless the whole spec is valid (422 otherwise)."""
-    spec_json, info = _validated(spec, owner, store, settings, builds)
+    # awaited on the event loop: the build; in a thread, only the short writes that follow
+    spec_json, info = await _validated(spec, owner, store, settings, builds)
+    job = await run_in_threadpool(_create, spec_json, info, owner, store, settings, idempotency_key)
+    response.headers["Location"] = f"/v1/jobs/{job['id']}"
+    return _public(job)
+
+
+def _create(
+    spec_json: dict[str, Any], info: dict[str, Any], owner: str, store: JobStore,
+    settings: Settings, idempotency_key: str | None,
+) -> dict[str, Any]:  # fmt: skip
+    """The validated job created (or the one of its idempotency key) and its start queued."""
     try:
         jid, created = store.create_job(
             owner, spec_json, total=spec_json["population"] * spec_json["generations"],
@@ -180,8 +210,7 @@ def create_job(
                 "Retry in a moment",
                 headers={"Retry-After": "10"},
             ) from exc
-    response.headers["Location"] = f"/v1/jobs/{jid}"
-    return _public(job)
+    return job
 
 
 @router.get("")
@@ -241,13 +270,14 @@ def cancel_job(job_id: JobId, owner: Owner, store: StoreDep) -> JobPublic:
             "ends after the state event of a finished job",
             "content": {"text/event-stream": {"schema": {"type": "string"}}},
         },
+        429: {"description": "The caller has as many event streams open as allowed"},
     },
 )
 async def job_events(
     job_id: JobId,
-    request: Request,
     owner: Owner,
-    store: StoreDep,
+    reader: ReaderDep,
+    slots: SlotsDep,
     settings: SettingsDep,
     last_event_id: Annotated[str | None, Header(alias="Last-Event-ID", pattern=STREAM_ID)] = None,
     after: Annotated[
@@ -256,39 +286,45 @@ async def job_events(
     ] = None,
 ) -> StreamingResponse:
     """The job's events from the start, or after the given event id."""
-    await anyio.to_thread.run_sync(_owned, store, owner, job_id)
-    stream = _event_stream(request, store, job_id, last_event_id or after or "0-0", settings)
-    return StreamingResponse(
-        stream,
+    start = _event_id(last_event_id or after or "0-0")
+    if not is_id(job_id) or await reader.owner(job_id) != owner:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, "job not found")
+    if not slots.take(owner):
+        raise HTTPException(
+            status.HTTP_429_TOO_MANY_REQUESTS,
+            f"you have {slots.limit} event streams open, the limit; close one (or poll "
+            "GET /v1/jobs/{id}) and retry",
+            headers={"Retry-After": str(settings.quota_retry_after)},
+        )
+    return SlotStreamingResponse(
+        _event_stream(reader, job_id, start, settings.sse_heartbeat),
+        slots=slots,
+        owner=owner,
         media_type="text/event-stream",
         headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
     )
 
 
 async def _event_stream(
-    request: Request, store: JobStore, job_id: str, after: str, settings: Settings
+    reader: StreamReader, job_id: str, after: str, heartbeat: float
 ) -> AsyncIterator[str]:
-    heartbeat = settings.sse_heartbeat
-    # short blocking reads in a thread: the event loop stays free and a disconnected
-    # client or a due heartbeat is noticed within a second
-    wait_ms = max(1, round(min(heartbeat, 1.0) * 1000))
-    quiet_since = time.monotonic()
-    while not await request.is_disconnected():
-        batch = await anyio.to_thread.run_sync(store.events, job_id, after)
-        if not batch:
-            if await anyio.to_thread.run_sync(store.state, job_id) in FINAL:
-                return  # a finished job's history has been replayed: nothing more will come
-            batch = await anyio.to_thread.run_sync(
-                partial(store.events, job_id, after, block_ms=wait_ms)
-            )
-        for eid, kind, data in batch:
-            yield f"id: {eid}\nevent: {kind}\ndata: {json.dumps(data)}\n\n"
-            after = eid
-            if kind == "state" and data.get("state") in FINAL:
-                return
-        now = time.monotonic()
-        if batch:
-            quiet_since = now
-        elif now - quiet_since >= heartbeat:
-            yield ": ping\n\n"
-            quiet_since = now
+    # one blocking read of up to a heartbeat at a time, over the async client: a quiet
+    # stream holds a socket, not a thread; Starlette cancels it when its client goes away
+    block_ms = max(1, round(heartbeat * 1000))
+    try:
+        while True:
+            batch = await reader.events(job_id, after)
+            if not batch:
+                if await reader.state(job_id) in FINAL:
+                    return  # a finished job's history has been replayed: nothing more comes
+                batch = await reader.events(job_id, after, block_ms=block_ms)
+                if not batch:
+                    yield ": ping\n\n"
+                    continue
+            for eid, kind, data in batch:
+                yield f"id: {eid}\nevent: {kind}\ndata: {json.dumps(data)}\n\n"
+                after = eid
+                if kind == "state" and data.get("state") in FINAL:
+                    return
+    except redis.RedisError as exc:  # the store went away: the client resumes from `after`
+        log.warning("event stream of %s ended: %s", job_id, exc)
