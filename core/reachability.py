@@ -298,6 +298,30 @@ def in_target(ws: Workspace, tips: np.ndarray, targets: np.ndarray, eps: float) 
     return ok & finite
 
 
+def replay_certificates(
+    lengths, r_min, frame0, ws: Workspace, kappa, theta, targets, eps: float, task=None
+) -> np.ndarray:
+    """(N,) bool: which certificates (kappa, theta (N, m)) of targets (N,) count.
+
+    A certificate counts when its curvatures lie in [0, 1 / r_min], its tip replayed through
+    forward passes :func:`in_target` and the task's exact checks pass (``task`` a
+    PositionTask or core.constrained's ConstrainedTask; None: the tip alone).
+    """
+    task = POSITION if task is None else task
+    kappa = np.atleast_2d(np.asarray(kappa, dtype=float))
+    theta = np.atleast_2d(np.asarray(theta, dtype=float))
+    targets = np.asarray(targets, dtype=np.int64)
+    kmax = 1.0 / np.asarray(r_min, dtype=float)
+    # a NaN fails both comparisons, so a missing certificate counts for nothing
+    ok = np.all((kappa >= 0.0) & (kappa <= kmax), axis=1)
+    if ok.any():
+        tips = forward_from(lengths, kappa[ok], theta[ok], frame0)
+        ok[ok] = in_target(ws, tips, targets[ok], eps)
+    if ok.any():
+        ok[ok] = task.replay(lengths, kappa[ok], theta[ok], frame0, targets[ok])
+    return ok
+
+
 class PositionTask:
     """The parts of :func:`estimate` a problem without task constraints plugs in: the plain
     FK-and-bin pass, every certificate replayed by the tip alone, IK seeds nearest in position
@@ -421,10 +445,9 @@ def estimate(
     hit = np.flatnonzero(first_hit >= 0)
     reached = np.zeros(k_targets, dtype=bool)
     if hit.size:
-        tips = forward_from(lengths, cert_k[hit], cert_t[hit], frame0)
-        ok = in_target(ws, tips, hit, eps)
-        ok[ok] = task.replay(lengths, cert_k[hit[ok]], cert_t[hit[ok]], frame0, hit[ok])
-        reached[hit[ok]] = True
+        reached[hit] = replay_certificates(
+            lengths, r_min_t, frame0, ws, cert_k[hit], cert_t[hit], hit, eps, task
+        )
     cert_k[~reached] = np.nan
     cert_t[~reached] = np.nan
     n_fk = int(reached.sum())
