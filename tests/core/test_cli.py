@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from pictures import assert_report_pictures
 
 from core.optim import DEFAULT_ALGORITHM
 from core.problems import builtin
@@ -65,6 +66,9 @@ def test_optimize_writes_the_report_and_resumes(tmp_path):
     for name in ("result.json", "history.csv", "convergence.png", "design.png"):
         assert (out / name).stat().st_size > 0, name
     res = json.loads((out / "result.json").read_text())
+    reached = np.asarray(res["view"]["reached"], dtype=bool)
+    feasible = sum(h["best_objective"] is not None for h in res["history"])
+    assert_report_pictures(out, int(reached.sum()), int((~reached).sum()), feasible)
     assert res["generations_done"] == 2 and res["evaluations_done"] == 24
     assert res["settings"] == {"algorithm": DEFAULT_ALGORITHM, "population": 12, "generations": 2,
                                "seed": 3, "mode": "fast"}  # fmt: skip

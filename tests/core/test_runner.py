@@ -129,10 +129,26 @@ def test_settings_for_problem_given_then_suggested_then_defaults():
         Settings.for_problem(spot, mode="slow")
 
 
-def test_warm_up_evaluates_both_objectives():
+def test_warm_up_evaluates_both_objectives(monkeypatch):
+    """warm_up really evaluates a design of each objective (watched on Problem.evaluate,
+    which still runs), each reaching its targets."""
+    from core.objectives import OBJECTIVES
+    from core.problem import Problem
     from core.runner import warm_up
 
-    assert warm_up() >= 0.0
+    seen: list[tuple[str, float, float]] = []
+    evaluate = Problem.evaluate
+
+    def watched(self, x, mode="paper"):
+        ev = evaluate(self, x, mode)
+        seen.append((self.objective, ev.objective, ev.reachability))
+        return ev
+
+    monkeypatch.setattr(Problem, "evaluate", watched)
+    took = warm_up()
+    assert sorted(o for o, _, _ in seen) == sorted(OBJECTIVES)
+    assert all(np.isfinite(f) and f > 0 and reach > 0 for _, f, reach in seen), seen
+    assert took > 0.0
 
 
 def test_records_say_which_evaluations_were_estimated(problem):
