@@ -4,6 +4,7 @@ import json
 import threading
 import time
 
+import numpy as np
 import pytest
 from api_helpers import ALICE, submit
 
@@ -75,20 +76,33 @@ def test_a_final_job_without_a_final_event_closes_after_the_replay(client, store
     assert events == [(eid, "generation", {"generation": 0})]
 
 
+def reading_events(store, deadline: float = 60.0) -> None:
+    """Until some client of the store's Redis waits in a blocking XREAD: the event stream is
+    open and has sent all it had (a generous deadline, for a loaded machine)."""
+    end = time.monotonic() + deadline
+    while time.monotonic() < end:
+        if any(c.get("cmd") == "xread" and "b" in c.get("flags", "")
+               for c in store.r.client_list()):  # fmt: skip
+            return
+        time.sleep(0.01)
+    raise AssertionError("no event stream started reading")
+
+
 def test_live_events_arrive_and_the_final_state_closes_the_stream(client, store):
+    """Events added while the stream waits for them (not replayed from before it opened)
+    arrive in order, and the final state closes the stream."""
     jid = submit(client)["id"]
 
     def worker():
-        time.sleep(0.3)
+        reading_events(store)
         store.add_event(jid, "state", {"state": "running", "generation": 0})
-        time.sleep(0.3)
+        reading_events(store)
         store.add_event(jid, "generation", {"generation": 0})
         store.add_event(jid, "state", {"state": "failed", "error": "boom"})
         store.add_event(jid, "generation", {"generation": 99})  # after the end: not sent
 
     t = threading.Thread(target=worker)
     t.start()
-    t0 = time.monotonic()
     r = client.get(f"/v1/jobs/{jid}/events", headers=ALICE)
     t.join()
     events, _ = parse(r.text)
@@ -97,25 +111,28 @@ def test_live_events_arrive_and_the_final_state_closes_the_stream(client, store)
         ("generation", {"generation": 0}),
         ("state", {"state": "failed", "error": "boom"}),
     ]
-    assert time.monotonic() - t0 < 3
 
 
 def test_heartbeats_while_nothing_happens(make_client, store):
+    """A quiet stream sends a ping every sse_heartbeat seconds and nothing else: three
+    pings arrive (a generous deadline), no sooner than the interval apart."""
     client = make_client(sse_heartbeat=0.2)
     jid = submit(client)["id"]
-    lines = []
+    lines: list[str] = []
+    pings: list[float] = []
 
     def read():
         with client.stream("GET", f"/v1/jobs/{jid}/events", headers=ALICE) as r:
-            t0 = time.monotonic()
             for line in r.iter_lines():
                 lines.append(line)
-                if time.monotonic() - t0 > 1.0:
-                    break
+                if line == ": ping":
+                    pings.append(time.monotonic())
+                    if len(pings) == 3:
+                        break
 
     t = threading.Thread(target=read, daemon=True)
     t.start()
-    t.join(timeout=10)
-    assert not t.is_alive()
-    assert 3 <= lines.count(": ping") <= 7
+    t.join(timeout=60)
+    assert not t.is_alive() and len(pings) == 3
     assert set(lines) == {": ping", ""}
+    assert min(np.diff(pings)) >= 0.2 * 0.9  # never sooner than the interval

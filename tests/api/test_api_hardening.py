@@ -160,16 +160,23 @@ def test_the_docs_load_their_assets_from_this_service(client, page, assets):
 
 
 def test_an_upload_whose_voxelising_runs_too_long_is_stopped(make_client, store):
-    # the slabs take about 0.35 s to voxelise on an idle core with warm caches, the box
-    # below a few ms: a limit of 0.05 s stops the one and lets the other through, on a fast
-    # machine as on a loaded one
-    client = make_client(build_time_limit=0.05, build_workers=1)
+    # the slabs cost hundreds of times the box below to voxelise; the limit is a share of
+    # the slabs' own build time measured in this run, so that it stops the one and lets the
+    # other through on a fast machine as on a loaded one
     data = slabs(25, 4400, 30)  # 15 KB; a costly grid, just under the grid cap
+    free = make_client(build_workers=1)
+    t0 = time.perf_counter()
+    r = free.post("/v1/workspaces", files={"file": ("slabs.stl", data)}, data={"pitch": "1"},
+                  headers=ALICE)  # fmt: skip
+    took = time.perf_counter() - t0
+    assert r.status_code == 422 and "no voxel centre" in r.json()["detail"]  # built in full
+    limit = float(f"{took / 6:.3g}")
+    client = make_client(build_time_limit=limit, build_workers=1)
     r = client.post("/v1/workspaces", files={"file": ("slabs.stl", data)}, data={"pitch": "1"},
                     headers=ALICE)  # fmt: skip
     assert (r.status_code, r.json()) == (422, {"detail": (
-        "building the workspace took longer than the limit of 0.05 s: use a coarser pitch, "
-        "or a smaller or simpler part")})  # fmt: skip
+        f"building the workspace took longer than the limit of {limit:g} s: use a coarser "
+        "pitch, or a smaller or simpler part")})  # fmt: skip
     box = trimesh.creation.box(extents=(30, 30, 30)).export(file_type="stl")
     r = client.post("/v1/workspaces", files={"file": ("box.stl", box)}, data={"pitch": "10"},
                     headers=ALICE)  # fmt: skip
