@@ -446,7 +446,12 @@ def test_a_422_appears_next_to_the_field_it_names(page: Page) -> None:
     expect(page.locator("#job-view")).to_be_hidden()
 
 
-def test_cancel_stops_a_running_job(page: Page) -> None:
+def test_cancel_stops_a_running_job(page: Page, service: Service) -> None:
+    """The page's cancel stops the job on the server: once nothing of it is leased or
+    pending (waited for, not slept on), it is cancelled short of its 360 evaluations, and
+    the page shows no more generations than the server ran."""
+    from worker.store import JobStore
+
     signed_in(page)
     fill_job(page, population=12, generations=30, mode="paper")
     page.click("#submit-job")
@@ -462,8 +467,17 @@ def test_cancel_stops_a_running_job(page: Page) -> None:
     row = page.locator(f'#jobs-table tbody tr[data-job-id="{job_id}"]')
     expect(row).to_contain_text("cancelled")
     expect(page.locator("#view-note")).to_contain_text("cancelled")
-    time.sleep(0.5)
-    assert int(page.locator("#gen-count").inner_text()) < 30
+    store = JobStore.from_url(service.redis.url)
+    deadline = time.monotonic() + TIMEOUT_MS / 1000
+    while any(ls["jid"] == job_id for ls in store.leases().values()) or store.pending(job_id):
+        assert time.monotonic() < deadline, "the cancelled job still has work in flight"
+        time.sleep(0.05)
+    r = httpx.get(f"{service.url}/v1/jobs/{job_id}", timeout=TIMEOUT_MS / 1000,
+                  headers={"Authorization": f"Bearer {TOKEN}"})  # fmt: skip
+    job = r.json()
+    assert job["state"] == "cancelled", job
+    assert job["evaluations_done"] < 12 * 30 and job["generation"] < 30, job
+    assert int(page.locator("#gen-count").inner_text()) <= job["generation"]
 
 
 def test_the_3d_view_draws_obstacles_and_approach_arrows(page: Page) -> None:
