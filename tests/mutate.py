@@ -149,6 +149,44 @@ BREAKS = (
         "        if False:\n",
         (RETAIN_API,),
     ),
+    Break(
+        "build-time-limit",
+        "a workspace build runs without its time limit",
+        "    signal.setitimer(signal.ITIMER_REAL, limit)\n",
+        "    signal.setitimer(signal.ITIMER_REAL, 0)\n",
+        (
+            "tests/api/test_api_hardening.py::"
+            "test_an_upload_whose_voxelising_runs_too_long_is_stopped",
+        ),
+    ),
+    Break(
+        "warm-up-evaluates-nothing",
+        "warm_up evaluates no design (the kernels stay cold)",
+        '.evaluate([5.0], mode="fast")\n',
+        '.objective\n',
+        ("tests/core/test_runner.py::test_warm_up_evaluates_both_objectives",),
+    ),
+    Break(
+        "design-picture-no-reached",
+        "design.png draws no reached target",
+        '    ax.scatter(*pts[r].T, s=size, c="tab:green"',
+        '    ax.scatter(*pts[r][:0].T, s=size, c="tab:green"',
+        ("tests/core/test_cli.py::test_optimize_writes_the_report_and_resumes",),
+    ),
+    Break(
+        "convergence-picture-no-line",
+        "convergence.png draws no line",
+        '        ax.plot(gens, mean, marker="o", ms=3, label=label or "best feasible")\n',
+        '        ax.plot(gens[:0], mean[:0], marker="o", ms=3, label=label or "best feasible")\n',
+        ("tests/core/test_cli.py::test_optimize_writes_the_report_and_resumes",),
+    ),
+    Break(
+        "job-id-check",
+        "any string passes for a job id, a store key's suffix included",
+        "    return _ID.fullmatch(value) is not None\n",
+        "    return True\n",
+        ("tests/system/test_hostile.py::test_a_job_id_with_a_key_suffix_is_not_found",),
+    ),
 )
 
 
