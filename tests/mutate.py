@@ -163,7 +163,7 @@ BREAKS = (
         "warm-up-evaluates-nothing",
         "warm_up evaluates no design (the kernels stay cold)",
         '.evaluate([5.0], mode="fast")\n',
-        '.objective\n',
+        ".objective\n",
         ("tests/core/test_runner.py::test_warm_up_evaluates_both_objectives",),
     ),
     Break(
