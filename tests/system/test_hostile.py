@@ -104,9 +104,13 @@ def test_huge_bodies_are_refused_before_parsing(service):
 
 
 def test_a_job_id_with_a_key_suffix_is_not_found(service):
-    jid = httpx.get(f"{service.url}/v1/jobs", headers=ALICE, timeout=10).json()
-    jid = jid["data"][0]["id"] if jid["data"] else "0" * 32
-    for suffix in (":events", ":res:0", ":spec"):
+    """A real job's id with a store key's suffix is not that job, nor a key of it: the id
+    check refuses it (the job itself is found, so the 404 is the check's)."""
+    r = post_job(service, body())
+    assert r.status_code == 202, r.text
+    jid = r.json()["id"]
+    assert httpx.get(f"{service.url}/v1/jobs/{jid}", headers=ALICE, timeout=10).status_code == 200
+    for suffix in (":events", ":res:0", ":spec", ":history", ":pending"):
         for tail in ("", "/result", "/events"):
             r = httpx.get(f"{service.url}/v1/jobs/{jid}{suffix}{tail}", headers=ALICE, timeout=10)
             assert (r.status_code, r.json()) == (404, {"detail": "job not found"})
@@ -172,8 +176,10 @@ def test_stacked_slabs_are_refused_while_healthz_answers(service, shape, detail)
           f"answers meanwhile, median {statistics.median(probe.latencies) * 1e3:.1f} ms, "
           f"max {worst * 1e3:.1f} ms")  # fmt: skip
     # the build ran in a build process: the API answered throughout (no wall-time bound
-    # here, a ratio: the slowest /healthz is a small part of the build it overlapped)
-    if took > 1.0:
+    # here, a ratio: the slowest /healthz is a small part of the build it overlapped). The
+    # grids too large are refused before any build, so only the costly one has one to overlap
+    if detail.startswith("no voxel centre"):
+        assert took > 0.2, f"the build took only {took:.2f} s: nothing to overlap"
         assert len(probe.latencies) >= 5 and worst < took / 3
 
 
