@@ -108,7 +108,7 @@ def test_every_reached_target_of_every_builtin_passes_the_reference_fast(name):
 def test_every_reached_target_of_every_builtin_passes_the_reference_paper(name):
     p = builtin(name)
     x = designs(name)[2]
-    assert assert_sound(p, x, p.evaluate(x, mode="paper")) > 0 or name == "through_hatch"
+    assert assert_sound(p, x, p.evaluate(x, mode="paper")) > 0
 
 
 @pytest.mark.parametrize("name", ["mobile_platform", "deep_sea_mining", "through_hatch"])
