@@ -2,7 +2,17 @@
 the same estimate under task constraints (constrained)."""
 
 from .constrained import ConstrainedTask, estimate_constrained, keep_constraints
-from .hybrid import MARGIN, MODES, PLAIN, PositionTask, Reachability, estimate, fk_hits, in_target
+from .hybrid import (
+    MARGIN,
+    MODES,
+    PLAIN,
+    PositionTask,
+    Reachability,
+    estimate,
+    fk_hits,
+    in_target,
+    replay_certificates,
+)
 
 __all__ = [
     "MARGIN",
@@ -16,4 +26,5 @@ __all__ = [
     "fk_hits",
     "in_target",
     "keep_constraints",
+    "replay_certificates",
 ]
