@@ -64,21 +64,14 @@ def test_module_says_what_it_is_for(name: str, path: Path):
 
 
 def _module_imports(name: str, path: Path) -> set[str]:
-    """The project's modules this module imports, in any scope but ``if TYPE_CHECKING:``."""
+    """The project's modules this module imports, in any scope, ``if TYPE_CHECKING:`` too: a
+    circle that only type checkers follow is still a circle in the design."""
     is_package = path.name == "__init__.py"
     here = name if is_package else name.rpartition(".")[0]
     known = {n for n, _ in MODULES}
     tree = ast.parse(path.read_text(encoding="utf-8"))
-    skip = {
-        id(n)
-        for node in ast.walk(tree)
-        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test)
-        for n in ast.walk(node)
-    }
     found = set()
     for node in ast.walk(tree):
-        if id(node) in skip:
-            continue
         if isinstance(node, ast.Import):
             targets = [a.name for a in node.names]
         elif isinstance(node, ast.ImportFrom):
@@ -97,6 +90,7 @@ def _module_imports(name: str, path: Path) -> set[str]:
 
 
 def test_no_import_cycle():
+    # modules, not packages: a package's __init__ is a module whose imports are its exports
     graph = {name: _module_imports(name, path) for name, path in MODULES}
     state: dict[str, int] = {}  # 1 on the current path, 2 finished
     cycles: list[list[str]] = []

@@ -15,12 +15,8 @@ from .preview import (
     place_file,
     summary,
 )
-from .problem import (
-    PARTS,
-    Evaluation,
-    Problem,
-    Robot,
-)
+from .problem import Evaluation, Problem
+from .robot import PARTS, Robot
 
 __all__ = [
     "DEFAULT_OBJECTIVE",

@@ -8,7 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from core.problem.problem import Problem, Robot
+from core.problem.problem import Problem
+from core.problem.robot import Robot
 from core.workspace import (
     MAX_POINTS,
     MAX_VOXELS,

@@ -27,7 +27,7 @@ from core.ik import WEIGHT, constrained_ik
 from core.reachability.hybrid import PositionTask, Reachability, estimate
 
 if TYPE_CHECKING:
-    from core.problem import Robot
+    from core.problem.robot import Robot
     from core.torque import TorqueIKResult
     from core.workspace import Workspace
 

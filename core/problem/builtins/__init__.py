@@ -10,7 +10,8 @@ from pathlib import Path
 import trimesh
 
 from core.constraints import Approach, Obstacle, Obstacles, TaskConstraints
-from core.problem.problem import Problem, Robot
+from core.problem.problem import Problem
+from core.problem.robot import Robot
 from core.workspace import Workspace
 
 DATA = Path(__file__).parent / "data"
