@@ -1,38 +1,38 @@
 """Problem specs: the validated, JSON/YAML form of a problem (robot, workspace, placement,
 obstacles, approach) and its loaders."""
 
-from .problem import (
+from .limits import (
     ID_PATTERN,
-    PLACEMENT_FIELDS,
     Alpha,
     Epsilon,
     FileResolver,
     Generations,
-    LengthSpec,
     Objective,
     Pitch,
-    PlacementSpec,
     Population,
-    ProblemSpec,
-    RobotSpec,
     Seed,
     WorkspaceResolver,
-    WorkspaceSpec,
-    format_validation_error,
-    load_spec,
-    problem_from_arg,
-    spec_from_arg,
 )
+from .load import format_validation_error, load_spec, problem_from_arg, spec_from_arg
+from .obstacle import ObstacleSpec
+from .placement import PLACEMENT_FIELDS, ApproachSpec, BoxSpec, PlacementSpec
+from .problem import ProblemSpec
+from .robot import JointSpec, LengthSpec, RobotSpec
+from .workspace import WorkspaceSpec
 
 __all__ = [
     "ID_PATTERN",
     "PLACEMENT_FIELDS",
     "Alpha",
+    "ApproachSpec",
+    "BoxSpec",
     "Epsilon",
     "FileResolver",
     "Generations",
+    "JointSpec",
     "LengthSpec",
     "Objective",
+    "ObstacleSpec",
     "Pitch",
     "PlacementSpec",
     "Population",

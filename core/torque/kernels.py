@@ -4,7 +4,7 @@ Per target p: min_q 1/2 sum_i ||tau_i(q)||^2 s.t. tip(q) = p, |kappa_i| <= 1/R_m
 q = (kappa_1, theta_1, ..., kappa_m, theta_m) in the signed-kappa form (no kappa = 0 bound;
 theta free).
 
-Per seed: damped least squares (:func:`_reach`) brings the tip onto p; then Newton's method
+Per seed: damped least squares (:func:`reach_target`) brings the tip onto p; then Newton's method
 on the solution manifold {tip(q) = p} (:func:`_descend`): the tangent step solves the reduced
 KKT system with the reduced Lagrangian Hessian (forward differences of the analytic Lagrangian
 gradient along the tangent directions), eigenvalues made positive; trial points follow the arc
@@ -23,227 +23,30 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from core.kinematics import tip_and_jacobian_into
 from core.torque.statics import WS_COLS, tip_torques_jac_kernel, tip_torques_kernel
 
-# |kappa| within this fraction of 1/R_min counts as on the bound
-BOUND_REL = 1e-12
-
-# reaching the target from a seed: Levenberg-Marquardt iterations, first damping, step bound
-REACH_ITER = 200
-REACH_LAMBDA0 = 1e-2
-REACH_MAX_STEP = 1.0  # rad (scaled variables)
-# projecting a trial point back onto the manifold: a few nearly undamped Gauss-Newton steps
-PROJECT_ITER = 20
-PROJECT_LAMBDA0 = 1e-8
-# within this (cm) of the target, the projection's last Gauss-Newton step (residual ~ r^2 / cm)
-# is taken unchecked: the trial's torque evaluation checks it
-PROJECT_LAST_STEP = 3e-5
-# damping of the Levenberg-Marquardt steps: decrease and increase factors, floor, the value a
-# rejected step restarts from, and the ceiling past which the step gives up
-LM_DECREASE = 0.1
-LM_INCREASE = 10.0
-LM_MIN = 1e-12
-LM_RESTART = 1e-6
-LM_MAX = 1e4
-
-# Newton descent on the manifold
-DESCENT_MAX_STEP = 1.0  # rad (scaled variables)
-FD_STEP = 1e-7  # forward-difference step of the Lagrangian Hessian, scaled variables
-RANK_REL = 1e-10  # singular values below this fraction of the largest span no direction
-QR_RCOND = 1e-6  # below this ratio of R's diagonal entries an SVD decides the rank instead
-RELEASE_REL = 1e-9  # a bound's wrong-sign multiplier must exceed this, relative to |grad|
-RELEASES_PER_ITER = 4  # bound releases allowed per descent iteration (no cycling)
-EIG_FLOOR_REL = 1e-8  # eigenvalues of the reduced Hessian are at least this x the largest
-EIG_FLOOR_ABS = 1e-12
-DECREMENT_REL = 1e-12  # Newton decrement below this x (1 + h): converged
-POLISH_REL = 1e-6  # a whole convex Newton step from a decrement below this x (1 + h) is the last
-ARMIJO = 1e-4  # sufficient-decrease constant of the line search
-HALVINGS = 30  # line-search step halvings before giving up
-JACOBI_SWEEPS = 50  # sweeps of the small symmetric eigensolver (it needs about 5)
-JACOBI_OFF_REL = 1e-32  # converged when the off-diagonal square sum is below this x diagonal's
-
-
-@njit(cache=True, inline="always")
-def _norm3(c0, c1, c2):  # pragma: no cover - numba
-    return np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
-
-
-@njit(cache=True)
-def _chol_solve3(a, b, out):  # pragma: no cover - numba
-    """Solve the SPD 3x3 system a out = b by Cholesky; False if a is not positive definite."""
-    l00 = a[0, 0]
-    if l00 <= 0.0:
-        return False
-    l00 = np.sqrt(l00)
-    l10 = a[1, 0] / l00
-    l20 = a[2, 0] / l00
-    d1 = a[1, 1] - l10 * l10
-    if d1 <= 0.0:
-        return False
-    l11 = np.sqrt(d1)
-    l21 = (a[2, 1] - l20 * l10) / l11
-    d2 = a[2, 2] - l20 * l20 - l21 * l21
-    if d2 <= 0.0:
-        return False
-    l22 = np.sqrt(d2)
-    y0 = b[0] / l00
-    y1 = (b[1] - l10 * y0) / l11
-    y2 = (b[2] - l20 * y0 - l21 * y1) / l22
-    out[2] = y2 / l22
-    out[1] = (y1 - l21 * out[2]) / l11
-    out[0] = (y0 - l10 * out[1] - l20 * out[2]) / l00
-    return True
-
-
-@njit(cache=True)
-def _clip(q, kmax, fixed, mark):  # pragma: no cover - numba
-    """Clip signed curvatures to [-kmax, kmax]; with mark, clipped ones become fixed."""
-    for i in range(kmax.shape[0]):
-        k = q[2 * i]
-        if k > kmax[i]:
-            q[2 * i] = kmax[i]
-            if mark:
-                fixed[2 * i] = True
-        elif k < -kmax[i]:
-            q[2 * i] = -kmax[i]
-            if mark:
-                fixed[2 * i] = True
-
-
-@njit(cache=True)
-def _mark_bounds(q, kmax, fixed):  # pragma: no cover - numba
-    """Fix the curvatures that sit on their bound."""
-    for i in range(kmax.shape[0]):
-        if abs(q[2 * i]) >= kmax[i] * (1.0 - BOUND_REL):
-            fixed[2 * i] = True
-
-
-@njit(cache=True)
-def _dls_step(
-    jac, c0, c1, c2, q, kmax, fixed, dscale, lam, a, rhs, y, use, dx
-):  # pragma: no cover - numba
-    """Damped least-squares step dx (scaled) towards -c over the unfixed variables.
-
-    A curvature on its bound whose step points outwards is left out and the step solved
-    again once. False when the damped normal matrix is not positive definite.
-    """
-    n = q.shape[0]
-    for j in range(n):
-        use[j] = not fixed[j]
-    ok = False
-    for attempt in range(2):
-        for r in range(3):
-            for s in range(3):
-                acc = 0.0
-                for j in range(n):
-                    if use[j]:
-                        acc += jac[r, j] * jac[s, j] * dscale[j] * dscale[j]
-                a[r, s] = acc
-        tr = (a[0, 0] + a[1, 1] + a[2, 2]) / 3.0 + 1e-300
-        d = lam * lam * tr
-        a[0, 0] += d
-        a[1, 1] += d
-        a[2, 2] += d
-        rhs[0], rhs[1], rhs[2] = -c0, -c1, -c2
-        ok = _chol_solve3(a, rhs, y)
-        if not ok:
-            break
-        for j in range(n):
-            if use[j]:
-                dx[j] = dscale[j] * (jac[0, j] * y[0] + jac[1, j] * y[1] + jac[2, j] * y[2])
-            else:
-                dx[j] = 0.0
-        if attempt == 1:
-            break
-        again = False
-        for i in range(kmax.shape[0]):
-            j = 2 * i
-            if use[j] and abs(q[j]) >= kmax[i] * (1.0 - BOUND_REL) and dx[j] * q[j] > 0:
-                use[j] = False
-                again = True
-        if not again:
-            break
-    return ok
-
-
-@njit(cache=True)
-def _reach(
-    lengths,
-    kmax,
-    frame0,
-    target,
-    q,
-    fixed,
-    persistent,
-    dscale,
-    max_it,
-    tol,
-    lam0,
-    max_step,
-    ksc,
-    tip,
-    jac,
-    qt,
-    tipt,
-    jact,
-    dx,
-):  # pragma: no cover - numba
-    """Damped least squares (Levenberg-Marquardt) on |tip(q) - p| over the unfixed variables.
-
-    q (2m,) is updated in place. Curvatures are clipped to their bounds; a variable on its
-    bound whose step points outwards is left out of that step. With persistent, a curvature
-    clipped in an accepted step stays fixed (used when projecting onto the manifold).
-    dscale (2m,) maps scaled steps (angles: theta, kappa l_s) to q; ksc (m, 15) is the tip
-    kernel's scratch (kinematics.tip_and_jacobian_into: no centroids, which the tip does not
-    need); tip, jac, qt, tipt, jact, dx are scratch. Returns (|c|, iterations).
-    """
-    n = q.shape[0]
-    m = n // 2
-    tip_and_jacobian_into(lengths, q[0::2], q[1::2], frame0, tip, jac, ksc)
-    c0, c1, c2 = tip[0] - target[0], tip[1] - target[1], tip[2] - target[2]
-    f = _norm3(c0, c1, c2)
-    lam = lam0
-    a = np.empty((3, 3))
-    rhs = np.empty(3)
-    y = np.empty(3)
-    use = np.empty(n, dtype=np.bool_)
-    it = 0
-    while it < max_it:
-        if f <= tol:
-            break
-        it += 1
-        if not _dls_step(jac, c0, c1, c2, q, kmax, fixed, dscale, lam, a, rhs, y, use, dx):
-            lam = max(lam * LM_INCREASE, LM_RESTART)
-            if lam > LM_MAX:
-                break
-            continue
-        nd = 0.0
-        for j in range(n):
-            nd += dx[j] * dx[j]
-        nd = np.sqrt(nd)
-        sc = 1.0 if nd <= max_step else max_step / nd
-        for j in range(n):
-            qt[j] = q[j] + sc * dscale[j] * dx[j]
-        _clip(qt, kmax, fixed, False)
-        tip_and_jacobian_into(lengths, qt[0::2], qt[1::2], frame0, tipt, jact, ksc)
-        t0, t1, t2 = tipt[0] - target[0], tipt[1] - target[1], tipt[2] - target[2]
-        ft = _norm3(t0, t1, t2)
-        if ft < f:
-            if persistent:
-                for i in range(m):
-                    if abs(qt[2 * i]) >= kmax[i]:
-                        fixed[2 * i] = True
-            q[:] = qt
-            tip[:] = tipt
-            jac[:, :] = jact
-            c0, c1, c2, f = t0, t1, t2, ft
-            lam = max(lam * LM_DECREASE, LM_MIN)
-        else:
-            lam = lam * LM_INCREASE if lam > LM_RESTART else LM_RESTART
-            if lam > LM_MAX:
-                break
-    return f, it
+from .linalg import householder_qr, norm3, sym_eig
+from .reach import clip_bounds, dls_step, mark_bounds, reach_target
+from .tuning import (
+    ARMIJO,
+    DECREMENT_REL,
+    DESCENT_MAX_STEP,
+    EIG_FLOOR_ABS,
+    EIG_FLOOR_REL,
+    FD_STEP,
+    HALVINGS,
+    POLISH_REL,
+    PROJECT_ITER,
+    PROJECT_LAMBDA0,
+    PROJECT_LAST_STEP,
+    QR_RCOND,
+    RANK_REL,
+    REACH_ITER,
+    REACH_LAMBDA0,
+    REACH_MAX_STEP,
+    RELEASE_REL,
+    RELEASES_PER_ITER,
+)
 
 
 @njit(cache=True)
@@ -292,58 +95,6 @@ def _free_indices(fixed, free):  # pragma: no cover - numba
 
 
 @njit(cache=True)
-def _householder_qr(a, nf, q, r, w, v):  # pragma: no cover - numba
-    """a[:nf] (nf, 3) = q r with q[:nf, :nf] orthogonal and r (3, 3) upper triangular
-    (nf >= 3); w (>= nf, 3) and v (>= nf,) are scratch.
-
-    Returns min |r_kk| / max |r_kk|, 0 when a column vanishes.
-    """
-    for i in range(nf):
-        for j in range(3):
-            w[i, j] = a[i, j]
-    for i in range(nf):
-        for j in range(nf):
-            q[i, j] = 1.0 if i == j else 0.0
-    for k in range(3):
-        norm = 0.0
-        for i in range(k, nf):
-            norm += w[i, k] * w[i, k]
-        norm = np.sqrt(norm)
-        if norm == 0.0:
-            return 0.0
-        alpha = -norm if w[k, k] >= 0.0 else norm
-        vv = 0.0
-        for i in range(k, nf):
-            v[i] = w[i, k] - alpha if i == k else w[i, k]
-            vv += v[i] * v[i]
-        if vv == 0.0:
-            continue
-        for j in range(k, 3):
-            acc = 0.0
-            for i in range(k, nf):
-                acc += v[i] * w[i, j]
-            f = 2.0 * acc / vv
-            for i in range(k, nf):
-                w[i, j] -= f * v[i]
-        for row in range(nf):
-            acc = 0.0
-            for i in range(k, nf):
-                acc += q[row, i] * v[i]
-            f = 2.0 * acc / vv
-            for i in range(k, nf):
-                q[row, i] -= f * v[i]
-    dmin = np.inf
-    dmax = 0.0
-    for k in range(3):
-        for j in range(3):
-            r[k, j] = w[k, j] if j >= k else 0.0
-        d = abs(w[k, k])
-        dmin = min(dmin, d)
-        dmax = max(dmax, d)
-    return dmin / dmax
-
-
-@njit(cache=True)
 def _linear_scratch(n):  # pragma: no cover - numba
     """Scratch of :func:`_split_range_null` for n variables, allocated once per descent:
     (jt (n, 3), gs (n,), u (n, n), tri (3, 3), pinv (3, 3), w (n, 3), v (n,))."""
@@ -371,7 +122,7 @@ def _split_range_null(jac, grad, dscale, free, nf, lin):  # pragma: no cover - n
             jt[a, r] = jac[r, j] * dscale[j]
         gs[a] = grad[j] * dscale[j]
     if nf >= 3:
-        if _householder_qr(jt, nf, u, tri, w, v) > QR_RCOND:
+        if householder_qr(jt, nf, u, tri, w, v) > QR_RCOND:
             # jt = u_r tri, so pinv = tri^-1 (back substitution of the upper triangle)
             pinv[:, :] = 0.0
             for k in range(2, -1, -1):
@@ -491,53 +242,11 @@ def _reduced_hessian(
 
 
 @njit(cache=True)
-def _sym_eig(a, n, ev, v):  # pragma: no cover - numba
-    """Eigenvalues ev[:n] and eigenvectors (the columns of v[:n, :n]) of the small symmetric
-    matrix a[:n, :n] by cyclic Jacobi rotations; a is overwritten."""
-    for i in range(n):
-        for j in range(n):
-            v[i, j] = 1.0 if i == j else 0.0
-    for _ in range(JACOBI_SWEEPS):
-        off = 0.0
-        diag = 0.0
-        for i in range(n):
-            diag += a[i, i] * a[i, i]
-            for j in range(i + 1, n):
-                off += a[i, j] * a[i, j]
-        if off <= JACOBI_OFF_REL * diag or off == 0.0:
-            break
-        for p in range(n - 1):
-            for r in range(p + 1, n):
-                apr = a[p, r]
-                if apr == 0.0:
-                    continue
-                # the rotation in the (p, r) plane that zeroes a[p, r]
-                tau = (a[r, r] - a[p, p]) / (2.0 * apr)
-                t = (1.0 if tau >= 0.0 else -1.0) / (abs(tau) + np.sqrt(1.0 + tau * tau))
-                c = 1.0 / np.sqrt(1.0 + t * t)
-                s = t * c
-                for k in range(n):
-                    akp, akr = a[k, p], a[k, r]
-                    a[k, p] = c * akp - s * akr
-                    a[k, r] = s * akp + c * akr
-                for k in range(n):
-                    apk, ark = a[p, k], a[r, k]
-                    a[p, k] = c * apk - s * ark
-                    a[r, k] = s * apk + c * ark
-                for k in range(n):
-                    vkp, vkr = v[k, p], v[k, r]
-                    v[k, p] = c * vkp - s * vkr
-                    v[k, r] = s * vkp + c * vkr
-    for i in range(n):
-        ev[i] = a[i, i]
-
-
-@njit(cache=True)
 def _newton_direction(hr, gr, nz, dz, ev, evec):  # pragma: no cover - numba
     """Tangent Newton step dz[:nz] = -|H|^-1 g (eigenvalues made positive and floored); returns
     the decrement -g . dz it promises and whether H itself was positive definite (no
     eigenvalue flipped or floored: dz is the plain Newton step). ev, evec are scratch."""
-    _sym_eig(hr, nz, ev, evec)
+    sym_eig(hr, nz, ev, evec)
     emax = 0.0
     for b in range(nz):
         emax = max(emax, abs(ev[b]))
@@ -635,27 +344,27 @@ def _line_search(
         for j in range(n):
             qt[j] = q[j] + alpha * (dq[j] + alpha * d2[j])
             fixed_t[j] = fixed[j]
-        _clip(qt, kmax, fixed_t, True)
-        res, _ = _reach(
+        clip_bounds(qt, kmax, fixed_t, True)
+        res, _ = reach_target(
             lengths, kmax, frame0, target, qt, fixed_t, True, dscale, PROJECT_ITER, loose,
             PROJECT_LAMBDA0, DESCENT_MAX_STEP, ksc, tip_t, jac_t, qs, tips, jacs, dxs,
         )  # fmt: skip
         if tol < res <= loose:
             # the last Gauss-Newton step, checked by the evaluation at its end
             c0, c1, c2 = tip_t[0] - target[0], tip_t[1] - target[1], tip_t[2] - target[2]
-            if _dls_step(
+            if dls_step(
                 jac_t, c0, c1, c2, qt, kmax, fixed_t, dscale, PROJECT_LAMBDA0, a, rhs, y, use, dxs
             ):
                 for j in range(n):
                     qt[j] += dscale[j] * dxs[j]
-                _clip(qt, kmax, fixed_t, True)
+                clip_bounds(qt, kmax, fixed_t, True)
             ht = _lagr_grad(
                 lengths, frame0, masses, payload, gravity, qt, zero3, ws, tip_t, jac_t, tau,
                 jtau, grad_t,
             )  # fmt: skip
-            res = _norm3(tip_t[0] - target[0], tip_t[1] - target[1], tip_t[2] - target[2])
+            res = norm3(tip_t[0] - target[0], tip_t[1] - target[1], tip_t[2] - target[2])
             if res > tol:  # it fell short: project as usual from there
-                res, _ = _reach(
+                res, _ = reach_target(
                     lengths, kmax, frame0, target, qt, fixed_t, True, dscale, PROJECT_ITER, tol,
                     PROJECT_LAMBDA0, DESCENT_MAX_STEP, ksc, tip_t, jac_t, qs, tips, jacs, dxs,
                 )  # fmt: skip
@@ -716,7 +425,7 @@ def _descend(
     )  # fmt: skip
     tip_t, jac_t, grad_t = search_sc[0], search_sc[1], search_sc[2]
 
-    _mark_bounds(q, kmax, fixed)
+    mark_bounds(q, kmax, fixed)
     h = _lagr_grad(
         lengths, frame0, masses, payload, gravity, q, zero3, ws, tip, jac, tau, jtau, grad
     )
@@ -765,7 +474,7 @@ def _descend(
         tip[:] = tip_t
         jac[:, :] = jac_t
         grad[:] = grad_t
-    res = _norm3(tip[0] - target[0], tip[1] - target[1], tip[2] - target[2])
+    res = norm3(tip[0] - target[0], tip[1] - target[1], tip[2] - target[2])
     return h, res, it
 
 
@@ -829,8 +538,8 @@ def solve_batch_kernel(
         for s in range(ns):
             q[:] = seeds[p, s]
             fixed[:] = False
-            _clip(q, kmax, fixed, False)
-            res, it1 = _reach(
+            clip_bounds(q, kmax, fixed, False)
+            res, it1 = reach_target(
                 lengths, kmax, frame0, target, q, fixed, False, dscale, REACH_ITER, tol,
                 REACH_LAMBDA0, REACH_MAX_STEP, ksc, tip, jac, qt, tipt, jact, dx,
             )  # fmt: skip

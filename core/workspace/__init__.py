@@ -1,7 +1,9 @@
 """Workspaces: target cells from meshes, CAD files or point lists, placed beside the robot and
 voxelised, with the inside tests of the voxel grid (model)."""
 
-from .model import (
+from .formats import Geometry, detect_format, load_mesh, read_file
+from .inside import inside_grid
+from .limits import (
     DEFAULT_PITCH,
     DEFAULT_UNITS,
     FORMATS,
@@ -18,25 +20,13 @@ from .model import (
     ROTATION_TOL,
     STEP_UNITS,
     UNITS,
-    Geometry,
-    Placement,
-    Workspace,
     check_coords,
     column_tests,
-    detect_format,
-    euler_xyz,
-    from_file,
-    from_geometry,
-    from_mesh,
-    from_points,
-    from_stl,
     grid_cells,
-    inside_grid,
-    load_mesh,
-    parse_stl,
-    read_file,
-    units_hint,
 )
+from .model import Workspace, from_file, from_geometry, from_mesh, from_points, from_stl
+from .placement import Placement, euler_xyz, units_hint
+from .stl import parse_stl
 
 __all__ = [
     "DEFAULT_PITCH",
