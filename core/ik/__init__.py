@@ -2,9 +2,10 @@
 approach direction with obstacle clearance (oriented)."""
 
 from .oriented import WEIGHT, OrientedIKSolution, constrained_ik, tip_tangent_jacobian_into
-from .position import IKSolution, position_ik
+from .position import DEFAULT_EPSILON, IKSolution, position_ik
 
 __all__ = [
+    "DEFAULT_EPSILON",
     "WEIGHT",
     "IKSolution",
     "OrientedIKSolution",

@@ -28,6 +28,7 @@ from numba import njit
 
 from core.constraints import Obstacles, config_clear, no_geometry, tip_tangents
 from core.ik.position import (
+    DEFAULT_EPSILON,
     IKSolution,
     _box_gap,
     _done,
@@ -293,7 +294,7 @@ def constrained_ik(
     directions=None,
     max_angle: float | None = None,
     obstacles: Obstacles | None = None,
-    eps: float = 1.0,
+    eps: float = DEFAULT_EPSILON,
     stop_tol: float | None = None,
     max_iter: int = 40,
     box_half: float = 0.0,

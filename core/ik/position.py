@@ -33,6 +33,8 @@ from core.kinematics import (
     tip_and_jacobian_into,
 )
 
+DEFAULT_EPSILON = 1.0  # cm: a target counts as reached within this of its centre
+
 
 @dataclass
 class IKSolution:
@@ -278,7 +280,7 @@ def position_ik(
     seeds_kappa,
     seeds_theta,
     *,
-    eps: float = 1.0,
+    eps: float = DEFAULT_EPSILON,
     stop_tol: float | None = None,
     max_iter: int = 40,
     box_half: float = 0.0,

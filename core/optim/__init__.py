@@ -9,6 +9,7 @@ from typing import Any
 
 from .base import (
     DEFAULT_POPULATION,
+    MIN_POPULATION,
     Objective,
     Optimizer,
     best_feasible,
@@ -86,6 +87,7 @@ __all__ = [
     "DEFAULT_POPULATION",
     "EDA",
     "GA",
+    "MIN_POPULATION",
     "Algorithm",
     "FeasibleCMA",
     "LibraryOptimizer",

@@ -12,6 +12,7 @@ import numpy as np
 Objective = Callable[[np.ndarray], np.ndarray]
 
 STATE_VERSION = 1
+MIN_POPULATION = 2  # the feasibility ranks and the EDA's variance need two designs
 DEFAULT_POPULATION = 100
 
 # name -> class, filled by Optimizer.__init_subclass__ so from_state can dispatch on the base
@@ -207,7 +208,7 @@ class Optimizer:
         self.lower = lo
         self.upper = hi
         self.n = int(lo.size)
-        self.population = _check_int("population", population, 2)
+        self.population = _check_int("population", population, MIN_POPULATION)
         self.seed = _check_int("seed", seed, 0)
         self.max_tries = _check_int("max_tries", max_tries, 0)
         self.truncation = _check_share("truncation", truncation)

@@ -15,11 +15,12 @@ from .preview import (
     place_file,
     summary,
 )
-from .problem import Evaluation, Problem
+from .problem import DEFAULT_SIGMA, Evaluation, Problem
 from .robot import PARTS, Robot
 
 __all__ = [
     "DEFAULT_OBJECTIVE",
+    "DEFAULT_SIGMA",
     "OBJECTIVES",
     "PARTS",
     "Evaluation",

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from core.ik import DEFAULT_EPSILON
 from core.problem.problem import Problem
 from core.problem.robot import Robot
 from core.workspace import (
@@ -54,7 +55,7 @@ def longest_reach(robot: Robot) -> float:
     return float(lengths.sum())
 
 
-def reach(robot: Robot, workspace: Workspace, epsilon: float = 1.0) -> Reach:
+def reach(robot: Robot, workspace: Workspace, epsilon: float = DEFAULT_EPSILON) -> Reach:
     """The reach bound of robot over workspace; epsilon : cm, the IK tolerance (a target
     counts as reached within epsilon of its centre, or anywhere in its cube for a mesh)."""
     d = np.linalg.norm(workspace.points - np.asarray(robot.base_position), axis=1)
@@ -85,7 +86,7 @@ def hints(
     geometry: Geometry | None = None,
     units: str | None = None,
     fmt: str | None = None,
-    epsilon: float = 1.0,
+    epsilon: float = DEFAULT_EPSILON,
     alpha: float | None = None,
 ) -> list[str]:
     """Warnings in words: the workspace is over 10 m or under 1 cm across, or some of its
@@ -144,7 +145,7 @@ def summary(
     fmt: str | None = None,
     placement: Placement | None = None,
     robot: Robot | None = None,
-    epsilon: float = 1.0,
+    epsilon: float = DEFAULT_EPSILON,
     alpha: float | None = None,
 ) -> dict[str, Any]:
     """What a preview shows, as JSON, in the robot frame, cm: the workspace's summary
@@ -200,7 +201,7 @@ def place_file(
     max_voxels: int = MAX_VOXELS,
     max_points: int = MAX_POINTS,
     robot: Robot | None = None,
-    epsilon: float = 1.0,
+    epsilon: float = DEFAULT_EPSILON,
     alpha: float | None = None,
     points: int = 0,
 ) -> tuple[Workspace, np.ndarray | None, dict[str, Any]]:

@@ -9,11 +9,20 @@ from typing import Any
 import numpy as np
 
 from core.constraints import TaskConstraints
+from core.ik import DEFAULT_EPSILON
 from core.optim.base import penalty_fitness
 from core.problem.objectives import DEFAULT_OBJECTIVE, objective_kind
 from core.problem.robot import Robot
-from core.reachability import MODES, Reachability, estimate
+from core.reachability import (
+    DEFAULT_ALPHA,
+    DEFAULT_IK_BAND_LOW,
+    MODES,
+    Reachability,
+    estimate,
+)
 from core.workspace import Workspace
+
+DEFAULT_SIGMA = 0.33  # objective units of penalty per percentage point below alpha
 
 
 @dataclass
@@ -70,11 +79,11 @@ class Problem:
     robot: Robot
     workspace: Workspace
     objective: str = DEFAULT_OBJECTIVE
-    alpha: float = 95.0
-    sigma: float = 0.33
+    alpha: float = DEFAULT_ALPHA
+    sigma: float = DEFAULT_SIGMA
     seed: int = 0
-    epsilon: float = 1.0
-    ik_band_low: float = 90.0
+    epsilon: float = DEFAULT_EPSILON
+    ik_band_low: float = DEFAULT_IK_BAND_LOW
     default_design: tuple[float, ...] | None = None
     constraints: TaskConstraints | None = None
 

@@ -2,9 +2,22 @@
 the same estimate under task constraints (constrained)."""
 
 from .constrained import ConstrainedTask, estimate_constrained, keep_constraints
-from .hybrid import MARGIN, MODES, PLAIN, PositionTask, Reachability, estimate, fk_hits, in_target
+from .hybrid import (
+    DEFAULT_ALPHA,
+    DEFAULT_IK_BAND_LOW,
+    MARGIN,
+    MODES,
+    PLAIN,
+    PositionTask,
+    Reachability,
+    estimate,
+    fk_hits,
+    in_target,
+)
 
 __all__ = [
+    "DEFAULT_ALPHA",
+    "DEFAULT_IK_BAND_LOW",
     "MARGIN",
     "MODES",
     "PLAIN",

@@ -31,7 +31,7 @@ from numba import njit
 from scipy.spatial import cKDTree
 
 from core.constraints import config_clear, no_geometry
-from core.ik import position_ik
+from core.ik import DEFAULT_EPSILON, position_ik
 from core.kinematics import (
     BLOCK,
     check_lengths,
@@ -41,6 +41,7 @@ from core.kinematics import (
     samples,
     tips_block,
 )
+from core.workspace import GRID_MARGIN
 
 if TYPE_CHECKING:
     from core.workspace import Workspace
@@ -92,7 +93,9 @@ MODES: dict[str, ModeSettings] = {
     ),
 }
 
-MARGIN = 3  # padding cells around the workspace grid where tips are kept as IK seeds
+DEFAULT_ALPHA = 95.0  # percent: the required reachability when a problem gives none
+DEFAULT_IK_BAND_LOW = 90.0  # percent: IK runs when the FK estimate is in [this, alpha)
+MARGIN = GRID_MARGIN  # padding cells around the workspace grid where tips are kept as IK seeds
 POOL = 512  # the first samples are always IK seed candidates, for targets far from any tip
 MAX_GRID_CELLS = 2**25  # a voxel grid (padded) the FK pass bins into: 400 MB of tables
 SEED_CELLS = 2**20  # a point list's seed grid is coarsened to at most this many cells
@@ -363,9 +366,9 @@ def estimate(
     *,
     mode: str = "paper",
     seed: int = 0,
-    alpha: float = 0.95,
-    ik_band_low: float = 0.90,
-    eps: float = 1.0,
+    alpha: float = DEFAULT_ALPHA / 100,
+    ik_band_low: float = DEFAULT_IK_BAND_LOW / 100,
+    eps: float = DEFAULT_EPSILON,
     settings: ModeSettings | None = None,
     allow_estimate: bool = True,
     task: PositionTask = POSITION,

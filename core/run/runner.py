@@ -22,7 +22,13 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from core.optim import ALGORITHMS, DEFAULT_ALGORITHM, DEFAULT_POPULATION, best_feasible_index
+from core.optim import (
+    ALGORITHMS,
+    DEFAULT_ALGORITHM,
+    DEFAULT_POPULATION,
+    MIN_POPULATION,
+    best_feasible_index,
+)
 from core.optim import make as make_optimizer
 from core.optim.base import Optimizer
 from core.problem import OBJECTIVES, Problem, objective_kind
@@ -96,7 +102,7 @@ class Evaluator(Protocol):
 
 
 _WORKER_PROBLEM: Problem | None = None
-_WORKER_MODE = "fast"
+_WORKER_MODE = DEFAULT_MODE
 
 
 def _init_worker(problem: Problem, mode: str) -> None:
@@ -117,7 +123,7 @@ class LocalEvaluator:
     the serial ones exactly; they are returned in index order.
     """
 
-    def __init__(self, problem: Problem, mode: str = "fast", workers: int | None = None):
+    def __init__(self, problem: Problem, mode: str = DEFAULT_MODE, workers: int | None = None):
         self.problem = problem
         self.mode = mode
         self.workers = max(1, workers if workers is not None else (os.cpu_count() or 1))
@@ -163,8 +169,8 @@ class Settings:
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
             raise ValueError(f"algorithm must be one of {', '.join(ALGORITHMS)}")
-        if self.population < 2:
-            raise ValueError(f"population must be at least 2, got {self.population}")
+        if self.population < MIN_POPULATION:
+            raise ValueError(f"population must be at least {MIN_POPULATION}, got {self.population}")
         if self.generations < 1:
             raise ValueError(f"generations must be at least 1, got {self.generations}")
         if self.seed < 0:

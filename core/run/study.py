@@ -28,7 +28,7 @@ from scipy import stats
 from core.optim import ALGORITHMS, DEFAULT_ALGORITHM, best_feasible_index
 from core.problem import Problem, objective_kind
 from core.run.report import plot_convergence
-from core.run.runner import LocalEvaluator, Run, Settings, run_local
+from core.run.runner import DEFAULT_MODE, LocalEvaluator, Run, Settings, run_local
 
 # what `crdesign study` compares by default: the default, the paper's two and the peers
 STUDY_ALGORITHMS = tuple(
@@ -172,7 +172,7 @@ def study(
     *,
     population: int,
     generations: int,
-    mode: str = "fast",
+    mode: str = DEFAULT_MODE,
     seed: int = 0,
     workers: int | None = None,
     progress: Callable[[str], None] | None = None,

@@ -17,6 +17,7 @@ from pydantic import (
     Tag,
 )
 
+from core.optim import MIN_POPULATION
 from core.problem import ObjectiveName
 from core.workspace import (
     MAX_ANGLE,
@@ -34,7 +35,6 @@ MAX_JOINTS = 12
 MAX_POPULATION = 10_000
 MAX_GENERATIONS = 1_000
 MAX_SEED = 2**63 - 1
-DEFAULT_ALPHA = 95.0  # percent, when no built-in problem supplies one
 
 # Physical ranges of every number a problem holds (cm, kg, m/s^2). They keep a spec far
 # from overflow and from grids or kernels that no machine can hold: the product's limits,
@@ -77,7 +77,7 @@ Epsilon = Annotated[float, _number(MIN_EPSILON, MAX_EPSILON)]
 Sigma = Annotated[float, _number(0.0, MAX_SIGMA)]
 Alpha = Annotated[float, _number(hi=100.0, gt=0.0)]
 Percent = Annotated[float, _number(0.0, 100.0)]
-Population = Annotated[int, Field(strict=True, ge=2, le=MAX_POPULATION)]
+Population = Annotated[int, Field(strict=True, ge=MIN_POPULATION, le=MAX_POPULATION)]
 Generations = Annotated[int, Field(strict=True, ge=1, le=MAX_GENERATIONS)]
 Seed = Annotated[int, Field(strict=True, ge=0, le=MAX_SEED)]
 Position = tuple[Coord, Coord, Coord]

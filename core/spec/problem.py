@@ -22,11 +22,12 @@ from core.constraints import (
     Obstacles,
     TaskConstraints,
 )
-from core.problem import DEFAULT_OBJECTIVE, Problem, Robot, check_reachable
+from core.ik import DEFAULT_EPSILON
+from core.problem import DEFAULT_OBJECTIVE, DEFAULT_SIGMA, Problem, Robot, check_reachable
 from core.problem import builtins as problems
+from core.reachability import DEFAULT_ALPHA, DEFAULT_IK_BAND_LOW
 
 from .limits import (
-    DEFAULT_ALPHA,
     MAX_CLEARANCE,
     MAX_EPSILON,
     MAX_JOINTS,
@@ -97,16 +98,16 @@ class ProblemSpec(SpecModel):
         f"else {DEFAULT_ALPHA:g}.",
     )
     sigma: Sigma = Field(
-        default=0.33,
+        default=DEFAULT_SIGMA,
         description=f"Penalty per percentage point of reachability below alpha, in "
         f"[0, {MAX_SIGMA:g}].",
     )
     epsilon: Epsilon = Field(
-        default=1.0,
+        default=DEFAULT_EPSILON,
         description=f"IK tolerance to a target, cm, in [{MIN_EPSILON:g}, {MAX_EPSILON:g}].",
     )
     ik_band_low: Percent = Field(
-        default=90.0,
+        default=DEFAULT_IK_BAND_LOW,
         description="Run IK when the FK estimate lies in [ik_band_low, alpha), percent.",
     )
     seed: Seed = Field(default=0, description="Common-random-number seed.")

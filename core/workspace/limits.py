@@ -17,7 +17,7 @@ MAX_POINTS = 100_000
 # it with: its lookup tables and their scans take about 15 bytes per cell (an int32 target
 # id, an int64 sample and masks), so one evaluation allocates at most about 300 MB for them.
 MAX_CELLS = 20_000_000
-GRID_MARGIN = 3  # must be >= core.reachability.MARGIN (a test checks it)
+GRID_MARGIN = 3  # core.reachability pads the grid by these cells (its MARGIN)
 # Column-by-triangle tests the voxeliser may do (the sum over triangles of the grid columns
 # their xy bounding boxes cover): about half a second of work on one core.
 MAX_COLUMN_TESTS = 50_000_000

@@ -12,7 +12,7 @@ import trimesh
 from core.constraints import Approach, Obstacle, Obstacles, TaskConstraints
 from core.problem.problem import Problem
 from core.problem.robot import Robot
-from core.workspace import Workspace
+from core.workspace import DEFAULT_PITCH, Workspace
 
 DATA = Path(__file__).parent / "data"
 NAMES = (
@@ -61,7 +61,7 @@ def workspace(name: str) -> Workspace:
     if name in POINT_PROBLEMS:
         points = json.loads((DATA / POINT_PROBLEMS[name]).read_text())
         return Workspace.from_points(points, label=name)
-    return Workspace.from_stl(DATA / f"{name}.stl", pitch=3.0, label=name)
+    return Workspace.from_stl(DATA / f"{name}.stl", pitch=DEFAULT_PITCH, label=name)
 
 
 @cache
