@@ -128,7 +128,10 @@ class Obstacles:
         _distances(self._triangles, bstart, bidx, borg, 1.0 / bcell, self.clearance + 1.0, p, out)
         return out
 
-    def _clear(self, lengths, kappa, theta, frame0: np.ndarray, exact: bool) -> np.ndarray:
+    def clear(self, lengths, kappa, theta, frame0: np.ndarray, exact: bool = True) -> np.ndarray:
+        """(N,) bool: N configurations (kappa, theta (N, m)) keep the clearance at every sampled
+        centre-line point; exact: by the exact mesh distances (the replay), else by the
+        kernels' conservative check (the distance field's bound)."""
         kappa = np.ascontiguousarray(np.atleast_2d(kappa), dtype=float)
         theta = np.ascontiguousarray(np.atleast_2d(theta), dtype=float)
         out = np.zeros(kappa.shape[0], dtype=np.bool_)
@@ -137,15 +140,6 @@ class Obstacles:
             self.spacing, out,
         )  # fmt: skip
         return out
-
-    def clear(self, lengths, kappa, theta, frame0: np.ndarray) -> np.ndarray:
-        """(N,) bool: the exact replay of N configurations (kappa, theta (N, m)): every
-        sampled centre-line point keeps the clearance by the exact mesh distances."""
-        return self._clear(lengths, kappa, theta, frame0, True)
-
-    def clear_fast(self, lengths, kappa, theta, frame0: np.ndarray) -> np.ndarray:
-        """(N,) bool: the kernels' conservative check (the distance field's bound)."""
-        return self._clear(lengths, kappa, theta, frame0, False)
 
     def check_base(self, base_position) -> None:
         """ValueError unless the base lies outside every obstacle by at least the clearance."""

@@ -1,7 +1,7 @@
 """Reachability of a design's workspace: the hybrid sampled-FK-plus-IK estimate (hybrid) and
 the same estimate under task constraints (constrained)."""
 
-from .constrained import ConstrainedTask, estimate_constrained, keep_constraints
+from .constrained import ConstrainedTask, keep_constraints
 from .hybrid import (
     DEFAULT_ALPHA,
     DEFAULT_IK_BAND_LOW,
@@ -25,7 +25,6 @@ __all__ = [
     "PositionTask",
     "Reachability",
     "estimate",
-    "estimate_constrained",
     "fk_hits",
     "in_target",
     "keep_constraints",

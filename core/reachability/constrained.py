@@ -24,7 +24,7 @@ from core.constraints import (
     no_geometry,
 )
 from core.ik import WEIGHT, constrained_ik
-from core.reachability.hybrid import PositionTask, Reachability, estimate
+from core.reachability.hybrid import PositionTask, Reachability
 
 if TYPE_CHECKING:
     from core.problem.robot import Robot
@@ -82,13 +82,6 @@ class ConstrainedTask(PositionTask):
             max_angle=self.max_angle, obstacles=self.obstacles, eps=eps,
             max_iter=cfg.ik_max_iter, box_half=box_half,
         )  # fmt: skip
-
-
-def estimate_constrained(
-    lengths, r_min, frame0: np.ndarray, ws: Workspace, constraints: TaskConstraints, **kw
-) -> Reachability:
-    """core.reachability.estimate (same keyword arguments) under these task constraints."""
-    return estimate(lengths, r_min, frame0, ws, task=ConstrainedTask(constraints, ws), **kw)
 
 
 def keep_constraints(

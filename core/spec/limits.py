@@ -20,8 +20,8 @@ from pydantic import (
 from core.optim import MIN_POPULATION
 from core.problem import ObjectiveName
 from core.workspace import (
-    MAX_ANGLE,
     MAX_COORD,
+    MAX_EULER_ANGLE,
     MAX_PITCH,
     MAX_SCALE,
     MIN_PITCH,
@@ -84,7 +84,7 @@ Position = tuple[Coord, Coord, Coord]
 Gravity = tuple[Accel, Accel, Accel]
 Units = Literal["mm", "cm", "m", "in"]
 Scale = Annotated[float, _number(MIN_SCALE, MAX_SCALE)]
-Angle = Annotated[float, _number(-MAX_ANGLE, MAX_ANGLE)]
+Angle = Annotated[float, _number(-MAX_EULER_ANGLE, MAX_EULER_ANGLE)]
 Cosine = Annotated[float, _number(-1.0 - ROTATION_TOL, 1.0 + ROTATION_TOL)]
 Row = tuple[Cosine, Cosine, Cosine]
 

@@ -14,8 +14,8 @@ from pydantic import (
 )
 
 from core.workspace import (
-    MAX_ANGLE,
     MAX_COORD,
+    MAX_EULER_ANGLE,
     MAX_SCALE,
     MIN_SCALE,
     ROTATION_TOL,
@@ -83,7 +83,7 @@ class PlacementSpec(SpecModel):
     rotation: Rotation | None = Field(
         default=None,
         description="Rotation after scaling: 3 intrinsic XYZ Euler angles in degrees "
-        f"(within +-{MAX_ANGLE:g}; about x, then the new y, then the new z), or a 3x3 "
+        f"(within +-{MAX_EULER_ANGLE:g}; about x, then the new y, then the new z), or a 3x3 "
         f"rotation matrix (orthonormal within {ROTATION_TOL:g}, determinant +1). Default none.",
     )
     translation: Position = Field(

@@ -222,7 +222,7 @@ class ProblemSpec(SpecModel):
         """Build the Problem. resolver(id, pitch, placement) turns a stored workspace id into a
         Workspace, files(id) an uploaded file into its bytes and name (for obstacles); base_dir
         anchors a relative file path (default: the spec file's directory when the
-        spec came from load_spec). See WorkspaceSpec.to_workspace for the other options.
+        spec came from load_spec). See WorkspaceSpec.build for the other options.
         check_reach=False builds a problem whose targets are all beyond the robot's reach
         (for a preview). Raises ValueError with a user-facing message."""
         ref = None

@@ -19,6 +19,8 @@ from core.constraints import (
 from core.problem import builtins as problems
 from core.workspace import (
     DEFAULT_PITCH,
+    GRID_MARGIN,
+    MAX_CELLS,
     MAX_COORD,
     MAX_PITCH,
     MAX_POINTS,
@@ -84,8 +86,8 @@ class WorkspaceSpec(PlacementSpec):
     pitch: Pitch = Field(
         default=DEFAULT_PITCH,
         description=f"Voxel edge for mesh workspaces (and the seeding grid of point lists), "
-        f"cm, in [{MIN_PITCH:g}, {MAX_PITCH:g}]. The grid (with a 3-cell margin per side) "
-        "may have at most 20,000,000 cells.",
+        f"cm, in [{MIN_PITCH:g}, {MAX_PITCH:g}]. The grid (with a {GRID_MARGIN}-cell margin per "
+        f"side) may have at most {MAX_CELLS:,} cells.",
     )
     approach: ApproachSpec | None = Field(
         default=None,
@@ -185,20 +187,6 @@ class WorkspaceSpec(PlacementSpec):
         path = Path(given).expanduser()
         return Path(base_dir) / path if not path.is_absolute() and base_dir else path
 
-    def to_workspace(
-        self,
-        resolver: WorkspaceResolver | None = None,
-        base_dir: str | Path | None = None,
-        *,
-        allow_paths: bool = True,
-        max_targets: int | None = None,
-    ) -> Workspace:
-        """Build the targets, placed in the robot frame. base_dir anchors a relative file
-        path; allow_paths=False refuses file paths (for specs from untrusted clients);
-        max_targets caps the number of targets. Raises ValueError with a user-facing
-        message."""
-        return self.build(resolver, base_dir, allow_paths=allow_paths, max_targets=max_targets)[0]
-
     def build(
         self,
         resolver: WorkspaceResolver | None = None,
@@ -207,8 +195,11 @@ class WorkspaceSpec(PlacementSpec):
         allow_paths: bool = True,
         max_targets: int | None = None,
     ) -> tuple[Workspace, np.ndarray | None]:
-        """(the workspace, as to_workspace builds it; the (K, 3) directions a point file or
-        an uploaded one gives its targets, robot frame, or None)."""
+        """(the targets, placed in the robot frame; the (K, 3) directions a point file or an
+        uploaded one gives them, robot frame, or None). base_dir anchors a relative file
+        path; allow_paths=False refuses file paths (for specs from untrusted clients);
+        max_targets caps the number of targets. Raises ValueError with a user-facing
+        message."""
         directions = None
         cap_voxels = MAX_VOXELS if max_targets is None else max_targets
         cap_points = MAX_POINTS if max_targets is None else max_targets

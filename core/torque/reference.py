@@ -49,7 +49,7 @@ def min_torque_ik_reference(
     )
     m = lengths.shape[0]
     n = 2 * m
-    ws = statics.workspace(m)
+    ws = statics.scratch(m)
     tip = np.empty(3)
     jac = np.empty((3, n))
     tau = np.empty((m, 3))

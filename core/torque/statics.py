@@ -37,7 +37,7 @@ _RB, _T, _N, _B, _E, _DE, _C, _DC, _S, _M, _V = 0, 3, 6, 9, 12, 15, 18, 21, 24, 
 WS_COLS = 32
 
 
-def workspace(m: int) -> np.ndarray:
+def scratch(m: int) -> np.ndarray:
     """Scratch array (m + 1, 32) for the kernels below (avoids allocation inside loops)."""
     return np.zeros((m + 1, WS_COLS))
 
@@ -415,48 +415,6 @@ def tip_and_torques(
     if single:
         return tips[0], taus[0]
     return tips, taus
-
-
-def joint_torques(
-    lengths, kappa, theta, frame0, payload=1.0, joint_masses=1.0, gravity=DEFAULT_GRAVITY
-) -> np.ndarray:
-    """Joint torques (N, m, 3) N m (or (m, 3) for one (m,) config); see :func:`tip_and_torques`."""
-    return tip_and_torques(lengths, kappa, theta, frame0, payload, joint_masses, gravity)[1]
-
-
-def torque_jacobian(
-    lengths, kappa, theta, frame0, payload=1.0, joint_masses=1.0, gravity=DEFAULT_GRAVITY
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """One configuration's tip (3,), tip Jacobian (3, 2m), torques (m, 3), dtau/dq (3m, 2m).
-
-    q = (kappa_1, theta_1, ..., kappa_m, theta_m); kappa, theta are (m,).
-    """
-    lengths = check_lengths(lengths)
-    m = lengths.shape[0]
-    frame0 = check_frame(frame0)
-    k = np.ascontiguousarray(kappa, dtype=float)
-    th = np.ascontiguousarray(theta, dtype=float)
-    if k.shape != (m,) or th.shape != (m,):
-        raise ValueError(f"kappa and theta must have shape ({m},) for one configuration")
-    tip = np.empty(3)
-    jac = np.empty((3, 2 * m))
-    tau = np.empty((m, 3))
-    jtau = np.empty((3 * m, 2 * m))
-    tip_torques_jac_kernel(
-        lengths,
-        k,
-        th,
-        frame0,
-        check_masses(joint_masses, m),
-        check_payload(payload),
-        check_gravity(gravity),
-        workspace(m),
-        tip,
-        jac,
-        tau,
-        jtau,
-    )
-    return tip, jac, tau, jtau
 
 
 def torque_objective(tau) -> tuple[np.ndarray, np.ndarray]:

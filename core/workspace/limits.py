@@ -26,7 +26,7 @@ MAX_COLUMN_TESTS = 50_000_000
 UNITS = {"mm": 0.1, "cm": 1.0, "m": 100.0, "in": 2.54}
 DEFAULT_UNITS = "cm"
 MIN_SCALE, MAX_SCALE = 1e-6, 1e6  # the extra factor after the units
-MAX_ANGLE = 360.0  # degrees, |Euler angle|
+MAX_EULER_ANGLE = 360.0  # degrees, |Euler angle|
 ROTATION_TOL = 1e-6  # max |R^T R - I| of a rotation matrix (6 printed digits pass)
 # A part over 10 m or under 1 cm is most likely read in the wrong units: a hint says so.
 MAX_EXTENT, MIN_EXTENT = 1000.0, 1.0  # cm

@@ -14,8 +14,8 @@ from .limits import (
     DEFAULT_UNITS,
     FORMATS,
     IDENTITY,
-    MAX_ANGLE,
     MAX_COORD,
+    MAX_EULER_ANGLE,
     MAX_EXTENT,
     MAX_SCALE,
     MIN_EXTENT,
@@ -94,8 +94,8 @@ class Placement:
         a = np.array(angles, dtype=np.float64).reshape(-1)
         if a.shape != (3,) or not np.all(np.isfinite(a)):
             raise ValueError("Euler angles must be 3 finite numbers (degrees)")
-        if float(np.abs(a).max()) > MAX_ANGLE:
-            raise ValueError(f"Euler angles must lie within +-{MAX_ANGLE:g} degrees")
+        if float(np.abs(a).max()) > MAX_EULER_ANGLE:
+            raise ValueError(f"Euler angles must lie within +-{MAX_EULER_ANGLE:g} degrees")
         t = np.array(translation, dtype=np.float64).reshape(-1)
         if t.shape != (3,):
             raise ValueError(f"translation must be 3 numbers (cm), got {t.size}")

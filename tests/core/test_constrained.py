@@ -5,6 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 import trimesh
+from helpers import estimate_constrained
 from scipy.spatial import cKDTree
 
 from core.constraints import (
@@ -19,7 +20,7 @@ from core.constraints import (
 from core.ik import constrained_ik
 from core.kinematics import base_frame, forward, samples
 from core.problem import Problem, Robot
-from core.reachability import MODES, estimate_constrained, in_target
+from core.reachability import MODES, in_target
 from core.workspace import Workspace
 
 R_MIN = (10.22, 8.3, 8.3)
@@ -125,7 +126,9 @@ def test_a_certificate_through_an_obstacle_is_rejected():
     liar = DistanceField(np.full(f.values.shape, 1e6), f.origin, f.cell, 1e6)
     fooled = dataclasses.replace(crate, distance_field=liar)
     lengths, k, t = np.array([[10.0, 20.0, 10.0]]), np.zeros((1, 1)), np.zeros((1, 1))
-    assert fooled.clear_fast(lengths, k, t, UP)[0] and not fooled.clear(lengths, k, t, UP)[0]
+    assert (
+        fooled.clear(lengths, k, t, UP, exact=False)[0] and not fooled.clear(lengths, k, t, UP)[0]
+    )
     robot = Robot(
         lengths=((10.0, 20.0, 10.0),), free=((0, 1),), lower=(20.0,), upper=(20.0,),
         r_min=(10_000.0,), base_tangent=(0.0, 0.0, 1.0), base_normal=(1.0, 0.0, 0.0),

@@ -217,10 +217,10 @@ def test_straight_robot_next_to_a_box(offset):
     gap = offset * clearance
     obs = Obstacles.build([Obstacle(box_at((gap, -5, 10), (gap + 10, 5, 30)), "box")], clearance)
     assert obs.clear(lengths, k, t, frame)[0] == (offset > 1.0)
-    assert not (obs.clear_fast(lengths, k, t, frame)[0] and offset < 1.0)
+    assert not (obs.clear(lengths, k, t, frame, exact=False)[0] and offset < 1.0)
     wide = gap + obs.distance_field.slack + 0.01
     far = Obstacles.build([Obstacle(box_at((wide, -5, 10), (wide + 10, 5, 30)), "box")], clearance)
-    assert far.clear_fast(lengths, k, t, frame)[0]
+    assert far.clear(lengths, k, t, frame, exact=False)[0]
     assert far.clear(lengths, k, t, frame)[0]
 
 
@@ -229,7 +229,7 @@ def test_clearance_kernels_against_the_reference(post):
     check never clears what the replay blocks."""
     k, t = configs(3000, seed=7)
     exact = post.clear(LENGTHS, k, t, FRAME)
-    fast = post.clear_fast(LENGTHS, k, t, FRAME)
+    fast = post.clear(LENGTHS, k, t, FRAME, exact=False)
     assert 0 < exact.sum() < len(exact)
     assert not np.any(fast & ~exact)
     assert fast.sum() >= 0.9 * exact.sum()

@@ -278,6 +278,8 @@ def case_evaluate() -> None:
 
 def case_statics() -> None:
     """Torque kernels of core.torque.statics through their public functions."""
+    from helpers import torque_jacobian
+
     from core.torque import statics
 
     f0 = _frame()
@@ -286,9 +288,7 @@ def case_statics() -> None:
     calls = (
         lambda L, kk, tt, g, m: statics.tip_and_torques(L, kk, tt, f0, 1.0, m, g),
         lambda L, kk, tt, g, m: statics.joint_centroids(L, kk, tt, f0),
-        lambda L, kk, tt, g, m: statics.torque_jacobian(
-            L, kk.ravel()[:3], tt.ravel()[:3], f0, 1.0, m, g
-        ),
+        lambda L, kk, tt, g, m: torque_jacobian(L, kk.ravel()[:3], tt.ravel()[:3], f0, 1.0, m, g),
     )
     for call in calls:
         for _, v in _poked(LENGTHS):
@@ -362,7 +362,7 @@ def case_obstacles() -> None:
     k = np.full((2, 3), 0.05)
     for _, v in _poked(k):
         _clean(lambda v=v: obs.clear(LENGTHS, v, k, f0))
-        _clean(lambda v=v: obs.clear_fast(LENGTHS, k, v, f0))
+        _clean(lambda v=v: obs.clear(LENGTHS, k, v, f0, exact=False))
     for _, v in _poked(LENGTHS):
         _clean(lambda v=v: obs.clear(LENGTHS * 0 + v, k, k, f0))
     _clean(lambda: obs.clear(LENGTHS, np.zeros((0, 3)), np.zeros((0, 3)), f0))
@@ -373,8 +373,10 @@ def case_constrained_estimate() -> None:
     core.reachability.constrained."""
     import dataclasses
 
+    from helpers import estimate_constrained
+
     from core.constraints import Approach, TaskConstraints
-    from core.reachability import MODES, estimate_constrained
+    from core.reachability import MODES
     from core.workspace import Workspace
 
     f0 = _frame()

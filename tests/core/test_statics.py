@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from helpers import joint_torques, torque_jacobian
 
 from core.kinematics import fk as kinematics
 from core.torque import statics
@@ -63,7 +64,7 @@ def test_straight_horizontal_single_joint_by_hand():
     a, b, c = 4.0, 10.0, 6.0
     mp, mj = 2.0, 3.0
     total = a + b + c
-    tau = statics.joint_torques([[a, b, c]], [0.0], [0.3], X_FRAME, payload=mp, joint_masses=mj)
+    tau = joint_torques([[a, b, c]], [0.0], [0.3], X_FRAME, payload=mp, joint_masses=mj)
     # r x F with r along +x (m) and F = (0, 0, -9.81 m): (0, +9.81 m |r|, 0)
     expected = np.array([[0.0, G * (mp * total + mj * total / 2) / 100, 0.0]])
     np.testing.assert_allclose(tau, expected, rtol=1e-12, atol=1e-12)
@@ -78,7 +79,7 @@ def test_straight_three_joints_by_hand():
     bases = np.array([0.0, 6.0, 15.0])
     cents = np.array([3.0, 10.5, 18.0])
     tip = 21.0
-    tau = statics.joint_torques(
+    tau = joint_torques(
         lengths, np.zeros(3), [0.1, 2.0, 4.0], X_FRAME, payload=mp, joint_masses=masses
     )
     expected = np.zeros((3, 3))
@@ -160,7 +161,7 @@ def test_straight_limit_continuity():
     k0 = np.zeros(3)
     k1 = np.full(3, 1e-9)
     th = np.array([0.3, 1.2, 5.0])
-    for fn in (statics.joint_centroids, statics.joint_torques):
+    for fn in (statics.joint_centroids, joint_torques):
         a = fn(SPOT_LENGTHS, k0, th, SPOT_FRAME)
         b = fn(SPOT_LENGTHS, k1, th, SPOT_FRAME)
         assert np.all(np.isfinite(a))
@@ -202,9 +203,7 @@ def test_torque_jacobian_matches_finite_differences(scale):
     for _ in range(4):
         k = rng.uniform(-1, 1, 3) * scale
         th = rng.uniform(0, 2 * np.pi, 3)
-        tip, jac, tau, jtau = statics.torque_jacobian(
-            SPOT_LENGTHS, k, th, SPOT_FRAME, 1.5, masses, g
-        )
+        tip, jac, tau, jtau = torque_jacobian(SPOT_LENGTHS, k, th, SPOT_FRAME, 1.5, masses, g)
         tip_k = np.empty(3)
         jac_k = np.empty((3, 6))
         kinematics.tip_and_jacobian(SPOT_LENGTHS, k, th, SPOT_FRAME, tip_k, jac_k)
@@ -230,7 +229,7 @@ def test_torque_jacobian_matches_finite_differences(scale):
         np.testing.assert_allclose(jtau, fd, rtol=1e-6, atol=1e-6 * np.abs(jtau).max())
         np.testing.assert_allclose(jac, fd_tip, rtol=1e-6, atol=1e-6 * np.abs(jac).max())
         np.testing.assert_allclose(
-            tau, statics.joint_torques(SPOT_LENGTHS, k, th, SPOT_FRAME, 1.5, masses, g), atol=1e-13
+            tau, joint_torques(SPOT_LENGTHS, k, th, SPOT_FRAME, 1.5, masses, g), atol=1e-13
         )
 
 
@@ -248,7 +247,7 @@ def test_kernel_returns_half_square_and_objective():
         np.ones(3),
         1.0,
         np.array(statics.DEFAULT_GRAVITY),
-        statics.workspace(3),
+        statics.scratch(3),
         tip,
         tau,
     )
@@ -265,35 +264,31 @@ def test_kernel_returns_half_square_and_objective():
 
 def test_shape_checks():
     with pytest.raises(ValueError, match=r"\(N, 3\)"):
-        statics.joint_torques(SPOT_LENGTHS, np.zeros((4, 2)), np.zeros((4, 2)), SPOT_FRAME)
+        joint_torques(SPOT_LENGTHS, np.zeros((4, 2)), np.zeros((4, 2)), SPOT_FRAME)
     with pytest.raises(ValueError, match="theta must have shape"):
-        statics.joint_torques(SPOT_LENGTHS, np.zeros((4, 3)), np.zeros((5, 3)), SPOT_FRAME)
+        joint_torques(SPOT_LENGTHS, np.zeros((4, 3)), np.zeros((5, 3)), SPOT_FRAME)
     with pytest.raises(ValueError, match=r"shape \(3,\)"):
-        statics.joint_torques(
-            SPOT_LENGTHS, np.zeros(3), np.zeros(3), SPOT_FRAME, joint_masses=[1.0, 2.0]
-        )
+        joint_torques(SPOT_LENGTHS, np.zeros(3), np.zeros(3), SPOT_FRAME, joint_masses=[1.0, 2.0])
     with pytest.raises(ValueError, match=r"\(4, 3\)"):
         statics.joint_centroids(SPOT_LENGTHS, np.zeros(3), np.zeros(3), np.eye(3))
     with pytest.raises(ValueError, match="gravity"):
-        statics.joint_torques(
-            SPOT_LENGTHS, np.zeros(3), np.zeros(3), SPOT_FRAME, gravity=(0, -9.81)
-        )
+        joint_torques(SPOT_LENGTHS, np.zeros(3), np.zeros(3), SPOT_FRAME, gravity=(0, -9.81))
     with pytest.raises(ValueError, match="payload"):
-        statics.joint_torques(SPOT_LENGTHS, np.zeros(3), np.zeros(3), SPOT_FRAME, payload=-1)
+        joint_torques(SPOT_LENGTHS, np.zeros(3), np.zeros(3), SPOT_FRAME, payload=-1)
     with pytest.raises(ValueError, match=r"\(m, 3\)"):
-        statics.joint_torques([[1.0, 2.0]], np.zeros(1), np.zeros(1), SPOT_FRAME)
+        joint_torques([[1.0, 2.0]], np.zeros(1), np.zeros(1), SPOT_FRAME)
     with pytest.raises(ValueError, match=r"\(\.\.\., m, 3\)"):
         statics.torque_objective(np.zeros(3))
 
 
 def test_kernels_refuse_arrays_that_disagree():
     k3, f0, m1, g = np.zeros(3), SPOT_FRAME, np.ones(3), np.array([0.0, 0.0, -9.81])
-    ws, tip, tau = statics.workspace(3), np.empty(3), np.empty((3, 3))
+    ws, tip, tau = statics.scratch(3), np.empty(3), np.empty((3, 3))
     with pytest.raises(ValueError, match="disagree"):
         statics.tip_torques_kernel(SPOT_LENGTHS, np.zeros(2), k3, f0, m1, 1.0, g, ws, tip, tau)
     with pytest.raises(ValueError, match="ws must"):
         statics.tip_torques_kernel(
-            SPOT_LENGTHS, k3, k3, f0, m1, 1.0, g, statics.workspace(2), tip, tau
+            SPOT_LENGTHS, k3, k3, f0, m1, 1.0, g, statics.scratch(2), tip, tau
         )
     with pytest.raises(ValueError, match="jac must"):
         statics.tip_jac_kernel(SPOT_LENGTHS, k3, k3, f0, ws, tip, np.empty((3, 4)))

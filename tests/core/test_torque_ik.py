@@ -7,6 +7,7 @@ import warnings
 
 import numpy as np
 import pytest
+from helpers import joint_torques, torque_jacobian
 from scipy.linalg import null_space
 
 from core.ik import IKSolution
@@ -39,7 +40,7 @@ SPOT_TARGETS = polygon_targets(SPOT_CORNERS, 32)
 
 
 def half_sq(lengths, kappa, theta, frame0=SPOT_FRAME):
-    tau = statics.joint_torques(lengths, kappa, theta, frame0)
+    tau = joint_torques(lengths, kappa, theta, frame0)
     return float(statics.torque_objective(tau)[0])
 
 
@@ -92,7 +93,7 @@ def test_spot_welding_fast_reaches_every_target(fast_spot):
     # canonical and within the curvature bounds
     assert np.all(res.kappa >= 0) and np.all(res.kappa <= 1 / SPOT_RMIN * (1 + 1e-12))
     assert np.all(res.theta >= 0) and np.all(res.theta < 2 * np.pi)
-    tau = statics.joint_torques(SPOT_LENGTHS, res.kappa, res.theta, SPOT_FRAME)
+    tau = joint_torques(SPOT_LENGTHS, res.kappa, res.theta, SPOT_FRAME)
     hs, cost = statics.torque_objective(tau)
     np.testing.assert_allclose(res.cost, cost, rtol=1e-12)
     np.testing.assert_allclose(res.half_sq, hs, rtol=1e-12)
@@ -118,7 +119,7 @@ def test_spot_welding_solutions_are_constrained_local_minima(fast_spot):
         at_bound[0::2] = res.kappa[p] >= kmax * (1 - 1e-9)
         free = np.flatnonzero(~at_bound)
         _, jac = tip_jac(SPOT_LENGTHS, q)
-        _, _, tau, jtau = statics.torque_jacobian(SPOT_LENGTHS, q[0::2], q[1::2], SPOT_FRAME)
+        _, _, tau, jtau = torque_jacobian(SPOT_LENGTHS, q[0::2], q[1::2], SPOT_FRAME)
         grad = jtau.T @ tau.ravel()
         z = null_space(jac[:, free])
         # first order: the gradient has no component along the manifold's free directions
@@ -231,14 +232,12 @@ def test_other_robots_and_shared_seeds():
         lengths, rmin, frame, targets, payload=0.5, joint_masses=[2.0, 1.0], gravity=(0, -9.81, 0)
     )
     assert res.success.all() and res.residual.max() < 1e-6
-    tau = statics.joint_torques(
-        lengths, res.kappa, res.theta, frame, 0.5, [2.0, 1.0], (0, -9.81, 0)
-    )
+    tau = joint_torques(lengths, res.kappa, res.theta, frame, 0.5, [2.0, 1.0], (0, -9.81, 0))
     # no worse than the configuration the target came from
     assert np.all(
         statics.torque_objective(tau)[0]
         <= statics.torque_objective(
-            statics.joint_torques(lengths, kap, th, frame, 0.5, [2.0, 1.0], (0, -9.81, 0))
+            joint_torques(lengths, kap, th, frame, 0.5, [2.0, 1.0], (0, -9.81, 0))
         )[0]
         * (1 + 1e-9)
     )

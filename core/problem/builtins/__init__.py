@@ -27,7 +27,7 @@ POINT_PROBLEMS = {
     "spot_welding_oriented": "spot_welding_points.json",
 }
 ORIENTED = ("spot_welding_oriented",)  # built-ins whose targets carry approach directions
-OBSTACLES = ("bulkhead",)  # obstacle meshes shipped in DATA, by name
+OBSTACLES = {"bulkhead": "through_hatch_bulkhead.stl"}  # obstacle meshes shipped in DATA
 HATCH_CLEARANCE = 1.5  # cm: a 1 cm thick arm and half a centimetre of margin
 
 # The paper's 3-joint robot: design vector (l_b1, l_s1, l_b2, l_s2, l_b3, l_s3, l_t3),
@@ -86,7 +86,7 @@ def obstacle_mesh(name: str) -> trimesh.Trimesh:
         raise ValueError(
             f"unknown built-in obstacle {name!r}; choose one of {', '.join(OBSTACLES)}"
         )
-    vertices, faces = parse_stl((DATA / "through_hatch_bulkhead.stl").read_bytes())
+    vertices, faces = parse_stl((DATA / OBSTACLES[name]).read_bytes())
     return trimesh.Trimesh(vertices=vertices, faces=faces, process=True)
 
 
