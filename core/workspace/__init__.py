@@ -1,5 +1,24 @@
-"""Workspaces: target cells from meshes, CAD files or point lists, placed beside the robot and
-voxelised, with the inside tests of the voxel grid (model)."""
+"""Workspaces: target points from a voxelised watertight mesh or from a point list, and the
+reading and placing of the files they come from (limits, placement, formats with its own STL
+reader in stl, the closed-mesh checks and inside-test kernels in inside, the Workspace and its
+constructors in model).
+
+Two units that every part read from a file uses alike (a workspace, an obstacle):
+
+- :class:`Placement`: where a file's geometry sits in the robot frame. Its numbers are in
+  the file's ``units`` (mm, cm, m or in; default cm), times an extra ``scale``; the pose is
+  a ``rotation`` (a 3x3 matrix, or intrinsic XYZ Euler angles in degrees through
+  :meth:`Placement.from_euler`) and a ``translation`` in cm. Applied in this order: scale
+  about the file's origin (units, then scale), rotate, translate (docs/METHOD.md,
+  Workspaces and voxelisation).
+- :func:`read_file`: a file given as a path or as its bytes, in any of :data:`FORMATS` (STL
+  binary or ASCII, OBJ, PLY, OFF, GLB, STEP, CSV points), detected from the content where it
+  can be and else from the file name (:func:`detect_format`), placed in the robot frame, cm.
+  :func:`load_mesh` adds the checks a closed mesh must pass; :func:`from_file` voxelises it
+  (or takes a point file's points) into a :class:`Workspace`.
+
+Every bad input raises ValueError with a message that names the problem and what to change.
+"""
 
 from .formats import Geometry, detect_format, load_mesh, read_file
 from .inside import inside_grid
