@@ -17,15 +17,12 @@ from .preview import (
     summary,
     unreached_reasons,
 )
-from .problem import (
-    PARTS,
-    Evaluation,
-    Problem,
-    Robot,
-)
+from .problem import DEFAULT_SIGMA, Evaluation, Problem
+from .robot import PARTS, Robot
 
 __all__ = [
     "DEFAULT_OBJECTIVE",
+    "DEFAULT_SIGMA",
     "OBJECTIVES",
     "PARTS",
     "Evaluation",

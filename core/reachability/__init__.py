@@ -1,8 +1,10 @@
 """Reachability of a design's workspace: the hybrid sampled-FK-plus-IK estimate (hybrid) and
 the same estimate under task constraints (constrained)."""
 
-from .constrained import ConstrainedTask, estimate_constrained, keep_constraints
+from .constrained import ConstrainedTask, keep_constraints
 from .hybrid import (
+    DEFAULT_ALPHA,
+    DEFAULT_IK_BAND_LOW,
     MARGIN,
     MODES,
     PLAIN,
@@ -15,6 +17,8 @@ from .hybrid import (
 )
 
 __all__ = [
+    "DEFAULT_ALPHA",
+    "DEFAULT_IK_BAND_LOW",
     "MARGIN",
     "MODES",
     "PLAIN",
@@ -22,7 +26,6 @@ __all__ = [
     "PositionTask",
     "Reachability",
     "estimate",
-    "estimate_constrained",
     "fk_hits",
     "in_target",
     "keep_constraints",

@@ -22,7 +22,9 @@ import pydantic
 from pydantic import BaseModel, ConfigDict, Field, StrictInt, model_validator
 
 from core.problem.builtins import DATA
-from core.spec.problem import MAX_JOINTS, ProblemSpec, format_validation_error, read_problem_file
+from core.spec.limits import MAX_JOINTS
+from core.spec.load import format_validation_error, read_problem_file
+from core.spec.problem import ProblemSpec
 
 # built-in problems whose joint count is a range: their problem files
 BUILTINS = {"mobile_platform_joints": DATA / "mobile_platform_joints.yaml"}
