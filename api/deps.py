@@ -35,6 +35,12 @@ async def get_reader(request: Request) -> StreamReader:
     return reader
 
 
+async def get_quick_reader(request: Request) -> StreamReader:
+    """Async reads that answer within the Redis timeout (readiness)."""
+    reader: StreamReader = request.app.state.reader
+    return reader
+
+
 async def get_slots(request: Request) -> StreamSlots:
     slots: StreamSlots = request.app.state.stream_slots
     return slots
@@ -62,6 +68,7 @@ SettingsDep = Annotated[Settings, Depends(get_settings)]
 StoreDep = Annotated[JobStore, Depends(get_store)]
 BuildsDep = Annotated[BuildPool, Depends(get_builds)]
 ReaderDep = Annotated[StreamReader, Depends(get_reader)]
+QuickReaderDep = Annotated[StreamReader, Depends(get_quick_reader)]
 SlotsDep = Annotated[StreamSlots, Depends(get_slots)]
 
 _bearer = HTTPBearer(auto_error=False, description="An API token: `Authorization: Bearer <token>`")

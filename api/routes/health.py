@@ -8,15 +8,15 @@ from collections.abc import Iterator
 from typing import Annotated
 
 import redis
-from fastapi import APIRouter, Depends, Request, Response, status
+from fastapi import APIRouter, Depends, Response, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from prometheus_client import CONTENT_TYPE_LATEST, CollectorRegistry, generate_latest
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Metric
 
-from api.deps import SettingsDep, StoreDep
+from api.deps import QuickReaderDep, SettingsDep, StoreDep
 from api.schemas import Readiness
 from worker.settings import Settings
-from worker.store import JobStore, P, StreamReader
+from worker.store import JobStore, P
 
 router = APIRouter(tags=["health"])
 _metrics_bearer = HTTPBearer(
@@ -50,11 +50,10 @@ async def healthz() -> dict[str, str]:
     responses={503: {"model": Readiness, "description": "Not ready"}},
     response_model_exclude_none=True,
 )
-async def readyz(request: Request, response: Response, full: Operator) -> Readiness:
+async def readyz(reader: QuickReaderDep, response: Response, full: Operator) -> Readiness:
     """Ready when Redis answers and at least one worker sent a heartbeat; the workers'
     names only with the metrics token. Read over the async client (each command within
     CRDESIGN_REDIS_TIMEOUT): it waits for no thread."""
-    reader: StreamReader = request.app.state.reader
     up = await reader.ping()
     try:
         workers = await reader.workers() if up else []
