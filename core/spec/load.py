@@ -110,5 +110,33 @@ def format_validation_error(
         msg = err["msg"]
         if msg.startswith("Value error, "):
             msg = msg[len("Value error, ") :]
+        if err["type"] == "extra_forbidden" and exc.title == ProblemSpec.__name__:
+            msg += _did_you_mean(err["loc"])
         lines.append(f"{loc}: {msg}")
     return "\n".join(lines)
+
+
+def _did_you_mean(loc: tuple[Any, ...]) -> str:
+    """The hint after a misspelt field of a problem file ("; did you mean 'pitch'?"), from
+    the fields the spec has at that place; empty when none is close."""
+    import difflib
+    import typing
+
+    model: type[pydantic.BaseModel] = ProblemSpec
+    for part in loc[:-1]:
+        if isinstance(part, int):
+            continue
+        field = model.model_fields.get(part)
+        if field is None:
+            return ""
+        # the model inside Optional[...], list[...] or a union with plain values
+        found = [
+            t for t in (field.annotation, *typing.get_args(field.annotation))
+            for t in (t, *typing.get_args(t))
+            if isinstance(t, type) and issubclass(t, pydantic.BaseModel)
+        ]  # fmt: skip
+        if not found:
+            return ""
+        model = found[0]
+    close = difflib.get_close_matches(str(loc[-1]), list(model.model_fields), n=1)
+    return f"; did you mean {close[0]!r}?" if close else ""

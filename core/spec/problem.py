@@ -13,6 +13,7 @@ from pydantic import (
     PrivateAttr,
     ValidationInfo,
     field_validator,
+    model_validator,
 )
 
 from core.constraints import (
@@ -141,6 +142,21 @@ class ProblemSpec(SpecModel):
     )
 
     _base_dir: Path | None = PrivateAttr(default=None)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _builtin_robot(cls, data: Any) -> Any:
+        """robot: NAME takes a built-in problem's robot (its joints, bounds and base)."""
+        if isinstance(data, dict) and isinstance(data.get("robot"), str):
+            name = data["robot"]
+            if name not in problems.NAMES:
+                raise ValueError(
+                    f"robot: {name!r} is not a built-in problem ({', '.join(problems.NAMES)}); "
+                    "give a robot's fields or a built-in's name"
+                )
+            robot = RobotSpec.from_robot(problems.builtin(name).robot)
+            data = {**data, "robot": robot.model_dump(mode="json")}
+        return data
 
     @field_validator("robot")
     @classmethod

@@ -780,3 +780,33 @@ def test_the_rotation_turns_the_points_own_approach_directions():
           "approach": {"direction": [1, 0, 0], "max_angle": 10}}  # fmt: skip
     p = ProblemSpec.model_validate(valid(robot=long, workspace=ws)).to_problem()
     np.testing.assert_array_equal(p.constraints.approach.directions, [[1, 0, 0]])
+
+
+def test_a_misspelt_field_gets_a_did_you_mean():
+    import pydantic
+
+    from core.spec import ProblemSpec, format_validation_error
+
+    bad = {"workspace": {"points": [[10, 40, 0]], "pitchh": 2}, "objectiv": "total_length",
+           "robot": {"joints": [{"spine": [1, 2], "r_min": 3, "rmin": 4}],
+                     "base_tangnet": [0, 1, 0]}, "zzz": 1}  # fmt: skip
+    with pytest.raises(pydantic.ValidationError) as info:
+        ProblemSpec.model_validate(bad)
+    assert format_validation_error(info.value).splitlines() == [
+        "workspace.pitchh: Extra inputs are not permitted; did you mean 'pitch'?",
+        "robot.joints.0.rmin: Extra inputs are not permitted; did you mean 'r_min'?",
+        "robot.base_tangnet: Extra inputs are not permitted; did you mean 'base_tangent'?",
+        "objectiv: Extra inputs are not permitted; did you mean 'objective'?",
+        "zzz: Extra inputs are not permitted",
+    ]
+
+
+def test_robot_may_name_a_built_in_problem():
+    from core.problem.builtins import builtin
+    from core.spec import ProblemSpec
+
+    spec = ProblemSpec.model_validate({"workspace": {"points": [[10, 40, 0]]},
+                                       "robot": "mobile_platform"})  # fmt: skip
+    assert spec.to_problem().robot == builtin("mobile_platform").robot
+    with pytest.raises(ValueError, match=r"robot: 'mobile' is not a built-in problem \(mobile_"):
+        ProblemSpec.model_validate({"workspace": {"points": [[10, 40, 0]]}, "robot": "mobile"})
