@@ -107,7 +107,7 @@ def cmd_optimize(args: argparse.Namespace) -> int:
     with LocalEvaluator(problem, mode=s.mode, workers=args.workers) as ev:
         run_local(run, ev, on_generation)
     bar.close()
-    write_report(run, out)
+    write_report(run, out, spec.workspace.placement())
     best = run.best_so_far()
     if best is None:
         _print_infeasible(out)
@@ -118,6 +118,7 @@ def cmd_optimize(args: argparse.Namespace) -> int:
               f"{100 * best.reachability:.2f} %", file=sys.stderr)  # fmt: skip
         for name, v in zip(problem.robot.names, best.x, strict=True):
             print(f"  {name:<6} {v:8.3f} cm", file=sys.stderr)
+        _print_sizing(out)
     print(f"wall time {run.wall_seconds:.1f} s; report written to {out}/")
     return 0
 
@@ -148,6 +149,14 @@ def _load_kernels(quiet: bool) -> None:
     took = time.perf_counter() - t0
     if not quiet and took > COMPILE_NOTICE_S:
         print(f"kernels ready in {took:.0f} s", file=sys.stderr)
+
+
+def _print_sizing(out) -> None:
+    from core.handoff.sizing import sizing_lines
+
+    sizing = json.loads((out / "result.json").read_text())["best"].get("motor_sizing")
+    if sizing:
+        print("\n".join(sizing_lines(sizing)), file=sys.stderr)
 
 
 def _print_infeasible(out) -> None:

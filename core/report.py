@@ -10,11 +10,13 @@ from typing import Any
 
 import numpy as np
 
+from core.handoff import motor_sizing, pose_rows, write_poses_csv
 from core.kinematics import centerline
 from core.objectives import objective_kind
 from core.preview import unreached_reasons
 from core.problem import Evaluation, Problem
 from core.runner import Run
+from core.workspace import Placement
 
 
 def best_evaluation(run: Run) -> Evaluation | None:
@@ -26,7 +28,10 @@ def best_evaluation(run: Run) -> Evaluation | None:
     return run.problem.evaluate(np.asarray(best.x), mode=run.settings.mode)
 
 
-def result_dict(run: Run, best_eval: Evaluation | None) -> dict[str, Any]:
+def result_dict(
+    run: Run, best_eval: Evaluation | None, placement: Placement | None = None
+) -> dict[str, Any]:
+    """placement : the workspace file's placement, recorded so that an export can undo it."""
     p = run.problem
     best = run.best_so_far()
     names = p.robot.names
@@ -43,6 +48,8 @@ def result_dict(run: Run, best_eval: Evaluation | None) -> dict[str, Any]:
             "upper": list(p.robot.upper),
             "workspace": p.workspace.to_dict(),
             "constraints": None if p.constraints is None else p.constraints.to_dict(),
+            "robot": robot_dict(p),
+            "placement": None if placement is None else placement.to_dict(),
         },
         "settings": run.to_state()["settings"],
         "seed": run.settings.seed,
@@ -73,8 +80,26 @@ def result_dict(run: Run, best_eval: Evaluation | None) -> dict[str, Any]:
             out[key].update(certificate_directions(p, best_eval))
             if not best.feasible:
                 out[key]["unreached"] = unreached_reasons(p, best_eval)
+            out[key]["joint_lengths"] = p.robot.lengths_of(best_eval.x).tolist()
+            out[key]["motor_sizing"] = motor_sizing(p, best_eval)
+            out[key]["poses"] = pose_rows(p, best_eval)
             out["view"] = design_view(p, best_eval)
     return out
+
+
+def robot_dict(problem: Problem) -> dict[str, Any]:
+    """The robot's fixed data (cm, kg, m/s^2), for an export to rebuild the design."""
+    rb = problem.robot
+    return {
+        "lengths": [list(row) for row in rb.lengths],
+        "r_min": list(rb.r_min),
+        "base_position": list(rb.base_position),
+        "base_tangent": list(rb.base_tangent),
+        "base_normal": list(rb.base_normal),
+        "payload": rb.payload,
+        "joint_masses": rb.masses.tolist(),
+        "gravity": list(rb.gravity),
+    }
 
 
 def _plt():
@@ -359,11 +384,14 @@ def write_report_files(result: dict[str, Any], out: str | os.PathLike[str]) -> P
     )  # fmt: skip
     if result.get("view"):
         plot_design(result["view"], out_dir / "design.png")
+    best = result.get("best") or result.get("best_infeasible") or {}
+    if best.get("poses"):
+        write_poses_csv(best["poses"], out_dir / "poses.csv")
     return out_dir
 
 
-def write_report(run: Run, out: str | os.PathLike[str]) -> Path:
-    """Write the four report files into out (created) and return its path."""
-    res = result_dict(run, best_evaluation(run))
+def write_report(run: Run, out: str | os.PathLike[str], placement: Placement | None = None) -> Path:
+    """Write the report files into out (created) and return its path."""
+    res = result_dict(run, best_evaluation(run), placement)
     res["state"] = run.to_state()
     return write_report_files(res, out)
