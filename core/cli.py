@@ -409,6 +409,26 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_export(args: argparse.Namespace) -> int:
+    from core.handoff.export import export_run
+
+    poses = tuple(p.strip() for p in args.poses.split(",") if p.strip())
+    try:
+        files = export_run(args.run_dir, args.format, args.units, args.diameter, poses, args.out)
+    except (ValueError, RuntimeError) as exc:  # RuntimeError: the STEP kernel is not installed
+        return _fail(str(exc))
+    if args.json:
+        print(json.dumps(files, indent=1))
+        return 0
+    for f in files:
+        lo, hi = f["bounds"]
+        size = " x ".join(f"{b - a:.4g}" for a, b in zip(lo, hi, strict=True))
+        print(f"{f['path']}: {f['pose']}, tube {f['diameter']:.4g} {f['units']} across, "
+              f"centre line {f['length']:.5g} {f['units']}, box {size} {f['units']}, "
+              f"{f['bytes']} bytes")  # fmt: skip
+    return 0
+
+
 def add_run_options(o: argparse.ArgumentParser) -> None:
     """The run settings shared by optimize and submit."""
     from core.optim import ALGORITHMS, DEFAULT_ALGORITHM, DEFAULT_POPULATION
@@ -499,6 +519,29 @@ def add_commands(sub) -> None:
     w.add_argument("--out", help="PNG to write (default FILE-STEM-workspace.png)")
     w.add_argument("--json", action="store_true", help="print the summary as JSON")
     w.set_defaults(func=cmd_workspace)
+
+    from core.handoff.export import DEFAULT_FORMAT, DEFAULT_UNITS, FORMATS, HOME
+
+    x = sub.add_parser(
+        "export", help="write a run's best design as a CAD model (STEP, STL, GLB, OBJ)",
+        description="Write the best design of a run directory as a solid tube along its centre "
+        "line, one file per pose, in the frame of the workspace's own file (the problem's "
+        "placement undone: rotation, translation and scale).",
+    )  # fmt: skip
+    x.add_argument("run_dir", help="a folder crdesign optimize (or fetch) wrote")
+    x.add_argument("--format", choices=FORMATS, default=DEFAULT_FORMAT,
+                   help=f"default {DEFAULT_FORMAT} (exact arcs; needs the cad extra)")  # fmt: skip
+    x.add_argument("--units", choices=["mm", "cm", "m", "in"], default=DEFAULT_UNITS,
+                   help=f"unit of the numbers written (default {DEFAULT_UNITS})")  # fmt: skip
+    x.add_argument(
+        "--diameter", type=float, help="tube diameter, cm (default: the shortest bend radius / 5)"
+    )
+    x.add_argument(
+        "--poses", default=HOME, help=f"comma-separated: {HOME} (straight), target ids of poses.csv"
+    )
+    x.add_argument("--out", help="folder for the files (default RUN_DIR/cad)")
+    x.add_argument("--json", action="store_true", help="print what was written as JSON")
+    x.set_defaults(func=cmd_export)
 
     b = sub.add_parser("bench", help="measure speed and accuracy; prints one JSON object")
     b.add_argument("--quick", action="store_true", help="smaller measurement for CI")
