@@ -17,7 +17,7 @@ from fastapi.responses import JSONResponse
 
 from api import guard
 from api.builds import BuildBusy, BuildPool
-from api.routes import docs, health, jobs, meta, web, workspaces
+from api.routes import docs, exports, health, jobs, meta, web, workspaces
 from api.schemas import ErrorPublic
 from worker.settings import Settings, get_settings
 from worker.store import JobStore
@@ -82,6 +82,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(meta.router, responses=UNAUTHORIZED)
     app.include_router(workspaces.router, responses=refusals)
     app.include_router(jobs.router, responses=refusals)
+    app.include_router(exports.router, responses=refusals)
     app.include_router(web.router)
     return app
 

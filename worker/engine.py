@@ -56,6 +56,11 @@ _PROBLEMS: OrderedDict[str, Problem] = OrderedDict()
 _CACHE_SIZE = 8
 
 
+def job_placement(spec: dict[str, Any]) -> Placement:
+    """The placement of a job's workspace file, which the result records for an export."""
+    return ProblemSpec.model_validate(spec["problem"]).workspace.placement()
+
+
 def job_problem(store: JobStore, jid: str, spec: dict[str, Any]) -> Problem:
     """The job's Problem, built once per process (its samples are cached by core too)."""
     if jid in _PROBLEMS:
@@ -288,7 +293,8 @@ def finalize(
         if run.done:
             store.transition(
                 jid, [("generation", asdict(h)), ("state", {"state": "succeeded"})],
-                result=result_dict(run, best_evaluation(run)), history=run.to_state()["history"],
+                result=result_dict(run, best_evaluation(run), job_placement(job["spec"])),
+                history=run.to_state()["history"],
                 generation=run.generation, best=best_d or {}, state="succeeded",
             )  # fmt: skip
             return True

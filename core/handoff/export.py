@@ -218,10 +218,15 @@ class Design:
 
     @classmethod
     def from_run(cls, run_dir: str | Path) -> Design:
+        """The design of a run directory's result.json."""
         path = Path(run_dir) / "result.json"
         if not path.is_file():
             raise ValueError(f"{path} is missing: give a run directory crdesign optimize wrote")
-        res = json.loads(path.read_text())
+        return cls.from_result(json.loads(path.read_text()), str(path))
+
+    @classmethod
+    def from_result(cls, res: dict[str, Any], path: str = "the result") -> Design:
+        """The design of a result dict (core.report.result_dict: result.json, a job's)."""
         best = res.get("best") or res.get("best_infeasible")
         prob = res["problem"]
         if not best or "joint_lengths" not in best or "robot" not in prob:
@@ -282,13 +287,26 @@ def export_run(
     poses: tuple[str, ...] = (HOME,),
     out_dir: str | Path | None = None,
 ) -> list[dict[str, Any]]:
-    """Write the design of a run as one file per pose, in the workspace file's frame
+    """Write the design of a run as one file per pose into out_dir (default RUN_DIR/cad);
+    see :func:`export_design`."""
+    out = Path(out_dir) if out_dir is not None else Path(run_dir) / "cad"
+    return export_design(Design.from_run(run_dir), out, fmt, units, diameter, poses)
+
+
+def export_design(
+    design: Design,
+    out: Path,
+    fmt: str = DEFAULT_FORMAT,
+    units: str = DEFAULT_UNITS,
+    diameter: float | None = None,
+    poses: tuple[str, ...] = (HOME,),
+) -> list[dict[str, Any]]:
+    """Write a design as one file per pose into out (created), in the workspace file's frame
     (:func:`to_file_frame`), numbers in units; diameter cm (default
     :attr:`Design.default_diameter`). Returns what each file holds: path, pose, bounds
-    (units, the centre line's grown by the radius), centre-line length, bytes."""
+    (units, the tube's exact box: :func:`centreline_bounds`), centre-line length, bytes."""
     if fmt not in FORMATS:
         raise ValueError(f"format must be one of {', '.join(FORMATS)}, got {fmt!r}")
-    design = Design.from_run(run_dir)
     d_cm = design.default_diameter if diameter is None else float(diameter)
     if not (math.isfinite(d_cm) and d_cm > 0):
         raise ValueError(f"diameter must be a positive length (cm), got {diameter}")
@@ -297,7 +315,6 @@ def export_run(
     configs = [(pose, design.configuration(pose)) for pose in poses]  # refuse before writing
     if fmt == "step":
         _build123d()
-    out = Path(out_dir) if out_dir is not None else Path(run_dir) / "cad"
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for pose, (kap, th) in configs:

@@ -204,6 +204,11 @@ class JobView {
     $("#cancel-btn").addEventListener("click", () => this.cancel());
     $("#download-json").addEventListener("click", () => this.downloadJson());
     $("#download-csv").addEventListener("click", () => this.downloadCsv());
+    // the design handed on (GET /v1/jobs/{id}/poses.csv and /export, as crdesign export)
+    for (const [sel, path] of [["#download-poses", "poses.csv"], ["#download-step", "export?format=step"],
+                               ["#download-stl", "export?format=stl"]]) {
+      $(sel).addEventListener("click", () => this.downloadFile(path));
+    }
     $("#proj-toggle").addEventListener("click", () => {
       this.view3d.setPerspective(!this.view3d.perspective);
       this._projLabel();
@@ -438,6 +443,9 @@ class JobView {
     $("#cancel-btn").disabled = FINAL.has(state);
     $("#download-json").disabled = state !== "succeeded";
     $("#download-csv").disabled = !this.history?.length;
+    for (const sel of ["#download-poses", "#download-step", "#download-stl"]) {
+      $(sel).disabled = state !== "succeeded";
+    }
   }
 
   renderNumbers() {
@@ -546,6 +554,26 @@ class JobView {
       const result =
         this.result || (await api(`/v1/jobs/${encodeURIComponent(this.id)}/result`));
       download("result.json", JSON.stringify(result, null, 1), "application/json");
+    } catch (e) {
+      this._error(`Download: ${e.message}`);
+    }
+  }
+
+  /** A job file the server makes (binary CAD too): fetched with the token, saved under the
+   * name the server gives. */
+  async downloadFile(path) {
+    if (!this.id) return;
+    try {
+      const res = await fetch(`/v1/jobs/${encodeURIComponent(this.id)}/${path}`, {
+        headers: { Authorization: `Bearer ${auth.token}` },
+        cache: "no-store",
+      });
+      if (!res.ok) {
+        const body = await res.json().catch(() => null);
+        throw new Error(body?.detail || `HTTP ${res.status}`);
+      }
+      const name = /filename="([^"]+)"/.exec(res.headers.get("Content-Disposition") || "");
+      download(name ? name[1] : path, await res.blob(), res.headers.get("Content-Type"));
     } catch (e) {
       this._error(`Download: ${e.message}`);
     }

@@ -1,0 +1,73 @@
+"""A succeeded job's design handed on: the robot as CAD and the pose table as CSV."""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+from typing import Annotated, Any
+
+from fastapi import APIRouter, HTTPException, Query, Response, status
+
+from api.deps import JobId, Owner, StoreDep, is_id
+from core.handoff import write_poses_csv
+from core.handoff.export import DEFAULT_FORMAT, DEFAULT_UNITS, FORMATS, HOME, Design, export_design
+
+router = APIRouter(prefix="/v1/jobs", tags=["exports"])
+MEDIA = {"step": "model/step", "stl": "model/stl", "glb": "model/gltf-binary", "obj": "model/obj"}
+RESPONSES: dict[int | str, dict[str, Any]] = {
+    404: {"description": "No such job of the caller's"},
+    409: {"description": "The job has not succeeded"},
+}
+
+
+def _result(store: StoreDep, owner: str, job_id: str) -> dict[str, Any]:
+    job = store.owned_job(owner, job_id) if is_id(job_id) else None
+    if job is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, "job not found")
+    result = store.result(job_id) if job["state"] == "succeeded" else None
+    if result is None:
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            f"job is {job['state']}; the result is ready when it has succeeded",
+        )
+    return result
+
+
+@router.get("/{job_id}/export", responses=RESPONSES, response_class=Response)
+def export_job(
+    job_id: JobId,
+    owner: Owner,
+    store: StoreDep,
+    format: Annotated[str, Query(pattern="^(" + "|".join(FORMATS) + ")$")] = DEFAULT_FORMAT,
+    units: Annotated[str, Query(pattern="^(mm|cm|m|in)$")] = DEFAULT_UNITS,
+    pose: Annotated[str, Query(max_length=20, description="home or a target id")] = HOME,
+    diameter: Annotated[float | None, Query(gt=0, le=1000, description="cm")] = None,
+) -> Response:
+    """The best design as a solid tube in one pose (as crdesign export writes it), in the
+    frame of the workspace's own file, numbers in units."""
+    result = _result(store, owner, job_id)
+    try:
+        design = Design.from_result(result, f"job {job_id}'s result")
+        with tempfile.TemporaryDirectory() as tmp:
+            (f,) = export_design(design, Path(tmp), format, units, diameter, (pose,))
+            body = Path(f["path"]).read_bytes()
+            name = Path(f["path"]).name
+    except ValueError as exc:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(exc)) from exc
+    except RuntimeError as exc:  # the STEP kernel (the cad extra) is not installed here
+        raise HTTPException(status.HTTP_501_NOT_IMPLEMENTED, str(exc)) from exc
+    disposition = f'attachment; filename="{name}"'
+    return Response(body, media_type=MEDIA[format], headers={"Content-Disposition": disposition})
+
+
+@router.get("/{job_id}/poses.csv", responses=RESPONSES, response_class=Response)
+def job_poses(job_id: JobId, owner: Owner, store: StoreDep) -> Response:
+    """The pose table of the best design (result's best.poses) as poses.csv."""
+    result = _result(store, owner, job_id)
+    best = result.get("best") or result.get("best_infeasible") or {}
+    if not best.get("poses"):
+        raise HTTPException(status.HTTP_409_CONFLICT, "this job's result has no pose table")
+    with tempfile.TemporaryDirectory() as tmp:
+        body = write_poses_csv(best["poses"], Path(tmp) / "poses.csv").read_bytes()
+    disposition = f'attachment; filename="job-{job_id}-poses.csv"'
+    return Response(body, media_type="text/csv", headers={"Content-Disposition": disposition})

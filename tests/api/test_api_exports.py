@@ -1,0 +1,63 @@
+"""GET /v1/jobs/{id}/export and /poses.csv: a succeeded job's design as CAD and its poses."""
+
+from __future__ import annotations
+
+import io
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from api_helpers import ALICE, BOB, submit
+
+CRDESIGN = Path(sys.executable).with_name("crdesign")
+DATA = Path(__file__).resolve().parents[2] / "core" / "problems" / "data"
+
+
+@pytest.fixture(scope="module")
+def bracket_result(tmp_path_factory) -> dict:
+    """The result of a short run on the bracket example (placed CAD part, mm)."""
+    out = tmp_path_factory.mktemp("bracket") / "run"
+    subprocess.run([CRDESIGN, "optimize", str(DATA / "bracket.yaml"), "--population", "8",
+                    "--generations", "2", "--workers", "1", "--quiet", "--out", str(out)],
+                   check=True, capture_output=True, timeout=600)  # fmt: skip
+    return json.loads((out / "result.json").read_text())
+
+
+def test_export_of_a_succeeded_job(client, store, bracket_result):
+    jid = submit(client)["id"]
+    r = client.get(f"/v1/jobs/{jid}/export", headers=ALICE)
+    assert r.status_code == 409 and "queued" in r.json()["detail"]
+    store.transition(jid, result=bracket_result, state="succeeded")
+    assert client.get(f"/v1/jobs/{jid}/export", headers=BOB).status_code == 404
+    r = client.get(f"/v1/jobs/{jid}/export?format=stl&units=cm&diameter=2", headers=ALICE)
+    assert r.status_code == 200, r.text
+    assert r.headers["content-type"] == "model/stl"
+    assert r.headers["content-disposition"] == 'attachment; filename="bracket-home.stl"'
+    mesh = trimesh.load(io.BytesIO(r.content), file_type="stl", force="mesh")
+    length = float(np.sum(bracket_result["best"]["joint_lengths"]))
+    assert mesh.is_watertight
+    assert mesh.volume == pytest.approx(np.pi * length, rel=0.005)  # r = 1 cm
+    # the placement undone: the robot's base at (-5, 60, 9) cm of the part's file
+    assert np.linalg.norm(mesh.vertices - [-5.0, 60.0, 9.0], axis=1).min() < 1e-6
+    r = client.get(f"/v1/jobs/{jid}/export?format=step&pose=99999", headers=ALICE)
+    assert r.status_code == 422 and "id of a reached target" in r.json()["detail"]
+    assert client.get(f"/v1/jobs/{jid}/export?format=dxf", headers=ALICE).status_code == 422
+
+
+def test_step_export_and_the_pose_table(client, store, bracket_result):
+    jid = submit(client)["id"]
+    store.transition(jid, result=bracket_result, state="succeeded")
+    rows = bracket_result["best"]["poses"]["rows"]
+    target = next(r[0] for r in rows if r[4])
+    r = client.get(f"/v1/jobs/{jid}/export?pose={target}", headers=ALICE)
+    assert r.status_code == 200 and r.headers["content-type"] == "model/step"
+    assert r.content.startswith(b"ISO-10303-21")
+    r = client.get(f"/v1/jobs/{jid}/poses.csv", headers=ALICE)
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/csv")
+    lines = r.text.splitlines()
+    assert lines[0].split(",") == bracket_result["best"]["poses"]["columns"]
+    assert len(lines) == len(rows) + 1
