@@ -11,6 +11,8 @@ from typing import Any
 import numpy as np
 
 from core.handoff import motor_sizing, pose_rows, write_poses_csv
+from core.handoff.html import report_html
+from core.handoff.sensitivity import sensitivity
 from core.kinematics import centerline
 from core.objectives import objective_kind
 from core.preview import unreached_reasons
@@ -83,6 +85,7 @@ def result_dict(
             out[key]["joint_lengths"] = p.robot.lengths_of(best_eval.x).tolist()
             out[key]["motor_sizing"] = motor_sizing(p, best_eval)
             out[key]["poses"] = pose_rows(p, best_eval)
+            out[key]["sensitivity"] = sensitivity(p, best_eval.x, run.settings.mode)
             out["view"] = design_view(p, best_eval)
     return out
 
@@ -387,6 +390,7 @@ def write_report_files(result: dict[str, Any], out: str | os.PathLike[str]) -> P
     best = result.get("best") or result.get("best_infeasible") or {}
     if best.get("poses"):
         write_poses_csv(best["poses"], out_dir / "poses.csv")
+    (out_dir / "report.html").write_text(report_html(result, out_dir), encoding="utf-8")
     return out_dir
 
 

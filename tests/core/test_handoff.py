@@ -119,3 +119,43 @@ def test_pose_rows_replay_through_the_forward_kinematics(which, tmp_path):
     first = reached[0]
     back = lines[1 + first[0]]
     assert [float(v) for v in back[5:]] == first[5:]
+
+
+def test_sensitivity_at_the_alpha_boundary_matches_direct_evaluations():
+    """A design with one length cut (by bisection, to 0.01 cm) to where its reachability
+    meets alpha: the table's rows are direct evaluations of the moved designs."""
+    from core.handoff.sensitivity import LENGTH_STEP, sensitivity
+
+    p, _ = mobile()
+    x = np.array(p.default_design)
+
+    def with_length(i: int, v: float) -> np.ndarray:
+        return np.r_[x[:i], v, x[i + 1 :]]
+
+    def feasible(i: int, v: float) -> bool:
+        return p.evaluate(with_length(i, v), mode="fast").feasible
+
+    # the first length whose lower bound loses alpha
+    i = next(i for i in range(p.n_var) if not feasible(i, p.robot.lower[i]))
+    lo, hi = p.robot.lower[i], x[i]
+    while hi - lo > 0.01:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if feasible(i, mid) else (mid, hi)
+    design = with_length(i, hi)
+    name = p.robot.names[i]
+    s = sensitivity(p, design)
+    base = p.evaluate(design, mode="fast")
+    assert s["feasible"] and s["reachability"] == base.reachability
+    rows = {r["change"]: r for r in s["rows"]}
+    assert len(rows) == 2 * p.n_var + 2
+    shorter = rows[f"{name} -1 mm"]
+    direct = p.evaluate(with_length(i, hi - LENGTH_STEP), mode="fast")
+    assert shorter["reachability"] == direct.reachability
+    assert shorter["delta"] == direct.reachability - base.reachability < 0
+    assert shorter["feasible"] is direct.feasible is False  # 1 mm shorter misses alpha
+    longer = p.evaluate(with_length(i, hi + LENGTH_STEP), mode="fast")
+    assert rows[f"{name} +1 mm"]["reachability"] == longer.reachability
+    # the bend radius rows: every r_min scaled
+    robot = dataclasses.replace(p.robot, r_min=tuple(1.005 * r for r in p.robot.r_min))
+    wider = dataclasses.replace(p, robot=robot).evaluate(design, mode="fast")
+    assert rows["r_min +0.5 %"]["reachability"] == wider.reachability
