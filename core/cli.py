@@ -429,6 +429,23 @@ def cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    from core.handoff.compare import comparison, format_table, load_runs, plot_runs
+
+    try:
+        runs = load_runs(args.run_dirs)
+    except ValueError as exc:
+        return _fail(str(exc))
+    table = comparison(runs)
+    if args.json:
+        print(json.dumps(table, indent=1))
+    else:
+        print(format_table(table))
+    png = plot_runs(runs, args.out)
+    print(f"convergence curves written to {png}", file=sys.stderr)
+    return 0
+
+
 def add_run_options(o: argparse.ArgumentParser) -> None:
     """The run settings shared by optimize and submit."""
     from core.optim import ALGORITHMS, DEFAULT_ALGORITHM, DEFAULT_POPULATION
@@ -542,6 +559,12 @@ def add_commands(sub) -> None:
     x.add_argument("--out", help="folder for the files (default RUN_DIR/cad)")
     x.add_argument("--json", action="store_true", help="print what was written as JSON")
     x.set_defaults(func=cmd_export)
+
+    c = sub.add_parser("compare", help="runs side by side: lengths, objective, settings, curves")
+    c.add_argument("run_dirs", nargs="+", help="folders crdesign optimize (or fetch) wrote")
+    c.add_argument("--out", default="compare.png", help="convergence plot (default compare.png)")
+    c.add_argument("--json", action="store_true", help="print the table as JSON")
+    c.set_defaults(func=cmd_compare)
 
     b = sub.add_parser("bench", help="measure speed and accuracy; prints one JSON object")
     b.add_argument("--quick", action="store_true", help="smaller measurement for CI")
