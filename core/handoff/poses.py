@@ -27,6 +27,7 @@ def reported_configurations(ev: Evaluation, m: int, k: int) -> tuple[np.ndarray,
 
 
 def pose_columns(m: int, approach: bool, obstacles: bool) -> list[str]:
+    """The pose table's column names for an m-joint robot and the task's constraints."""
     cols = ["id", "x", "y", "z", "reached"]
     cols += [f"kappa_{i + 1}" for i in range(m)] + [f"theta_{i + 1}" for i in range(m)]
     cols += ["tip_x", "tip_y", "tip_z", "tangent_x", "tangent_y", "tangent_z", "tip_error"]
@@ -36,8 +37,6 @@ def pose_columns(m: int, approach: bool, obstacles: bool) -> list[str]:
         cols.append("clearance")
     return cols + [f"torque_{i + 1}" for i in range(m)]
 
-
-POSE_COLUMNS = pose_columns  # the column names of a table, by its robot and constraints
 
 UNITS = {
     "x": "cm", "kappa": "1/cm", "theta": "rad", "tip": "cm", "tangent": "unit",

@@ -279,6 +279,22 @@ def test_builtin_job_runs_live_to_a_drawn_design(page: Page, service: Service) -
         page.click("#download-json")
     assert dl.value.suggested_filename == "result.json"
     assert '"view"' in Path(dl.value.path()).read_text()
+    # the design handed on: its motor sizing on the page, the pose table and the robot as CAD
+    sizing = page.locator("#sizing-table tbody tr")
+    expect(sizing).to_have_count(3)
+    expect(sizing.first).to_contain_text("joint 1")
+    with page.expect_download() as dl:
+        page.click("#download-poses")
+    assert dl.value.suggested_filename == f"job-{job_id}-poses.csv"
+    poses = Path(dl.value.path()).read_text().splitlines()
+    assert (
+        poses[0].startswith("id,x,y,z,reached,kappa_1")
+        and len(poses) == 1 + MOBILE_PLATFORM_TARGETS
+    )
+    with page.expect_download() as dl:
+        page.click("#download-stl")
+    assert dl.value.suggested_filename == "mobile_platform-home.stl"
+    assert Path(dl.value.path()).stat().st_size > 10_000
 
     # a fresh tab opens the job from the list, replaying the finished job
     page.reload()

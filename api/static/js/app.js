@@ -256,6 +256,7 @@ class JobView {
     delete $("#job-warnings").dataset.said;
     $("#progress-bar").style.width = "0";
     $("#lengths-table tbody").replaceChildren();
+    $("#sizing-table tbody").replaceChildren();
     setText($("#lengths-note"), "");
     this.plot.dataset.points = "0";
     this._show3d(false, "The 3D view appears when the job has succeeded.");
@@ -360,6 +361,7 @@ class JobView {
       };
     }
     this.renderNumbers();
+    this.renderSizing(result.best?.motor_sizing);
     if (result.view) {
       this._show3d(true);
       this.view3d.setView(result.view);
@@ -506,6 +508,36 @@ class JobView {
     setText(
       $("#lengths-note"),
       !rows.length ? "(no feasible design yet)" : state === "succeeded" ? "" : "(best so far)",
+    );
+  }
+
+  /** The result's best.motor_sizing (core/handoff/sizing.py), one row per joint. */
+  renderSizing(sizing) {
+    const tbody = $("#sizing-table tbody");
+    if (!sizing) {
+      tbody.replaceChildren();
+      return;
+    }
+    const cert = sizing.certified || {};
+    const least = sizing.least_torque || {};
+    tbody.replaceChildren(
+      ...sizing.joints.map((joint, i) => {
+        const tr = document.createElement("tr");
+        const cells = [
+          [joint, ""],
+          [cert.peak?.[i] == null ? "–" : fmt(cert.peak[i], 4), "num"],
+          [cert.target?.[i] == null ? "–" : String(cert.target[i]), "num"],
+          [least.peak?.[i] == null ? "–" : fmt(least.peak[i], 4), "num"],
+          [fmt(sizing.worst_case[i], 4), "num"],
+        ];
+        for (const [text, cls] of cells) {
+          const td = document.createElement("td");
+          td.textContent = text;
+          if (cls) td.className = cls;
+          tr.append(td);
+        }
+        return tr;
+      }),
     );
   }
 
