@@ -1,4 +1,4 @@
-"""A succeeded job's design handed on: the robot as CAD and the pose table as CSV."""
+"""A succeeded job's design handed on: the robot as CAD, the pose table, report.html."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ from fastapi import APIRouter, HTTPException, Query, Response, status
 from api.deps import JobId, Owner, StoreDep, is_id
 from core.handoff import write_poses_csv
 from core.handoff.export import DEFAULT_FORMAT, DEFAULT_UNITS, FORMATS, HOME, Design, export_design
+from core.report import write_report_files
 
 router = APIRouter(prefix="/v1/jobs", tags=["exports"])
 MEDIA = {"step": "model/step", "stl": "model/stl", "glb": "model/gltf-binary", "obj": "model/obj"}
@@ -71,3 +72,14 @@ def job_poses(job_id: JobId, owner: Owner, store: StoreDep) -> Response:
         body = write_poses_csv(best["poses"], Path(tmp) / "poses.csv").read_bytes()
     disposition = f'attachment; filename="job-{job_id}-poses.csv"'
     return Response(body, media_type="text/csv", headers={"Content-Disposition": disposition})
+
+
+@router.get("/{job_id}/report.html", responses=RESPONSES, response_class=Response)
+def job_report(job_id: JobId, owner: Owner, store: StoreDep) -> Response:
+    """The run's report.html (self-contained: pictures inlined), as crdesign optimize writes
+    it, drawn from the job's result."""
+    result = _result(store, owner, job_id)
+    with tempfile.TemporaryDirectory() as tmp:
+        body = (write_report_files(result, tmp) / "report.html").read_bytes()
+    disposition = f'attachment; filename="job-{job_id}-report.html"'
+    return Response(body, media_type="text/html", headers={"Content-Disposition": disposition})

@@ -61,3 +61,13 @@ def test_step_export_and_the_pose_table(client, store, bracket_result):
     lines = r.text.splitlines()
     assert lines[0].split(",") == bracket_result["best"]["poses"]["columns"]
     assert len(lines) == len(rows) + 1
+
+
+def test_the_report_of_a_job(client, store, bracket_result):
+    jid = submit(client)["id"]
+    assert client.get(f"/v1/jobs/{jid}/report.html", headers=ALICE).status_code == 409
+    store.transition(jid, result=bracket_result, state="succeeded")
+    r = client.get(f"/v1/jobs/{jid}/report.html", headers=ALICE)
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
+    assert "Motor sizing" in r.text and r.text.count('src="data:image/png;base64,') == 2
+    assert "http://" not in r.text and "https://" not in r.text  # nothing to fetch

@@ -205,7 +205,8 @@ class JobView {
     $("#download-json").addEventListener("click", () => this.downloadJson());
     $("#download-csv").addEventListener("click", () => this.downloadCsv());
     // the design handed on (GET /v1/jobs/{id}/poses.csv and /export, as crdesign export)
-    for (const [sel, path] of [["#download-poses", "poses.csv"], ["#download-step", "export?format=step"],
+    for (const [sel, path] of [["#download-report", "report.html"], ["#download-poses", "poses.csv"],
+                               ["#download-step", "export?format=step"],
                                ["#download-stl", "export?format=stl"]]) {
       $(sel).addEventListener("click", () => this.downloadFile(path));
     }
@@ -445,7 +446,7 @@ class JobView {
     $("#cancel-btn").disabled = FINAL.has(state);
     $("#download-json").disabled = state !== "succeeded";
     $("#download-csv").disabled = !this.history?.length;
-    for (const sel of ["#download-poses", "#download-step", "#download-stl"]) {
+    for (const sel of ["#download-report", "#download-poses", "#download-step", "#download-stl"]) {
       $(sel).disabled = state !== "succeeded";
     }
   }
