@@ -1,4 +1,5 @@
-"""Run reports: result.json, history.csv, convergence.png and design.png in one folder."""
+"""Run reports: result.json, history.csv, convergence.png, design.png, poses.csv and
+report.html in one folder."""
 
 from __future__ import annotations
 
@@ -374,7 +375,7 @@ def write_history_csv_rows(history: list[dict[str, Any]], names: list[str], path
 
 
 def write_report_files(result: dict[str, Any], out: str | os.PathLike[str]) -> Path:
-    """The four report files from a result dict (as result_dict makes, with "view")."""
+    """The report files from a result dict (as result_dict makes, with "view")."""
     out_dir = Path(out)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "result.json").write_text(json.dumps(result, indent=1))
