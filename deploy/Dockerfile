@@ -23,7 +23,8 @@ COPY core ./core
 COPY api ./api
 COPY worker ./worker
 # The source tree goes once installed: nothing in the working directory shadows the package.
-RUN pip install . "flower>=2" \
+# the cad extra (build123d) serves STEP exports: GET /v1/jobs/{id}/export?format=step
+RUN pip install ".[cad]" "flower>=2" \
     && cd / && rm -rf /src
 
 WORKDIR /home/crdesign
