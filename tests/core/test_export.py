@@ -173,3 +173,15 @@ def test_tube_mesh_of_a_straight_piece_is_a_prism():
     mesh = tube_mesh(segments([[0.0, 10.0, 0.0]], [0.0], [0.0], f), 1.0, sides=4)
     # a square of circumradius 1 (area 2) along 10 cm
     assert mesh.is_watertight and mesh.volume == pytest.approx(20.0, rel=1e-12)
+
+
+def test_step_states_its_unit(bracket_run, tmp_path):
+    """The same pose in mm and in inches reads back (cascadio converts by the unit the file
+    states) to the same part, cm."""
+    run, _ = bracket_run
+    target = str(min(Design.from_run(run).poses))
+    (mm,) = export_run(run, "step", "mm", 1.0, (target,), tmp_path / "mm")
+    (inch,) = export_run(run, "step", "in", 1.0, (target,), tmp_path / "in")
+    a, b = load_mesh(mm["path"]).bounds, load_mesh(inch["path"]).bounds
+    assert np.abs(a - b).max() <= BBOX_TOL * 0.5
+    assert np.array(mm["bounds"]) / 10 == pytest.approx(np.array(inch["bounds"]) * 2.54)
