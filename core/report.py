@@ -32,9 +32,13 @@ def best_evaluation(run: Run) -> Evaluation | None:
 
 
 def result_dict(
-    run: Run, best_eval: Evaluation | None, placement: Placement | None = None
+    run: Run,
+    best_eval: Evaluation | None,
+    placement: Placement | None = None,
+    with_sensitivity: bool = True,
 ) -> dict[str, Any]:
-    """placement : the workspace file's placement, recorded so that an export can undo it."""
+    """placement : the workspace file's placement, recorded so that an export can undo it;
+    with_sensitivity : add the sensitivity table (2 n_free + 3 more evaluations)."""
     p = run.problem
     best = run.best_so_far()
     names = p.robot.names
@@ -86,7 +90,8 @@ def result_dict(
             out[key]["joint_lengths"] = p.robot.lengths_of(best_eval.x).tolist()
             out[key]["motor_sizing"] = motor_sizing(p, best_eval)
             out[key]["poses"] = pose_rows(p, best_eval)
-            out[key]["sensitivity"] = sensitivity(p, best_eval.x, run.settings.mode)
+            if with_sensitivity:
+                out[key]["sensitivity"] = sensitivity(p, best_eval.x, run.settings.mode)
             out["view"] = design_view(p, best_eval)
     return out
 

@@ -293,7 +293,9 @@ def finalize(
         if run.done:
             store.transition(
                 jid, [("generation", asdict(h)), ("state", {"state": "succeeded"})],
-                result=result_dict(run, best_evaluation(run), job_placement(job["spec"])),
+                # no sensitivity table: its evaluations would outlast the finalise lock
+                result=result_dict(run, best_evaluation(run), job_placement(job["spec"]),
+                                   with_sensitivity=False),
                 history=run.to_state()["history"],
                 generation=run.generation, best=best_d or {}, state="succeeded",
             )  # fmt: skip
