@@ -29,14 +29,26 @@ CAD_EXTRA = "cad"  # pyproject's optional extra that brings the STEP kernel
 class Segment:
     """One piece of a centre line: a line (mid None) or an exact circular arc through mid.
 
-    start, end, mid : (3,) cm; t0, t1 : unit tangents at start and end."""
+    start, end, mid : (3,) cm; t0, t1 : unit tangents at start and end; angle : the arc's
+    bend angle, rad; rho : its radius, cm (1 / |kappa|; any angle, also past a full turn)."""
 
     start: np.ndarray
     end: np.ndarray
     t0: np.ndarray
     t1: np.ndarray
     mid: np.ndarray | None = None
-    angle: float = 0.0  # the arc's bend angle, rad
+    angle: float = 0.0
+    rho: float = 0.0
+
+    def centre(self) -> tuple[np.ndarray, np.ndarray]:
+        """An arc's centre c and its unit inward normal n0 at the start: the arc is
+        p(a) = c - rho cos(a) n0 + rho sin(a) t0, t(a) = sin(a) n0 + cos(a) t0, a in
+        [0, angle]."""
+        assert self.mid is not None
+        d = self.mid - self.start
+        n0 = d - np.dot(d, self.t0) * self.t0
+        n0 = n0 / np.linalg.norm(n0)
+        return self.start + self.rho * n0, n0
 
 
 def segments(lengths, kappa, theta, frame0: np.ndarray) -> list[Segment]:
@@ -67,7 +79,8 @@ def segments(lengths, kappa, theta, frame0: np.ndarray) -> list[Segment]:
             out.append(Segment(a, e, t, t))
         elif ls > 0:
             _, _, skm, ckm = arc_terms(float(kappa[i]), 0.5 * ls)
-            out.append(Segment(a, e, t, t2, a + skm * t + ckm * n, phi))
+            rho = 1.0 / abs(float(kappa[i]))
+            out.append(Segment(a, e, t, t2, a + skm * t + ckm * n, phi, rho))
         r = line(e, t2, lt)
         u = c * n - s * t
         t = t2
@@ -97,18 +110,16 @@ def transform(segs: list[Segment], rt: tuple[np.ndarray, np.ndarray, float]) -> 
         return None if x is None else k * (rot.T @ (x - tr))
 
     return [
-        Segment(p(s.start), p(s.end), rot.T @ s.t0, rot.T @ s.t1, p(s.mid), s.angle)  # type: ignore[arg-type]
+        Segment(p(s.start), p(s.end), rot.T @ s.t0, rot.T @ s.t1, p(s.mid), s.angle, k * s.rho)  # type: ignore[arg-type]
         for s in segs
     ]
 
 
 def path_length(segs: list[Segment]) -> float:
     """Length of the centre line (exact arcs)."""
-    total = 0.0
-    for s in segs:
-        chord = float(np.linalg.norm(s.end - s.start))
-        total += chord if s.mid is None else chord * s.angle / (2 * math.sin(s.angle / 2))
-    return total
+    return sum(
+        float(np.linalg.norm(s.end - s.start)) if s.mid is None else s.rho * s.angle for s in segs
+    )
 
 
 def _samples(segs: list[Segment]) -> tuple[np.ndarray, np.ndarray]:
@@ -121,11 +132,8 @@ def _samples(segs: list[Segment]) -> tuple[np.ndarray, np.ndarray]:
             pts.append(s.end)
             tan.append(s.t1)
             continue
-        # the arc in its plane: centre c, radius rho, from start towards end
-        n0 = s.mid - s.start - np.dot(s.mid - s.start, s.t0) * s.t0
-        n0 /= np.linalg.norm(n0)
-        rho = float(np.linalg.norm(s.end - s.start)) / (2 * math.sin(s.angle / 2))
-        c = s.start + rho * n0
+        c, n0 = s.centre()
+        rho = s.rho
         steps = max(2, math.ceil(s.angle / MESH_ARC_STEP))
         for a in np.linspace(0.0, s.angle, steps + 1)[1:]:
             pts.append(c - rho * math.cos(a) * n0 + rho * math.sin(a) * s.t0)
@@ -353,10 +361,8 @@ def centreline_bounds(segs: list[Segment], radius: float) -> np.ndarray:
         add(s.end, s.t1)
         if s.mid is None:
             continue
-        n0 = s.mid - s.start - np.dot(s.mid - s.start, s.t0) * s.t0
-        n0 /= np.linalg.norm(n0)
-        rho = float(np.linalg.norm(s.end - s.start)) / (2 * math.sin(s.angle / 2))
-        c = s.start + rho * n0
+        c, n0 = s.centre()
+        rho = s.rho
         # p(a) = c - rho cos(a) n0 + rho sin(a) t0, t(a) = sin(a) n0 + cos(a) t0:
         # t.e = 0 where tan(a) = -t0_e / n0_e
         for ax in range(3):
