@@ -57,6 +57,7 @@ def report_html(result: dict[str, Any], out_dir: Path) -> str:
         ["placement of the workspace file", json.dumps(p.get("placement"))],
         ["settings", json.dumps(result["settings"])],
         ["seed", result["seed"]],
+        ["evaluator fingerprint", result.get("fingerprint") or "not recorded"],
         ["generations, evaluations, wall time",
          f"{result['generations_done']}, {result['evaluations_done']}, "
          f"{result['wall_seconds']:.1f} s"],

@@ -40,3 +40,4 @@ def test_report_html_is_self_contained(tmp_path):
     assert "Motor sizing" in text and "Sensitivity" in text
     reached = sum(res["best"]["reached"])
     assert f"{reached} of 1758 targets certified" in text
+    assert len(res["fingerprint"]) == 16 and res["fingerprint"] in text
