@@ -60,6 +60,7 @@ def cmd_optimize(args: argparse.Namespace) -> int:
     from core.preview import check_feasible
     from core.report import write_report
     from core.runner import LocalEvaluator, Run, Settings, run_local
+    from core.study import fingerprint
 
     try:
         spec = _spec(args.problem)
@@ -107,7 +108,9 @@ def cmd_optimize(args: argparse.Namespace) -> int:
     with LocalEvaluator(problem, mode=s.mode, workers=args.workers) as ev:
         run_local(run, ev, on_generation)
     bar.close()
-    write_report(run, out, spec.workspace.placement())
+    # what the evaluator computes for this problem (4 probe evaluations), as crdesign study
+    # records it: two reports with the same fingerprint were scored by the same evaluator
+    write_report(run, out, spec.workspace.placement(), fingerprint(problem, s.mode))
     best = run.best_so_far()
     if best is None:
         _print_infeasible(out)

@@ -400,13 +400,16 @@ def write_report_files(result: dict[str, Any], out: str | os.PathLike[str]) -> P
     return out_dir
 
 
-def write_report(run: Run, out: str | os.PathLike[str], placement: Placement | None = None) -> Path:
-    """Write the report files into out (created) and return its path."""
-    from core.study import fingerprint
-
+def write_report(
+    run: Run,
+    out: str | os.PathLike[str],
+    placement: Placement | None = None,
+    fingerprint: str | None = None,
+) -> Path:
+    """Write the report files into out (created) and return its path. fingerprint : the
+    evaluator's (core.study.fingerprint), recorded in result.json and report.html."""
     res = result_dict(run, best_evaluation(run), placement)
-    # what the evaluator computes for this problem (4 probe evaluations), as crdesign study
-    # records it: two reports with the same fingerprint were scored by the same evaluator
-    res["fingerprint"] = fingerprint(run.problem, run.settings.mode)
+    if fingerprint is not None:
+        res["fingerprint"] = fingerprint
     res["state"] = run.to_state()
     return write_report_files(res, out)
