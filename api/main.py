@@ -18,7 +18,7 @@ from fastapi.responses import JSONResponse
 from api import guard
 from api.builds import BuildBusy, BuildQuota
 from api.deps import new_builds
-from api.routes import docs, health, jobs, meta, web, workspaces
+from api.routes import docs, exports, health, jobs, meta, web, workspaces
 from api.schemas import ErrorPublic
 from api.streams import StreamSlots
 from worker.settings import Settings, get_settings
@@ -101,6 +101,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(meta.router, responses=UNAUTHORIZED)
     app.include_router(workspaces.router, responses=refusals)
     app.include_router(jobs.router, responses=refusals)
+    app.include_router(exports.router, responses=refusals)
     app.include_router(web.router)
     return app
 

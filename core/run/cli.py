@@ -6,7 +6,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from typing import Any
 
 import numpy as np
 
@@ -78,6 +77,7 @@ def _optimise(spec, args: argparse.Namespace, out, quiet_summary: bool = False) 
     from core.problem import check_feasible, objective_kind
     from core.run.report import write_report
     from core.run.runner import LocalEvaluator, Run, Settings, run_local
+    from core.run.study import fingerprint
 
     try:
         settings = Settings.for_problem(
@@ -124,7 +124,9 @@ def _optimise(spec, args: argparse.Namespace, out, quiet_summary: bool = False) 
     with LocalEvaluator(problem, mode=s.mode, workers=args.workers) as ev:
         run_local(run, ev, on_generation)
     bar.close()
-    write_report(run, out)
+    # what the evaluator computes for this problem (4 probe evaluations), as crdesign study
+    # records it: two reports with the same fingerprint were scored by the same evaluator
+    write_report(run, out, spec.workspace.placement(), fingerprint(problem, s.mode))
     best = run.best_so_far()
     if best is None:
         _print_infeasible(out)
@@ -134,6 +136,7 @@ def _optimise(spec, args: argparse.Namespace, out, quiet_summary: bool = False) 
           f"{100 * best.reachability:.2f} %", file=sys.stderr)  # fmt: skip
     for name, v in zip(problem.robot.names, best.x, strict=True):
         print(f"  {name:<6} {v:8.3f} cm", file=sys.stderr)
+    _print_sizing(out)
     print(f"wall time {run.wall_seconds:.1f} s; report written to {out}/")
     return 0
 
@@ -250,6 +253,14 @@ def _load_kernels(quiet: bool) -> None:
         print(f"kernels ready in {took:.0f} s", file=sys.stderr)
 
 
+def _print_sizing(out) -> None:
+    from core.handoff.sizing import sizing_lines
+
+    sizing = json.loads((out / "result.json").read_text())["best"].get("motor_sizing")
+    if sizing:
+        print("\n".join(sizing_lines(sizing)), file=sys.stderr)
+
+
 def _print_infeasible(out) -> None:
     """What a run that found no feasible design left: its best infeasible design and why
     its missed targets were missed (from the report it wrote)."""
@@ -351,152 +362,47 @@ def cmd_study(args: argparse.Namespace) -> int:
     return 0
 
 
-def _numbers(text: str | None, n: int, option: str) -> list[float] | None:
-    if text is None:
-        return None
-    try:
-        values = [float(v) for v in text.replace(" ", "").split(",")]
-    except ValueError:
-        values = []
-    if len(values) != n:
-        raise ValueError(f"{option} takes {n} comma-separated numbers, got {text!r}")
-    return values
-
-
-# the placement options of `crdesign workspace`, by the placement field each sets
-OPTIONS = {"units": "--units", "scale": "--scale", "rotation": "--rotate or --rotation-matrix",
-           "translation": "--translate"}  # fmt: skip
-
-
-def _placement(args: argparse.Namespace):
-    """The Placement the options give, validated as a problem file's placement block."""
-    from core.spec import PlacementSpec
-
-    if args.rotate is not None and args.rotation_matrix is not None:
-        raise ValueError("give --rotate (Euler angles) or --rotation-matrix, not both")
-    matrix = _numbers(args.rotation_matrix, 9, "--rotation-matrix")
-    block: dict[str, Any] = {
-        "units": args.units,
-        "scale": args.scale,
-        "rotation": _numbers(args.rotate, 3, "--rotate")
-        or (None if matrix is None else [matrix[0:3], matrix[3:6], matrix[6:9]]),
-        "translation": _numbers(args.translate, 3, "--translate"),
-    }
-    return PlacementSpec.model_validate(
-        {k: v for k, v in block.items() if v is not None}
-    ).placement()
-
-
-def cmd_workspace(args: argparse.Namespace) -> int:
-    """Preview a workspace in the robot frame: a mesh or point file with a placement, or the
-    workspace of a problem (a built-in name or a problem file) with its robot."""
-    from pathlib import Path
-
-    from pydantic import ValidationError
-
-    from core.problem import builtins as problems
-    from core.problem import summary
-    from core.run.report import plot_workspace
-    from core.spec import format_validation_error
-    from core.workspace import (
-        DEFAULT_PITCH,
-        DEFAULT_UNITS,
-        STEP_UNITS,
-        detect_format,
-        from_geometry,
-        read_file,
-    )
-
-    source = Path(args.file)
-    is_problem = args.file in problems.NAMES or source.suffix.lower() in (".yaml", ".yml", ".json")
-    placing = [o for o in ("units", "scale", "rotate", "rotation_matrix", "translate", "pitch")
-               if getattr(args, o) is not None]  # fmt: skip
-    try:
-        robot = _spec(args.robot).to_problem(check_reach=False).robot if args.robot else None
-        if is_problem:
-            if placing:
-                raise ValueError(
-                    "the placement and pitch of a problem's workspace are in its problem "
-                    "file; --units, --scale, --rotate, --translate and --pitch are for a "
-                    "mesh or point file"
-                )
-            spec = _spec(args.file)
-            problem = spec.to_problem(check_reach=False)
-            ws, robot = problem.workspace, robot or problem.robot
-            epsilon, alpha, geometry = problem.epsilon, problem.alpha, None
-            wspec = spec.workspace
-            placement = None if wspec.kind == "id" else wspec.placement()
-            units = None if placement is None else placement.units or DEFAULT_UNITS
-            fmt = "stl" if wspec.kind == "builtin" and ws.kind == "mesh" else None
-            path = wspec.file_path(spec.base_dir)
-            if path is not None:
-                fmt = detect_format(path.read_bytes(), path.name)
-                units = STEP_UNITS if fmt == "step" else units
-        else:
-            placement = _placement(args)
-            geometry = read_file(source, placement)
-            ws = from_geometry(geometry, DEFAULT_PITCH if args.pitch is None else args.pitch)
-            fmt = units = None
-            epsilon, alpha = 1.0, None
-    except ValidationError as exc:
-        return _fail(format_validation_error(exc, OPTIONS))
-    except (ValueError, OSError) as exc:
-        return _fail(str(exc))
-    info = summary(ws, geometry, fmt=fmt, units=units, placement=placement, robot=robot,
-                   epsilon=epsilon, alpha=alpha)  # fmt: skip
-    out = Path(args.out or f"{source.stem}-workspace.png")
-    base = info["base"]
-    plot_workspace(
-        ws.points, out, kind=ws.kind,
-        title=f"{source.name}: {ws.n_targets} targets, pitch {ws.pitch:g} cm, robot frame",
-        base=None if base is None else np.array(base["position"]),
-        tangent=np.array([0.0, 0.0, 1.0] if base is None else base["tangent"]),
-    )  # fmt: skip
-    info["png"] = str(out)
-    if args.json:
-        print(json.dumps(info))
-        return 0
-    _print_summary(info)
-    return 0
-
-
-def _print_summary(info: dict[str, Any]) -> None:
-    def vec(v: list[float]) -> str:
-        return "(" + ", ".join(f"{x:.4g}" for x in v) + ")"
-
-    lo, hi = info["bounds"]
-    fmt = f"{info['format'].upper()}, " if info["format"] else ""
-    units = f"units {info['units']}, " if info["units"] else ""
-    print(f"workspace  {info['source']} ({fmt}{units}{info['kind']})")
-    p = info["placement"]
-    if p is not None:
-        rows = ", ".join("[" + ", ".join(f"{v:.6g}" for v in row) + "]" for row in p["rotation"])
-        rot = "none" if p["rotation"] == [[1, 0, 0], [0, 1, 0], [0, 0, 1]] else f"[{rows}]"
-        print(f"placement  scale {p['scale']:g}, rotation {rot}, translation "
-              f"{vec(p['translation'])} cm")  # fmt: skip
-    print(f"targets    {info['n_targets']} at pitch {info['pitch']:g} cm")
-    extent = " x ".join(f"{e:.4g}" for e in info["extent"])
-    print(f"bounds     {vec(lo)} to {vec(hi)} cm (extent {extent} cm)")
-    if info["kind"] == "mesh":
-        print(f"bodies     {info['bodies']}")
-        print(f"volume     {info['volume']:.6g} cm^3")
-    base = info["base"]
-    if base is None:
-        print("base       (0, 0, 0), tangent (0, 0, 1): the default pose (--robot PROBLEM "
-              "gives a robot's)")  # fmt: skip
-    else:
-        print(f"base       {vec(base['position'])}, tangent {vec(base['tangent'])}; longest "
-              f"reach {base['longest_reach']:.4g} cm, nearest target "
-              f"{base['nearest_target']:.4g} cm")  # fmt: skip
-    for w in info["warnings"]:
-        print(f"warning: {w}")
-    print(f"preview written to {info['png']}")
-
-
 def cmd_bench(args: argparse.Namespace) -> int:
     from core.run.bench import run
 
     print(json.dumps(run(quick=args.quick, progress=not args.no_progress), indent=2))
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from core.handoff.export import export_run
+
+    poses = tuple(p.strip() for p in args.poses.split(",") if p.strip())
+    try:
+        files = export_run(args.run_dir, args.format, args.units, args.diameter, poses, args.out)
+    except (ValueError, RuntimeError) as exc:  # RuntimeError: the STEP kernel is not installed
+        return _fail(str(exc))
+    if args.json:
+        print(json.dumps(files, indent=1))
+        return 0
+    for f in files:
+        lo, hi = f["bounds"]
+        size = " x ".join(f"{b - a:.4g}" for a, b in zip(lo, hi, strict=True))
+        print(f"{f['path']}: {f['pose']}, tube {f['diameter']:.4g} {f['units']} across, "
+              f"centre line {f['length']:.5g} {f['units']}, box {size} {f['units']}, "
+              f"{f['bytes']} bytes")  # fmt: skip
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from core.handoff.compare import comparison, format_table, load_runs, plot_runs
+
+    try:
+        runs = load_runs(args.run_dirs)
+    except ValueError as exc:
+        return _fail(str(exc))
+    table = comparison(runs)
+    if args.json:
+        print(json.dumps(table, indent=1))
+    else:
+        print(format_table(table))
+    png = plot_runs(runs, args.out)
+    print(f"convergence curves written to {png}", file=sys.stderr)
     return 0
 
 
@@ -526,6 +432,7 @@ def add_commands(sub) -> None:
     """The in-process commands (the service adds its own next to them)."""
     from core.optim import ALGORITHMS
     from core.reachability import MODES
+    from core.run.cli_workspace import cmd_workspace
     from core.run.runner import DEFAULT_MODE
     from core.run.study import STUDY_ALGORITHMS
 
@@ -600,6 +507,35 @@ def add_commands(sub) -> None:
     w.add_argument("--out", help="PNG to write (default FILE-STEM-workspace.png)")
     w.add_argument("--json", action="store_true", help="print the summary as JSON")
     w.set_defaults(func=cmd_workspace)
+
+    from core.handoff.export import DEFAULT_FORMAT, DEFAULT_UNITS, FORMATS, HOME
+
+    x = sub.add_parser(
+        "export", help="write a run's best design as a CAD model (STEP, STL, GLB, OBJ)",
+        description="Write the best design of a run directory as a solid tube along its centre "
+        "line, one file per pose, in the frame of the workspace's own file (the problem's "
+        "placement undone: rotation, translation and scale).",
+    )  # fmt: skip
+    x.add_argument("run_dir", help="a folder crdesign optimize (or fetch) wrote")
+    x.add_argument("--format", choices=FORMATS, default=DEFAULT_FORMAT,
+                   help=f"default {DEFAULT_FORMAT} (exact arcs; needs the cad extra)")  # fmt: skip
+    x.add_argument("--units", choices=["mm", "cm", "m", "in"], default=DEFAULT_UNITS,
+                   help=f"unit of the numbers written (default {DEFAULT_UNITS})")  # fmt: skip
+    x.add_argument(
+        "--diameter", type=float, help="tube diameter, cm (default: the shortest bend radius / 5)"
+    )
+    x.add_argument(
+        "--poses", default=HOME, help=f"comma-separated: {HOME} (straight), target ids of poses.csv"
+    )
+    x.add_argument("--out", help="folder for the files (default RUN_DIR/cad)")
+    x.add_argument("--json", action="store_true", help="print what was written as JSON")
+    x.set_defaults(func=cmd_export)
+
+    c = sub.add_parser("compare", help="runs side by side: lengths, objective, settings, curves")
+    c.add_argument("run_dirs", nargs="+", help="folders crdesign optimize (or fetch) wrote")
+    c.add_argument("--out", default="compare.png", help="convergence plot (default compare.png)")
+    c.add_argument("--json", action="store_true", help="print the table as JSON")
+    c.set_defaults(func=cmd_compare)
 
     b = sub.add_parser("bench", help="measure speed and accuracy; prints one JSON object")
     b.add_argument("--quick", action="store_true", help="smaller measurement for CI")

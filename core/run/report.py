@@ -1,4 +1,5 @@
-"""Run reports: result.json, history.csv, convergence.png and design.png in one folder."""
+"""Run reports: result.json, history.csv, convergence.png, design.png, poses.csv and
+report.html in one folder."""
 
 from __future__ import annotations
 
@@ -10,9 +11,13 @@ from typing import Any
 
 import numpy as np
 
+from core.handoff import motor_sizing, pose_rows, write_poses_csv
+from core.handoff.html import report_html
+from core.handoff.sensitivity import sensitivity
 from core.kinematics import centerline
 from core.problem import Evaluation, Problem, objective_kind, unreached_reasons
 from core.run.runner import Run
+from core.workspace import Placement
 
 
 def best_evaluation(run: Run) -> Evaluation | None:
@@ -24,7 +29,14 @@ def best_evaluation(run: Run) -> Evaluation | None:
     return run.problem.evaluate(np.asarray(best.x), mode=run.settings.mode)
 
 
-def result_dict(run: Run, best_eval: Evaluation | None) -> dict[str, Any]:
+def result_dict(
+    run: Run,
+    best_eval: Evaluation | None,
+    placement: Placement | None = None,
+    with_sensitivity: bool = True,
+) -> dict[str, Any]:
+    """placement : the workspace file's placement, recorded so that an export can undo it;
+    with_sensitivity : add the sensitivity table (2 n_free + 3 more evaluations)."""
     p = run.problem
     best = run.best_so_far()
     names = p.robot.names
@@ -41,6 +53,8 @@ def result_dict(run: Run, best_eval: Evaluation | None) -> dict[str, Any]:
             "upper": list(p.robot.upper),
             "workspace": p.workspace.to_dict(),
             "constraints": None if p.constraints is None else p.constraints.to_dict(),
+            "robot": robot_dict(p),
+            "placement": None if placement is None else placement.to_dict(),
         },
         "settings": run.to_state()["settings"],
         "seed": run.settings.seed,
@@ -71,8 +85,28 @@ def result_dict(run: Run, best_eval: Evaluation | None) -> dict[str, Any]:
             out[key].update(certificate_directions(p, best_eval))
             if not best.feasible:
                 out[key]["unreached"] = unreached_reasons(p, best_eval)
+            out[key]["joint_lengths"] = p.robot.lengths_of(best_eval.x).tolist()
+            out[key]["motor_sizing"] = motor_sizing(p, best_eval)
+            out[key]["poses"] = pose_rows(p, best_eval)
+            if with_sensitivity:
+                out[key]["sensitivity"] = sensitivity(p, best_eval.x, run.settings.mode)
             out["view"] = design_view(p, best_eval)
     return out
+
+
+def robot_dict(problem: Problem) -> dict[str, Any]:
+    """The robot's fixed data (cm, kg, m/s^2), for an export to rebuild the design."""
+    rb = problem.robot
+    return {
+        "lengths": [list(row) for row in rb.lengths],
+        "r_min": list(rb.r_min),
+        "base_position": list(rb.base_position),
+        "base_tangent": list(rb.base_tangent),
+        "base_normal": list(rb.base_normal),
+        "payload": rb.payload,
+        "joint_masses": rb.masses.tolist(),
+        "gravity": list(rb.gravity),
+    }
 
 
 def pyplot():
@@ -345,7 +379,7 @@ def write_history_csv_rows(history: list[dict[str, Any]], names: list[str], path
 
 
 def write_report_files(result: dict[str, Any], out: str | os.PathLike[str]) -> Path:
-    """The four report files from a result dict (as result_dict makes, with "view")."""
+    """The report files from a result dict (as result_dict makes, with "view")."""
     out_dir = Path(out)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "result.json").write_text(json.dumps(result, indent=1))
@@ -358,11 +392,23 @@ def write_report_files(result: dict[str, Any], out: str | os.PathLike[str]) -> P
     )  # fmt: skip
     if result.get("view"):
         plot_design(result["view"], out_dir / "design.png")
+    best = result.get("best") or result.get("best_infeasible") or {}
+    if best.get("poses"):
+        write_poses_csv(best["poses"], out_dir / "poses.csv")
+    (out_dir / "report.html").write_text(report_html(result, out_dir), encoding="utf-8")
     return out_dir
 
 
-def write_report(run: Run, out: str | os.PathLike[str]) -> Path:
-    """Write the four report files into out (created) and return its path."""
-    res = result_dict(run, best_evaluation(run))
+def write_report(
+    run: Run,
+    out: str | os.PathLike[str],
+    placement: Placement | None = None,
+    fingerprint: str | None = None,
+) -> Path:
+    """Write the report files into out (created) and return its path. fingerprint : the
+    evaluator's (core.study.fingerprint), recorded in result.json and report.html."""
+    res = result_dict(run, best_evaluation(run), placement)
+    if fingerprint is not None:
+        res["fingerprint"] = fingerprint
     res["state"] = run.to_state()
     return write_report_files(res, out)

@@ -204,6 +204,12 @@ class JobView {
     $("#cancel-btn").addEventListener("click", () => this.cancel());
     $("#download-json").addEventListener("click", () => this.downloadJson());
     $("#download-csv").addEventListener("click", () => this.downloadCsv());
+    // the design handed on (GET /v1/jobs/{id}/poses.csv and /export, as crdesign export)
+    for (const [sel, path] of [["#download-report", "report.html"], ["#download-poses", "poses.csv"],
+                               ["#download-step", "export?format=step"],
+                               ["#download-stl", "export?format=stl"]]) {
+      $(sel).addEventListener("click", () => this.downloadFile(path));
+    }
     $("#proj-toggle").addEventListener("click", () => {
       this.view3d.setPerspective(!this.view3d.perspective);
       this._projLabel();
@@ -251,6 +257,7 @@ class JobView {
     delete $("#job-warnings").dataset.said;
     $("#progress-bar").style.width = "0";
     $("#lengths-table tbody").replaceChildren();
+    $("#sizing-table tbody").replaceChildren();
     setText($("#lengths-note"), "");
     this.plot.dataset.points = "0";
     this._show3d(false, "The 3D view appears when the job has succeeded.");
@@ -355,6 +362,7 @@ class JobView {
       };
     }
     this.renderNumbers();
+    this.renderSizing(result.best?.motor_sizing);
     if (result.view) {
       this._show3d(true);
       this.view3d.setView(result.view);
@@ -438,6 +446,9 @@ class JobView {
     $("#cancel-btn").disabled = FINAL.has(state);
     $("#download-json").disabled = state !== "succeeded";
     $("#download-csv").disabled = !this.history?.length;
+    for (const sel of ["#download-report", "#download-poses", "#download-step", "#download-stl"]) {
+      $(sel).disabled = state !== "succeeded";
+    }
   }
 
   renderNumbers() {
@@ -502,6 +513,36 @@ class JobView {
     );
   }
 
+  /** The result's best.motor_sizing (core/handoff/sizing.py), one row per joint. */
+  renderSizing(sizing) {
+    const tbody = $("#sizing-table tbody");
+    if (!sizing) {
+      tbody.replaceChildren();
+      return;
+    }
+    const cert = sizing.certified || {};
+    const least = sizing.least_torque || {};
+    tbody.replaceChildren(
+      ...sizing.joints.map((joint, i) => {
+        const tr = document.createElement("tr");
+        const cells = [
+          [joint, ""],
+          [cert.peak?.[i] == null ? "–" : fmt(cert.peak[i], 4), "num"],
+          [cert.target?.[i] == null ? "–" : String(cert.target[i]), "num"],
+          [least.peak?.[i] == null ? "–" : fmt(least.peak[i], 4), "num"],
+          [fmt(sizing.worst_case[i], 4), "num"],
+        ];
+        for (const [text, cls] of cells) {
+          const td = document.createElement("td");
+          td.textContent = text;
+          if (cls) td.className = cls;
+          tr.append(td);
+        }
+        return tr;
+      }),
+    );
+  }
+
   requestPlot() {
     if (this.plotPending) return;
     this.plotPending = true;
@@ -547,6 +588,26 @@ class JobView {
       const result =
         this.result || (await api(`/v1/jobs/${encodeURIComponent(this.id)}/result`));
       download("result.json", JSON.stringify(result, null, 1), "application/json");
+    } catch (e) {
+      this._error(`Download: ${e.message}`);
+    }
+  }
+
+  /** A job file the server makes (binary CAD too): fetched with the token, saved under the
+   * name the server gives. */
+  async downloadFile(path) {
+    if (!this.id) return;
+    try {
+      const res = await fetch(`/v1/jobs/${encodeURIComponent(this.id)}/${path}`, {
+        headers: { Authorization: `Bearer ${auth.token}` },
+        cache: "no-store",
+      });
+      if (!res.ok) {
+        const body = await res.json().catch(() => null);
+        throw new Error(body?.detail || `HTTP ${res.status}`);
+      }
+      const name = /filename="([^"]+)"/.exec(res.headers.get("Content-Disposition") || "");
+      download(name ? name[1] : path, await res.blob(), res.headers.get("Content-Type"));
     } catch (e) {
       this._error(`Download: ${e.message}`);
     }

@@ -1,0 +1,159 @@
+"""`crdesign workspace`: a workspace placed in the robot frame, its summary, hints in words
+and a picture with the robot's base, before any run."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+
+def _refused(msg: str) -> int:
+    print(f"error: {msg}", file=sys.stderr)
+    return 2
+
+
+def _numbers(text: str | None, n: int, option: str) -> list[float] | None:
+    if text is None:
+        return None
+    try:
+        values = [float(v) for v in text.replace(" ", "").split(",")]
+    except ValueError:
+        values = []
+    if len(values) != n:
+        raise ValueError(f"{option} takes {n} comma-separated numbers, got {text!r}")
+    return values
+
+
+# the placement options of `crdesign workspace`, by the placement field each sets
+OPTIONS = {"units": "--units", "scale": "--scale", "rotation": "--rotate or --rotation-matrix",
+           "translation": "--translate"}  # fmt: skip
+
+
+def _placement(args: argparse.Namespace):
+    """The Placement the options give, validated as a problem file's placement block."""
+    from core.spec import PlacementSpec
+
+    if args.rotate is not None and args.rotation_matrix is not None:
+        raise ValueError("give --rotate (Euler angles) or --rotation-matrix, not both")
+    matrix = _numbers(args.rotation_matrix, 9, "--rotation-matrix")
+    block: dict[str, Any] = {
+        "units": args.units,
+        "scale": args.scale,
+        "rotation": _numbers(args.rotate, 3, "--rotate")
+        or (None if matrix is None else [matrix[0:3], matrix[3:6], matrix[6:9]]),
+        "translation": _numbers(args.translate, 3, "--translate"),
+    }
+    return PlacementSpec.model_validate(
+        {k: v for k, v in block.items() if v is not None}
+    ).placement()
+
+
+def cmd_workspace(args: argparse.Namespace) -> int:
+    """Preview a workspace in the robot frame: a mesh or point file with a placement, or the
+    workspace of a problem (a built-in name or a problem file) with its robot."""
+    from pathlib import Path
+
+    import numpy as np
+    from pydantic import ValidationError
+
+    from core.problem import builtins as problems
+    from core.problem import summary
+    from core.run.report import plot_workspace
+    from core.spec import format_validation_error, spec_from_arg
+    from core.workspace import (
+        DEFAULT_PITCH,
+        DEFAULT_UNITS,
+        STEP_UNITS,
+        detect_format,
+        from_geometry,
+        read_file,
+    )
+
+    source = Path(args.file)
+    is_problem = args.file in problems.NAMES or source.suffix.lower() in (".yaml", ".yml", ".json")
+    placing = [o for o in ("units", "scale", "rotate", "rotation_matrix", "translate", "pitch")
+               if getattr(args, o) is not None]  # fmt: skip
+    try:
+        robot = (
+            spec_from_arg(args.robot).to_problem(check_reach=False).robot if args.robot else None
+        )
+        if is_problem:
+            if placing:
+                raise ValueError(
+                    "the placement and pitch of a problem's workspace are in its problem "
+                    "file; --units, --scale, --rotate, --translate and --pitch are for a "
+                    "mesh or point file"
+                )
+            spec = spec_from_arg(args.file)
+            problem = spec.to_problem(check_reach=False)
+            ws, robot = problem.workspace, robot or problem.robot
+            epsilon, alpha, geometry = problem.epsilon, problem.alpha, None
+            wspec = spec.workspace
+            placement = None if wspec.kind == "id" else wspec.placement()
+            units = None if placement is None else placement.units or DEFAULT_UNITS
+            fmt = "stl" if wspec.kind == "builtin" and ws.kind == "mesh" else None
+            path = wspec.file_path(spec.base_dir)
+            if path is not None:
+                fmt = detect_format(path.read_bytes(), path.name)
+                units = STEP_UNITS if fmt == "step" else units
+        else:
+            placement = _placement(args)
+            geometry = read_file(source, placement)
+            ws = from_geometry(geometry, DEFAULT_PITCH if args.pitch is None else args.pitch)
+            fmt = units = None
+            epsilon, alpha = 1.0, None
+    except ValidationError as exc:
+        return _refused(format_validation_error(exc, OPTIONS))
+    except (ValueError, OSError) as exc:
+        return _refused(str(exc))
+    info = summary(ws, geometry, fmt=fmt, units=units, placement=placement, robot=robot,
+                   epsilon=epsilon, alpha=alpha)  # fmt: skip
+    out = Path(args.out or f"{source.stem}-workspace.png")
+    base = info["base"]
+    plot_workspace(
+        ws.points, out, kind=ws.kind,
+        title=f"{source.name}: {ws.n_targets} targets, pitch {ws.pitch:g} cm, robot frame",
+        base=None if base is None else np.array(base["position"]),
+        tangent=np.array([0.0, 0.0, 1.0] if base is None else base["tangent"]),
+    )  # fmt: skip
+    info["png"] = str(out)
+    if args.json:
+        print(json.dumps(info))
+        return 0
+    _print_summary(info)
+    return 0
+
+
+def _print_summary(info: dict[str, Any]) -> None:
+    def vec(v: list[float]) -> str:
+        return "(" + ", ".join(f"{x:.4g}" for x in v) + ")"
+
+    lo, hi = info["bounds"]
+    fmt = f"{info['format'].upper()}, " if info["format"] else ""
+    units = f"units {info['units']}, " if info["units"] else ""
+    print(f"workspace  {info['source']} ({fmt}{units}{info['kind']})")
+    p = info["placement"]
+    if p is not None:
+        rows = ", ".join("[" + ", ".join(f"{v:.6g}" for v in row) + "]" for row in p["rotation"])
+        rot = "none" if p["rotation"] == [[1, 0, 0], [0, 1, 0], [0, 0, 1]] else f"[{rows}]"
+        print(f"placement  scale {p['scale']:g}, rotation {rot}, translation "
+              f"{vec(p['translation'])} cm")  # fmt: skip
+    print(f"targets    {info['n_targets']} at pitch {info['pitch']:g} cm")
+    extent = " x ".join(f"{e:.4g}" for e in info["extent"])
+    print(f"bounds     {vec(lo)} to {vec(hi)} cm (extent {extent} cm)")
+    if info["kind"] == "mesh":
+        print(f"bodies     {info['bodies']}")
+        print(f"volume     {info['volume']:.6g} cm^3")
+    base = info["base"]
+    if base is None:
+        print("base       (0, 0, 0), tangent (0, 0, 1): the default pose (--robot PROBLEM "
+              "gives a robot's)")  # fmt: skip
+    else:
+        print(f"base       {vec(base['position'])}, tangent {vec(base['tangent'])}; longest "
+              f"reach {base['longest_reach']:.4g} cm, nearest target "
+              f"{base['nearest_target']:.4g} cm")  # fmt: skip
+    for w in info["warnings"]:
+        print(f"warning: {w}")
+    print(f"preview written to {info['png']}")
