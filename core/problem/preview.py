@@ -104,7 +104,7 @@ def hints(
     out = []
     size = extent(workspace, geometry)
     if workspace.n_targets > 1 or float(size.max()) > 0.0:
-        hint = units_hint(size, units, fmt)
+        hint = units_hint(size, units, fmt, None if robot is None else longest_reach(robot))
         if hint:
             out.append(hint.removeprefix("; "))
     if robot is not None:

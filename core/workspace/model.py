@@ -20,13 +20,15 @@ from .limits import (
     MAX_COLUMN_TESTS,
     MAX_POINTS,
     MAX_VOXELS,
+    MIN_EXTENT,
+    UNITS,
     check_cells,
     check_coords,
     check_pitch,
     column_tests,
     grid_shape,
 )
-from .placement import Placement, units_hint
+from .placement import Placement, unit_readings, units_hint
 
 
 @dataclass(frozen=True, eq=False)
@@ -228,6 +230,10 @@ def from_mesh(
                       units=units)  # fmt: skip
 
 
+# a part over a metre across that overflows the voxel count may be read in the wrong units
+LARGE = 100.0  # cm
+
+
 def _voxelised(
     vertices: np.ndarray,
     faces: np.ndarray,
@@ -269,6 +275,20 @@ def _voxelised(
             f"pitch{hint}"
         )
     if len(index) > max_voxels:
+        size = float(extent.max())
+        if not hint and fmt != "step" and (units or DEFAULT_UNITS) in UNITS and size > LARGE:
+            # a part of a likely size read in too large a unit (mm read as cm) also overflows:
+            # name the readings that would fit, before the pitch
+            fixes = unit_readings(
+                extent, units or DEFAULT_UNITS,
+                lambda s: s >= MIN_EXTENT and len(index) * (s / size) ** 3 <= max_voxels,
+            )  # fmt: skip
+            if fixes:
+                raise ValueError(
+                    f"too many voxels: {len(index)} targets at pitch {pitch:g} cm exceed the "
+                    f"limit of {max_voxels}: if the file's numbers are in other units, set "
+                    f"{' or '.join(fixes)}; else use a coarser pitch"
+                )
         raise ValueError(
             f"too many voxels: {len(index)} targets at pitch {pitch:g} cm exceed the limit "
             f"of {max_voxels}; use a coarser pitch{hint}"

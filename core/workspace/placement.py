@@ -177,12 +177,27 @@ def _finite_float(v: Any, what: str) -> float:
     return x
 
 
-def units_hint(extent: ArrayLike, units: str | None, fmt: str | None = None) -> str:
-    """ "" for a part whose largest extent (cm) lies in [MIN_EXTENT, MAX_EXTENT]; else a
-    clause, starting with "; ", that says so and which units would give a likely size.
-    units : the unit its numbers were read in (None: unknown)."""
+def units_hint(
+    extent: ArrayLike, units: str | None, fmt: str | None = None, reach: float | None = None
+) -> str:
+    """ "" for a part whose largest extent (cm) lies in [MIN_EXTENT, MAX_EXTENT] (and, with
+    reach, the longest reach of any design in cm, is no larger than it); else a clause,
+    starting with "; ", that says so and which units would give a likely size. units : the
+    unit its numbers were read in (None: unknown)."""
     e = np.asarray(extent, dtype=np.float64).reshape(3)
     size = float(e.max())
+    if MIN_EXTENT <= size <= MAX_EXTENT and reach is not None and size > reach:
+        # a part larger than the robot can reach across: most likely mm read as cm
+        if fmt == "step" or units not in UNITS:
+            return ""
+        fixes = unit_readings(e, units, lambda s: MIN_EXTENT <= s <= reach)
+        if not fixes:
+            return ""
+        return (
+            f"; the part spans {_dims(e)} cm read in {units}, larger than the longest reach of "
+            f"any design ({reach:.4g} cm): if its numbers are in other units, set "
+            + " or ".join(fixes)
+        )
     if MIN_EXTENT <= size <= MAX_EXTENT:
         return ""
     text = f"; the part spans {_dims(e)} cm, {'over 10 m' if size > MAX_EXTENT else 'under 1 cm'}"
@@ -190,14 +205,21 @@ def units_hint(extent: ArrayLike, units: str | None, fmt: str | None = None) -> 
         return f"{text} in the unit its STEP file states: check the part, or resize it with scale"
     if units not in UNITS:
         return f"{text}: check the units of its file"
-    fixes = [
-        f"units: {u} (it then spans {_dims(e * UNITS[u] / UNITS[units])} cm)"
-        for u in UNITS
-        if u != units and MIN_EXTENT <= size * UNITS[u] / UNITS[units] <= MAX_EXTENT
-    ]
+    fixes = unit_readings(e, units, lambda s: MIN_EXTENT <= s <= MAX_EXTENT)
     if not fixes:
         return f"{text} read in {units}: check its units and scale"
     return f"{text} read in {units}: if its numbers are in other units, set " + " or ".join(fixes)
+
+
+def unit_readings(extent: np.ndarray, units: str, fits) -> list[str]:
+    """ "units: U (it then spans ... cm)" for every other unit U in which the numbers of a
+    part read in units span a largest extent (cm) for which fits(size) holds."""
+    out = []
+    for u in UNITS:
+        k = UNITS[u] / UNITS[units]
+        if u != units and fits(float(extent.max()) * k):
+            out.append(f"units: {u} (it then spans {_dims(extent * k)} cm)")
+    return out
 
 
 def _dims(e: np.ndarray) -> str:

@@ -326,3 +326,30 @@ def test_a_slow_kernel_load_is_announced_as_a_compilation(monkeypatch, capsys):
     monkeypatch.setattr(core.run.runner, "warm_up", lambda: None)
     _load_kernels(quiet=False)
     assert capsys.readouterr().err == ""
+
+
+def test_a_part_in_mm_read_as_cm_is_named_before_any_pitch_advice(tmp_path, capsys):
+    """The units trap: the bracket's mm numbers read as cm make a 3 m part. Its preview with
+    the robot says the part is larger than any design reaches and names units: mm; at pitch
+    1 the voxel count's refusal names the units before it advises a coarser pitch."""
+    png = str(tmp_path / "p.png")
+    _, text, _ = in_process(capsys, "workspace", str(BRACKET_STL), "--rotate", "0,0,90",
+                            "--translate", "60,5,-9", "--pitch", "3", "--robot",
+                            "mobile_platform", "--json", "--out", png)  # fmt: skip
+    assert json.loads(text)["warnings"][0] == (
+        "the part spans 200 x 300 x 180 cm read in cm, larger than the longest reach of any "
+        "design (234.3 cm): if its numbers are in other units, set units: mm (it then spans "
+        "20 x 30 x 18 cm)"
+    )
+    code, _, err = in_process(capsys, "workspace", str(BRACKET_STL), "--pitch", "1", "--out", png)
+    assert code == 2
+    assert err == (
+        "error: too many voxels: 1814080 targets at pitch 1 cm exceed the limit of 500000: if "
+        "the file's numbers are in other units, set units: mm (it then spans 30 x 20 x 18 cm); "
+        "else use a coarser pitch\n"
+    )
+    # in mm the same part gives no units warning
+    _, text, _ = in_process(capsys, "workspace", str(BRACKET_STL), "--units", "mm", "--rotate",
+                            "0,0,90", "--translate", "60,5,-9", "--pitch", "1", "--robot",
+                            "mobile_platform", "--json", "--out", png)  # fmt: skip
+    assert json.loads(text)["warnings"] == []
