@@ -193,6 +193,11 @@ class WorkspacePublic(BaseModel):
     volume: float = Field(description="Mesh volume, cm^3.")
     format: str | None = Field(default=None, description="stl, obj, ply, off, glb, step or csv.")
     units: str | None = Field(default=None, description="The unit the file was read in.")
+    stated_units: str | None = Field(
+        default=None,
+        description="The length unit a STEP file states (mm, cm, m or in), which its reader "
+        "converts from to the metres of units; null for other formats.",
+    )
     placement: PlacementPublic | None = None
     extent: list[float] | None = Field(
         default=None, description="Span of the placed file per axis, cm."

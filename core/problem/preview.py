@@ -200,6 +200,7 @@ def summary(
         **workspace.to_dict(),
         "format": fmt,
         "units": units,
+        "stated_units": None if geometry is None else geometry.stated_units,
         "placement": placement.to_dict() if placement is not None else None,
         "extent": extent(workspace, geometry).tolist(),
         "centroid": workspace.points.mean(axis=0).tolist(),

@@ -133,6 +133,8 @@ def _print_summary(info: dict[str, Any]) -> None:
     lo, hi = info["bounds"]
     fmt = f"{info['format'].upper()}, " if info["format"] else ""
     units = f"units {info['units']}, " if info["units"] else ""
+    if info.get("stated_units"):
+        units = f"units {info['stated_units']} (stated by the file), "
     print(f"workspace  {info['source']} ({fmt}{units}{info['kind']})")
     p = info["placement"]
     if p is not None:

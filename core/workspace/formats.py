@@ -28,6 +28,8 @@ class Geometry:
     faces : (F, 3) int64 triangles of a mesh (vertices merged); None for a point file.
     units : the unit the file's numbers were read in (a STEP file: its reader's metres).
     placement : the placement applied.
+    stated_units : the length unit a STEP file's header states (a key of UNITS), which its
+        reader converts from; None for other formats or a unit not among UNITS.
     directions : (V, 3) unit vectors, robot frame (turned by the placement's rotation): a
         point file's per-point directions (columns nx, ny, nz); None without.
     """
@@ -39,6 +41,7 @@ class Geometry:
     units: str
     placement: Placement
     directions: np.ndarray | None = field(default=None, repr=False)
+    stated_units: str | None = None
 
     @property
     def kind(self) -> str:
@@ -159,7 +162,28 @@ def read_file(
     # in the file's own numbers, to recover the topology.
     merged = trimesh.Trimesh(vertices=vertices, faces=faces, process=True)
     vertices = placement.apply(merged.vertices, file_units)
-    return Geometry(fmt, name, vertices, np.asarray(merged.faces, np.int64), units, placement)
+    stated = step_length_unit(data) if fmt == "step" else None
+    faces = np.asarray(merged.faces, np.int64)
+    return Geometry(fmt, name, vertices, faces, units, placement, stated_units=stated)
+
+
+# the length unit entity of a STEP file: an SI unit with its prefix, or a named conversion
+_SI_LENGTH = re.compile(rb"SI_UNIT\s*\(\s*(\.[A-Z]+\.|\$)\s*,\s*\.METRE\.\s*\)")
+_NAMED_LENGTH = re.compile(rb"CONVERSION_BASED_UNIT\s*\(\s*'([A-Za-z ]+)'")
+_STEP_UNITS = {b"$": "m", b".CENTI.": "cm", b".MILLI.": "mm", b"INCH": "in"}
+
+
+def step_length_unit(data: bytes) -> str | None:
+    """The length unit a STEP file states ("mm", "cm", "m" or "in"), from its LENGTH_UNIT
+    entity; None when it states none of these."""
+    for entity in re.findall(rb"\([^;]*LENGTH_UNIT[^;]*;", data):
+        named = _NAMED_LENGTH.search(entity)
+        if named:
+            return _STEP_UNITS.get(named.group(1).strip().upper())
+        si = _SI_LENGTH.search(entity)
+        if si:
+            return _STEP_UNITS.get(si.group(1))
+    return None
 
 
 def _load_with_trimesh(data: bytes, fmt: str) -> tuple[np.ndarray, np.ndarray]:

@@ -28,7 +28,7 @@ def test_a_box_becomes_1000_targets_at_pitch_3(client):
     assert ws == {
         "id": ws["id"], "kind": "mesh", "source": "box.stl", "n_targets": 1000, "pitch": 3.0,
         "bounds": [[-13.5, -13.5, -13.5], [13.5, 13.5, 13.5]], "bodies": 1,
-        "volume": pytest.approx(27000.0), "format": "stl", "units": "cm",
+        "volume": pytest.approx(27000.0), "format": "stl", "units": "cm", "stated_units": None,
         "placement": IDENTITY, "extent": [30.0, 30.0, 30.0], "centroid": [0.0, 0.0, 0.0],
         "warnings": [], "quota": {"uploads": 1, "max_uploads": 50, "bytes": ws["quota"]["bytes"],
                                   "max_bytes": 128 * 2**20},

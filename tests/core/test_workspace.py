@@ -956,3 +956,35 @@ def test_sizes_that_hint_at_the_wrong_units():
     assert units_hint([30, 20, 10], "cm") == ""
     assert units_hint([3e3, 1, 1], None).endswith("check the units of its file")
     assert "STEP file states" in units_hint([3e3, 1, 1], "m", "step")
+
+
+@pytest.mark.parametrize(("entity", "unit"), [
+    (b"#9=( LENGTH_UNIT() NAMED_UNIT(*) SI_UNIT(.MILLI.,.METRE.) );", "mm"),
+    (b"#9=(LENGTH_UNIT()NAMED_UNIT(*)SI_UNIT($,.METRE.));", "m"),
+    (b"#9=( LENGTH_UNIT() NAMED_UNIT(*) SI_UNIT(.CENTI.,.METRE.) );", "cm"),
+    (b"#9=( CONVERSION_BASED_UNIT('INCH',#10) LENGTH_UNIT() NAMED_UNIT(#11) );\n"
+     b"#10=LENGTH_MEASURE_WITH_UNIT(LENGTH_MEASURE(25.4),#12);", "in"),
+    (b"#9=( CONVERSION_BASED_UNIT('FOOT',#10) LENGTH_UNIT() NAMED_UNIT(#11) );", None),
+    (b"#9=( NAMED_UNIT(*) PLANE_ANGLE_UNIT() SI_UNIT($,.RADIAN.) );", None),
+])  # fmt: skip
+def test_a_step_files_stated_length_unit(entity, unit):
+    from core.workspace.formats import step_length_unit
+
+    angle = b"#8=( NAMED_UNIT(*) PLANE_ANGLE_UNIT() SI_UNIT($,.RADIAN.) );\n"
+    assert step_length_unit(b"ISO-10303-21;\nDATA;\n" + angle + entity + b"\nENDSEC;") == unit
+
+
+def test_a_step_part_says_the_unit_its_file_states():
+    """A STEP file's numbers reach the engine in metres (its reader converts them); the
+    summary says which unit the file itself states, not only "m"."""
+    import trimesh
+    from cad_files import step_text
+
+    from core.problem import summary
+    from core.workspace import from_geometry, read_file
+
+    text = step_text(trimesh.creation.box(extents=(100, 100, 100)), units="mm").encode()
+    geometry = read_file(text, name="part.step")
+    info = summary(from_geometry(geometry, 3.0), geometry)
+    assert (info["format"], info["units"], info["stated_units"]) == ("step", "m", "mm")
+    assert info["extent"] == pytest.approx([10.0, 10.0, 10.0])

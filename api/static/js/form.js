@@ -524,7 +524,9 @@ export class JobForm {
       const ws = this.upload.ws;
       const [lo, hi] = ws.bounds || [[], []];
       const v = (p) => `[${p.map((x) => fmt(x)).join(", ")}]`;
-      const read = ws.format ? `${ws.format.toUpperCase()} in ${ws.units} · ` : "";
+      // a STEP file states its own unit (its reader converts it to metres)
+      const unit = ws.stated_units ? `${ws.stated_units} (stated by the file)` : ws.units;
+      const read = ws.format ? `${ws.format.toUpperCase()} in ${unit} · ` : "";
       let text =
         `${read}${ws.n_targets} targets · pitch ${fmt(ws.pitch)} cm · bounds ${v(lo)} – ` +
         `${v(hi)} cm (robot frame) · ${ws.bodies} ${ws.bodies === 1 ? "body" : "bodies"} · ` +
