@@ -16,7 +16,8 @@ from api.builds import BuildPool
 from api.streams import StreamSlots
 from core.spec import ID_PATTERN
 from worker.settings import Settings
-from worker.store import JobStore, StreamReader
+from worker.store import JobStore
+from worker.streams import StreamReader
 
 
 async def get_settings(request: Request) -> Settings:

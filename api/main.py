@@ -22,7 +22,8 @@ from api.routes import docs, exports, health, jobs, meta, web, workspaces
 from api.schemas import ErrorPublic
 from api.streams import StreamSlots
 from worker.settings import Settings, get_settings
-from worker.store import JobStore, StreamReader
+from worker.store import JobStore
+from worker.streams import StreamReader
 
 DESCRIPTION = """Finds optimal designs of multi-joint continuum robots.
 

@@ -36,12 +36,11 @@ from typing import Any
 
 import numpy as np
 import redis
-import redis.asyncio
-import redis.asyncio.retry
-from redis.backoff import ConstantBackoff, NoBackoff
+from redis.backoff import ConstantBackoff
 from redis.retry import Retry
 
 from core.workspace import Workspace
+from worker.errors import QuotaExceeded, UploadQuotaExceeded, WorkspaceGone, WorkspaceInUse
 from worker.states import FINAL, STATES
 
 P = "crd:"
@@ -80,43 +79,13 @@ def _j(v: Any) -> str:
     return json.dumps(v, allow_nan=False)
 
 
-def _decode_events(raw: Any) -> list[tuple[str, str, dict[str, Any]]]:
+def decode_events(raw: Any) -> list[tuple[str, str, dict[str, Any]]]:
+    """(event id, kind, data) of the entries a read of a job's event stream returned."""
     out = []
     for eid, fields in raw:
         f = {k.decode(): v.decode() for k, v in fields.items()}
         out.append((eid.decode(), f["event"], json.loads(f["data"])))
     return out
-
-
-class QuotaExceeded(Exception):
-    """The owner already has as many queued or running jobs as allowed."""
-
-    def __init__(self, active: int, limit: int):
-        super().__init__(
-            f"{active} of your jobs are queued or running and the limit is {limit}; "
-            "submit again when one has finished"
-        )
-        self.active, self.limit = active, limit
-
-
-class UploadQuotaExceeded(Exception):
-    """The owner's stored uploads are at their count or size limit."""
-
-    def __init__(self, uploads: int, used: int, size: int, max_count: int, max_bytes: int):
-        super().__init__(
-            f"your {uploads} stored uploads take {used} bytes; with this one of {size} bytes "
-            f"that is over your quota of {max_count or 'any number of'} uploads and "
-            f"{max_bytes or 'any number of'} bytes: delete one (DELETE /v1/workspaces/{{id}}) "
-            "or wait until an unused one expires"
-        )
-
-
-class WorkspaceInUse(Exception):
-    """A queued or running job holds the upload."""
-
-
-class WorkspaceGone(Exception):
-    """The job's uploaded workspace expired or was deleted before the job was created."""
 
 
 class JobStore:
@@ -583,7 +552,7 @@ class JobStore:
         else:
             got = self.r.xread({key: after}, count=count, block=block_ms)
             raw = got[0][1] if got else []
-        return _decode_events(raw)
+        return decode_events(raw)
 
     # ---------------------------------------------------------------- workers, metrics
     def heartbeat(self, name: str, ttl: float, instance: str = "", concurrency: int = 1) -> None:
@@ -619,58 +588,3 @@ class JobStore:
     def metrics(self) -> dict[str, float]:
         raw = self.r.hgetall(f"{P}metrics")
         return {k.decode(): float(v) for k, v in raw.items()}
-
-
-class StreamReader:
-    """What the API's event streams and readiness read, over redis.asyncio: a stream waiting
-    for its job's next event holds a socket, not one of the API's threads."""
-
-    def __init__(self, client: Any):
-        self.r: Any = client
-
-    @classmethod
-    def from_url(cls, url: str, timeout: float, connections: int = 100) -> StreamReader:
-        """timeout: seconds any command may take (a blocking read's own wait included);
-        connections: how many may be open at once (each waiting stream holds one)."""
-        # no retries: a stream that fails ends (its client resumes), readiness says no
-        client = redis.asyncio.Redis.from_url(
-            url, socket_timeout=timeout, socket_connect_timeout=timeout,
-            max_connections=connections, retry=redis.asyncio.retry.Retry(NoBackoff(), 0),
-        )  # fmt: skip
-        return cls(client)
-
-    async def owner(self, jid: str) -> str | None:
-        o = await self.r.hget(f"{P}job:{jid}", "owner")
-        return None if o is None else str(o.decode())
-
-    async def state(self, jid: str) -> str | None:
-        s = await self.r.hget(f"{P}job:{jid}", "state")
-        return None if s is None else str(s.decode())
-
-    async def events(
-        self, jid: str, after: str = "0-0", block_ms: int | None = None, count: int = 100
-    ) -> list[tuple[str, str, dict[str, Any]]]:
-        """As JobStore.events."""
-        key = f"{P}job:{jid}:events"
-        if block_ms is None:
-            raw = await self.r.xrange(key, min=f"({after}" if after != "0-0" else "-", count=count)
-        else:
-            got = await self.r.xread({key: after}, count=count, block=block_ms)
-            raw = got[0][1] if got else []
-        return _decode_events(raw)
-
-    async def ping(self) -> bool:
-        try:
-            return bool(await self.r.ping())
-        except redis.RedisError:
-            return False
-
-    async def workers(self) -> list[str]:
-        """The names of the workers whose heartbeat has not expired (as JobStore.workers,
-        without dropping the expired names)."""
-        names = sorted(n.decode() for n in await self.r.smembers(f"{P}workers"))
-        values = await self.r.mget([f"{P}worker:{n}" for n in names]) if names else []
-        return [n for n, v in zip(names, values, strict=True) if v is not None]
-
-    async def close(self) -> None:
-        await self.r.aclose()

@@ -23,9 +23,11 @@ from core.spec import ProblemSpec
 from core.workspace import Placement, Workspace
 from worker import jobs
 from worker.celery_app import app as celery
+from worker.errors import QuotaExceeded, WorkspaceGone
 from worker.settings import Settings
 from worker.states import FINAL
-from worker.store import JobStore, QuotaExceeded, StreamReader, WorkspaceGone
+from worker.store import JobStore
+from worker.streams import StreamReader
 
 log = logging.getLogger("crdesign.api")
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])

@@ -22,9 +22,10 @@ from api.schemas import (
 from core.problem import place_file
 from core.spec import PLACEMENT_FIELDS, PlacementSpec, WorkspaceSpec
 from core.workspace import DEFAULT_PITCH, FORMATS
+from worker.errors import UploadQuotaExceeded, WorkspaceInUse
 from worker.jobs import upload_placement
 from worker.settings import Settings
-from worker.store import JobStore, UploadQuotaExceeded, WorkspaceInUse
+from worker.store import JobStore
 
 CHUNK = 1 << 20
 

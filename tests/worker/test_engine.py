@@ -16,9 +16,10 @@ from core.problem.builtins import builtin
 from core.run import LocalEvaluator, Run, run_local
 from core.spec import ProblemSpec
 from worker import engine
+from worker.errors import QuotaExceeded, WorkspaceGone
 from worker.jobs import job_settings
 from worker.settings import Settings
-from worker.store import JobStore, P, QuotaExceeded, WorkspaceGone
+from worker.store import JobStore, P
 
 SPEC = {
     "problem": ProblemSpec.builtin("mobile_platform").model_dump(mode="json", exclude_none=True),
