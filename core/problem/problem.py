@@ -17,6 +17,7 @@ from core.reachability import (
     DEFAULT_ALPHA,
     DEFAULT_IK_BAND_LOW,
     MODES,
+    PAPER_MODE,
     Reachability,
     estimate,
 )
@@ -175,7 +176,7 @@ class Problem:
         }
         return float(cost.sum()), reached, detail
 
-    def evaluate(self, x, mode: str = "paper") -> Evaluation:
+    def evaluate(self, x, mode: str = PAPER_MODE) -> Evaluation:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {sorted(MODES)}, got {mode!r}")
         t0 = time.perf_counter()

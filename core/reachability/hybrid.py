@@ -74,8 +74,9 @@ class ModeSettings:
     next_seed_within: float = math.inf
 
 
+PAPER_MODE = "paper"  # the paper's own setting: what an evaluation runs unless told
 MODES: dict[str, ModeSettings] = {
-    "paper": ModeSettings(3_000_000, "uniform", False, 3, 40),
+    PAPER_MODE: ModeSettings(3_000_000, "uniform", False, 3, 40),
     "fast": ModeSettings(
         2**15,
         "sobol",
@@ -388,7 +389,7 @@ def estimate(
     frame0: np.ndarray,
     ws: Workspace,
     *,
-    mode: str = "paper",
+    mode: str = PAPER_MODE,
     seed: int = 0,
     alpha: float = DEFAULT_ALPHA / 100,
     ik_band_low: float = DEFAULT_IK_BAND_LOW / 100,

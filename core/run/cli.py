@@ -509,6 +509,7 @@ def add_commands(sub) -> None:
     w.set_defaults(func=cmd_workspace)
 
     from core.handoff.export import DEFAULT_FORMAT, DEFAULT_UNITS, FORMATS, HOME
+    from core.workspace import UNITS
 
     x = sub.add_parser(
         "export", help="write a run's best design as a CAD model (STEP, STL, GLB, OBJ)",
@@ -519,7 +520,7 @@ def add_commands(sub) -> None:
     x.add_argument("run_dir", help="a folder crdesign optimize (or fetch) wrote")
     x.add_argument("--format", choices=FORMATS, default=DEFAULT_FORMAT,
                    help=f"default {DEFAULT_FORMAT} (exact arcs; needs the cad extra)")  # fmt: skip
-    x.add_argument("--units", choices=["mm", "cm", "m", "in"], default=DEFAULT_UNITS,
+    x.add_argument("--units", choices=list(UNITS), default=DEFAULT_UNITS,
                    help=f"unit of the numbers written (default {DEFAULT_UNITS})")  # fmt: skip
     x.add_argument(
         "--diameter", type=float, help="tube diameter, cm (default: the shortest bend radius / 5)"

@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from core.workspace import STL_RECORD
+
 DATA_DIR = Path(__file__).resolve().parent / "data"
 
 MOBILE_PLATFORM_STL = "mobile_platform.stl"
@@ -39,9 +41,6 @@ HATCH_HALF = 8.0
 BULKHEAD_Y = (20.0, 24.0)
 BULKHEAD_HALF = 50.0
 COMPARTMENT = ((-15.0, 36.0, -12.0), (15.0, 48.0, 12.0))
-
-# Same record layout as core.workspace's reader: normal, 3 vertices (float32), attribute.
-_STL_RECORD = np.dtype([("normal", "<f4", (3,)), ("vertices", "<f4", (3, 3)), ("attr", "<u2")])
 
 
 def mobile_platform_mesh() -> trimesh.Trimesh:
@@ -143,7 +142,7 @@ def through_hatch_bulkhead() -> trimesh.Trimesh:
 def stl_bytes(mesh: trimesh.Trimesh, name: str = "") -> bytes:
     """Binary STL of mesh, byte-deterministic (fixed header, no timestamp or library tag)."""
     tri = np.asarray(mesh.vertices, dtype=np.float64)[np.asarray(mesh.faces)]
-    rec = np.zeros(len(tri), dtype=_STL_RECORD)
+    rec = np.zeros(len(tri), dtype=STL_RECORD)  # the layout core.workspace's reader reads
     rec["normal"] = np.asarray(mesh.face_normals, dtype=np.float64)
     rec["vertices"] = tri
     header = f"crdesign {name}".encode("ascii")[:80].ljust(80, b" ")
