@@ -680,6 +680,10 @@ def test_the_form_states_an_approach_direction_and_box_obstacles(
                                      "label": "post"}]  # fmt: skip
     expect(page.locator("#job-state")).to_have_text("succeeded", timeout=600_000)
     expect(page.locator("#view3d")).to_have_attribute("data-obstacles", "12")
+    # the row's x removes the obstacle from the form and the preview
+    page.click('#obstacles-table tbody tr button[title="remove this obstacle"]')
+    expect(page.locator("#obstacles-table tbody tr")).to_have_count(0)
+    expect(view).to_have_attribute("data-obstacles", "0")
 
 
 def test_a_part_in_mm_is_placed_previewed_and_run_where_it_was_shown(page: Page, tmp_path):

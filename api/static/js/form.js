@@ -206,19 +206,10 @@ export class JobForm {
       }
       tr.append(td);
     }
-    const del = document.createElement("td");
-    const btn = document.createElement("button");
-    btn.type = "button";
-    btn.className = "secondary small";
-    btn.textContent = "×";
-    btn.title = "remove this obstacle";
-    btn.addEventListener("click", () => {
-      tr.remove();
+    tr.append(removeCell(tr, "remove this obstacle", () => {
       this._renumberObstacles();
       this._schedulePreview();
-    });
-    del.append(btn);
-    tr.append(del);
+    }));
     this.obstacles.append(tr);
   }
 
@@ -278,18 +269,7 @@ export class JobForm {
       input.value = j[key] ?? (key === "mass" ? 1 : "");
       tr.append(cell("num", input, key));
     }
-    const del = document.createElement("td");
-    const btn = document.createElement("button");
-    btn.type = "button";
-    btn.className = "secondary small";
-    btn.textContent = "×";
-    btn.title = "remove this joint";
-    btn.addEventListener("click", () => {
-      tr.remove();
-      this._renumber();
-    });
-    del.append(btn);
-    tr.append(del);
+    tr.append(removeCell(tr, "remove this joint", () => this._renumber()));
     this.joints.append(tr);
   }
 
@@ -845,4 +825,20 @@ export function parseLength(text) {
   if (nums.length === 1 && !t.startsWith("[")) return nums[0];
   if (nums.length === 2) return nums;
   return null;
+}
+
+/** A table cell with a × button that removes row tr, then calls after(). */
+function removeCell(tr, title, after) {
+  const td = document.createElement("td");
+  const btn = document.createElement("button");
+  btn.type = "button";
+  btn.className = "secondary small";
+  btn.textContent = "×";
+  btn.title = title;
+  btn.addEventListener("click", () => {
+    tr.remove();
+    after();
+  });
+  td.append(btn);
+  return td;
 }
