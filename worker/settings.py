@@ -46,8 +46,9 @@ class Settings(BaseSettings):
     build_time_limit: float = Field(20.0, gt=0)
     build_memory_mb: int = Field(3072, ge=256)
     build_running_per_owner: int = Field(1, ge=1)
-    build_queue_per_owner: int = Field(4, ge=1)
-    build_queue: int = Field(16, ge=0)
+    # as many as the owner may have jobs (a script submitting its 20 jobs at once is served)
+    build_queue_per_owner: int = Field(20, ge=1)
+    build_queue: int = Field(64, ge=0)
     # /metrics and /readyz show per-owner figures and worker names only to this bearer
     # token (none: never)
     metrics_token: str | None = Field(None, min_length=16)

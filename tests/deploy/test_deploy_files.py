@@ -402,7 +402,10 @@ def test_dockerfile_installs_the_project_and_flower():
         if words[:2] == ["pip", "install"] or words[:4] == ["python", "-m", "pip", "install"]
     ]
     packages = [p for args in installs for p in args if not p.startswith("-")]
-    assert "." in packages, "the image installs the project with `pip install .`"
+    # the project itself, with the extras the service needs (the cad extra exports STEP)
+    assert any(p == "." or p.startswith(".[") for p in packages), (
+        "the image installs the project with `pip install .` (or `.[extras]`)"
+    )
     assert any(re.match(r"flower\b", p) for p in packages)
 
 
