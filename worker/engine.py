@@ -129,6 +129,20 @@ def _fail(store: JobStore, jid: str, error: str) -> None:
     )
 
 
+def _from_the_store(exc: BaseException) -> bool:
+    """Whether exc is Redis's, raised by redis-py or wrapped by the broker's client (kombu's
+    OperationalError, e.g. a full Redis refusing a message): not the job's fault, so its
+    message is delivered again instead of the job failing."""
+    from kombu.exceptions import OperationalError
+
+    seen: BaseException | None = exc
+    while seen is not None:
+        if isinstance(seen, (redis.RedisError, OperationalError)):
+            return True
+        seen = seen.__cause__ or seen.__context__
+    return False
+
+
 def _describe(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}"
 
@@ -233,6 +247,8 @@ def run_message(
         except redis.RedisError:
             raise
         except Exception as exc:
+            if _from_the_store(exc):
+                raise
             if isinstance(exc, timeouts):
                 what = f"exceeded the time limit of {settings.eval_time_limit:g} s per message"
             else:
@@ -314,6 +330,8 @@ def finalize(
     except redis.RedisError:
         raise  # not the job's fault: the watchdog finishes the generation later
     except Exception as exc:  # a bug or bad data must fail the job, not loop forever
+        if _from_the_store(exc):
+            raise
         log.exception("job %s: generation %d could not be recorded", jid, g)
         _fail(store, jid, _describe(exc))
         return True

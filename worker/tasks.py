@@ -13,6 +13,7 @@ from functools import cache
 import redis
 from celery.exceptions import SoftTimeLimitExceeded
 from celery.signals import worker_process_init, worker_ready, worker_shutdown
+from kombu.exceptions import OperationalError
 
 from worker import engine
 from worker.celery_app import app, settings
@@ -20,7 +21,7 @@ from worker.store import JobStore
 
 log = logging.getLogger("crdesign.tasks")
 RETRY = dict(
-    autoretry_for=(redis.RedisError, OSError),
+    autoretry_for=(redis.RedisError, OperationalError, OSError),
     retry_backoff=1,
     retry_backoff_max=30,
     retry_jitter=False,
@@ -104,7 +105,8 @@ def _watch() -> None:
             trusted = time.monotonic() - healthy_since >= settings.heartbeat_ttl
             for line in engine.sweep(s, DISPATCH, settings, leases=trusted):
                 log.warning("watchdog: %s", line)
-        except redis.RedisError as exc:  # Redis restarting: try again next round
+        # Redis restarting or full (the broker's client wraps its errors): next round
+        except (redis.RedisError, OperationalError) as exc:
             healthy_since = time.monotonic()
             log.warning("watchdog: %s", exc)
 

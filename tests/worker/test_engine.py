@@ -368,3 +368,48 @@ def test_messages_cover_every_index_once():
     assert [len(c) for c in parts] == [13] * 7 + [9]
     assert [i for c in parts for i in c] == list(range(100))
     assert engine.chunks([7], 0) == [[7]] and engine.chunks([], 3) == []
+
+
+class RefusingDispatch(QueueDispatch):
+    """A broker that refuses messages the way the Celery client reports a full Redis."""
+
+    def __init__(self):
+        super().__init__()
+        self.refuse = True
+
+    def send(self, messages):
+        from kombu.exceptions import OperationalError
+
+        if self.refuse:
+            try:
+                raise redis.OutOfMemoryError("command not allowed when used memory > 'maxmemory'")
+            except redis.OutOfMemoryError as exc:
+                raise OperationalError(str(exc)) from exc
+        super().send(messages)
+
+
+def test_a_broker_refusing_a_generations_messages_does_not_fail_the_job(store):
+    """A full Redis refuses the next generation's messages after the generation committed
+    (kombu wraps the error): the job stays running, the error propagates like Redis's own,
+    and the watchdog sends the messages again once their stall limit passes (the broker
+    never had them); the run is the in-process run."""
+    from kombu.exceptions import OperationalError
+
+    jid, _ = store.create_job("alice", SPEC, total=8 * 3)
+    d = QueueDispatch()
+    engine.start(store, jid, d, SETTINGS)
+    problem = builtin("mobile_platform")
+    for i in range(8):
+        rec = engine.evaluate_design(problem, 0, i, store.population(jid, 0)[i], "fast")
+        store.record_result(jid, 0, i, rec.__dict__)
+    full = RefusingDispatch()
+    with pytest.raises(OperationalError):
+        engine.finalize(store, jid, 0, full, SETTINGS)
+    job = store.job(jid)
+    assert (job["state"], job["generation"]) == ("running", 1)
+    full.refuse = False
+    assert engine.sweep(store, full, SETTINGS) == []  # within the stall limit
+    engine.sweep(store, full, Settings(stall_floor=0.0, stall_factor=1e-6))
+    assert full.queue, "the watchdog sends the committed generation's messages again"
+    drain(store, full, random.Random(1))
+    assert_equals_in_process(store, jid)
