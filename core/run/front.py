@@ -72,15 +72,15 @@ def _values(problem: Problem, names: list[str], rec: EvalRecord) -> dict[str, fl
 
 
 def non_dominated(F: np.ndarray) -> np.ndarray:
-    """(k,) indices of the rows of F (n, m), all minimised, that no other row dominates;
-    of identical rows the first is kept."""
-    keep: list[int] = []
-    for i in range(len(F)):
-        dominated = np.any(np.all(F <= F[i], axis=1) & np.any(F < F[i], axis=1))
-        duplicate = any(np.array_equal(F[j], F[i]) for j in keep)
-        if not dominated and not duplicate:
-            keep.append(i)
-    return np.array(keep, dtype=int)
+    """(k,) indices of the rows of F (n, m), all minimised, that no other row dominates
+    (pymoo's non-dominated sorting); of identical rows the first is kept."""
+    from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
+
+    if len(F) == 0:
+        return np.zeros(0, dtype=int)
+    first = NonDominatedSorting().do(F, only_non_dominated_front=True)
+    _, unique = np.unique(F[np.sort(first)], axis=0, return_index=True)
+    return np.sort(np.sort(first)[unique])
 
 
 def hypervolume(F: np.ndarray, ref: np.ndarray) -> float:
