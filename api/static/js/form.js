@@ -194,16 +194,19 @@ export class JobForm {
     td0.append(label);
     tr.append(td0);
     for (const corner of CORNERS) {
+      // a grid inside the cell: a cell that is itself a grid leaves the table's row
       const td = document.createElement("td");
-      td.className = "vec3";
+      const xyz = document.createElement("div");
+      xyz.className = "vec3";
       for (let k = 0; k < 3; k++) {
         const input = document.createElement("input");
         input.type = "number";
         input.step = "any";
         input.dataset.part = `${corner}-${k}`;
         input.value = o.box[corner]?.[k] ?? "";
-        td.append(input);
+        xyz.append(input);
       }
+      td.append(xyz);
       tr.append(td);
     }
     tr.append(removeCell(tr, "remove this obstacle", () => {
