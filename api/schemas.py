@@ -8,7 +8,8 @@ from typing import TYPE_CHECKING, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from core.optim import ALGORITHMS, DEFAULT_ALGORITHM
-from core.run import DEFAULT_MODE, GenerationRecord
+from core.reachability import DEFAULT_MODE
+from core.run import GenerationRecord
 from core.spec import (
     Alpha,
     Epsilon,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ast
 import importlib
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -69,9 +70,11 @@ def _module_imports(name: str, path: Path) -> set[str]:
     is_package = path.name == "__init__.py"
     here = name if is_package else name.rpartition(".")[0]
     known = {n for n, _ in MODULES}
-    tree = ast.parse(path.read_text(encoding="utf-8"))
+    # a package that loads its names on first use lists them in its stub (__init__.pyi)
+    stub = path.with_suffix(".pyi")
+    source = (stub if is_package and stub.exists() else path).read_text(encoding="utf-8")
     found = set()
-    for node in ast.walk(tree):
+    for node in ast.walk(ast.parse(source)):
         if isinstance(node, ast.Import):
             targets = [a.name for a in node.names]
         elif isinstance(node, ast.ImportFrom):
@@ -111,14 +114,50 @@ def test_no_import_cycle():
 
 
 def test_every_module_imports():
-    # one fresh interpreter imports them all, as a user's program would
+    # one fresh interpreter imports them all, as a user's program would; EAGER_IMPORT makes
+    # the packages that load their names on first use (lazy_loader) resolve every name now
     code = "import importlib, sys\nfor n in sys.argv[1:]:\n    importlib.import_module(n)\n"
     names = [name for name, _ in MODULES]
     proc = subprocess.run(
         [sys.executable, "-c", code, *names], cwd=ROOT, capture_output=True, text=True,
-        timeout=300,
+        timeout=300, env={**os.environ, "EAGER_IMPORT": "1"},
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-3000:]
+
+
+# the numerical libraries the engine loads; the command line must start without them
+HEAVY = ("numpy", "scipy", "numba", "trimesh", "matplotlib", "pydantic", "httpx", "celery")
+LIGHT = ("core.optim.registry", "core.reachability.modes", "core.workspace.units",
+         "core.handoff.formats")  # fmt: skip
+
+
+def _loaded_after(code: str) -> list[str]:
+    probe = f"{code}\nimport sys\nprint(sorted(m for m in {HEAVY!r} if m in sys.modules))"
+    proc = subprocess.run(
+        [sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True, timeout=120,
+        check=True,
+    )  # fmt: skip
+    return ast.literal_eval(proc.stdout.strip().splitlines()[-1])
+
+
+def test_the_command_line_starts_without_the_engine():
+    # every command's parser is built (crdesign --help) before any engine library loads
+    assert _loaded_after("import api.cli\napi.cli.build_parser()") == []
+    for name in LIGHT:
+        assert _loaded_after(f"import {name}") == [], name
+    # and the probe does see a heavy import: the registry's classes are the engine's
+    assert "numpy" in _loaded_after("import core.optim\ncore.optim.ALGORITHMS['eda'].cls")
+
+
+def test_the_light_registry_names_the_classes_it_makes():
+    from core.optim import ALGORITHMS, EDA, GA, ScreenedCMA
+
+    assert ALGORITHMS["eda"].cls is EDA and ALGORITHMS["ga-select"].cls is GA
+    assert ALGORITHMS["cma-screen"].cls is ScreenedCMA
+    # a saved state names its class by the class's algorithm, which resume looks up here
+    assert all(ALGORITHMS[a.cls.algorithm].cls is a.cls for a in ALGORITHMS.values())
+    assert all(isinstance(a.make([0.0, 0.0], [1.0, 1.0], population=4), a.cls)
+               for a in ALGORITHMS.values() if not a.select)  # fmt: skip
 
 
 def test_the_shipped_entry_point_is_a_function():

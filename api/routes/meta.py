@@ -13,7 +13,7 @@ from api.schemas import MetaPublic, ObjectivePublic, ServiceMode, WorkspaceMetaP
 from core import workspace
 from core.optim import ALGORITHMS, DEFAULT_ALGORITHM
 from core.problem import DEFAULT_OBJECTIVE, OBJECTIVES
-from core.run import DEFAULT_MODE
+from core.reachability import DEFAULT_MODE
 from worker.states import FINAL, STATES
 
 router = APIRouter(prefix="/v1/meta", tags=["meta"])

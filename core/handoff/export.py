@@ -13,13 +13,11 @@ import numpy as np
 from core.kinematics import arc_terms, base_frame, check_lengths
 from core.workspace import UNITS, Placement
 
-FORMATS = ("step", "stl", "glb", "obj")
-DEFAULT_FORMAT = "step"
-DEFAULT_UNITS = "mm"  # what CAD programs assume for a unitless mesh
+from .formats import DEFAULT_FORMAT, DEFAULT_UNITS, FORMATS, HOME
+
 # default tube diameter as a fraction of the shortest bend radius: a tube of radius r bent
 # to radius R wrinkles its inside unless r << R, and a thinner model hides nothing
 DIAMETER_OF_R_MIN = 0.2
-HOME = "home"  # the straight pose: every kappa 0
 MESH_SIDES = 64  # polygon of a mesh tube's section
 MESH_ARC_STEP = math.radians(3.0)  # arc angle between two rings of a mesh tube
 CAD_EXTRA = "cad"  # pyproject's optional extra that brings the STEP kernel

@@ -8,16 +8,12 @@ from typing import Any, ClassVar, TypedDict
 
 import numpy as np
 
+from .registry import ALGORITHMS, DEFAULT_POPULATION, MIN_POPULATION
+
 # a vectorised objective, (k, n) designs -> (k,) values, used only by select generation
 Objective = Callable[[np.ndarray], np.ndarray]
 
 STATE_VERSION = 1
-MIN_POPULATION = 2  # the feasibility ranks and the EDA's variance need two designs
-DEFAULT_POPULATION = 100
-
-# name -> class, filled by Optimizer.__init_subclass__ so from_state can dispatch on the base
-_REGISTRY: dict[str, type[Optimizer]] = {}
-
 
 def penalty_fitness(
     objective: np.ndarray | float,
@@ -175,11 +171,6 @@ class Optimizer:
 
     algorithm: ClassVar[str] = ""
     name: str
-
-    def __init_subclass__(cls, **kwargs: Any) -> None:
-        super().__init_subclass__(**kwargs)
-        if cls.algorithm:
-            _REGISTRY[cls.algorithm] = cls
 
     def __init__(
         self,
@@ -375,9 +366,10 @@ class Optimizer:
         algorithm = state["algorithm"]
         klass: type[Optimizer]
         if cls is Optimizer:
-            if algorithm not in _REGISTRY:
+            # a class's algorithm is the registry name of its plain form (select aside)
+            if algorithm not in ALGORITHMS or ALGORITHMS[algorithm].cls.algorithm != algorithm:
                 raise ValueError(f"unknown algorithm {algorithm!r}")
-            klass = _REGISTRY[algorithm]
+            klass = ALGORITHMS[algorithm].cls
         elif algorithm != cls.algorithm:
             raise ValueError(f"state is for {algorithm!r}, not {cls.algorithm!r}")
         else:

@@ -1,35 +1,7 @@
-"""Reachability of a design's workspace: the hybrid sampled-FK-plus-IK estimate (hybrid) and
-the same estimate under task constraints (constrained)."""
+"""Reachability of a design's workspace: the hybrid sampled-FK-plus-IK estimate (hybrid), the
+same estimate under task constraints (constrained) and the modes and defaults (modes). Names
+load on first use (the stub __init__.pyi lists them), so reading the modes loads no kernel."""
 
-from .constrained import ConstrainedTask, keep_constraints
-from .hybrid import (
-    DEFAULT_ALPHA,
-    DEFAULT_IK_BAND_LOW,
-    MARGIN,
-    MODES,
-    PAPER_MODE,
-    PLAIN,
-    PositionTask,
-    Reachability,
-    estimate,
-    fk_hits,
-    in_target,
-    replay_certificates,
-)
+import lazy_loader as _lazy
 
-__all__ = [
-    "DEFAULT_ALPHA",
-    "DEFAULT_IK_BAND_LOW",
-    "MARGIN",
-    "MODES",
-    "PAPER_MODE",
-    "PLAIN",
-    "ConstrainedTask",
-    "PositionTask",
-    "Reachability",
-    "estimate",
-    "fk_hits",
-    "in_target",
-    "keep_constraints",
-    "replay_certificates",
-]
+__getattr__, __dir__, __all__ = _lazy.attach_stub(__name__, __file__)

@@ -43,59 +43,12 @@ from core.kinematics import (
 )
 from core.workspace import GRID_MARGIN
 
+from .modes import DEFAULT_ALPHA, DEFAULT_IK_BAND_LOW, MODES, PAPER_MODE, ModeSettings
+
 if TYPE_CHECKING:
     from core.workspace import Workspace
 
 
-@dataclass(frozen=True)
-class ModeSettings:
-    """How one reachability mode spends its time."""
-
-    n_samples: int
-    sampler: str
-    ik_every_miss: bool
-    ik_seeds: int
-    ik_max_iter: int
-    # a second IK pass with the next-nearest seeds for targets the first pass missed, on
-    # designs whose reachability after the first pass is at least alpha - retry_band
-    ik_retry_seeds: int = 0
-    retry_band: float = 1.0
-    cached: bool = True
-    # IK on a seeded sample of the misses, stopped once its failures certify the design lies
-    # below alpha - retry_band (then the count is extrapolated and flagged ``estimated``)
-    estimate_far: bool = False
-    ik_give_up: float = 0.7  # see ik.position_ik; the reference runs every seed's budget
-    # the retry pass tries only targets the first pass brought within this many half-widths
-    # of the target (half the cube's edge, or eps for points) of its centre: farther misses
-    # are practically never rescued by more seeds
-    retry_within: float = math.inf
-    # within one pass, a target tries its next seed only while its best tip so far lies
-    # within this many half-widths of the target
-    next_seed_within: float = math.inf
-
-
-PAPER_MODE = "paper"  # the paper's own setting: what an evaluation runs unless told
-MODES: dict[str, ModeSettings] = {
-    PAPER_MODE: ModeSettings(3_000_000, "uniform", False, 3, 40),
-    "fast": ModeSettings(
-        2**15,
-        "sobol",
-        True,
-        3,
-        40,
-        ik_retry_seeds=9,
-        retry_band=0.10,
-        estimate_far=True,
-        retry_within=2.0,
-        next_seed_within=6.0,
-    ),
-    "reference": ModeSettings(
-        30_000_000, "uniform", True, 12, 80, ik_retry_seeds=20, cached=False, ik_give_up=0.0
-    ),
-}
-
-DEFAULT_ALPHA = 95.0  # percent: the required reachability when a problem gives none
-DEFAULT_IK_BAND_LOW = 90.0  # percent: IK runs when the FK estimate is in [this, alpha)
 MARGIN = GRID_MARGIN  # padding cells around the workspace grid where tips are kept as IK seeds
 POOL = 512  # the first samples are always IK seed candidates, for targets far from any tip
 MAX_GRID_CELLS = 2**25  # a voxel grid (padded) the FK pass bins into: 400 MB of tables

@@ -13,8 +13,10 @@ from __future__ import annotations
 import os
 import platform
 import resource
+import subprocess
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -192,7 +194,7 @@ def constraint_figures(progress: bool, repeats: int, eval_fast_s: float) -> dict
 
 def run_figures(
     progress: bool,
-    problem: str = "mobile_platform",
+    problem: str | Problem = "mobile_platform",
     key: str = "fast",
     best: str = "best_total_cm",
     algorithm: str = DEFAULT_ALGORITHM,
@@ -209,7 +211,8 @@ def run_figures(
     from core.run.report import best_evaluation
     from core.run.runner import LocalEvaluator, Run, Settings, run_local, warm_up
 
-    p = builtin(problem)
+    p = builtin(problem) if isinstance(problem, str) else problem
+    name = p.name
     warm_up()
     settings = Settings(algorithm=algorithm, population=population, generations=generations,
                         seed=0, mode="fast")  # fmt: skip
@@ -218,7 +221,7 @@ def run_figures(
     kids0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     with LocalEvaluator(p, mode="fast", workers=workers) as ev:
-        run_local(run, ev, lambda r: _log(progress, f"{problem} generation {r.generation}"))
+        run_local(run, ev, lambda r: _log(progress, f"{name} generation {r.generation}"))
     wall = time.perf_counter() - t0
     kids = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = time.process_time() - cpu0 + (kids.ru_utime - kids0.ru_utime)
@@ -228,7 +231,7 @@ def run_figures(
     # only an evaluation below alpha - retry_band can be estimated
     cut = p.alpha / 100.0 - MODES["fast"].retry_band
     low = sum(r.reachability < cut for r in run.evaluations)
-    _log(progress, f"{problem} run: {wall:.1f} s wall, {cpu:.1f} s CPU, {n} evaluations")
+    _log(progress, f"{name} run: {wall:.1f} s wall, {cpu:.1f} s CPU, {n} evaluations")
     return {
         f"run_{key}_s": wall,
         f"run_{key}_cpu_s": cpu,
@@ -238,6 +241,80 @@ def run_figures(
         f"run_{key}_below_band_share": low / max(1, n),
         f"run_{key}_{best}": float("nan") if found is None else found.objective,
         f"run_{key}_best_exact": None if found is None else not found.estimated,
+    }
+
+
+FINE_PITCH = 1.5  # cm: mobile_platform's workspace at half its pitch, 8x the targets
+SCALE_JOINTS = 6  # the mobile platform reached by 6 joints (mobile_platform_joints' joint)
+
+
+def fine_pitch_problem(pitch: float = FINE_PITCH) -> Problem:
+    """mobile_platform with its workspace voxelised at pitch (cm) instead of 3."""
+    from core.spec import ProblemSpec
+
+    data = ProblemSpec.builtin("mobile_platform").model_dump(mode="json", exclude_none=True)
+    data["workspace"]["pitch"] = pitch
+    data["name"] = f"mobile_platform-pitch{pitch:g}"
+    return ProblemSpec.model_validate(data).to_problem()
+
+
+def joints_problem(n: int = SCALE_JOINTS) -> Problem:
+    """The n-joint robot of the built-in mobile_platform_joints (its joint, its top)."""
+    from core.spec.counts import BUILTINS, expand
+    from core.spec.load import read_problem_file
+
+    data = read_problem_file(BUILTINS["mobile_platform_joints"])
+    data["robot"]["joints"]["count"] = [n, n]
+    return expand(data)[n].to_problem()
+
+
+def scale_figures(progress: bool, repeats: int, eval_fast_s: float, runs: bool) -> dict[str, Any]:
+    """What grows with what: one fast evaluation of mobile_platform's default design at the
+    fine pitch (eval_fast_fine_pitch_s and its ratio to eval_fast_s, with both target
+    counts), and of the 6-joint robot's mid-bounds design (eval_fast_6joint_s); with runs,
+    the default run of the 6-joint problem too (run_fast_6joint_*)."""
+    fine = fine_pitch_problem()
+    x0 = np.asarray(fine.default_design, dtype=float)
+    fine.evaluate(x0, mode="fast")  # caches the problem's samples and grids
+    t_fine = _best_time(lambda: fine.evaluate(x0, mode="fast"), repeats)
+    six = joints_problem()
+    lo, hi = (np.asarray(b, dtype=float) for b in six.robot.bounds)
+    mid = (lo + hi) / 2.0
+    six.evaluate(mid, mode="fast")
+    out: dict[str, Any] = {
+        "n_targets_fine_pitch": fine.workspace.n_targets,
+        "eval_fast_fine_pitch_s": t_fine,
+        "eval_fast_fine_pitch_ratio": t_fine / eval_fast_s,
+        "eval_fast_6joint_s": _best_time(lambda: six.evaluate(mid, mode="fast"), repeats),
+    }
+    ratio, n_fine, t_six = (out[k] for k in ("eval_fast_fine_pitch_ratio", "n_targets_fine_pitch",
+                                             "eval_fast_6joint_s"))  # fmt: skip
+    _log(progress, f"scale: fine pitch {t_fine:.4f} s ({ratio:.2f}x, {n_fine} targets), "
+         f"6 joints {t_six:.4f} s")  # fmt: skip
+    if runs:
+        out.update(run_figures(progress, six, "fast_6joint", "best_total_cm"))
+    return out
+
+
+def cli_figures(repeats: int = 5) -> dict[str, Any]:
+    """Start-up of the shipped command: the median wall seconds of ``crdesign --help`` in a
+    fresh process (cli_start_s: the parser of every command is built, no engine library is
+    loaded) and of a bare ``python -c pass`` beside it (python_start_s), which no code of
+    ours can make faster."""
+    script = Path(sys.executable).with_name("crdesign")
+    command = [str(script)] if script.exists() else [sys.executable, "-m", "api.cli"]
+
+    def median_wall(argv: list[str]) -> float:
+        walls = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            subprocess.run(argv, check=True, capture_output=True, timeout=120)
+            walls.append(time.perf_counter() - t0)
+        return float(np.median(walls))
+
+    return {
+        "cli_start_s": median_wall([*command, "--help"]),
+        "python_start_s": median_wall([sys.executable, "-c", "pass"]),
     }
 
 
@@ -258,6 +335,8 @@ def run(quick: bool = False, progress: bool = True) -> dict[str, Any]:
         "quick": quick,
     }
     repeats = 3 if quick else 7
+    res.update(cli_figures())
+    _log(progress, f"cli start {res['cli_start_s']:.3f} s (python {res['python_start_s']:.3f} s)")
     res["fk_configs_per_s"] = fk_rate(1_000_000 if quick else 3_000_000, repeats)
     _log(progress, f"fk {res['fk_configs_per_s'] / 1e6:.1f} M configs/s")
 
@@ -300,6 +379,7 @@ def run(quick: bool = False, progress: bool = True) -> dict[str, Any]:
         modes={k: vars(v) for k, v in MODES.items()},
     )
     res.update(constraint_figures(progress, repeats, res["eval_fast_s"]))
+    res.update(scale_figures(progress, repeats, res["eval_fast_s"], runs=not quick))
     res.update(torque_figures(progress))
     if not quick:
         res.update(run_figures(progress))  # mobile_platform, 100 x 20

@@ -7,8 +7,6 @@ import argparse
 import json
 import sys
 
-import numpy as np
-
 
 def _problem(arg: str):
     """A built-in problem by name, or a problem spec file (YAML or JSON)."""
@@ -284,6 +282,8 @@ def _print_infeasible(out) -> None:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from core.problem import objective_kind
 
     try:
@@ -408,9 +408,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def add_run_options(o: argparse.ArgumentParser) -> None:
     """The run settings shared by optimize and submit."""
-    from core.optim import ALGORITHMS, DEFAULT_ALGORITHM, DEFAULT_POPULATION
-    from core.reachability import MODES
-    from core.run.runner import DEFAULT_GENERATIONS, DEFAULT_MODE
+    from core.optim import ALGORITHMS, DEFAULT_ALGORITHM, DEFAULT_GENERATIONS, DEFAULT_POPULATION
+    from core.reachability import DEFAULT_MODE, MODES
 
     o.add_argument("--algorithm", choices=list(ALGORITHMS), help=f"default {DEFAULT_ALGORITHM}")
     o.add_argument(
@@ -430,11 +429,9 @@ def add_run_options(o: argparse.ArgumentParser) -> None:
 
 def add_commands(sub) -> None:
     """The in-process commands (the service adds its own next to them)."""
-    from core.optim import ALGORITHMS
-    from core.reachability import MODES
+    from core.optim import ALGORITHMS, STUDY_ALGORITHMS
+    from core.reachability import DEFAULT_MODE, MODES
     from core.run.cli_workspace import cmd_workspace
-    from core.run.runner import DEFAULT_MODE
-    from core.run.study import STUDY_ALGORITHMS
 
     o = sub.add_parser("optimize", help="optimise a design in-process and write a report")
     o.add_argument("problem", help="built-in problem name or problem spec file (YAML/JSON)")
@@ -508,8 +505,8 @@ def add_commands(sub) -> None:
     w.add_argument("--json", action="store_true", help="print the summary as JSON")
     w.set_defaults(func=cmd_workspace)
 
-    from core.handoff.export import DEFAULT_FORMAT, DEFAULT_UNITS, FORMATS, HOME
-    from core.workspace import UNITS
+    from core.handoff.formats import DEFAULT_FORMAT, DEFAULT_UNITS, FORMATS, HOME
+    from core.workspace.units import UNITS
 
     x = sub.add_parser(
         "export", help="write a run's best design as a CAD model (STEP, STL, GLB, OBJ)",

@@ -25,6 +25,7 @@ import numpy as np
 from core.optim import (
     ALGORITHMS,
     DEFAULT_ALGORITHM,
+    DEFAULT_GENERATIONS,
     DEFAULT_POPULATION,
     MIN_POPULATION,
     best_feasible_index,
@@ -32,13 +33,10 @@ from core.optim import (
 from core.optim import make as make_optimizer
 from core.optim.base import Optimizer
 from core.problem import OBJECTIVES, Problem, objective_kind
-from core.reachability import MODES
+from core.reachability import DEFAULT_MODE, MODES
 
 if TYPE_CHECKING:
     from core.spec import ProblemSpec
-
-DEFAULT_GENERATIONS = 20
-DEFAULT_MODE = "fast"
 
 
 @dataclass

@@ -27,13 +27,9 @@ from scipy import stats
 
 from core.optim import ALGORITHMS, DEFAULT_ALGORITHM, best_feasible_index
 from core.problem import Problem, objective_kind
+from core.reachability import DEFAULT_MODE
 from core.run.report import plot_convergence
-from core.run.runner import DEFAULT_MODE, LocalEvaluator, Run, Settings, run_local
-
-# what `crdesign study` compares by default: the default, the paper's two and the peers
-STUDY_ALGORITHMS = tuple(
-    dict.fromkeys([DEFAULT_ALGORITHM, "eda", "ga", *(a for a in ALGORITHMS if ALGORITHMS[a].peer)])
-)
+from core.run.runner import LocalEvaluator, Run, Settings, run_local
 
 _PROBLEM: Problem | None = None
 

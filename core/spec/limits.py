@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Annotated, Any, Literal, TypeVar
+from typing import Annotated, Any, TypeVar
 
 import numpy as np
 from pydantic import (
@@ -82,7 +82,6 @@ Generations = Annotated[int, Field(strict=True, ge=1, le=MAX_GENERATIONS)]
 Seed = Annotated[int, Field(strict=True, ge=0, le=MAX_SEED)]
 Position = tuple[Coord, Coord, Coord]
 Gravity = tuple[Accel, Accel, Accel]
-Units = Literal["mm", "cm", "m", "in"]
 Scale = Annotated[float, _number(MIN_SCALE, MAX_SCALE)]
 Angle = Annotated[float, _number(-MAX_EULER_ANGLE, MAX_EULER_ANGLE)]
 Cosine = Annotated[float, _number(-1.0 - ROTATION_TOL, 1.0 + ROTATION_TOL)]

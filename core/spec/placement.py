@@ -21,10 +21,11 @@ from core.workspace import (
     ROTATION_TOL,
     UNITS,
     Placement,
+    Units,
     euler_xyz,
 )
 
-from .limits import Direction, MaxAngle, Position, Rotation, Scale, SpecModel, Units, as_vec3
+from .limits import Direction, MaxAngle, Position, Rotation, Scale, SpecModel, as_vec3
 
 PLACEMENT_FIELDS = ("units", "scale", "rotation", "translation")
 """The fields of a placement block, in the order they apply."""

@@ -18,72 +18,11 @@ Two units that every part read from a file uses alike (a workspace, an obstacle)
   (or takes a point file's points) into a :class:`Workspace`.
 
 Every bad input raises ValueError with a message that names the problem and what to change.
+
+Names load on first use (the stub __init__.pyi lists them), so reading the units loads no
+mesh library.
 """
 
-from .formats import Geometry, detect_format, load_mesh, read_file
-from .inside import inside_grid
-from .limits import (
-    DEFAULT_PITCH,
-    DEFAULT_UNITS,
-    FORMATS,
-    GRID_MARGIN,
-    MAX_CELLS,
-    MAX_COORD,
-    MAX_EULER_ANGLE,
-    MAX_PITCH,
-    MAX_POINTS,
-    MAX_SCALE,
-    MAX_VOXELS,
-    MIN_PITCH,
-    MIN_SCALE,
-    ROTATION_TOL,
-    STEP_UNITS,
-    STL_RECORD,
-    SUFFIXES,
-    UNITS,
-    check_coords,
-    column_tests,
-    grid_cells,
-)
-from .model import Workspace, from_file, from_geometry, from_mesh, from_points, from_stl
-from .placement import Placement, euler_xyz, units_hint
-from .stl import parse_stl
+import lazy_loader as _lazy
 
-__all__ = [
-    "DEFAULT_PITCH",
-    "DEFAULT_UNITS",
-    "FORMATS",
-    "GRID_MARGIN",
-    "MAX_CELLS",
-    "MAX_COORD",
-    "MAX_EULER_ANGLE",
-    "MAX_PITCH",
-    "MAX_POINTS",
-    "MAX_SCALE",
-    "MAX_VOXELS",
-    "MIN_PITCH",
-    "MIN_SCALE",
-    "ROTATION_TOL",
-    "STEP_UNITS",
-    "STL_RECORD",
-    "SUFFIXES",
-    "UNITS",
-    "Geometry",
-    "Placement",
-    "Workspace",
-    "check_coords",
-    "column_tests",
-    "detect_format",
-    "euler_xyz",
-    "from_file",
-    "from_geometry",
-    "from_mesh",
-    "from_points",
-    "from_stl",
-    "grid_cells",
-    "inside_grid",
-    "load_mesh",
-    "parse_stl",
-    "read_file",
-    "units_hint",
-]
+__getattr__, __dir__, __all__ = _lazy.attach_stub(__name__, __file__)

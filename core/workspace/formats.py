@@ -14,9 +14,10 @@ import numpy as np
 import trimesh
 
 from .inside import closed_volume
-from .limits import DEFAULT_UNITS, FORMATS, MAX_POINTS, STEP_UNITS, SUFFIXES, check_coords
+from .limits import FORMATS, MAX_POINTS, STEP_UNITS, SUFFIXES, check_coords
 from .placement import Placement
 from .stl import parse_stl
+from .units import DEFAULT_UNITS
 
 
 @dataclass(frozen=True, eq=False)

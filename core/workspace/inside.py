@@ -12,8 +12,9 @@ from numba import njit
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from .limits import DEFAULT_UNITS, MAX_SNAP_EXP, MAX_SNAPPED, check_coords
+from .limits import MAX_SNAP_EXP, MAX_SNAPPED, check_coords
 from .placement import units_hint
+from .units import DEFAULT_UNITS
 
 
 def closed_volume(

@@ -22,9 +22,6 @@ GRID_MARGIN = 3  # core.reachability pads the grid by these cells (its MARGIN)
 # their xy bounding boxes cover): about half a second of work on one core.
 MAX_COLUMN_TESTS = 50_000_000
 
-# Placement (docs/METHOD.md, Workspaces and voxelisation): cm per unit of a file's numbers.
-UNITS = {"mm": 0.1, "cm": 1.0, "m": 100.0, "in": 2.54}
-DEFAULT_UNITS = "cm"
 MIN_SCALE, MAX_SCALE = 1e-6, 1e6  # the extra factor after the units
 MAX_EULER_ANGLE = 360.0  # degrees, |Euler angle|
 ROTATION_TOL = 1e-6  # max |R^T R - I| of a rotation matrix (6 printed digits pass)

@@ -15,13 +15,11 @@ from .formats import Geometry, read_file
 from .inside import body_count, closed_volume, inside_grid
 from .limits import (
     DEFAULT_PITCH,
-    DEFAULT_UNITS,
     MAX_CELLS,
     MAX_COLUMN_TESTS,
     MAX_POINTS,
     MAX_VOXELS,
     MIN_EXTENT,
-    UNITS,
     check_cells,
     check_coords,
     check_pitch,
@@ -29,6 +27,7 @@ from .limits import (
     grid_shape,
 )
 from .placement import Placement, unit_readings, units_hint
+from .units import DEFAULT_UNITS, UNITS
 
 
 @dataclass(frozen=True, eq=False)

@@ -11,7 +11,6 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .limits import (
-    DEFAULT_UNITS,
     FORMATS,
     IDENTITY,
     MAX_COORD,
@@ -21,8 +20,8 @@ from .limits import (
     MIN_EXTENT,
     MIN_SCALE,
     ROTATION_TOL,
-    UNITS,
 )
+from .units import DEFAULT_UNITS, UNITS
 
 Matrix3 = tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]
 

@@ -61,3 +61,23 @@ def test_run_figures_time_a_whole_pooled_run(problem, key, best, algorithm):
     assert f[f"run_{key}_cpu_ms_per_eval"] == pytest.approx(1000 * f[f"run_{key}_cpu_s"] / 12)
     assert 0.0 <= f[f"run_{key}_below_band_share"] <= 1.0
     assert f[f"run_{key}_best_exact"] in (True, None)
+
+
+def test_cli_figures_time_the_shipped_command_and_a_bare_interpreter():
+    from core.run.bench import cli_figures
+
+    f = cli_figures(repeats=1)  # check=True inside: a failing `crdesign --help` raises
+    assert set(f) == {"cli_start_s", "python_start_s"}
+    assert 0 < f["python_start_s"] and 0 < f["cli_start_s"] < 60
+
+
+def test_the_scale_problems_are_the_mobile_platform_finer_and_with_more_joints():
+    from core.run.bench import fine_pitch_problem, joints_problem
+
+    base = builtin("mobile_platform")
+    fine = fine_pitch_problem(1.5)
+    assert fine.workspace.pitch == 1.5
+    assert 7.0 < fine.workspace.n_targets / base.workspace.n_targets < 9.0  # half the edge
+    six = joints_problem(6)
+    assert len(six.robot.lengths) == 6 and six.workspace.n_targets == base.workspace.n_targets
+    assert six.robot.r_min == (8.3,) * 6 and len(six.robot.free) == 13  # base+spine each, 1 top

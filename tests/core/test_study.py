@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from core.optim import DEFAULT_ALGORITHM
+from core.optim import DEFAULT_ALGORITHM, STUDY_ALGORITHMS
 from core.problem.builtins import builtin
-from core.run.study import STUDY_ALGORITHMS, fingerprint, study
+from core.run.study import fingerprint, study
 
 ALGS = ["eda", DEFAULT_ALGORITHM, "pymoo-de"]
 

@@ -1,0 +1,16 @@
+from .constrained import ConstrainedTask as ConstrainedTask
+from .constrained import keep_constraints as keep_constraints
+from .hybrid import MARGIN as MARGIN
+from .hybrid import PLAIN as PLAIN
+from .hybrid import PositionTask as PositionTask
+from .hybrid import Reachability as Reachability
+from .hybrid import estimate as estimate
+from .hybrid import fk_hits as fk_hits
+from .hybrid import in_target as in_target
+from .hybrid import replay_certificates as replay_certificates
+from .modes import DEFAULT_ALPHA as DEFAULT_ALPHA
+from .modes import DEFAULT_IK_BAND_LOW as DEFAULT_IK_BAND_LOW
+from .modes import DEFAULT_MODE as DEFAULT_MODE
+from .modes import MODES as MODES
+from .modes import PAPER_MODE as PAPER_MODE
+from .modes import ModeSettings as ModeSettings

@@ -1,0 +1,14 @@
+from .report import best_evaluation as best_evaluation
+from .report import plot_convergence as plot_convergence
+from .report import plot_workspace as plot_workspace
+from .report import result_dict as result_dict
+from .report import write_report as write_report
+from .report import write_report_files as write_report_files
+from .runner import EvalRecord as EvalRecord
+from .runner import GenerationRecord as GenerationRecord
+from .runner import LocalEvaluator as LocalEvaluator
+from .runner import Run as Run
+from .runner import Settings as Settings
+from .runner import evaluate_design as evaluate_design
+from .runner import run_local as run_local
+from .runner import warm_up as warm_up
