@@ -15,6 +15,7 @@ Objective = Callable[[np.ndarray], np.ndarray]
 
 STATE_VERSION = 1
 
+
 def penalty_fitness(
     objective: np.ndarray | float,
     reachability_fraction: np.ndarray | float,
