@@ -1,5 +1,7 @@
 # Settings shared by the API and the workers (the service reads one settings object in every
-# process). Tokens are in the Secret crdesign-tokens: see examples/secret.yaml.
+# process). Secrets are apart: the API tokens in crdesign-tokens and the Redis password in
+# crdesign-redis (see examples/secret.yaml); the Redis URL, which carries that password, is
+# composed in api.yaml and worker.yaml from the Secret.
 apiVersion: v1
 kind: ConfigMap
 metadata:
@@ -7,7 +9,6 @@ metadata:
   labels:
     app.kubernetes.io/part-of: crdesign
 data:
-  CRDESIGN_REDIS_URL: redis://redis:6379/0
   # production refuses placeholder tokens (those starting with "change-me")
   CRDESIGN_ENVIRONMENT: production
   # The workers' terminationGracePeriodSeconds (worker.yaml) must stay above this.

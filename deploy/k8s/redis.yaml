@@ -1,5 +1,8 @@
 # Redis: Celery broker, job state and event streams. One instance on a persistent volume with
-# AOF, so jobs and queued tasks survive a restart; noeviction because results never expire.
+# AOF, so jobs and queued tasks survive a restart; noeviction because results never expire
+# before their retention time: when full it refuses writes ("OOM command not allowed", the
+# API answers 503) instead of being killed at its pod limit. A password (requirepass) from
+# the Secret crdesign-redis.
 apiVersion: v1
 kind: PersistentVolumeClaim
 metadata:
@@ -35,28 +38,75 @@ spec:
         app.kubernetes.io/name: redis
         app.kubernetes.io/part-of: crdesign
     spec:
+      # the Pod Security "restricted" profile; 999 is the image's redis user, and the volume
+      # is made writable for its group
+      securityContext:
+        runAsNonRoot: true
+        runAsUser: 999
+        runAsGroup: 999
+        fsGroup: 999
+        seccompProfile:
+          type: RuntimeDefault
+      automountServiceAccountToken: false
       containers:
         - name: redis
-          image: redis:7
-          command: ["redis-server", "--appendonly", "yes", "--maxmemory-policy", "noeviction"]
+          # a pinned patch release (7.2.11 fixes the Lua CVEs of 2025); bump it deliberately
+          image: redis:7.2.11
+          # maxmemory 1gb under the 2Gi limit: the rest is for allocator fragmentation,
+          # client buffers and the AOF rewrite's forked child (copy-on-write)
+          command:
+            - redis-server
+            - --appendonly
+            - "yes"
+            - --maxmemory
+            - 1gb
+            - --maxmemory-policy
+            - noeviction
+            - --requirepass
+            - $(REDIS_PASSWORD)
           ports:
             - name: redis
               containerPort: 6379
+          env:
+            - name: REDIS_PASSWORD
+              valueFrom:
+                secretKeyRef:
+                  name: crdesign-redis
+                  key: password
+            # redis-cli (the probes) authenticates with this
+            - name: REDISCLI_AUTH
+              valueFrom:
+                secretKeyRef:
+                  name: crdesign-redis
+                  key: password
+          # PONG only: NOAUTH (a wrong or missing password) and LOADING (reading the AOF)
+          # fail, where redis-cli alone would exit 0 on an error reply
           readinessProbe:
             exec:
-              command: ["redis-cli", "ping"]
+              command: ["sh", "-c", "redis-cli -h 127.0.0.1 ping | grep -qx PONG"]
             periodSeconds: 5
+            timeoutSeconds: 3
           livenessProbe:
             exec:
-              command: ["redis-cli", "ping"]
+              command: ["sh", "-c", "redis-cli -h 127.0.0.1 ping | grep -qx PONG"]
+            # a large AOF takes a while to load after a restart
             initialDelaySeconds: 30
             periodSeconds: 10
+            timeoutSeconds: 3
+            failureThreshold: 6
           resources:
             requests:
               cpu: 250m
-              memory: 512Mi
+              memory: 1280Mi
             limits:
+              # one serving thread and the AOF rewrite's child
+              cpu: "2"
               memory: 2Gi
+          securityContext:
+            allowPrivilegeEscalation: false
+            readOnlyRootFilesystem: true
+            capabilities:
+              drop: ["ALL"]
           volumeMounts:
             - name: data
               mountPath: /data

@@ -1,5 +1,5 @@
-# Celery workers: one evaluation process per pod; scale with
-#   kubectl scale deployment/crdesign-worker --replicas=N
+# Celery workers: one evaluation process per pod, scaled by the HorizontalPodAutoscaler below
+# (CPU; the Deployment sets no replicas so that `kubectl apply` does not undo its scaling).
 # Stateless: acks_late and the watchdog make a lost pod cost only a re-run evaluation.
 apiVersion: apps/v1
 kind: Deployment
@@ -9,7 +9,6 @@ metadata:
     app.kubernetes.io/name: crdesign-worker
     app.kubernetes.io/part-of: crdesign
 spec:
-  replicas: 4
   selector:
     matchLabels:
       app.kubernetes.io/name: crdesign-worker
@@ -22,14 +21,42 @@ spec:
       # Above CRDESIGN_EVAL_TIME_LIMIT (300 s): on SIGTERM Celery's warm shutdown lets the
       # running evaluation finish before the pod is killed.
       terminationGracePeriodSeconds: 330
+      # the Pod Security "restricted" profile; the image's user is numeric (10001)
       securityContext:
         runAsNonRoot: true
         runAsUser: 10001
         runAsGroup: 10001
+        seccompProfile:
+          type: RuntimeDefault
+      automountServiceAccountToken: false
+      initContainers:
+        # The root filesystem is read-only and /tmp an empty volume: copy into it the numba
+        # kernels the image compiled at build time (else every pod compiles them again).
+        - name: kernels
+          image: crdesign:0.1.0
+          command:
+            - sh
+            - -c
+            - if [ -d /tmp/numba-cache ]; then cp -R /tmp/numba-cache /scratch/; fi
+          resources:
+            requests:
+              cpu: 100m
+              memory: 64Mi
+            limits:
+              cpu: 500m
+              memory: 128Mi
+          securityContext:
+            allowPrivilegeEscalation: false
+            readOnlyRootFilesystem: true
+            capabilities:
+              drop: ["ALL"]
+          volumeMounts:
+            - name: tmp
+              mountPath: /scratch
       containers:
         - name: worker
-          # Replace with the image built from deploy/Dockerfile and pushed to your registry.
-          image: crdesign:latest
+          # The image built from deploy/Dockerfile: the same as in api.yaml.
+          image: crdesign:0.1.0
           command: ["crdesign", "worker", "--concurrency", "1"]
           # The same settings as the API: one settings object serves every process.
           envFrom:
@@ -41,11 +68,97 @@ spec:
                 secretKeyRef:
                   name: crdesign-tokens
                   key: CRDESIGN_API_TOKENS
+            - name: REDIS_PASSWORD
+              valueFrom:
+                secretKeyRef:
+                  name: crdesign-redis
+                  key: password
+            - name: CRDESIGN_REDIS_URL
+              value: redis://:$(REDIS_PASSWORD)@redis:6379/0
+            # what the processes write goes to /tmp (the read-only root takes nothing)
+            - name: NUMBA_CACHE_DIR
+              value: /tmp/numba-cache
+            - name: MPLCONFIGDIR
+              value: /tmp/matplotlib
+          # Alive while this worker's heartbeat (renewed every second, expiring after 6 s)
+          # is in Redis; with Redis unreachable the probe passes (a restart would not help).
+          # The startup probe allows for loading or compiling the kernels first.
+          startupProbe:
+            exec:
+              command: ["python", "-m", "worker.alive"]
+            periodSeconds: 10
+            timeoutSeconds: 10
+            failureThreshold: 60
+          livenessProbe:
+            exec:
+              command: ["python", "-m", "worker.alive"]
+            periodSeconds: 20
+            timeoutSeconds: 10
+            failureThreshold: 3
           resources:
             requests:
               cpu: "1"
               memory: 1Gi
             limits:
+              # one evaluation process and the main process (heartbeat, watchdog, broker)
+              cpu: 1500m
               memory: 1536Mi
           securityContext:
             allowPrivilegeEscalation: false
+            readOnlyRootFilesystem: true
+            capabilities:
+              drop: ["ALL"]
+          volumeMounts:
+            - name: tmp
+              mountPath: /tmp
+      volumes:
+        # numba's kernel cache, matplotlib's font cache, temporary files
+        - name: tmp
+          emptyDir:
+            sizeLimit: 512Mi
+---
+# Workers scale on CPU: a busy worker uses its whole 1-CPU request, an idle one almost none.
+# Needs the cluster's metrics server. Scale-down is slow and one pod at a time: each
+# stopping worker first finishes its evaluation (the grace period above).
+apiVersion: autoscaling/v2
+kind: HorizontalPodAutoscaler
+metadata:
+  name: crdesign-worker
+  labels:
+    app.kubernetes.io/name: crdesign-worker
+    app.kubernetes.io/part-of: crdesign
+spec:
+  scaleTargetRef:
+    apiVersion: apps/v1
+    kind: Deployment
+    name: crdesign-worker
+  minReplicas: 2
+  maxReplicas: 16
+  metrics:
+    - type: Resource
+      resource:
+        name: cpu
+        target:
+          type: Utilization
+          averageUtilization: 70
+  behavior:
+    scaleDown:
+      stabilizationWindowSeconds: 300
+      policies:
+        - type: Pods
+          value: 1
+          periodSeconds: 60
+---
+# Voluntary disruptions (a node drain, a cluster upgrade) take one worker at a time.
+apiVersion: policy/v1
+kind: PodDisruptionBudget
+metadata:
+  name: crdesign-worker
+  labels:
+    app.kubernetes.io/name: crdesign-worker
+    app.kubernetes.io/part-of: crdesign
+spec:
+  maxUnavailable: 1
+  selector:
+    matchLabels:
+      app.kubernetes.io/name: crdesign-worker

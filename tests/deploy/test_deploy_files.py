@@ -2,18 +2,25 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 import re
 import shlex
 import shutil
+import socket
 import subprocess
+import sys
+import time
+import tomllib
 from pathlib import Path
 from urllib.parse import urlsplit
 
 import pytest
+import redis
 import yaml
 from compose_harness import compose_command
+from support import free_port
 
 from worker.settings import Settings
 
@@ -211,6 +218,12 @@ def test_standin_override_swaps_only_images():
 
 # ----------------------------------------------------------------------------- Kubernetes
 
+POD_KINDS = ("Deployment", "StatefulSet", "DaemonSet", "Job")
+PROJECT_VERSION = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
+# the Kubernetes releases the manifests are checked against (kubernetes-validate's schemas,
+# shipped in the package: no network), from the oldest still common in managed clusters
+K8S_VERSIONS = tuple(f"1.{minor}" for minor in range(28, 38))
+
 
 @pytest.fixture(scope="module")
 def manifests() -> list[tuple[Path, dict]]:
@@ -225,13 +238,56 @@ def find(manifests, kind: str, name: str) -> dict:
     return found[0]
 
 
+def of_kind(manifests, kind: str) -> list[dict]:
+    return [d for _, d in manifests if d["kind"] == kind]
+
+
 def container(deployment: dict) -> dict:
     (c,) = deployment["spec"]["template"]["spec"]["containers"]
     return c
 
 
+def pod_templates(manifests) -> dict[str, dict]:
+    """name -> pod template ({metadata, spec}) of every workload."""
+    return {d["metadata"]["name"]: d["spec"]["template"] for d in
+            (d for _, d in manifests if d["kind"] in POD_KINDS)}  # fmt: skip
+
+
+def all_containers(pod: dict) -> list[dict]:
+    return [*pod.get("initContainers", []), *pod["containers"], *pod.get("ephemeralContainers", [])]
+
+
 def k8s_command(c: dict) -> list[str]:
     return argv(c.get("command", [])) + argv(c.get("args", []))
+
+
+def expand(value: str, env: dict[str, str]) -> str:
+    """Kubernetes' $(VAR) expansion of an env value or a command word."""
+    return re.sub(r"\$\((\w+)\)", lambda m: env.get(m.group(1), m.group(0)), value)
+
+
+def container_env(c: dict, secrets: dict[str, dict[str, str]]) -> dict[str, str]:
+    """The environment a container gets (its ConfigMaps' and env's values, secrets from
+    `secrets`: name -> key -> value), $(VAR) references expanded in order as Kubernetes does."""
+    env: dict[str, str] = {}
+    for e in c.get("env", []):
+        ref = e.get("valueFrom", {}).get("secretKeyRef")
+        env[e["name"]] = secrets[ref["name"]][ref["key"]] if ref else expand(e["value"], env)
+    return env
+
+
+def quantity(q: str | int | float) -> float:
+    """A Kubernetes quantity ("1536Mi", "1500m", "2") as a number (bytes or cores)."""
+    units = {"m": 1e-3, "k": 1e3, "M": 1e6, "G": 1e9, "Ki": 2**10, "Mi": 2**20, "Gi": 2**30}
+    number, unit = re.fullmatch(r"(\d+(?:\.\d+)?)([a-zA-Z]*)", str(q)).groups()  # type: ignore[union-attr]
+    return float(number) * (units[unit] if unit else 1.0)
+
+
+def redis_bytes(size: str) -> int:
+    """A redis-server memory size ("1gb", "512mb", "100000") in bytes."""
+    number, unit = re.fullmatch(r"(\d+)([a-z]*)", size.lower()).groups()  # type: ignore[union-attr]
+    units = {"": 1, "k": 1000, "kb": 1024, "m": 10**6, "mb": 2**20, "g": 10**9, "gb": 2**30}
+    return int(number) * units[unit]
 
 
 def test_k8s_documents_are_named_and_namespace_less(manifests):
@@ -240,16 +296,208 @@ def test_k8s_documents_are_named_and_namespace_less(manifests):
         assert doc.get("apiVersion") and doc.get("kind"), where
         assert doc.get("metadata", {}).get("name"), where
         assert "namespace" not in doc["metadata"], where
+        assert doc["metadata"].get("labels", {}).get("app.kubernetes.io/part-of") == "crdesign"
+
+
+@pytest.mark.parametrize("version", K8S_VERSIONS)
+def test_k8s_manifests_pass_the_schema_validator(manifests, version):
+    """Every document against the API schemas of that Kubernetes release, strict: a field
+    the schema does not know (a typo, a field of a newer release) fails too."""
+    from kubernetes_validate import ValidationError, validate
+
+    for path, doc in manifests:
+        try:
+            validate(doc, version, strict=True)
+        except ValidationError as exc:
+            pytest.fail(f"{path.relative_to(ROOT)} {doc['kind']} on {version}: {exc.message}")
+
+
+def test_k8s_schema_validator_catches_mistakes(manifests):
+    """The validator itself refuses what it must (so the test above can fail)."""
+    from kubernetes_validate import ValidationError, validate
+
+    api = copy.deepcopy(find(manifests, "Deployment", "crdesign-api"))
+    container(api)["securityContext"]["readOnlyRootFilesytem"] = True  # a typo
+    with pytest.raises(ValidationError):
+        validate(api, K8S_VERSIONS[-1], strict=True)
+    api = copy.deepcopy(find(manifests, "Deployment", "crdesign-api"))
+    container(api)["resources"]["limits"]["memory"] = ["2Gi"]
+    with pytest.raises(ValidationError):
+        validate(api, K8S_VERSIONS[-1], strict=True)
+
+
+# the Pod Security Standards' "restricted" profile (which includes "baseline"), field by field
+RESTRICTED_VOLUMES = {"configMap", "csi", "downwardAPI", "emptyDir", "ephemeral",
+                      "persistentVolumeClaim", "projected", "secret"}  # fmt: skip
+SAFE_SYSCTLS = {"kernel.shm_rmid_forced", "net.ipv4.ip_local_port_range",
+                "net.ipv4.ip_unprivileged_port_start", "net.ipv4.tcp_syncookies",
+                "net.ipv4.ping_group_range", "net.ipv4.ip_local_reserved_ports",
+                "net.ipv4.tcp_keepalive_time", "net.ipv4.tcp_fin_timeout",
+                "net.ipv4.tcp_keepalive_intvl", "net.ipv4.tcp_keepalive_probes"}  # fmt: skip
+
+
+def restricted_violations(pod: dict) -> list[str]:
+    """What in a pod spec breaks the restricted profile (empty: it passes)."""
+    out = []
+    psc = pod.get("securityContext", {})
+    for key in ("hostNetwork", "hostPID", "hostIPC"):
+        if pod.get(key):
+            out.append(f"pod: {key}")
+    for v in pod.get("volumes", []):
+        kinds = set(v) - {"name"}
+        if not kinds <= RESTRICTED_VOLUMES:
+            out.append(f"volume {v['name']}: {sorted(kinds - RESTRICTED_VOLUMES)}")
+    for s in psc.get("sysctls", []):
+        if s["name"] not in SAFE_SYSCTLS:
+            out.append(f"pod: sysctl {s['name']}")
+    if psc.get("runAsUser") == 0:
+        out.append("pod: runAsUser 0")
+    for key in ("seLinuxOptions", "appArmorProfile"):
+        if key in psc and not _confined(key, psc[key]):
+            out.append(f"pod: {key}")
+    for c in all_containers(pod):
+        sc, where = c.get("securityContext", {}), f"container {c['name']}"
+        if sc.get("privileged"):
+            out.append(f"{where}: privileged")
+        if sc.get("allowPrivilegeEscalation") is not False:
+            out.append(f"{where}: allowPrivilegeEscalation must be false")
+        if sc.get("runAsNonRoot", psc.get("runAsNonRoot")) is not True:
+            out.append(f"{where}: runAsNonRoot must be true")
+        if sc.get("runAsUser", psc.get("runAsUser")) in (0, None):
+            out.append(f"{where}: a non-zero runAsUser (so runAsNonRoot is checked by number)")
+        seccomp = sc.get("seccompProfile", psc.get("seccompProfile", {})).get("type")
+        if seccomp not in ("RuntimeDefault", "Localhost"):
+            out.append(f"{where}: seccompProfile {seccomp}")
+        caps = sc.get("capabilities", {})
+        if "ALL" not in caps.get("drop", []):
+            out.append(f"{where}: capabilities must drop ALL")
+        if set(caps.get("add", [])) - {"NET_BIND_SERVICE"}:
+            out.append(f"{where}: adds capabilities {caps['add']}")
+        if any(p.get("hostPort") for p in c.get("ports", [])):
+            out.append(f"{where}: hostPort")
+        if sc.get("procMount", "Default") != "Default":
+            out.append(f"{where}: procMount")
+        for key in ("seLinuxOptions", "appArmorProfile"):
+            if key in sc and not _confined(key, sc[key]):
+                out.append(f"{where}: {key}")
+        if sc.get("windowsOptions", {}).get("hostProcess"):
+            out.append(f"{where}: hostProcess")
+    return out
+
+
+def _confined(key: str, value: dict) -> bool:
+    if key == "appArmorProfile":
+        return value.get("type") in ("RuntimeDefault", "Localhost")
+    return value.get("type") in (None, "", "container_t", "container_init_t",
+                                 "container_kvm_t", "container_engine_t") and not (
+        value.get("user") or value.get("role"))  # fmt: skip
+
+
+def test_k8s_pods_meet_the_restricted_profile(manifests):
+    pods = pod_templates(manifests)
+    assert set(pods) == {"crdesign-api", "crdesign-worker", "redis"}
+    for name, template in pods.items():
+        assert restricted_violations(template["spec"]) == [], name
+
+
+@pytest.mark.parametrize(
+    "break_it",
+    [
+        lambda p: p["containers"][0]["securityContext"].pop("allowPrivilegeEscalation"),
+        lambda p: p["initContainers"][0]["securityContext"].update(allowPrivilegeEscalation=True),
+        lambda p: p["securityContext"].pop("runAsNonRoot"),
+        lambda p: p["containers"][0]["securityContext"].update(runAsNonRoot=False),
+        lambda p: p["securityContext"].update(runAsUser=0),
+        lambda p: p["securityContext"].pop("seccompProfile"),
+        lambda p: p["initContainers"][0]["securityContext"].update(
+            seccompProfile={"type": "Unconfined"}),
+        lambda p: p["containers"][0]["securityContext"]["capabilities"].update(drop=["NET_RAW"]),
+        lambda p: p["containers"][0]["securityContext"]["capabilities"].update(add=["SYS_ADMIN"]),
+        lambda p: p["containers"][0]["securityContext"].update(privileged=True),
+        lambda p: p.update(hostNetwork=True),
+        lambda p: p["volumes"].append({"name": "h", "hostPath": {"path": "/"}}),
+        lambda p: p["containers"][0]["ports"][0].update(hostPort=8000),
+    ],
+)  # fmt: skip
+def test_k8s_restricted_check_finds_each_breach(manifests, break_it):
+    pod = copy.deepcopy(pod_templates(manifests)["crdesign-api"]["spec"])
+    assert restricted_violations(pod) == []
+    break_it(pod)
+    assert restricted_violations(pod), "the check missed a breach of the restricted profile"
+
+
+def test_k8s_root_filesystems_are_read_only_with_a_writable_tmp(manifests):
+    """Every container's root is read-only; what the processes write goes to a mounted
+    volume: /tmp (an emptyDir) for the API and the workers, with numba's cache and
+    matplotlib's config under it, /data (the PVC) for Redis."""
+    written = {"crdesign-api": ["/tmp"], "crdesign-worker": ["/tmp"], "redis": ["/data"]}
+    for name, template in pod_templates(manifests).items():
+        pod = template["spec"]
+        volumes = {v["name"]: v for v in pod["volumes"]}
+        for c in all_containers(pod):
+            assert c["securityContext"]["readOnlyRootFilesystem"] is True, (name, c["name"])
+        c = pod["containers"][0]
+        mounts = {m["mountPath"]: volumes[m["name"]] for m in c["volumeMounts"]}
+        assert sorted(mounts) == written[name]
+        if name == "redis":
+            continue
+        assert "emptyDir" in mounts["/tmp"]
+        env = {e["name"]: e.get("value") for e in c["env"]}
+        for var in ("NUMBA_CACHE_DIR", "MPLCONFIGDIR"):
+            assert Path(env[var]).is_relative_to("/tmp"), (name, var)
+
+
+def test_k8s_init_container_carries_the_image_kernels_into_tmp(manifests):
+    """The image compiles numba's kernels at build time into its NUMBA_CACHE_DIR; the init
+    container copies that directory onto the emptyDir, where the main container's
+    NUMBA_CACHE_DIR (the same path, /tmp mounted over it) finds it."""
+    (image_cache,) = re.findall(r"NUMBA_CACHE_DIR=(\S+)", DOCKERFILE.read_text())
+    for name in ("crdesign-api", "crdesign-worker"):
+        pod = pod_templates(manifests)[name]["spec"]
+        (init,) = pod["initContainers"]
+        main = pod["containers"][0]
+        assert init["image"] == main["image"]
+        (mount,) = init["volumeMounts"]
+        (tmp,) = [m for m in main["volumeMounts"] if m["mountPath"] == "/tmp"]
+        assert mount["name"] == tmp["name"] and mount["mountPath"] != "/tmp"
+        script = k8s_command(init)[-1]
+        assert f"cp -R {image_cache} {mount['mountPath']}/" in script
+        env = {e["name"]: e.get("value") for e in main["env"]}
+        assert env["NUMBA_CACHE_DIR"] == image_cache
+
+
+def test_k8s_every_container_has_requests_and_limits(manifests):
+    for name, template in pod_templates(manifests).items():
+        for c in all_containers(template["spec"]):
+            res = c["resources"]
+            for resource in ("cpu", "memory"):
+                request = quantity(res["requests"][resource])
+                limit = quantity(res["limits"][resource])
+                assert 0 < request <= limit, (name, c["name"], resource)
+        for v in template["spec"]["volumes"]:
+            if "emptyDir" in v:
+                assert quantity(v["emptyDir"]["sizeLimit"]) > 0, (name, v["name"])
+
+
+def test_k8s_images_are_pinned(manifests):
+    """No floating tag: the project's image at the project's version, Redis at a patch
+    release."""
+    images = {c["image"] for t in pod_templates(manifests).values()
+              for c in all_containers(t["spec"])}  # fmt: skip
+    assert images == {f"crdesign:{PROJECT_VERSION}", "redis:7.2.11"}
+    for image in images:
+        name, _, tag = image.rpartition(":")
+        assert name and tag != "latest" and re.fullmatch(r"\d+\.\d+\.\d+", tag), image
 
 
 def test_k8s_selectors_match_pod_labels(manifests):
     pods = {}
     for _, doc in manifests:
-        if doc["kind"] in ("Deployment", "StatefulSet"):
+        if doc["kind"] in POD_KINDS:
             labels = doc["spec"]["template"]["metadata"]["labels"]
             assert doc["spec"]["selector"]["matchLabels"].items() <= labels.items()
             pods[doc["metadata"]["name"]] = (labels, container(doc))
-    for _, svc in (m for m in manifests if m[1]["kind"] == "Service"):
+    for svc in of_kind(manifests, "Service"):
         selected = [
             c for labels, c in pods.values() if svc["spec"]["selector"].items() <= labels.items()
         ]
@@ -259,6 +507,116 @@ def test_k8s_selectors_match_pod_labels(manifests):
         }
         for port in svc["spec"]["ports"]:
             assert port.get("targetPort", port["port"]) in ports, svc["metadata"]["name"]
+
+
+def selects(selector: dict, labels: dict) -> bool:
+    """A label selector (matchLabels, matchExpressions In/NotIn/Exists) against labels."""
+    assert set(selector) <= {"matchLabels", "matchExpressions"}, selector
+    if not selector.get("matchLabels", {}).items() <= labels.items():
+        return False
+    for e in selector.get("matchExpressions", []):
+        value, op = labels.get(e["key"]), e["operator"]
+        ok = {"In": value in e.get("values", []), "NotIn": value not in e.get("values", []),
+              "Exists": e["key"] in labels, "DoesNotExist": e["key"] not in labels}[op]  # fmt: skip
+        if not ok:
+            return False
+    return True
+
+
+def test_k8s_disruption_budgets_and_autoscaler(manifests):
+    pods = pod_templates(manifests)
+    api = find(manifests, "PodDisruptionBudget", "crdesign-api")["spec"]
+    worker = find(manifests, "PodDisruptionBudget", "crdesign-worker")["spec"]
+    for pdb, name in ((api, "crdesign-api"), (worker, "crdesign-worker")):
+        assert [n for n, t in pods.items() if selects(pdb["selector"], t["metadata"]["labels"])
+                ] == [name]  # fmt: skip
+    # a drain keeps one API replica serving, and takes one worker at a time
+    assert (
+        0 < api["minAvailable"] < find(manifests, "Deployment", "crdesign-api")["spec"]["replicas"]
+    )
+    assert worker["maxUnavailable"] == 1
+    hpa = find(manifests, "HorizontalPodAutoscaler", "crdesign-worker")["spec"]
+    target = hpa["scaleTargetRef"]
+    deployment = find(manifests, target["kind"], target["name"])
+    assert target["name"] == "crdesign-worker"
+    # the autoscaler owns the replica count: `kubectl apply` must not reset it
+    assert "replicas" not in deployment["spec"]
+    assert 1 < hpa["minReplicas"] < hpa["maxReplicas"]
+    (metric,) = hpa["metrics"]
+    assert metric["resource"]["name"] == "cpu"
+    assert 0 < metric["resource"]["target"]["averageUtilization"] <= 100
+    assert "cpu" in container(deployment)["resources"]["requests"], "utilisation needs a request"
+    (down,) = hpa["behavior"]["scaleDown"]["policies"]
+    assert (down["type"], down["value"]) == ("Pods", 1)
+
+
+class Net:
+    """Which connections the NetworkPolicies allow, for the features these use: pod
+    selectors, namespaceSelector {} (any namespace), TCP/UDP ports. A peer is a pod's labels
+    in this namespace, or None for anything outside it."""
+
+    def __init__(self, policies: list[dict]):
+        self.policies = [p["spec"] for p in policies]
+        for spec in self.policies:
+            for rule in spec.get("ingress", []) + spec.get("egress", []):
+                for peer in rule.get("from", []) + rule.get("to", []):
+                    assert set(peer) <= {"podSelector", "namespaceSelector"}, peer
+
+    def _allowed(self, kind: str, subject: dict, peer: dict | None, port: int, proto: str):
+        direction, key = ("Ingress", "from") if kind == "ingress" else ("Egress", "to")
+        applying = [s for s in self.policies if direction in s["policyTypes"]
+                    and selects(s["podSelector"], subject)]  # fmt: skip
+        if not applying:
+            return True  # no policy isolates this pod in that direction
+        for spec in applying:
+            for rule in spec.get(kind, []):
+                ports = rule.get("ports")
+                if ports and not any(p.get("port") == port and p.get("protocol", "TCP") == proto
+                                     for p in ports):  # fmt: skip
+                    continue
+                peers = rule.get(key)
+                if not peers or any(self._peer(p, peer) for p in peers):
+                    return True
+        return False
+
+    @staticmethod
+    def _peer(rule: dict, peer: dict | None) -> bool:
+        if "namespaceSelector" in rule:  # {} only (asserted): any namespace, this one too
+            assert rule["namespaceSelector"] == {}
+            return peer is not None and selects(rule.get("podSelector", {}), peer)
+        return peer is not None and selects(rule["podSelector"], peer)
+
+    def connects(self, src: dict | None, dst: dict | None, port: int, proto: str = "TCP"):
+        """src (None: outside) opening a connection to dst (None: outside the namespace)."""
+        egress = src is None or self._allowed("egress", src, dst, port, proto)
+        ingress = dst is None or self._allowed("ingress", dst, src, port, proto)
+        return egress and ingress
+
+
+def test_k8s_network_policies(manifests):
+    """Default deny for every crdesign pod; Redis only from the API and the workers; the API
+    on 8000 from anywhere; DNS from the API and the workers; nothing else."""
+    net = Net(of_kind(manifests, "NetworkPolicy"))
+    pods = {n: t["metadata"]["labels"] for n, t in pod_templates(manifests).items()}
+    api, worker, redis_pod = pods["crdesign-api"], pods["crdesign-worker"], pods["redis"]
+    other = {"app": "something-else"}  # another pod of the namespace
+    dns = {"k8s-app": "kube-dns"}
+    for policy in of_kind(manifests, "NetworkPolicy"):
+        assert any(selects(policy["spec"]["podSelector"], p) for p in pods.values())
+    assert net.connects(api, redis_pod, 6379) and net.connects(worker, redis_pod, 6379)
+    assert not net.connects(None, redis_pod, 6379) and not net.connects(other, redis_pod, 6379)
+    assert not net.connects(redis_pod, redis_pod, 6379)
+    assert not net.connects(api, redis_pod, 6380)
+    assert net.connects(None, api, 8000) and net.connects(other, api, 8000)
+    assert not net.connects(None, api, 8001)
+    assert not net.connects(None, worker, 8000) and not net.connects(api, worker, 8000)
+    assert not net.connects(worker, api, 8000), "workers have no business with the API"
+    for src in (api, worker):
+        assert net.connects(src, dns, 53, "UDP") and net.connects(src, dns, 53, "TCP")
+        assert not net.connects(src, None, 443), "no egress to the outside"
+    assert not net.connects(redis_pod, dns, 53, "UDP") and not net.connects(redis_pod, None, 443)
+    # pods that are not crdesign's keep their own rules
+    assert net.connects(other, None, 443) and net.connects(None, other, 80)
 
 
 def test_k8s_commands_match_compose(manifests):
@@ -273,8 +631,12 @@ def test_k8s_api(manifests):
     api = find(manifests, "Deployment", "crdesign-api")
     assert api["spec"]["replicas"] == 2
     c = container(api)
+    # readiness: Redis answers within its deadline (no worker needed); liveness: it serves
     assert c["readinessProbe"]["httpGet"]["path"] == "/readyz"
     assert c["livenessProbe"]["httpGet"]["path"] == "/healthz"
+    # /readyz waits up to CRDESIGN_REDIS_TIMEOUT for Redis: the probe waits longer
+    redis_timeout = Settings.model_fields["redis_timeout"].default
+    assert c["readinessProbe"]["timeoutSeconds"] > redis_timeout
     assert 8000 in {p["containerPort"] for p in c["ports"]}
     (tokens,) = [e for e in c.get("env", []) if e["name"] == "CRDESIGN_API_TOKENS"]
     assert tokens["valueFrom"]["secretKeyRef"]["name"] == "crdesign-tokens"
@@ -283,51 +645,213 @@ def test_k8s_api(manifests):
 
 def test_k8s_worker(manifests):
     worker = find(manifests, "Deployment", "crdesign-worker")
-    assert worker["spec"]["replicas"] == 4
     pod = worker["spec"]["template"]["spec"]
     config = find(manifests, "ConfigMap", "crdesign-config")["data"]
     limit = float(config.get("CRDESIGN_EVAL_TIME_LIMIT", EVAL_TIME_LIMIT))
     assert pod["terminationGracePeriodSeconds"] > max(limit, EVAL_TIME_LIMIT)
-    resources = container(worker)["resources"]
+    c = container(worker)
+    resources = c["resources"]
     assert str(resources["requests"]["cpu"]) == "1"
     assert resources["requests"]["memory"] == "1Gi"
     assert resources["limits"]["memory"] == "1536Mi"
+    # liveness: this worker's heartbeat; the startup probe covers loading the kernels
+    for probe in ("startupProbe", "livenessProbe"):
+        assert c[probe]["exec"]["command"] == ["python", "-m", "worker.alive"], probe
+        assert c[probe]["timeoutSeconds"] > TIMEOUT_ALIVE
+    heartbeat_ttl = Settings.model_fields["heartbeat_ttl"].default
+    assert c["livenessProbe"]["periodSeconds"] > heartbeat_ttl
+    startup = c["startupProbe"]["periodSeconds"] * c["startupProbe"]["failureThreshold"]
+    assert startup >= 300, "a cold start compiling the kernels on a busy node takes minutes"
+
+
+def redis_container_args(manifests) -> tuple[dict, list[str]]:
+    c = container(find(manifests, "Deployment", "redis"))
+    return c, k8s_command(c)
 
 
 def test_k8s_redis(manifests):
-    redis = find(manifests, "Deployment", "redis")
-    c = container(redis)
-    args = k8s_command(c)
+    redis_deployment = find(manifests, "Deployment", "redis")
+    c, args = redis_container_args(manifests)
+    assert args[0] == "redis-server"
     assert option(args, "--appendonly") == "yes"
     assert option(args, "--maxmemory-policy") == "noeviction"
+    # full Redis answers "OOM command not allowed" well before the kernel kills it at its
+    # limit: half the limit stays for fragmentation, buffers and the AOF rewrite's fork
+    maxmemory = redis_bytes(option(args, "--maxmemory") or "0")
+    limit = quantity(c["resources"]["limits"]["memory"])
+    assert 0 < maxmemory <= limit / 2
+    assert quantity(c["resources"]["requests"]["memory"]) >= maxmemory
     (mount,) = [m for m in c["volumeMounts"] if m["mountPath"] == "/data"]
-    pod = redis["spec"]["template"]["spec"]
+    pod = redis_deployment["spec"]["template"]["spec"]
     (volume,) = [v for v in pod["volumes"] if v["name"] == mount["name"]]
     find(manifests, "PersistentVolumeClaim", volume["persistentVolumeClaim"]["claimName"])
-    assert redis["spec"]["replicas"] == 1
-    assert redis["spec"]["strategy"]["type"] == "Recreate", "never two writers on one AOF"
-    # the service's Redis URL names this Service
-    url = urlsplit(find(manifests, "ConfigMap", "crdesign-config")["data"]["CRDESIGN_REDIS_URL"])
-    service = find(manifests, "Service", url.hostname)
-    assert url.port in {p["port"] for p in service["spec"]["ports"]}
+    assert pod["securityContext"]["fsGroup"] == pod["securityContext"]["runAsUser"]
+    assert redis_deployment["spec"]["replicas"] == 1
+    assert redis_deployment["spec"]["strategy"]["type"] == "Recreate", (
+        "never two writers on one AOF"
+    )
+
+
+def test_k8s_redis_password_from_the_secret(manifests):
+    """Redis's requirepass, its probes' REDISCLI_AUTH and the password in the API's and the
+    workers' Redis URL all come from one Secret key; the URL names the Redis Service."""
+    secrets = {
+        "crdesign-tokens": {"CRDESIGN_API_TOKENS": "{}"},
+        "crdesign-redis": {"password": "s3cret"},
+    }
+    c, args = redis_container_args(manifests)
+    env = container_env(c, secrets)
+    assert expand(option(args, "--requirepass") or "", env) == "s3cret"
+    assert env["REDISCLI_AUTH"] == "s3cret"
+    for name in ("crdesign-api", "crdesign-worker"):
+        url = urlsplit(container_env(container(find(manifests, "Deployment", name)), secrets)
+                       ["CRDESIGN_REDIS_URL"])  # fmt: skip
+        assert (url.scheme, url.password, url.port) == ("redis", "s3cret", 6379), name
+        service = find(manifests, "Service", url.hostname)
+        assert url.port in {p["port"] for p in service["spec"]["ports"]}
+    assert "CRDESIGN_REDIS_URL" not in find(manifests, "ConfigMap", "crdesign-config")["data"]
+
+
+@pytest.fixture
+def redis_with_password(tmp_path, manifests):
+    """redis-server with the manifest's arguments, its password set, on a free loopback
+    port; yields (port, password)."""
+    if shutil.which("redis-server") is None:
+        pytest.skip("no redis-server")
+    password = "p" * 24
+    _, args = redis_container_args(manifests)
+    args = [expand(a, {"REDIS_PASSWORD": password}) for a in args]
+    port = free_port()
+    proc = subprocess.Popen([shutil.which("redis-server"), *args[1:], "--port", str(port),
+                             "--bind", "127.0.0.1", "--dir", str(tmp_path), "--save", ""],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    try:
+        client = redis.Redis(port=port, password=password)
+        deadline = time.monotonic() + 10
+        while True:
+            try:
+                client.ping()
+                break
+            except redis.ConnectionError:
+                assert time.monotonic() < deadline, "redis-server did not start"
+                time.sleep(0.05)
+        yield port, password
+    finally:
+        proc.terminate()
+        proc.wait(30)
+
+
+def test_k8s_redis_runs_with_the_manifest_arguments(redis_with_password):
+    port, password = redis_with_password
+    client = redis.Redis(port=port, password=password)
+    config = client.config_get("maxmemory*")
+    assert config["maxmemory"] == str(2**30) and config["maxmemory-policy"] == "noeviction"
+    assert client.config_get("appendonly")["appendonly"] == "yes"
+    with pytest.raises(redis.AuthenticationError):
+        redis.Redis(port=port).ping()
+
+
+def run_probe(probe: dict, port: int, env: dict[str, str]) -> int:
+    """An exec probe's exit code, run here against redis-server on `port`."""
+    command = probe["exec"]["command"]
+    assert command[:2] == ["sh", "-c"]
+    script = command[2].replace("redis-cli", f"redis-cli -p {port}")
+    done = subprocess.run(["sh", "-c", script], env={"PATH": os.environ["PATH"], **env},
+                          capture_output=True, timeout=30)  # fmt: skip
+    return done.returncode
+
+
+def test_k8s_redis_probes_fail_on_noauth(manifests, redis_with_password):
+    """With the right password the probes pass; with a wrong or no password (NOAUTH) they
+    fail, where a bare `redis-cli ping` exits 0 on the error reply."""
+    port, password = redis_with_password
+    c, _ = redis_container_args(manifests)
+    for name in ("readinessProbe", "livenessProbe"):
+        probe = c[name]
+        assert run_probe(probe, port, {"REDISCLI_AUTH": password}) == 0, name
+        assert run_probe(probe, port, {"REDISCLI_AUTH": "wrong"}) != 0, name
+        assert run_probe(probe, port, {}) != 0, name
+    bare = subprocess.run(["redis-cli", "-p", str(port), "ping"], capture_output=True, text=True,
+                          env={"PATH": os.environ["PATH"]}, timeout=30)  # fmt: skip
+    assert "NOAUTH" in bare.stdout + bare.stderr and bare.returncode == 0
+
+
+TIMEOUT_ALIVE = 2.0  # s: worker.alive's own timeout for Redis
+
+
+def alive(url: str, *args: str) -> subprocess.CompletedProcess[str]:
+    """`python -m worker.alive` as the worker's probe runs it, in a process of its own."""
+    env = {**os.environ, "CRDESIGN_REDIS_URL": url, "CRDESIGN_ENVIRONMENT": "development"}
+    return subprocess.run([sys.executable, "-m", "worker.alive", *args], env=env, cwd=ROOT,
+                          capture_output=True, text=True, timeout=60)  # fmt: skip
+
+
+def test_worker_alive_follows_the_heartbeat(redis_with_password, manifests):
+    """The liveness probe against a real redis-server with a password: no heartbeat -> 1, a
+    heartbeat as the worker writes it -> 0, expired -> 1; a wrong or no password -> 1; Redis
+    gone or hung -> 0 (a restart would not help), within the probe's timeout."""
+    from celery.utils.nodenames import default_nodename
+
+    from worker import alive as alive_module
+    from worker.store import JobStore
+
+    assert alive_module.TIMEOUT == TIMEOUT_ALIVE
+    assert alive_module.DEFAULT_URL == Settings.model_fields["redis_url"].default
+    port, password = redis_with_password
+    url = f"redis://:{password}@127.0.0.1:{port}/0"
+    check = alive_module.check
+    # the command itself, in a process of its own as the probe runs it
+    assert alive(url, "--name", "w1@pod").returncode == 1
+    store = JobStore.from_url(url)
+    store.heartbeat("w1@pod", ttl=60.0, instance="abc", concurrency=1)
+    done = alive(url, "--name", "w1@pod")
+    assert done.returncode == 0, done.stderr
+    assert check(url, "w2@pod")[0] == 1, "another worker's beat counts not"
+    store.heartbeat("w1@pod", ttl=0.2, instance="abc", concurrency=1)
+    assert check(url, "w1@pod")[0] == 0
+    time.sleep(0.4)
+    assert check(url, "w1@pod")[0] == 1, "an expired heartbeat"
+    # the default name is Celery's for this host, as `crdesign worker` runs without --name
+    assert alive_module.default_name() == default_nodename(None)
+    store.heartbeat(default_nodename(None), ttl=60.0)
+    assert alive(url).returncode == 0
+    # the URL's database is the one read
+    assert check(f"redis://:{password}@127.0.0.1:{port}/1", "w1@pod")[0] == 1
+    assert check(f"redis://:wrong@127.0.0.1:{port}/0", "w1@pod")[0] == 1
+    assert check(f"redis://127.0.0.1:{port}/0", "w1@pod")[0] == 1, "NOAUTH"
+    code, message = check(f"redis://:{password}@127.0.0.1:{free_port()}/0", "w1@pod")
+    assert code == 0 and "unreachable" in message
+    timeout = container(find(manifests, "Deployment", "crdesign-worker"))["livenessProbe"][
+        "timeoutSeconds"
+    ]
+    with socket.socket() as hung:  # accepts connections, never answers: a paused Redis
+        hung.bind(("127.0.0.1", 0))
+        hung.listen(8)
+        start = time.monotonic()
+        done = alive(f"redis://:{password}@127.0.0.1:{hung.getsockname()[1]}/0")
+        took = time.monotonic() - start
+    assert done.returncode == 0 and "unreachable" in done.stdout
+    assert TIMEOUT_ALIVE <= took < timeout, "one try, within the probe's timeout"
 
 
 def test_k8s_config_and_secret_references_resolve(manifests):
-    for name in ("crdesign-api", "crdesign-worker"):
-        c = container(find(manifests, "Deployment", name))
-        for source in c.get("envFrom", []):
-            find(manifests, "ConfigMap", source["configMapRef"]["name"])
-        for e in c.get("env", []):
-            ref = e.get("valueFrom", {}).get("secretKeyRef")
-            if ref:
-                secret = find(manifests, "Secret", ref["name"])
-                assert ref["key"] in {**secret.get("data", {}), **secret.get("stringData", {})}
+    for template in pod_templates(manifests).values():
+        for c in all_containers(template["spec"]):
+            for source in c.get("envFrom", []):
+                find(manifests, "ConfigMap", source["configMapRef"]["name"])
+            for e in c.get("env", []):
+                ref = e.get("valueFrom", {}).get("secretKeyRef")
+                if ref:
+                    secret = find(manifests, "Secret", ref["name"])
+                    assert ref["key"] in {**secret.get("data", {}), **secret.get("stringData", {})}
 
 
 def test_k8s_secret_example_is_a_placeholder_applied_apart(manifests):
-    (path,) = [p for p, d in manifests if d["kind"] == "Secret"]
-    assert path.parent != K8S, "kubectl apply -f deploy/k8s/ must not overwrite real tokens"
-    assert "replace" in path.read_text().lower()
+    paths = {p for p, d in manifests if d["kind"] == "Secret"}
+    assert paths == {K8S / "examples" / "secret.yaml"}, (
+        "kubectl apply -f deploy/k8s/ must not overwrite real tokens or passwords"
+    )
+    assert "replace" in (K8S / "examples" / "secret.yaml").read_text().lower()
     tokens = json.loads(
         find(manifests, "Secret", "crdesign-tokens")["stringData"]["CRDESIGN_API_TOKENS"]
     )
@@ -335,6 +859,28 @@ def test_k8s_secret_example_is_a_placeholder_applied_apart(manifests):
     assert tokens and all(t.startswith("change-me") for t in tokens)
     config = find(manifests, "ConfigMap", "crdesign-config")["data"]
     assert config["CRDESIGN_ENVIRONMENT"] == "production"
+    password = find(manifests, "Secret", "crdesign-redis")["stringData"]["password"]
+    assert password.startswith("change-me")
+    assert re.fullmatch(r"[A-Za-z0-9_-]+", password), "written into the Redis URL as it is"
+
+
+def test_k8s_ingress_example_serves_the_api_over_tls(manifests):
+    ingress = find(manifests, "Ingress", "crdesign-api")
+    (path,) = [p for p, d in manifests if d is ingress]
+    assert path.parent == K8S / "examples", "an example, not applied with deploy/k8s/"
+    spec = ingress["spec"]
+    (tls,) = spec["tls"]
+    (rule,) = spec["rules"]
+    assert rule["host"] in tls["hosts"] and tls["secretName"]
+    (backend_path,) = rule["http"]["paths"]
+    backend = backend_path["backend"]["service"]
+    service = find(manifests, "Service", backend["name"])
+    assert backend["port"]["name"] in {p["name"] for p in service["spec"]["ports"]}
+    # an upload of the largest allowed size passes the proxy
+    notes = ingress["metadata"]["annotations"]
+    body = quantity(notes["nginx.ingress.kubernetes.io/proxy-body-size"].replace("m", "Mi"))
+    assert body > Settings.model_fields["max_upload_bytes"].default
+    assert notes["nginx.ingress.kubernetes.io/proxy-buffering"] == "off", "event streams"
 
 
 def test_k8s_environment_refuses_the_example_tokens(manifests, monkeypatch):
