@@ -79,8 +79,10 @@ spec:
                 secretKeyRef:
                   name: crdesign-redis
                   key: password
-          # PONG only: NOAUTH (a wrong or missing password) and LOADING (reading the AOF)
-          # fail, where redis-cli alone would exit 0 on an error reply
+          # Ready on PONG only: NOAUTH (a wrong or missing password) and LOADING (reading the
+          # AOF after a restart) fail it, where redis-cli alone exits 0 on an error reply.
+          # Alive on PONG or LOADING: loading a large AOF takes minutes, and killing Redis
+          # for it would start the loading again.
           readinessProbe:
             exec:
               command: ["sh", "-c", "redis-cli -h 127.0.0.1 ping | grep -qx PONG"]
@@ -88,9 +90,8 @@ spec:
             timeoutSeconds: 3
           livenessProbe:
             exec:
-              command: ["sh", "-c", "redis-cli -h 127.0.0.1 ping | grep -qx PONG"]
-            # a large AOF takes a while to load after a restart
-            initialDelaySeconds: 30
+              command: ["sh", "-c", "redis-cli -h 127.0.0.1 ping | grep -qE '^(PONG|LOADING)'"]
+            initialDelaySeconds: 10
             periodSeconds: 10
             timeoutSeconds: 3
             failureThreshold: 6

@@ -11,6 +11,7 @@ import shutil
 import socket
 import subprocess
 import sys
+import threading
 import time
 import tomllib
 from pathlib import Path
@@ -774,6 +775,43 @@ def test_k8s_redis_probes_fail_on_noauth(manifests, redis_with_password):
     bare = subprocess.run(["redis-cli", "-p", str(port), "ping"], capture_output=True, text=True,
                           env={"PATH": os.environ["PATH"]}, timeout=30)  # fmt: skip
     assert "NOAUTH" in bare.stdout + bare.stderr and bare.returncode == 0
+
+
+@pytest.fixture
+def loading_redis():
+    """A stand-in for Redis loading its AOF after a restart: AUTH answers +OK (Redis allows
+    it while loading), every other command -LOADING, as redis-server does. Yields its port."""
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(8)
+    server.settimeout(0.2)
+    stop = threading.Event()
+
+    def serve() -> None:
+        while not stop.is_set():
+            try:
+                conn, _ = server.accept()
+            except TimeoutError:
+                continue
+            with conn:
+                while data := conn.recv(4096):
+                    loading = b"-LOADING Redis is loading the dataset in memory\r\n"
+                    conn.sendall(b"+OK\r\n" if b"AUTH" in data.upper() else loading)
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    yield server.getsockname()[1]
+    stop.set()
+    thread.join(5)
+    server.close()
+
+
+def test_k8s_redis_loading_is_alive_but_not_ready(manifests, loading_redis):
+    c, _ = redis_container_args(manifests)
+    env = {"REDISCLI_AUTH": "pw"}
+    assert run_probe(c["livenessProbe"], loading_redis, env) == 0, "killing it restarts the load"
+    assert run_probe(c["readinessProbe"], loading_redis, env) != 0, "it cannot serve yet"
+    assert run_probe(c["livenessProbe"], free_port(), env) != 0, "nothing listening"
 
 
 TIMEOUT_ALIVE = 2.0  # s: worker.alive's own timeout for Redis
