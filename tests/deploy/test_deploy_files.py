@@ -280,13 +280,17 @@ def container_env(c: dict, secrets: dict[str, dict[str, str]]) -> dict[str, str]
 def quantity(q: str | int | float) -> float:
     """A Kubernetes quantity ("1536Mi", "1500m", "2") as a number (bytes or cores)."""
     units = {"m": 1e-3, "k": 1e3, "M": 1e6, "G": 1e9, "Ki": 2**10, "Mi": 2**20, "Gi": 2**30}
-    number, unit = re.fullmatch(r"(\d+(?:\.\d+)?)([a-zA-Z]*)", str(q)).groups()  # type: ignore[union-attr]
+    match = re.fullmatch(r"(\d+(?:\.\d+)?)([a-zA-Z]*)", str(q))
+    assert match, f"not a quantity: {q!r}"
+    number, unit = match.groups()
     return float(number) * (units[unit] if unit else 1.0)
 
 
 def redis_bytes(size: str) -> int:
     """A redis-server memory size ("1gb", "512mb", "100000") in bytes."""
-    number, unit = re.fullmatch(r"(\d+)([a-z]*)", size.lower()).groups()  # type: ignore[union-attr]
+    match = re.fullmatch(r"(\d+)([a-z]*)", size.lower())
+    assert match, f"not a redis-server size: {size!r}"
+    number, unit = match.groups()
     units = {"": 1, "k": 1000, "kb": 1024, "m": 10**6, "mb": 2**20, "g": 10**9, "gb": 2**30}
     return int(number) * units[unit]
 
@@ -485,10 +489,10 @@ def test_k8s_images_are_pinned(manifests):
     release."""
     images = {c["image"] for t in pod_templates(manifests).values()
               for c in all_containers(t["spec"])}  # fmt: skip
-    assert images == {f"crdesign:{PROJECT_VERSION}", "redis:7.2.11"}
-    for image in images:
-        name, _, tag = image.rpartition(":")
-        assert name and tag != "latest" and re.fullmatch(r"\d+\.\d+\.\d+", tag), image
+    assert f"crdesign:{PROJECT_VERSION}" in images
+    (redis_image,) = images - {f"crdesign:{PROJECT_VERSION}"}
+    # a patch release of Redis 7 (as the local stack's and compose's), not `redis:7`
+    assert re.fullmatch(r"redis:7\.\d+\.\d+", redis_image), redis_image
 
 
 def test_k8s_selectors_match_pod_labels(manifests):
