@@ -38,13 +38,14 @@ spec:
         app.kubernetes.io/name: redis
         app.kubernetes.io/part-of: crdesign
     spec:
-      # the Pod Security "restricted" profile; 999 is the image's redis user, and the volume
-      # is made writable for its group
+      # the Pod Security "restricted" profile; a uid of its own above the host's range (the
+      # image's redis user, 999, could be a host user's), and the volume made writable for its
+      # group: fsGroup also opens to it the files an earlier Redis wrote there as root
       securityContext:
         runAsNonRoot: true
-        runAsUser: 999
-        runAsGroup: 999
-        fsGroup: 999
+        runAsUser: 10002
+        runAsGroup: 10002
+        fsGroup: 10002
         seccompProfile:
           type: RuntimeDefault
       automountServiceAccountToken: false
