@@ -100,19 +100,10 @@ class Problem:
             raise ValueError(f"sigma must be a non-negative number, got {self.sigma}")
         if not (self.epsilon > 0 and np.isfinite(self.epsilon)):
             raise ValueError(f"epsilon must be a positive length (cm), got {self.epsilon}")
-        lo, hi = self.robot.bounds
         if self.default_design is None:
+            lo, hi = self.robot.bounds
             self.default_design = tuple(float(v) for v in (lo + hi) / 2)
-        x = tuple(float(v) for v in self.default_design)
-        if len(x) != self.n_var:
-            raise ValueError(
-                f"default_design has {len(x)} lengths; the robot has {self.n_var} free "
-                f"lengths ({', '.join(self.robot.names)})"
-            )
-        for name, v, a, b in zip(self.robot.names, x, lo, hi, strict=True):
-            if not (np.isfinite(v) and a <= v <= b):
-                raise ValueError(f"default_design: {name} = {v:g} lies outside [{a:g}, {b:g}]")
-        self.default_design = x
+        self.default_design = self.robot.check_design(self.default_design)
 
     @property
     def n_var(self) -> int:

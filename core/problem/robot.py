@@ -86,6 +86,21 @@ class Robot:
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return np.asarray(self.lower, dtype=float), np.asarray(self.upper, dtype=float)
 
+    def check_design(self, design, what: str = "default_design") -> tuple[float, ...]:
+        """design as a tuple of floats; ValueError naming ``what`` unless it holds one
+        finite length within its bounds per free length."""
+        x = tuple(float(v) for v in design)
+        if len(x) != len(self.free):
+            raise ValueError(
+                f"{what} has {len(x)} lengths; the robot has {len(self.free)} free "
+                f"lengths ({', '.join(self.names)})"
+            )
+        lo, hi = self.bounds
+        for name, v, a, b in zip(self.names, x, lo, hi, strict=True):
+            if not (np.isfinite(v) and a <= v <= b):
+                raise ValueError(f"{what}: {name} = {v:g} lies outside [{a:g}, {b:g}]")
+        return x
+
     def lengths_of(self, x) -> np.ndarray:
         """(m, 3) lengths of design x ((n_free,) cm)."""
         x = np.asarray(x, dtype=float).reshape(-1)

@@ -3,7 +3,6 @@ run suggestions), as a pydantic model reused by the API."""
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any, cast
 
@@ -24,7 +23,7 @@ from core.constraints import (
     TaskConstraints,
 )
 from core.ik import DEFAULT_EPSILON
-from core.problem import DEFAULT_OBJECTIVE, DEFAULT_SIGMA, Problem, Robot, check_reachable
+from core.problem import DEFAULT_OBJECTIVE, DEFAULT_SIGMA, Problem, check_reachable
 from core.problem import builtins as problems
 from core.reachability import DEFAULT_ALPHA, DEFAULT_IK_BAND_LOW
 
@@ -173,7 +172,7 @@ class ProblemSpec(SpecModel):
     def _design_fits(cls, v: list[float] | None, info: ValidationInfo) -> list[float] | None:
         robot = info.data.get("robot")
         if v is not None and robot is not None:
-            _check_design(v, robot.to_robot())
+            robot.to_robot().check_design(v)
         return v
 
     @classmethod
@@ -256,7 +255,7 @@ class ProblemSpec(SpecModel):
         )
         design: tuple[float, ...] | None = None
         if self.default_design is not None:
-            design = tuple(_check_design(self.default_design, robot))
+            design = tuple(self.default_design)  # Problem checks it against the robot
         elif ref is not None and self.robot is None:
             design = ref.default_design
         constraints = TaskConstraints(
@@ -319,16 +318,3 @@ class ProblemSpec(SpecModel):
 def _pick(*values: Any) -> Any:
     """The first value that is not None."""
     return next(v for v in values if v is not None)
-
-
-def _check_design(design: list[float], robot: Robot) -> list[float]:
-    if len(design) != len(robot.free):
-        raise ValueError(
-            f"default_design has {len(design)} lengths; the robot has {len(robot.free)} free "
-            f"lengths ({', '.join(robot.names)})"
-        )
-    lo, hi = robot.bounds
-    for name, x, a, b in zip(robot.names, design, lo, hi, strict=True):
-        if not (math.isfinite(x) and a <= x <= b):
-            raise ValueError(f"default_design: {name} = {x:g} lies outside [{a:g}, {b:g}]")
-    return [float(x) for x in design]

@@ -175,3 +175,16 @@ def test_estimated_evaluations_are_certified_infeasible_and_the_rest_exact():
         assert ev.fitness == pytest.approx(p.penalty_fitness(ev.objective, ev.reachability))
     assert any(flags) and not all(flags)
     assert not flags[-1]  # the default design is feasible: exact
+
+
+def test_one_design_check_names_the_lengths_and_bounds():
+    robot = builtin("mobile_platform").robot
+    x = [10.0, 20.0, 10.0, 20.0, 10.0, 20.0, 45.0]
+    assert robot.check_design(x) == tuple(x)
+    with pytest.raises(ValueError, match=r"^default_design has 2 lengths; the robot has 7 free "
+                       r"lengths \(l_b1, l_s1, l_b2, l_s2, l_b3, l_s3, l_t3\)$"):  # fmt: skip
+        robot.check_design([1.0, 2.0])
+    with pytest.raises(ValueError, match=r"^x: l_t3 = 99 lies outside \[36, 60\]$"):
+        robot.check_design([*x[:6], 99.0], "x")
+    with pytest.raises(ValueError, match=r"l_b1 = nan lies outside"):
+        robot.check_design([float("nan"), *x[1:]])
