@@ -402,8 +402,15 @@ def forward(*, lengths, kappa, theta, base_position, base_tangent, base_normal) 
     base_* : 3-vectors (normalised here)
     returns : (N, 3) float, cm
     """
+    return forward_from(lengths, kappa, theta, base_frame(base_position, base_tangent, base_normal))
+
+
+def forward_from(lengths, kappa, theta, frame0: np.ndarray) -> np.ndarray:
+    """:func:`forward` with the base given as a (4, 3) frame from :func:`base_frame`, used
+    as it is (the evaluations call this many times per design with the problem's frame)."""
     lengths = check_lengths(lengths)
-    frame0 = base_frame(base_position, base_tangent, base_normal)
+    if np.shape(frame0) != (4, 3):
+        raise ValueError(f"frame0 must be a (4, 3) base frame, got shape {np.shape(frame0)}")
     kappa = np.ascontiguousarray(kappa, dtype=float)
     theta = np.asarray(theta, dtype=float)
     m = lengths.shape[0]
@@ -417,22 +424,10 @@ def forward(*, lengths, kappa, theta, base_position, base_tangent, base_normal) 
         np.ascontiguousarray(kappa.T),
         np.ascontiguousarray(np.cos(theta).T),
         np.ascontiguousarray(np.sin(theta).T),
-        frame0,
+        np.ascontiguousarray(frame0, dtype=float),
         out,
     )
     return out
-
-
-def forward_from(lengths, kappa, theta, frame0: np.ndarray) -> np.ndarray:
-    """:func:`forward` with the base given as a (4, 3) frame from :func:`base_frame`."""
-    return forward(
-        lengths=lengths,
-        kappa=kappa,
-        theta=theta,
-        base_position=frame0[0],
-        base_tangent=frame0[1],
-        base_normal=frame0[2],
-    )
 
 
 def canonical(kappa, theta) -> tuple[np.ndarray, np.ndarray]:

@@ -6,6 +6,7 @@ the robot's type) both import it without importing each other."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -74,8 +75,10 @@ class Robot:
         """Design variable names as in the paper: l_b1, l_s1, ..., l_t3."""
         return [f"l_{PARTS[p]}{j + 1}" for j, p in self.free]
 
-    @property
+    @cached_property
     def frame0(self) -> np.ndarray:
+        """(4, 3) base frame (core.kinematics.base_frame), built once: every evaluation
+        reads it. Treat it as read-only."""
         return base_frame(self.base_position, self.base_tangent, self.base_normal)
 
     @property
