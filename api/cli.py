@@ -46,10 +46,14 @@ def _client(args: argparse.Namespace) -> Client:
 
 
 def _job_request(args: argparse.Namespace, client: Client) -> dict[str, Any]:
+    from core.run.front import parse_objectives
+
     return job_request(
         args.problem, client, algorithm=args.algorithm, seed=args.seed, mode=args.mode,
         population=args.population, generations=args.generations,
         allow_infeasible=args.allow_infeasible,
+        objectives=parse_objectives(args.objectives) if args.objectives else None,
+        alpha=args.alpha,
     )  # fmt: skip
 
 
@@ -75,6 +79,17 @@ def _print_job(job: dict[str, Any]) -> None:
     print(f"job {job['id']}: {job['state']}, generation {job['generation']}/"
           f"{job['generations']}, evaluations {job['evaluations_done']}/"
           f"{job['evaluations_total']}", file=sys.stderr)  # fmt: skip
+    for c in job.get("counts") or []:  # a range job: one line per joint count
+        b = c.get("best")
+        value = (
+            "none feasible yet"
+            if not b
+            else f"{b['objective']:.3f} {job['unit']}, reachability {100 * b['reachability']:.2f} %"
+        )
+        print(f"  {c['joints']} joints: {c['state']}, {value} (job {c['id']})", file=sys.stderr)
+    if job.get("front_size") is not None:
+        print(f"front: {job['front_size']} non-dominated feasible designs over "
+              f"{', '.join(job['objectives'])}", file=sys.stderr)  # fmt: skip
     best = job.get("best")
     if best:
         print(f"best feasible: {best['objective']:.3f}, reachability "
@@ -233,6 +248,16 @@ def build_parser() -> argparse.ArgumentParser:
     sb.add_argument("problem", help="built-in problem name or problem spec file (YAML/JSON)")
     add_run_options(sb)
     client_args(sb)
+    sb.add_argument(
+        "--objectives",
+        help="a front instead of one best: two or three of total_length, total_min_torque, "
+        "reach (e.g. total_length,reach), searched with NSGA-II",
+    )
+    sb.add_argument(
+        "--alpha", type=float,
+        help="with --objectives: the lowest reachability on the front, percent (default the "
+        "problem's)",
+    )  # fmt: skip
     sb.add_argument("--watch", action="store_true", help="follow the job's progress to its end")
     sb.add_argument("--quiet", action="store_true", help="no progress bar")
     sb.set_defaults(func=cmd_submit)

@@ -47,27 +47,39 @@ def job_request(
     population: int | None = None,
     generations: int | None = None,
     allow_infeasible: bool = False,
+    objectives: list[str] | None = None,
+    alpha: float | None = None,
 ) -> dict[str, Any]:
     """The POST /v1/jobs body for a built-in name or a problem file; every file the problem
     names (its workspace's, its obstacles') is uploaded first and named by its id, with the
     file's placement block kept. population and generations left out take the problem's
-    defaults on the server."""
+    defaults on the server. A problem whose joint count is a range is sent with its range
+    (the server runs one job per count); objectives (and alpha) ask for a front."""
     from core.problem.builtins import NAMES
     from core.spec import ProblemSpec, load_spec
-    from core.spec.counts import count_specs
+    from core.spec.counts import count_specs, joint_range
+    from core.spec.load import read_problem_file
 
-    if count_specs(problem) is not None:
-        raise ValueError(
-            f"{problem}: a joint-count range runs in-process for now (crdesign optimize); "
-            "submit one count's problem file"
-        )
-    if problem in NAMES:
+    per_count = count_specs(problem)
+    if per_count is not None:
+        # the fewest count's problem for the files to upload, the range put back as given
+        spec = per_count[min(per_count)]
+        base_dir = spec._base_dir or Path.cwd()
+        path = Path(problem).expanduser()
+        raw = read_problem_file(path if path.is_file() else _range_file(problem))
+        spans = joint_range(raw)
+        assert spans is not None
+        body = spec.model_dump(mode="json", exclude_none=True)
+        body["robot"]["joints"] = spans.model_dump(mode="json")
+        body["name"] = raw.get("name", "custom")
+    elif problem in NAMES:
         spec = ProblemSpec.builtin(problem)
         base_dir = Path.cwd()
     else:
         spec = load_spec(problem)
         base_dir = Path(problem).resolve().parent
-    body = spec.model_dump(mode="json", exclude_none=True)
+    if per_count is None:
+        body = spec.model_dump(mode="json", exclude_none=True)
     ws = body["workspace"]
     name = ws.pop("file", None) or ws.pop("stl", None)
     if name is not None:
@@ -87,7 +99,19 @@ def job_request(
         req["generations"] = generations
     if allow_infeasible:
         req["allow_infeasible"] = True
+    if objectives:
+        req["objectives"] = list(objectives)
+        if algorithm is None:  # a front is NSGA-II's
+            del req["algorithm"]
+    if alpha is not None:
+        req["alpha"] = alpha
     return req
+
+
+def _range_file(name: str) -> Path:
+    from core.spec.counts import BUILTINS
+
+    return BUILTINS[name]
 
 
 PLACEMENT = ("units", "scale", "rotation", "translation")
@@ -123,7 +147,10 @@ def watch(client: Client, jid: str, quiet: bool = False) -> dict[str, Any]:
     from tqdm import tqdm
 
     job = client.call("GET", f"/v1/jobs/{jid}")
-    bar = tqdm(total=job["generations"], unit="gen", file=sys.stderr, disable=quiet)
+    per_count = job.get("counts")  # a range job: its counts' jobs end one by one
+    bar = tqdm(total=job["generations"] if per_count is None else len(per_count),
+               unit="gen" if per_count is None else "count", file=sys.stderr,
+               disable=quiet)  # fmt: skip
     last_id = None
     t0 = time.time()
     failures = 0
@@ -147,11 +174,18 @@ def watch(client: Client, jid: str, quiet: bool = False) -> dict[str, Any]:
                     if event.get("event") == "generation":
                         bar.n = data["generation"] + 1
                         evals = (data["generation"] + 1) * job["population"]
-                        best = data["best_objective"]
+                        best = data.get("best_objective")
+                        if "front_size" in data:  # a front job's generation
+                            what = f"front {data['front_size']} designs"
+                        else:
+                            what = f"best feasible {'none yet' if best is None else f'{best:.2f}'}"
                         bar.set_postfix_str(
-                            f"{evals / max(time.time() - t0, 1e-9):.0f} evals/s, best feasible "
-                            f"{'none yet' if best is None else f'{best:.2f}'}"
+                            f"{evals / max(time.time() - t0, 1e-9):.0f} evals/s, {what}"
                         )
+                        bar.refresh()
+                    elif event.get("event") == "count":  # a range job's count has ended
+                        bar.n += 1
+                        bar.set_postfix_str(f"{data['joints']} joints {data['state']}")
                         bar.refresh()
                     elif event.get("event") == "state":
                         state = data["state"]

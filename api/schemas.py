@@ -5,10 +5,19 @@ from __future__ import annotations
 from datetime import datetime
 from typing import TYPE_CHECKING, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    ValidationInfo,
+    ValidatorFunctionWrapHandler,
+    model_validator,
+)
 
 from core.optim import ALGORITHMS, DEFAULT_ALGORITHM
 from core.run import DEFAULT_MODE, GenerationRecord
+from core.run.front import FRONT_OBJECTIVES
 from core.spec import (
     Alpha,
     Epsilon,
@@ -20,6 +29,7 @@ from core.spec import (
     RobotSpec,
     Seed,
 )
+from core.spec.counts import expand, joint_range
 from worker.states import JobState
 
 if TYPE_CHECKING:
@@ -27,6 +37,11 @@ if TYPE_CHECKING:
 else:
     # the registry's names, in its order (core/optim)
     Algorithm = Literal[tuple(ALGORITHMS)]
+if TYPE_CHECKING:
+    FrontObjective = str
+else:
+    FrontObjective = Literal[tuple(FRONT_OBJECTIVES)]
+JobKind = Literal["run", "front", "counts"]
 # the reference mode is for benchmarks, not jobs
 ServiceMode = Literal["fast", "paper"]
 
@@ -71,6 +86,65 @@ class JobCreate(BaseModel):
         description="Run even when the workspace shows that no design can reach alpha (more "
         "targets beyond the longest reach of any design than alpha leaves out); otherwise 422.",
     )
+    objectives: list[FrontObjective] | None = Field(
+        default=None,
+        min_length=2,
+        max_length=3,
+        description="A front instead of one best: two or three different objectives "
+        "(reach is maximised, the others minimised), searched with NSGA-II; the result's "
+        "`front` holds the non-dominated feasible designs.",
+    )
+    alpha: Alpha | None = Field(
+        default=None,
+        description="With objectives: the lowest reachability on the front, percent "
+        "(default the problem's alpha).",
+    )
+    # a problem whose robot.joints is a joint-count range: its problem per count
+    _counts: dict[int, ProblemSpec] | None = PrivateAttr(default=None)
+    _range: dict[str, Any] | None = PrivateAttr(default=None)
+
+    @model_validator(mode="wrap")
+    @classmethod
+    def _joint_range(
+        cls, data: Any, handler: ValidatorFunctionWrapHandler, info: ValidationInfo
+    ) -> JobCreate:
+        """A problem whose robot.joints is {count: [fewest, most], joint, last} is expanded
+        into one problem per count (each validated as any problem is); the job validates
+        as the fewest count's, and keeps every count's problem."""
+        problem = data.get("problem") if isinstance(data, dict) else None
+        if not isinstance(problem, dict) or joint_range(problem) is None:
+            return handler(data)
+        counts = expand(problem)
+        job = handler({**data, "problem": counts[min(counts)]})
+        job._counts = counts
+        job._range = problem
+        return job
+
+    @model_validator(mode="after")
+    def _front_settings(self) -> JobCreate:
+        if self.objectives is not None:
+            if len(set(self.objectives)) != len(self.objectives):
+                raise ValueError("objectives: give two or three different names")
+            if self.algorithm is not None:
+                raise ValueError("algorithm: a front is searched with NSGA-II; leave it out")
+            if self._counts is not None:
+                raise ValueError(
+                    "objectives: a joint-count range searches one best per count; give a "
+                    "joints list for a front"
+                )
+        elif self.alpha is not None:
+            raise ValueError("alpha: only with objectives (a single best uses the problem's)")
+        return self
+
+    @property
+    def counts(self) -> dict[int, ProblemSpec] | None:
+        """The problem of each joint count, or None for a problem with a joints list."""
+        return self._counts
+
+    @property
+    def range_problem(self) -> dict[str, Any] | None:
+        """The problem with its joint-count range as given, or None."""
+        return self._range
 
 
 class BestPublic(BaseModel):
@@ -90,10 +164,28 @@ class VariablePublic(BaseModel):
     upper: float
 
 
+class CountPublic(BaseModel):
+    """One joint count of a range job: its own job and how far it is."""
+
+    joints: int
+    id: str = Field(description="The count's job (GET /v1/jobs/{id}).")
+    state: JobState | None = Field(description="null: the count's job has expired.")
+    generation: int
+    generations: int
+    evaluations_done: int
+    evaluations_total: int
+    best: BestPublic | None = None
+
+
 class JobPublic(BaseModel):
     """A job as clients show it: its state and progress, and what it optimises."""
 
     id: str
+    kind: JobKind = Field(
+        default="run",
+        description="run: one best design; front: a front over objectives; counts: a "
+        "joint-count range, one child job per count (counts).",
+    )
     state: JobState
     created_at: datetime
     updated_at: datetime
@@ -121,6 +213,20 @@ class JobPublic(BaseModel):
         default_factory=list, description="One record per generation; empty in lists."
     )
     error: str | None = None
+    objectives: list[str] | None = Field(default=None, description="A front job's objectives.")
+    alpha: float | None = Field(
+        default=None, description="A front job's lowest reachability on the front, percent."
+    )
+    front_size: int | None = Field(
+        default=None, description="A front job: the designs on its front so far."
+    )
+    counts: list[CountPublic] | None = Field(
+        default=None, description="A joint-count range job: one entry per count, in order."
+    )
+    parent: str | None = Field(
+        default=None, description="A count's job: the range job it belongs to."
+    )
+    joints: int | None = Field(default=None, description="A count's job: its joint count.")
 
 
 class ObjectivePublic(BaseModel):

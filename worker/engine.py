@@ -34,7 +34,8 @@ from core.problem import Problem
 from core.run import EvalRecord, Run, best_evaluation, evaluate_design, result_dict
 from core.spec import ProblemSpec
 from core.workspace import Placement, Workspace
-from worker.jobs import job_settings, stored_workspace, uploaded_file
+from worker import counts, front
+from worker.jobs import job_kind, job_settings, stored_workspace, uploaded_file
 from worker.settings import Settings as ServiceSettings
 from worker.states import FINAL
 from worker.store import RUNNING, JobStore
@@ -127,6 +128,15 @@ def _fail(store: JobStore, jid: str, error: str) -> None:
     store.transition(
         jid, [("state", {"state": "failed", "error": error})], state="failed", error=error
     )
+    ended(store, jid)
+
+
+def ended(store: JobStore, jid: str, job: dict[str, Any] | None = None) -> None:
+    """After job jid ended: the range job it is a count of, if any, is brought up to date."""
+    job = job if job is not None else store.job(jid)
+    parent = None if job is None else job["info"].get("parent")
+    if parent:
+        counts.settle(store, parent)
 
 
 def _from_the_store(exc: BaseException) -> bool:
@@ -314,6 +324,7 @@ def finalize(
                 history=run.to_state()["history"],
                 generation=run.generation, best=best_d or {}, state="succeeded",
             )  # fmt: skip
+            ended(store, jid, job)
             return True
         X_next = run.ask()
         now = repr(time.time())
@@ -396,6 +407,15 @@ def sweep(
     for jid in store.active_jobs():
         j = job(jid)
         if j is None or j["state"] in FINAL:
+            continue
+        kind = job_kind(j["spec"], j["info"])
+        if kind == "counts":  # runs nothing itself: follows its children
+            if counts.settle(store, jid):
+                did.append(f"{jid}: range job settled")
+            continue
+        if kind == "front" and front.restart_lost(store, j, settings):
+            dispatch.start(jid)
+            did.append(f"{jid}: front job restarted, no progress for {settings.stall_seconds:g} s")
             continue
         if j["state"] == "queued":
             if now - max(j["created_at"], store.progress_at(jid)) > settings.stall_floor:

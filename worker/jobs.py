@@ -3,7 +3,7 @@ and describe it for clients, before anything is stored or queued."""
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from typing import Any
 
 import numpy as np
@@ -22,6 +22,20 @@ from worker.settings import Settings as ServiceSettings
 from worker.store import JobStore
 
 RUN_FIELDS = ("algorithm", "population", "generations", "seed", "mode")
+FRONT_ALGORITHM = "nsga2"  # what a front job runs (core.run.front), shown as its algorithm
+
+
+def job_kind(spec: dict[str, Any], info: dict[str, Any] | None = None) -> str:
+    """run (one best), front (objectives given) or counts (a joint-count range's parent)."""
+    if (info or {}).get("kind") == "counts":
+        return "counts"
+    return "front" if spec.get("objectives") else "run"
+
+
+def front_objective(objectives: list[str]) -> str:
+    """The engine objective of a front over these objectives (core.run.front.run_front):
+    the torque when the front asks for it, else the length."""
+    return "total_min_torque" if "total_min_torque" in objectives else "total_length"
 
 
 def prepare(
@@ -50,6 +64,12 @@ def prepare(
     built = problem.to_problem(
         resolver=resolver, allow_paths=False, max_targets=limits.max_targets, files=files
     )
+    objectives = given.get("objectives")
+    if objectives:
+        # as run_front runs it: its engine objective, and the front's lowest reachability
+        built = replace(built, objective=front_objective(objectives))
+        if given.get("alpha") is not None:
+            built = replace(built, alpha=float(given["alpha"]))
     if not given.get("allow_infeasible"):
         check_feasible(built, "allow_infeasible: true")
     lo, hi = built.robot.bounds
@@ -64,6 +84,8 @@ def prepare(
         # in words: a part of the wrong size, targets that no design reaches
         "warnings": hints(built.workspace, built.robot, epsilon=built.epsilon, alpha=built.alpha),
     }
+    if objectives:
+        info.update(kind="front", objectives=list(objectives), alpha=built.alpha)
     return asdict(run), info
 
 

@@ -233,12 +233,15 @@ class JobStore:
         idempotency_key: str | None = None,
         info: dict[str, Any] | None = None,
         max_active: int = 0,
+        counted: bool = True,
     ) -> tuple[str, bool]:
         """(job id, created). The same idempotency key of one owner gives the same job.
         info: what clients show of the job besides its spec (objective, unit, variables).
-        Raises QuotaExceeded when the owner has max_active queued or running jobs (0: no
-        limit) and WorkspaceGone when an upload the spec uses (its workspace, an obstacle's
-        file) no longer exists; the job holds its uploads until it ends."""
+        counted: whether the job takes one of its owner's active-job slots (a joint-count
+        range's parent does not: its children do). Raises QuotaExceeded when the owner has
+        max_active queued or running jobs (0: no limit) and WorkspaceGone when an upload the
+        spec uses (its workspace, an obstacle's file) no longer exists; the job holds its
+        uploads until it ends."""
         jid = uuid.uuid4().hex
         now = time.time()
         problem = spec.get("problem", {})
@@ -258,7 +261,7 @@ class JobStore:
         deadline = now + self.timeout if self.timeout else 0
         args = {"mapping": mapping, "jid": jid, "now": now, "max_active": max_active,
                 "idem": bool(idem), "uploads": uploads, "prefix": P,
-                "deadline": deadline}  # fmt: skip
+                "deadline": deadline, "counted": counted}  # fmt: skip
         keys = [f"{P}job:{jid}", f"{P}owner:{owner}:jobs", f"{P}jobs:all", f"{P}jobs:active",
                 f"{P}owner:{owner}:active", idem or f"{P}idem:-"]  # fmt: skip
         kind, value = self._create(keys=keys, args=[_j(args)])
@@ -300,8 +303,23 @@ class JobStore:
             "best": json.loads(d["best"]) if d.get("best") else None,
             "eval_max": float(d.get("eval_max", 0.0)),
             "info": json.loads(d.get("info", "{}")),
+            "front_size": int(d["front_size"]) if d.get("front_size") else None,
         }
         return out
+
+    def idempotent_job(self, owner: str, key: str) -> dict[str, Any] | None:
+        """The job an owner created with this idempotency key, if it is still there."""
+        jid = self.r.get(f"{P}idem:{owner}:{key}")
+        return None if jid is None else self.job(jid.decode())
+
+    def field(self, jid: str, name: str) -> str | None:
+        """One field of a job's status hash, or None."""
+        v = self.r.hget(f"{P}job:{jid}", name)
+        return None if v is None else v.decode()
+
+    def active_count(self, owner: str) -> int:
+        """The owner's queued or running jobs that take a slot of its quota."""
+        return int(self.r.scard(f"{P}owner:{owner}:active"))
 
     def owned_job(self, owner: str, jid: str) -> dict[str, Any] | None:
         """The job if it exists and belongs to owner (others' jobs look like missing ones)."""

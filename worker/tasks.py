@@ -15,8 +15,9 @@ from celery.exceptions import SoftTimeLimitExceeded
 from celery.signals import worker_process_init, worker_ready, worker_shutdown
 from kombu.exceptions import OperationalError
 
-from worker import engine
+from worker import counts, engine, front
 from worker.celery_app import app, settings
+from worker.jobs import job_kind
 from worker.store import JobStore
 
 log = logging.getLogger("crdesign.tasks")
@@ -54,9 +55,32 @@ class CeleryDispatch:
 DISPATCH = CeleryDispatch()
 
 
+# a front job runs whole in one task (worker/front.py): far longer than an evaluation
+# message's limits, so it has its own, a day
+FRONT_TIME_LIMIT = 24 * 3600.0
+
+
 @app.task(name="crdesign.start_job", **RETRY)
 def start_job(jid: str) -> None:
-    engine.start(store(), jid, DISPATCH, settings)
+    job = store().job(jid)
+    kind = "run" if job is None else job_kind(job["spec"], job["info"])
+    if kind == "front":
+        run_front.apply_async(args=(jid,))
+    elif kind == "counts":
+        counts.settle(store(), jid)
+    else:
+        engine.start(store(), jid, DISPATCH, settings)
+
+
+# acknowledged when it starts: the broker would send a day-long task again after its
+# visibility timeout; a lost one is restarted by the watchdog (front.restart_lost)
+@app.task(
+    name="crdesign.run_front", acks_late=False, soft_time_limit=FRONT_TIME_LIMIT,
+    time_limit=FRONT_TIME_LIMIT + 15, **RETRY,
+)  # fmt: skip
+def run_front(jid: str) -> None:
+    s = store()
+    front.run_front_job(s, jid, lambda j, spec: engine.job_problem(s, j, spec))
 
 
 @app.task(name="crdesign.evaluate_some", bind=True)

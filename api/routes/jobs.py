@@ -17,11 +17,11 @@ from fastapi.responses import StreamingResponse
 
 from api.builds import BuildPool
 from api.deps import BuildsDep, JobId, Owner, ReaderDep, SettingsDep, SlotsDep, StoreDep, is_id
-from api.schemas import JobCreate, JobPublic, JobsPublic
+from api.schemas import CountPublic, JobCreate, JobPublic, JobsPublic
 from api.streams import SlotStreamingResponse
 from core.spec import ProblemSpec
 from core.workspace import Placement, Workspace
-from worker import jobs
+from worker import counts, jobs
 from worker.celery_app import app as celery
 from worker.errors import QuotaExceeded, WorkspaceGone
 from worker.settings import Settings
@@ -44,22 +44,53 @@ def _owned(store: JobStore, owner: str, job_id: str) -> dict[str, Any]:
     return job
 
 
-def _public(job: dict[str, Any], history: list[dict[str, Any]] | None = None) -> JobPublic:
+INFO_ONLY = ("children", "name")  # a range job's info that is no field of JobPublic
+
+
+def _public(
+    job: dict[str, Any], history: list[dict[str, Any]] | None = None,
+    store: JobStore | None = None,
+) -> JobPublic:  # fmt: skip
+    """What clients see of a job; a range job's counts (and its progress, summed over
+    them) are read from its children in the store."""
     spec = job["spec"]
+    info = {k: v for k, v in job["info"].items() if k not in INFO_ONLY}
+    kind = jobs.job_kind(spec, job["info"])
+    run = {k: spec[k] for k in jobs.RUN_FIELDS}
+    progress = {k: job[k] for k in ("generation", "evaluations_done", "evaluations_total")}
+    if kind == "front":
+        run["algorithm"] = jobs.FRONT_ALGORITHM
+    per_count = None
+    if kind == "counts" and store is not None:
+        per_count = [_count(store, n, cid) for n, cid in sorted(counts.children(job).items())]
+        progress = {k: sum(getattr(c, k) for c in per_count) for k in progress}
+        run["generations"] = sum(c.generations for c in per_count)
     return JobPublic(
         id=job["id"],
         state=job["state"],
-        **{k: spec[k] for k in jobs.RUN_FIELDS},
-        **job["info"],
+        **run,
+        **info,
         created_at=datetime.fromtimestamp(job["created_at"], UTC),
         updated_at=datetime.fromtimestamp(job["updated_at"], UTC),
-        generation=job["generation"],
-        evaluations_done=job["evaluations_done"],
-        evaluations_total=job["evaluations_total"],
+        **progress,
         best=job["best"] or None,  # {} until a feasible design turns up
         history=history or [],
         error=job["error"],
+        front_size=job.get("front_size"),
+        counts=per_count,
     )
+
+
+def _count(store: JobStore, joints: int, cid: str) -> CountPublic:
+    child = store.job(cid)
+    if child is None:  # expired before its parent
+        return CountPublic(joints=joints, id=cid, state=None, generation=0, generations=0,
+                           evaluations_done=0, evaluations_total=0)  # fmt: skip
+    return CountPublic(
+        joints=joints, id=cid, state=child["state"], generation=child["generation"],
+        generations=child["spec"]["generations"], evaluations_done=child["evaluations_done"],
+        evaluations_total=child["evaluations_total"], best=child["best"] or None,
+    )  # fmt: skip
 
 
 def _unprocessable(message: str) -> HTTPException:
@@ -166,12 +197,97 @@ async def create_job(
         Header(max_length=200, description="Retries with the same key return the same job."),
     ] = None,
 ) -> JobPublic:
-    """Queue a job. Nothing is created unless the whole spec is valid (422 otherwise)."""
+    """Queue a job. Nothing is created unless the whole spec is valid (422 otherwise).
+
+    A problem whose robot.joints is a joint-count range makes a range job: one ordinary job
+    per count (its `counts`), each taking one of the owner's job slots (the range job none),
+    and the per-count summary as the range job's result once they have all ended."""
+    if spec.counts is not None:
+        parent = await _create_range(spec, owner, store, settings, builds, idempotency_key)
+        response.headers["Location"] = f"/v1/jobs/{parent['id']}"
+        return _public(parent, store=store)
     # awaited on the event loop: the build; in a thread, only the short writes that follow
     spec_json, info = await _validated(spec, owner, store, settings, builds)
     job = await run_in_threadpool(_create, spec_json, info, owner, store, settings, idempotency_key)
     response.headers["Location"] = f"/v1/jobs/{job['id']}"
     return _public(job)
+
+
+async def _create_range(
+    spec: JobCreate, owner: str, store: JobStore, settings: Settings, builds: BuildPool,
+    idempotency_key: str | None,
+) -> dict[str, Any]:  # fmt: skip
+    """A range job and its children, one per joint count, each validated and built as any
+    job is before anything is created; all or nothing."""
+    per_count = spec.counts or {}
+    validated = {}
+    for n, problem in per_count.items():
+        one = spec.model_copy(update={"problem": problem})
+        try:
+            validated[n] = await _validated(one, owner, store, settings, builds)
+        except HTTPException as exc:
+            if exc.status_code == status.HTTP_422_UNPROCESSABLE_CONTENT:
+                exc.detail = f"with {n} joints: {exc.detail}"
+            raise
+    return await run_in_threadpool(
+        _create_children, spec, validated, owner, store, settings, idempotency_key
+    )
+
+
+def _create_children(
+    spec: JobCreate, validated: dict[int, tuple[dict[str, Any], dict[str, Any]]], owner: str,
+    store: JobStore, settings: Settings, idempotency_key: str | None,
+) -> dict[str, Any]:  # fmt: skip
+    limit = settings.max_jobs_per_owner
+    need = len(validated)
+    first_spec, first_info = validated[min(validated)]
+    name = (spec.range_problem or {}).get("name") or "custom"
+    parent_spec = {**first_spec, "problem": spec.range_problem}
+    warnings = list(dict.fromkeys(w for _, info in validated.values() for w in info["warnings"]))
+    parent_info = {
+        "kind": "counts", "name": name, "children": [],
+        "objective": first_info["objective"], "unit": first_info["unit"], "variables": [],
+        "n_targets": first_info["n_targets"], "warnings": warnings,
+    }  # fmt: skip
+    if idempotency_key is not None:  # a retry: the range job made the first time
+        old = store.idempotent_job(owner, idempotency_key)
+        if old is not None:
+            if old["spec"] != parent_spec:
+                raise _unprocessable("this Idempotency-Key was used for a different job spec")
+            return old
+    active = store.active_count(owner)
+    if limit and active + need > limit:
+        raise HTTPException(
+            status.HTTP_429_TOO_MANY_REQUESTS,
+            f"a joint-count range of {need} counts runs {need} jobs, one per count; "
+            f"{active} of your jobs are queued or running and the limit is {limit}: "
+            "submit again when some have finished, or give a narrower range",
+            headers={"Retry-After": str(settings.quota_retry_after)},
+        )
+    total = sum(s["population"] * s["generations"] for s, _ in validated.values())
+    pid, created = store.create_job(
+        owner, parent_spec, total=total, idempotency_key=idempotency_key, info=parent_info,
+        counted=False,
+    )  # fmt: skip
+    parent = store.job(pid)
+    if parent is None:
+        raise HTTPException(status.HTTP_409_CONFLICT, "the range job has expired; use a new key")
+    if not created:
+        return parent
+    made: list[dict[str, Any]] = []
+    try:
+        for n, (one_spec, info) in sorted(validated.items()):
+            child = _create(one_spec, {**info, "parent": pid, "joints": n}, owner, store,
+                            settings, None)  # fmt: skip
+            made.append({"joints": n, "id": child["id"]})
+    except BaseException:
+        for c in made:  # all or nothing: a count refused takes the others with it
+            store.delete_job(c["id"])
+        store.delete_job(pid)
+        raise
+    store.update_job(pid, info={**parent_info, "children": made})
+    job = store.job(pid)
+    return job if job is not None else parent
 
 
 def _create(
@@ -218,7 +334,7 @@ def _create(
 @router.get("")
 def list_jobs(owner: Owner, store: StoreDep) -> JobsPublic:
     """The caller's jobs, newest first (without their histories)."""
-    jobs = [_public(j) for j in reversed(store.list_jobs(owner))]
+    jobs = [_public(j, store=store) for j in reversed(store.list_jobs(owner))]
     return JobsPublic(data=jobs, count=len(jobs))
 
 
@@ -226,7 +342,7 @@ def list_jobs(owner: Owner, store: StoreDep) -> JobsPublic:
 def read_job(job_id: JobId, owner: Owner, store: StoreDep) -> JobPublic:
     """A snapshot: state, progress, best design so far and the per-generation history."""
     job = _owned(store, owner, job_id)
-    return _public(job, store.history(job_id))
+    return _public(job, store.history(job_id), store)
 
 
 @router.get(
@@ -251,9 +367,17 @@ def read_result(job_id: JobId, owner: Owner, store: StoreDep) -> dict[str, Any]:
     responses={**NOT_FOUND, 409: {"description": "The job has already finished"}},
 )
 def cancel_job(job_id: JobId, owner: Owner, store: StoreDep) -> JobPublic:
-    """Stop a queued or running job; evaluations in flight finish but count for nothing."""
-    _owned(store, owner, job_id)
-    if not store.cancel(job_id):  # atomic: the job may finish at this very moment
+    """Stop a queued or running job; evaluations in flight finish but count for nothing.
+    Cancelling a range job cancels its counts' jobs; cancelling one count's job leaves the
+    others running (the range job's summary then leaves that count out)."""
+    job = _owned(store, owner, job_id)
+    cancelled = store.cancel(job_id)
+    if cancelled:
+        for cid in counts.children(job).values():
+            store.cancel(cid)
+        if job["info"].get("parent"):
+            counts.settle(store, job["info"]["parent"])
+    if not cancelled:  # atomic: the job may finish at this very moment
         state = store.state(job_id)
         raise HTTPException(
             status.HTTP_409_CONFLICT,

@@ -19,7 +19,7 @@ for k, v in pairs(a.mapping) do redis.call('HSET', KEYS[1], k, v) end
 redis.call('ZADD', KEYS[2], a.now, a.jid)
 redis.call('SADD', KEYS[3], a.jid)
 redis.call('SADD', KEYS[4], a.jid)
-redis.call('SADD', KEYS[5], a.jid)
+if a.counted then redis.call('SADD', KEYS[5], a.jid) end
 if a.idem then redis.call('SET', KEYS[6], a.jid) end
 for _, u in ipairs(a.uploads) do
   redis.call('PERSIST', a.prefix .. 'ws:' .. u)

@@ -1,0 +1,119 @@
+"""A front job: several objectives, one front (core.run.front), run whole by one worker
+process, generation after generation, with progress written to the store as it goes.
+
+Not spread over the pool like a single-objective job: NSGA-II's state (pymoo's) is not kept
+in the store, so one process asks and tells every generation. The job's progress, events
+and cancellation work as for any job (the front's size in each generation's event). The run
+is deterministic in its seed, so a front job whose process was lost is run again from its
+first generation (the watchdog's ``restart_lost``), with the same front as a result.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import uuid
+from dataclasses import replace
+from typing import Any
+
+import redis
+
+from core.problem import Problem
+from core.run.front import FrontRun, front_dict, run_front
+from worker.jobs import job_settings
+from worker.settings import Settings as ServiceSettings
+from worker.states import FINAL
+from worker.store import JobStore
+
+log = logging.getLogger("crdesign.front")
+
+
+class _Stopped(Exception):
+    """The job was cancelled, or handed to another run, between two generations."""
+
+
+def front_problem(problem: Problem, spec: dict[str, Any]) -> Problem:
+    """The job's problem with the front's lowest reachability (alpha) when the job gives it."""
+    if spec.get("alpha") is not None:
+        problem = replace(problem, alpha=float(spec["alpha"]))
+    return problem
+
+
+def run_front_job(store: JobStore, jid: str, problem_of: Any) -> None:
+    """Run front job jid to its end, unless another process has started it (a no-op then).
+
+    problem_of(jid, spec) builds the job's Problem (engine.job_problem). Raises Redis's
+    errors (the caller retries); any other error fails the job with it."""
+    job = store.job(jid)
+    if job is None or job["state"] != "queued":
+        return
+    token = uuid.uuid4().hex
+    now = repr(time.time())
+    if not store.commit(
+        jid, job["owner"], ("state", "queued"),
+        fields={"state": "running", "generation": 0, "generation_started": now,
+                "progress_at": now, "front_run": token, "front_size": 0,
+                "evaluations_done": 0},
+        events=[("state", {"state": "running", "generation": 0})],
+    ):  # fmt: skip
+        return
+    spec = job["spec"]
+    settings = job_settings(spec)
+    try:
+        problem = front_problem(problem_of(jid, spec), spec)
+
+        def on_generation(r: FrontRun) -> None:
+            g = len(r.history) - 1
+            event = {"generation": g, "front_size": len(r.front),
+                     "evaluations_done": len(r.records)}  # fmt: skip
+            at = repr(time.time())
+            ok = store.commit(
+                jid, job["owner"], ("front_run", token),
+                fields={"generation": g + 1, "evaluations_done": len(r.records),
+                        "front_size": len(r.front), "progress_at": at, "generation_started": at},
+                events=[("generation", event)],
+            )  # fmt: skip
+            if not ok:  # cancelled (a final state), or restarted elsewhere
+                raise _Stopped
+
+        result = run_front(
+            problem, list(spec["objectives"]), population=settings.population,
+            generations=settings.generations, seed=settings.seed, mode=settings.mode,
+            workers=1, on_generation=on_generation,
+        )  # fmt: skip
+        d = front_dict(result)
+    except _Stopped:
+        log.info("front job %s stopped (%s)", jid, store.state(jid))
+        return
+    except redis.RedisError:
+        raise
+    except Exception as exc:  # a bug or bad data fails the job with its reason
+        log.exception("front job %s failed", jid)
+        if store.field(jid, "front_run") == token:
+            error = f"{type(exc).__name__}: {exc}"
+            store.transition(jid, [("state", {"state": "failed", "error": error})],
+                             state="failed", error=error)  # fmt: skip
+        return
+    if store.field(jid, "front_run") != token:
+        return  # restarted elsewhere meanwhile: that run ends the job
+    store.transition(
+        jid, [("state", {"state": "succeeded", "front_size": len(d["front"])})], result=d,
+        state="succeeded", generation=settings.generations, front_size=len(d["front"]),
+    )  # fmt: skip
+
+
+def restart_lost(store: JobStore, job: dict[str, Any], settings: ServiceSettings) -> bool:
+    """A running front job without progress for stall_seconds (its process was lost: its
+    message is acknowledged when it starts, so the broker does not send it again) is put
+    back in the queue to run again from its first generation; whether it was."""
+    if job["state"] in FINAL or job["state"] == "queued":
+        return False
+    if time.time() - store.progress_at(job["id"]) <= settings.stall_seconds:
+        return False
+    return store.commit(
+        job["id"],
+        job["owner"],
+        ("state", "running"),
+        fields={"state": "queued", "front_run": "", "progress_at": repr(time.time())},
+        events=[("state", {"state": "queued", "restarted": True})],
+    )
