@@ -119,7 +119,22 @@ def cmd_result(args: argparse.Namespace) -> int:
         result = _client(args).call("GET", f"/v1/jobs/{args.job}/result")
     except RuntimeError as exc:
         return _fail(str(exc))
-    out = write_report_files(result, args.out or f"runs/job-{args.job}")
+    out_dir = args.out or f"runs/job-{args.job}"
+    if "front" in result:  # a front job
+        from core.run.front import write_front_files
+
+        write_front_files(result, Path(out_dir))
+        print(f"front written to {out_dir}/")
+        return 0
+    if "by_joints" in result:  # a range job: its summary (each count's report: its own job)
+        from core.run.counts import plot_counts
+
+        Path(out_dir).mkdir(parents=True, exist_ok=True)
+        (Path(out_dir) / "result.json").write_text(json.dumps(result, indent=1))
+        plot_counts(result, Path(out_dir) / "joint_counts.png")
+        print(f"summary written to {out_dir}/ (each count's report: crdesign result on its job)")
+        return 0
+    out = write_report_files(result, out_dir)
     print(f"report written to {out}/")
     return 0
 

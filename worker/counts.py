@@ -70,6 +70,8 @@ def settle(store: JobStore, pid: str) -> bool:
         if job is None or job["state"] in FINAL:
             return job is not None
         kids = children(job)
+        if not kids:  # its counts' jobs are being created: nothing to follow yet
+            return False
         told = set(json.loads(store.field(pid, "told") or "[]"))
         states = {n: store.job(cid) for n, cid in kids.items()}
         events: list[tuple[str, dict[str, Any]]] = []

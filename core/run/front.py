@@ -200,19 +200,32 @@ def write_front(result: FrontRun, out: Path) -> dict[str, Any]:
     d = front_dict(result)
     out.mkdir(parents=True, exist_ok=True)
     (out / "result.json").write_text(json.dumps(d, indent=1))
-    names = result.problem.robot.names
-    with (out / "front.csv").open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow([*result.objectives, "reachability", *names])
-        for pt in d["front"]:
-            w.writerow([*(pt["objectives"][n] for n in result.objectives),
-                        pt["reachability"], *pt["x"]])  # fmt: skip
+    write_front_csv(d, out / "front.csv")
     plot_front(d, out / "front.png")
     if d["front"]:
         first = d["front"][0]
         ev = result.problem.evaluate(np.asarray(first["x"]), mode=result.mode)
         plot_design(design_view(result.problem, ev), out / "design.png")
     return d
+
+
+def write_front_csv(d: dict[str, Any], path: Path) -> None:
+    """front.csv of a front's result.json dict: its objectives, reachability and lengths."""
+    objectives = [o["name"] for o in d["objectives"]]
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow([*objectives, "reachability", *d["problem"]["design_variables"]])
+        for pt in d["front"]:
+            w.writerow([*(pt["objectives"][n] for n in objectives),
+                        pt["reachability"], *pt["x"]])  # fmt: skip
+
+
+def write_front_files(d: dict[str, Any], out: Path) -> None:
+    """result.json, front.csv and front.png of a front's result dict (a service job's)."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "result.json").write_text(json.dumps(d, indent=1))
+    write_front_csv(d, out / "front.csv")
+    plot_front(d, out / "front.png")
 
 
 def plot_front(d: dict[str, Any], path: Path) -> None:
