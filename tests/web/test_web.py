@@ -767,3 +767,88 @@ def test_the_api_docs_render_offline(browser, service: Service, path: str, ready
     # and nothing else
     blocked = [b for b in blocked if "redoc.ly/redoc/logo-mini.svg" not in b]
     assert not elsewhere and not errors and not blocked, (elsewhere, errors, blocked)
+
+
+def shown(value: float, unit: str = "", digits: int = 4) -> str:
+    """A number as the page's fmt() shows it (4 significant digits), with its unit."""
+    return f"{float(f'{value:.{digits}g}'):g}" + (f" {unit}" if unit else "")
+
+
+def test_a_joint_count_range_from_the_form_shows_one_row_per_count(
+    page: Page, service: Service
+) -> None:
+    """2 to 3 joints of the first row's joint (its top on the last joint): a range job whose
+    table shows each count's best as its own job has it, the overall best marked, each count
+    opening its own job."""
+    signed_in(page)
+    fill_job(page, population=6, generations=2, mode="fast")
+    page.fill("#joint-0-top", "[36, 60]")
+    page.fill("#count-lo", "2")
+    page.fill("#count-hi", "3")
+    page.click("#submit-job")
+    job_id = opened_job_id(page)
+    expect(page.locator("#counts-view")).to_be_visible()
+    rows = page.locator("#counts-table tbody tr")
+    expect(rows).to_have_count(2)
+    expect(page.locator("#job-state")).to_have_text("succeeded")
+    expect(page.locator("#counts-note")).to_have_text("2 of 2 counts ended")
+    summary = result_of(service, job_id)
+    assert summary["joint_counts"] == [2, 3]
+    best = summary["best"]
+    for i, row in enumerate(summary["by_joints"]):
+        tr = rows.nth(i)
+        b = row["best"]
+        mark = " ★" if row["joints"] == best["joints"] else ""
+        expect(tr.locator("td").nth(0)).to_have_text(f"{row['joints']}{mark}")
+        expect(tr.locator("td").nth(1)).to_have_text("succeeded")
+        expect(tr.locator("td").nth(2)).to_have_text(shown(b["objective"], "cm") if b else "–")
+        expect(tr.locator("td").nth(3)).to_have_text(
+            f"{100 * b['reachability']:.1f} %" if b else "–"
+        )
+    expect(page.locator("#best-objective")).to_have_text(shown(best["objective"], "cm"))
+    # the 3-joint row opens that count's own job, an ordinary one with its 3D view
+    rows.nth(1).locator("button.open-count").click()
+    child = summary["by_joints"][1]["job"]
+    expect(page.locator("#job-id")).to_have_text(child)
+    expect(page.locator("#job-state")).to_have_text("succeeded")
+    expect(page.locator("#counts-view")).to_be_hidden()
+    expect(page.locator("#lengths-table tbody tr")).to_have_count(7)  # 3 joints: 7 lengths
+
+
+def test_a_front_from_the_form_is_drawn_and_tabled(page: Page, service: Service) -> None:
+    """objectives total_length,reach down to 80 %: the front's designs in a table and an SVG
+    scatter, as the API's result has them; a picked point shows its lengths."""
+    signed_in(page)
+    fill_job(page, population=8, generations=3, mode="fast")
+    page.fill("#alpha", "80")
+    page.fill("#objectives", "total_length, reach")
+    page.click("#submit-job")
+    job_id = opened_job_id(page)
+    expect(page.locator("#front-view")).to_be_visible()
+    expect(page.locator("#job-state")).to_have_text("succeeded")
+    result = result_of(service, job_id)
+    front = result["front"]
+    assert len(front) >= 2
+    expect(page.locator("#front-plot")).to_have_attribute("data-points", str(len(front)))
+    expect(page.locator("#front-plot circle.front-point")).to_have_count(len(front))
+    rows = page.locator("#front-table tbody tr")
+    expect(rows).to_have_count(len(front))
+    expect(page.locator("#front-table thead th").nth(1)).to_have_text("total_length (cm, min)")
+    expect(page.locator("#front-table thead th").nth(2)).to_have_text("reach (%, max)")
+    for i, pt in enumerate(front):
+        cells = rows.nth(i).locator("td")
+        expect(cells.nth(1)).to_have_text(shown(pt["objectives"]["total_length"], digits=5))
+        expect(cells.nth(2)).to_have_text(shown(pt["objectives"]["reach"], digits=5))
+        expect(cells.nth(3)).to_have_text(f"{100 * pt['reachability']:.1f} %")
+    expect(page.locator("#front-note")).to_contain_text(
+        f"{len(front)} non-dominated feasible designs · total_length vs reach · reachability ≥ 80 %"
+    )
+    page.locator("#front-plot circle.front-point").last.click()
+    last = front[-1]
+    expect(rows.last).to_have_class(re.compile("selected"))
+    expect(page.locator("#lengths-table tbody tr")).to_have_count(len(last["lengths"]))
+    expect(page.locator("#best-objective")).to_have_text(
+        shown(last["objectives"]["total_length"], "cm")
+    )
+    OUTPUT.mkdir(exist_ok=True)
+    page.locator("#front-view").screenshot(path=str(OUTPUT / "front-view.png"))

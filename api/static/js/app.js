@@ -2,6 +2,7 @@
 
 import { api, ApiError, auth, FINAL, loadMeta, onUnauthorized, streamEvents } from "./api.js";
 import { JobForm } from "./form.js";
+import { frontNote, renderCounts, renderFront } from "./kinds.js";
 import { drawPlot } from "./plot.js";
 import { $, download, fmt, historyCsv, pct, setText, sleep } from "./util.js";
 import { View3D } from "./view3d.js";
@@ -238,6 +239,7 @@ class JobView {
     this.job = null;
     this.history = [];
     this.result = null;
+    this.summary = null;
     this.best = null;
     this.unit = "";
     this.names = [];
@@ -260,6 +262,13 @@ class JobView {
     $("#sizing-table tbody").replaceChildren();
     setText($("#lengths-note"), "");
     this.plot.dataset.points = "0";
+    $("#counts-view").hidden = true;
+    $("#front-view").hidden = true;
+    $("#counts-table tbody").replaceChildren();
+    delete $("#counts-table tbody").dataset.key;
+    $("#front-table tbody").replaceChildren();
+    $("#front-plot").replaceChildren();
+    $("#front-plot").dataset.points = "0";
     this._show3d(false, "The 3D view appears when the job has succeeded.");
     this.view3d.setView(null);
     this._state("queued");
@@ -352,6 +361,8 @@ class JobView {
     const result = await api(`/v1/jobs/${encodeURIComponent(id)}/result`, { signal });
     if (!this.alive(id, signal)) return;
     this.result = result;
+    if (job.kind === "counts") return this._finishCounts(job, result);
+    if (job.kind === "front") return this._finishFront(job, result);
     if (result.history) this.history = result.history;
     if (result.best) {
       this.best = {
@@ -373,6 +384,51 @@ class JobView {
     }
   }
 
+  /** A range job's end: its counts, the overall best marked, and that design's numbers. */
+  _finishCounts(job, summary) {
+    this.summary = summary;
+    this._renderKind();
+    const best = summary.best;
+    this._show3d(false, best
+      ? `Best: ${best.joints} joints. Open its job (the table) for its 3D view and report.`
+      : "No joint count found a feasible design."); // prettier-ignore
+    if (best) {
+      this.best = { objective: best.objective, reachability: best.reachability, x: best.x,
+        lengths: best.lengths }; // prettier-ignore
+      this.renderNumbers();
+    }
+  }
+
+  /** A front job's end: the front as a table and a scatter; a picked point's lengths. */
+  _finishFront(job, result) {
+    $("#front-view").hidden = false;
+    this.job.front_size = result.front.length;
+    frontNote($("#front-note"), this.job);
+    this._show3d(false, "A front: pick a design in its table or plot for its lengths.");
+    const first = result.objectives[0];
+    renderFront($("#front-plot"), $("#front-table"), result, (pt) => {
+      this.best = { objective: pt.objectives[first.name], reachability: pt.reachability,
+        x: pt.x, lengths: pt.lengths }; // prettier-ignore
+      this.unit = first.unit;
+      this.renderNumbers();
+    });
+  }
+
+  /** The range job's counts table, or the front's note, as the job stands. */
+  _renderKind() {
+    const job = this.job;
+    if (job?.kind === "counts" && job.counts) {
+      $("#counts-view").hidden = false;
+      const done = job.counts.filter((c) => FINAL.has(c.state)).length;
+      setText($("#counts-note"), `${done} of ${job.counts.length} counts ended`);
+      renderCounts($("#counts-table tbody"), job.counts, job.unit, this.summary?.best?.joints ?? null,
+        (cid) => openJob(cid)); // prettier-ignore
+    } else if (job?.kind === "front") {
+      $("#front-view").hidden = false;
+      frontNote($("#front-note"), job);
+    }
+  }
+
   /** A JobPublic snapshot (with or without history). */
   apply(job) {
     this.job = { ...(this.job || {}), ...job };
@@ -385,6 +441,7 @@ class JobView {
     if (job.best) this.best = job.best;
     this._state(job.state);
     this.renderNumbers();
+    this._renderKind();
     this._syncRow();
   }
 
@@ -402,11 +459,30 @@ class JobView {
     this.job.evaluations_total = job.evaluations_total;
     this.job.generation = Math.max(this.job.generation || 0, job.generation);
     if (job.best && (!this.best || job.best.objective <= this.best.objective)) this.best = job.best;
+    if (job.counts) this.job.counts = job.counts; // a range job's counts, as the list has them
+    if (job.front_size != null) this.job.front_size = Math.max(this.job.front_size || 0, job.front_size);
     this.renderNumbers();
+    this._renderKind();
   }
 
   onEvent(ev) {
-    if (ev.event === "generation" && ev.data && typeof ev.data.generation === "number") {
+    if (ev.event === "generation" && typeof ev.data?.front_size === "number") {
+      // a front job's generation: its progress and the front's size so far
+      if (this.job) {
+        this.job.generation = Math.max(this.job.generation || 0, ev.data.generation + 1);
+        this.job.evaluations_done = ev.data.evaluations_done;
+        this.job.front_size = ev.data.front_size;
+        if (this.job.state === "queued") this._state("running");
+      }
+      this.renderNumbers();
+      this._renderKind();
+    } else if (ev.event === "count" && this.job) {
+      // a range job's count has ended: its row from a fresh snapshot
+      const id = this.id;
+      api(`/v1/jobs/${encodeURIComponent(id)}`)
+        .then((job) => this.id === id && this.apply(job))
+        .catch(() => {});
+    } else if (ev.event === "generation" && ev.data && typeof ev.data.generation === "number") {
       const rec = ev.data;
       const i = this.history.findIndex((h) => h.generation === rec.generation);
       if (i >= 0) this.history[i] = rec;

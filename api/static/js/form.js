@@ -13,7 +13,7 @@ const PARTS = ["base", "spine", "top"];
 // words in a plain {"detail": "..."} message that name a field, most specific first
 const MENTIONS = [
   "base_position", "base_tangent", "base_normal", "r_min", "default_design", "population",
-  "generations", "algorithm", "objective", "alpha", "sigma", "epsilon", "payload", "mode",
+  "generations", "algorithm", "objectives", "objective", "alpha", "sigma", "epsilon", "payload", "mode",
   "workspace", "joints", "robot", "seed", "pitch", "max_angle", "approach", "clearance",
   "obstacles",
 ];
@@ -155,8 +155,12 @@ export class JobForm {
     }
     $("#payload", this.root).value = robot.payload ?? "";
     this.joints.replaceChildren();
-    for (const j of robot.joints || []) this._addJoint(j);
+    const range = robot.joints && !Array.isArray(robot.joints) ? robot.joints : null;
+    if (range) this._addJoint({ ...range.joint, ...(range.last || {}) });
+    else for (const j of robot.joints || []) this._addJoint(j);
     this._renumber();
+    $("#count-lo", this.root).value = range?.count?.[0] ?? "";
+    $("#count-hi", this.root).value = range?.count?.[1] ?? "";
     $("#objective", this.root).value = spec.objective ?? meta.default_objective;
     $("#alpha", this.root).value = spec.alpha ?? "";
     const approach = spec.workspace?.approach;
@@ -339,7 +343,7 @@ export class JobForm {
     const pitch = this.pitch.value.trim();
     if (pitch !== "" && Number.isFinite(Number(pitch))) body.pitch = Number(pitch);
     const robot = this._readBody().body?.problem?.robot;
-    if (robot) body.robot = robot;
+    if (robot && Array.isArray(robot.joints)) body.robot = robot; // a count range: no preview robot
     const seq = ++this.previewSeq;
     const info = $("#ws-info", this.root);
     info.dataset.state = "previewing";
@@ -617,6 +621,17 @@ export class JobForm {
       }
       return j;
     });
+    // a joint-count range: every joint as the first row, its top on the last joint only
+    const lo = this._num("#count-lo", { key: "count" });
+    const hi = this._num("#count-hi", { key: "count" });
+    if (lo !== undefined || hi !== undefined) {
+      if (lo === undefined || hi === undefined) {
+        this._clientErrors.push(["count", "give the fewest and the most joints, or neither"]);
+      } else if (robot.joints.length) {
+        const { top, ...joint } = robot.joints[0];
+        robot.joints = { count: [lo, hi], joint, last: top === undefined ? {} : { top } };
+      }
+    }
     problem.robot = robot;
     problem.objective = $("#objective", this.root).value;
     const alpha = this._num("#alpha", { key: "alpha" });
@@ -646,6 +661,12 @@ export class JobForm {
     for (const key of ["population", "generations", "seed"]) {
       const v = this._num(`#${key}`, { key });
       if (v !== undefined) body[key] = v;
+    }
+    // a front: NSGA-II over these objectives, down to the problem's alpha
+    const objectives = $("#objectives", this.root).value.split(",").map((t) => t.trim()).filter(Boolean);
+    if (objectives.length) {
+      body.objectives = objectives;
+      delete body.algorithm;
     }
     const errors = this._clientErrors;
     return { body: errors.length ? null : body, errors };
