@@ -19,7 +19,7 @@ from typing import Any
 import redis
 
 from core.problem import Problem
-from core.run.front import FrontRun, front_dict, run_front
+from core.run.front import FRONT_OBJECTIVES, FrontRun, front_dict, run_front
 from worker.jobs import job_settings
 from worker.settings import Settings as ServiceSettings
 from worker.states import FINAL
@@ -37,6 +37,19 @@ def front_problem(problem: Problem, spec: dict[str, Any]) -> Problem:
     if spec.get("alpha") is not None:
         problem = replace(problem, alpha=float(spec["alpha"]))
     return problem
+
+
+def front_so_far(r: FrontRun) -> list[dict[str, Any]]:
+    """The front after a generation, for a live view: each point's objectives, lengths and
+    reachability (feasible, so exact), sorted by the first objective; the result certifies
+    the final one."""
+    first, names = r.objectives[0], r.problem.robot.names
+    return [
+        {"objectives": r.values[i], "x": r.records[i].x,
+         "lengths": dict(zip(names, r.records[i].x, strict=True)),
+         "reachability": r.records[i].reachability}
+        for i in sorted(r.front, key=lambda i: r.values[i][first])
+    ]  # fmt: skip
 
 
 def run_front_job(store: JobStore, jid: str, problem_of: Any) -> None:
@@ -59,13 +72,17 @@ def run_front_job(store: JobStore, jid: str, problem_of: Any) -> None:
         return
     spec = job["spec"]
     settings = job_settings(spec)
+    meta = [{"name": n, "unit": FRONT_OBJECTIVES[n][0],
+             "sense": "max" if FRONT_OBJECTIVES[n][1] < 0 else "min"}
+            for n in spec["objectives"]]  # fmt: skip
     try:
         problem = front_problem(problem_of(jid, spec), spec)
 
         def on_generation(r: FrontRun) -> None:
             g = len(r.history) - 1
             event = {"generation": g, "front_size": len(r.front),
-                     "evaluations_done": len(r.records)}  # fmt: skip
+                     "evaluations_done": len(r.records), "objectives": meta,
+                     "front": front_so_far(r)}  # fmt: skip
             at = repr(time.time())
             ok = store.commit(
                 jid, job["owner"], ("front_run", token),

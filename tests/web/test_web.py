@@ -822,6 +822,14 @@ def test_a_front_from_the_form_is_drawn_and_tabled(page: Page, service: Service)
     fill_job(page, population=8, generations=3, mode="fast")
     page.fill("#alpha", "80")
     page.fill("#objectives", "total_length, reach")
+    # every drawing of the scatter (each record keeps the value it replaced)
+    page.evaluate("""() => {
+      window.__points = [];
+      const el = document.querySelector("#front-plot");
+      new MutationObserver((records) => {
+        for (const r of records) window.__points.push(r.oldValue);
+      }).observe(el, { attributeFilter: ["data-points"], attributeOldValue: true });
+    }""")
     page.click("#submit-job")
     job_id = opened_job_id(page)
     expect(page.locator("#front-view")).to_be_visible()
@@ -829,6 +837,13 @@ def test_a_front_from_the_form_is_drawn_and_tabled(page: Page, service: Service)
     result = result_of(service, job_id)
     front = result["front"]
     assert len(front) >= 2
+    # drawn as it grew, once per generation's event, then as the certified result
+    expect(page.locator("#front-plot")).to_have_attribute("data-points", str(len(front)))
+    # the values set: each record's replaced value is the one set before it; the first
+    # set is the job view's reset to 0 when it opened
+    drawn = [*page.evaluate("window.__points")[2:], str(len(front))]
+    sizes = [str(h["front_size"]) for h in result["history"]]
+    assert drawn == [*sizes, str(len(front))], drawn
     expect(page.locator("#front-plot")).to_have_attribute("data-points", str(len(front)))
     expect(page.locator("#front-plot circle.front-point")).to_have_count(len(front))
     rows = page.locator("#front-table tbody tr")

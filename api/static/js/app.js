@@ -405,6 +405,12 @@ class JobView {
     this.job.front_size = result.front.length;
     frontNote($("#front-note"), this.job);
     this._show3d(false, "A front: pick a design in its table or plot for its lengths.");
+    this._drawFront(result);
+  }
+
+  /** A front (a result's, or the one so far) in the table and the scatter. */
+  _drawFront(result) {
+    $("#front-view").hidden = false;
     const first = result.objectives[0];
     renderFront($("#front-plot"), $("#front-table"), result, (pt) => {
       this.best = { objective: pt.objectives[first.name], reachability: pt.reachability,
@@ -476,6 +482,10 @@ class JobView {
       }
       this.renderNumbers();
       this._renderKind();
+      // the front so far, drawn as it grows (the result's certified front replaces it)
+      if (Array.isArray(ev.data.front) && ev.data.objectives && !this.result) {
+        this._drawFront({ objectives: ev.data.objectives, front: ev.data.front });
+      }
     } else if (ev.event === "count" && this.job) {
       // a range job's count has ended: its row from a fresh snapshot
       const id = this.id;
