@@ -178,7 +178,7 @@ class Service:
         self.api = self._spawn(
             ["serve", "--host", "127.0.0.1", "--port", str(self.api_port)], "api.log"
         )
-        deadline = time.time() + 30
+        deadline = time.time() + 120  # a loaded machine takes tens of seconds to import
         while time.time() < deadline:
             try:
                 if httpx.get(f"{self.url}/healthz", timeout=1).status_code == 200:

@@ -54,10 +54,11 @@ BUSY: Responses = {
 
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
-    # a hung Redis: 503 after redis_timeout (restarts are still ridden out for 2 s)
+    # a hung, paused or unresolvable Redis: 503 within redis_timeout (a refused connection,
+    # as in a restart, is retried that long)
     store = JobStore.from_url(
-        settings.redis_url, retention=settings.retention_seconds, patience=2,
-        timeout=settings.redis_timeout,
+        settings.redis_url, retention=settings.retention_seconds,
+        patience=settings.redis_timeout, timeout=settings.redis_timeout,
     )  # fmt: skip
     # a stream's blocking read waits up to a heartbeat; readiness answers within redis_timeout
     # (each waiting stream holds a connection: as many as Redis's default maxclients)

@@ -40,6 +40,7 @@ from redis.backoff import ConstantBackoff
 from redis.retry import Retry
 
 from core.workspace import Workspace
+from worker.deadline import BoundedConnection, DeadlineRetry
 from worker.errors import QuotaExceeded, UploadQuotaExceeded, WorkspaceGone, WorkspaceInUse
 from worker.states import FINAL, STATES
 
@@ -115,16 +116,21 @@ class JobStore:
         """patience: seconds a command keeps retrying while Redis is unreachable or loading
         (a restart), before it raises. timeout: seconds one command (or a connection) may
         take, after which it raises TimeoutError at once, without retrying (a hung or
-        paused Redis; the API answers 503 then); None: 10 s, retried with the patience."""
+        paused Redis; the API answers 503 then), and the patience is at most timeout too;
+        None: 10 s, retried with the patience."""
         step = 0.25
         retried: list[type[Exception]] = [redis.ConnectionError, redis.BusyLoadingError]
         if timeout is None:
             retried.append(redis.TimeoutError)
-        # (Retry's own default would retry timeouts too)
-        retry = Retry(ConstantBackoff(step), int(patience / step), supported_errors=tuple(retried))
+            # (Retry's own default would retry timeouts too)
+            retry = Retry(ConstantBackoff(step), int(patience / step), tuple(retried))
+            bounded: dict[str, Any] = {}
+        else:  # all of a command's tries, and the resolution of the host, within timeout
+            retry = DeadlineRetry(step, min(patience, timeout), tuple(retried))
+            bounded = {"connection_class": BoundedConnection}
         client = redis.Redis.from_url(
             url, socket_timeout=timeout or 10, socket_connect_timeout=timeout or 5,
-            retry=retry, retry_on_error=retried,
+            retry=retry, retry_on_error=retried, **bounded,
         )  # fmt: skip
         store = cls(client, retention)
         store.timeout = timeout

@@ -3,9 +3,10 @@ workers' names (host names) are shown only to the metrics token (CRDESIGN_METRIC
 
 from __future__ import annotations
 
+import asyncio
 import secrets
 from collections.abc import Iterator
-from typing import Annotated
+from typing import Annotated, Any
 
 import redis
 from fastapi import APIRouter, Depends, Response, status
@@ -17,6 +18,7 @@ from api.deps import QuickReaderDep, SettingsDep, StoreDep
 from api.schemas import Readiness
 from worker.settings import Settings
 from worker.store import JobStore, P
+from worker.streams import StreamReader
 
 router = APIRouter(tags=["health"])
 _metrics_bearer = HTTPBearer(
@@ -45,23 +47,46 @@ async def healthz() -> dict[str, str]:
     return {"status": "ok"}
 
 
-@router.get(
-    "/readyz",
-    responses={503: {"model": Readiness, "description": "Not ready"}},
-    response_model_exclude_none=True,
-)
-async def readyz(reader: QuickReaderDep, response: Response, full: Operator) -> Readiness:
-    """Ready when Redis answers and at least one worker sent a heartbeat; the workers'
-    names only with the metrics token. Read over the async client (each command within
-    CRDESIGN_REDIS_TIMEOUT): it waits for no thread."""
-    up = await reader.ping()
+NOT_READY: dict[int | str, dict[str, Any]] = {503: {"model": Readiness, "description": "Not ready"}}
+
+
+async def _readiness(reader: StreamReader, settings: Settings, full: bool) -> Readiness:
+    """Whether Redis answered and the live workers, all within CRDESIGN_REDIS_TIMEOUT: a
+    Redis paused or unresolvable, or one that stops answering between the reads, is down."""
     try:
-        workers = await reader.workers() if up else []
-    except redis.RedisError:
+        async with asyncio.timeout(settings.redis_timeout):
+            up = await reader.ping()
+            workers = await reader.workers() if up else []
+    except (TimeoutError, redis.RedisError):
         up, workers = False, []
-    if not (up and workers):
-        response.status_code = status.HTTP_503_SERVICE_UNAVAILABLE
     return Readiness(redis=up, workers=len(workers), worker_names=workers if full else None)
+
+
+@router.get("/readyz", responses=NOT_READY, response_model_exclude_none=True)
+async def readyz(
+    reader: QuickReaderDep, settings: SettingsDep, response: Response, full: Operator
+) -> Readiness:
+    """This API can serve: 200 when Redis answers within CRDESIGN_REDIS_TIMEOUT, whether
+    or not a worker is up (finished results, uploads and submissions need Redis alone);
+    503 otherwise. `workers` counts the live workers (their names only with the metrics
+    token); /readyz/workers says whether there is one. Read over the async client: it
+    waits for no thread."""
+    ready = await _readiness(reader, settings, full)
+    if not ready.redis:
+        response.status_code = status.HTTP_503_SERVICE_UNAVAILABLE
+    return ready
+
+
+@router.get("/readyz/workers", responses=NOT_READY, response_model_exclude_none=True)
+async def workers_ready(
+    reader: QuickReaderDep, settings: SettingsDep, response: Response, full: Operator
+) -> Readiness:
+    """Jobs can run: 200 when Redis answers and at least one worker's heartbeat is alive,
+    503 otherwise (for an alert, not for the API's readiness probe)."""
+    ready = await _readiness(reader, settings, full)
+    if not (ready.redis and ready.workers):
+        response.status_code = status.HTTP_503_SERVICE_UNAVAILABLE
+    return ready
 
 
 class _StoreCollector:

@@ -35,12 +35,16 @@ def test_healthz(client):
     assert (r.status_code, r.json()) == (200, {"status": "ok"})
 
 
-def test_readyz_needs_a_worker_heartbeat(client, store):
+def test_readyz_needs_redis_not_a_worker(client, store):
+    """Ready to serve with Redis alone; /readyz/workers says whether jobs can run."""
     r = client.get("/readyz")
+    assert (r.status_code, r.json()) == (200, {"redis": True, "workers": 0})
+    r = client.get("/readyz/workers")
     assert (r.status_code, r.json()) == (503, {"redis": True, "workers": 0})
     store.heartbeat("w1@host-a", 30)
-    r = client.get("/readyz")
-    assert (r.status_code, r.json()) == (200, {"redis": True, "workers": 1})
+    for path in ("/readyz", "/readyz/workers"):
+        r = client.get(path)
+        assert (r.status_code, r.json()) == (200, {"redis": True, "workers": 1})
 
 
 def test_readyz_names_the_workers_to_the_metrics_token_only(make_client, store):
@@ -52,9 +56,12 @@ def test_readyz_names_the_workers_to_the_metrics_token_only(make_client, store):
         assert client.get("/readyz", headers=headers).json() == {"redis": True, "workers": 1}
 
 
-def test_readyz_without_redis(make_client):
-    r = make_client(redis_url="redis://127.0.0.1:1/0").get("/readyz")
-    assert (r.status_code, r.json()) == (503, {"redis": False, "workers": 0})
+@pytest.mark.parametrize("url", ["redis://127.0.0.1:1/0", "redis://redis.invalid:6379/0"])
+def test_readyz_without_redis(make_client, url):
+    client = make_client(redis_url=url)
+    for path in ("/readyz", "/readyz/workers"):
+        r = client.get(path)
+        assert (r.status_code, r.json()) == (503, {"redis": False, "workers": 0})
 
 
 def test_metrics_count_jobs_by_state_and_evaluations(client, store):
