@@ -23,9 +23,18 @@ def _fail(msg: str) -> int:
 def cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
-    # open event streams must not hold a restart forever
-    uvicorn.run("api.main:app", host=args.host, port=args.port, log_level=args.log_level,
-                timeout_graceful_shutdown=5)  # fmt: skip
+    from worker import logs
+    from worker.settings import get_settings
+
+    settings = get_settings()
+    proxies = settings.forwarded_allow_ips
+    # open event streams must not hold a restart forever; the access log in the service's
+    # format; the client a trusted proxy names, only when proxies are configured
+    uvicorn.run(
+        "api.main:app", host=args.host, port=args.port, log_level=args.log_level,
+        timeout_graceful_shutdown=5, log_config=logs.config(settings.json_logs, args.log_level),
+        proxy_headers=proxies is not None, forwarded_allow_ips=proxies,
+    )  # fmt: skip
     return 0
 
 

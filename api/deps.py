@@ -15,6 +15,7 @@ from fastapi.security.utils import get_authorization_scheme_param
 from api.builds import BuildPool
 from api.streams import StreamSlots
 from core.spec import ID_PATTERN
+from worker import logs
 from worker.settings import Settings
 from worker.store import JobStore
 from worker.streams import StreamReader
@@ -103,6 +104,7 @@ async def get_owner(
             "missing or invalid API token",
             headers={"WWW-Authenticate": "Bearer"},
         )
+    logs.note(owner=owner)  # for the request's log lines
     return owner
 
 

@@ -21,6 +21,7 @@ from api.deps import new_builds
 from api.routes import docs, exports, health, jobs, meta, web, workspaces
 from api.schemas import ErrorPublic
 from api.streams import StreamSlots
+from api.telemetry import Telemetry, process_registry
 from worker.settings import Settings, get_settings
 from worker.store import JobStore
 from worker.streams import StreamReader
@@ -93,6 +94,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.builds = None
     app.state.builds_lock = threading.Lock()
     guard.install(app, settings)
+    app.state.process_registry = process_registry()
+    app.add_middleware(Telemetry, registry=app.state.process_registry)  # outermost
     app.add_exception_handler(RequestValidationError, _validation_error)
     app.add_exception_handler(redis.RedisError, _store_error)
     app.add_exception_handler(BuildBusy, _busy)

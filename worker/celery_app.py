@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
-from celery import Celery
+import logging
+from typing import Any
 
+from celery import Celery
+from celery.signals import setup_logging
+
+from worker import logs
 from worker.settings import get_settings
 
 settings = get_settings()
@@ -31,3 +36,11 @@ app.conf.update(
     worker_hijack_root_logger=False,
     worker_send_task_events=False,
 )
+
+
+@setup_logging.connect
+def _logs(loglevel: Any = None, **_: Any) -> None:
+    """The workers log in the service's format (CRDESIGN_LOG_FORMAT), Celery's own lines
+    included: a receiver of this signal replaces Celery's logging set-up."""
+    level = logging.getLevelName(loglevel) if isinstance(loglevel, int) else loglevel
+    logs.setup(settings.json_logs, str(level or "INFO"))

@@ -34,6 +34,7 @@ from core.problem import Problem
 from core.run import EvalRecord, Run, best_evaluation, evaluate_design, result_dict
 from core.spec import ProblemSpec
 from core.workspace import Placement, Workspace
+from worker import metrics
 from worker.jobs import job_settings, stored_workspace, uploaded_file
 from worker.settings import Settings as ServiceSettings
 from worker.states import FINAL
@@ -123,10 +124,24 @@ def _load(store: JobStore, jid: str) -> tuple[dict[str, Any], Problem, Run] | No
 
 
 def _fail(store: JobStore, jid: str, error: str) -> None:
-    log.error("job %s failed: %s", jid, error)
-    store.transition(
+    log.error("job %s failed: %s", jid, error, extra={"job_id": jid})
+    if store.transition(
         jid, [("state", {"state": "failed", "error": error})], state="failed", error=error
-    )
+    ):
+        _ended(store, jid, "failed")
+
+
+def _ended(store: JobStore, jid: str, state: str) -> None:
+    """The job's end line (state, best objective, evaluations, seconds since it started)
+    and its run time in the metrics."""
+    ran = metrics.job_ended(store, jid, state)
+    job = store.job(jid) or {}
+    best = job.get("best") or {}
+    log.info("job ended", extra={
+        "job_id": jid, "owner": job.get("owner"), "state": state,
+        "best_objective": best.get("objective"), "evaluations": job.get("evaluations_done"),
+        "generations": job.get("generation"), "seconds": None if ran is None else round(ran, 3),
+    })  # fmt: skip
 
 
 def _from_the_store(exc: BaseException) -> bool:
@@ -159,15 +174,23 @@ def start(store: JobStore, jid: str, dispatch: Dispatch, settings: ServiceSettin
     except ValueError as exc:  # the API validates jobs; this catches what it could not see
         _fail(store, jid, _describe(exc))
         return
-    now = repr(time.time())
+    t = time.time()
+    now = repr(t)
     if store.commit(
         jid, job["owner"], ("state", "queued"), populations={0: X},
         run=run.to_state(evaluations=False),
         fields={"state": "running", "generation": 0, "generation_started": now,
-                "progress_at": now},
+                "progress_at": now, "started_at": now},
         events=[("state", {"state": "running", "generation": 0})],
         messages=_messages(store, 0, list(range(len(X)))),
     ):  # fmt: skip
+        waited = metrics.job_started(store, job, t)
+        s = job["spec"]
+        log.info("job started", extra={
+            "job_id": jid, "owner": job["owner"], "state": "running",
+            "queued_seconds": round(waited, 3), "algorithm": s.get("algorithm"),
+            "population": s.get("population"), "generations": s.get("generations"),
+        })  # fmt: skip
         release(store, dispatch, settings)
 
 
@@ -207,7 +230,8 @@ def evaluate(
     if not done:
         problem = job_problem(store, jid, spec)
         rec = evaluate_design(problem, g, i, X[i], job_settings(spec).mode)
-        stored, count = store.record_result(jid, g, i, asdict(rec))
+        bucket = f"{metrics.EVAL}:le:{metrics.bound(rec.seconds, metrics.EVAL_BUCKETS)}"
+        stored, count = store.record_result(jid, g, i, asdict(rec), bucket)
     if count >= len(X):
         finalize(store, jid, g, dispatch, settings)
     return stored
@@ -306,14 +330,15 @@ def finalize(
             "lengths": dict(zip(problem.robot.names, best.x, strict=True)),
         }  # fmt: skip
         if run.done:
-            store.transition(
+            if store.transition(
                 jid, [("generation", asdict(h)), ("state", {"state": "succeeded"})],
                 # no sensitivity table: its evaluations would outlast the finalise lock
                 result=result_dict(run, best_evaluation(run), job_placement(job["spec"]),
                                    with_sensitivity=False),
                 history=run.to_state()["history"],
                 generation=run.generation, best=best_d or {}, state="succeeded",
-            )  # fmt: skip
+            ):  # fmt: skip
+                _ended(store, jid, "succeeded")
             return True
         X_next = run.ask()
         now = repr(time.time())

@@ -88,6 +88,14 @@ class Settings(BaseSettings):
     # process; one more gets 429 with Retry-After: quota_retry_after (0: no limit)
     max_streams_per_owner: int = Field(20, ge=0)
 
+    # log lines: "json" (one object a line, with request id, owner and job id) or "text";
+    # none given: json in production, text in development
+    log_format: str | None = Field(None, pattern="^(json|text)$")
+    # the proxies (comma-separated addresses or networks, "*": any) whose X-Forwarded-For
+    # and X-Forwarded-Proto the API believes, so that its access log shows the real client;
+    # none: the headers are ignored and the peer is the client
+    forwarded_allow_ips: str | None = None
+
     @model_validator(mode="after")
     def _no_placeholders_in_production(self) -> Settings:
         if self.api_tokens_file is not None:
@@ -118,6 +126,12 @@ class Settings(BaseSettings):
     def hard_time_limit(self) -> float:
         """A message is killed this long after it started (its soft limit raised first)."""
         return self.eval_time_limit + 15.0
+
+    @property
+    def json_logs(self) -> bool:
+        if self.log_format is None:
+            return self.environment == "production"
+        return self.log_format == "json"
 
     @property
     def retention_seconds(self) -> float:

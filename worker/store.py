@@ -451,14 +451,17 @@ class JobStore:
         raw = self.r.get(f"{P}job:{jid}:pop:{g}")
         return None if raw is None else np.array(json.loads(raw), dtype=float)
 
-    def record_result(self, jid: str, g: int, i: int, record: dict[str, Any]) -> tuple[bool, int]:
+    def record_result(
+        self, jid: str, g: int, i: int, record: dict[str, Any], bucket: str = ""
+    ) -> tuple[bool, int]:
         """Store evaluation (g, i) once and mark progress. Returns (stored now, results
         recorded for g); one atomic script and one round trip, so exactly one writer sees
-        the last result arrive and the counters count each evaluation once. Nothing is
-        stored once the job has ended."""
+        the last result arrive and the counters (and the metrics field `bucket`, if given)
+        count each evaluation once. Nothing is stored once the job has ended."""
+        seconds = repr(float(record.get("seconds", 0)))
         new, count = self._record(
             keys=[f"{P}job:{jid}", f"{P}job:{jid}:res:{g}", f"{P}metrics"],
-            args=[str(i), _j(record), repr(time.time()), repr(float(record.get("seconds", 0)))],
+            args=[str(i), _j(record), repr(time.time()), seconds, bucket],
         )
         return bool(new), int(count)
 

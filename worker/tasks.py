@@ -15,7 +15,7 @@ from celery.exceptions import SoftTimeLimitExceeded
 from celery.signals import worker_process_init, worker_ready, worker_shutdown
 from kombu.exceptions import OperationalError
 
-from worker import engine
+from worker import engine, logs
 from worker.celery_app import app, settings
 from worker.store import JobStore
 
@@ -56,12 +56,14 @@ DISPATCH = CeleryDispatch()
 
 @app.task(name="crdesign.start_job", **RETRY)
 def start_job(jid: str) -> None:
+    logs.begin(job_id=jid)
     engine.start(store(), jid, DISPATCH, settings)
 
 
 @app.task(name="crdesign.evaluate_some", bind=True)
 def evaluate_some(self, jid: str, g: int, indices: list[int]) -> int:
     """Evaluations of one generation, each recorded as it finishes; returns how many."""
+    logs.begin(job_id=jid, generation=g)
     holder = {"worker": self.request.hostname, "instance": INSTANCE, "pid": os.getpid()}
     return engine.run_message(
         store(), self.request.id, jid, g, indices, DISPATCH, holder, settings,

@@ -9,18 +9,27 @@ from collections.abc import Iterator
 from typing import Annotated, Any
 
 import redis
-from fastapi import APIRouter, Depends, Response, status
+from fastapi import APIRouter, Depends, Request, Response, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from prometheus_client import CONTENT_TYPE_LATEST, CollectorRegistry, generate_latest
-from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Metric
+from prometheus_client.core import (
+    CounterMetricFamily,
+    GaugeMetricFamily,
+    HistogramMetricFamily,
+    Metric,
+)
 
 from api.deps import QuickReaderDep, SettingsDep, StoreDep
 from api.schemas import Readiness
+from worker import metrics
+from worker.celery_app import app as celery
 from worker.settings import Settings
+from worker.states import FINAL
 from worker.store import JobStore, P
 from worker.streams import StreamReader
 
 router = APIRouter(tags=["health"])
+QUEUE = celery.conf.task_default_queue
 _metrics_bearer = HTTPBearer(
     auto_error=False,
     scheme_name="MetricsToken",
@@ -90,8 +99,8 @@ async def workers_ready(
 
 
 class _StoreCollector:
-    """Job counts and evaluation totals, read from the store at every scrape (any API
-    process reports the same numbers)."""
+    """Job counts, queue depths, job and evaluation latencies, read from the store at every
+    scrape (any API process reports the same numbers)."""
 
     def __init__(self, store: JobStore, owners: list[str] | None = None):
         self.store = store
@@ -111,6 +120,27 @@ class _StoreCollector:
             "Seconds spent in recorded evaluations.",
             totals.get("eval_seconds", 0.0),
         )
+        yield from self._latencies(totals)
+        broker, pending, leased = metrics.queue_depths(self.store, [QUEUE])
+        depth = GaugeMetricFamily(
+            "crdesign_queue_messages", "Messages in the broker's queue (Celery's list in "
+            "Redis), by queue.", labels=["queue"],
+        )  # fmt: skip
+        for q, n in broker.items():
+            depth.add_metric([q], n)
+        yield depth
+        yield GaugeMetricFamily(
+            "crdesign_pending_messages",
+            "Evaluation messages waiting in the store for their turn at the broker.",
+            value=pending,
+        )
+        yield GaugeMetricFamily(
+            "crdesign_leased_messages",
+            "Evaluation messages handed to the broker and not yet done (queued or running).",
+            value=leased,
+        )
+        names = self.store.workers()
+        yield GaugeMetricFamily("crdesign_workers", "Workers alive.", value=len(names))
         if self.owners is not None:
             active = GaugeMetricFamily(
                 "crdesign_owner_active_jobs", "Queued and running jobs by owner.", labels=["owner"]
@@ -124,18 +154,60 @@ class _StoreCollector:
             live = GaugeMetricFamily(
                 "crdesign_worker_up", "Workers alive, by name.", labels=["worker"]
             )
-            for name in self.store.workers():
+            for name in names:
                 live.add_metric([name], 1)
             yield live
 
+    @staticmethod
+    def _latencies(totals: dict[str, float]) -> Iterator[Metric]:
+        evals = HistogramMetricFamily(
+            "crdesign_evaluation_duration_seconds", "Seconds of each recorded evaluation."
+        )
+        buckets, total, _ = metrics.histogram(
+            totals, metrics.EVAL, metrics.EVAL_BUCKETS, "eval_seconds", "evaluations"
+        )
+        evals.add_metric([], buckets, total)
+        yield evals
+        wait = HistogramMetricFamily(
+            "crdesign_job_queue_seconds", "Seconds from a job's creation to its start."
+        )
+        buckets, total, _ = metrics.histogram(
+            totals, metrics.QUEUE_WAIT, metrics.QUEUE_WAIT_BUCKETS
+        )
+        wait.add_metric([], buckets, total)
+        yield wait
+        run = HistogramMetricFamily(
+            "crdesign_job_run_seconds",
+            "Seconds from a job's start to its end, by final state.",
+            labels=["state"],
+        )
+        for state in FINAL:
+            buckets, total, _ = metrics.histogram(
+                totals, f"{metrics.RUN}:{state}", metrics.RUN_BUCKETS
+            )
+            run.add_metric([state], buckets, total)
+        yield run
+
+
+async def get_process_registry(request: Request) -> CollectorRegistry:
+    registry: CollectorRegistry = request.app.state.process_registry
+    return registry
+
 
 @router.get("/metrics", response_class=Response, responses={200: {"content": {"text/plain": {}}}})
-def metrics(store: StoreDep, settings: SettingsDep, full: Operator) -> Response:
-    """Prometheus text format: jobs by state and evaluation totals; with the metrics token
-    also the active jobs of each owner and the live workers by name."""
+def metrics_endpoint(
+    store: StoreDep, settings: SettingsDep, full: Operator,
+    process: Annotated[CollectorRegistry, Depends(get_process_registry)],
+) -> Response:  # fmt: skip
+    """Prometheus text format. From the store (every API process the same): jobs by state,
+    queue depths, live workers, job queue-wait and run-time histograms, evaluation totals
+    and their histogram; with the metrics token also the active jobs of each owner and the
+    live workers by name. Of this API process: its HTTP requests by method, route template
+    and status, and their durations; CPU, memory, open files, garbage collection."""
     registry = CollectorRegistry(auto_describe=False)
     registry.register(_StoreCollector(store, _owners(settings) if full else None))
-    return Response(generate_latest(registry), media_type=CONTENT_TYPE_LATEST)
+    return Response(generate_latest(registry) + generate_latest(process),
+                    media_type=CONTENT_TYPE_LATEST)  # fmt: skip
 
 
 def _owners(settings: Settings) -> list[str]:

@@ -21,7 +21,7 @@ from api.schemas import JobCreate, JobPublic, JobsPublic
 from api.streams import SlotStreamingResponse
 from core.spec import ProblemSpec
 from core.workspace import Placement, Workspace
-from worker import jobs
+from worker import jobs, logs, metrics
 from worker.celery_app import app as celery
 from worker.errors import QuotaExceeded, WorkspaceGone
 from worker.settings import Settings
@@ -39,6 +39,7 @@ U64 = 2**64 - 1  # a Redis stream id is two unsigned 64-bit numbers, millisecond
 
 def _owned(store: JobStore, owner: str, job_id: str) -> dict[str, Any]:
     job = store.owned_job(owner, job_id) if is_id(job_id) else None
+    logs.note(job_id=job and job["id"])
     if job is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, "job not found")
     return job
@@ -191,6 +192,7 @@ def _create(
         ) from exc  # fmt: skip
     except WorkspaceGone as exc:
         raise _unprocessable(str(exc)) from exc
+    logs.note(job_id=jid)
     job = store.job(jid)
     if job is None:  # expired between the two reads
         raise HTTPException(
@@ -259,7 +261,22 @@ def cancel_job(job_id: JobId, owner: Owner, store: StoreDep) -> JobPublic:
             status.HTTP_409_CONFLICT,
             f"job is {state}; only queued or running jobs can be cancelled",
         )
-    return read_job(job_id, owner, store)
+    ran = metrics.job_ended(store, job_id, "cancelled")
+    job = read_job(job_id, owner, store)
+    log.info(
+        "job ended",
+        extra={
+            "state": "cancelled",
+            "best_objective": _best(job),
+            "evaluations": job.evaluations_done,
+            "seconds": ran,
+        },
+    )
+    return job
+
+
+def _best(job: JobPublic) -> float | None:
+    return None if job.best is None else job.best.objective
 
 
 @router.get(
@@ -291,6 +308,7 @@ async def job_events(
     start = _event_id(last_event_id or after or "0-0")
     if not is_id(job_id) or await reader.owner(job_id) != owner:
         raise HTTPException(status.HTTP_404_NOT_FOUND, "job not found")
+    logs.note(job_id=job_id)
     if not slots.take(owner):
         raise HTTPException(
             status.HTTP_429_TOO_MANY_REQUESTS,
