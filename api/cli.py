@@ -39,11 +39,13 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
 
 def cmd_worker(args: argparse.Namespace) -> int:
-    from worker.celery_app import app
+    from worker.celery_app import app, settings
 
     argv = ["worker", "--concurrency", str(args.concurrency), "-Q", "crdesign",
             "--loglevel", args.log_level, "--pool", args.pool,
             "--without-gossip", "--without-mingle"]  # fmt: skip
+    if settings.json_logs:
+        argv.insert(0, "--quiet")  # no start-up banner: every line of the log is JSON
     if args.name:
         argv += ["--hostname", args.name]
     app.worker_main(argv)

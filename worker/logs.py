@@ -22,7 +22,10 @@ CONTEXT: contextvars.ContextVar[dict[str, Any] | None] = contextvars.ContextVar(
 )
 CONTEXT_FIELDS = ("request_id", "owner", "job_id")
 # what a LogRecord has of its own: anything else on it came from `extra`
-_STANDARD = set(vars(logging.LogRecord("", 0, "", 0, "", None, None))) | {"message", "asctime"}
+# (and uvicorn's copy of its message with terminal colours)
+_STANDARD = set(vars(logging.LogRecord("", 0, "", 0, "", None, None))) | {
+    "message", "asctime", "color_message",
+}  # fmt: skip
 _ACCESS = ("client", "method", "path", "http_version", "status")
 
 
@@ -104,3 +107,4 @@ def config(json_lines: bool, level: str = "INFO") -> dict[str, Any]:
 
 def setup(json_lines: bool, level: str = "INFO") -> None:
     logging.config.dictConfig(config(json_lines, level))
+    logging.captureWarnings(True)  # a library's warnings as lines of the same format
