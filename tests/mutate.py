@@ -130,9 +130,17 @@ BREAKS = (
     Break(
         "api-retention-not-passed",
         "api/main.py builds its store without the retention setting",
-        "JobStore.from_url(settings.redis_url, retention=settings.retention_seconds, patience=2)",
-        "JobStore.from_url(settings.redis_url, patience=2)",
+        "        settings.redis_url, retention=settings.retention_seconds,\n"
+        "        patience=settings.redis_timeout,",
+        "        settings.redis_url,\n        patience=settings.redis_timeout,",
         (RETAIN_API,),
+    ),
+    Break(
+        "readyz-needs-a-worker",
+        "/readyz answers 503 without a live worker (API pods would leave the Service)",
+        "    if not ready.redis:\n",
+        "    if not (ready.redis and ready.workers):\n",
+        ("tests/api/test_api_health.py::test_readyz_needs_redis_not_a_worker",),
     ),
     Break(
         "worker-retention-not-passed",
