@@ -54,9 +54,13 @@ class CeleryDispatch:
 DISPATCH = CeleryDispatch()
 
 
-@app.task(name="crdesign.start_job", **RETRY)
-def start_job(jid: str) -> None:
-    logs.begin(job_id=jid)
+@app.task(name="crdesign.start_job", bind=True, **RETRY)
+def start_job(self, jid: str) -> None:
+    # the id of the request that submitted the job (none when the watchdog sent it again)
+    rid = getattr(self.request, "request_id", None) or (self.request.headers or {}).get(
+        "request_id"
+    )
+    logs.begin(job_id=jid, request_id=rid)
     engine.start(store(), jid, DISPATCH, settings)
 
 

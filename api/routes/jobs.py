@@ -142,8 +142,11 @@ def _start(settings: Settings, job_id: str) -> None:
     # environment at import time; within the API's Redis timeout, as the store's writes
     options = {**celery.conf.broker_transport_options, "socket_timeout": settings.redis_timeout,
                "socket_connect_timeout": settings.redis_timeout}  # fmt: skip
+    # the submission's request id goes with it: the worker's start line carries it
+    rid = (logs.CONTEXT.get() or {}).get("request_id")
     with celery.connection_for_write(settings.redis_url, transport_options=options) as conn:
-        celery.send_task(START_TASK, args=[job_id], connection=conn)
+        celery.send_task(START_TASK, args=[job_id], connection=conn,
+                         headers={"request_id": rid} if rid else None)  # fmt: skip
 
 
 @router.post(

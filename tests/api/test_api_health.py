@@ -1,7 +1,9 @@
 """Tokens, health, readiness and metrics."""
 
+import json
+
 import pytest
-from api_helpers import ALICE, JOB, submit
+from api_helpers import ALICE, JOB, QUEUE, submit
 
 METRICS_TOKEN = "metrics-0123456789abcdef"
 METRICS = {"Authorization": f"Bearer {METRICS_TOKEN}"}
@@ -190,3 +192,9 @@ def test_the_request_id_is_the_clients_or_a_new_one(client, given, kept):
             assert rid == given
         else:
             assert len(rid) == 32 and int(rid, 16) >= 0
+
+
+def test_a_submissions_request_id_travels_with_its_start_message(client, store):
+    submit(client, **{"X-Request-ID": "sub-9"})
+    message = json.loads(store.r.lindex(QUEUE, 0))
+    assert message["headers"]["request_id"] == "sub-9"

@@ -78,6 +78,7 @@ def test_json_logs_request_ids_forwarded_clients_and_job_metrics(service):
     (start,) = [x for x in worker if x["message"] == "job started" and x.get("job_id") == jid]
     (end,) = [x for x in worker if x["message"] == "job ended" and x.get("job_id") == jid]
     assert (start["owner"], start["state"], start["population"]) == ("alice", "running", 6)
+    assert start["request_id"] == "submit-1"  # the submission's, sent with the start task
     assert start["queued_seconds"] >= 0
     assert (end["owner"], end["state"], end["evaluations"], end["generations"]) == (
         "alice", "succeeded", 12, 2,
