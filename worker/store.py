@@ -125,9 +125,9 @@ class JobStore:
             # (Retry's own default would retry timeouts too)
             retry = Retry(ConstantBackoff(step), int(patience / step), tuple(retried))
             bounded: dict[str, Any] = {}
-        else:  # all of a command's tries, and the resolution of the host, within timeout
+        else:  # a command's tries and (over plain TCP) the host's resolution within timeout
             retry = DeadlineRetry(step, min(patience, timeout), tuple(retried))
-            bounded = {"connection_class": BoundedConnection}
+            bounded = {"connection_class": BoundedConnection} if url.startswith("redis:") else {}
         client = redis.Redis.from_url(
             url, socket_timeout=timeout or 10, socket_connect_timeout=timeout or 5,
             retry=retry, retry_on_error=retried, **bounded,
