@@ -7,9 +7,10 @@ requests since it started), as are the process metrics next to them."""
 
 from __future__ import annotations
 
+import os
 import re
 import time
-import uuid
+from typing import Any
 
 from prometheus_client import CollectorRegistry, Counter, Histogram
 from prometheus_client.gc_collector import GCCollector
@@ -48,6 +49,8 @@ class Telemetry:
             "(an event stream: its whole life).",
             ["method", "route"], registry=registry, buckets=BUCKETS,
         )  # fmt: skip
+        # each label set's children, looked up once (labels() takes a lock and validates)
+        self._children: dict[tuple[str, str, int], tuple[Any, Any]] = {}
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -55,7 +58,7 @@ class Telemetry:
             return
         t0 = time.perf_counter()
         given = dict(scope["headers"]).get(HEADER, b"")
-        rid = given.decode() if _GIVEN.fullmatch(given) else uuid.uuid4().hex
+        rid = given.decode() if _GIVEN.fullmatch(given) else os.urandom(16).hex()
         logs.begin(request_id=rid)
         status = 500  # what the client gets if the app fails before it answers
 
@@ -72,5 +75,11 @@ class Telemetry:
         finally:
             route = getattr(scope.get("route"), "path", None) or "unmatched"
             method = scope["method"] if scope["method"] in METHODS else "other"
-            self.requests.labels(method, route, str(status)).inc()
-            self.seconds.labels(method, route).observe(time.perf_counter() - t0)
+            key = (method, route, status)
+            children = self._children.get(key)
+            if children is None:
+                children = (self.requests.labels(method, route, str(status)),
+                            self.seconds.labels(method, route))  # fmt: skip
+                self._children[key] = children
+            children[0].inc()
+            children[1].observe(time.perf_counter() - t0)
