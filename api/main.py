@@ -21,6 +21,7 @@ from api.deps import new_builds
 from api.routes import docs, exports, health, jobs, meta, web, workspaces
 from api.schemas import ErrorPublic
 from api.streams import StreamSlots
+from api.telemetry import Telemetry, process_registry
 from worker.settings import Settings, get_settings
 from worker.store import JobStore
 from worker.streams import StreamReader
@@ -54,10 +55,11 @@ BUSY: Responses = {
 
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
-    # a hung Redis: 503 after redis_timeout (restarts are still ridden out for 2 s)
+    # a hung, paused or unresolvable Redis: 503 within redis_timeout (a refused connection,
+    # as in a restart, is retried that long)
     store = JobStore.from_url(
-        settings.redis_url, retention=settings.retention_seconds, patience=2,
-        timeout=settings.redis_timeout,
+        settings.redis_url, retention=settings.retention_seconds,
+        patience=settings.redis_timeout, timeout=settings.redis_timeout,
     )  # fmt: skip
     # a stream's blocking read waits up to a heartbeat; readiness answers within redis_timeout
     # (each waiting stream holds a connection: as many as Redis's default maxclients)
@@ -92,6 +94,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.builds = None
     app.state.builds_lock = threading.Lock()
     guard.install(app, settings)
+    app.state.process_registry = process_registry()
+    app.add_middleware(Telemetry, registry=app.state.process_registry)  # outermost
     app.add_exception_handler(RequestValidationError, _validation_error)
     app.add_exception_handler(redis.RedisError, _store_error)
     app.add_exception_handler(BuildBusy, _busy)

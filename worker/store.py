@@ -40,6 +40,7 @@ from redis.backoff import ConstantBackoff
 from redis.retry import Retry
 
 from core.workspace import Workspace
+from worker.deadline import BoundedConnection, DeadlineRetry
 from worker.errors import QuotaExceeded, UploadQuotaExceeded, WorkspaceGone, WorkspaceInUse
 from worker.states import FINAL, STATES
 
@@ -115,16 +116,21 @@ class JobStore:
         """patience: seconds a command keeps retrying while Redis is unreachable or loading
         (a restart), before it raises. timeout: seconds one command (or a connection) may
         take, after which it raises TimeoutError at once, without retrying (a hung or
-        paused Redis; the API answers 503 then); None: 10 s, retried with the patience."""
+        paused Redis; the API answers 503 then), and the patience is at most timeout too;
+        None: 10 s, retried with the patience."""
         step = 0.25
         retried: list[type[Exception]] = [redis.ConnectionError, redis.BusyLoadingError]
         if timeout is None:
             retried.append(redis.TimeoutError)
-        # (Retry's own default would retry timeouts too)
-        retry = Retry(ConstantBackoff(step), int(patience / step), supported_errors=tuple(retried))
+            # (Retry's own default would retry timeouts too)
+            retry = Retry(ConstantBackoff(step), int(patience / step), tuple(retried))
+            bounded: dict[str, Any] = {}
+        else:  # a command's tries and (over plain TCP) the host's resolution within timeout
+            retry = DeadlineRetry(step, min(patience, timeout), tuple(retried))
+            bounded = {"connection_class": BoundedConnection} if url.startswith("redis:") else {}
         client = redis.Redis.from_url(
             url, socket_timeout=timeout or 10, socket_connect_timeout=timeout or 5,
-            retry=retry, retry_on_error=retried,
+            retry=retry, retry_on_error=retried, **bounded,
         )  # fmt: skip
         store = cls(client, retention)
         store.timeout = timeout
@@ -463,14 +469,17 @@ class JobStore:
         raw = self.r.get(f"{P}job:{jid}:pop:{g}")
         return None if raw is None else np.array(json.loads(raw), dtype=float)
 
-    def record_result(self, jid: str, g: int, i: int, record: dict[str, Any]) -> tuple[bool, int]:
+    def record_result(
+        self, jid: str, g: int, i: int, record: dict[str, Any], bucket: str = ""
+    ) -> tuple[bool, int]:
         """Store evaluation (g, i) once and mark progress. Returns (stored now, results
         recorded for g); one atomic script and one round trip, so exactly one writer sees
-        the last result arrive and the counters count each evaluation once. Nothing is
-        stored once the job has ended."""
+        the last result arrive and the counters (and the metrics field `bucket`, if given)
+        count each evaluation once. Nothing is stored once the job has ended."""
+        seconds = repr(float(record.get("seconds", 0)))
         new, count = self._record(
             keys=[f"{P}job:{jid}", f"{P}job:{jid}:res:{g}", f"{P}metrics"],
-            args=[str(i), _j(record), repr(time.time()), repr(float(record.get("seconds", 0)))],
+            args=[str(i), _j(record), repr(time.time()), seconds, bucket],
         )
         return bool(new), int(count)
 

@@ -15,7 +15,7 @@ from celery.exceptions import SoftTimeLimitExceeded
 from celery.signals import worker_process_init, worker_ready, worker_shutdown
 from kombu.exceptions import OperationalError
 
-from worker import counts, engine, front
+from worker import counts, engine, front, logs
 from worker.celery_app import app, settings
 from worker.jobs import job_kind
 from worker.store import JobStore
@@ -60,8 +60,13 @@ DISPATCH = CeleryDispatch()
 FRONT_TIME_LIMIT = 24 * 3600.0
 
 
-@app.task(name="crdesign.start_job", **RETRY)
-def start_job(jid: str) -> None:
+@app.task(name="crdesign.start_job", bind=True, **RETRY)
+def start_job(self, jid: str) -> None:
+    # the id of the request that submitted the job (none when the watchdog sent it again)
+    rid = getattr(self.request, "request_id", None) or (self.request.headers or {}).get(
+        "request_id"
+    )
+    logs.begin(job_id=jid, request_id=rid)
     job = store().job(jid)
     kind = "run" if job is None else job_kind(job["spec"], job["info"])
     if kind == "front":
@@ -80,12 +85,14 @@ def start_job(jid: str) -> None:
 )  # fmt: skip
 def run_front(jid: str) -> None:
     s = store()
+    logs.begin(job_id=jid)
     front.run_front_job(s, jid, lambda j, spec: engine.job_problem(s, j, spec))
 
 
 @app.task(name="crdesign.evaluate_some", bind=True)
 def evaluate_some(self, jid: str, g: int, indices: list[int]) -> int:
     """Evaluations of one generation, each recorded as it finishes; returns how many."""
+    logs.begin(job_id=jid, generation=g)
     holder = {"worker": self.request.hostname, "instance": INSTANCE, "pid": os.getpid()}
     return engine.run_message(
         store(), self.request.id, jid, g, indices, DISPATCH, holder, settings,

@@ -21,7 +21,7 @@ from api.schemas import CountPublic, JobCreate, JobPublic, JobsPublic
 from api.streams import SlotStreamingResponse
 from core.spec import ProblemSpec
 from core.workspace import Placement, Workspace
-from worker import counts, jobs
+from worker import counts, jobs, logs, metrics
 from worker.celery_app import app as celery
 from worker.errors import QuotaExceeded, WorkspaceGone
 from worker.settings import Settings
@@ -39,6 +39,7 @@ U64 = 2**64 - 1  # a Redis stream id is two unsigned 64-bit numbers, millisecond
 
 def _owned(store: JobStore, owner: str, job_id: str) -> dict[str, Any]:
     job = store.owned_job(owner, job_id) if is_id(job_id) else None
+    logs.note(job_id=job and job["id"])
     if job is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, "job not found")
     return job
@@ -172,8 +173,11 @@ def _start(settings: Settings, job_id: str) -> None:
     # environment at import time; within the API's Redis timeout, as the store's writes
     options = {**celery.conf.broker_transport_options, "socket_timeout": settings.redis_timeout,
                "socket_connect_timeout": settings.redis_timeout}  # fmt: skip
+    # the submission's request id goes with it: the worker's start line carries it
+    rid = (logs.CONTEXT.get() or {}).get("request_id")
     with celery.connection_for_write(settings.redis_url, transport_options=options) as conn:
-        celery.send_task(START_TASK, args=[job_id], connection=conn)
+        celery.send_task(START_TASK, args=[job_id], connection=conn,
+                         headers={"request_id": rid} if rid else None)  # fmt: skip
 
 
 @router.post(
@@ -307,6 +311,7 @@ def _create(
         ) from exc  # fmt: skip
     except WorkspaceGone as exc:
         raise _unprocessable(str(exc)) from exc
+    logs.note(job_id=jid)
     job = store.job(jid)
     if job is None:  # expired between the two reads
         raise HTTPException(
@@ -383,7 +388,22 @@ def cancel_job(job_id: JobId, owner: Owner, store: StoreDep) -> JobPublic:
             status.HTTP_409_CONFLICT,
             f"job is {state}; only queued or running jobs can be cancelled",
         )
-    return read_job(job_id, owner, store)
+    ran = metrics.job_ended(store, job_id, "cancelled")
+    public = read_job(job_id, owner, store)
+    log.info(
+        "job ended",
+        extra={
+            "state": "cancelled",
+            "best_objective": _best(public),
+            "evaluations": public.evaluations_done,
+            "seconds": ran,
+        },
+    )
+    return public
+
+
+def _best(job: JobPublic) -> float | None:
+    return None if job.best is None else job.best.objective
 
 
 @router.get(
@@ -415,6 +435,7 @@ async def job_events(
     start = _event_id(last_event_id or after or "0-0")
     if not is_id(job_id) or await reader.owner(job_id) != owner:
         raise HTTPException(status.HTTP_404_NOT_FOUND, "job not found")
+    logs.note(job_id=job_id)
     if not slots.take(owner):
         raise HTTPException(
             status.HTTP_429_TOO_MANY_REQUESTS,
