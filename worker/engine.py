@@ -313,6 +313,7 @@ def finalize(
         token = store.lock(f"finalize:{jid}", ttl=FINALIZE_LOCK_TTL)
     if token is None:
         return False  # another process is finalising this job
+    succeeded = False
     try:
         loaded = _load(store, jid)
         if loaded is None:
@@ -336,13 +337,14 @@ def finalize(
         if run.done:
             if store.transition(
                 jid, [("generation", asdict(h)), ("state", {"state": "succeeded"})],
-                # no sensitivity table: its evaluations would outlast the finalise lock
+                # the sensitivity table and fingerprint follow (report_extras), unlocked
                 result=result_dict(run, best_evaluation(run), job_placement(job["spec"]),
                                    with_sensitivity=False),
                 history=run.to_state()["history"],
                 generation=run.generation, best=best_d or {}, state="succeeded",
             ):  # fmt: skip
                 ended(store, jid, "succeeded")
+                succeeded = True
             return True
         X_next = run.ask()
         now = repr(time.time())
@@ -366,6 +368,34 @@ def finalize(
         return True
     finally:
         store.unlock(f"finalize:{jid}", token)
+        if succeeded:
+            report_extras(store, jid)
+
+
+def report_extras(store: JobStore, jid: str) -> bool:
+    """Add to a succeeded job's stored result what the in-process report has beside it: the
+    best design's sensitivity table and the evaluator's fingerprint (2 n_free + 7 more
+    evaluations, run after the finalise lock is released so that nothing waits for them).
+    Whether they were added; a failure is logged and leaves the result as it was (the job has
+    succeeded: its report then says the table and fingerprint were not recorded)."""
+    from core.handoff.sensitivity import sensitivity
+    from core.run.study import fingerprint
+
+    try:
+        job, result = store.job(jid), store.result(jid)
+        best = None if result is None else result.get("best")
+        if job is None or result is None or best is None:
+            return False
+        problem = job_problem(store, jid, job["spec"])
+        mode = result["settings"]["mode"]
+        extras = {
+            "fingerprint": fingerprint(problem, mode),
+            "sensitivity": sensitivity(problem, best["x"], mode),
+        }
+        return store.amend_result(jid, extras)
+    except Exception:  # the job stays succeeded with the result it has
+        log.exception("job %s: the sensitivity table and fingerprint were not added", jid)
+        return False
 
 
 def stall_limit(job: dict[str, Any], designs: int, settings: ServiceSettings) -> float:

@@ -505,6 +505,19 @@ class JobStore:
         raw = self.r.get(f"{P}job:{jid}:result")
         return None if raw is None else json.loads(raw)
 
+    def amend_result(self, jid: str, extras: dict[str, Any]) -> bool:
+        """Add extras to the job's stored result: ``fingerprint`` at the top, the rest into
+        ``best``; only while the result exists, keeping its time to live. Whether it did."""
+        key = f"{P}job:{jid}:result"
+        result = self.result(jid)
+        if result is None or result.get("best") is None:
+            return False
+        extras = dict(extras)
+        if "fingerprint" in extras:
+            result["fingerprint"] = extras.pop("fingerprint")
+        result["best"].update(extras)
+        return bool(self.r.set(key, _j(result), xx=True, keepttl=True))
+
     # ---------------------------------------------------------------- messages and leases
     def pending(self, jid: str) -> list[tuple[int, list[int]]]:
         """The job's messages waiting for their turn at the broker: (generation, indices)."""

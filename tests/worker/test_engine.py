@@ -5,6 +5,7 @@ twice: what Celery may do after redeliveries. Workers that die are leases taken 
 finished. The job must end exactly where the in-process run of the same spec ends.
 """
 
+import json
 import random
 import re
 
@@ -12,8 +13,10 @@ import numpy as np
 import pytest
 import redis
 
+from core.handoff.sensitivity import sensitivity
 from core.problem.builtins import builtin
 from core.run import LocalEvaluator, Run, run_local
+from core.run.study import fingerprint
 from core.spec import ProblemSpec
 from worker import engine
 from worker.errors import QuotaExceeded, WorkspaceGone
@@ -91,6 +94,11 @@ def assert_equals_in_process(store, jid):
     best = ref.best_so_far()
     assert result["best"]["x"] == best.x == job["best"]["x"]
     assert len(result["best"]["reached"]) == 1758
+    # the report's extras, added after the finalise lock, equal the in-process report's
+    assert result["fingerprint"] == fingerprint(ref.problem, ref.settings.mode)
+    assert result["best"]["sensitivity"] == json.loads(
+        json.dumps(sensitivity(ref.problem, best.x, ref.settings.mode))
+    )
 
 
 def test_service_loop_equals_in_process_run(store):
@@ -102,6 +110,21 @@ def test_service_loop_equals_in_process_run(store):
     kinds = [k for _, k, _ in store.events(jid)]
     assert kinds == ["state"] + ["generation"] * 3 + ["state"]
     assert [d["generation"] for _, k, d in store.events(jid) if k == "generation"] == [0, 1, 2]
+
+
+def test_report_extras_never_bring_back_an_expired_result(store):
+    jid, _ = store.create_job("alice", SPEC, total=8 * 3)
+    d = QueueDispatch()
+    d.start(jid)
+    drain(store, d, random.Random(1), duplicate=False)
+    key = f"{P}job:{jid}:result"
+    assert store.amend_result(jid, {"fingerprint": "f" * 16, "note": 1})
+    result = store.result(jid)
+    assert result["fingerprint"] == "f" * 16 and result["best"]["note"] == 1
+    assert 3590 < store.r.ttl(key) <= 3600  # its time to live is kept
+    store.r.delete(key)
+    assert not store.amend_result(jid, {"fingerprint": "0" * 16})
+    assert not engine.report_extras(store, jid) and not store.r.exists(key)
 
 
 def test_a_finished_job_keeps_its_status_history_events_and_result_for_the_retention(store):
