@@ -38,7 +38,7 @@ from worker import counts, front, metrics
 from worker.jobs import job_kind, job_settings, stored_workspace, uploaded_file
 from worker.settings import Settings as ServiceSettings
 from worker.states import FINAL
-from worker.store import RUNNING, JobStore
+from worker.store import RUNNING, UNSENT, JobStore
 
 log = logging.getLogger("crdesign.engine")
 
@@ -107,7 +107,20 @@ def release(store: JobStore, dispatch: Dispatch, settings: ServiceSettings) -> N
     """Hand waiting messages to the broker, fairly, up to a few per worker process."""
     messages = store.release(settings.dispatch_slack * pool_size(store))
     if messages:
+        send(store, dispatch, messages)
+
+
+def send(store: JobStore, dispatch: Dispatch, messages: list[Message]) -> None:
+    """Hand leased messages to the broker. If it refuses (a full Redis), those not yet taken
+    are marked unsent, for the watchdog's next pass to send again, and the error goes on."""
+    try:
         dispatch.send(messages)
+    except Exception:
+        try:
+            store.mark_unsent([m[0] for m in messages])
+        except redis.RedisError:
+            pass  # Redis is down too: the stall limit sends them again
+        raise
 
 
 def _load(store: JobStore, jid: str) -> tuple[dict[str, Any], Problem, Run] | None:
@@ -287,7 +300,7 @@ def run_message(
                 _fail(store, jid, f"{error} (in each of {lease['attempts']} attempts)")
             else:
                 store.requeue_lease(mid, lease, error)
-                dispatch.send([(mid, jid, g, todo[k:])])
+                send(store, dispatch, [(mid, jid, g, todo[k:])])
             return stored
     store.drop_lease(mid)
     release(store, dispatch, settings)
@@ -445,12 +458,14 @@ def sweep(
                     why = f"running for {age:.0f} s (limit {limit:.0f} s)"
                 else:
                     continue
+            elif lease["state"] == UNSENT:
+                why = "the broker refused it"
             elif age > limit:
                 why = f"waiting for {age:.0f} s (limit {limit:.0f} s)"
             else:
                 continue
             store.requeue_lease(mid, lease)
-            dispatch.send([(mid, lease["jid"], lease["g"], lease["indices"])])
+            send(store, dispatch, [(mid, lease["jid"], lease["g"], lease["indices"])])
             did.append(f"{mid}: sent again, {why}")
     for jid in store.active_jobs():
         j = job(jid)

@@ -46,7 +46,7 @@ from worker.states import FINAL, STATES
 
 P = "crd:"
 # lease states: handed to the broker, taken by a worker
-QUEUED, RUNNING = "queued", "running"
+QUEUED, RUNNING, UNSENT = "queued", "running", "unsent"
 
 _FINAL_TEST = " or ".join(f"s == '{s}'" for s in FINAL)
 _IS_FINAL = f"local function final(s) return (not s) or {_FINAL_TEST} end\n"
@@ -72,6 +72,7 @@ _DELETE = _script("delete", uploads=True)
 _RELEASE = _script("release")
 _TAKE = _script("take", final=True)
 _UNLOCK = _script("unlock")
+_UNSENT = _script("unsent")
 _PUT_UPLOAD = _script("put_upload")
 _DELETE_UPLOAD = _script("delete_upload")
 
@@ -105,6 +106,7 @@ class JobStore:
         self._delete = client.register_script(_DELETE)
         self._take = client.register_script(_TAKE)
         self._unlock = client.register_script(_UNLOCK)
+        self._unsent = client.register_script(_UNSENT)
         self._put_upload = client.register_script(_PUT_UPLOAD)
         self._delete_upload = client.register_script(_DELETE_UPLOAD)
 
@@ -556,6 +558,11 @@ class JobStore:
         if error is not None:
             lease["error"] = error
         self.r.hset(f"{P}leases", mid, _j(lease))
+
+    def mark_unsent(self, mids: list[str]) -> int:
+        """Mark the leases of messages the broker refused, those still queued, as unsent:
+        the watchdog sends them again at its next pass. How many it marked."""
+        return int(self._unsent(keys=[f"{P}leases"], args=list(mids)))
 
     def drop_lease(self, mid: str) -> None:
         self.r.hdel(f"{P}leases", mid)

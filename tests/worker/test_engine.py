@@ -414,8 +414,8 @@ class RefusingDispatch(QueueDispatch):
 def test_a_broker_refusing_a_generations_messages_does_not_fail_the_job(store):
     """A full Redis refuses the next generation's messages after the generation committed
     (kombu wraps the error): the job stays running, the error propagates like Redis's own,
-    and the watchdog sends the messages again once their stall limit passes (the broker
-    never had them); the run is the in-process run."""
+    the refused messages are marked unsent and the watchdog's next pass sends them again,
+    without waiting for their stall limit; the run is the in-process run."""
     from kombu.exceptions import OperationalError
 
     jid, _ = store.create_job("alice", SPEC, total=8 * 3)
@@ -430,9 +430,16 @@ def test_a_broker_refusing_a_generations_messages_does_not_fail_the_job(store):
         engine.finalize(store, jid, 0, full, SETTINGS)
     job = store.job(jid)
     assert (job["state"], job["generation"]) == ("running", 1)
+    leases = store.leases()
+    # the budget (dispatch_slack 2 x 2 processes) leased 4 of the 8; those 4 were refused
+    assert len(leases) == 4 and {v["state"] for v in leases.values()} == {"unsent"}
+    with pytest.raises(OperationalError):  # still full: still unsent, nothing lost
+        engine.sweep(store, full, SETTINGS)
+    assert {v["state"] for v in store.leases().values()} == {"unsent"}
     full.refuse = False
-    assert engine.sweep(store, full, SETTINGS) == []  # within the stall limit
-    engine.sweep(store, full, Settings(stall_floor=0.0, stall_factor=1e-6))
-    assert full.queue, "the watchdog sends the committed generation's messages again"
+    did = engine.sweep(store, full, SETTINGS)  # at once: SETTINGS' stall limit is 30 s
+    assert len(did) == 4 and all(d.endswith(": sent again, the broker refused it") for d in did)
+    assert {v["state"] for v in store.leases().values()} == {"queued"}
+    assert len(full.queue) == 4, "the watchdog sent the refused messages again"
     drain(store, full, random.Random(1))
     assert_equals_in_process(store, jid)
