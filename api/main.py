@@ -107,6 +107,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(workspaces.router, responses=refusals)
     app.include_router(jobs.router, responses=refusals)
     app.include_router(exports.router, responses=refusals)
+    app.include_router(exports.compare_router, responses=refusals)
     app.include_router(web.router)
     return app
 

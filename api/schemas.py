@@ -264,6 +264,20 @@ class MetaPublic(BaseModel):
     workspace: WorkspaceMetaPublic
 
 
+class ComparePublic(BaseModel):
+    """Runs side by side, as ``crdesign compare`` tables them: one column per job."""
+
+    runs: list[str] = Field(description="The job ids, in the order asked for.")
+    differ: list[str] = Field(description="The settings whose values differ between the jobs.")
+    rows: list[list[Any]] = Field(
+        description="Rows of [label, value of each job]: the settings that differ, objective, "
+        "reachability %, feasible, wall time s, generations, then each design length (cm)."
+    )
+    curves: dict[str, list[tuple[int, float | None]]] = Field(
+        description="Per job: [generation, best feasible objective so far] of each generation."
+    )
+
+
 class JobsPublic(BaseModel):
     data: list[JobPublic] = Field(description="Newest first.")
     count: int

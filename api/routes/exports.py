@@ -1,4 +1,5 @@
-"""A succeeded job's design handed on: the robot as CAD, the pose table, report.html."""
+"""A succeeded job's design handed on: the robot as CAD, the pose table, report.html, and
+succeeded jobs side by side (compare)."""
 
 from __future__ import annotations
 
@@ -9,11 +10,16 @@ from typing import Annotated, Any
 from fastapi import APIRouter, HTTPException, Query, Response, status
 
 from api.deps import JobId, Owner, StoreDep, is_id
+from api.schemas import ComparePublic
 from core.handoff import write_poses_csv
+from core.handoff.compare import comparison
 from core.handoff.export import DEFAULT_FORMAT, DEFAULT_UNITS, FORMATS, HOME, Design, export_design
 from core.run.report import write_report_files
+from worker.jobs import job_kind
 
 router = APIRouter(prefix="/v1/jobs", tags=["exports"])
+compare_router = APIRouter(prefix="/v1/compare", tags=["exports"])
+MAX_COMPARED = 8
 MEDIA = {"step": "model/step", "stl": "model/stl", "glb": "model/gltf-binary", "obj": "model/obj"}
 RESPONSES: dict[int | str, dict[str, Any]] = {
     404: {"description": "No such job of the caller's"},
@@ -21,10 +27,16 @@ RESPONSES: dict[int | str, dict[str, Any]] = {
 }
 
 
-def _result(store: StoreDep, owner: str, job_id: str) -> dict[str, Any]:
+def _result(store: StoreDep, owner: str, job_id: str, runs_only: bool = False) -> dict[str, Any]:
     job = store.owned_job(owner, job_id) if is_id(job_id) else None
     if job is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, "job not found")
+    if runs_only and job_kind(job["spec"], job["info"]) != "run":
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            f"job {job_id} is a {job_kind(job['spec'], job['info'])} job; only runs (one best "
+            "design each) compare: compare a range's count jobs",
+        )
     result = store.result(job_id) if job["state"] == "succeeded" else None
     if result is None:
         raise HTTPException(
@@ -83,3 +95,28 @@ def job_report(job_id: JobId, owner: Owner, store: StoreDep) -> Response:
         body = (write_report_files(result, tmp) / "report.html").read_bytes()
     disposition = f'attachment; filename="job-{job_id}-report.html"'
     return Response(body, media_type="text/html", headers={"Content-Disposition": disposition})
+
+
+@compare_router.get(
+    "",
+    responses={**RESPONSES, 422: {"description": "Fewer than 2, more than 8 or repeated jobs"}},
+)
+def compare_jobs(
+    owner: Owner,
+    store: StoreDep,
+    job: Annotated[list[str], Query(description="2 to 8 of the caller's succeeded run jobs")],
+) -> ComparePublic:
+    """Succeeded jobs side by side, as ``crdesign compare`` tables run directories: the
+    settings that differ, objective, reachability, feasibility, wall time, generations and
+    each length, with each job's convergence curve (best objective per generation)."""
+    if not 2 <= len(job) <= MAX_COMPARED or len(set(job)) != len(job):
+        raise HTTPException(
+            status.HTTP_422_UNPROCESSABLE_CONTENT,
+            f"give 2 to {MAX_COMPARED} different jobs (job=ID&job=ID...), got {len(job)}",
+        )
+    runs = [(jid, _result(store, owner, jid, runs_only=True)) for jid in job]
+    table = comparison(runs)
+    curves = {
+        jid: [(h["generation"], h["best_objective"]) for h in r["history"]] for jid, r in runs
+    }
+    return ComparePublic(**table, curves=curves)

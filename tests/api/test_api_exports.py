@@ -71,3 +71,31 @@ def test_the_report_of_a_job(client, store, bracket_result):
     assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
     assert "Motor sizing" in r.text and r.text.count('src="data:image/png;base64,') == 2
     assert "http://" not in r.text and "https://" not in r.text  # nothing to fetch
+
+
+def test_compare_tables_succeeded_jobs_as_crdesign_compare_does(client, store, bracket_result):
+    from core.handoff.compare import comparison
+
+    first, second, queued = (submit(client)["id"] for _ in range(3))
+    other = json.loads(json.dumps(bracket_result))
+    other["seed"], other["wall_seconds"] = 7, 1.5
+    other["best"]["objective"] += 1.0
+    store.transition(first, result=bracket_result, state="succeeded")
+    store.transition(second, result=other, state="succeeded")
+    r = client.get(f"/v1/compare?job={first}&job={second}", headers=ALICE)
+    assert r.status_code == 200, r.text
+    body = r.json()
+    table = comparison([(first, bracket_result), (second, other)])
+    assert body["runs"] == [first, second] and body["differ"] == ["seed"] == table["differ"]
+    assert body["rows"] == json.loads(json.dumps(table["rows"]))
+    objective = next(row for row in body["rows"] if row[0].startswith("objective"))
+    assert objective[2] == objective[1] + 1.0
+    assert next(row for row in body["rows"] if row[0] == "wall time s")[2] == 1.5
+    history = [[h["generation"], h["best_objective"]] for h in bracket_result["history"]]
+    assert body["curves"] == {first: history, second: history}
+    # refusals: one job, a repeated one, another owner's, one not succeeded
+    for query, code in [(f"job={first}", 422), (f"job={first}&job={first}", 422),
+                        (f"job={first}&job={queued}", 409)]:  # fmt: skip
+        assert client.get(f"/v1/compare?{query}", headers=ALICE).status_code == code, query
+    r = client.get(f"/v1/compare?job={first}&job={second}", headers=BOB)
+    assert r.status_code == 404 and r.json() == {"detail": "job not found"}
