@@ -5,6 +5,7 @@
 #   export CRDESIGN_BASE_IMAGE=$base CRDESIGN_REDIS_IMAGE=$redis
 #   docker-compose -f docker-compose.yml -f deploy/standin/docker-compose.standin.yml build api
 #   docker-compose -f docker-compose.yml -f deploy/standin/docker-compose.standin.yml up -d
+# It swaps base images only: the settings (production, bounds, password) stay the shipped ones.
 # Paths are relative to the first file's directory, the repository root.
 
 # The build uses the host's network: pip reaches the package index through it.
@@ -13,7 +14,6 @@ x-standin-image: &standin-image
     args:
       BASE_IMAGE: ${CRDESIGN_BASE_IMAGE:?set CRDESIGN_BASE_IMAGE (deploy/standin/build-images.sh)}
     network: host
-  image: ${CRDESIGN_IMAGE:-crdesign:latest}
 
 services:
   redis:

@@ -8,7 +8,9 @@ network, volume and image it made can all be removed afterwards.
 
 from __future__ import annotations
 
+import json
 import os
+import secrets
 import shutil
 import subprocess
 import time
@@ -20,6 +22,7 @@ import httpx
 
 ROOT = Path(__file__).resolve().parents[2]
 OVERRIDE = ROOT / "deploy" / "standin" / "docker-compose.standin.yml"
+RUNBOOKS = ROOT / "deploy" / "runbooks"
 STANDIN_SCRIPT = ROOT / "deploy" / "standin" / "build-images.sh"
 # command -> the Debian package that brings it
 PACKAGES = {"dockerd": "docker.io", "docker": "docker.io", "debootstrap": "debootstrap"}
@@ -112,26 +115,34 @@ class Engine:
 
 
 class Stack:
-    """docker-compose.yml with the stand-in override under a private project name, the API
-    on a free loopback port."""
+    """docker-compose.yml with the stand-in override under a private project name, in
+    production with a token and a Redis password of its own, the API on a free loopback
+    port."""
 
     def __init__(self, base_image: str, redis_image: str, api_port: int, flower_port: int):
         self.project = f"crdesign-test-{uuid.uuid4().hex[:8]}"
         self.image = f"crdesign-compose-test:{self.project.rsplit('-', 1)[1]}"
         self.url = f"http://127.0.0.1:{api_port}"
         self.flower_url = f"http://127.0.0.1:{flower_port}"
-        # only the settings given here reach compose's ${...}: none from the caller's shell
+        self.token = secrets.token_hex(16)
+        self.headers = {"Authorization": f"Bearer {self.token}"}
+        self.redis_password = secrets.token_hex(16)
+        # only the settings given here reach compose's ${...}: none from the caller's shell.
+        # CRDESIGN_ENVIRONMENT is not among them: the shipped default (production) applies.
         env = {k: v for k, v in os.environ.items() if not k.startswith("CRDESIGN_")}
         env.update(
             CRDESIGN_BASE_IMAGE=base_image,
             CRDESIGN_REDIS_IMAGE=redis_image,
             CRDESIGN_IMAGE=self.image,
-            CRDESIGN_API_PUBLISH=f"127.0.0.1:{api_port}",
+            CRDESIGN_BIND="127.0.0.1",
+            CRDESIGN_API_PORT=str(api_port),
             CRDESIGN_FLOWER_PORT=str(flower_port),
+            CRDESIGN_API_TOKENS=json.dumps({self.token: "alice"}),
+            CRDESIGN_REDIS_PASSWORD=self.redis_password,
         )
         self.env = env
-        self.argv = [*compose_command(), "-p", self.project, "-f", "docker-compose.yml",
-                     "-f", str(OVERRIDE.relative_to(ROOT))]  # fmt: skip
+        self.files = ["-f", "docker-compose.yml", "-f", str(OVERRIDE.relative_to(ROOT))]
+        self.argv = [*compose_command(), "-p", self.project, *self.files]
 
     def compose(self, *args: str, timeout: float = 600) -> str:
         return run([*self.argv, *args], timeout=timeout, env=self.env)
@@ -146,6 +157,14 @@ class Stack:
     def containers(self, service: str) -> list[str]:
         """Ids of the service's containers, running or not."""
         return self.compose("ps", "-q", service).split()
+
+    def inspect(self, container: str) -> dict:
+        return dict(json.loads(run(["docker", "inspect", container], timeout=60))[0])
+
+    def script(self, path: Path, *args: str, timeout: float = 900) -> str:
+        """A runbook script on this stack: its arguments, then compose's -p and -f."""
+        env = {**self.env, "COMPOSE": " ".join(compose_command())}
+        return run([str(path), *args, "-p", self.project, *self.files], timeout=timeout, env=env)
 
     def running(self, container: str) -> bool:
         state = run(["docker", "inspect", "-f", "{{.State.Running}}", container], timeout=60)

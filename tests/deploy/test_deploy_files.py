@@ -23,6 +23,9 @@ DOCKERFILE = ROOT / "deploy" / "Dockerfile"
 STANDIN_OVERRIDE = ROOT / "deploy" / "standin" / "docker-compose.standin.yml"
 K8S = ROOT / "deploy" / "k8s"
 DEPLOY_DOC = ROOT / "docs" / "DEPLOY.md"
+LOCK = ROOT / "deploy" / "requirements.lock"
+LOCK_INPUT = ROOT / "deploy" / "requirements.in"
+PYPROJECT = ROOT / "pyproject.toml"
 
 # The processes as the system tests start them.
 API_COMMAND = ["crdesign", "serve", "--host", "0.0.0.0", "--port", "8000"]
@@ -56,6 +59,21 @@ def shell_default(value: object) -> str:
     return re.sub(r"\$\{\w+:?-([^}]*)\}", r"\1", str(value))
 
 
+def interpolate(value: object, shell: dict[str, str]) -> str:
+    """``value`` as compose reads it with these variables in the shell: ``${X}``, ``${X:-d}``
+    and ``${X:?message}`` (an error when X is unset or empty)."""
+
+    def one(m: re.Match) -> str:
+        name, op, arg = m.group(1), m.group(2), m.group(3)
+        if shell.get(name):
+            return shell[name]
+        if op == ":?":
+            raise ValueError(f"{name}: {arg}")
+        return arg if op == ":-" else ""
+
+    return re.sub(r"\$\{(\w+)(?:(:-|:\?)([^}]*))?\}", one, str(value))
+
+
 # ----------------------------------------------------------------------------- compose
 
 
@@ -87,11 +105,16 @@ def test_compose_redis_keeps_everything(compose, services):
     assert args[0] == "redis-server"
     assert option(args, "--appendonly") == "yes"
     assert option(args, "--maxmemory-policy") == "noeviction"
-    assert {"redis-cli", "ping"} <= set(argv(redis["healthcheck"]["test"]))
+    # PONG or unhealthy: `redis-cli ping` alone exits 0 on NOAUTH (a wrong or missing password)
+    kind, check = redis["healthcheck"]["test"]
+    assert (kind, check) == ("CMD-SHELL", "redis-cli ping | grep -qx PONG")
+    password = "${CRDESIGN_REDIS_PASSWORD:?set CRDESIGN_REDIS_PASSWORD}"
+    assert option(args, "--requirepass") == password
+    assert redis["environment"] == {"REDISCLI_AUTH": password}  # what redis-cli reads
     mounts = [str(v).split(":") for v in redis["volumes"]]
     named = [m[0] for m in mounts if len(m) >= 2 and m[1] == "/data"]
     assert named and named[0] in (compose.get("volumes") or {}), "/data must be a named volume"
-    assert "ports" not in redis, "Redis has no password: do not publish it"
+    assert "ports" not in redis, "only the stack's containers reach Redis"
 
 
 def test_local_stack_redis_persists_as_compose_does(services, tmp_path):
@@ -100,7 +123,10 @@ def test_local_stack_redis_persists_as_compose_does(services, tmp_path):
     other persistence option (an fsync on every write made the local service slower)."""
     from api.local import RedisServer
 
-    compose_args = argv(services["redis"]["command"])[1:]
+    # the password and maxmemory as compose passes them with no setting in the shell
+    compose_args = [shell_default(a) for a in argv(services["redis"]["command"])[1:]]
+    at = compose_args.index("--requirepass")
+    del compose_args[at : at + 2]  # the local stack's Redis is on loopback, without a password
     local_args = RedisServer(tmp_path).command()[1:]
     compose_opts = dict(zip(compose_args[::2], compose_args[1::2], strict=True))
     local_opts = dict(zip(local_args[::2], local_args[1::2], strict=True))
@@ -127,9 +153,42 @@ def test_compose_one_image_built_from_the_dockerfile(services):
     assert len(images) == 1
 
 
+def test_compose_image_name_is_a_setting_with_a_pinned_tag(services):
+    """CRDESIGN_IMAGE names the image compose builds and runs; by default the project's
+    version, so a build never overwrites another crdesign:latest on the host."""
+    version = re.search(r'^version = "([^"]+)"', PYPROJECT.read_text(), re.M)
+    assert version
+    for name in PYTHON_SERVICES:
+        assert services[name]["image"] == "${CRDESIGN_IMAGE:-crdesign:" + version[1] + "}"
+
+
+def test_compose_bounds_every_service(services):
+    """Memory and CPU limits (mem_limit and cpus: Compose 1.29 honours these, deploy.resources
+    only with --compatibility) and rotated logs on every container."""
+    for name, service in services.items():
+        assert re.fullmatch(r"\d+[mg]", shell_default(service["mem_limit"])), name
+        assert 0 < float(shell_default(service["cpus"])) <= 1, name  # runs on a 1-CPU host too
+        logging = service["logging"]
+        assert logging["driver"] == "json-file", name
+        assert shell_default(logging["options"]["max-size"]) == "10m", name
+        assert shell_default(logging["options"]["max-file"]) == "5", name
+    # maxmemory below the container's memory: room for an AOF rewrite's copy-on-write
+    redis_args = argv(services["redis"]["command"])
+    assert shell_default(option(redis_args, "--maxmemory")) == "1gb"
+    assert shell_default(services["redis"]["mem_limit"]) == "2g"
+    # the API's builders fit in its memory limit (docs/DEPLOY.md, CRDESIGN_BUILD_MEMORY_MB)
+    env = environment(services["api"])
+    builders = int(shell_default(env["CRDESIGN_BUILD_MEMORY_MB"]))
+    limit_mb = int(shell_default(services["api"]["mem_limit"]).rstrip("g")) * 1024
+    assert Settings.model_fields["build_workers"].default * builders < limit_mb
+
+
 def test_compose_ports_and_start_order(services):
-    # the API on every interface, Flower (no authentication) on the host's loopback only
-    assert [shell_default(p) for p in services["api"]["ports"]] == ["8000:8000"]
+    # the API on the host's loopback unless CRDESIGN_BIND says otherwise; Flower (no
+    # authentication) on the loopback always
+    assert services["api"]["ports"] == [
+        "${CRDESIGN_BIND:-127.0.0.1}:${CRDESIGN_API_PORT:-8000}:8000"
+    ]
     assert [shell_default(p) for p in services["flower"]["ports"]] == ["127.0.0.1:5555:5555"]
     for name in PYTHON_SERVICES:
         assert services[name]["depends_on"]["redis"]["condition"] == "service_healthy", name
@@ -148,11 +207,13 @@ def test_compose_environment(services):
     envs = [environment(services[name]) for name in PYTHON_SERVICES]
     assert all(env == envs[0] for env in envs), "every process reads the same settings"
     env = envs[0]
-    url = urlsplit(env["CRDESIGN_REDIS_URL"])
-    assert (url.scheme, url.hostname, url.port) == ("redis", "redis", 6379)
-    tokens = json.loads(env["CRDESIGN_API_TOKENS"])
-    assert tokens and all(isinstance(t, str) and isinstance(o, str) for t, o in tokens.items())
-    assert shell_default(env["CRDESIGN_ENVIRONMENT"]) == "development"
+    url = urlsplit(interpolate(env["CRDESIGN_REDIS_URL"], {"CRDESIGN_REDIS_PASSWORD": "pw"}))
+    assert (url.scheme, url.hostname, url.port, url.password) == ("redis", "redis", 6379, "pw")
+    with pytest.raises(ValueError, match="CRDESIGN_REDIS_PASSWORD"):
+        interpolate(env["CRDESIGN_REDIS_URL"], {})  # compose refuses to start without one
+    # no tokens in the file: from the shell or .env (None: passed through when set there)
+    assert env["CRDESIGN_API_TOKENS"] is None and env["CRDESIGN_API_TOKENS_FILE"] is None
+    assert env["CRDESIGN_ENVIRONMENT"] == "${CRDESIGN_ENVIRONMENT:-production}"
 
 
 def service_settings(monkeypatch, env: dict) -> Settings:
@@ -165,11 +226,30 @@ def service_settings(monkeypatch, env: dict) -> Settings:
     return Settings()
 
 
-def test_compose_environment_is_valid_for_the_service(services, monkeypatch):
-    env = {k: v if v is None else shell_default(v) for k, v in environment(services["api"]).items()}
-    settings = service_settings(monkeypatch, env)
-    assert settings.environment == "development"
+def compose_env(service: dict, shell: dict[str, str]) -> dict[str, str | None]:
+    """The service's environment as compose gives it, these variables set in the shell."""
+    return {
+        k: shell.get(k) if v is None else interpolate(v, shell)
+        for k, v in environment(service).items()
+    }
+
+
+def test_compose_environment_fails_closed(services, monkeypatch):
+    """Finding 1 of issue 27: with nothing set the stack was in development mode with known
+    tokens. Now it is production, which refuses to start on placeholder tokens or none."""
+    shell = {"CRDESIGN_REDIS_PASSWORD": "pw"}
+    placeholders = json.dumps({"change-me-alice": "alice", "change-me-bob": "bob"})
+    for tokens in ({}, {"CRDESIGN_API_TOKENS": placeholders}):
+        with pytest.raises(ValueError, match="production needs real API tokens"):
+            service_settings(monkeypatch, compose_env(services["api"], {**shell, **tokens}))
+    real = {"CRDESIGN_API_TOKENS": json.dumps({"x" * 32: "alice"})}
+    settings = service_settings(monkeypatch, compose_env(services["api"], {**shell, **real}))
+    assert settings.environment == "production" and settings.api_tokens == {"x" * 32: "alice"}
     assert settings.visibility_timeout > settings.eval_time_limit
+    # development only when asked for, by name
+    dev = {**shell, "CRDESIGN_ENVIRONMENT": "development"}
+    settings = service_settings(monkeypatch, compose_env(services["api"], dev))
+    assert (settings.environment, settings.api_tokens) == ("development", {"change-me-dev": "dev"})
 
 
 @pytest.mark.parametrize(
@@ -183,16 +263,33 @@ def test_compose_config_with_docker_cli(files):
         compose = compose_command()
     except (RuntimeError, FileNotFoundError, subprocess.TimeoutExpired):
         pytest.skip("neither docker compose nor docker-compose is installed")
-    env = {**os.environ, "CRDESIGN_BASE_IMAGE": "base:1", "CRDESIGN_REDIS_IMAGE": "redis:1"}
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("CRDESIGN_", "COMPOSE_"))}
+    env.update(CRDESIGN_BASE_IMAGE="base:1", CRDESIGN_REDIS_IMAGE="redis:1")
     args = [a for f in files for a in ("-f", str(f))]
-    try:
-        done = subprocess.run([*compose, *args, "config", "-q"], capture_output=True, text=True,
-                              timeout=60, cwd=ROOT, env=env)  # fmt: skip
-    except subprocess.TimeoutExpired:
-        pytest.skip("docker compose did not answer")
+
+    def config(**shell: str) -> subprocess.CompletedProcess:
+        try:
+            return subprocess.run([*compose, *args, "config"], capture_output=True, text=True,
+                                  timeout=60, cwd=ROOT, env={**env, **shell})  # fmt: skip
+        except subprocess.TimeoutExpired:
+            pytest.skip("docker compose did not answer")
+
+    done = config(CRDESIGN_REDIS_PASSWORD="pw")
     if done.returncode != 0 and "daemon" in done.stderr.lower():
         pytest.skip(f"docker compose needs a daemon here: {done.stderr.strip()}")
     assert done.returncode == 0, done.stderr
+    # whatever files are merged: production, the API on loopback, the pinned image
+    merged = yaml.safe_load(done.stdout)["services"]
+    for name in PYTHON_SERVICES:
+        assert merged[name]["environment"]["CRDESIGN_ENVIRONMENT"] == "production", name
+        assert merged[name]["image"] == "crdesign:0.1.0", name
+    (port,) = merged["api"]["ports"]
+    # Compose 1.29 prints "127.0.0.1:8000:8000/tcp", Compose 2 the long syntax
+    host_ip = port.split(":")[0] if isinstance(port, str) else port["host_ip"]
+    assert host_ip == "127.0.0.1"
+    # no Redis password, no stack
+    done = config()
+    assert done.returncode != 0 and "set CRDESIGN_REDIS_PASSWORD" in done.stderr
 
 
 def test_standin_override_swaps_only_images():
@@ -202,10 +299,9 @@ def test_standin_override_swaps_only_images():
     assert set(override) == set(shipped)
     assert set(override.pop("redis")) == {"image"}
     for name, service in override.items():
-        assert set(service) == {"image", "build"}, name
+        assert set(service) == {"build"}, name  # the image's name stays the shipped setting
         assert set(service["build"]) == {"args", "network"}, name
         assert set(service["build"]["args"]) == {"BASE_IMAGE"}, name
-        assert shell_default(service["image"]) == shipped[name]["image"], name
     assert os.access(STANDIN_OVERRIDE.parent / "build-images.sh", os.X_OK)
 
 
@@ -392,21 +488,77 @@ def test_build_context_leaves_out_the_checkout_state():
     assert not (DOCKERFILE.parent / "Dockerfile.dockerignore").exists()
 
 
-def test_dockerfile_installs_the_project_and_flower():
-    instructions = dockerfile()
-    installs = [
-        words[words.index("install") + 1 :]
-        for keyword, rest in instructions
+def pip_installs(instructions: list[tuple[str, str]]) -> list[tuple[int, list[str]]]:
+    """(index of the RUN instruction, pip's arguments after `install`) for every pip install."""
+    return [
+        (i, words[words.index("install") + 1 :])
+        for i, (keyword, rest) in enumerate(instructions)
         if keyword == "RUN"
         for words in shell_commands(rest)
         if words[:2] == ["pip", "install"] or words[:4] == ["python", "-m", "pip", "install"]
     ]
-    packages = [p for args in installs for p in args if not p.startswith("-")]
-    # the project itself, with the extras the service needs (the cad extra exports STEP)
-    assert any(p == "." or p.startswith(".[") for p in packages), (
-        "the image installs the project with `pip install .` (or `.[extras]`)"
-    )
-    assert any(re.match(r"flower\b", p) for p in packages)
+
+
+def test_dockerfile_installs_the_lock_then_the_project():
+    """Finding 3 of issue 27: the dependencies are a layer of their own, from the lock alone
+    and before any code is copied (a code change reuses it); the project comes after, without
+    its dependencies (all pinned by the lock) and without a download of its build backend."""
+    instructions = dockerfile()
+    installs = pip_installs(instructions)
+    assert len(installs) == 2, installs
+    (lock_at, lock_args), (project_at, project_args) = installs
+    assert lock_args == ["--no-deps", "-r", "/tmp/requirements.lock"]
+    copies = [
+        (i, rest.split()) for i, (keyword, rest) in enumerate(instructions) if keyword == "COPY"
+    ]
+    assert [c for i, c in copies if i < lock_at] == [
+        ["deploy/requirements.lock", "/tmp/requirements.lock"]
+    ]
+    code = {c[0] for i, c in copies if lock_at < i < project_at}
+    assert code == {"pyproject.toml", "core", "api", "worker"}
+    assert project_args == ["--no-deps", "--no-build-isolation", "."]
+
+
+def locked() -> dict[str, str]:
+    """The lock's pins, canonical name -> version."""
+    from packaging.utils import canonicalize_name
+
+    pins = {}
+    for line in LOCK.read_text().splitlines():
+        if line and not line.startswith((" ", "#")):
+            name, _, version = line.partition("==")
+            assert version, f"not a pin: {line!r}"
+            pins[canonicalize_name(name)] = version.strip()
+    return pins
+
+
+def test_lock_pins_what_pyproject_and_the_image_ask_for():
+    """Every dependency of the project, its cad extra and deploy/requirements.in (Flower, the
+    build backend) is pinned in deploy/requirements.lock at a version its specifier allows:
+    a stale lock (pyproject changed, `./dev lock` not run) fails here."""
+    import tomllib
+
+    from packaging.requirements import Requirement
+    from packaging.utils import canonicalize_name
+
+    project = tomllib.loads(PYPROJECT.read_text())["project"]
+    wanted = [*project["dependencies"], *project["optional-dependencies"]["cad"]]
+    wanted += [
+        line for line in LOCK_INPUT.read_text().splitlines() if line and not line.startswith("#")
+    ]
+    pins = locked()
+    for spec in wanted:
+        req = Requirement(spec)
+        name = canonicalize_name(req.name)
+        assert name in pins, f"{req.name} is not in the lock: run ./dev lock"
+        assert req.specifier.contains(pins[name], prereleases=True), (spec, pins[name])
+    for extra in Requirement(next(d for d in wanted if d.startswith("celery"))).extras:
+        assert extra == "redis" and "redis" in pins
+    build = tomllib.loads(PYPROJECT.read_text())["build-system"]["requires"]
+    for spec in build:
+        req = Requirement(spec)
+        assert req.specifier.contains(pins[canonicalize_name(req.name)]), spec
+    assert not re.search(r"index-url|find-links|://", LOCK.read_text()), "no index in the lock"
 
 
 def test_dockerfile_runs_unprivileged_and_serves_the_api():
@@ -427,6 +579,14 @@ def test_deploy_doc_covers_the_settings_and_commands(services, manifests):
     names |= set(find(manifests, "ConfigMap", "crdesign-config")["data"])
     for name in sorted(names):
         assert f"`{name}`" in text, f"{name} is not documented in docs/DEPLOY.md"
+    # every variable the compose files read, the stand-in's aside (their own section)
+    files = [COMPOSE, *ROOT.joinpath("deploy").glob("docker-compose.*.yml")]
+    read = {v for f in files for v in re.findall(r"\$\{(\w+)", f.read_text())}
+    for name in sorted(read - {"CRDESIGN_BASE_IMAGE", "CRDESIGN_REDIS_IMAGE"}):
+        assert f"`{name}`" in text, f"{name} is not documented in docs/DEPLOY.md"
     commands = [shlex.join(c) for c in (API_COMMAND, WORKER_COMMAND, FLOWER_COMMAND)]
-    for snippet in ["--scale worker=", "kubectl apply -f deploy/k8s/", *commands]:
+    runbooks = [f"deploy/runbooks/{p.name}" for p in ROOT.glob("deploy/runbooks/*.sh")]
+    for snippet in ["--scale worker=", "kubectl apply -f deploy/k8s/", *commands, *runbooks]:
         assert snippet in text, snippet
+    # both Compose 1.29 and 2: the commands go through one variable naming either
+    assert 'compose="docker compose"' in text and "compose=docker-compose" in text
