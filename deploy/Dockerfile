@@ -22,26 +22,31 @@ RUN useradd --create-home --uid 10001 --user-group crdesign
 COPY deploy/requirements.lock /tmp/requirements.lock
 RUN pip install --no-deps -r /tmp/requirements.lock && pip check && rm /tmp/requirements.lock
 
-# 2. The project alone (its dependencies are there: --no-deps; setuptools from the lock:
-# --no-build-isolation, no download). Only what the package build needs (pyproject's readme
-# included), so the image does not depend on what else lies in the checkout. The source tree
-# goes once installed: nothing in the working directory shadows the package.
-WORKDIR /src
-COPY pyproject.toml README.md ./
+# 2. The engine, core/, and numba's kernels compiled from it into the image (as the service
+# user, who may add to the cache): otherwise every new container, each scaled-out worker too,
+# compiles them before its first job, for minutes on a busy machine (a host with another CPU
+# compiles its own on first use). numba keeps a compiled kernel while its source file's time
+# and size are unchanged, so the code stays where COPY puts it (no install copies it again)
+# and this layer is reused by a change to api/ or worker/; a change to core/ compiles anew.
+WORKDIR /opt/crdesign
 COPY core ./core
+RUN python -m compileall -q core
+USER 10001:10001
+RUN PYTHONPATH=/opt/crdesign python -c "from core.problem.builtins import builtin; \
+from core.run import warm_up; builtin('mobile_platform'); warm_up()"
+
+# 3. The service and the project's install (seconds): an editable install puts /opt/crdesign's
+# packages on the path and the crdesign command on PATH, with no dependency (--no-deps: all
+# from the lock) and no download (--no-build-isolation: setuptools from the lock).
+USER root
+COPY pyproject.toml README.md ./
 COPY api ./api
 COPY worker ./worker
-RUN pip install --no-deps --no-build-isolation . && cd / && rm -rf /src
+RUN pip install --no-deps --no-build-isolation -e . && python -m compileall -q api worker
 
 WORKDIR /home/crdesign
 # Numeric, so that Kubernetes' runAsNonRoot can verify it.
 USER 10001:10001
-
-# numba's kernels compiled once, into the image (as the service user, who may add to the cache):
-# otherwise every new container, each scaled-out worker too, compiles them before its first
-# job, for minutes on a busy machine. A host with another CPU compiles its own on first use.
-RUN python -c "from core.problem.builtins import builtin; from core.run import warm_up; \
-builtin('mobile_platform'); warm_up()"
 
 EXPOSE 8000 5555
 CMD ["crdesign", "serve", "--host", "0.0.0.0", "--port", "8000"]

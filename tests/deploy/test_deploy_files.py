@@ -21,6 +21,7 @@ ROOT = Path(__file__).resolve().parents[2]
 COMPOSE = ROOT / "docker-compose.yml"
 DOCKERFILE = ROOT / "deploy" / "Dockerfile"
 STANDIN_OVERRIDE = ROOT / "deploy" / "standin" / "docker-compose.standin.yml"
+SHARED_REDIS = ROOT / "deploy" / "docker-compose.redis-shared.yml"
 K8S = ROOT / "deploy" / "k8s"
 DEPLOY_DOC = ROOT / "docs" / "DEPLOY.md"
 LOCK = ROOT / "deploy" / "requirements.lock"
@@ -253,7 +254,9 @@ def test_compose_environment_fails_closed(services, monkeypatch):
 
 
 @pytest.mark.parametrize(
-    "files", [[COMPOSE], [COMPOSE, STANDIN_OVERRIDE]], ids=["shipped", "standin"]
+    "files",
+    [[COMPOSE], [COMPOSE, STANDIN_OVERRIDE], [COMPOSE, SHARED_REDIS]],
+    ids=["shipped", "standin", "shared-redis"],
 )
 def test_compose_config_with_docker_cli(files):
     """`docker compose config` validates against the compose schema; it needs no daemon."""
@@ -264,7 +267,8 @@ def test_compose_config_with_docker_cli(files):
     except (RuntimeError, FileNotFoundError, subprocess.TimeoutExpired):
         pytest.skip("neither docker compose nor docker-compose is installed")
     env = {k: v for k, v in os.environ.items() if not k.startswith(("CRDESIGN_", "COMPOSE_"))}
-    env.update(CRDESIGN_BASE_IMAGE="base:1", CRDESIGN_REDIS_IMAGE="redis:1")
+    env.update(CRDESIGN_BASE_IMAGE="base:1", CRDESIGN_REDIS_IMAGE="redis:1",
+               CRDESIGN_REDIS_SHARED_BIND="10.0.0.5")  # fmt: skip
     args = [a for f in files for a in ("-f", str(f))]
 
     def config(**shell: str) -> subprocess.CompletedProcess:
@@ -287,6 +291,14 @@ def test_compose_config_with_docker_cli(files):
     # Compose 1.29 prints "127.0.0.1:8000:8000/tcp", Compose 2 the long syntax
     host_ip = port.split(":")[0] if isinstance(port, str) else port["host_ip"]
     assert host_ip == "127.0.0.1"
+    # Redis published only where the several-hosts file is merged, on the address given
+    ports = merged["redis"].get("ports", [])
+    if SHARED_REDIS in files:
+        (port,) = ports
+        assert port in ("10.0.0.5:6379:6379/tcp", {"host_ip": "10.0.0.5", "mode": "ingress",
+                        "protocol": "tcp", "published": "6379", "target": 6379})  # fmt: skip
+    else:
+        assert ports == []
     # no Redis password, no stack
     done = config()
     assert done.returncode != 0 and "set CRDESIGN_REDIS_PASSWORD" in done.stderr
@@ -501,22 +513,25 @@ def pip_installs(instructions: list[tuple[str, str]]) -> list[tuple[int, list[st
 
 def test_dockerfile_installs_the_lock_then_the_project():
     """Finding 3 of issue 27: the dependencies are a layer of their own, from the lock alone
-    and before any code is copied (a code change reuses it); the project comes after, without
-    its dependencies (all pinned by the lock) and without a download of its build backend."""
+    and before any code is copied (a code change reuses it); numba's kernels are compiled
+    from core/ before api/ and worker/ are copied (a change there reuses them too); the
+    project is installed last, without its dependencies (all pinned by the lock) and without
+    a download of its build backend."""
     instructions = dockerfile()
     installs = pip_installs(instructions)
     assert len(installs) == 2, installs
     (lock_at, lock_args), (project_at, project_args) = installs
     assert lock_args == ["--no-deps", "-r", "/tmp/requirements.lock"]
-    copies = [
-        (i, rest.split()) for i, (keyword, rest) in enumerate(instructions) if keyword == "COPY"
-    ]
-    assert [c for i, c in copies if i < lock_at] == [
-        ["deploy/requirements.lock", "/tmp/requirements.lock"]
-    ]
-    code = {c[0] for i, c in copies if lock_at < i < project_at}
-    assert code == {"pyproject.toml", "core", "api", "worker"}
-    assert project_args == ["--no-deps", "--no-build-isolation", "."]
+    assert project_args == ["--no-deps", "--no-build-isolation", "-e", "."]
+    copies = {
+        rest.split()[0]: i for i, (keyword, rest) in enumerate(instructions) if keyword == "COPY"
+    }
+    assert [c for c, i in copies.items() if i < lock_at] == ["deploy/requirements.lock"]
+    assert {c for c, i in copies.items() if lock_at < i < project_at} == {
+        "core", "pyproject.toml", "api", "worker"
+    }  # fmt: skip
+    (warm_up,) = [i for i, (k, rest) in enumerate(instructions) if "warm_up()" in rest]
+    assert copies["core"] < warm_up < min(copies["api"], copies["worker"], copies["pyproject.toml"])
 
 
 def locked() -> dict[str, str]:
