@@ -2,7 +2,11 @@
 
 A job over the published port equals the in-process run with 2 and 3 worker containers,
 after `--scale worker=3` mid-job and after one worker container is killed mid-job, and the
-finished jobs are still there after `down` and `up` (the redis-data volume). Only the base
+finished jobs are still there after `down` and `up` (the redis-data volume). Issue 27: the
+stack is in production with the stand-in file merged (a placeholder token 401, a process
+given one exits), bounded (memory, CPUs, log rotation, Redis maxmemory and a password its
+healthcheck needs), and the runbooks work: the workers rolled one at a time while the API
+answers and a job keeps its result, a backup restored into a removed stack. Only the base
 images are local stand-ins (deploy/standin/): this machine cannot pull from Docker Hub.
 
 Runs in CI (CI set) or with CRDESIGN_COMPOSE_TEST=1; CRDESIGN_COMPOSE_TEST=0 skips it. It
@@ -16,6 +20,8 @@ from __future__ import annotations
 import json
 import os
 import re
+import subprocess
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -23,6 +29,8 @@ from dataclasses import dataclass, field
 import httpx
 import pytest
 from compose_harness import (
+    ROOT,
+    RUNBOOKS,
     STANDIN_SCRIPT,
     Engine,
     Stack,
@@ -39,7 +47,6 @@ from worker.jobs import job_settings
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(2400)]
 
-TOKEN = {"Authorization": "Bearer change-me-alice"}  # docker-compose.yml's placeholder
 # mobile_platform in fast mode: long enough (about 20 s with 2 worker containers on 2 idle
 # cores) that a third worker container joins mid-job and a kill lands mid-job; every job
 # here runs this spec, so one in-process run is the reference.
@@ -134,13 +141,13 @@ def reference(figures) -> dict:
 
 def submit(stack: Stack) -> str:
     # the API voxelises the workspace before it answers
-    r = httpx.post(f"{stack.url}/v1/jobs", json=BODY, headers=TOKEN, timeout=300)
+    r = httpx.post(f"{stack.url}/v1/jobs", json=BODY, headers=stack.headers, timeout=300)
     assert r.status_code == 202, r.text
     return str(r.json()["id"])
 
 
 def snapshot(stack: Stack, jid: str) -> dict:
-    r = httpx.get(f"{stack.url}/v1/jobs/{jid}", headers=TOKEN, timeout=30)
+    r = httpx.get(f"{stack.url}/v1/jobs/{jid}", headers=stack.headers, timeout=30)
     assert r.status_code == 200, r.text
     return dict(r.json())
 
@@ -157,7 +164,7 @@ def wait(stack: Stack, jid: str, until=lambda job: False, timeout: float = 900) 
 
 
 def result(stack: Stack, jid: str) -> dict:
-    r = httpx.get(f"{stack.url}/v1/jobs/{jid}/result", headers=TOKEN, timeout=60)
+    r = httpx.get(f"{stack.url}/v1/jobs/{jid}/result", headers=stack.headers, timeout=60)
     assert r.status_code == 200, r.text
     return dict(r.json())
 
@@ -190,6 +197,69 @@ def evaluations_logged(log: str) -> int:
 
 
 FINISHED: list[str] = []  # ids of the jobs this module finished, for the persistence check
+
+
+# docker-compose.yml's bounds, as `docker inspect` shows them: bytes, billionths of a CPU
+LIMITS = {"redis": (2 * 2**30, 10**9), "api": (4 * 2**30, 10**9),
+          "worker": (1536 * 2**20, 10**9), "flower": (512 * 2**20, 5 * 10**8)}  # fmt: skip
+LOGS = {"Type": "json-file", "Config": {"max-file": "5", "max-size": "10m"}}
+PLACEHOLDER = {"Authorization": "Bearer change-me-alice"}  # what the file used to ship
+
+
+def test_production_by_default_refuses_placeholder_tokens(stack, figures):
+    """Finding 1 of issue 27: the documented route (the stand-in file merged) ran in
+    development mode and took the placeholder token. Now production is the default, whatever
+    files are merged: a placeholder is 401, and a process given one refuses to start."""
+    for name in ("api", "worker", "flower"):
+        (c,) = stack.containers(name)[:1]
+        env = dict(e.split("=", 1) for e in stack.inspect(c)["Config"]["Env"] if "=" in e)
+        assert env["CRDESIGN_ENVIRONMENT"] == "production", name
+    r = httpx.get(f"{stack.url}/v1/jobs", headers=PLACEHOLDER, timeout=30)
+    assert (r.status_code, r.json()) == (401, {"detail": "missing or invalid API token"})
+    r = httpx.get(f"{stack.url}/v1/jobs", headers=stack.headers, timeout=30)
+    assert r.status_code == 200, r.text
+    # the API published on the host's loopback only
+    (api,) = stack.containers("api")
+    bindings = stack.inspect(api)["HostConfig"]["PortBindings"]["8000/tcp"]
+    assert [b["HostIp"] for b in bindings] == ["127.0.0.1"]
+    t0 = time.monotonic()
+    tokens = json.dumps({"change-me-alice": "alice", "change-me-bob": "bob"})
+    done = subprocess.run(
+        [*stack.argv, "run", "--rm", "--no-deps", "-e", f"CRDESIGN_API_TOKENS={tokens}", "api"],
+        capture_output=True, text=True, timeout=300, env=stack.env, cwd=ROOT,
+    )  # fmt: skip
+    figures.add("an API container given placeholder tokens, to its exit", time.monotonic() - t0)
+    assert done.returncode != 0
+    assert "production needs real API tokens" in done.stdout + done.stderr
+
+
+def test_bounds_memory_cpus_logs_and_redis(stack):
+    """Finding 2: every container has a memory and CPU limit and rotated logs; Redis has
+    maxmemory with noeviction and a password, and its healthcheck fails on NOAUTH."""
+    for name, (memory, cpus) in LIMITS.items():
+        for c in stack.containers(name):
+            host = stack.inspect(c)["HostConfig"]
+            assert (host["Memory"], host["NanoCpus"]) == (memory, cpus), name
+            assert host["LogConfig"] == LOGS, name
+    (redis,) = stack.containers("redis")
+    cli = ["docker", "exec", redis, "redis-cli"]
+    assert run([*cli, "CONFIG", "GET", "maxmemory"], timeout=60).split() == [
+        "maxmemory", str(2**30)]  # fmt: skip
+    assert run([*cli, "CONFIG", "GET", "maxmemory-policy"], timeout=60).split() == [
+        "maxmemory-policy", "noeviction"]  # fmt: skip
+    state = stack.inspect(redis)["State"]["Health"]["Status"]
+    assert state == "healthy"
+    (test,) = stack.inspect(redis)["Config"]["Healthcheck"]["Test"][1:]  # CMD-SHELL, command
+    no_auth = ["docker", "exec", redis, "env", "-u", "REDISCLI_AUTH"]
+    wrong = ["docker", "exec", "-e", "REDISCLI_AUTH=wrong-password", redis]
+    for argv in (no_auth, wrong):
+        done = subprocess.run([*argv, "sh", "-c", test], capture_output=True, timeout=60)
+        assert done.returncode == 1, (argv, done)
+    # the old healthcheck, `redis-cli ping`, passed on NOAUTH (exit 0)
+    done = subprocess.run([*no_auth, "redis-cli", "ping"], capture_output=True, text=True,
+                          timeout=60)  # fmt: skip
+    assert (done.returncode, done.stdout.split()[0]) == (0, "NOAUTH")
+    assert subprocess.run(["docker", "exec", redis, "sh", "-c", test], timeout=60).returncode == 0
 
 
 def test_job_with_two_workers_equals_the_in_process_run(stack, reference, figures):
@@ -270,3 +340,71 @@ def test_down_and_up_keep_the_finished_jobs(stack, figures):
     after = {jid: (snapshot(stack, jid), result(stack, jid)) for jid in FINISHED}
     assert json.dumps(after, sort_keys=True) == json.dumps(before, sort_keys=True)
     assert all(job["state"] == "succeeded" for job, _ in after.values())
+
+
+class Poller(threading.Thread):
+    """GETs a URL every 0.1 s until stopped; the answers it got that were not 200."""
+
+    def __init__(self, url: str, headers: dict[str, str]):
+        super().__init__(daemon=True)
+        self.url, self.headers = url, headers
+        self.stopped = threading.Event()
+        self.count = 0
+        self.failures: list[str] = []
+
+    def run(self) -> None:
+        with httpx.Client(timeout=5) as client:
+            while not self.stopped.is_set():
+                try:
+                    r = client.get(self.url, headers=self.headers)
+                    if r.status_code != 200:
+                        self.failures.append(f"{r.status_code} {r.text[:200]}")
+                except httpx.HTTPError as exc:
+                    self.failures.append(repr(exc))
+                self.count += 1
+                self.stopped.wait(0.1)
+
+
+def test_workers_rolled_one_at_a_time_while_the_api_answers(stack, reference, figures):
+    """Finding 3's upgrade: deploy/runbooks/roll-workers.sh replaces each worker container
+    in turn while a job runs; the API answers every request throughout and the job ends with
+    the in-process result."""
+    old = set(stack.containers("worker"))
+    assert len(old) == 2
+    jid = submit(stack)
+    wait(stack, jid, until=lambda job: job["generation"] >= 1)
+    poller = Poller(f"{stack.url}/v1/jobs/{jid}", stack.headers)
+    poller.start()
+    t0 = time.monotonic()
+    try:
+        stack.script(RUNBOOKS / "roll-workers.sh")
+        figures.add("roll-workers.sh, 2 worker containers, a job running", time.monotonic() - t0)
+    finally:
+        poller.stopped.set()
+        poller.join(10)
+    now = set(stack.containers("worker"))
+    assert len(now) == 2 and not now & old, "every old worker container replaced"
+    assert poller.count > 20 and poller.failures == [], poller.failures[:5]
+    assert_in_process_result(stack, jid, reference)
+    FINISHED.append(jid)
+    stack.wait_ready(2)
+
+
+def test_backup_then_restore_into_a_removed_stack(stack, tmp_path, figures):
+    """The backup and restore runbooks: a backup of the running stack, `down -v` (every
+    container and the volume gone), the restore into a new volume: every finished job and
+    its result are back."""
+    assert FINISHED, "no finished job to look for"
+    before = {jid: (snapshot(stack, jid), result(stack, jid)) for jid in FINISHED}
+    backup = tmp_path / "redis.tar"
+    t0 = time.monotonic()
+    stack.script(RUNBOOKS / "backup.sh", str(backup))
+    figures.add(f"backup.sh ({backup.stat().st_size / 2**20:.1f} MiB)", time.monotonic() - t0)
+    stack.compose("down", "-v", "-t", "30")
+    t0 = time.monotonic()
+    stack.script(RUNBOOKS / "restore.sh", str(backup))
+    figures.add("restore.sh into the removed stack", time.monotonic() - t0)
+    stack.up(workers=2)
+    stack.wait_ready(2)
+    after = {jid: (snapshot(stack, jid), result(stack, jid)) for jid in FINISHED}
+    assert json.dumps(after, sort_keys=True) == json.dumps(before, sort_keys=True)
