@@ -224,11 +224,14 @@ def test_production_by_default_refuses_placeholder_tokens(stack, figures):
     assert [b["HostIp"] for b in bindings] == ["127.0.0.1"]
     t0 = time.monotonic()
     tokens = json.dumps({"change-me-alice": "alice", "change-me-bob": "bob"})
+    # what a worker and Flower load first (`-A worker.celery_app:app`); the API reads the same
+    # settings when it imports its app (a whole API start takes 20-25 s on 2 busy cores)
     done = subprocess.run(
-        [*stack.argv, "run", "--rm", "--no-deps", "-e", f"CRDESIGN_API_TOKENS={tokens}", "api"],
+        [*stack.argv, "run", "--rm", "--no-deps", "-e", f"CRDESIGN_API_TOKENS={tokens}",
+         "--entrypoint", "python", "worker", "-c", "import worker.celery_app"],
         capture_output=True, text=True, timeout=300, env=stack.env, cwd=ROOT,
     )  # fmt: skip
-    figures.add("an API container given placeholder tokens, to its exit", time.monotonic() - t0)
+    figures.add("a worker container given placeholder tokens, to its exit", time.monotonic() - t0)
     assert done.returncode != 0
     assert "production needs real API tokens" in done.stdout + done.stderr
 
