@@ -340,7 +340,9 @@ def finalize(
             return False
         started = job["generation_started"]
         records = [EvalRecord(**results[i]) for i in range(len(X))]
-        run.record(X, records, time.time() - started)
+        took = time.time() - started
+        run.record(X, records, took)
+        run.wall_seconds += took  # as run_local counts it: the generations' wall time
         h = run.history[-1]
         best = run.best_so_far()
         best_d = None if best is None else {

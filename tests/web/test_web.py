@@ -867,3 +867,43 @@ def test_a_front_from_the_form_is_drawn_and_tabled(page: Page, service: Service)
     )
     OUTPUT.mkdir(exist_ok=True)
     page.locator("#front-view").screenshot(path=str(OUTPUT / "front-view.png"))
+
+
+def test_two_succeeded_runs_compare_side_by_side(page: Page, service: Service) -> None:
+    """Two runs of seeds 1 and 2, ticked in the job list: the compare view tables them as
+    GET /v1/compare does (the seed differs, each objective as its result has it) and draws
+    one convergence curve per job with a point per generation; a running or failed job
+    cannot be ticked."""
+    signed_in(page)
+    ids = []
+    for seed in (1, 2):
+        fill_job(page, population=6, generations=2, mode="fast")
+        page.fill("#seed", str(seed))
+        page.click("#submit-job")
+        if ids:  # the view moves on to the new job
+            expect(page.locator("#job-id")).not_to_have_text(ids[0])
+        jid = opened_job_id(page)
+        expect(page.locator("#job-state")).to_have_text("succeeded")
+        ids.append(jid)
+    button = page.locator("#compare-btn")
+    for jid in ids:
+        box = page.locator(f'#jobs-table tbody tr[data-job-id="{jid}"] .compare-pick')
+        expect(box).to_be_enabled()
+        expect(button).to_be_disabled()  # one ticked is not enough
+        box.check()
+    expect(button).to_have_text("Compare 2")
+    button.click()
+    view = page.locator("#compare-view")
+    expect(view).to_be_visible()
+    expect(page.locator("#compare-note")).to_have_text("2 jobs · settings that differ: seed")
+    results = [result_of(service, jid) for jid in ids]
+    seed_row = page.locator('#compare-table tbody tr[data-row="seed"] td')
+    expect(seed_row).to_have_text(["1", "2"])
+    objective = page.locator('#compare-table tbody tr[data-row^="objective"] td')
+    expect(objective).to_have_text([f"{r['best']['objective']:.6g}" for r in results])
+    expect(page.locator("#compare-table thead th")).to_have_text(["", *(j[:8] for j in ids)])
+    expect(page.locator("#compare-plot")).to_have_attribute("data-lines", "2")
+    for jid in ids:
+        expect(page.locator(f'#compare-plot path[data-job="{jid}"]')).to_have_attribute(
+            "data-points", "2"
+        )

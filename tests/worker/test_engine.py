@@ -91,6 +91,9 @@ def assert_equals_in_process(store, jid):
     assert result["evaluations_done"] == 24  # the last Run held each evaluation once
     assert strip(result["history"]) == strip(store.history(jid))
     assert strip(result["history"]) == strip(ref.to_state()["history"])
+    # the wall time counts each generation's, as in-process (it was 0 over the service)
+    took = sum(h["eval_seconds"] for h in result["history"])
+    assert result["wall_seconds"] == pytest.approx(took) and took > 0
     best = ref.best_so_far()
     assert result["best"]["x"] == best.x == job["best"]["x"]
     assert len(result["best"]["reached"]) == 1758

@@ -1,6 +1,7 @@
 // The crdesign web client: sign-in, the new-job form, the job list and the job view.
 
 import { api, ApiError, auth, FINAL, loadMeta, onUnauthorized, streamEvents } from "./api.js";
+import { compareNote, renderCompare } from "./compare.js";
 import { JobForm } from "./form.js";
 import { frontNote, renderCounts, renderFront } from "./kinds.js";
 import { drawPlot } from "./plot.js";
@@ -146,6 +147,7 @@ const jobList = {
   _count() {
     setText($("#jobs-count"), `(${this.rows.size})`);
     $("#jobs-empty").hidden = this.rows.size > 0;
+    compare.update();
   },
 
   _row(job) {
@@ -154,10 +156,14 @@ const jobList = {
       tr = document.createElement("tr");
       tr.dataset.jobId = job.id;
       tr.innerHTML =
+        '<td class="pick"><input type="checkbox" class="compare-pick"></td>' +
         '<td class="id"></td><td class="created"></td><td><span class="state"></span></td>' +
         '<td class="progress-cell"><span class="ptext"></span><div class="bar"><div></div></div></td>' +
         '<td class="best"></td>';
       tr.tabIndex = 0;
+      const box = tr.querySelector(".compare-pick");
+      box.addEventListener("click", (e) => e.stopPropagation());
+      box.addEventListener("change", () => compare.update());
       tr.addEventListener("click", () => openJob(job.id));
       tr.addEventListener("keydown", (e) => {
         if (e.key === "Enter" || e.key === " ") {
@@ -168,6 +174,11 @@ const jobList = {
       this.rows.set(job.id, tr);
     }
     tr.dataset.state = job.state;
+    // only succeeded runs (one best design each) compare
+    const box = tr.querySelector(".compare-pick");
+    box.disabled = !(job.state === "succeeded" && (job.kind || "run") === "run");
+    if (box.disabled) box.checked = false;
+    box.title = box.disabled ? "only succeeded runs compare" : "compare this job";
     setText(tr.querySelector(".id"), job.id.slice(0, 8));
     tr.querySelector(".id").title = job.id;
     setText(tr.querySelector(".created"), new Date(job.created_at).toLocaleString());
@@ -192,6 +203,45 @@ const jobList = {
     for (const [jid, tr] of this.rows) tr.classList.toggle("selected", jid === id);
   },
 };
+
+// ---------------------------------------------------------------------------- compare
+
+const compare = {
+  picked() {
+    return [...jobList.rows]
+      .filter(([, tr]) => tr.querySelector(".compare-pick").checked)
+      .map(([id]) => id);
+  },
+
+  update() {
+    const n = this.picked().length;
+    const btn = $("#compare-btn");
+    btn.disabled = n < 2 || n > 8;
+    setText(btn, n ? `Compare ${n}` : "Compare");
+  },
+
+  async show() {
+    const ids = this.picked();
+    const view = $("#compare-view");
+    const err = $("#compare-error");
+    err.hidden = true;
+    try {
+      const body = await api(`/v1/compare?${ids.map((id) => `job=${encodeURIComponent(id)}`).join("&")}`);
+      renderCompare($("#compare-plot"), $("#compare-table"), body);
+      compareNote($("#compare-note"), body);
+    } catch (e) {
+      err.textContent = `Compare: ${e.message}`;
+      err.hidden = false;
+    }
+    view.hidden = false;
+    view.scrollIntoView({ block: "nearest" });
+  },
+};
+
+$("#compare-btn").addEventListener("click", () => compare.show());
+$("#compare-close").addEventListener("click", () => {
+  $("#compare-view").hidden = true;
+});
 
 // ---------------------------------------------------------------------------- job view
 
