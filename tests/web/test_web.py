@@ -907,3 +907,17 @@ def test_two_succeeded_runs_compare_side_by_side(page: Page, service: Service) -
         expect(page.locator(f'#compare-plot path[data-job="{jid}"]')).to_have_attribute(
             "data-points", "2"
         )
+
+
+def test_the_joint_inputs_show_their_whole_values(page: Page) -> None:
+    """Every joint input of the pre-filled built-in robot holds its value without cutting it
+    off (r_min 10.22 lost its last digit to the number spinner, a spine's [2.173, 26.076]
+    its bracket)."""
+    signed_in(page)
+    cut = """() => [...document.querySelectorAll('#joints-table input')]
+        .filter((i) => i.scrollWidth > i.clientWidth).map((i) => [i.id, i.value])"""
+    values = page.evaluate(
+        "() => [...document.querySelectorAll('#joints-table input')].map(i => i.value)"
+    )
+    assert "10.22" in values and "[2.173, 26.076]" in values
+    assert page.evaluate(cut) == []
