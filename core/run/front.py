@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from core.handoff.sizing import motor_sizing
 from core.problem import Problem, objective_kind
 from core.run.report import design_view, plot_design, pyplot
 from core.run.runner import EvalRecord, LocalEvaluator
@@ -154,7 +155,8 @@ def _front(result: FrontRun, sense: np.ndarray) -> list[int]:
 
 def front_dict(result: FrontRun, certify: bool = True) -> dict[str, Any]:
     """The result.json of a front: the problem, the objectives with units, and the front
-    (sorted by its first objective), each point re-evaluated for its reached mask."""
+    (sorted by its first objective), each point re-evaluated for its reached mask and its
+    motor sizing (core.handoff.sizing, as a single best has it)."""
     p = result.problem
     names = p.robot.names
     points = []
@@ -172,6 +174,7 @@ def front_dict(result: FrontRun, certify: bool = True) -> dict[str, Any]:
         if certify:
             ev = p.evaluate(np.asarray(rec.x), mode=result.mode)
             point["reached"] = ev.reached.astype(int).tolist()
+            point["motor_sizing"] = motor_sizing(p, ev)
         points.append(point)
     return {
         "problem": {

@@ -10,6 +10,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from core.handoff.sizing import motor_sizing
 from core.problem.builtins import builtin
 from core.run.front import non_dominated, parse_objectives, run_front
 
@@ -93,6 +94,11 @@ def test_optimize_writes_the_front(tmp_path, capsys):
     for p in d["front"]:
         assert p["feasible"] and p["reachability"] >= 0.8
         assert np.mean(p["reached"]) == p["reachability"]  # the re-evaluated, certified mask
+        # each point sized as a single best is: its certified poses' peak torques
+        problem = replace(builtin("mobile_platform"), alpha=80.0)
+        ev = problem.evaluate(np.asarray(p["x"]), mode="fast")
+        assert p["motor_sizing"] == json.loads(json.dumps(motor_sizing(problem, ev)))
+        assert len(p["motor_sizing"]["rating"]) == 3
     with (out / "front.csv").open() as fh:
         rows = list(csv.reader(fh))
     assert rows[0][:3] == ["total_length", "reach", "reachability"] and len(rows) == 1 + len(
