@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from functools import cache
 from pathlib import Path
+from urllib.parse import urlsplit
 
 from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -115,6 +116,12 @@ class Settings(BaseSettings):
             if bad or not self.api_tokens:
                 raise ValueError(
                     "production needs real API tokens (16+ characters, not 'change-me...')"
+                )
+            password = urlsplit(self.redis_url).password or ""
+            if password.startswith(PLACEHOLDER_PREFIX):
+                raise ValueError(
+                    "production needs a real Redis password in CRDESIGN_REDIS_URL, not the "
+                    "examples' 'change-me...'"
                 )
         if self.visibility_timeout <= self.hard_time_limit:
             raise ValueError("visibility_timeout must exceed eval_time_limit + 15 s")

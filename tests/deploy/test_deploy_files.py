@@ -1010,7 +1010,7 @@ def test_k8s_secret_example_is_a_placeholder_applied_apart(manifests):
     config = find(manifests, "ConfigMap", "crdesign-config")["data"]
     assert config["CRDESIGN_ENVIRONMENT"] == "production"
     password = find(manifests, "Secret", "crdesign-redis")["stringData"]["password"]
-    assert password.startswith("change-me")
+    assert password.startswith("change-me")  # refused in production too (worker/settings.py)
     assert re.fullmatch(r"[A-Za-z0-9_-]+", password), "written into the Redis URL as it is"
 
 

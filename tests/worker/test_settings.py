@@ -41,3 +41,13 @@ def test_the_heartbeat_outlives_two_intervals_and_the_broker_the_hard_limit():
         Settings(heartbeat_interval=5, heartbeat_ttl=6)
     with pytest.raises(ValidationError, match=r"exceed eval_time_limit \+ 15 s"):
         Settings(eval_time_limit=300, visibility_timeout=310)
+
+
+def test_production_refuses_the_examples_redis_password():
+    tokens = {"tok-alice-0123456789": "alice"}
+    url = "redis://:change-me-redis-password@redis:6379/0"  # deploy/k8s/examples/secret.yaml's
+    with pytest.raises(ValidationError, match="production needs a real Redis password"):
+        Settings(environment="production", api_tokens=tokens, redis_url=url)
+    assert Settings(environment="development", api_tokens=tokens, redis_url=url).redis_url == url
+    real = "redis://:9f2c41d0a7e3b6@redis:6379/0"
+    assert Settings(environment="production", api_tokens=tokens, redis_url=real).redis_url == real
