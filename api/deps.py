@@ -115,6 +115,15 @@ WorkspaceId = Annotated[str, Path(description="A workspace id (32 hex digits).")
 _ID = re.compile(ID_PATTERN.removeprefix("^").removesuffix("$"))
 
 
+def over_quota(settings: Settings, detail: str) -> HTTPException:
+    """The 429 of an owner at one of its quotas (jobs, uploads, event streams): what to do
+    in detail, and when to retry in Retry-After (CRDESIGN_QUOTA_RETRY_AFTER)."""
+    return HTTPException(
+        status.HTTP_429_TOO_MANY_REQUESTS, detail,
+        headers={"Retry-After": str(settings.quota_retry_after)},
+    )  # fmt: skip
+
+
 def is_id(value: str) -> bool:
     """Whether value can be a job or workspace id: checked before it reaches the store
     (whatever else a client puts in the path is simply not found)."""

@@ -16,7 +16,17 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
 from api.builds import BuildPool
-from api.deps import BuildsDep, JobId, Owner, ReaderDep, SettingsDep, SlotsDep, StoreDep, is_id
+from api.deps import (
+    BuildsDep,
+    JobId,
+    Owner,
+    ReaderDep,
+    SettingsDep,
+    SlotsDep,
+    StoreDep,
+    is_id,
+    over_quota,
+)
 from api.schemas import CountPublic, JobCreate, JobPublic, JobsPublic
 from api.streams import SlotStreamingResponse
 from core.spec import ProblemSpec
@@ -261,12 +271,11 @@ def _create_children(
             return old
     active = store.active_count(owner)
     if limit and active + need > limit:
-        raise HTTPException(
-            status.HTTP_429_TOO_MANY_REQUESTS,
+        raise over_quota(
+            settings,
             f"a joint-count range of {need} counts runs {need} jobs, one per count; "
             f"{active} of your jobs are queued or running and the limit is {limit}: "
             "submit again when some have finished, or give a narrower range",
-            headers={"Retry-After": str(settings.quota_retry_after)},
         )
     total = sum(s["population"] * s["generations"] for s, _ in validated.values())
     pid, created = store.create_job(
@@ -305,10 +314,7 @@ def _create(
             idempotency_key=idempotency_key, info=info, max_active=settings.max_jobs_per_owner,
         )  # fmt: skip
     except QuotaExceeded as exc:
-        raise HTTPException(
-            status.HTTP_429_TOO_MANY_REQUESTS, str(exc),
-            headers={"Retry-After": str(settings.quota_retry_after)},
-        ) from exc  # fmt: skip
+        raise over_quota(settings, str(exc)) from exc
     except WorkspaceGone as exc:
         raise _unprocessable(str(exc)) from exc
     logs.note(job_id=jid)
@@ -437,11 +443,10 @@ async def job_events(
         raise HTTPException(status.HTTP_404_NOT_FOUND, "job not found")
     logs.note(job_id=job_id)
     if not slots.take(owner):
-        raise HTTPException(
-            status.HTTP_429_TOO_MANY_REQUESTS,
+        raise over_quota(
+            settings,
             f"you have {slots.limit} event streams open, the limit; close one (or poll "
             "GET /v1/jobs/{id}) and retry",
-            headers={"Retry-After": str(settings.quota_retry_after)},
         )
     return SlotStreamingResponse(
         _event_stream(reader, job_id, start, settings.sse_heartbeat),

@@ -12,7 +12,7 @@ from fastapi import APIRouter, File, Form, HTTPException, UploadFile, status
 from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
 
-from api.deps import BuildsDep, Owner, SettingsDep, StoreDep, WorkspaceId, is_id
+from api.deps import BuildsDep, Owner, SettingsDep, StoreDep, WorkspaceId, is_id, over_quota
 from api.schemas import (
     UploadQuotaPublic,
     WorkspacePreview,
@@ -153,10 +153,7 @@ async def create_workspace(
                     max_bytes=settings.max_upload_bytes_per_owner)
         )  # fmt: skip
     except UploadQuotaExceeded as exc:
-        raise HTTPException(
-            status.HTTP_429_TOO_MANY_REQUESTS, str(exc),
-            headers={"Retry-After": str(settings.quota_retry_after)},
-        ) from exc  # fmt: skip
+        raise over_quota(settings, str(exc)) from exc
     return WorkspacePublic(**stored)
 
 
