@@ -497,6 +497,16 @@ def add_commands(sub) -> None:
     w.add_argument("--translate", help="translation after the rotation, cm, e.g. 40,0,10")
     w.add_argument("--pitch", type=float, help="voxel edge, cm (default 3)")
     w.add_argument(
+        "--surface-spacing", type=float,
+        help="targets on the mesh's surface about this far apart, cm (each with its face's "
+        "outward normal), instead of voxel centres inside it",
+    )  # fmt: skip
+    w.add_argument("--surface-normal",
+                   help="with --surface-spacing: only faces whose outward normal lies within "
+                   "--surface-max-angle of this direction, e.g. 0,0,1")  # fmt: skip
+    w.add_argument("--surface-max-angle", type=float,
+                   help="half-angle of that cone of normals, degrees")  # fmt: skip
+    w.add_argument(
         "--robot",
         help="a built-in problem or problem file whose robot's base "
         "pose and reach to show (default: the base at the origin along +z)",

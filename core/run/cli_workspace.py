@@ -28,7 +28,8 @@ def _numbers(text: str | None, n: int, option: str) -> list[float] | None:
 
 # the placement options of `crdesign workspace`, by the placement field each sets
 OPTIONS = {"units": "--units", "scale": "--scale", "rotation": "--rotate or --rotation-matrix",
-           "translation": "--translate"}  # fmt: skip
+           "translation": "--translate", "spacing": "--surface-spacing",
+           "normal": "--surface-normal", "max_angle": "--surface-max-angle"}  # fmt: skip
 
 
 def _placement(args: argparse.Namespace):
@@ -48,6 +49,26 @@ def _placement(args: argparse.Namespace):
     return PlacementSpec.model_validate(
         {k: v for k, v in block.items() if v is not None}
     ).placement()
+
+
+def _surface(args: argparse.Namespace, geometry: Any, pitch: float) -> Any:
+    """The surface targets the --surface-* options ask for, validated as a problem file's
+    workspace.surface block."""
+    from core.spec import SurfaceSpec
+    from core.workspace import from_surface
+
+    faces = None
+    if args.surface_normal is not None or args.surface_max_angle is not None:
+        faces = {"normal": _numbers(args.surface_normal, 3, "--surface-normal"),
+                 "max_angle": args.surface_max_angle}  # fmt: skip
+    block = SurfaceSpec.model_validate({"spacing": args.surface_spacing, "faces": faces})
+    f = block.faces
+    ws, _ = from_surface(
+        geometry, float(block.spacing), pitch=pitch,
+        normal=None if f is None or f.normal is None else f.normal,
+        max_angle=None if f is None else f.max_angle,
+    )  # fmt: skip
+    return ws
 
 
 def cmd_workspace(args: argparse.Namespace) -> int:
@@ -73,7 +94,8 @@ def cmd_workspace(args: argparse.Namespace) -> int:
 
     source = Path(args.file)
     is_problem = args.file in problems.NAMES or source.suffix.lower() in (".yaml", ".yml", ".json")
-    placing = [o for o in ("units", "scale", "rotate", "rotation_matrix", "translate", "pitch")
+    placing = [o for o in ("units", "scale", "rotate", "rotation_matrix", "translate", "pitch",
+                           "surface_spacing", "surface_normal", "surface_max_angle")
                if getattr(args, o) is not None]  # fmt: skip
     try:
         robot = (
@@ -83,8 +105,8 @@ def cmd_workspace(args: argparse.Namespace) -> int:
             if placing:
                 raise ValueError(
                     "the placement and pitch of a problem's workspace are in its problem "
-                    "file; --units, --scale, --rotate, --translate and --pitch are for a "
-                    "mesh or point file"
+                    "file; --units, --scale, --rotate, --translate, --pitch and --surface-* "
+                    "are for a mesh or point file"
                 )
             spec = spec_from_arg(args.file)
             problem = spec.to_problem(check_reach=False)
@@ -101,7 +123,13 @@ def cmd_workspace(args: argparse.Namespace) -> int:
         else:
             placement = _placement(args)
             geometry = read_file(source, placement)
-            ws = from_geometry(geometry, DEFAULT_PITCH if args.pitch is None else args.pitch)
+            pitch = DEFAULT_PITCH if args.pitch is None else args.pitch
+            if args.surface_spacing is not None:
+                ws = _surface(args, geometry, pitch)
+            elif args.surface_normal is not None or args.surface_max_angle is not None:
+                raise ValueError("--surface-normal and --surface-max-angle need --surface-spacing")
+            else:
+                ws = from_geometry(geometry, pitch)
             fmt = units = None
             epsilon, alpha = 1.0, None
     except ValidationError as exc:

@@ -18,7 +18,7 @@ from .obstacle import ObstacleSpec
 from .placement import PLACEMENT_FIELDS, ApproachSpec, BoxSpec, PlacementSpec
 from .problem import ProblemSpec
 from .robot import JointSpec, LengthSpec, RobotSpec
-from .workspace import WorkspaceSpec
+from .workspace import FacesSpec, SurfaceSpec, WorkspaceSpec
 
 __all__ = [
     "ID_PATTERN",
@@ -27,6 +27,7 @@ __all__ = [
     "ApproachSpec",
     "BoxSpec",
     "Epsilon",
+    "FacesSpec",
     "FileResolver",
     "Generations",
     "JointSpec",
@@ -39,6 +40,7 @@ __all__ = [
     "ProblemSpec",
     "RobotSpec",
     "Seed",
+    "SurfaceSpec",
     "WorkspaceResolver",
     "WorkspaceSpec",
     "format_validation_error",

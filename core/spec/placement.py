@@ -32,7 +32,8 @@ PLACEMENT_FIELDS = ("units", "scale", "rotation", "translation")
 
 
 class ApproachSpec(SpecModel):
-    """The approach constraint: the tip tangent within max_angle of the direction."""
+    """The approach constraint: the tip tangent within max_angle of the direction (given,
+    the targets' own, or from the surface normals)."""
 
     direction: Direction | None = Field(
         default=None,
@@ -44,6 +45,18 @@ class ApproachSpec(SpecModel):
     max_angle: MaxAngle = Field(
         description="Largest angle between the tip tangent and the direction, degrees, in (0, 180]."
     )
+    from_normals: bool = Field(
+        default=False,
+        description="Each target's direction is its face normal turned inward: the tool "
+        "arrives at a surface target (workspace.surface) head-on, travelling against the "
+        "outward normal, into the part. Leave direction out.",
+    )
+
+    @model_validator(mode="after")
+    def _one_direction(self) -> ApproachSpec:
+        if self.from_normals and self.direction is not None:
+            raise ValueError("give approach.direction or approach.from_normals, not both")
+        return self
 
 
 class BoxSpec(SpecModel):

@@ -252,6 +252,7 @@ class ProblemSpec(SpecModel):
             self._base_dir if base_dir is None else base_dir,
             allow_paths=allow_paths,
             max_targets=max_targets,
+            files=files,
         )
         design: tuple[float, ...] | None = None
         if self.default_design is not None:

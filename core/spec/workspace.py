@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 from pydantic import (
@@ -24,20 +25,88 @@ from core.workspace import (
     MAX_COORD,
     MAX_PITCH,
     MAX_POINTS,
+    MAX_SPACING,
     MAX_VOXELS,
     MIN_PITCH,
+    MIN_SPACING,
     Placement,
     Workspace,
     from_file,
     from_geometry,
     from_points,
+    from_surface,
     read_file,
 )
 
-from .limits import ID_PATTERN, Pitch, Point, WorkspaceResolver, wrap_errors
+from .limits import (
+    ID_PATTERN,
+    Direction,
+    FileResolver,
+    MaxAngle,
+    Pitch,
+    Point,
+    Position,
+    Seed,
+    SpecModel,
+    WorkspaceResolver,
+    _number,
+    wrap_errors,
+)
 from .placement import ApproachSpec, PlacementSpec
 
 SOURCES = ("builtin", "file", "stl", "points", "id")
+
+Spacing = Annotated[float, _number(MIN_SPACING, MAX_SPACING)]
+
+
+class FacesSpec(SpecModel):
+    """Which faces of the part carry surface targets: those whose outward normal lies in a
+    cone, and/or the part of the surface inside a box (both robot frame)."""
+
+    normal: Direction | None = Field(
+        default=None,
+        description="Axis of the cone of outward normals to keep, robot frame (normalised); "
+        "give max_angle with it. [0, 0, 1]: the faces that look up.",
+    )
+    max_angle: MaxAngle | None = Field(
+        default=None,
+        description="Half-angle of that cone, degrees, in (0, 180].",
+    )
+    box: tuple[Position, Position] | None = Field(
+        default=None,
+        description="[[x0, y0, z0], [x1, y1, z1]], cm, robot frame (after the placement): "
+        "keep only the targets inside this box (min corner, then max corner).",
+    )
+
+    @model_validator(mode="after")
+    def _complete(self) -> FacesSpec:
+        if (self.normal is None) != (self.max_angle is None):
+            raise ValueError("faces: give normal and max_angle together (the cone of normals)")
+        if self.normal is None and self.box is None:
+            raise ValueError("faces: give a normal cone (normal, max_angle) and/or a box")
+        if self.box is not None and not all(
+            a < b for a, b in zip(self.box[0], self.box[1], strict=True)
+        ):
+            raise ValueError("faces.box: the second corner must exceed the first in x, y and z")
+        return self
+
+
+class SurfaceSpec(SpecModel):
+    """Targets on the part's surface instead of inside it: an even sampling of its faces,
+    each target with its face's outward normal (docs/METHOD.md, Surface targets)."""
+
+    spacing: Spacing = Field(
+        description=f"Distance between neighbouring targets, cm, in [{MIN_SPACING:g}, "
+        f"{MAX_SPACING:g}]: no two targets are closer, and the faces are filled up to it.",
+    )
+    faces: FacesSpec | None = Field(
+        default=None, description="Only these faces (default: the whole surface)."
+    )
+    seed: Seed = Field(
+        default=0,
+        description="Seed of the sampling (the same spec gives the same targets; the run's "
+        "seed does not change them).",
+    )
 
 
 class WorkspaceSpec(PlacementSpec):
@@ -89,6 +158,12 @@ class WorkspaceSpec(PlacementSpec):
         f"cm, in [{MIN_PITCH:g}, {MAX_PITCH:g}]. The grid (with a {GRID_MARGIN}-cell margin per "
         f"side) may have at most {MAX_CELLS:,} cells.",
     )
+    surface: SurfaceSpec | None = Field(
+        default=None,
+        description="Targets on the mesh's surface, each with its outward face normal "
+        "(approach.from_normals), instead of voxel centres inside it. Only with a mesh file "
+        "or an uploaded one (file or id); pitch is then only the seeding grid's.",
+    )
     approach: ApproachSpec | None = Field(
         default=None,
         description="How the tool must arrive at every target: within max_angle of a "
@@ -116,6 +191,23 @@ class WorkspaceSpec(PlacementSpec):
                 "points: give every point as [x, y, z] or every point as [x, y, z, nx, ny, nz]"
             )
         ap = self.approach
+        if self.surface is not None and self.kind not in ("file", "stl", "id"):
+            raise ValueError(
+                f"surface samples a mesh file's faces: give workspace.file (or an uploaded "
+                f"id) with it, not {self.kind}"
+            )
+        if ap is not None and ap.from_normals and self.surface is None:
+            raise ValueError(
+                "approach.from_normals takes each target's face normal: it needs surface "
+                "targets (workspace.surface); else give approach.direction"
+            )
+        if self.surface is not None and ap is not None and ap.direction is None:
+            if not ap.from_normals:
+                raise ValueError(
+                    "approach.direction or approach.from_normals is needed: surface targets "
+                    "take their directions from the normals only when asked"
+                )
+            return self
         if widths == {6}:
             if ap is None:
                 raise ValueError("points carry approach directions: give approach.max_angle")
@@ -143,8 +235,16 @@ class WorkspaceSpec(PlacementSpec):
         """The approach constraint of the built workspace ws (its targets in order), or None:
         a uniform direction (robot frame), or the points' own, a point file's or an upload's
         (directions, already in the robot frame) or the built-in's (with this max_angle),
-        turned by the placement's rotation as the targets are."""
+        turned by the placement's rotation as the targets are. For surface targets,
+        directions are their outward normals and from_normals turns them inward."""
         ap = self.approach
+        if self.surface is not None:
+            if ap is None:
+                return None
+            if ap.direction is not None:
+                return Approach.uniform(ap.direction, ap.max_angle, ws.n_targets)
+            assert ap.from_normals and directions is not None  # validated; build gives them
+            return Approach(-np.asarray(directions), ap.max_angle)
         ref = problems.constraints(self.builtin) if self.builtin is not None else None
         rotation = self.placement().rotation
 
@@ -194,18 +294,22 @@ class WorkspaceSpec(PlacementSpec):
         *,
         allow_paths: bool = True,
         max_targets: int | None = None,
+        files: FileResolver | None = None,
     ) -> tuple[Workspace, np.ndarray | None]:
         """(the targets, placed in the robot frame; the (K, 3) directions a point file or an
-        uploaded one gives them, robot frame, or None). base_dir anchors a relative file
-        path; allow_paths=False refuses file paths (for specs from untrusted clients);
-        max_targets caps the number of targets. Raises ValueError with a user-facing
-        message."""
+        uploaded one gives them, robot frame, or None; for surface targets their outward
+        unit normals). base_dir anchors a relative file path; allow_paths=False refuses
+        file paths (for specs from untrusted clients); max_targets caps the number of
+        targets; files(id) gives an upload's bytes and name (surface targets on an
+        upload). Raises ValueError with a user-facing message."""
         directions = None
         cap_voxels = MAX_VOXELS if max_targets is None else max_targets
         cap_points = MAX_POINTS if max_targets is None else max_targets
         placement = self.placement()
         where = f"workspace.{self.kind}"
-        if self.builtin is not None:
+        if self.surface is not None:
+            ws, directions = self._surface(base_dir, allow_paths, cap_points, files)
+        elif self.builtin is not None:
             name = self.builtin
             if self.pitch == DEFAULT_PITCH and placement.is_identity:
                 ws = problems.workspace(name)
@@ -262,3 +366,47 @@ class WorkspaceSpec(PlacementSpec):
                 f"workspace has {ws.n_targets} targets, more than the limit of {max_targets}"
             )
         return ws, directions
+
+    def _surface(
+        self,
+        base_dir: str | Path | None,
+        allow_paths: bool,
+        max_points: int,
+        files: FileResolver | None,
+    ) -> tuple[Workspace, np.ndarray]:
+        """The surface targets of the file or upload and their outward normals."""
+        surface = self.surface
+        assert surface is not None
+        placement = self.placement()
+        where = f"workspace.{self.kind}"
+        if self.id is not None:
+            if files is None:
+                raise ValueError(
+                    f"workspace id {self.id!r} needs the service: stored workspaces are only "
+                    "available to jobs submitted over the HTTP API"
+                )
+            data, name = files(str(self.id))
+            geometry = wrap_errors(where, lambda: read_file(data, placement, name=name))
+        else:
+            if not allow_paths:
+                raise ValueError(
+                    f"{where}: file paths are not accepted here; upload the file "
+                    "(POST /v1/workspaces) and refer to it with workspace.id"
+                )
+            path = self.file_path(base_dir)
+            assert path is not None
+            geometry = wrap_errors(where, lambda: read_file(path, placement))
+        faces = surface.faces
+        return wrap_errors(
+            "workspace",
+            lambda: from_surface(
+                geometry,
+                float(surface.spacing),
+                normal=None if faces is None or faces.normal is None else np.array(faces.normal),
+                max_angle=None if faces is None else faces.max_angle,
+                box=None if faces is None or faces.box is None else np.array(faces.box),
+                seed=int(surface.seed),
+                pitch=float(self.pitch),
+                max_points=max_points,
+            ),
+        )

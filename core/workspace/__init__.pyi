@@ -32,6 +32,9 @@ from .placement import Placement as Placement
 from .placement import euler_xyz as euler_xyz
 from .placement import units_hint as units_hint
 from .stl import parse_stl as parse_stl
+from .surface import MAX_SPACING as MAX_SPACING
+from .surface import MIN_SPACING as MIN_SPACING
+from .surface import from_surface as from_surface
 from .units import DEFAULT_UNITS as DEFAULT_UNITS
 from .units import UNITS as UNITS
 from .units import Units as Units
