@@ -29,6 +29,7 @@ from core.spec import (
     ProblemSpec,
     RobotSpec,
     Seed,
+    SurfaceSpec,
 )
 from core.spec.counts import expand, joint_range
 from worker.states import JobState
@@ -328,6 +329,11 @@ class WorkspacePreview(PlacementSpec):
     placement block (and pitch) as a job's workspace; a field left out takes the upload's."""
 
     pitch: Pitch | None = Field(default=None, description="Voxel edge, cm; default the upload's.")
+    surface: SurfaceSpec | None = Field(
+        default=None,
+        description="Targets on the part's surface, as a job's workspace.surface (not kept "
+        "with the upload: give it again in the job).",
+    )
     robot: RobotSpec | None = Field(
         default=None,
         description="The robot the job will use: adds its base pose and reach, and the hints "

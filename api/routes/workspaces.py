@@ -20,7 +20,8 @@ from api.schemas import (
     WorkspacePublic,
 )  # fmt: skip
 from core.problem import place_file
-from core.spec import PLACEMENT_FIELDS, PlacementSpec, WorkspaceSpec
+from core.spec import PLACEMENT_FIELDS, PlacementSpec, SurfaceSpec, WorkspaceSpec
+from core.spec.workspace import surface_arguments
 from core.workspace import DEFAULT_PITCH, FORMATS
 from worker.errors import UploadQuotaExceeded, WorkspaceInUse
 from worker.jobs import upload_placement
@@ -121,6 +122,14 @@ async def create_workspace(
     translation: Annotated[
         str | None, Form(description="cm after the rotation, [x, y, z] (or x,y,z).")
     ] = None,
+    surface: Annotated[
+        str | None,
+        Form(
+            description="Targets on the mesh's surface instead of voxels inside it: a job's "
+            'workspace.surface block as JSON, e.g. {"spacing": 1} (a thin part that has no '
+            "voxel at this pitch uploads so; give the block again in the job)."
+        ),
+    ] = None,
 ) -> WorkspacePublic:
     """Place the file in the robot frame (units, scale, rotation, translation: the same
     block as a job's workspace) and voxelise it: the targets are the centres of the cubes
@@ -138,11 +147,18 @@ async def create_workspace(
         placement = PlacementSpec.model_validate(block).placement()
     except pydantic.ValidationError as exc:
         raise _invalid(exc) from exc
+    sampling = None
+    if surface is not None and surface.strip():
+        try:
+            sampling = SurfaceSpec.model_validate_json(surface)
+        except pydantic.ValidationError as exc:
+            raise _invalid(exc, ("body", "surface")) from exc
     try:
         # in a build process: time and memory limits, the API stays responsive
         ws, _, summary = await builds.run(
             owner, place_file, data, label, pitch, placement,
             max_voxels=settings.max_targets, max_points=settings.max_targets,
+            surface=None if sampling is None else surface_arguments(sampling),
         )  # fmt: skip
     except ValueError as exc:
         raise _unprocessable(exc) from exc
@@ -189,6 +205,8 @@ async def preview_workspace(
     given = body.model_dump(mode="json", exclude_unset=True, include={*PLACEMENT_FIELDS, "pitch"})
     if body.pitch is None:
         given.pop("pitch", None)
+    if body.surface is not None:
+        given["surface"] = body.surface.model_dump(mode="json", exclude_unset=True)
     try:
         block = WorkspaceSpec.model_validate(
             {**upload_placement(summary), **given, "id": workspace_id}
@@ -201,6 +219,7 @@ async def preview_workspace(
             owner, place_file, data, summary["source"], float(block.pitch), block.placement(),
             max_voxels=settings.max_targets, max_points=settings.max_targets, robot=robot,
             epsilon=body.epsilon, alpha=body.alpha, points=body.points,
+            surface=None if block.surface is None else surface_arguments(block.surface),
         )  # fmt: skip
     except ValueError as exc:
         raise _unprocessable(exc) from exc

@@ -246,15 +246,27 @@ def place_file(
     epsilon: float = DEFAULT_EPSILON,
     alpha: float | None = None,
     points: int = 0,
+    surface: dict[str, Any] | None = None,
 ) -> tuple[Workspace, np.ndarray | None, dict[str, Any]]:
     """A file's bytes placed, voxelised and summarised in one plain call (what the service
     runs for an upload, a preview and a job on an uploaded file): the workspace, the (K, 3)
     approach directions a point file gives its targets (robot frame; None without) and its
     summary (see summary), with up to points of its targets under "points".
     name : the file's name (the format when the content does not tell; the label).
-    Raises ValueError with a user-facing message for a bad file or placement."""
+    surface : the keyword arguments of core.workspace.from_surface (spacing, normal,
+    max_angle, box, seed) for targets on the mesh's surface; the directions are then
+    their outward normals. Raises ValueError with a user-facing message for a bad file or
+    placement."""
+    from core.workspace import from_surface
+
     geometry = read_file(data, placement, name=name)
-    ws = from_geometry(geometry, pitch, max_voxels, max_points, label=name)
+    directions = geometry.directions
+    if surface is not None:
+        ws, directions = from_surface(
+            geometry, pitch=pitch, max_points=max_points, label=name, **surface
+        )
+    else:
+        ws = from_geometry(geometry, pitch, max_voxels, max_points, label=name)
     info = summary(ws, geometry, robot=robot, epsilon=epsilon, alpha=alpha)
     info["points"] = sample(ws, points)
-    return ws, geometry.directions, info
+    return ws, directions, info

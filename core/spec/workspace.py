@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import numpy as np
 from pydantic import (
@@ -396,17 +396,23 @@ class WorkspaceSpec(PlacementSpec):
             path = self.file_path(base_dir)
             assert path is not None
             geometry = wrap_errors(where, lambda: read_file(path, placement))
-        faces = surface.faces
+        arguments = surface_arguments(surface)
         return wrap_errors(
             "workspace",
             lambda: from_surface(
-                geometry,
-                float(surface.spacing),
-                normal=None if faces is None or faces.normal is None else np.array(faces.normal),
-                max_angle=None if faces is None else faces.max_angle,
-                box=None if faces is None or faces.box is None else np.array(faces.box),
-                seed=int(surface.seed),
-                pitch=float(self.pitch),
-                max_points=max_points,
+                geometry, pitch=float(self.pitch), max_points=max_points, **arguments
             ),
         )
+
+
+def surface_arguments(surface: SurfaceSpec) -> dict[str, Any]:
+    """The keyword arguments of core.workspace.from_surface a surface block gives (spacing,
+    normal, max_angle, box, seed)."""
+    faces = surface.faces
+    return {
+        "spacing": float(surface.spacing),
+        "normal": None if faces is None or faces.normal is None else list(faces.normal),
+        "max_angle": None if faces is None else faces.max_angle,
+        "box": None if faces is None or faces.box is None else [list(c) for c in faces.box],
+        "seed": int(surface.seed),
+    }

@@ -55,7 +55,7 @@ def from_surface(
         )
     if geometry.faces is None:
         raise ValueError(
-            f"{where}: the {geometry.name} file holds points, not a mesh: surface targets are "
+            f"{where}: {geometry.name} is a point file, not a mesh: surface targets are "
             "sampled on a mesh's faces (give a mesh file, or leave surface out to use the "
             "points as targets)"
         )

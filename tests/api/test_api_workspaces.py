@@ -147,7 +147,7 @@ def test_a_job_places_the_upload_as_its_block_says(client, store):
     assert spec == {
         "id": wid, "pitch": 3.0, "units": "mm", "scale": 1.0, "translation": [50, 0, 20],
         "rotation": [[0, -1, 0], [1, 0, 0], [0, 0, 1]], "builtin": None, "file": None,
-        "stl": None, "points": None, "approach": None,
+        "stl": None, "points": None, "surface": None, "approach": None,
     }  # fmt: skip
     # a new pose and pitch: the file placed anew, the same targets as its preview
     block = {"units": "mm", "translation": [0, 10, 0], "pitch": 5}
@@ -372,3 +372,50 @@ def test_deleting_an_upload(client, store):
     assert client.delete(f"/v1/workspaces/{wid}", headers=ALICE).status_code == 404
     assert client.delete("/v1/workspaces/not-an-id", headers=ALICE).status_code == 404
     assert not store.r.exists(f"crd:ws:{wid}", f"crd:ws:{wid}:jobs")
+
+
+def test_a_thin_step_part_uploads_previews_and_runs_as_surface_targets(client, store):
+    """A 5 mm plate (STEP, mm) has no voxel at pitch 3; as surface targets it uploads, is
+    previewed with a normal cone, and a job approaches its underside from the normals."""
+    from cad_files import step_text
+
+    from worker import engine
+
+    plate = step_text(trimesh.creation.box(extents=(100.0, 60.0, 5.0)), "mm").encode()
+    form = {"translation": "0,0,30"}
+    r = client.post("/v1/workspaces", files={"file": ("plate.step", plate)}, data=form,
+                    headers=ALICE)  # fmt: skip
+    assert r.status_code == 422 and "no voxel centre lies inside the mesh" in r.text
+    r = client.post("/v1/workspaces", files={"file": ("plate.step", plate)},
+                    data={**form, "surface": '{"spacing": 1}'}, headers=ALICE)  # fmt: skip
+    assert r.status_code == 201, r.text
+    up = r.json()
+    assert up["kind"] == "points" and 40 <= up["n_targets"] <= 80  # 136 cm^2 at 1 cm
+    lo, hi = np.array(up["bounds"])  # on the placed plate, its top and underside
+    assert np.all(lo >= np.array([-5, -3, 29.75]) - 1e-6)
+    assert np.all(hi <= np.array([5, 3, 30.25]) + 1e-6)
+    assert (lo[2], hi[2]) == pytest.approx((29.75, 30.25), abs=1e-6)
+    surface = {"spacing": 1, "faces": {"normal": [0, 0, -1], "max_angle": 30}}
+    r = client.post(f"/v1/workspaces/{up['id']}/preview", json={"surface": surface},
+                    headers=ALICE)  # fmt: skip
+    assert r.status_code == 200, r.text
+    under = r.json()
+    np.testing.assert_allclose(np.array(under["points"])[:, 2], 29.75, atol=1e-6)
+    robot = {"joints": [{"base": 5, "spine": [19, 22], "top": 5, "r_min": 10}]}
+    inward = {"from_normals": True, "max_angle": 30}
+    block = {"id": up["id"], "surface": surface, "approach": inward}
+    body = {"problem": {"workspace": block, "robot": robot}, "population": 4, "generations": 1}
+    r = client.post("/v1/jobs", json=body, headers=ALICE)
+    assert r.status_code == 202, r.text
+    assert r.json()["n_targets"] == under["n_targets"]
+    spec = store.job(r.json()["id"])["spec"]
+    assert spec["problem"]["workspace"]["surface"]["faces"]["normal"] == [0, 0, -1]
+    problem = engine.job_problem(store, r.json()["id"], spec)  # as a worker builds it
+    np.testing.assert_array_equal(problem.workspace.points, np.array(under["points"]))
+    ap = problem.constraints.approach
+    np.testing.assert_allclose(ap.directions, np.tile([0, 0, 1.0], (ap.n_targets, 1)))
+    # from_normals without surface targets is refused with the reason
+    block = {"id": up["id"], "approach": inward}
+    r = client.post("/v1/jobs", json={"problem": {"workspace": block, "robot": robot}},
+                    headers=ALICE)  # fmt: skip
+    assert r.status_code == 422 and "approach.from_normals" in r.text
