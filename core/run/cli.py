@@ -22,7 +22,7 @@ def _spec(arg: str):
 
 
 # options whose value is a comma-separated vector that may start with a minus sign
-VECTOR_OPTIONS = ("--translate", "--rotate", "--rotation-matrix", "--x")
+VECTOR_OPTIONS = ("--translate", "--rotate", "--rotation-matrix", "--x", "--surface-normal")
 NUMBER_START = set("0123456789.")
 
 

@@ -138,11 +138,18 @@ def cmd_workspace(args: argparse.Namespace) -> int:
         return _refused(str(exc))
     info = summary(ws, geometry, fmt=fmt, units=units, placement=placement, robot=robot,
                    epsilon=epsilon, alpha=alpha)  # fmt: skip
+    if is_problem and spec.workspace.surface is not None:
+        info["surface_spacing"] = float(spec.workspace.surface.spacing)
+    elif not is_problem and args.surface_spacing is not None:
+        info["surface_spacing"] = float(args.surface_spacing)
     out = Path(args.out or f"{source.stem}-workspace.png")
     base = info["base"]
     plot_workspace(
         ws.points, out, kind=ws.kind,
-        title=f"{source.name}: {ws.n_targets} targets, pitch {ws.pitch:g} cm, robot frame",
+        title=f"{source.name}: {ws.n_targets} targets, "
+        + (f"pitch {ws.pitch:g} cm" if info.get("surface_spacing") is None
+           else f"on the surface, spacing {info['surface_spacing']:g} cm")
+        + ", robot frame",
         base=None if base is None else np.array(base["position"]),
         tangent=np.array([0.0, 0.0, 1.0] if base is None else base["tangent"]),
     )  # fmt: skip
@@ -170,7 +177,11 @@ def _print_summary(info: dict[str, Any]) -> None:
         rot = "none" if p["rotation"] == [[1, 0, 0], [0, 1, 0], [0, 0, 1]] else f"[{rows}]"
         print(f"placement  scale {p['scale']:g}, rotation {rot}, translation "
               f"{vec(p['translation'])} cm")  # fmt: skip
-    print(f"targets    {info['n_targets']} at pitch {info['pitch']:g} cm")
+    if info.get("surface_spacing") is not None:
+        print(f"targets    {info['n_targets']} on the surface, spacing "
+              f"{info['surface_spacing']:g} cm, each with its outward normal")  # fmt: skip
+    else:
+        print(f"targets    {info['n_targets']} at pitch {info['pitch']:g} cm")
     extent = " x ".join(f"{e:.4g}" for e in info["extent"])
     print(f"bounds     {vec(lo)} to {vec(hi)} cm (extent {extent} cm)")
     if info["kind"] == "mesh":

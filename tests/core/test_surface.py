@@ -169,3 +169,24 @@ def test_a_short_run_on_surface_targets_is_feasible_and_its_certificates_replay(
     ref = of_problem(p, x)
     assert ref.failures(ev.detail.kappa[reached], ev.detail.theta[reached], reached) == {}
     assert max(a for a in best["approach_angle"] if a is not None) <= 30.0
+
+
+def test_crdesign_workspace_previews_surface_targets(plate, tmp_path, capsys):
+    from api.cli import main
+
+    png = tmp_path / "plate.png"
+    args = ["workspace", str(plate), "--surface-spacing", "1", "--surface-normal", "0,0,1",
+            "--surface-max-angle", "30", "--translate", "0,0,30", "--out", str(png),
+            "--json"]  # fmt: skip
+    assert main(args) == 0
+    info = json.loads(capsys.readouterr().out)
+    top, _ = from_surface(placed(plate), 1.0, normal=(0, 0, 1), max_angle=30)
+    assert (info["n_targets"], info["surface_spacing"]) == (top.n_targets, 1.0)
+    assert info["bounds"][0][2] == pytest.approx(30.25, abs=1e-6) and png.stat().st_size > 0
+    assert main(args[:-1]) == 0
+    assert f"{top.n_targets} on the surface, spacing 1 cm" in capsys.readouterr().out
+    # a cone that no face fits, and options without --surface-spacing, are refused
+    assert main([*args[:4], "--surface-normal", "-1,0,-1", "--surface-max-angle", "10"]) == 2
+    assert "within 10 degrees of normal (-0.7071, 0, -0.7071)" in capsys.readouterr().err
+    assert main(["workspace", str(plate), "--surface-max-angle", "10"]) == 2
+    assert "need --surface-spacing" in capsys.readouterr().err
