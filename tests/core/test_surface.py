@@ -190,3 +190,19 @@ def test_crdesign_workspace_previews_surface_targets(plate, tmp_path, capsys):
     assert "within 10 degrees of normal (-0.7071, 0, -0.7071)" in capsys.readouterr().err
     assert main(["workspace", str(plate), "--surface-max-angle", "10"]) == 2
     assert "need --surface-spacing" in capsys.readouterr().err
+
+
+def test_the_readme_surface_example_runs_on_the_plate(plate, tmp_path):
+    import re
+    from pathlib import Path
+
+    import yaml
+
+    readme = (Path(__file__).parents[2] / "README.md").read_text()
+    block = re.search(r"#### Targets on a part's surface.*?```yaml\n(.*?)```", readme, re.S)
+    data = yaml.safe_load(block.group(1))
+    (tmp_path / "plate.step").write_bytes(plate.read_bytes())
+    p = ProblemSpec.model_validate({**data, "robot": ROBOT}).to_problem(base_dir=tmp_path)
+    np.testing.assert_allclose(p.workspace.points[:, 2], 29.75, atol=1e-6)  # the underside
+    assert p.workspace.n_targets > 20 and p.constraints.approach.max_angle == 15.0
+    np.testing.assert_allclose(p.constraints.approach.directions[:, 2], 1.0)
