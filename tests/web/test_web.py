@@ -867,3 +867,45 @@ def test_a_front_from_the_form_is_drawn_and_tabled(page: Page, service: Service)
     )
     OUTPUT.mkdir(exist_ok=True)
     page.locator("#front-view").screenshot(path=str(OUTPUT / "front-view.png"))
+
+
+def test_surface_targets_and_the_approach_from_normals_on_the_form(page: Page, tmp_path):
+    """A 5 mm plate (STEP in mm) has no voxel at pitch 3: with a surface spacing it uploads
+    as surface targets, a normal cone keeps its underside in the preview, and the job sends
+    the surface block and the approach from the normals."""
+    import trimesh
+    from cad_files import step_text
+
+    path = tmp_path / "plate.step"
+    path.write_text(step_text(trimesh.creation.box(extents=(100.0, 60.0, 5.0)), "mm"))
+    signed_in(page)
+    info = page.locator("#ws-info")
+    page.fill("#ws-pitch", "3")
+    page.fill("#ws-translation-2", "40")
+    page.fill("#ws-surface-spacing", "1")
+    page.set_input_files("#stl-file", str(path))
+    expect(info).to_contain_text("on the surface")
+    whole = int(info.get_attribute("data-targets") or 0)
+    assert 40 <= whole <= 80  # 136 cm^2 at spacing 1 cm
+    for k, v in enumerate(("0", "0", "-1")):
+        page.fill(f"#ws-surface-normal-{k}", v)
+    page.fill("#ws-surface-angle", "30")
+    expect(info).not_to_have_attribute("data-targets", str(whole))
+    under = int(info.get_attribute("data-targets") or 0)
+    assert 0 < under < whole
+    bounds = info.get_attribute("data-bounds") or ""
+    assert re.search(r"39\.75\d*\],\[", bounds), bounds  # the underside, z = 39.75
+    page.fill("#max_angle", "30")
+    page.check("#approach-normals")
+    page.fill("#population", "4")
+    page.fill("#generations", "1")
+    posted: list[dict] = []
+    page.on("request", lambda r: posted.append(r.post_data_json)
+            if r.method == "POST" and r.url.endswith("/v1/jobs") else None)  # fmt: skip
+    page.click("#submit-job")
+    opened_job_id(page)
+    ws = posted[0]["problem"]["workspace"]
+    assert ws["surface"] == {"spacing": 1, "faces": {"normal": [0, 0, -1], "max_angle": 30}}
+    assert ws["approach"] == {"max_angle": 30, "from_normals": True}
+    expect(page.locator("#job-state")).to_have_text("succeeded", timeout=600_000)
+    expect(page.locator("#view3d")).to_have_attribute("data-targets", str(under))

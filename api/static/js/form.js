@@ -166,6 +166,13 @@ export class JobForm {
     const approach = spec.workspace?.approach;
     $("#max_angle", this.root).value = approach?.max_angle ?? "";
     for (let k = 0; k < 3; k++) $(`#approach-${k}`, this.root).value = approach?.direction?.[k] ?? "";
+    $("#approach-normals", this.root).checked = Boolean(approach?.from_normals);
+    const surface = spec.workspace?.surface;
+    $("#ws-surface-spacing", this.root).value = surface?.spacing ?? "";
+    $("#ws-surface-angle", this.root).value = surface?.faces?.max_angle ?? "";
+    for (let k = 0; k < 3; k++) {
+      $(`#ws-surface-normal-${k}`, this.root).value = surface?.faces?.normal?.[k] ?? "";
+    }
     $("#clearance", this.root).value = spec.clearance ?? "";
     // boxes are edited in the table; a built-in's or an uploaded obstacle is kept as it is
     this.obstacles.replaceChildren();
@@ -180,7 +187,9 @@ export class JobForm {
   _showHeld(spec) {
     const held = [];
     const approach = spec.workspace?.approach;
-    if (approach && !approach.direction) held.push("each target has an approach direction");
+    if (approach && !approach.direction && !approach.from_normals) {
+      held.push("each target has an approach direction");
+    }
     for (const o of spec.obstacles || []) {
       if (!o.box) held.push(`obstacle ${o.label || o.builtin || o.id || "mesh"}`);
     }
@@ -317,6 +326,25 @@ export class JobForm {
     return out;
   }
 
+  /** The workspace.surface block the surface fields give: undefined when the spacing is
+   * empty (voxels), null when a field cannot be read (marked when show). */
+  _surface({ show = true } = {}) {
+    const raw = (id) => $(`#${id}`, this.root).value.trim();
+    const spacing = raw("ws-surface-spacing");
+    if (spacing === "") return undefined;
+    const normal = [0, 1, 2].map((k) => raw(`ws-surface-normal-${k}`));
+    const angle = raw("ws-surface-angle");
+    const given = normal.filter((v) => v !== "").length;
+    const numbers = [spacing, angle, ...normal].filter((v) => v !== "").map(Number);
+    if (numbers.some((x) => !Number.isFinite(x)) || (given && given < 3) || (given === 3) !== (angle !== "")) {
+      if (show) this._setError("workspace", "surface: a spacing, and a normal (x, y, z) with its angle");
+      return null;
+    }
+    const out = { spacing: Number(spacing) };
+    if (given === 3) out.faces = { normal: normal.map(Number), max_angle: Number(angle) };
+    return out;
+  }
+
   _movesPreview(t) {
     return (
       t.id.startsWith("ws-") ||
@@ -342,6 +370,9 @@ export class JobForm {
     const body = { ...placement, points: PREVIEW_POINTS };
     const pitch = this.pitch.value.trim();
     if (pitch !== "" && Number.isFinite(Number(pitch))) body.pitch = Number(pitch);
+    const surface = this._surface();
+    if (surface === null) return;
+    if (surface) body.surface = surface;
     const robot = this._readBody().body?.problem?.robot;
     if (robot && Array.isArray(robot.joints)) body.robot = robot; // a count range: no preview robot
     const seq = ++this.previewSeq;
@@ -456,6 +487,9 @@ export class JobForm {
     form.append("file", f, f.name);
     const pitch = this.pitch.value.trim();
     if (pitch) form.append("pitch", pitch);
+    const surface = this._surface();
+    if (surface === null) return;
+    if (surface) form.append("surface", JSON.stringify(surface));
     for (const [k, v] of Object.entries(placement)) {
       form.append(k, Array.isArray(v) ? JSON.stringify(v) : String(v));
     }
@@ -515,7 +549,9 @@ export class JobForm {
       const unit = ws.stated_units ? `${ws.stated_units} (stated by the file)` : ws.units;
       const read = ws.format ? `${ws.format.toUpperCase()} in ${unit} · ` : "";
       let text =
-        `${read}${ws.n_targets} targets · pitch ${fmt(ws.pitch)} cm · bounds ${v(lo)} – ` +
+        `${read}${ws.n_targets} targets · ` +
+        (this._surface({ show: false }) ? "on the surface" : `pitch ${fmt(ws.pitch)} cm`) +
+        ` · bounds ${v(lo)} – ` +
         `${v(hi)} cm (robot frame) · ${ws.bodies} ${ws.bodies === 1 ? "body" : "bodies"} · ` +
         `volume ${fmt(ws.volume)} cm³`;
       if (ws.base) {
@@ -586,6 +622,10 @@ export class JobForm {
         pitch: pitch ?? meta.workspace.default_pitch,
         ...placement,
       };
+      const surface = this._surface({ show: false });
+      if (surface === null) {
+        this._clientErrors.push(["workspace", "surface: a spacing, and a normal with its angle"]);
+      } else if (surface) problem.workspace.surface = surface;
     } else {
       problem.workspace = { builtin: this.source.value };
       if (pitch !== undefined) problem.workspace.pitch = pitch;
@@ -641,10 +681,12 @@ export class JobForm {
     const direction = [0, 1, 2].map((k) => this._num(`#approach-${k}`, { key: "approach" }));
     const given = direction.filter((v) => v !== undefined).length;
     if (given && given < 3) this._clientErrors.push(["approach", "give x, y and z, or none"]);
+    const fromNormals = $("#approach-normals", this.root).checked;
     if (maxAngle !== undefined) {
       problem.workspace.approach = { max_angle: maxAngle };
       if (given === 3) problem.workspace.approach.direction = direction;
-    } else if (given === 3) {
+      if (fromNormals) problem.workspace.approach.from_normals = true;
+    } else if (given === 3 || fromNormals) {
       this._clientErrors.push(["max_angle", "an approach direction needs a max angle"]);
     }
     const boxes = this._boxes();
