@@ -121,7 +121,8 @@ def upload(
     client: Client, path: Path, placement: dict[str, Any], pitch: float | None = None
 ) -> str:
     """POST /v1/workspaces with a file and its placement block (units, scale, rotation,
-    translation, as a problem file gives them); the upload's id."""
+    translation, as a problem file gives them, and its surface block when it has one); the
+    upload's id."""
     data = {
         k: json.dumps(v) if isinstance(v, list) else str(v)
         for k in PLACEMENT
@@ -129,6 +130,9 @@ def upload(
     }
     if pitch is not None:
         data["pitch"] = str(pitch)
+    if placement.get("surface") is not None:
+        # surface targets: a thin part that has no voxel at the pitch uploads too
+        data["surface"] = json.dumps(placement["surface"])
     try:
         fh = path.open("rb")
     except OSError as exc:

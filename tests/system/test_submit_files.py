@@ -77,3 +77,34 @@ def test_submit_names_a_missing_file(service, tmp_path: Path) -> None:
     p = crdesign("submit", str(problem_file), "--server", service.url, "--token", TOKEN)
     assert p.returncode == 2
     assert f"cannot read {tmp_path / 'bracket_mm.stl'}: No such file or directory" in p.stderr
+
+
+def test_submit_of_a_thin_step_plate_as_surface_targets(service, tmp_path: Path) -> None:
+    """A 5 mm plate has no voxel at pitch 3: submit uploads it with its surface block, and
+    the job runs on the same targets and approach directions as the file in-process."""
+    from cad_files import step_text
+
+    plate = step_text(trimesh.creation.box(extents=(100.0, 60.0, 5.0)), "mm")
+    (tmp_path / "plate.step").write_text(plate)
+    spec = {
+        "name": "underside",
+        "robot": {"joints": [{"base": 5, "spine": [19, 22], "top": 5, "r_min": 10}]},
+        "workspace": {"file": "plate.step", "translation": [0, 0, 30],
+                      "surface": {"spacing": 1.0, "faces": {"normal": [0, 0, -1], "max_angle": 30}},
+                      "approach": {"from_normals": True, "max_angle": 30}},
+    }  # fmt: skip
+    problem_file = tmp_path / "plate.yaml"
+    problem_file.write_text(yaml.safe_dump(spec))
+    auth = ["--server", service.url, "--token", TOKEN]
+    p = crdesign("submit", str(problem_file), "--population", "6", "--generations", "2",
+                 "--watch", "--quiet", *auth)  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    jid = p.stdout.strip().splitlines()[0]
+    job = httpx.get(f"{service.url}/v1/jobs/{jid}", headers=ALICE, timeout=30).json()
+    assert job["state"] == "succeeded"
+    stored = JobStore.from_url(service.redis.url).spec(jid)
+    assert stored is not None
+    ws = stored["problem"]["workspace"]
+    assert ws["file"] is None and ws["surface"]["faces"]["normal"] == [0, 0, -1]
+    local = load_spec(problem_file).to_problem()
+    assert job["n_targets"] == local.workspace.n_targets > 0
