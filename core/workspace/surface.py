@@ -21,9 +21,9 @@ MAX_SPACING = 100.0  # cm
 # raw samples (uniform by area) drawn per spacing^2 of selected area before the ones closer
 # than the spacing to an earlier kept one are dropped (enough to nearly fill the surface)
 OVERSAMPLE = 4.0
-# targets per spacing^2 of area this sampling leaves (measured on a plate: about 0.57; a
-# hexagonal packing would hold 1.15): a count estimated above the cap is refused before any
-# sampling, the exact count after it
+# targets per spacing^2 of area this sampling leaves, rounded up (measured on a plate: about
+# 0.53; a hexagonal packing would hold 1.15): a count estimated above the cap is refused
+# before any sampling, the exact count after it
 DENSITY = 0.6
 
 
