@@ -361,6 +361,10 @@ class BasePublic(BaseModel):
 class WorkspacePreviewPublic(WorkspacePublic):
     base: BasePublic | None = Field(default=None, description="Given a robot: its base and reach.")
     points: list[list[float]] = Field(description="Up to the requested number of targets, cm.")
+    normals: list[list[float]] | None = Field(
+        default=None,
+        description="Surface targets: the outward unit normal of each target in points.",
+    )
 
 
 class Readiness(BaseModel):

@@ -83,7 +83,7 @@ def _summary_and_file(
 
 
 def _public(summary: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in summary.items() if k not in ("base", "points")}
+    return {k: v for k, v in summary.items() if k not in ("base", "points", "normals")}
 
 
 ROTATION_HELP = (

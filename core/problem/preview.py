@@ -255,7 +255,8 @@ def place_file(
     name : the file's name (the format when the content does not tell; the label).
     surface : the keyword arguments of core.workspace.from_surface (spacing, normal,
     max_angle, box, seed) for targets on the mesh's surface; the directions are then
-    their outward normals. Raises ValueError with a user-facing message for a bad file or
+    their outward normals, and the summary adds "normals", those of the targets under
+    "points". Raises ValueError with a user-facing message for a bad file or
     placement."""
     from core.workspace import from_surface
 
@@ -269,4 +270,9 @@ def place_file(
         ws = from_geometry(geometry, pitch, max_voxels, max_points, label=name)
     info = summary(ws, geometry, robot=robot, epsilon=epsilon, alpha=alpha)
     info["points"] = sample(ws, points)
+    if surface is not None and directions is not None:
+        # the outward normals of the same targets, for a view's approach arrows
+        k, n = ws.n_targets, points
+        pick = np.arange(k) if k <= n else np.linspace(0, k - 1, max(n, 0)).round()
+        info["normals"] = directions[pick.astype(np.int64)].tolist() if n > 0 else []
     return ws, directions, info

@@ -391,6 +391,7 @@ def test_a_thin_step_part_uploads_previews_and_runs_as_surface_targets(client, s
     assert r.status_code == 201, r.text
     up = r.json()
     assert up["kind"] == "points" and 40 <= up["n_targets"] <= 80  # 136 cm^2 at 1 cm
+    assert "normals" not in up
     lo, hi = np.array(up["bounds"])  # on the placed plate, its top and underside
     assert np.all(lo >= np.array([-5, -3, 29.75]) - 1e-6)
     assert np.all(hi <= np.array([5, 3, 30.25]) + 1e-6)
@@ -401,6 +402,7 @@ def test_a_thin_step_part_uploads_previews_and_runs_as_surface_targets(client, s
     assert r.status_code == 200, r.text
     under = r.json()
     np.testing.assert_allclose(np.array(under["points"])[:, 2], 29.75, atol=1e-6)
+    assert under["normals"] == [[0, 0, -1]] * under["n_targets"]  # outward: down
     robot = {"joints": [{"base": 5, "spine": [19, 22], "top": 5, "r_min": 10}]}
     inward = {"from_normals": True, "max_angle": 30}
     block = {"id": up["id"], "surface": surface, "approach": inward}

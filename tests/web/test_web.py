@@ -895,8 +895,11 @@ def test_surface_targets_and_the_approach_from_normals_on_the_form(page: Page, t
     assert 0 < under < whole
     bounds = info.get_attribute("data-bounds") or ""
     assert re.search(r"39\.75\d*\],\[", bounds), bounds  # the underside, z = 39.75
+    view = page.locator("#ws-view")
+    expect(view).to_have_attribute("data-arrows", "0")
     page.fill("#max_angle", "30")
     page.check("#approach-normals")
+    expect(view).to_have_attribute("data-arrows", str(under))  # one per underside target
     page.fill("#population", "4")
     page.fill("#generations", "1")
     posted: list[dict] = []

@@ -419,6 +419,10 @@ export class JobForm {
     const norm = Math.hypot(...dir);
     const given = [0, 1, 2].every((k) => $(`#approach-${k}`, this.root).value.trim() !== "");
     if (given && norm > 0) view.directions = targets.map(() => dir.map((v) => v / norm));
+    // from the normals: each surface target's inward normal, the way the tool arrives
+    else if ($("#approach-normals", this.root).checked && ws.normals) {
+      view.directions = ws.normals.map((n) => n.map((v) => -v));
+    }
     this.preview.setView(view);
   }
 
