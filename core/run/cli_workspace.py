@@ -51,9 +51,9 @@ def _placement(args: argparse.Namespace):
     ).placement()
 
 
-def _surface(args: argparse.Namespace, geometry: Any, pitch: float) -> Any:
-    """The surface targets the --surface-* options ask for, validated as a problem file's
-    workspace.surface block."""
+def _surface(args: argparse.Namespace, geometry: Any, pitch: float) -> tuple[Any, Any]:
+    """(the surface targets the --surface-* options ask for, validated as a problem file's
+    workspace.surface block, their outward normals)."""
     from core.spec import SurfaceSpec
     from core.workspace import from_surface
 
@@ -63,12 +63,11 @@ def _surface(args: argparse.Namespace, geometry: Any, pitch: float) -> Any:
                  "max_angle": args.surface_max_angle}  # fmt: skip
     block = SurfaceSpec.model_validate({"spacing": args.surface_spacing, "faces": faces})
     f = block.faces
-    ws, _ = from_surface(
+    return from_surface(
         geometry, float(block.spacing), pitch=pitch,
         normal=None if f is None or f.normal is None else f.normal,
         max_angle=None if f is None else f.max_angle,
     )  # fmt: skip
-    return ws
 
 
 def cmd_workspace(args: argparse.Namespace) -> int:
@@ -111,6 +110,9 @@ def cmd_workspace(args: argparse.Namespace) -> int:
             spec = spec_from_arg(args.file)
             problem = spec.to_problem(check_reach=False)
             ws, robot = problem.workspace, robot or problem.robot
+            approach = problem.constraints.approach if problem.constraints else None
+            arrows = None if approach is None else approach.directions
+            arrows_label = "approach directions"
             epsilon, alpha, geometry = problem.epsilon, problem.alpha, None
             wspec = spec.workspace
             placement = None if wspec.kind == "id" else wspec.placement()
@@ -124,8 +126,9 @@ def cmd_workspace(args: argparse.Namespace) -> int:
             placement = _placement(args)
             geometry = read_file(source, placement)
             pitch = DEFAULT_PITCH if args.pitch is None else args.pitch
+            arrows, arrows_label = None, "outward normals"
             if args.surface_spacing is not None:
-                ws = _surface(args, geometry, pitch)
+                ws, arrows = _surface(args, geometry, pitch)
             elif args.surface_normal is not None or args.surface_max_angle is not None:
                 raise ValueError("--surface-normal and --surface-max-angle need --surface-spacing")
             else:
@@ -152,6 +155,7 @@ def cmd_workspace(args: argparse.Namespace) -> int:
         + ", robot frame",
         base=None if base is None else np.array(base["position"]),
         tangent=np.array([0.0, 0.0, 1.0] if base is None else base["tangent"]),
+        arrows=arrows, arrows_label=arrows_label,
     )  # fmt: skip
     info["png"] = str(out)
     if args.json:

@@ -322,15 +322,27 @@ def plot_workspace(
     kind: str = "mesh",
     base: np.ndarray | None = None,
     tangent: np.ndarray | None = None,
+    arrows: np.ndarray | None = None,
+    arrows_label: str = "approach directions",
 ) -> None:
     """The targets of a workspace before a run (points (K, 3) cm, robot frame), with the
-    robot's base pose: its position and, as an arrow, its tangent."""
+    robot's base pose: its position and, as an arrow, its tangent. arrows : (K, 3) unit
+    vectors, one per target, drawn for at most 400 targets spread over them: ending at the
+    target when arrows_label names approach directions, else starting there (normals)."""
     plt = pyplot()
     pts = np.asarray(points, dtype=float).reshape(-1, 3)
     fig = plt.figure(figsize=(7, 6), dpi=120)
     ax = fig.add_subplot(projection="3d")
     ax.scatter(*pts.T, s=30 if kind == "points" else 6, c="tab:purple", alpha=0.45,
                label=f"targets ({len(pts)})")  # fmt: skip
+    if arrows is not None and len(pts):
+        d = np.asarray(arrows, dtype=float).reshape(-1, 3)
+        pick = np.unique(np.linspace(0, len(pts) - 1, min(len(pts), 400)).round().astype(int))
+        size = 0.08 * max(float(np.ptp(pts, axis=0).max()), 1.0)
+        # an approach direction arrives at its target; a normal leaves it
+        start = pts[pick] - size * d[pick] if arrows_label.startswith("approach") else pts[pick]
+        ax.quiver(*start.T, *(size * d[pick]).T, color="tab:orange", linewidth=0.8,
+                  arrow_length_ratio=0.3, label=arrows_label)  # fmt: skip
     origin = np.zeros(3) if base is None else np.asarray(base, dtype=float)
     _base_and_frame(ax, pts, origin, tangent)
     ax.set_title(title, fontsize=10)
