@@ -28,7 +28,8 @@ def _numbers(text: str | None, n: int, option: str) -> list[float] | None:
 
 # the placement options of `crdesign workspace`, by the placement field each sets
 OPTIONS = {"units": "--units", "scale": "--scale", "rotation": "--rotate or --rotation-matrix",
-           "translation": "--translate"}  # fmt: skip
+           "translation": "--translate", "spacing": "--surface-spacing",
+           "normal": "--surface-normal", "max_angle": "--surface-max-angle"}  # fmt: skip
 
 
 def _placement(args: argparse.Namespace):
@@ -48,6 +49,25 @@ def _placement(args: argparse.Namespace):
     return PlacementSpec.model_validate(
         {k: v for k, v in block.items() if v is not None}
     ).placement()
+
+
+def _surface(args: argparse.Namespace, geometry: Any, pitch: float) -> tuple[Any, Any]:
+    """(the surface targets the --surface-* options ask for, validated as a problem file's
+    workspace.surface block, their outward normals)."""
+    from core.spec import SurfaceSpec
+    from core.workspace import from_surface
+
+    faces = None
+    if args.surface_normal is not None or args.surface_max_angle is not None:
+        faces = {"normal": _numbers(args.surface_normal, 3, "--surface-normal"),
+                 "max_angle": args.surface_max_angle}  # fmt: skip
+    block = SurfaceSpec.model_validate({"spacing": args.surface_spacing, "faces": faces})
+    f = block.faces
+    return from_surface(
+        geometry, float(block.spacing), pitch=pitch,
+        normal=None if f is None or f.normal is None else f.normal,
+        max_angle=None if f is None else f.max_angle,
+    )  # fmt: skip
 
 
 def cmd_workspace(args: argparse.Namespace) -> int:
@@ -73,7 +93,8 @@ def cmd_workspace(args: argparse.Namespace) -> int:
 
     source = Path(args.file)
     is_problem = args.file in problems.NAMES or source.suffix.lower() in (".yaml", ".yml", ".json")
-    placing = [o for o in ("units", "scale", "rotate", "rotation_matrix", "translate", "pitch")
+    placing = [o for o in ("units", "scale", "rotate", "rotation_matrix", "translate", "pitch",
+                           "surface_spacing", "surface_normal", "surface_max_angle")
                if getattr(args, o) is not None]  # fmt: skip
     try:
         robot = (
@@ -83,12 +104,15 @@ def cmd_workspace(args: argparse.Namespace) -> int:
             if placing:
                 raise ValueError(
                     "the placement and pitch of a problem's workspace are in its problem "
-                    "file; --units, --scale, --rotate, --translate and --pitch are for a "
-                    "mesh or point file"
+                    "file; --units, --scale, --rotate, --translate, --pitch and --surface-* "
+                    "are for a mesh or point file"
                 )
             spec = spec_from_arg(args.file)
             problem = spec.to_problem(check_reach=False)
             ws, robot = problem.workspace, robot or problem.robot
+            approach = problem.constraints.approach if problem.constraints else None
+            arrows = None if approach is None else approach.directions
+            arrows_label = "approach directions"
             epsilon, alpha, geometry = problem.epsilon, problem.alpha, None
             wspec = spec.workspace
             placement = None if wspec.kind == "id" else wspec.placement()
@@ -101,7 +125,14 @@ def cmd_workspace(args: argparse.Namespace) -> int:
         else:
             placement = _placement(args)
             geometry = read_file(source, placement)
-            ws = from_geometry(geometry, DEFAULT_PITCH if args.pitch is None else args.pitch)
+            pitch = DEFAULT_PITCH if args.pitch is None else args.pitch
+            arrows, arrows_label = None, "outward normals"
+            if args.surface_spacing is not None:
+                ws, arrows = _surface(args, geometry, pitch)
+            elif args.surface_normal is not None or args.surface_max_angle is not None:
+                raise ValueError("--surface-normal and --surface-max-angle need --surface-spacing")
+            else:
+                ws = from_geometry(geometry, pitch)
             fmt = units = None
             epsilon, alpha = 1.0, None
     except ValidationError as exc:
@@ -110,13 +141,21 @@ def cmd_workspace(args: argparse.Namespace) -> int:
         return _refused(str(exc))
     info = summary(ws, geometry, fmt=fmt, units=units, placement=placement, robot=robot,
                    epsilon=epsilon, alpha=alpha)  # fmt: skip
+    if is_problem and spec.workspace.surface is not None:
+        info["surface_spacing"] = float(spec.workspace.surface.spacing)
+    elif not is_problem and args.surface_spacing is not None:
+        info["surface_spacing"] = float(args.surface_spacing)
     out = Path(args.out or f"{source.stem}-workspace.png")
     base = info["base"]
     plot_workspace(
         ws.points, out, kind=ws.kind,
-        title=f"{source.name}: {ws.n_targets} targets, pitch {ws.pitch:g} cm, robot frame",
+        title=f"{source.name}: {ws.n_targets} targets, "
+        + (f"pitch {ws.pitch:g} cm" if info.get("surface_spacing") is None
+           else f"on the surface, spacing {info['surface_spacing']:g} cm")
+        + ", robot frame",
         base=None if base is None else np.array(base["position"]),
         tangent=np.array([0.0, 0.0, 1.0] if base is None else base["tangent"]),
+        arrows=arrows, arrows_label=arrows_label,
     )  # fmt: skip
     info["png"] = str(out)
     if args.json:
@@ -142,7 +181,11 @@ def _print_summary(info: dict[str, Any]) -> None:
         rot = "none" if p["rotation"] == [[1, 0, 0], [0, 1, 0], [0, 0, 1]] else f"[{rows}]"
         print(f"placement  scale {p['scale']:g}, rotation {rot}, translation "
               f"{vec(p['translation'])} cm")  # fmt: skip
-    print(f"targets    {info['n_targets']} at pitch {info['pitch']:g} cm")
+    if info.get("surface_spacing") is not None:
+        print(f"targets    {info['n_targets']} on the surface, spacing "
+              f"{info['surface_spacing']:g} cm, each with its outward normal")  # fmt: skip
+    else:
+        print(f"targets    {info['n_targets']} at pitch {info['pitch']:g} cm")
     extent = " x ".join(f"{e:.4g}" for e in info["extent"])
     print(f"bounds     {vec(lo)} to {vec(hi)} cm (extent {extent} cm)")
     if info["kind"] == "mesh":

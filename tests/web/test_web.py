@@ -921,3 +921,48 @@ def test_the_joint_inputs_show_their_whole_values(page: Page) -> None:
     )
     assert "10.22" in values and "[2.173, 26.076]" in values
     assert page.evaluate(cut) == []
+
+
+def test_surface_targets_and_the_approach_from_normals_on_the_form(page: Page, tmp_path):
+    """A 5 mm plate (STEP in mm) has no voxel at pitch 3: with a surface spacing it uploads
+    as surface targets, a normal cone keeps its underside in the preview, and the job sends
+    the surface block and the approach from the normals."""
+    import trimesh
+    from cad_files import step_text
+
+    path = tmp_path / "plate.step"
+    path.write_text(step_text(trimesh.creation.box(extents=(100.0, 60.0, 5.0)), "mm"))
+    signed_in(page)
+    info = page.locator("#ws-info")
+    page.fill("#ws-pitch", "3")
+    page.fill("#ws-translation-2", "40")
+    page.fill("#ws-surface-spacing", "1")
+    page.set_input_files("#stl-file", str(path))
+    expect(info).to_contain_text("on the surface")
+    whole = int(info.get_attribute("data-targets") or 0)
+    assert 40 <= whole <= 80  # 136 cm^2 at spacing 1 cm
+    for k, v in enumerate(("0", "0", "-1")):
+        page.fill(f"#ws-surface-normal-{k}", v)
+    page.fill("#ws-surface-angle", "30")
+    expect(info).not_to_have_attribute("data-targets", str(whole))
+    under = int(info.get_attribute("data-targets") or 0)
+    assert 0 < under < whole
+    bounds = info.get_attribute("data-bounds") or ""
+    assert re.search(r"39\.75\d*\],\[", bounds), bounds  # the underside, z = 39.75
+    view = page.locator("#ws-view")
+    expect(view).to_have_attribute("data-arrows", "0")
+    page.fill("#max_angle", "30")
+    page.check("#approach-normals")
+    expect(view).to_have_attribute("data-arrows", str(under))  # one per underside target
+    page.fill("#population", "4")
+    page.fill("#generations", "1")
+    posted: list[dict] = []
+    page.on("request", lambda r: posted.append(r.post_data_json)
+            if r.method == "POST" and r.url.endswith("/v1/jobs") else None)  # fmt: skip
+    page.click("#submit-job")
+    opened_job_id(page)
+    ws = posted[0]["problem"]["workspace"]
+    assert ws["surface"] == {"spacing": 1, "faces": {"normal": [0, 0, -1], "max_angle": 30}}
+    assert ws["approach"] == {"max_angle": 30, "from_normals": True}
+    expect(page.locator("#job-state")).to_have_text("succeeded", timeout=600_000)
+    expect(page.locator("#view3d")).to_have_attribute("data-targets", str(under))
