@@ -116,3 +116,45 @@ def report_html(result: dict[str, Any], out_dir: Path) -> str:
         f"<title>crdesign: {_e(p['name'])}</title><style>{STYLE}</style></head>"
         f"<body>\n{body}\n</body></html>\n"
     )
+
+
+def front_report_html(d: dict[str, Any], out_dir: Path) -> str:
+    """The page of a front's result dict (core.run.front.front_dict) whose pictures (front.png,
+    and design.png of its first point) are in out_dir: the problem, then one row per
+    non-dominated design with its objectives, reachability, motor rating and lengths."""
+    p = d["problem"]
+    ws = p["workspace"]
+    objs = d["objectives"]
+    parts = [f"<h1>crdesign front: {_e(p['name'])}</h1>", "<h2>The problem</h2>"]
+    parts.append(_table(["", ""], [
+        ["workspace", f"{ws['kind']} {ws['source']}, {ws['n_targets']} targets, pitch "
+                      f"{ws['pitch']:g} cm"],
+        ["objectives", ", ".join(f"{o['name']} ({o['unit']}, {o['sense']})" for o in objs)],
+        ["lowest reachability on the front", f"{p['alpha']:g} %"],
+        ["evaluations, wall time", f"{d['evaluations_done']}, {d['wall_seconds']:.1f} s"],
+    ]))  # fmt: skip
+    parts.append(f"<h2>The front: {len(d['front'])} non-dominated feasible designs</h2>")
+    parts.append(
+        "<p>Each design re-evaluated: its reachability is the number of targets certified by "
+        "configurations replayed through the forward kinematics.</p>"
+    )
+    names = p["design_variables"]
+    head = ["#", *(f"{o['name']} ({o['unit']})" for o in objs), "reachability %",
+            "motor rating (N m)", *(f"{n} (cm)" for n in names)]  # fmt: skip
+    rows = []
+    for i, pt in enumerate(d["front"]):
+        rating = (pt.get("motor_sizing") or {}).get("rating")
+        rows.append([
+            i + 1, *(pt["objectives"][o["name"]] for o in objs), 100 * pt["reachability"],
+            "–" if rating is None else ", ".join(f"{r:.3g}" for r in rating), *pt["x"],
+        ])  # fmt: skip
+    parts.append(_table(head, rows))
+    parts.append(_image(out_dir / "front.png", "front"))
+    parts.append(_image(out_dir / "design.png", "the first design of the front"))
+    parts.append("<p>The table as CSV: <code>front.csv</code>.</p>")
+    body = "\n".join(parts)
+    return (
+        '<!doctype html><html lang="en"><head><meta charset="utf-8">'
+        f"<title>crdesign front: {_e(p['name'])}</title><style>{STYLE}</style></head>"
+        f"<body>\n{body}\n</body></html>\n"
+    )

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from core.handoff.html import front_report_html
 from core.handoff.sizing import motor_sizing
 from core.problem import Problem, objective_kind
 from core.run.report import design_view, plot_design, pyplot
@@ -199,7 +200,8 @@ def front_dict(result: FrontRun, certify: bool = True) -> dict[str, Any]:
 
 
 def write_front(result: FrontRun, out: Path) -> dict[str, Any]:
-    """result.json, front.csv, front.png and the first front point's design.png in out."""
+    """result.json, front.csv, front.png, the first front point's design.png and report.html
+    in out."""
     d = front_dict(result)
     out.mkdir(parents=True, exist_ok=True)
     (out / "result.json").write_text(json.dumps(d, indent=1))
@@ -209,6 +211,7 @@ def write_front(result: FrontRun, out: Path) -> dict[str, Any]:
         first = d["front"][0]
         ev = result.problem.evaluate(np.asarray(first["x"]), mode=result.mode)
         plot_design(design_view(result.problem, ev), out / "design.png")
+    (out / "report.html").write_text(front_report_html(d, out))
     return d
 
 
@@ -224,11 +227,13 @@ def write_front_csv(d: dict[str, Any], path: Path) -> None:
 
 
 def write_front_files(d: dict[str, Any], out: Path) -> None:
-    """result.json, front.csv and front.png of a front's result dict (a service job's)."""
+    """result.json, front.csv, front.png and report.html of a front's result dict (a service
+    job's)."""
     out.mkdir(parents=True, exist_ok=True)
     (out / "result.json").write_text(json.dumps(d, indent=1))
     write_front_csv(d, out / "front.csv")
     plot_front(d, out / "front.png")
+    (out / "report.html").write_text(front_report_html(d, out))
 
 
 def plot_front(d: dict[str, Any], path: Path) -> None:

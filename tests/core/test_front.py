@@ -99,6 +99,11 @@ def test_optimize_writes_the_front(tmp_path, capsys):
         ev = problem.evaluate(np.asarray(p["x"]), mode="fast")
         assert p["motor_sizing"] == json.loads(json.dumps(motor_sizing(problem, ev)))
         assert len(p["motor_sizing"]["rating"]) == 3
+    page = (out / "report.html").read_text()
+    # the problem table (a head, 4 rows), the front table (a head, one row per point)
+    assert page.count("<tr>") == 1 + 4 + 1 + len(d["front"])
+    assert f"{len(d['front'])} non-dominated feasible designs" in page
+    assert "http" not in page and page.count("data:image/png;base64,") == 2  # offline
     with (out / "front.csv").open() as fh:
         rows = list(csv.reader(fh))
     assert rows[0][:3] == ["total_length", "reach", "reachability"] and len(rows) == 1 + len(
