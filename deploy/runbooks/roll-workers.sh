@@ -18,12 +18,14 @@ for c in $old; do
     dc up -d --no-deps --no-recreate --scale "worker=$((n + 1))" worker >/dev/null 2>&1
     new=$(comm -13 <(printf '%s\n' "$before") <(running worker | sort))
     [ "$(wc -w <<<"$new")" -eq 1 ] || { say "expected one new worker container, got: $new"; exit 1; }
-    # Celery logs "celery@HOST ready." once it consumes; a new CPU may compile kernels first
+    # Celery logs "celery@HOST ready." once it consumes (as text or inside a JSON line:
+    # CRDESIGN_LOG_FORMAT); a new CPU may compile kernels first. grep reads all of the log
+    # (no -q), so that docker logs never dies of SIGPIPE, which pipefail would count as a miss
     for _ in $(seq 600); do
-        docker logs "$new" 2>&1 | grep -q ' ready\.$' && break
+        docker logs "$new" 2>&1 | grep -E 'celery@[^ "]+ ready\.' >/dev/null && break
         sleep 0.5
     done
-    docker logs "$new" 2>&1 | grep -q ' ready\.$' || { say "worker ${new:0:12} not ready in 300 s"; exit 1; }
+    docker logs "$new" 2>&1 | grep -E 'celery@[^ "]+ ready\.' >/dev/null || { say "worker ${new:0:12} not ready in 300 s"; exit 1; }
     say "worker ${new:0:12} ready; stopping ${c:0:12}"
     docker stop -t "$(docker inspect -f '{{.Config.StopTimeout}}' "$c")" "$c" >/dev/null
     docker rm "$c" >/dev/null
