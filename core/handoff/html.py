@@ -40,6 +40,16 @@ def _image(path: Path, alt: str) -> str:
     return f'<p><img alt="{_e(alt)}" src="data:image/png;base64,{data}"></p>'
 
 
+def _page(title: str, parts: list[str]) -> str:
+    """One self-contained HTML page of these parts, with the report's style."""
+    body = "\n".join(parts)
+    return (
+        '<!doctype html><html lang="en"><head><meta charset="utf-8">'
+        f"<title>{_e(title)}</title><style>{STYLE}</style></head>"
+        f"<body>\n{body}\n</body></html>\n"
+    )
+
+
 def report_html(result: dict[str, Any], out_dir: Path) -> str:
     """The page of a result dict (core.report.result_dict) whose pictures are in out_dir."""
     p = result["problem"]
@@ -110,12 +120,7 @@ def report_html(result: dict[str, Any], out_dir: Path) -> str:
     parts.append(_image(out_dir / "convergence.png", "convergence"))
     parts.append(_image(out_dir / "design.png", "design"))
     parts.append("<p>Pose table: <code>poses.csv</code>; CAD: <code>crdesign export</code>.</p>")
-    body = "\n".join(parts)
-    return (
-        '<!doctype html><html lang="en"><head><meta charset="utf-8">'
-        f"<title>crdesign: {_e(p['name'])}</title><style>{STYLE}</style></head>"
-        f"<body>\n{body}\n</body></html>\n"
-    )
+    return _page(f"crdesign: {p['name']}", parts)
 
 
 def front_report_html(d: dict[str, Any], out_dir: Path) -> str:
@@ -152,9 +157,4 @@ def front_report_html(d: dict[str, Any], out_dir: Path) -> str:
     parts.append(_image(out_dir / "front.png", "front"))
     parts.append(_image(out_dir / "design.png", "the first design of the front"))
     parts.append("<p>The table as CSV: <code>front.csv</code>.</p>")
-    body = "\n".join(parts)
-    return (
-        '<!doctype html><html lang="en"><head><meta charset="utf-8">'
-        f"<title>crdesign front: {_e(p['name'])}</title><style>{STYLE}</style></head>"
-        f"<body>\n{body}\n</body></html>\n"
-    )
+    return _page(f"crdesign front: {p['name']}", parts)

@@ -29,6 +29,7 @@ from core.workspace import (
     MAX_VOXELS,
     MIN_PITCH,
     MIN_SPACING,
+    Geometry,
     Placement,
     Workspace,
     from_file,
@@ -336,14 +337,7 @@ class WorkspaceSpec(PlacementSpec):
                     ),
                 )
         elif self.file is not None or self.stl is not None:
-            if not allow_paths:
-                raise ValueError(
-                    f"{where}: file paths are not accepted here; upload the file "
-                    "(POST /v1/workspaces) and refer to it with workspace.id"
-                )
-            path = self.file_path(base_dir)
-            assert path is not None
-            geometry = wrap_errors(where, lambda: read_file(path, placement))
+            geometry = self._read_path(where, base_dir, allow_paths, placement)
             ws = wrap_errors(
                 where,
                 lambda: from_geometry(geometry, self.pitch, cap_voxels, cap_points),
@@ -356,16 +350,26 @@ class WorkspaceSpec(PlacementSpec):
             )
         else:
             if resolver is None:
-                raise ValueError(
-                    f"workspace id {self.id!r} needs the service: stored workspaces are only "
-                    "available to jobs submitted over the HTTP API"
-                )
+                raise _needs_the_service(self.id)
             ws, directions = resolver(str(self.id), float(self.pitch), placement)
         if max_targets is not None and ws.n_targets > max_targets:
             raise ValueError(
                 f"workspace has {ws.n_targets} targets, more than the limit of {max_targets}"
             )
         return ws, directions
+
+    def _read_path(
+        self, where: str, base_dir: str | Path | None, allow_paths: bool, placement: Placement
+    ) -> Geometry:
+        """The workspace's file, read from its path and placed (where paths are allowed)."""
+        if not allow_paths:
+            raise ValueError(
+                f"{where}: file paths are not accepted here; upload the file "
+                "(POST /v1/workspaces) and refer to it with workspace.id"
+            )
+        path = self.file_path(base_dir)
+        assert path is not None
+        return wrap_errors(where, lambda: read_file(path, placement))
 
     def _surface(
         self,
@@ -381,21 +385,11 @@ class WorkspaceSpec(PlacementSpec):
         where = f"workspace.{self.kind}"
         if self.id is not None:
             if files is None:
-                raise ValueError(
-                    f"workspace id {self.id!r} needs the service: stored workspaces are only "
-                    "available to jobs submitted over the HTTP API"
-                )
+                raise _needs_the_service(self.id)
             data, name = files(str(self.id))
             geometry = wrap_errors(where, lambda: read_file(data, placement, name=name))
         else:
-            if not allow_paths:
-                raise ValueError(
-                    f"{where}: file paths are not accepted here; upload the file "
-                    "(POST /v1/workspaces) and refer to it with workspace.id"
-                )
-            path = self.file_path(base_dir)
-            assert path is not None
-            geometry = wrap_errors(where, lambda: read_file(path, placement))
+            geometry = self._read_path(where, base_dir, allow_paths, placement)
         arguments = surface_arguments(surface)
         return wrap_errors(
             "workspace",
@@ -416,3 +410,10 @@ def surface_arguments(surface: SurfaceSpec) -> dict[str, Any]:
         "box": None if faces is None or faces.box is None else [list(c) for c in faces.box],
         "seed": int(surface.seed),
     }
+
+
+def _needs_the_service(workspace_id: object) -> ValueError:
+    return ValueError(
+        f"workspace id {workspace_id!r} needs the service: stored workspaces are only "
+        "available to jobs submitted over the HTTP API"
+    )
