@@ -22,7 +22,7 @@ from worker import engine
 from worker.errors import QuotaExceeded, WorkspaceGone
 from worker.jobs import job_settings
 from worker.settings import Settings
-from worker.store import JobStore, P
+from worker.store import P
 
 SPEC = {
     "problem": ProblemSpec.builtin("mobile_platform").model_dump(mode="json", exclude_none=True),
@@ -61,14 +61,6 @@ def drain(store, d, rng, duplicate=True, settings=SETTINGS):
         deliver(store, d, task, settings)
         if duplicate:
             deliver(store, d, task, settings)
-
-
-@pytest.fixture()
-def store(redis_server):
-    s = JobStore(redis.Redis.from_url(redis_server.url), retention=3600)
-    s.r.flushdb()
-    s.heartbeat("w@test", 60, "i-alive", concurrency=2)
-    return s
 
 
 def in_process():

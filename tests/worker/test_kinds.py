@@ -7,14 +7,10 @@ from __future__ import annotations
 import time
 from dataclasses import replace
 
-import pytest
-import redis
-
 from core.run.front import front_dict, run_front
 from core.spec import ProblemSpec
 from worker import counts, engine, front
 from worker.settings import Settings
-from worker.store import JobStore
 
 SPEC = {
     "problem": ProblemSpec.builtin("mobile_platform").model_dump(mode="json", exclude_none=True),
@@ -38,14 +34,6 @@ class Starts:
 
     def start(self, jid):
         self.started.append(jid)
-
-
-@pytest.fixture()
-def store(redis_server):
-    s = JobStore(redis.Redis.from_url(redis_server.url), retention=3600)
-    s.r.flushdb()
-    s.heartbeat("w@test", 60, "i-alive", concurrency=2)
-    return s
 
 
 def problem_of(store):
