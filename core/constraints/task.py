@@ -30,7 +30,10 @@ class TaskConstraints:
                 f"the approach gives {self.approach.n_targets} directions for {n_targets} targets"
             )
         if self.obstacles is not None:
-            self.obstacles.check_base(base_position)
+            try:
+                self.obstacles.check_base(base_position)
+            except ValueError as exc:  # named as a problem file names them
+                raise ValueError(f"obstacles: {exc}") from exc
 
     def replay(
         self, lengths, kappa, theta, frame0: np.ndarray, targets: np.ndarray

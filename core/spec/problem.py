@@ -267,9 +267,6 @@ class ProblemSpec(SpecModel):
                 ref, self._base_dir if base_dir is None else base_dir, allow_paths, files
             ),
         )
-        if constraints.obstacles is not None:
-            obstacles = constraints.obstacles
-            wrap_errors("obstacles", lambda: obstacles.check_base(robot.base_position))
         problem = Problem(
             name=self.name,
             robot=robot,
