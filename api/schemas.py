@@ -32,6 +32,7 @@ from core.spec import (
     SurfaceSpec,
 )
 from core.spec.counts import expand, joint_range
+from core.workspace.filetypes import FORMATS, words
 from worker.states import JobState
 
 if TYPE_CHECKING:
@@ -313,7 +314,7 @@ class WorkspacePublic(BaseModel):
     bounds: list[list[float]] = Field(description="Min and max corner of the targets, cm.")
     bodies: int
     volume: float = Field(description="Mesh volume, cm^3.")
-    format: str | None = Field(default=None, description="stl, obj, ply, off, glb, step or csv.")
+    format: str | None = Field(default=None, description=f"{words(FORMATS)}.")
     units: str | None = Field(default=None, description="The unit the file was read in.")
     stated_units: str | None = Field(
         default=None,

@@ -12,6 +12,7 @@ import numpy as np
 
 from core.kinematics import arc_terms, base_frame, check_lengths
 from core.workspace import UNITS, Placement
+from core.workspace.filetypes import words
 
 from .formats import DEFAULT_FORMAT, DEFAULT_UNITS, FORMATS, HOME
 
@@ -184,7 +185,8 @@ def _build123d():
     except ImportError as exc:
         raise RuntimeError(
             "STEP export needs the CAD kernel build123d, an optional extra: "
-            f"pip install 'crdesign[{CAD_EXTRA}]' (or choose --format stl, glb or obj)"
+            f"pip install 'crdesign[{CAD_EXTRA}]' (or choose --format "
+            f"{words(f for f in FORMATS if f != 'step')})"
         ) from exc
     return build123d
 

@@ -432,6 +432,7 @@ def add_commands(sub) -> None:
     from core.optim import ALGORITHMS, STUDY_ALGORITHMS
     from core.reachability import DEFAULT_MODE, MODES
     from core.run.cli_workspace import cmd_workspace
+    from core.workspace.filetypes import mesh_names
 
     o = sub.add_parser("optimize", help="optimise a design in-process and write a report")
     o.add_argument("problem", help="built-in problem name or problem spec file (YAML/JSON)")
@@ -484,7 +485,7 @@ def add_commands(sub) -> None:
     w = sub.add_parser(
         "workspace",
         help="preview a workspace in the robot frame: targets, bounds, hints and a PNG",
-        description="Place a mesh (STL, OBJ, PLY, OFF, GLB, STEP) or CSV point file in the "
+        description=f"Place a mesh ({mesh_names()}) or CSV point file in the "
         "robot frame (scale by the units and scale, then rotate, then translate), voxelise "
         "it, print its summary and hints, and draw its targets with the robot's base pose. "
         "FILE may also be a built-in problem or a problem file: its workspace and robot.",
@@ -519,7 +520,8 @@ def add_commands(sub) -> None:
     from core.workspace.units import UNITS
 
     x = sub.add_parser(
-        "export", help="write a run's best design as a CAD model (STEP, STL, GLB, OBJ)",
+        "export",
+        help=f"write a run's best design as a CAD model ({', '.join(f.upper() for f in FORMATS)})",
         description="Write the best design of a run directory as a solid tube along its centre "
         "line, one file per pose, in the frame of the workspace's own file (the problem's "
         "placement undone: rotation, translation and scale).",

@@ -19,6 +19,7 @@ from core.problem import builtins as problems
 from core.workspace import (
     check_coords,
     load_mesh,
+    mesh_names,
 )
 
 from .limits import ID_PATTERN, FileResolver
@@ -38,7 +39,7 @@ class ObstacleSpec(PlacementSpec):
     file: str | None = Field(
         default=None,
         min_length=1,
-        description="Path to a watertight mesh file (STL, OBJ, PLY, OFF, GLB or STEP; several "
+        description=f"Path to a watertight mesh file ({mesh_names()}; several "
         "bodies allowed); a relative path is resolved against the spec file's directory. "
         "Not accepted by the HTTP API: upload the file and use id.",
     )

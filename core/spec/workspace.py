@@ -36,6 +36,7 @@ from core.workspace import (
     from_geometry,
     from_points,
     from_surface,
+    mesh_names,
     read_file,
 )
 
@@ -123,7 +124,7 @@ class WorkspaceSpec(PlacementSpec):
         default=None,
         min_length=1,
         description=(
-            "Path to a mesh file (a watertight STL, OBJ, PLY, OFF, GLB or STEP; several "
+            f"Path to a mesh file (a watertight {mesh_names()}; several "
             "bodies allowed) or a CSV point file (x,y,z per line, header optional; "
             "x,y,z,nx,ny,nz gives each target its approach direction, for approach.max_angle); the "
             "format is read from the content, else from the suffix. A relative path is "

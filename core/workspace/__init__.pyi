@@ -1,10 +1,13 @@
+from .filetypes import FORMATS as FORMATS
+from .filetypes import MESH_FORMATS as MESH_FORMATS
+from .filetypes import SUFFIXES as SUFFIXES
+from .filetypes import mesh_names as mesh_names
 from .formats import Geometry as Geometry
 from .formats import detect_format as detect_format
 from .formats import load_mesh as load_mesh
 from .formats import read_file as read_file
 from .inside import inside_grid as inside_grid
 from .limits import DEFAULT_PITCH as DEFAULT_PITCH
-from .limits import FORMATS as FORMATS
 from .limits import GRID_MARGIN as GRID_MARGIN
 from .limits import MAX_CELLS as MAX_CELLS
 from .limits import MAX_COORD as MAX_COORD
@@ -18,7 +21,6 @@ from .limits import MIN_SCALE as MIN_SCALE
 from .limits import ROTATION_TOL as ROTATION_TOL
 from .limits import STEP_UNITS as STEP_UNITS
 from .limits import STL_RECORD as STL_RECORD
-from .limits import SUFFIXES as SUFFIXES
 from .limits import check_coords as check_coords
 from .limits import column_tests as column_tests
 from .limits import grid_cells as grid_cells

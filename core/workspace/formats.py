@@ -13,8 +13,9 @@ from pathlib import PurePath
 import numpy as np
 import trimesh
 
+from .filetypes import FORMATS, SUFFIXES
 from .inside import closed_volume
-from .limits import FORMATS, MAX_POINTS, STEP_UNITS, SUFFIXES, check_coords
+from .limits import MAX_POINTS, STEP_UNITS, check_coords
 from .placement import Placement
 from .stl import parse_stl
 from .units import DEFAULT_UNITS

@@ -1,5 +1,5 @@
-"""The limits every workspace and mesh meets (pitch, coordinates, voxels, grid cells, units,
-formats), and the checks that enforce them."""
+"""The limits every workspace and mesh meets (pitch, coordinates, voxels, grid cells, units;
+the formats are in filetypes), and the checks that enforce them."""
 
 from __future__ import annotations
 
@@ -28,11 +28,6 @@ ROTATION_TOL = 1e-6  # max |R^T R - I| of a rotation matrix (6 printed digits pa
 # A part over 10 m or under 1 cm is most likely read in the wrong units: a hint says so.
 MAX_EXTENT, MIN_EXTENT = 1000.0, 1.0  # cm
 
-# The formats read_file understands, with the names its messages use.
-FORMATS = {"stl": "STL", "obj": "OBJ", "ply": "PLY", "off": "OFF", "glb": "GLB",
-           "step": "STEP", "csv": "CSV point"}  # fmt: skip
-SUFFIXES = {".stl": "stl", ".obj": "obj", ".ply": "ply", ".off": "off", ".glb": "glb",
-            ".step": "step", ".stp": "step", ".csv": "csv"}  # fmt: skip
 # A STEP file states its own length unit: its reader (OpenCASCADE through cascadio, by way
 # of a glTF, whose unit is the metre) converts the part to metres.
 STEP_UNITS = "m"

@@ -10,8 +10,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .filetypes import FORMATS
 from .limits import (
-    FORMATS,
     IDENTITY,
     MAX_COORD,
     MAX_EULER_ANGLE,
