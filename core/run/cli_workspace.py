@@ -202,3 +202,42 @@ def _print_summary(info: dict[str, Any]) -> None:
     for w in info["warnings"]:
         print(f"warning: {w}")
     print(f"preview written to {info['png']}")
+
+
+def add_workspace_command(sub) -> None:
+    """The parser of `crdesign workspace` (the in-process commands' add_commands calls it)."""
+    from core.workspace.filetypes import mesh_names
+
+    w = sub.add_parser(
+        "workspace",
+        help="preview a workspace in the robot frame: targets, bounds, hints and a PNG",
+        description=f"Place a mesh ({mesh_names()}) or CSV point file in the "
+        "robot frame (scale by the units and scale, then rotate, then translate), voxelise "
+        "it, print its summary and hints, and draw its targets with the robot's base pose. "
+        "FILE may also be a built-in problem or a problem file: its workspace and robot.",
+    )
+    w.add_argument("file", help="mesh or point file, or a built-in problem or problem file")
+    w.add_argument("--units", help="unit of the file's numbers: mm, cm, m or in (default cm)")
+    w.add_argument("--scale", type=float, help="extra factor after the units (default 1)")
+    w.add_argument("--rotate", help="intrinsic XYZ Euler angles in degrees, e.g. 90,0,0")
+    w.add_argument("--rotation-matrix", help="a 3x3 rotation matrix, 9 numbers row by row")
+    w.add_argument("--translate", help="translation after the rotation, cm, e.g. 40,0,10")
+    w.add_argument("--pitch", type=float, help="voxel edge, cm (default 3)")
+    w.add_argument(
+        "--surface-spacing", type=float,
+        help="targets on the mesh's surface about this far apart, cm (each with its face's "
+        "outward normal), instead of voxel centres inside it",
+    )  # fmt: skip
+    w.add_argument("--surface-normal",
+                   help="with --surface-spacing: only faces whose outward normal lies within "
+                   "--surface-max-angle of this direction, e.g. 0,0,1")  # fmt: skip
+    w.add_argument("--surface-max-angle", type=float,
+                   help="half-angle of that cone of normals, degrees")  # fmt: skip
+    w.add_argument(
+        "--robot",
+        help="a built-in problem or problem file whose robot's base "
+        "pose and reach to show (default: the base at the origin along +z)",
+    )
+    w.add_argument("--out", help="PNG to write (default FILE-STEM-workspace.png)")
+    w.add_argument("--json", action="store_true", help="print the summary as JSON")
+    w.set_defaults(func=cmd_workspace)
