@@ -115,9 +115,19 @@ class Obstacles:
         f = self.distance_field
         bstart, bidx, borg, bcell = self._buckets
         return (
-            exact, f.values, f.origin, 1.0 / f.cell, f.slack, f.cap,
-            self._triangles, bstart, bidx, borg, 1.0 / bcell, self.clearance + 1.0,
-        )  # fmt: skip
+            exact,
+            f.values,
+            f.origin,
+            1.0 / f.cell,
+            f.slack,
+            f.cap,
+            self._triangles,
+            bstart,
+            bidx,
+            borg,
+            1.0 / bcell,
+            self.clearance + 1.0,
+        )
 
     def distances(self, points: np.ndarray) -> np.ndarray:
         """(P,) exact distances of points (P, 3) to the nearest obstacle surface, cm, capped
@@ -136,9 +146,15 @@ class Obstacles:
         theta = np.ascontiguousarray(np.atleast_2d(theta), dtype=float)
         out = np.zeros(kappa.shape[0], dtype=np.bool_)
         configs_clear(
-            check_lengths(lengths), kappa, theta, frame0, self.geometry(exact), self.clearance,
-            self.spacing, out,
-        )  # fmt: skip
+            check_lengths(lengths),
+            kappa,
+            theta,
+            frame0,
+            self.geometry(exact),
+            self.clearance,
+            self.spacing,
+            out,
+        )
         return out
 
     def check_base(self, base_position) -> None:
@@ -177,7 +193,16 @@ def no_geometry() -> tuple:
     """A geometry tuple for kernels called without obstacles (never read)."""
     z3 = np.zeros((1, 1, 1))
     return (
-        False, z3, np.zeros(3), 1.0, 0.0, math.inf, np.zeros((1, 3, 3)),
-        np.zeros((1, 1, 2), dtype=np.int64), np.zeros(1, dtype=np.int64), np.zeros(3), 1.0,
+        False,
+        z3,
+        np.zeros(3),
+        1.0,
+        0.0,
         math.inf,
-    )  # fmt: skip
+        np.zeros((1, 3, 3)),
+        np.zeros((1, 1, 2), dtype=np.int64),
+        np.zeros(1, dtype=np.int64),
+        np.zeros(3),
+        1.0,
+        math.inf,
+    )

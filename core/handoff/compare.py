@@ -22,8 +22,15 @@ def comparison(runs: list[tuple[str, dict[str, Any]]]) -> dict[str, Any]:
     """The table of runs: one column per run; rows of settings that differ, the objective,
     reachability, feasibility, wall time, and each design length."""
     labels = [label for label, _ in runs]
-    settings = [{**r["settings"], "seed": r["seed"], "problem": r["problem"]["name"],
-                 "objective": r["problem"]["objective"]} for _, r in runs]  # fmt: skip
+    settings = [
+        {
+            **r["settings"],
+            "seed": r["seed"],
+            "problem": r["problem"]["name"],
+            "objective": r["problem"]["objective"],
+        }
+        for _, r in runs
+    ]
     keys = sorted({k for s in settings for k in s})
     differ = [k for k in keys if len({json.dumps(s.get(k)) for s in settings}) > 1]
     rows: list[list[Any]] = [[k, *[s.get(k) for s in settings]] for k in differ]
@@ -53,10 +60,12 @@ def format_table(table: dict[str, Any]) -> str:
     lines = [["", *table["runs"]], *[[r[0], *map(cell, r[1:])] for r in table["rows"]]]
     widths = [max(len(line[i]) for line in lines) for i in range(len(lines[0]))]
     return "\n".join(
-        "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in
-                  enumerate(zip(line, widths, strict=True)))
+        "  ".join(
+            c.ljust(w) if i == 0 else c.rjust(w)
+            for i, (c, w) in enumerate(zip(line, widths, strict=True))
+        )
         for line in lines
-    )  # fmt: skip
+    )
 
 
 def plot_runs(runs: list[tuple[str, dict[str, Any]]], path: str | Path) -> Path:

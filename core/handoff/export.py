@@ -200,10 +200,11 @@ def tube_solid(segs: list[Segment], radius: float):
         return bd.Vector(*(float(c) for c in x))
 
     edges = [
-        bd.Edge.make_line(v(s.start), v(s.end)) if s.mid is None
+        bd.Edge.make_line(v(s.start), v(s.end))
+        if s.mid is None
         else bd.Edge.make_three_point_arc(v(s.start), v(s.mid), v(s.end))
         for s in segs
-    ]  # fmt: skip
+    ]
     path = bd.Wire(edges)
     plane = bd.Plane(origin=v(segs[0].start), z_dir=v(segs[0].t0))
     section = bd.Face(bd.Wire([bd.Edge.make_circle(radius, plane)]))
@@ -256,15 +257,20 @@ class Design:
         placement = None
         if pl is not None:
             placement = Placement(
-                units=pl["units"], scale=pl["scale"],
+                units=pl["units"],
+                scale=pl["scale"],
                 rotation=tuple(tuple(r) for r in pl["rotation"]),  # type: ignore[arg-type]
                 translation=tuple(pl["translation"]),
-            )  # fmt: skip
+            )
         frame0 = base_frame(rb["base_position"], rb["base_tangent"], rb["base_normal"])
         return cls(
-            prob["name"], np.array(best["joint_lengths"], dtype=float), frame0,
-            np.array(rb["r_min"], dtype=float), poses, placement,
-        )  # fmt: skip
+            prob["name"],
+            np.array(best["joint_lengths"], dtype=float),
+            frame0,
+            np.array(rb["r_min"], dtype=float),
+            poses,
+            placement,
+        )
 
     @property
     def default_diameter(self) -> float:
@@ -335,11 +341,18 @@ def export_design(
             bd.export_step(solid, str(path), unit=getattr(bd.Unit, units.upper()))
         else:
             tube_mesh(segs, radius).export(str(path), file_type=fmt)
-        written.append({
-            "path": str(path), "pose": pose, "format": fmt, "units": units,
-            "diameter": 2 * radius, "length": path_length(segs),
-            "bounds": centreline_bounds(segs, radius).tolist(), "bytes": path.stat().st_size,
-        })  # fmt: skip
+        written.append(
+            {
+                "path": str(path),
+                "pose": pose,
+                "format": fmt,
+                "units": units,
+                "diameter": 2 * radius,
+                "length": path_length(segs),
+                "bounds": centreline_bounds(segs, radius).tolist(),
+                "bytes": path.stat().st_size,
+            }
+        )
     return written
 
 

@@ -57,26 +57,41 @@ def report_html(result: dict[str, Any], out_dir: Path) -> str:
     key = "best" if result.get("best") else "best_infeasible"
     best = result.get(key) or {}
     parts = [f"<h1>crdesign run: {_e(p['name'])}</h1>", "<h2>The problem</h2>"]
-    parts.append(_table(["", ""], [
-        ["workspace", f"{ws['kind']} {ws['source']}, {ws['n_targets']} targets, pitch "
-                      f"{ws['pitch']:g} cm, bounds {ws['bounds']} cm"],
-        ["objective", f"{p['objective']} ({p['unit']})"],
-        ["required reachability alpha", f"{p['alpha']:g} %"],
-        ["penalty sigma, epsilon", f"{p['sigma']:g}, {p['epsilon']:g} cm"],
-        ["constraints", json.dumps(p["constraints"]) if p.get("constraints") else "none"],
-        ["placement of the workspace file", json.dumps(p.get("placement"))],
-        ["settings", json.dumps(result["settings"])],
-        ["seed", result["seed"]],
-        ["evaluator fingerprint", result.get("fingerprint") or "not recorded"],
-        ["generations, evaluations, wall time",
-         f"{result['generations_done']}, {result['evaluations_done']}, "
-         f"{result['wall_seconds']:.1f} s"],
-    ]))  # fmt: skip
+    parts.append(
+        _table(
+            ["", ""],
+            [
+                [
+                    "workspace",
+                    f"{ws['kind']} {ws['source']}, {ws['n_targets']} targets, pitch "
+                    f"{ws['pitch']:g} cm, bounds {ws['bounds']} cm",
+                ],
+                ["objective", f"{p['objective']} ({p['unit']})"],
+                ["required reachability alpha", f"{p['alpha']:g} %"],
+                ["penalty sigma, epsilon", f"{p['sigma']:g}, {p['epsilon']:g} cm"],
+                ["constraints", json.dumps(p["constraints"]) if p.get("constraints") else "none"],
+                ["placement of the workspace file", json.dumps(p.get("placement"))],
+                ["settings", json.dumps(result["settings"])],
+                ["seed", result["seed"]],
+                ["evaluator fingerprint", result.get("fingerprint") or "not recorded"],
+                [
+                    "generations, evaluations, wall time",
+                    f"{result['generations_done']}, {result['evaluations_done']}, "
+                    f"{result['wall_seconds']:.1f} s",
+                ],
+            ],
+        )
+    )
     parts.append("<h3>Robot bounds (cm)</h3>")
-    parts.append(_table(["length", "lower", "upper"], [
-        [n, lo, hi] for n, lo, hi in zip(p["design_variables"], p["lower"], p["upper"],
-                                         strict=True)
-    ]))  # fmt: skip
+    parts.append(
+        _table(
+            ["length", "lower", "upper"],
+            [
+                [n, lo, hi]
+                for n, lo, hi in zip(p["design_variables"], p["lower"], p["upper"], strict=True)
+            ],
+        )
+    )
     parts.append("<h2>The result</h2>")
     if not best:
         parts.append("<p>No design was found.</p>")
@@ -112,11 +127,15 @@ def report_html(result: dict[str, Any], out_dir: Path) -> str:
         sens = best.get("sensitivity")
         if sens:
             parts.append("<h3>Sensitivity: the reachability with one length moved</h3>")
-            parts.append(_table(
-                ["change", "reachability %", "change (points)", "feasible"],
-                [[r["change"], 100 * r["reachability"], 100 * r["delta"], r["feasible"]]
-                 for r in sens["rows"]],
-            ))  # fmt: skip
+            parts.append(
+                _table(
+                    ["change", "reachability %", "change (points)", "feasible"],
+                    [
+                        [r["change"], 100 * r["reachability"], 100 * r["delta"], r["feasible"]]
+                        for r in sens["rows"]
+                    ],
+                )
+            )
     parts.append(_image(out_dir / "convergence.png", "convergence"))
     parts.append(_image(out_dir / "design.png", "design"))
     parts.append("<p>Pose table: <code>poses.csv</code>; CAD: <code>crdesign export</code>.</p>")
@@ -131,28 +150,46 @@ def front_report_html(d: dict[str, Any], out_dir: Path) -> str:
     ws = p["workspace"]
     objs = d["objectives"]
     parts = [f"<h1>crdesign front: {_e(p['name'])}</h1>", "<h2>The problem</h2>"]
-    parts.append(_table(["", ""], [
-        ["workspace", f"{ws['kind']} {ws['source']}, {ws['n_targets']} targets, pitch "
-                      f"{ws['pitch']:g} cm"],
-        ["objectives", ", ".join(f"{o['name']} ({o['unit']}, {o['sense']})" for o in objs)],
-        ["lowest reachability on the front", f"{p['alpha']:g} %"],
-        ["evaluations, wall time", f"{d['evaluations_done']}, {d['wall_seconds']:.1f} s"],
-    ]))  # fmt: skip
+    parts.append(
+        _table(
+            ["", ""],
+            [
+                [
+                    "workspace",
+                    f"{ws['kind']} {ws['source']}, {ws['n_targets']} targets, pitch "
+                    f"{ws['pitch']:g} cm",
+                ],
+                ["objectives", ", ".join(f"{o['name']} ({o['unit']}, {o['sense']})" for o in objs)],
+                ["lowest reachability on the front", f"{p['alpha']:g} %"],
+                ["evaluations, wall time", f"{d['evaluations_done']}, {d['wall_seconds']:.1f} s"],
+            ],
+        )
+    )
     parts.append(f"<h2>The front: {len(d['front'])} non-dominated feasible designs</h2>")
     parts.append(
         "<p>Each design re-evaluated: its reachability is the number of targets certified by "
         "configurations replayed through the forward kinematics.</p>"
     )
     names = p["design_variables"]
-    head = ["#", *(f"{o['name']} ({o['unit']})" for o in objs), "reachability %",
-            "motor rating (N m)", *(f"{n} (cm)" for n in names)]  # fmt: skip
+    head = [
+        "#",
+        *(f"{o['name']} ({o['unit']})" for o in objs),
+        "reachability %",
+        "motor rating (N m)",
+        *(f"{n} (cm)" for n in names),
+    ]
     rows = []
     for i, pt in enumerate(d["front"]):
         rating = (pt.get("motor_sizing") or {}).get("rating")
-        rows.append([
-            i + 1, *(pt["objectives"][o["name"]] for o in objs), 100 * pt["reachability"],
-            "–" if rating is None else ", ".join(f"{r:.3g}" for r in rating), *pt["x"],
-        ])  # fmt: skip
+        rows.append(
+            [
+                i + 1,
+                *(pt["objectives"][o["name"]] for o in objs),
+                100 * pt["reachability"],
+                "–" if rating is None else ", ".join(f"{r:.3g}" for r in rating),
+                *pt["x"],
+            ]
+        )
     parts.append(_table(head, rows))
     parts.append(_image(out_dir / "front.png", "front"))
     parts.append(_image(out_dir / "design.png", "the first design of the front"))

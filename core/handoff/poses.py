@@ -39,9 +39,16 @@ def pose_columns(m: int, approach: bool, obstacles: bool) -> list[str]:
 
 
 UNITS = {
-    "x": "cm", "kappa": "1/cm", "theta": "rad", "tip": "cm", "tangent": "unit",
-    "tip_error": "cm", "approach_angle": "deg", "clearance": "cm", "torque": "N m",
-}  # fmt: skip
+    "x": "cm",
+    "kappa": "1/cm",
+    "theta": "rad",
+    "tip": "cm",
+    "tangent": "unit",
+    "tip_error": "cm",
+    "approach_angle": "deg",
+    "clearance": "cm",
+    "torque": "N m",
+}
 
 
 def pose_rows(problem: Problem, ev: Evaluation) -> dict[str, Any]:
@@ -95,7 +102,16 @@ def write_poses_csv(table: dict[str, Any], path: str | Path) -> Path:
         w = csv.writer(fh)
         w.writerow(table["columns"])
         for row in table["rows"]:
-            w.writerow(["" if v is None or (isinstance(v, float) and math.isnan(v)) else
-                        int(v) if isinstance(v, bool) else repr(v) if isinstance(v, float)
-                        else v for v in row])  # fmt: skip
+            w.writerow(
+                [
+                    ""
+                    if v is None or (isinstance(v, float) and math.isnan(v))
+                    else int(v)
+                    if isinstance(v, bool)
+                    else repr(v)
+                    if isinstance(v, float)
+                    else v
+                    for v in row
+                ]
+            )
     return path

@@ -37,11 +37,15 @@ def sensitivity(problem: Problem, x, mode: str = "fast") -> dict[str, Any]:
     rows = []
 
     def row(change: str, e: Evaluation) -> None:
-        rows.append({
-            "change": change, "reachability": e.reachability,
-            "delta": e.reachability - base.reachability, "feasible": e.feasible,
-            "estimated": e.estimated,
-        })  # fmt: skip
+        rows.append(
+            {
+                "change": change,
+                "reachability": e.reachability,
+                "delta": e.reachability - base.reachability,
+                "feasible": e.feasible,
+                "estimated": e.estimated,
+            }
+        )
 
     for i, name in enumerate(problem.robot.names):
         for sign in (-1.0, 1.0):

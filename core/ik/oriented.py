@@ -328,10 +328,29 @@ def constrained_ik(
     clr, spc = (0.0, 1.0) if obstacles is None else (obstacles.clearance, obstacles.spacing)
     if n:
         constrained_dls_batch(
-            lengths, kmax, frame0, tg, dirs, oriented, AIM * beta, math.cos(DONE * beta),
-            WEIGHT, sk, st, tol, 0.90 * box_half, 0.98 * box_half, int(max_iter),
-            obstacles is not None, geo, clr, spc, out_k, out_t, out_it,
-        )  # fmt: skip
+            lengths,
+            kmax,
+            frame0,
+            tg,
+            dirs,
+            oriented,
+            AIM * beta,
+            math.cos(DONE * beta),
+            WEIGHT,
+            sk,
+            st,
+            tol,
+            0.90 * box_half,
+            0.98 * box_half,
+            int(max_iter),
+            obstacles is not None,
+            geo,
+            clr,
+            spc,
+            out_k,
+            out_t,
+            out_it,
+        )
     kc, tc = canonical(out_k, out_t)
     tip, residual, success = replayed(lengths, kc, tc, frame0, tg, eps, box_half)
     if not n:

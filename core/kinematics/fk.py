@@ -174,9 +174,19 @@ def arc_terms_and_derivs(kappa: float, ls: float):
 def frame_state(frame0):
     """The carried state (r, t, n~, w) of a (4, 3) base frame as 12 scalars."""
     return (
-        frame0[0, 0], frame0[0, 1], frame0[0, 2], frame0[1, 0], frame0[1, 1], frame0[1, 2],
-        frame0[2, 0], frame0[2, 1], frame0[2, 2], frame0[3, 0], frame0[3, 1], frame0[3, 2],
-    )  # fmt: skip
+        frame0[0, 0],
+        frame0[0, 1],
+        frame0[0, 2],
+        frame0[1, 0],
+        frame0[1, 1],
+        frame0[1, 2],
+        frame0[2, 0],
+        frame0[2, 1],
+        frame0[2, 2],
+        frame0[3, 0],
+        frame0[3, 1],
+        frame0[3, 2],
+    )
 
 
 @njit(cache=True, inline="always")
@@ -185,9 +195,13 @@ def rotate(c, s, ax, ay, az, bx, by, bz):
     c b - s a). With theta it gives a joint's (n, b) from (n~, w); with the spine's phi, the
     next tangent and carried normal from (t, n)."""
     return (
-        c * ax + s * bx, c * ay + s * by, c * az + s * bz,
-        c * bx - s * ax, c * by - s * ay, c * bz - s * az,
-    )  # fmt: skip
+        c * ax + s * bx,
+        c * ay + s * by,
+        c * az + s * bz,
+        c * bx - s * ax,
+        c * by - s * ay,
+        c * bz - s * az,
+    )
 
 
 @njit(cache=True, inline="always")
@@ -250,13 +264,38 @@ def tips_block(lengths, kT, cT, sT, frame0, q0, nb, st):  # pragma: no cover - n
         kr, cr, sr = kT[i, q0 : q0 + nb], cT[i, q0 : q0 + nb], sT[i, q0 : q0 + nb]
         for q in range(nb):
             (
-                s0[q], s1[q], s2[q], s3[q], s4[q], s5[q],
-                s6[q], s7[q], s8[q], s9[q], s10[q], s11[q],
+                s0[q],
+                s1[q],
+                s2[q],
+                s3[q],
+                s4[q],
+                s5[q],
+                s6[q],
+                s7[q],
+                s8[q],
+                s9[q],
+                s10[q],
+                s11[q],
             ) = joint_step(
-                lb, ls, lt, kr[q], cr[q], sr[q],
-                s0[q], s1[q], s2[q], s3[q], s4[q], s5[q],
-                s6[q], s7[q], s8[q], s9[q], s10[q], s11[q],
-            )  # fmt: skip
+                lb,
+                ls,
+                lt,
+                kr[q],
+                cr[q],
+                sr[q],
+                s0[q],
+                s1[q],
+                s2[q],
+                s3[q],
+                s4[q],
+                s5[q],
+                s6[q],
+                s7[q],
+                s8[q],
+                s9[q],
+                s10[q],
+                s11[q],
+            )
 
 
 @njit(cache=True)

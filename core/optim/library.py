@@ -436,8 +436,9 @@ class _Pymoo(LibraryOptimizer):
         lo, hi = self.lower[self._free], self.upper[self._free]
         problem = Problem(n_var=int(self._free.size), n_obj=1, xl=lo, xu=hi)
         alg = self._algorithm(U0)
-        alg.setup(problem, termination=NoTermination(), seed=_library_seed(self.seed),
-                  verbose=False)  # fmt: skip
+        alg.setup(
+            problem, termination=NoTermination(), seed=_library_seed(self.seed), verbose=False
+        )
         pop = alg.ask()
         if not np.array_equal(pop.get("X"), U0):
             raise AssertionError("pymoo's first ask is not the given initial population")

@@ -52,25 +52,44 @@ class Algorithm:
 ALGORITHMS: dict[str, Algorithm] = {
     a.name: a
     for a in (
-        Algorithm("cma-feasible", "library:FeasibleCMA",
-                  "CMA-ES ranking by the feasibility rules, the best fifth of each generation "
-                  "as parents, the best design so far kept in every generation"),
-        Algorithm("cma-screen", "library:ScreenedCMA",
-                  "CMA-ES ranking by the feasibility rules (half the generation as parents) "
-                  "that evaluates only samples whose cheap objective can improve the best "
-                  "feasible design (the default)", {"parents": 0.5}),
+        Algorithm(
+            "cma-feasible",
+            "library:FeasibleCMA",
+            "CMA-ES ranking by the feasibility rules, the best fifth of each generation "
+            "as parents, the best design so far kept in every generation",
+        ),
+        Algorithm(
+            "cma-screen",
+            "library:ScreenedCMA",
+            "CMA-ES ranking by the feasibility rules (half the generation as parents) "
+            "that evaluates only samples whose cheap objective can improve the best "
+            "feasible design (the default)",
+            {"parents": 0.5},
+        ),
         Algorithm("eda", "eda:EDA", "the paper's univariate normal EDA on the penalty fitness"),
         Algorithm("ga", "ga:GA", "the paper's GA baseline: truncation, SBX, polynomial mutation"),
         Algorithm("eda-select", "eda:EDA", "the paper's EDA with select generation", select=True),
         Algorithm("ga-select", "ga:GA", "the paper's GA with select generation", select=True),
-        Algorithm("cma-es", "library:CMAES", "the cma package's CMA-ES on the penalty fitness, "
-                  "library defaults", peer=True),
-        Algorithm("pymoo-ga", "library:PymooGA", "pymoo's GA on the penalty fitness, library "
-                  "defaults", peer=True),
-        Algorithm("pymoo-de", "library:PymooDE", "pymoo's DE (DE/best/1/bin) on the penalty "
-                  "fitness, library defaults", peer=True),
+        Algorithm(
+            "cma-es",
+            "library:CMAES",
+            "the cma package's CMA-ES on the penalty fitness, library defaults",
+            peer=True,
+        ),
+        Algorithm(
+            "pymoo-ga",
+            "library:PymooGA",
+            "pymoo's GA on the penalty fitness, library defaults",
+            peer=True,
+        ),
+        Algorithm(
+            "pymoo-de",
+            "library:PymooDE",
+            "pymoo's DE (DE/best/1/bin) on the penalty fitness, library defaults",
+            peer=True,
+        ),
     )
-}  # fmt: skip
+}
 # chosen by measurement: the lowest mean best feasible length on mobile_platform and
 # deep_sea_mining over 20 seeds of the algorithms compared, and below every outside peer on
 # spot_welding (docs/RESULTS.md, "Optimisers compared")

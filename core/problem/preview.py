@@ -166,8 +166,11 @@ def unreached_reasons(problem: Problem, ev: Evaluation) -> dict[str, list[int]]:
     this design). Target indices per reason; costs one evaluation with constraints."""
     missed = np.flatnonzero(~ev.reached)
     far = beyond_reach(problem.robot, problem.workspace, problem.epsilon)[missed]
-    out: dict[str, list[int]] = {"out_of_reach": missed[far].tolist(), "constraints": [],
-                                 "design": []}  # fmt: skip
+    out: dict[str, list[int]] = {
+        "out_of_reach": missed[far].tolist(),
+        "constraints": [],
+        "design": [],
+    }
     rest = missed[~far]
     if rest.size and problem.constraints is not None and problem.constraints.active:
         free = replace(problem, constraints=None).evaluate(ev.x, mode=ev.mode)
@@ -206,10 +209,15 @@ def summary(
         "centroid": workspace.points.mean(axis=0).tolist(),
         "base": None,
         "warnings": hints(
-            workspace, robot, units=units, fmt=fmt, epsilon=epsilon, alpha=alpha,
+            workspace,
+            robot,
+            units=units,
+            fmt=fmt,
+            epsilon=epsilon,
+            alpha=alpha,
             geometry=geometry,
         ),
-    }  # fmt: skip
+    }
     if robot is not None:
         r = reach(robot, workspace, epsilon)
         out["base"] = {

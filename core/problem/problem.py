@@ -140,9 +140,16 @@ class Problem:
         cert[:, 0, 0::2] = np.where(ok[:, None], reach.kappa, seeds[:, 0, 0::2])
         cert[:, 0, 1::2] = np.where(ok[:, None], reach.theta, seeds[:, 0, 1::2])
         res = min_torque_ik(
-            lengths, rb.r_min, frame0, pts, np.concatenate([cert, seeds], axis=1),
-            payload=rb.payload, joint_masses=rb.masses, gravity=rb.gravity, eps=self.epsilon,
-        )  # fmt: skip
+            lengths,
+            rb.r_min,
+            frame0,
+            pts,
+            np.concatenate([cert, seeds], axis=1),
+            payload=rb.payload,
+            joint_masses=rb.masses,
+            gravity=rb.gravity,
+            eps=self.epsilon,
+        )
         if self.constraints is not None:
             from core.reachability import keep_constraints
 
@@ -151,9 +158,14 @@ class Problem:
         only_pos = ok & ~res.success
         if only_pos.any():
             _, taus = tip_and_torques(
-                lengths, reach.kappa[only_pos], reach.theta[only_pos], frame0, rb.payload,
-                rb.masses, rb.gravity,
-            )  # fmt: skip
+                lengths,
+                reach.kappa[only_pos],
+                reach.theta[only_pos],
+                frame0,
+                rb.payload,
+                rb.masses,
+                rb.gravity,
+            )
             cost[only_pos] = torque_objective(taus)[1]
         reached = res.success | ok
         kap = np.where(res.success[:, None], res.kappa, reach.kappa)
@@ -188,9 +200,13 @@ class Problem:
             kw["task"] = ConstrainedTask(self.constraints, self.workspace)
         # the torque objective runs IK on every target anyway: its count stays exact
         reach = estimate(
-            lengths, self.robot.r_min, frame0, self.workspace, **kw,
+            lengths,
+            self.robot.r_min,
+            frame0,
+            self.workspace,
+            **kw,
             allow_estimate=cheap is not None,
-        )  # fmt: skip
+        )
         reached = reach.reached.copy()
         torque = None
         if cheap is not None:

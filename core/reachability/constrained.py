@@ -77,11 +77,19 @@ class ConstrainedTask(PositionTask):
 
     def solve(self, lengths, r_min, frame0, ws, targets, sk, st, *, eps, cfg, box_half):
         return constrained_ik(
-            lengths, r_min, frame0, ws.points[targets], sk, st,
+            lengths,
+            r_min,
+            frame0,
+            ws.points[targets],
+            sk,
+            st,
             directions=self.dirs[targets] if self.oriented else None,
-            max_angle=self.max_angle, obstacles=self.obstacles, eps=eps,
-            max_iter=cfg.ik_max_iter, box_half=box_half,
-        )  # fmt: skip
+            max_angle=self.max_angle,
+            obstacles=self.obstacles,
+            eps=eps,
+            max_iter=cfg.ik_max_iter,
+            box_half=box_half,
+        )
 
 
 def keep_constraints(
@@ -111,11 +119,18 @@ def keep_constraints(
         return res
     ap = constraints.approach
     sol = constrained_ik(
-        lengths, robot.r_min, frame0, targets[bad], res.kappa[bad][:, None],
-        res.theta[bad][:, None], directions=None if ap is None else ap.directions[bad],
-        max_angle=None if ap is None else ap.max_angle, obstacles=constraints.obstacles,
-        eps=eps, max_iter=60,
-    )  # fmt: skip
+        lengths,
+        robot.r_min,
+        frame0,
+        targets[bad],
+        res.kappa[bad][:, None],
+        res.theta[bad][:, None],
+        directions=None if ap is None else ap.directions[bad],
+        max_angle=None if ap is None else ap.max_angle,
+        obstacles=constraints.obstacles,
+        eps=eps,
+        max_iter=60,
+    )
 
     def costs(kappa: np.ndarray, theta: np.ndarray) -> np.ndarray:
         _, taus = tip_and_torques(

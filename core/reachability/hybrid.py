@@ -146,9 +146,25 @@ def _direction_bin(tx, ty, tz, bins):  # pragma: no cover - numba
 
 @njit(cache=True)
 def fk_hits(
-    lengths, kT, cT, sT, frame0, origin, inv_pitch, lut, first_hit, cell_sample, offset,
-    oriented, dirs, cos_max, has_obst, geo, clearance, spacing,
-):  # fmt: skip # pragma: no cover - numba
+    lengths,
+    kT,
+    cT,
+    sT,
+    frame0,
+    origin,
+    inv_pitch,
+    lut,
+    first_hit,
+    cell_sample,
+    offset,
+    oriented,
+    dirs,
+    cos_max,
+    has_obst,
+    geo,
+    clearance,
+    spacing,
+):  # pragma: no cover - numba
     """Compiled FK-and-bin pass over one chunk of samples.
 
     lengths (m, 3); kT, cT, sT (m, N) joint-major kappa, cos and sin theta; frame0 (4, 3);
@@ -300,9 +316,19 @@ class PositionTask:
 
     def fk(self, lengths, chunk, frame0, origin, inv_pitch, lut, first_hit, cell_sample):
         fk_hits(
-            lengths, chunk.kappa, chunk.cos, chunk.sin, frame0, origin, inv_pitch, lut,
-            first_hit, cell_sample, chunk.start, *self.kernel_args,
-        )  # fmt: skip
+            lengths,
+            chunk.kappa,
+            chunk.cos,
+            chunk.sin,
+            frame0,
+            origin,
+            inv_pitch,
+            lut,
+            first_hit,
+            cell_sample,
+            chunk.start,
+            *self.kernel_args,
+        )
 
     def replay(self, lengths, kappa, theta, frame0, targets) -> np.ndarray:
         """(N,) bool: the task's exact checks of certificates whose tips already passed."""
@@ -454,9 +480,17 @@ def estimate(
         def solve(targets: np.ndarray, seeds: np.ndarray) -> int:
             """IK on these targets from these candidate seeds; returns how many it reached."""
             sol = task.solve(
-                lengths, r_min_t, frame0, ws, targets, cand_k[seeds], cand_t[seeds],
-                eps=eps, cfg=cfg, box_half=box_half,
-            )  # fmt: skip
+                lengths,
+                r_min_t,
+                frame0,
+                ws,
+                targets,
+                cand_k[seeds],
+                cand_t[seeds],
+                eps=eps,
+                cfg=cfg,
+                box_half=box_half,
+            )
             residual[targets] = sol.residual
             got = targets[sol.success]
             reached[got] = True
@@ -467,9 +501,14 @@ def estimate(
         if n_first:
             if cfg.estimate_far and allow_estimate:
                 n_ik, n_ik_tried, estimate_of = _sampled_first_pass(
-                    solve, missed, first_seeds, k_targets, n_fk,
-                    alpha - cfg.retry_band, seed,
-                )  # fmt: skip
+                    solve,
+                    missed,
+                    first_seeds,
+                    k_targets,
+                    n_fk,
+                    alpha - cfg.retry_band,
+                    seed,
+                )
             else:
                 n_ik, n_ik_tried = solve(missed, first_seeds), missed.size
         if n_all > n_first > 0 and estimate_of is None:

@@ -152,9 +152,13 @@ def constrained_false_positives(problem: Problem, ev: Evaluation) -> tuple[int, 
     rb = problem.robot
     lengths = rb.lengths_of(x)
     tips = forward(
-        lengths=lengths, kappa=kap[idx], theta=th[idx], base_position=rb.base_position,
-        base_tangent=rb.base_tangent, base_normal=rb.base_normal,
-    )  # fmt: skip
+        lengths=lengths,
+        kappa=kap[idx],
+        theta=th[idx],
+        base_position=rb.base_position,
+        base_tangent=rb.base_tangent,
+        base_normal=rb.base_normal,
+    )
     ok = in_target(problem.workspace, tips, idx, problem.epsilon)
     ok &= problem.constraints.replay(lengths, kap[idx], th[idx], rb.frame0, idx)[0]
     return int(idx.size), int((~ok).sum())
@@ -214,8 +218,9 @@ def run_figures(
     p = builtin(problem) if isinstance(problem, str) else problem
     name = p.name
     warm_up()
-    settings = Settings(algorithm=algorithm, population=population, generations=generations,
-                        seed=0, mode="fast")  # fmt: skip
+    settings = Settings(
+        algorithm=algorithm, population=population, generations=generations, seed=0, mode="fast"
+    )
     run = Run(p, settings)
     cpu0 = time.process_time()
     kids0 = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -287,10 +292,14 @@ def scale_figures(progress: bool, repeats: int, eval_fast_s: float, runs: bool) 
         "eval_fast_fine_pitch_ratio": t_fine / eval_fast_s,
         "eval_fast_6joint_s": _best_time(lambda: six.evaluate(mid, mode="fast"), repeats),
     }
-    ratio, n_fine, t_six = (out[k] for k in ("eval_fast_fine_pitch_ratio", "n_targets_fine_pitch",
-                                             "eval_fast_6joint_s"))  # fmt: skip
-    _log(progress, f"scale: fine pitch {t_fine:.4f} s ({ratio:.2f}x, {n_fine} targets), "
-         f"6 joints {t_six:.4f} s")  # fmt: skip
+    ratio, n_fine, t_six = (
+        out[k] for k in ("eval_fast_fine_pitch_ratio", "n_targets_fine_pitch", "eval_fast_6joint_s")
+    )
+    _log(
+        progress,
+        f"scale: fine pitch {t_fine:.4f} s ({ratio:.2f}x, {n_fine} targets), "
+        f"6 joints {t_six:.4f} s",
+    )
     if runs:
         out.update(run_figures(progress, six, "fast_6joint", "best_total_cm"))
     return out

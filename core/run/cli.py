@@ -79,9 +79,13 @@ def _optimise(spec, args: argparse.Namespace, out, quiet_summary: bool = False) 
 
     try:
         settings = Settings.for_problem(
-            spec, algorithm=args.algorithm, population=args.population,
-            generations=args.generations, seed=args.seed, mode=args.mode,
-        )  # fmt: skip
+            spec,
+            algorithm=args.algorithm,
+            population=args.population,
+            generations=args.generations,
+            seed=args.seed,
+            mode=args.mode,
+        )
         problem = spec.to_problem()
         if not args.allow_infeasible:
             check_feasible(problem, "--allow-infeasible")
@@ -104,8 +108,9 @@ def _optimise(spec, args: argparse.Namespace, out, quiet_summary: bool = False) 
         file=sys.stderr,
     )
     unit = objective_kind(problem.objective).unit
-    bar = tqdm(total=s.generations, initial=run.generation, unit="gen", file=sys.stderr,
-               disable=args.quiet)  # fmt: skip
+    bar = tqdm(
+        total=s.generations, initial=run.generation, unit="gen", file=sys.stderr, disable=args.quiet
+    )
 
     def on_generation(r: Run) -> None:
         # the state is saved after every generation: an interrupted run resumes from here
@@ -130,8 +135,10 @@ def _optimise(spec, args: argparse.Namespace, out, quiet_summary: bool = False) 
         _print_infeasible(out)
         print(f"wall time {run.wall_seconds:.1f} s; report written to {out}/")
         return 1
-    print(f"best feasible: {best.objective:.3f} {unit}, reachability "
-          f"{100 * best.reachability:.2f} %", file=sys.stderr)  # fmt: skip
+    print(
+        f"best feasible: {best.objective:.3f} {unit}, reachability {100 * best.reachability:.2f} %",
+        file=sys.stderr,
+    )
     for name, v in zip(problem.robot.names, best.x, strict=True):
         print(f"  {name:<6} {v:8.3f} cm", file=sys.stderr)
     _print_sizing(out)
@@ -151,16 +158,23 @@ def _optimise_front(spec, args: argparse.Namespace) -> int:
 
     names = parse_objectives(args.objectives)
     settings = Settings.for_problem(
-        spec, algorithm=args.algorithm, population=args.population,
-        generations=args.generations, seed=args.seed, mode=args.mode,
-    )  # fmt: skip
+        spec,
+        algorithm=args.algorithm,
+        population=args.population,
+        generations=args.generations,
+        seed=args.seed,
+        mode=args.mode,
+    )
     problem = spec.to_problem()
     if args.alpha is not None:
         problem = replace(problem, alpha=float(args.alpha))
     out = Path(args.out or f"runs/{problem.name}-front-s{settings.seed}")
-    print(f"front of {problem.name} over {', '.join(names)} (reachability >= {problem.alpha:g} "
-          f"%): NSGA-II, population {settings.population}, {settings.generations} "
-          f"generations, seed {settings.seed}, mode {settings.mode}", file=sys.stderr)  # fmt: skip
+    print(
+        f"front of {problem.name} over {', '.join(names)} (reachability >= {problem.alpha:g} "
+        f"%): NSGA-II, population {settings.population}, {settings.generations} "
+        f"generations, seed {settings.seed}, mode {settings.mode}",
+        file=sys.stderr,
+    )
     bar = tqdm(total=settings.generations, unit="gen", file=sys.stderr, disable=args.quiet)
 
     def on_generation(r) -> None:
@@ -169,18 +183,28 @@ def _optimise_front(spec, args: argparse.Namespace) -> int:
 
     _load_kernels(quiet=args.quiet)
     result = run_front(
-        problem, names, population=settings.population, generations=settings.generations,
-        seed=settings.seed, mode=settings.mode, workers=args.workers, on_generation=on_generation,
-    )  # fmt: skip
+        problem,
+        names,
+        population=settings.population,
+        generations=settings.generations,
+        seed=settings.seed,
+        mode=settings.mode,
+        workers=args.workers,
+        on_generation=on_generation,
+    )
     bar.close()
     d = write_front(result, out)
     units = {o["name"]: o["unit"] for o in d["objectives"]}
     print("  ".join(f"{n} ({units[n]})" for n in names), file=sys.stderr)
     for pt in d["front"]:
-        print("  ".join(f"{pt['objectives'][n]:>{len(n) + len(units[n]) + 3}.3f}" for n in names),
-              file=sys.stderr)  # fmt: skip
-    print(f"{len(d['front'])} non-dominated feasible designs; wall time "
-          f"{result.wall_seconds:.1f} s; front written to {out}/")  # fmt: skip
+        print(
+            "  ".join(f"{pt['objectives'][n]:>{len(n) + len(units[n]) + 3}.3f}" for n in names),
+            file=sys.stderr,
+        )
+    print(
+        f"{len(d['front'])} non-dominated feasible designs; wall time "
+        f"{result.wall_seconds:.1f} s; front written to {out}/"
+    )
     return 0 if d["front"] else 1
 
 
@@ -236,8 +260,10 @@ def _load_kernels(quiet: bool) -> None:
     from core.run.runner import warm_up
 
     def notice() -> None:
-        text = ("compiling the engine's kernels: the first run on this machine does it once "
-                "(about half a minute); later runs load them in a second")  # fmt: skip
+        text = (
+            "compiling the engine's kernels: the first run on this machine does it once "
+            "(about half a minute); later runs load them in a second"
+        )
         print(text, file=sys.stderr)
 
     timer = threading.Timer(COMPILE_NOTICE_S, notice)
@@ -267,9 +293,11 @@ def _print_infeasible(out) -> None:
     best = res.get("best_infeasible")
     if best is None:
         return
-    print(f"best infeasible: reachability {100 * best['reachability']:.2f} % (alpha "
-          f"{res['problem']['alpha']:g} %), {best['objective']:.3f} {res['problem']['unit']}",
-          file=sys.stderr)  # fmt: skip
+    print(
+        f"best infeasible: reachability {100 * best['reachability']:.2f} % (alpha "
+        f"{res['problem']['alpha']:g} %), {best['objective']:.3f} {res['problem']['unit']}",
+        file=sys.stderr,
+    )
     why = best.get("unreached", {})
     words = {
         "out_of_reach": "beyond the longest reach of any design",
@@ -344,17 +372,28 @@ def cmd_study(args: argparse.Namespace) -> int:
         spec = _spec(args.problem)
         # one run's settings per algorithm: validates each against the problem's objective
         runs = [
-            Settings.for_problem(spec, algorithm=a, population=args.population,
-                                 generations=args.generations, mode=args.mode)
+            Settings.for_problem(
+                spec,
+                algorithm=a,
+                population=args.population,
+                generations=args.generations,
+                mode=args.mode,
+            )
             for a in algorithms
-        ]  # fmt: skip
+        ]
         problem = spec.to_problem()
         out = Path(args.out or f"runs/study-{problem.name}")
         summary = study(
-            problem, algorithms, args.runs, out, population=runs[0].population,
-            generations=runs[0].generations, mode=args.mode, seed=args.seed,
+            problem,
+            algorithms,
+            args.runs,
+            out,
+            population=runs[0].population,
+            generations=runs[0].generations,
+            mode=args.mode,
+            seed=args.seed,
             workers=args.workers,
-        )  # fmt: skip
+        )
     except ValueError as exc:
         return _fail(str(exc))
     print((out / "study.md").read_text())
@@ -383,9 +422,11 @@ def cmd_export(args: argparse.Namespace) -> int:
     for f in files:
         lo, hi = f["bounds"]
         size = " x ".join(f"{b - a:.4g}" for a, b in zip(lo, hi, strict=True))
-        print(f"{f['path']}: {f['pose']}, tube {f['diameter']:.4g} {f['units']} across, "
-              f"centre line {f['length']:.5g} {f['units']}, box {size} {f['units']}, "
-              f"{f['bytes']} bytes")  # fmt: skip
+        print(
+            f"{f['path']}: {f['pose']}, tube {f['diameter']:.4g} {f['units']} across, "
+            f"centre line {f['length']:.5g} {f['units']}, box {size} {f['units']}, "
+            f"{f['bytes']} bytes"
+        )
     return 0
 
 
@@ -416,15 +457,17 @@ def add_run_options(o: argparse.ArgumentParser) -> None:
         "--population", type=int, help=f"designs per generation (default {DEFAULT_POPULATION})"
     )
     o.add_argument(
-        "--generations", type=int,
+        "--generations",
+        type=int,
         help=f"default: the problem's (the built-ins': 20 or 30), else {DEFAULT_GENERATIONS}",
-    )  # fmt: skip
+    )
     o.add_argument("--seed", type=int, default=0)
     o.add_argument("--mode", choices=sorted(MODES), help=f"default {DEFAULT_MODE}")
     o.add_argument(
-        "--allow-infeasible", action="store_true",
+        "--allow-infeasible",
+        action="store_true",
         help="run even when the workspace shows that no design can reach alpha",
-    )  # fmt: skip
+    )
 
 
 def add_commands(sub) -> None:
@@ -446,25 +489,28 @@ def add_commands(sub) -> None:
         "reach (e.g. total_length,reach), searched with NSGA-II",
     )
     o.add_argument(
-        "--alpha", type=float,
+        "--alpha",
+        type=float,
         help="with --objectives: the lowest reachability on the front, percent (default the "
         "problem's)",
-    )  # fmt: skip
+    )
     o.set_defaults(func=cmd_optimize)
 
     st = sub.add_parser("study", help="repeated seeded runs per algorithm, with statistics")
     st.add_argument("problem", help="built-in problem name or problem spec file (YAML/JSON)")
     st.add_argument("--runs", type=int, default=20)
     st.add_argument(
-        "--algorithms", default=",".join(STUDY_ALGORITHMS),
+        "--algorithms",
+        default=",".join(STUDY_ALGORITHMS),
         help=f"comma-separated, any of {', '.join(ALGORITHMS)} (default: the default, the "
         "paper's two and the outside peers)",
-    )  # fmt: skip
+    )
     st.add_argument("--population", type=int)
     st.add_argument("--generations", type=int)
     st.add_argument("--seed", type=int, default=0, help="seed of run 0 (run r: seed + r)")
-    st.add_argument("--mode", choices=sorted(MODES), default=DEFAULT_MODE,
-                    help=f"default {DEFAULT_MODE}")  # fmt: skip
+    st.add_argument(
+        "--mode", choices=sorted(MODES), default=DEFAULT_MODE, help=f"default {DEFAULT_MODE}"
+    )
     st.add_argument("--workers", type=int, help="parallel runs (default: one per core)")
     st.add_argument("--out", help="study folder (default runs/study-PROBLEM)")
     st.set_defaults(func=cmd_study)
@@ -473,10 +519,12 @@ def add_commands(sub) -> None:
     e.add_argument("problem", help="built-in problem name or problem spec file (YAML/JSON)")
     e.add_argument("--x", help="design lengths, comma-separated, cm (default: the problem's)")
     e.add_argument(
-        "--mode", choices=sorted(MODES), default=DEFAULT_MODE,
+        "--mode",
+        choices=sorted(MODES),
+        default=DEFAULT_MODE,
         help=f"default {DEFAULT_MODE}, as optimize reports (paper: the paper's 3,000,000 "
         "samples with IK only near alpha)",
-    )  # fmt: skip
+    )
     e.add_argument("--json", action="store_true", help="print the evaluation as JSON")
     e.add_argument("--mask", action="store_true", help="with --json: include the reached mask")
     e.set_defaults(func=cmd_evaluate)
@@ -492,12 +540,20 @@ def add_commands(sub) -> None:
         description="Write the best design of a run directory as a solid tube along its centre "
         "line, one file per pose, in the frame of the workspace's own file (the problem's "
         "placement undone: rotation, translation and scale).",
-    )  # fmt: skip
+    )
     x.add_argument("run_dir", help="a folder crdesign optimize (or fetch) wrote")
-    x.add_argument("--format", choices=FORMATS, default=DEFAULT_FORMAT,
-                   help=f"default {DEFAULT_FORMAT} (exact arcs; needs the cad extra)")  # fmt: skip
-    x.add_argument("--units", choices=list(UNITS), default=DEFAULT_UNITS,
-                   help=f"unit of the numbers written (default {DEFAULT_UNITS})")  # fmt: skip
+    x.add_argument(
+        "--format",
+        choices=FORMATS,
+        default=DEFAULT_FORMAT,
+        help=f"default {DEFAULT_FORMAT} (exact arcs; needs the cad extra)",
+    )
+    x.add_argument(
+        "--units",
+        choices=list(UNITS),
+        default=DEFAULT_UNITS,
+        help=f"unit of the numbers written (default {DEFAULT_UNITS})",
+    )
     x.add_argument(
         "--diameter", type=float, help="tube diameter, cm (default: the shortest bend radius / 5)"
     )

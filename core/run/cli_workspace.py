@@ -27,9 +27,15 @@ def _numbers(text: str | None, n: int, option: str) -> list[float] | None:
 
 
 # the placement options of `crdesign workspace`, by the placement field each sets
-OPTIONS = {"units": "--units", "scale": "--scale", "rotation": "--rotate or --rotation-matrix",
-           "translation": "--translate", "spacing": "--surface-spacing",
-           "normal": "--surface-normal", "max_angle": "--surface-max-angle"}  # fmt: skip
+OPTIONS = {
+    "units": "--units",
+    "scale": "--scale",
+    "rotation": "--rotate or --rotation-matrix",
+    "translation": "--translate",
+    "spacing": "--surface-spacing",
+    "normal": "--surface-normal",
+    "max_angle": "--surface-max-angle",
+}
 
 
 def _placement(args: argparse.Namespace):
@@ -59,15 +65,19 @@ def _surface(args: argparse.Namespace, geometry: Any, pitch: float) -> tuple[Any
 
     faces = None
     if args.surface_normal is not None or args.surface_max_angle is not None:
-        faces = {"normal": _numbers(args.surface_normal, 3, "--surface-normal"),
-                 "max_angle": args.surface_max_angle}  # fmt: skip
+        faces = {
+            "normal": _numbers(args.surface_normal, 3, "--surface-normal"),
+            "max_angle": args.surface_max_angle,
+        }
     block = SurfaceSpec.model_validate({"spacing": args.surface_spacing, "faces": faces})
     f = block.faces
     return from_surface(
-        geometry, float(block.spacing), pitch=pitch,
+        geometry,
+        float(block.spacing),
+        pitch=pitch,
         normal=None if f is None or f.normal is None else f.normal,
         max_angle=None if f is None else f.max_angle,
-    )  # fmt: skip
+    )
 
 
 def cmd_workspace(args: argparse.Namespace) -> int:
@@ -93,9 +103,21 @@ def cmd_workspace(args: argparse.Namespace) -> int:
 
     source = Path(args.file)
     is_problem = args.file in problems.NAMES or source.suffix.lower() in (".yaml", ".yml", ".json")
-    placing = [o for o in ("units", "scale", "rotate", "rotation_matrix", "translate", "pitch",
-                           "surface_spacing", "surface_normal", "surface_max_angle")
-               if getattr(args, o) is not None]  # fmt: skip
+    placing = [
+        o
+        for o in (
+            "units",
+            "scale",
+            "rotate",
+            "rotation_matrix",
+            "translate",
+            "pitch",
+            "surface_spacing",
+            "surface_normal",
+            "surface_max_angle",
+        )
+        if getattr(args, o) is not None
+    ]
     try:
         robot = (
             spec_from_arg(args.robot).to_problem(check_reach=False).robot if args.robot else None
@@ -139,8 +161,16 @@ def cmd_workspace(args: argparse.Namespace) -> int:
         return _refused(format_validation_error(exc, OPTIONS))
     except (ValueError, OSError) as exc:
         return _refused(str(exc))
-    info = summary(ws, geometry, fmt=fmt, units=units, placement=placement, robot=robot,
-                   epsilon=epsilon, alpha=alpha)  # fmt: skip
+    info = summary(
+        ws,
+        geometry,
+        fmt=fmt,
+        units=units,
+        placement=placement,
+        robot=robot,
+        epsilon=epsilon,
+        alpha=alpha,
+    )
     if is_problem and spec.workspace.surface is not None:
         info["surface_spacing"] = float(spec.workspace.surface.spacing)
     elif not is_problem and args.surface_spacing is not None:
@@ -148,15 +178,21 @@ def cmd_workspace(args: argparse.Namespace) -> int:
     out = Path(args.out or f"{source.stem}-workspace.png")
     base = info["base"]
     plot_workspace(
-        ws.points, out, kind=ws.kind,
+        ws.points,
+        out,
+        kind=ws.kind,
         title=f"{source.name}: {ws.n_targets} targets, "
-        + (f"pitch {ws.pitch:g} cm" if info.get("surface_spacing") is None
-           else f"on the surface, spacing {info['surface_spacing']:g} cm")
+        + (
+            f"pitch {ws.pitch:g} cm"
+            if info.get("surface_spacing") is None
+            else f"on the surface, spacing {info['surface_spacing']:g} cm"
+        )
         + ", robot frame",
         base=None if base is None else np.array(base["position"]),
         tangent=np.array([0.0, 0.0, 1.0] if base is None else base["tangent"]),
-        arrows=arrows, arrows_label=arrows_label,
-    )  # fmt: skip
+        arrows=arrows,
+        arrows_label=arrows_label,
+    )
     info["png"] = str(out)
     if args.json:
         print(json.dumps(info))
@@ -179,11 +215,15 @@ def _print_summary(info: dict[str, Any]) -> None:
     if p is not None:
         rows = ", ".join("[" + ", ".join(f"{v:.6g}" for v in row) + "]" for row in p["rotation"])
         rot = "none" if p["rotation"] == [[1, 0, 0], [0, 1, 0], [0, 0, 1]] else f"[{rows}]"
-        print(f"placement  scale {p['scale']:g}, rotation {rot}, translation "
-              f"{vec(p['translation'])} cm")  # fmt: skip
+        print(
+            f"placement  scale {p['scale']:g}, rotation {rot}, translation "
+            f"{vec(p['translation'])} cm"
+        )
     if info.get("surface_spacing") is not None:
-        print(f"targets    {info['n_targets']} on the surface, spacing "
-              f"{info['surface_spacing']:g} cm, each with its outward normal")  # fmt: skip
+        print(
+            f"targets    {info['n_targets']} on the surface, spacing "
+            f"{info['surface_spacing']:g} cm, each with its outward normal"
+        )
     else:
         print(f"targets    {info['n_targets']} at pitch {info['pitch']:g} cm")
     extent = " x ".join(f"{e:.4g}" for e in info["extent"])
@@ -193,12 +233,16 @@ def _print_summary(info: dict[str, Any]) -> None:
         print(f"volume     {info['volume']:.6g} cm^3")
     base = info["base"]
     if base is None:
-        print("base       (0, 0, 0), tangent (0, 0, 1): the default pose (--robot PROBLEM "
-              "gives a robot's)")  # fmt: skip
+        print(
+            "base       (0, 0, 0), tangent (0, 0, 1): the default pose (--robot PROBLEM "
+            "gives a robot's)"
+        )
     else:
-        print(f"base       {vec(base['position'])}, tangent {vec(base['tangent'])}; longest "
-              f"reach {base['longest_reach']:.4g} cm, nearest target "
-              f"{base['nearest_target']:.4g} cm")  # fmt: skip
+        print(
+            f"base       {vec(base['position'])}, tangent {vec(base['tangent'])}; longest "
+            f"reach {base['longest_reach']:.4g} cm, nearest target "
+            f"{base['nearest_target']:.4g} cm"
+        )
     for w in info["warnings"]:
         print(f"warning: {w}")
     print(f"preview written to {info['png']}")
@@ -224,15 +268,19 @@ def add_workspace_command(sub) -> None:
     w.add_argument("--translate", help="translation after the rotation, cm, e.g. 40,0,10")
     w.add_argument("--pitch", type=float, help="voxel edge, cm (default 3)")
     w.add_argument(
-        "--surface-spacing", type=float,
+        "--surface-spacing",
+        type=float,
         help="targets on the mesh's surface about this far apart, cm (each with its face's "
         "outward normal), instead of voxel centres inside it",
-    )  # fmt: skip
-    w.add_argument("--surface-normal",
-                   help="with --surface-spacing: only faces whose outward normal lies within "
-                   "--surface-max-angle of this direction, e.g. 0,0,1")  # fmt: skip
-    w.add_argument("--surface-max-angle", type=float,
-                   help="half-angle of that cone of normals, degrees")  # fmt: skip
+    )
+    w.add_argument(
+        "--surface-normal",
+        help="with --surface-spacing: only faces whose outward normal lies within "
+        "--surface-max-angle of this direction, e.g. 0,0,1",
+    )
+    w.add_argument(
+        "--surface-max-angle", type=float, help="half-angle of that cone of normals, degrees"
+    )
     w.add_argument(
         "--robot",
         help="a built-in problem or problem file whose robot's base "

@@ -34,21 +34,25 @@ def summary(name: str, results: dict[int, dict[str, Any]]) -> dict[str, Any]:
     for count in sorted(results):
         res = results[count]
         best = res["best"]
-        rows.append({
-            "joints": count,
-            "best": None if best is None else {
-                k: best[k] for k in ("objective", "reachability", "lengths", "x")
-            },
-            "result": f"{count_folder(Path('.'), count).as_posix()}/result.json",
-            "evaluations": res["evaluations_done"],
-            "wall_seconds": res["wall_seconds"],
-        })  # fmt: skip
+        rows.append(
+            {
+                "joints": count,
+                "best": None
+                if best is None
+                else {k: best[k] for k in ("objective", "reachability", "lengths", "x")},
+                "result": f"{count_folder(Path('.'), count).as_posix()}/result.json",
+                "evaluations": res["evaluations_done"],
+                "wall_seconds": res["wall_seconds"],
+            }
+        )
     feasible = [r for r in rows if r["best"] is not None]
     key = lambda r: (r["best"]["objective"], r["joints"])  # noqa: E731
     overall = min(feasible, key=key) if feasible else None
-    best = None if overall is None else {
-        "joints": overall["joints"], **overall["best"], "result": overall["result"]
-    }  # fmt: skip
+    best = (
+        None
+        if overall is None
+        else {"joints": overall["joints"], **overall["best"], "result": overall["result"]}
+    )
     return {
         "problem": {"name": name, **{k: problem[k] for k in ("objective", "unit", "alpha")}},
         "joint_counts": [r["joints"] for r in rows],
@@ -81,11 +85,23 @@ def plot_counts(s: dict[str, Any], path: Path) -> None:
     ax.plot(counts, values, marker="o", color="tab:blue", label="best feasible design")
     for c, v in zip(counts, values, strict=True):
         if np.isnan(v):
-            ax.annotate("none feasible", (c, np.nanmin(values) if np.isfinite(values).any() else 0),
-                        ha="center", color="tab:red", fontsize=8)  # fmt: skip
+            ax.annotate(
+                "none feasible",
+                (c, np.nanmin(values) if np.isfinite(values).any() else 0),
+                ha="center",
+                color="tab:red",
+                fontsize=8,
+            )
     if s["best"] is not None:
-        ax.plot([s["best"]["joints"]], [s["best"]["objective"]], marker="*", ms=16,
-                color="tab:orange", ls="none", label="overall best")  # fmt: skip
+        ax.plot(
+            [s["best"]["joints"]],
+            [s["best"]["objective"]],
+            marker="*",
+            ms=16,
+            color="tab:orange",
+            ls="none",
+            label="overall best",
+        )
     p = s["problem"]
     ax.set_xlabel("joints")
     ax.set_ylabel(f"{p['objective']} ({p['unit']})")

@@ -222,8 +222,7 @@ def write_front_csv(d: dict[str, Any], path: Path) -> None:
         w = csv.writer(fh)
         w.writerow([*objectives, "reachability", *d["problem"]["design_variables"]])
         for pt in d["front"]:
-            w.writerow([*(pt["objectives"][n] for n in objectives),
-                        pt["reachability"], *pt["x"]])  # fmt: skip
+            w.writerow([*(pt["objectives"][n] for n in objectives), pt["reachability"], *pt["x"]])
 
 
 def write_front_files(d: dict[str, Any], out: Path) -> None:

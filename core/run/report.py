@@ -132,9 +132,11 @@ def plot_convergence(
     for label, runs in histories.items():
         gens = np.arange(len(runs[0]))
         best = np.array(
-            [[np.nan if h["best_objective"] is None else h["best_objective"] for h in r]
-             for r in runs]
-        )  # fmt: skip
+            [
+                [np.nan if h["best_objective"] is None else h["best_objective"] for h in r]
+                for r in runs
+            ]
+        )
         # mean over the runs that have a feasible design by that generation
         counts = np.isfinite(best).sum(axis=0)
         mean = np.where(counts > 0, np.nansum(best, axis=0) / np.maximum(counts, 1), np.nan)
@@ -215,11 +217,13 @@ def _obstacle_views(problem: Problem) -> list[dict[str, Any]]:
         mesh = o.mesh
         if len(mesh.faces) > MAX_VIEW_FACES:
             mesh = trimesh.creation.box(bounds=mesh.bounds)
-        views.append({
-            "label": o.label,
-            "vertices": np.round(np.asarray(mesh.vertices, dtype=float), 4).tolist(),
-            "faces": np.asarray(mesh.faces, dtype=int).tolist(),
-        })  # fmt: skip
+        views.append(
+            {
+                "label": o.label,
+                "vertices": np.round(np.asarray(mesh.vertices, dtype=float), 4).tolist(),
+                "faces": np.asarray(mesh.faces, dtype=int).tolist(),
+            }
+        )
     return views
 
 
@@ -240,16 +244,22 @@ def design_view(problem: Problem, ev: Evaluation, n_poses: int = 4) -> dict[str,
         if not np.all(np.isfinite(kap[i])):
             continue
         cl = centerline(
-            lengths=lengths, kappa=kap[i], theta=th[i], base_position=rb.base_position,
-            base_tangent=rb.base_tangent, base_normal=rb.base_normal,
-        )  # fmt: skip
-        poses.append({
-            "target": int(i),
-            "points": np.round(cl.points, 4).tolist(),
-            "joints": np.round(cl.points[cl.joint_start[:-1]], 4).tolist(),
-            "kappa": kap[i].tolist(),
-            "theta": th[i].tolist(),
-        })  # fmt: skip
+            lengths=lengths,
+            kappa=kap[i],
+            theta=th[i],
+            base_position=rb.base_position,
+            base_tangent=rb.base_tangent,
+            base_normal=rb.base_normal,
+        )
+        poses.append(
+            {
+                "target": int(i),
+                "points": np.round(cl.points, 4).tolist(),
+                "joints": np.round(cl.points[cl.joint_start[:-1]], 4).tolist(),
+                "kappa": kap[i].tolist(),
+                "theta": th[i].tolist(),
+            }
+        )
     return {
         "name": problem.name,
         "kind": ws.kind,
@@ -280,8 +290,13 @@ def plot_design(view: dict[str, Any], path: Path) -> None:
     ax.scatter(*pts[~r].T, s=size * 1.5, c="tab:red", alpha=0.9, label=f"missed ({(~r).sum()})")
     for j, pose in enumerate(view["poses"]):
         line = np.asarray(pose["points"])
-        ax.plot(*line.T, color="tab:blue", lw=2.5, alpha=0.85,
-                label="robot centre line" if j == 0 else None)  # fmt: skip
+        ax.plot(
+            *line.T,
+            color="tab:blue",
+            lw=2.5,
+            alpha=0.85,
+            label="robot centre line" if j == 0 else None,
+        )
         ax.scatter(*np.asarray(pose["joints"]).T, c="k", s=12)
     _draw_constraints(ax, view, pts)
     _base_and_frame(ax, pts, base, view.get("base_tangent"))
@@ -302,16 +317,28 @@ def _draw_constraints(ax, view: dict[str, Any], pts: np.ndarray) -> None:
     for j, o in enumerate(view.get("obstacles") or []):
         tri = np.asarray(o["vertices"], dtype=float)[np.asarray(o["faces"], dtype=int)]
         ax.add_collection3d(
-            Poly3DCollection(tri, facecolor="0.55", edgecolor="0.35", linewidths=0.2, alpha=0.25,
-                             label="obstacle" if j == 0 else None)
-        )  # fmt: skip
+            Poly3DCollection(
+                tri,
+                facecolor="0.55",
+                edgecolor="0.35",
+                linewidths=0.2,
+                alpha=0.25,
+                label="obstacle" if j == 0 else None,
+            )
+        )
     dirs = view.get("directions")
     if dirs:
         d = np.asarray(dirs, dtype=float)
         step = max(1, len(d) // 400)
         size = 0.06 * float(np.max(np.ptp(pts, axis=0)) or 1.0)
-        ax.quiver(*pts[::step].T, *d[::step].T, length=size, color="tab:purple", lw=0.8,
-                  label="approach direction")  # fmt: skip
+        ax.quiver(
+            *pts[::step].T,
+            *d[::step].T,
+            length=size,
+            color="tab:purple",
+            lw=0.8,
+            label="approach direction",
+        )
 
 
 def plot_workspace(
@@ -333,16 +360,27 @@ def plot_workspace(
     pts = np.asarray(points, dtype=float).reshape(-1, 3)
     fig = plt.figure(figsize=(7, 6), dpi=120)
     ax = fig.add_subplot(projection="3d")
-    ax.scatter(*pts.T, s=30 if kind == "points" else 6, c="tab:purple", alpha=0.45,
-               label=f"targets ({len(pts)})")  # fmt: skip
+    ax.scatter(
+        *pts.T,
+        s=30 if kind == "points" else 6,
+        c="tab:purple",
+        alpha=0.45,
+        label=f"targets ({len(pts)})",
+    )
     if arrows is not None and len(pts):
         d = np.asarray(arrows, dtype=float).reshape(-1, 3)
         pick = np.unique(np.linspace(0, len(pts) - 1, min(len(pts), 400)).round().astype(int))
         size = 0.08 * max(float(np.ptp(pts, axis=0).max()), 1.0)
         # an approach direction arrives at its target; a normal leaves it
         start = pts[pick] - size * d[pick] if arrows_label.startswith("approach") else pts[pick]
-        ax.quiver(*start.T, *(size * d[pick]).T, color="tab:orange", linewidth=0.8,
-                  arrow_length_ratio=0.3, label=arrows_label)  # fmt: skip
+        ax.quiver(
+            *start.T,
+            *(size * d[pick]).T,
+            color="tab:orange",
+            linewidth=0.8,
+            arrow_length_ratio=0.3,
+            label=arrows_label,
+        )
     origin = np.zeros(3) if base is None else np.asarray(base, dtype=float)
     _base_and_frame(ax, pts, origin, tangent)
     ax.set_title(title, fontsize=10)
@@ -362,8 +400,9 @@ def _base_and_frame(ax: Any, pts: np.ndarray, base: np.ndarray, tangent: Any) ->
     if tangent is not None:
         t = np.asarray(tangent, dtype=float)
         t = t / np.linalg.norm(t)
-        ax.quiver(*base, *(0.4 * half * t), color="k", lw=2, arrow_length_ratio=0.25,
-                  label="base tangent")  # fmt: skip
+        ax.quiver(
+            *base, *(0.4 * half * t), color="k", lw=2, arrow_length_ratio=0.25, label="base tangent"
+        )
     ax.set_xlim(mid[0] - half, mid[0] + half)
     ax.set_ylim(mid[1] - half, mid[1] + half)
     ax.set_zlim(mid[2] - half, mid[2] + half)
@@ -377,17 +416,37 @@ def write_history_csv_rows(history: list[dict[str, Any]], names: list[str], path
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(
-            ["generation", "best_objective", "best_reachability", "fitness_min", "fitness_q25",
-             "fitness_median", "fitness_q75", "fitness_max", "n_feasible", "eval_seconds",
-             *[f"best_{n}" for n in names]]
-        )  # fmt: skip
+            [
+                "generation",
+                "best_objective",
+                "best_reachability",
+                "fitness_min",
+                "fitness_q25",
+                "fitness_median",
+                "fitness_q75",
+                "fitness_max",
+                "n_feasible",
+                "eval_seconds",
+                *[f"best_{n}" for n in names],
+            ]
+        )
         for h in history:
             best: list[float | None] = list(h["best_x"]) if h["best_x"] else [None] * len(names)
             w.writerow(
-                [h["generation"], h["best_objective"], h["best_reachability"], h["fitness_min"],
-                 h["fitness_q25"], h["fitness_median"], h["fitness_q75"], h["fitness_max"],
-                 h["n_feasible"], round(h["eval_seconds"], 4), *best]
-            )  # fmt: skip
+                [
+                    h["generation"],
+                    h["best_objective"],
+                    h["best_reachability"],
+                    h["fitness_min"],
+                    h["fitness_q25"],
+                    h["fitness_median"],
+                    h["fitness_q75"],
+                    h["fitness_max"],
+                    h["n_feasible"],
+                    round(h["eval_seconds"], 4),
+                    *best,
+                ]
+            )
 
 
 def write_report_files(result: dict[str, Any], out: str | os.PathLike[str]) -> Path:
@@ -399,9 +458,11 @@ def write_report_files(result: dict[str, Any], out: str | os.PathLike[str]) -> P
     write_history_csv_rows(result["history"], names, out_dir / "history.csv")
     p = result["problem"]
     plot_convergence(
-        {"": [result["history"]]}, p["unit"], out_dir / "convergence.png",
+        {"": [result["history"]]},
+        p["unit"],
+        out_dir / "convergence.png",
         f"{p['name']}: {result['settings']['algorithm']}",
-    )  # fmt: skip
+    )
     if result.get("view"):
         plot_design(result["view"], out_dir / "design.png")
     best = result.get("best") or result.get("best_infeasible") or {}

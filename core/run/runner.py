@@ -298,8 +298,9 @@ class Run:
 
     def best_so_far(self) -> EvalRecord | None:
         """Lowest-objective feasible evaluation so far (ties: the earliest)."""
-        i = best_feasible_index([r.objective for r in self.evaluations],
-                                [r.feasible for r in self.evaluations])  # fmt: skip
+        i = best_feasible_index(
+            [r.objective for r in self.evaluations], [r.feasible for r in self.evaluations]
+        )
         return None if i is None else self.evaluations[i]
 
     def best_infeasible(self) -> EvalRecord | None:
@@ -360,9 +361,14 @@ def warm_up() -> float:
 
     t0 = time.perf_counter()
     robot = Robot(
-        lengths=((5.0, 10.0, 0.0),) * 3, free=((0, 0),), lower=(1.0,), upper=(10.0,),
-        r_min=(10.0, 8.0, 8.0), base_tangent=(0.0, 1.0, 0.0), base_normal=(0.0, 0.0, 1.0),
-    )  # fmt: skip
+        lengths=((5.0, 10.0, 0.0),) * 3,
+        free=((0, 0),),
+        lower=(1.0,),
+        upper=(10.0,),
+        r_min=(10.0, 8.0, 8.0),
+        base_tangent=(0.0, 1.0, 0.0),
+        base_normal=(0.0, 0.0, 1.0),
+    )
     ws = Workspace.from_points([[0.0, 40.0, 5.0], [0.0, 30.0, 20.0]])
     for objective in OBJECTIVES:
         Problem("warm-up", robot, ws, objective, alpha=50.0).evaluate([5.0], mode="fast")

@@ -63,10 +63,16 @@ def fingerprint(problem: Problem, mode: str) -> str:
         e = problem.evaluate(np.asarray(x, dtype=float), mode=mode)
         results.append([repr(float(e.objective)), repr(float(e.reachability)), bool(e.feasible)])
     data = {
-        "problem": problem.name, "objective": problem.objective, "alpha": problem.alpha,
-        "sigma": problem.sigma, "lower": [float(v) for v in lo], "upper": [float(v) for v in hi],
-        "targets": int(problem.workspace.n_targets), "mode": mode, "probes": results,
-    }  # fmt: skip
+        "problem": problem.name,
+        "objective": problem.objective,
+        "alpha": problem.alpha,
+        "sigma": problem.sigma,
+        "lower": [float(v) for v in lo],
+        "upper": [float(v) for v in hi],
+        "targets": int(problem.workspace.n_targets),
+        "mode": mode,
+        "probes": results,
+    }
     return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -118,8 +124,13 @@ def summarise(problem: Problem, runs: dict[str, list[dict[str, Any]]]) -> dict[s
                 stats.mannwhitneyu(fa, fb, alternative="two-sided").pvalue
             )
         pairs.append(row)
-    return {"problem": problem.name, "unit": objective_kind(problem.objective).unit, "table": table,
-            "reference": ref, "pairs": pairs}  # fmt: skip
+    return {
+        "problem": problem.name,
+        "unit": objective_kind(problem.objective).unit,
+        "table": table,
+        "reference": ref,
+        "pairs": pairs,
+    }
 
 
 def _fmt(v: float | None, digits: int = 2) -> str:
@@ -155,8 +166,11 @@ def markdown(summary: dict[str, Any], settings: dict[str, Any]) -> str:
             f"{_fmt(t['sd'])} | {_fmt(t['min'])} | {welch} | {mw} | "
             f"{_fmt(t['wall_seconds_per_run'], 1)} |"
         )
-    lines += ["", "p-values: two-sided, over the runs with a feasible design; (peer): an "
-              "outside library's algorithm with its defaults."]  # fmt: skip
+    lines += [
+        "",
+        "p-values: two-sided, over the runs with a feasible design; (peer): an "
+        "outside library's algorithm with its defaults.",
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -178,11 +192,12 @@ def study(
     (out / "runs").mkdir(exist_ok=True)
     pop, gens = population, generations
     jobs = {
-        (alg, r): Settings(algorithm=alg, population=pop, generations=gens, seed=seed + r,
-                           mode=mode)
+        (alg, r): Settings(
+            algorithm=alg, population=pop, generations=gens, seed=seed + r, mode=mode
+        )
         for alg in algorithms
         for r in range(runs)
-    }  # fmt: skip
+    }
     fp = fingerprint(problem, mode)
     states: dict[tuple[str, int], dict[str, Any]] = {}
     for key in jobs:
@@ -198,21 +213,32 @@ def study(
     n_workers = max(1, min(workers or mp.cpu_count(), len(todo) or 1))
     if todo:
         with ProcessPoolExecutor(
-            n_workers, mp_context=mp.get_context("fork"), initializer=_init,
+            n_workers,
+            mp_context=mp.get_context("fork"),
+            initializer=_init,
             initargs=(problem,),
-        ) as pool:  # fmt: skip
+        ) as pool:
             futs = {pool.submit(_one_run, jobs[k]): k for k in todo}
             for i, fut in enumerate(as_completed(futs), 1):
                 k = futs[fut]
                 st = fut.result() | {"fingerprint": fp}
                 (out / "runs" / f"{k[0]}-{k[1]:02d}.json").write_text(json.dumps(st))
                 states[k] = st
-                say(f"  [{i}/{len(todo)}] {k[0]} run {k[1]}: final {_fmt(final_objective(st))}"
-                    f" in {st['wall_seconds']:.1f} s")  # fmt: skip
+                say(
+                    f"  [{i}/{len(todo)}] {k[0]} run {k[1]}: final {_fmt(final_objective(st))}"
+                    f" in {st['wall_seconds']:.1f} s"
+                )
     by_alg = {alg: [states[(alg, r)] for r in range(runs)] for alg in algorithms}
     summary = summarise(problem, by_alg)
-    settings = {"population": pop, "generations": gens, "mode": mode, "seed": seed,
-                "runs": runs, "workers": n_workers, "fingerprint": fp}  # fmt: skip
+    settings = {
+        "population": pop,
+        "generations": gens,
+        "mode": mode,
+        "seed": seed,
+        "runs": runs,
+        "workers": n_workers,
+        "fingerprint": fp,
+    }
     summary["settings"] = settings
     (out / "study.json").write_text(json.dumps(summary, indent=1))
     (out / "study.md").write_text(markdown(summary, settings))

@@ -131,10 +131,11 @@ def _did_you_mean(loc: tuple[Any, ...]) -> str:
             return ""
         # the model inside Optional[...], list[...] or a union with plain values
         found = [
-            t for t in (field.annotation, *typing.get_args(field.annotation))
+            t
+            for t in (field.annotation, *typing.get_args(field.annotation))
             for t in (t, *typing.get_args(t))
             if isinstance(t, type) and issubclass(t, pydantic.BaseModel)
-        ]  # fmt: skip
+        ]
         if not found:
             return ""
         model = found[0]

@@ -297,8 +297,9 @@ class ProblemSpec(SpecModel):
             if self.clearance is not None:
                 raise ValueError("clearance: it needs obstacles (give obstacles)")
             return None
-        clearance = float(_pick(self.clearance, held.clearance if held else None,
-                                DEFAULT_CLEARANCE))  # fmt: skip
+        clearance = float(
+            _pick(self.clearance, held.clearance if held else None, DEFAULT_CLEARANCE)
+        )
         if self.obstacles is None:
             assert held is not None
             return held if clearance == held.clearance else Obstacles.build(held.items, clearance)

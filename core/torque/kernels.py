@@ -80,9 +80,26 @@ def _free_indices(fixed, free):  # pragma: no cover - numba
 
 @njit(cache=True)
 def _line_search(
-    lengths, kmax, frame0, masses, payload, gravity, target, q, fixed, dq, d2, h, slope, dscale,
-    tol, ws, qt, fixed_t, sc,
-):  # fmt: skip  # pragma: no cover - numba
+    lengths,
+    kmax,
+    frame0,
+    masses,
+    payload,
+    gravity,
+    target,
+    q,
+    fixed,
+    dq,
+    d2,
+    h,
+    slope,
+    dscale,
+    tol,
+    ws,
+    qt,
+    fixed_t,
+    sc,
+):  # pragma: no cover - numba
     """Backtracking along the arc q + alpha dq + alpha^2 d2, each trial projected back onto
     the manifold: the first with an Armijo decrease of h goes into (qt, fixed_t), its tip,
     tip Jacobian and gradient of h into sc's (tip_t, jac_t, grad_t), so the descent need not
@@ -99,9 +116,26 @@ def _line_search(
             fixed_t[j] = fixed[j]
         clip_bounds(qt, kmax, fixed_t, True)
         res, _ = reach_target(
-            lengths, kmax, frame0, target, qt, fixed_t, True, dscale, PROJECT_ITER, loose,
-            PROJECT_LAMBDA0, DESCENT_MAX_STEP, ksc, tip_t, jac_t, qs, tips, jacs, dxs,
-        )  # fmt: skip
+            lengths,
+            kmax,
+            frame0,
+            target,
+            qt,
+            fixed_t,
+            True,
+            dscale,
+            PROJECT_ITER,
+            loose,
+            PROJECT_LAMBDA0,
+            DESCENT_MAX_STEP,
+            ksc,
+            tip_t,
+            jac_t,
+            qs,
+            tips,
+            jacs,
+            dxs,
+        )
         if tol < res <= loose:
             # the last Gauss-Newton step, checked by the evaluation at its end
             c0, c1, c2 = tip_t[0] - target[0], tip_t[1] - target[1], tip_t[2] - target[2]
@@ -112,25 +146,75 @@ def _line_search(
                     qt[j] += dscale[j] * dxs[j]
                 clip_bounds(qt, kmax, fixed_t, True)
             ht = _lagr_grad(
-                lengths, frame0, masses, payload, gravity, qt, zero3, ws, tip_t, jac_t, tau,
-                jtau, grad_t,
-            )  # fmt: skip
+                lengths,
+                frame0,
+                masses,
+                payload,
+                gravity,
+                qt,
+                zero3,
+                ws,
+                tip_t,
+                jac_t,
+                tau,
+                jtau,
+                grad_t,
+            )
             res = norm3(tip_t[0] - target[0], tip_t[1] - target[1], tip_t[2] - target[2])
             if res > tol:  # it fell short: project as usual from there
                 res, _ = reach_target(
-                    lengths, kmax, frame0, target, qt, fixed_t, True, dscale, PROJECT_ITER, tol,
-                    PROJECT_LAMBDA0, DESCENT_MAX_STEP, ksc, tip_t, jac_t, qs, tips, jacs, dxs,
-                )  # fmt: skip
+                    lengths,
+                    kmax,
+                    frame0,
+                    target,
+                    qt,
+                    fixed_t,
+                    True,
+                    dscale,
+                    PROJECT_ITER,
+                    tol,
+                    PROJECT_LAMBDA0,
+                    DESCENT_MAX_STEP,
+                    ksc,
+                    tip_t,
+                    jac_t,
+                    qs,
+                    tips,
+                    jacs,
+                    dxs,
+                )
                 if res <= tol:
                     ht = _lagr_grad(
-                        lengths, frame0, masses, payload, gravity, qt, zero3, ws, tip_t, jac_t,
-                        tau, jtau, grad_t,
-                    )  # fmt: skip
+                        lengths,
+                        frame0,
+                        masses,
+                        payload,
+                        gravity,
+                        qt,
+                        zero3,
+                        ws,
+                        tip_t,
+                        jac_t,
+                        tau,
+                        jtau,
+                        grad_t,
+                    )
         elif res <= tol:
             ht = _lagr_grad(
-                lengths, frame0, masses, payload, gravity, qt, zero3, ws, tip_t, jac_t, tau,
-                jtau, grad_t,
-            )  # fmt: skip
+                lengths,
+                frame0,
+                masses,
+                payload,
+                gravity,
+                qt,
+                zero3,
+                ws,
+                tip_t,
+                jac_t,
+                tau,
+                jtau,
+                grad_t,
+            )
         if res <= tol and ht <= h + ARMIJO * alpha * slope:
             return alpha, ht
         alpha *= 0.5
@@ -162,9 +246,17 @@ def _descend(
     dq = np.empty(n)
     free = np.empty(n, dtype=np.int64)
     hess_sc = (
-        np.empty(n), np.empty(n), np.empty(n), np.empty(3), np.empty((3, n)), np.empty((m, 3)),
-        np.empty((3 * m, n)), np.empty((n, n)), np.empty((n, 3, n)), np.empty((n, n)),
-    )  # fmt: skip
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty(3),
+        np.empty((3, n)),
+        np.empty((m, 3)),
+        np.empty((3 * m, n)),
+        np.empty((n, n)),
+        np.empty((n, 3, n)),
+        np.empty((n, n)),
+    )
     hr = hess_sc[9]
     lin = _linear_scratch(n)
     u, pinv, gs = lin[2], lin[4], lin[1]
@@ -172,10 +264,22 @@ def _descend(
     jz = hess_sc[8]
     d2 = np.empty(n)
     search_sc = (
-        np.empty(3), np.empty((3, n)), np.empty(n), np.empty(n), np.empty(3), np.empty((3, n)),
-        np.empty(n), tau, jtau, zero3, np.empty((3, 3)), np.empty(3), np.empty(3),
-        np.empty(n, dtype=np.bool_), np.empty((m, 15)),
-    )  # fmt: skip
+        np.empty(3),
+        np.empty((3, n)),
+        np.empty(n),
+        np.empty(n),
+        np.empty(3),
+        np.empty((3, n)),
+        np.empty(n),
+        tau,
+        jtau,
+        zero3,
+        np.empty((3, 3)),
+        np.empty(3),
+        np.empty(3),
+        np.empty(n, dtype=np.bool_),
+        np.empty((m, 15)),
+    )
     tip_t, jac_t, grad_t = search_sc[0], search_sc[1], search_sc[2]
 
     mark_bounds(q, kmax, fixed)
@@ -202,18 +306,49 @@ def _descend(
             break
         _reduced_gradient(u, gs, rank, nf, nz, gr)
         _reduced_hessian(
-            lengths, frame0, masses, payload, gravity, q, grad, jac, lam, u, rank, free, nf,
-            dscale, ws, hess_sc,
-        )  # fmt: skip
+            lengths,
+            frame0,
+            masses,
+            payload,
+            gravity,
+            q,
+            grad,
+            jac,
+            lam,
+            u,
+            rank,
+            free,
+            nf,
+            dscale,
+            ws,
+            hess_sc,
+        )
         dec, convex = _newton_direction(hr, gr, nz, dz, ev, evec)
         if dec <= DECREMENT_REL * (1.0 + h):
             break
         scale = _tangent_step(u, rank, pinv, nf, dz, nz, tip, target, free, dscale, dxf, dq)
         _curvature_correction(jz, dz, nz, scale, dq, u, rank, pinv, free, nf, dscale, d2)
         alpha, h_t = _line_search(
-            lengths, kmax, frame0, masses, payload, gravity, target, q, fixed, dq, d2, h,
-            -scale * dec, dscale, tol, ws, qt, fixed_t, search_sc,
-        )  # fmt: skip
+            lengths,
+            kmax,
+            frame0,
+            masses,
+            payload,
+            gravity,
+            target,
+            q,
+            fixed,
+            dq,
+            d2,
+            h,
+            -scale * dec,
+            dscale,
+            tol,
+            ws,
+            qt,
+            fixed_t,
+            search_sc,
+        )
         if alpha == 0.0:
             break
         # a whole Newton step from a small decrement on a convex patch lands within about
@@ -293,15 +428,42 @@ def solve_batch_kernel(
             fixed[:] = False
             clip_bounds(q, kmax, fixed, False)
             res, it1 = reach_target(
-                lengths, kmax, frame0, target, q, fixed, False, dscale, REACH_ITER, tol,
-                REACH_LAMBDA0, REACH_MAX_STEP, ksc, tip, jac, qt, tipt, jact, dx,
-            )  # fmt: skip
+                lengths,
+                kmax,
+                frame0,
+                target,
+                q,
+                fixed,
+                False,
+                dscale,
+                REACH_ITER,
+                tol,
+                REACH_LAMBDA0,
+                REACH_MAX_STEP,
+                ksc,
+                tip,
+                jac,
+                qt,
+                tipt,
+                jact,
+                dx,
+            )
             iters += it1
             if res <= tol:
                 h, res, it2 = _descend(
-                    lengths, kmax, frame0, masses, payload, gravity, target, q, dscale,
-                    max_iter, tol, ws,
-                )  # fmt: skip
+                    lengths,
+                    kmax,
+                    frame0,
+                    masses,
+                    payload,
+                    gravity,
+                    target,
+                    q,
+                    dscale,
+                    max_iter,
+                    tol,
+                    ws,
+                )
                 iters += it2
             else:
                 h = tip_torques_kernel(

@@ -50,9 +50,14 @@ def _linear_scratch(n):  # pragma: no cover - numba
     """Scratch of :func:`_split_range_null` for n variables, allocated once per descent:
     (jt (n, 3), gs (n,), u (n, n), tri (3, 3), pinv (3, 3), w (n, 3), v (n,))."""
     return (
-        np.empty((n, 3)), np.empty(n), np.empty((n, n)), np.empty((3, 3)), np.empty((3, 3)),
-        np.empty((n, 3)), np.empty(n),
-    )  # fmt: skip
+        np.empty((n, 3)),
+        np.empty(n),
+        np.empty((n, n)),
+        np.empty((3, 3)),
+        np.empty((3, 3)),
+        np.empty((n, 3)),
+        np.empty(n),
+    )
 
 
 @njit(cache=True)

@@ -63,9 +63,15 @@ class TorqueIKResult(IKSolution):
 
 
 def prepare(
-    lengths, r_min, frame0, targets, seeds=None, payload=1.0, joint_masses=1.0,
+    lengths,
+    r_min,
+    frame0,
+    targets,
+    seeds=None,
+    payload=1.0,
+    joint_masses=1.0,
     gravity=DEFAULT_GRAVITY,
-):  # fmt: skip
+):
     """Validated solver inputs, as :func:`min_torque_ik` takes them: (lengths, kmax = 1 / r_min,
     frame0, targets (P, 3), seeds (P, S, 2m) (see :func:`check_seeds`), payload, masses (m,),
     gravity (3,)), contiguous float arrays."""
@@ -198,8 +204,20 @@ def min_torque_ik(
     res = np.empty(p)
     its = np.zeros(p, dtype=np.int64)
     solve_batch_kernel(
-        lengths, kmax, frame0, masses, payload, g, tg, sd,
-        int(max_iter), float(tol), q, h, res, its,
-    )  # fmt: skip
+        lengths,
+        kmax,
+        frame0,
+        masses,
+        payload,
+        g,
+        tg,
+        sd,
+        int(max_iter),
+        float(tol),
+        q,
+        h,
+        res,
+        its,
+    )
     seconds = time.perf_counter() - t0
     return result_from_q(lengths, frame0, tg, q, payload, masses, g, eps, its, seconds)

@@ -179,9 +179,16 @@ def from_geometry(
     if geometry.faces is None:
         return from_points(geometry.vertices, pitch, max_points, max_cells, label=label)
     return _voxelised(
-        geometry.vertices, geometry.faces, geometry.mesh, pitch, max_voxels, max_cells,
-        label=label, fmt=geometry.format, units=geometry.units,
-    )  # fmt: skip
+        geometry.vertices,
+        geometry.faces,
+        geometry.mesh,
+        pitch,
+        max_voxels,
+        max_cells,
+        label=label,
+        fmt=geometry.format,
+        units=geometry.units,
+    )
 
 
 def from_stl(
@@ -225,8 +232,7 @@ def from_mesh(
             raise ValueError("mesh has non-finite vertex coordinates (NaN or inf)")
         vertices = placement.apply(vertices)
         units = placement.units or DEFAULT_UNITS
-    return _voxelised(vertices, faces, mesh, pitch, max_voxels, max_cells, label=label,
-                      units=units)  # fmt: skip
+    return _voxelised(vertices, faces, mesh, pitch, max_voxels, max_cells, label=label, units=units)
 
 
 # a part over a metre across that overflows the voxel count may be read in the wrong units
@@ -279,9 +285,10 @@ def _voxelised(
             # a part of a likely size read in too large a unit (mm read as cm) also overflows:
             # name the readings that would fit, before the pitch
             fixes = unit_readings(
-                extent, units or DEFAULT_UNITS,
+                extent,
+                units or DEFAULT_UNITS,
                 lambda s: s >= MIN_EXTENT and len(index) * (s / size) ** 3 <= max_voxels,
-            )  # fmt: skip
+            )
             if fixes:
                 raise ValueError(
                     f"too many voxels: {len(index)} targets at pitch {pitch:g} cm exceed the "

@@ -94,26 +94,41 @@ def obstacle_mesh(name: str) -> trimesh.Trimesh:
 # the generations are the paper's run length for the problem (a run setting, not the problem's)
 _SETTINGS = {
     "mobile_platform": (
-        ((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)), "total_length", 95.0, 20,
+        ((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
+        "total_length",
+        95.0,
+        20,
         [10.0, 25.0, 10.0, 20.0, 10.0, 20.0, 45.0],
     ),
     "deep_sea_mining": (
-        ((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0)), "total_length", 95.0, 20,
+        ((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0)),
+        "total_length",
+        95.0,
+        20,
         [10.0, 25.0, 10.0, 20.0, 10.0, 20.0, 45.0],
     ),
     "spot_welding": (
-        ((75.0, 45.0, -70.0), (-1.0, 0.0, 0.0), (0.0, 0.0, 1.0)), "total_min_torque", 100.0, 30,
+        ((75.0, 45.0, -70.0), (-1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
+        "total_min_torque",
+        100.0,
+        30,
         [20.0, 30.0, 15.0, 25.0, 10.0, 25.0, 50.0],
     ),
     "spot_welding_oriented": (
-        ((75.0, 45.0, -70.0), (-1.0, 0.0, 0.0), (0.0, 0.0, 1.0)), "total_min_torque", 100.0, 30,
+        ((75.0, 45.0, -70.0), (-1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
+        "total_min_torque",
+        100.0,
+        30,
         [20.0, 30.0, 15.0, 25.0, 10.0, 25.0, 50.0],
     ),
     "through_hatch": (
-        ((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)), "total_length", 95.0, 20,
+        ((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
+        "total_length",
+        95.0,
+        20,
         [16.0, 15.0, 10.0, 12.0, 8.0, 25.0, 38.0],
     ),
-}  # fmt: skip
+}
 GENERATIONS = {name: s[3] for name, s in _SETTINGS.items()}
 
 
@@ -123,6 +138,12 @@ def builtin(name: str, seed: int = 0) -> Problem:
         raise ValueError(f"unknown built-in problem {name!r}; choose one of {', '.join(NAMES)}")
     pose, objective, alpha, _, default = _SETTINGS[name]
     return Problem(
-        name, _robot(*pose), workspace(name), objective, alpha=alpha, seed=seed,
-        default_design=tuple(default), constraints=constraints(name),
-    )  # fmt: skip
+        name,
+        _robot(*pose),
+        workspace(name),
+        objective,
+        alpha=alpha,
+        seed=seed,
+        default_design=tuple(default),
+        constraints=constraints(name),
+    )
