@@ -29,20 +29,19 @@ from numba import njit
 from core.constraints import Obstacles, config_clear, no_geometry, tip_tangents
 from core.ik.position import (
     DEFAULT_EPSILON,
+    IKCall,
     IKSolution,
     _box_gap,
     _done,
     chain_reach,
     damp,
-    ik_inputs,
     keep_best,
     load_seed,
-    replayed,
-    stalled,
+    paced_out,
+    scratch,
+    seeds_to_try,
 )
 from core.kinematics import (
-    canonical,
-    check_r_min,
     tip_and_jacobian_into,
 )
 
@@ -178,16 +177,9 @@ def constrained_dls_batch(
     n_dof = 2 * m
     rows = 6 if oriented else 3
     reach = chain_reach(lengths)
-    tip = np.empty(3)
+    tip, jac, jac_ok, sc, k, th, k2, th2 = scratch(m, 6)
     tan = np.empty(3)
-    jac = np.empty((6, n_dof))
-    jac_ok = np.empty((6, n_dof))
     tan_ok = np.empty(3)
-    sc = np.empty((m, 15))
-    k = np.empty(m)
-    th = np.empty(m)
-    k2 = np.empty(m)
-    th2 = np.empty(m)
     cs = np.empty(m)
     sn = np.empty(m)
     e = np.zeros(6)
@@ -199,12 +191,9 @@ def constrained_dls_batch(
         dx, dy, dz = dirs[p, 0], dirs[p, 1], dirs[p, 2]
         best = np.inf
         iters = 0
-        dist0 = _box_gap(frame0[0, 0], frame0[0, 1], frame0[0, 2], px, py, pz, box_ok)[3]
-        n_seeds = seeds_k.shape[1]
         out_k[p, :] = 0.0
         out_t[p, :] = 0.0
-        if dist0 > reach + stop_tol:
-            n_seeds = 0  # farther than the straight robot: no configuration reaches it
+        n_seeds = seeds_to_try(frame0, px, py, pz, box_ok, reach, stop_tol, seeds_k.shape[1])
         for s in range(n_seeds):
             load_seed(seeds_k, seeds_t, p, s, k, th)
             tip_tangent_jacobian_into(lengths, k, th, frame0, tip, tan, jac, sc)
@@ -266,10 +255,9 @@ def constrained_dls_batch(
                 lam2, quit_seed = damp(lam2, accepted)
                 if quit_seed:
                     break
-                if it % 8 == 7:
-                    if stalled(err, last_check, 0.0, max_iter - it - 1, 0.0):
-                        break
-                    last_check = err
+                stop, last_check = paced_out(it, max_iter, err, last_check, 0.0, 0.0)
+                if stop:
+                    break
             if done and has_obst:
                 for i in range(m):
                     cs[i] = math.cos(th[i])
@@ -308,8 +296,8 @@ def constrained_ik(
     criterion, its tangent lies within max_angle of the direction and the exact centre-line
     distances keep the clearance.
     """
-    lengths, tg, sk, st = ik_inputs(lengths, targets, seeds_kappa, seeds_theta)
-    m, n = lengths.shape[0], tg.shape[0]
+    c = IKCall.of(lengths, r_min, targets, seeds_kappa, seeds_theta, eps, stop_tol)
+    n = c.n
     oriented = directions is not None
     if oriented:
         dirs = np.ascontiguousarray(directions, dtype=float).reshape(n, 3)
@@ -319,27 +307,22 @@ def constrained_ik(
     else:
         dirs = np.zeros((n, 3))
         beta = math.pi
-    kmax = 1.0 / check_r_min(r_min, m)
-    tol = eps / 20.0 if stop_tol is None else stop_tol
-    out_k = np.zeros((n, m))
-    out_t = np.zeros((n, m))
-    out_it = np.zeros(n, dtype=np.int64)
     geo = no_geometry() if obstacles is None else obstacles.geometry(False)
     clr, spc = (0.0, 1.0) if obstacles is None else (obstacles.clearance, obstacles.spacing)
     if n:
         constrained_dls_batch(
-            lengths,
-            kmax,
+            c.lengths,
+            c.kmax,
             frame0,
-            tg,
+            c.targets,
             dirs,
             oriented,
             AIM * beta,
             math.cos(DONE * beta),
             WEIGHT,
-            sk,
-            st,
-            tol,
+            c.seeds_kappa,
+            c.seeds_theta,
+            c.stop_tol,
             0.90 * box_half,
             0.98 * box_half,
             int(max_iter),
@@ -347,14 +330,15 @@ def constrained_ik(
             geo,
             clr,
             spc,
-            out_k,
-            out_t,
-            out_it,
+            c.kappa,
+            c.theta,
+            c.iterations,
         )
-    kc, tc = canonical(out_k, out_t)
-    tip, residual, success = replayed(lengths, kc, tc, frame0, tg, eps, box_half)
+    kc, tc, tip, residual, success = c.replayed(frame0, eps, box_half)
+    out_it = c.iterations
     if not n:
         return OrientedIKSolution(kc, tc, tip, residual, success, out_it, np.zeros((0, 3)))
+    lengths = c.lengths
     tangent = tip_tangents(lengths, kc, tc, frame0)
     if oriented:
         success &= np.einsum("ij,ij->i", tangent, dirs) >= math.cos(beta)

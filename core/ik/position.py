@@ -133,6 +133,43 @@ def keep_best(done, err, best, k, th, out_k, out_t, p):  # pragma: no cover - nu
     return best
 
 
+@njit(cache=True, inline="always")
+def seeds_to_try(frame0, px, py, pz, box_ok, reach, stop_tol, n_seeds):  # pragma: no cover
+    """How many seeds a target gets: none when even its cube's nearest point lies farther
+    from the base than the straight robot reaches, else all n_seeds."""
+    dist0 = _box_gap(frame0[0, 0], frame0[0, 1], frame0[0, 2], px, py, pz, box_ok)[3]
+    return 0 if dist0 > reach + stop_tol else n_seeds
+
+
+@njit(cache=True, inline="always")
+def paced_out(it, max_iter, err, last_check, give_up, floor):  # pragma: no cover - numba
+    """After step it: (whether the seed stops, the error the next check compares with); the
+    check (stalled) runs every 8 steps."""
+    if it % 8 != 7:
+        return False, last_check
+    if stalled(err, last_check, give_up, max_iter - it - 1, floor):
+        return True, last_check
+    return False, err
+
+
+@njit(cache=True)
+def scratch(m, rows):  # pragma: no cover - numba
+    """A solver's work arrays for m joints and rows residual rows: tip (3,), the Jacobian
+    and the accepted point's (rows, 2m), the chain's terms (m, 15), the configuration
+    (kappa, theta) and the trial one (m,) each."""
+    jac = np.empty((rows, 2 * m))
+    return (
+        np.empty(3),
+        jac,
+        np.empty_like(jac),
+        np.empty((m, 15)),
+        np.empty(m),
+        np.empty(m),
+        np.empty(m),
+        np.empty(m),
+    )
+
+
 @njit(cache=True)
 def _dls_batch(
     lengths,
@@ -170,24 +207,15 @@ def _dls_batch(
     ):
         raise ValueError("position IK kernel: array shapes do not match")
     reach = chain_reach(lengths)
-    tip = np.empty(3)
-    jac = np.empty((3, n_dof))
-    jac_ok = np.empty((3, n_dof))  # the Jacobian at the accepted point, kept for rejections
-    sc = np.empty((m, 15))
-    k = np.empty(m)
-    th = np.empty(m)
-    k2 = np.empty(m)
-    th2 = np.empty(m)
+    # jac_ok: the Jacobian at the accepted point, kept for rejections
+    tip, jac, jac_ok, sc, k, th, k2, th2 = scratch(m, 3)
     for p in range(targets.shape[0]):
         px, py, pz = targets[p, 0], targets[p, 1], targets[p, 2]
         best = np.inf
         iters = 0
-        dist0 = _box_gap(frame0[0, 0], frame0[0, 1], frame0[0, 2], px, py, pz, box_ok)[3]
-        n_seeds = seeds_k.shape[1]
-        if dist0 > reach + stop_tol:
-            n_seeds = 0  # farther than the straight robot: no configuration reaches it
-            out_k[p, :] = 0.0
-            out_t[p, :] = 0.0
+        out_k[p, :] = 0.0
+        out_t[p, :] = 0.0
+        n_seeds = seeds_to_try(frame0, px, py, pz, box_ok, reach, stop_tol, seeds_k.shape[1])
         for s in range(n_seeds):
             load_seed(seeds_k, seeds_t, p, s, k, th)
             tip_and_jacobian_into(lengths, k, th, frame0, tip, jac, sc)
@@ -261,10 +289,11 @@ def _dls_batch(
                 lam2, quit_seed = damp(lam2, accepted)
                 if quit_seed:
                     break
-                if it % 8 == 7:
-                    if stalled(err, last_check, give_up, max_iter - it - 1, box_aim + stop_tol):
-                        break
-                    last_check = err
+                stop, last_check = paced_out(
+                    it, max_iter, err, last_check, give_up, box_aim + stop_tol
+                )
+                if stop:
+                    break
             best = keep_best(done, err, best, k, th, out_k, out_t, p)
             if done or best > next_seed_within:
                 break  # the next seeds start close to this one: far off, they end far off too
@@ -299,50 +328,74 @@ def position_ik(
     next_seed_within : cm; a target whose seeds so far all ended farther than this from its
     cube (or centre) tries no further seed.
     """
-    lengths, targets, sk, st = ik_inputs(lengths, targets, seeds_kappa, seeds_theta)
-    m, n = lengths.shape[0], targets.shape[0]
-    kmax = 1.0 / check_r_min(r_min, m)
-    tol = eps / 20.0 if stop_tol is None else stop_tol
-    out_k = np.zeros((n, m))
-    out_t = np.zeros((n, m))
-    out_r = np.full(n, np.inf)
-    out_it = np.zeros(n, dtype=np.int64)
-    if n:
+    c = IKCall.of(lengths, r_min, targets, seeds_kappa, seeds_theta, eps, stop_tol)
+    out_r = np.full(c.n, np.inf)
+    if c.n:
         _dls_batch(
-            lengths,
-            kmax,
+            c.lengths,
+            c.kmax,
             frame0,
-            targets,
-            sk,
-            st,
-            tol,
+            c.targets,
+            c.seeds_kappa,
+            c.seeds_theta,
+            c.stop_tol,
             0.90 * box_half,
             0.98 * box_half,
             max_iter,
-            out_k,
-            out_t,
+            c.kappa,
+            c.theta,
             out_r,
-            out_it,
+            c.iterations,
             float(give_up),
             float(next_seed_within),
         )
-    kc, tc = canonical(out_k, out_t)
-    tip, residual, success = replayed(lengths, kc, tc, frame0, targets, eps, box_half)
-    return IKSolution(kc, tc, tip, residual, success, out_it)
+    return IKSolution(*c.replayed(frame0, eps, box_half), c.iterations)
 
 
-def ik_inputs(lengths, targets, seeds_kappa, seeds_theta):
-    """Checked, contiguous (lengths (m, 3), targets (P, 3), seeds_kappa, seeds_theta
-    (P, S, m)) of an IK call; ValueError on mismatched shapes."""
-    lengths = check_lengths(lengths)
-    m = lengths.shape[0]
-    targets = np.ascontiguousarray(targets, dtype=float).reshape(-1, 3)
-    sk = np.ascontiguousarray(seeds_kappa, dtype=float)
-    st = np.ascontiguousarray(seeds_theta, dtype=float)
-    n = targets.shape[0]
-    if sk.ndim != 3 or sk.shape[0] != n or sk.shape[2] != m or st.shape != sk.shape:
-        raise ValueError(f"seeds must have shape ({n}, S, {m}), got {sk.shape} and {st.shape}")
-    return lengths, targets, sk, st
+@dataclass
+class IKCall:
+    """An IK call's checked, contiguous inputs and the arrays its kernel writes: lengths
+    (m, 3), targets (P, 3), seeds_kappa and seeds_theta (P, S, m), kmax (m,) = 1 / r_min,
+    stop_tol; kappa, theta (P, m) signed (zero for a target no seed reached) and iterations
+    (P,)."""
+
+    lengths: np.ndarray
+    targets: np.ndarray
+    seeds_kappa: np.ndarray
+    seeds_theta: np.ndarray
+    kmax: np.ndarray
+    stop_tol: float
+    kappa: np.ndarray
+    theta: np.ndarray
+    iterations: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return int(self.targets.shape[0])
+
+    @classmethod
+    def of(cls, lengths, r_min, targets, seeds_kappa, seeds_theta, eps: float, stop_tol) -> IKCall:
+        """ValueError on mismatched shapes; stop_tol None: eps / 20."""
+        lengths = check_lengths(lengths)
+        m = lengths.shape[0]
+        targets = np.ascontiguousarray(targets, dtype=float).reshape(-1, 3)
+        sk = np.ascontiguousarray(seeds_kappa, dtype=float)
+        st = np.ascontiguousarray(seeds_theta, dtype=float)
+        n = targets.shape[0]
+        if sk.ndim != 3 or sk.shape[0] != n or sk.shape[2] != m or st.shape != sk.shape:
+            raise ValueError(f"seeds must have shape ({n}, S, {m}), got {sk.shape} and {st.shape}")
+        kmax = 1.0 / check_r_min(r_min, m)
+        tol = eps / 20.0 if stop_tol is None else stop_tol
+        out = np.zeros((n, m)), np.zeros((n, m)), np.zeros(n, dtype=np.int64)
+        return cls(lengths, targets, sk, st, kmax, tol, *out)
+
+    def replayed(
+        self, frame0, eps: float, box_half: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(kappa, theta) canonical, and (tip, residual, success) of them (:func:`replayed`)."""
+        kc, tc = canonical(self.kappa, self.theta)
+        tip, residual, success = replayed(self.lengths, kc, tc, frame0, self.targets, eps, box_half)
+        return kc, tc, tip, residual, success
 
 
 def replayed(lengths, kappa, theta, frame0, targets, eps: float, box_half: float):
