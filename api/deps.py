@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import re
 import secrets
-from typing import Annotated
+from collections.abc import Awaitable, Callable
+from typing import Annotated, TypeVar
 
 from fastapi import Depends, HTTPException, Path, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
@@ -20,32 +21,32 @@ from worker.settings import Settings
 from worker.store import JobStore
 from worker.streams import StreamReader
 
-
-async def get_settings(request: Request) -> Settings:
-    settings: Settings = request.app.state.settings
-    return settings
+T = TypeVar("T")
 
 
-async def get_store(request: Request) -> JobStore:
-    store: JobStore = request.app.state.store
-    return store
+def _app_state(name: str, kind: type[T], doc: str = "") -> Callable[[Request], Awaitable[T]]:
+    """A dependency that gives the app's state attribute name (a kind; set up by the app)."""
+
+    async def get(request: Request) -> T:
+        value: T = getattr(request.app.state, name)
+        return value
+
+    get.__name__ = get.__qualname__ = f"get_{name}"
+    get.__doc__ = doc or f"The app's {name}."
+    return get
 
 
-async def get_reader(request: Request) -> StreamReader:
-    """The async reads of the event streams (a blocking read waits up to a heartbeat)."""
-    reader: StreamReader = request.app.state.stream_reader
-    return reader
-
-
-async def get_quick_reader(request: Request) -> StreamReader:
-    """Async reads that answer within the Redis timeout (readiness)."""
-    reader: StreamReader = request.app.state.reader
-    return reader
-
-
-async def get_slots(request: Request) -> StreamSlots:
-    slots: StreamSlots = request.app.state.stream_slots
-    return slots
+get_settings = _app_state("settings", Settings)
+get_store = _app_state("store", JobStore)
+get_reader = _app_state(
+    "stream_reader",
+    StreamReader,
+    "The async reads of the event streams (a blocking read waits up to a heartbeat).",
+)
+get_quick_reader = _app_state(
+    "reader", StreamReader, "Async reads that answer within the Redis timeout (readiness)."
+)
+get_slots = _app_state("stream_slots", StreamSlots)
 
 
 def new_builds(s: Settings) -> BuildPool:
