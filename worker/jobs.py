@@ -148,8 +148,7 @@ def stored_workspace(
 def uploaded_file(store: JobStore, wid: str, owner: str | None = None) -> tuple[bytes, str]:
     """(bytes, name) of the file uploaded as workspace wid (an obstacle given by id); owner :
     when given, someone else's upload is not found. ValueError with a user-facing message."""
-    summary = store.workspace_summary(owner, wid)
-    data = store.workspace_file(wid) if summary is not None else None
+    summary, data = store.summary_and_file(owner, wid)
     if summary is None or data is None:
         raise ValueError(f"uploaded file id {wid!r} not found")
     return data, str(summary["source"])

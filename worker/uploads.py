@@ -103,6 +103,14 @@ class Uploads:
         data: bytes | None = self.r.hget(f"{P}ws:{wid}", "file")
         return data
 
+    def summary_and_file(
+        self, owner: str | None, wid: str
+    ) -> tuple[dict[str, Any] | None, bytes | None]:
+        """(workspace_summary, workspace_file) of wid; the file None too when the summary is
+        (missing, or someone else's)."""
+        summary = self.workspace_summary(owner, wid)
+        return summary, self.workspace_file(wid) if summary is not None else None
+
     def workspace(self, wid: str) -> Workspace | None:
         meta, raw = self.r.hmget(f"{P}ws:{wid}", ["meta", "arrays"])
         if raw is None:

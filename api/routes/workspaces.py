@@ -12,6 +12,7 @@ from fastapi import APIRouter, File, Form, HTTPException, UploadFile, status
 from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
 
+from api.builds import BuildPool
 from api.deps import BuildsDep, Owner, SettingsDep, StoreDep, WorkspaceId, is_id, over_quota
 from api.schemas import (
     UploadQuotaPublic,
@@ -22,7 +23,7 @@ from api.schemas import (
 from core.problem import place_file
 from core.spec import PLACEMENT_FIELDS, PlacementSpec, SurfaceSpec, WorkspaceSpec
 from core.spec.workspace import surface_arguments
-from core.workspace import DEFAULT_PITCH, FORMATS
+from core.workspace import DEFAULT_PITCH, FORMATS, Placement
 from worker.errors import UploadQuotaExceeded, WorkspaceInUse
 from worker.jobs import upload_placement
 from worker.settings import Settings
@@ -78,8 +79,37 @@ def _unprocessable(exc: ValueError) -> HTTPException:
 def _summary_and_file(
     store: JobStore, owner: str, wid: str
 ) -> tuple[dict[str, Any] | None, bytes | None]:
-    summary = store.workspace_summary(owner, wid) if is_id(wid) else None
-    return summary, store.workspace_file(wid) if summary is not None else None
+    return store.summary_and_file(owner, wid) if is_id(wid) else (None, None)
+
+
+async def _place(
+    builds: BuildPool,
+    settings: Settings,
+    owner: str,
+    data: bytes,
+    label: str,
+    pitch: float,
+    placement: Placement,
+    sampling: SurfaceSpec | None,
+    **preview: Any,
+) -> tuple[Any, Any, dict[str, Any]]:
+    """place_file in a build process (time and memory limits; the API stays responsive)
+    within the service's target cap, sampling the surface when asked; a bad file is a 422."""
+    try:
+        return await builds.run(
+            owner,
+            place_file,
+            data,
+            label,
+            pitch,
+            placement,
+            max_voxels=settings.max_targets,
+            max_points=settings.max_targets,
+            surface=None if sampling is None else surface_arguments(sampling),
+            **preview,
+        )
+    except ValueError as exc:
+        raise _unprocessable(exc) from exc
 
 
 def _public(summary: dict[str, Any]) -> dict[str, Any]:
@@ -153,15 +183,7 @@ async def create_workspace(
             sampling = SurfaceSpec.model_validate_json(surface)
         except pydantic.ValidationError as exc:
             raise _invalid(exc, ("body", "surface")) from exc
-    try:
-        # in a build process: time and memory limits, the API stays responsive
-        ws, _, summary = await builds.run(
-            owner, place_file, data, label, pitch, placement,
-            max_voxels=settings.max_targets, max_points=settings.max_targets,
-            surface=None if sampling is None else surface_arguments(sampling),
-        )  # fmt: skip
-    except ValueError as exc:
-        raise _unprocessable(exc) from exc
+    ws, _, summary = await _place(builds, settings, owner, data, label, pitch, placement, sampling)
     try:
         stored = await run_in_threadpool(
             partial(store.put_workspace, owner, ws, _public(summary), file=data,
@@ -212,14 +234,23 @@ async def preview_workspace(
         raise _invalid(exc) from exc
     try:
         robot = body.robot.to_robot() if body.robot is not None else None
-        _, _, info = await builds.run(
-            owner, place_file, data, summary["source"], float(block.pitch), block.placement(),
-            max_voxels=settings.max_targets, max_points=settings.max_targets, robot=robot,
-            epsilon=body.epsilon, alpha=body.alpha, points=body.points,
-            surface=None if block.surface is None else surface_arguments(block.surface),
-        )  # fmt: skip
+        placement = block.placement()
     except ValueError as exc:
         raise _unprocessable(exc) from exc
+    _, _, info = await _place(
+        builds,
+        settings,
+        owner,
+        data,
+        summary["source"],
+        float(block.pitch),
+        placement,
+        block.surface,
+        robot=robot,
+        epsilon=body.epsilon,
+        alpha=body.alpha,
+        points=body.points,
+    )
     return WorkspacePreviewPublic(id=workspace_id, **info)
 
 
