@@ -72,6 +72,25 @@ def random_robot(rng, m, kmax=0.2):
     return lengths, kappa, theta
 
 
+def random_centerlines(seed, count=40):
+    """count random robots (m cycling through 1, 2, 3, 5 joints) on random bases, with their
+    centre lines: (m, lengths, kappa, theta, (r_b, t_b, n_b), centerline) each."""
+    rng = np.random.default_rng(seed)
+    for j in range(count):
+        m = (1, 2, 3, 5)[j % 4]
+        lengths, kappa, theta = random_robot(rng, m)
+        r, t, n = random_base(rng)
+        cl = centerline(
+            lengths=lengths,
+            kappa=kappa,
+            theta=theta,
+            base_position=r,
+            base_tangent=t,
+            base_normal=n,
+        )
+        yield m, lengths, kappa, theta, (r, t, n), cl
+
+
 def fk(lengths, kappa, theta, r=ORIGIN, t=EZ, n=EX):
     """forward() for one or several configurations; returns (N, 3)."""
     return forward(
@@ -397,19 +416,7 @@ def test_transform_chain_and_paper_recursion_agree_with_forward():
 
 
 def test_centerline_frames_match_transform_chain():
-    rng = np.random.default_rng(6)
-    for j in range(40):
-        m = (1, 2, 3, 5)[j % 4]
-        lengths, kappa, theta = random_robot(rng, m)
-        r, t, n = random_base(rng)
-        cl = centerline(
-            lengths=lengths,
-            kappa=kappa,
-            theta=theta,
-            base_position=r,
-            base_tangent=t,
-            base_normal=n,
-        )
+    for _, lengths, kappa, theta, (r, t, n), cl in random_centerlines(6):
         T = chain_pose(lengths, kappa, theta, r, t, n)
         np.testing.assert_allclose(cl.frames[-1, 0], T[:3, 3], rtol=0, atol=1e-9)
         np.testing.assert_allclose(cl.frames[-1, 1], T[:3, 2], rtol=0, atol=1e-12)
@@ -576,19 +583,7 @@ def test_canonical_theta_strictly_below_two_pi():
 
 
 def test_centerline_tip_and_frames():
-    rng = np.random.default_rng(40)
-    for j in range(40):
-        m = (1, 2, 3, 5)[j % 4]
-        lengths, kappa, theta = random_robot(rng, m)
-        r, t, n = random_base(rng)
-        cl = centerline(
-            lengths=lengths,
-            kappa=kappa,
-            theta=theta,
-            base_position=r,
-            base_tangent=t,
-            base_normal=n,
-        )
+    for m, lengths, kappa, theta, (r, t, n), cl in random_centerlines(40):
         np.testing.assert_allclose(cl.tip, fk(lengths, kappa, theta, r, t, n)[0], atol=1e-9)
         np.testing.assert_array_equal(cl.points[0], r)
         assert cl.joint_start.shape == (m + 1,)

@@ -167,11 +167,17 @@ def test_owners_then_their_jobs_take_turns(store):
     assert [i for jid, i in got if jid == b] == [0, 1, 2, 3, 4, 5]
 
 
-def test_a_message_whose_worker_died_is_sent_again_at_once(store):
+def started_with_a_message_out(store):
+    """(job id, dispatch, task) of a job started on the queue dispatch, with the first of its
+    messages taken off the queue (as the broker hands it to a worker)."""
     jid, _ = store.create_job("alice", SPEC, total=8 * 3)
     d = QueueDispatch()
     engine.start(store, jid, d, SETTINGS)
-    task = d.queue.pop(0)
+    return jid, d, d.queue.pop(0)
+
+
+def test_a_message_whose_worker_died_is_sent_again_at_once(store):
+    jid, d, task = started_with_a_message_out(store)
     dead = {"worker": "gone@test", "instance": "i-dead", "pid": 2}
     assert store.take(*task[1:], dead, 3)[0] == "run"  # ... and its worker is SIGKILLed
     drain(store, d, random.Random(1), duplicate=False)
@@ -183,20 +189,14 @@ def test_a_message_whose_worker_died_is_sent_again_at_once(store):
 
 
 def test_a_worker_restarted_under_its_name_does_not_keep_its_old_leases(store):
-    jid, _ = store.create_job("alice", SPEC, total=8 * 3)
-    d = QueueDispatch()
-    engine.start(store, jid, d, SETTINGS)
-    task = d.queue.pop(0)
+    _, d, task = started_with_a_message_out(store)
     store.take(*task[1:], ALIVE, 3)
     store.heartbeat("w@test", 60, "i-restarted", concurrency=2)
     assert engine.sweep(store, d, SETTINGS)[0].endswith("its worker w@test is gone")
 
 
 def test_a_stalled_message_is_sent_again_after_a_multiple_of_its_evaluation_time(store):
-    jid, _ = store.create_job("alice", SPEC, total=8 * 3)
-    d = QueueDispatch()
-    engine.start(store, jid, d, SETTINGS)
-    task = d.queue.pop(0)
+    jid, d, task = started_with_a_message_out(store)
     store.take(*task[1:], ALIVE, 3)
     drain(store, d, random.Random(3), duplicate=False)  # 7 of 8 recorded; the 8th hangs
     job = store.job(jid)
@@ -214,10 +214,7 @@ def test_a_stalled_message_is_sent_again_after_a_multiple_of_its_evaluation_time
 
 
 def test_a_message_that_keeps_killing_its_worker_fails_the_job(store):
-    jid, _ = store.create_job("alice", SPEC, total=8 * 3)
-    d = QueueDispatch()
-    engine.start(store, jid, d, SETTINGS)
-    task = d.queue.pop(0)
+    jid, d, task = started_with_a_message_out(store)
     for n in range(3):  # three workers die on it
         holder = {"worker": f"w{n}@test", "instance": f"i{n}", "pid": 10 + n}
         assert store.take(*task[1:], holder, 3)[0] == "run"
