@@ -10,6 +10,8 @@ import pytest
 import trimesh
 from api_helpers import ALICE, JOB
 
+from worker.settings import Settings
+
 HEADERS = {
     "x-content-type-options": "nosniff",
     "x-frame-options": "DENY",
@@ -36,32 +38,43 @@ def test_a_job_body_over_the_cap_is_refused_as_it_arrives(make_client, store):
     assert client.post("/v1/jobs", json=JOB, headers=ALICE).status_code == 202
 
 
-def test_a_body_without_content_length_is_cut_off_at_the_cap(store):
-    """Straight through ASGI: chunks with no Content-Length stop being read at the cap."""
+def post_endless_body(settings, path, chunk, headers=()):
+    """POST path straight through ASGI to an app with these settings, the body chunk after
+    chunk without end (and no Content-Length): (the messages the app sent, the chunks it
+    read)."""
     import anyio
 
     from api.main import create_app
-    from worker.settings import Settings
 
-    app = create_app(Settings(max_body_bytes=10_000))
+    app = create_app(settings)
     received, sent = 0, []
 
     async def receive():
         nonlocal received
         received += 1
-        return {"type": "http.request", "body": b"[" * 4096, "more_body": True}
+        return {"type": "http.request", "body": chunk, "more_body": True}
 
     async def send(message):
         sent.append(message)
 
     scope = {
         "type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": "POST",
-        "scheme": "http", "path": "/v1/jobs", "raw_path": b"/v1/jobs", "query_string": b"",
+        "scheme": "http", "path": path, "raw_path": path.encode(), "query_string": b"",
         "root_path": "", "client": ("127.0.0.1", 1), "server": None,
-        "headers": [(b"authorization", ALICE["Authorization"].encode()),
-                    (b"content-type", b"application/json")],
+        "headers": [*headers, (b"content-type", b"application/json")],
     }  # fmt: skip
     anyio.run(app, scope, receive, send)
+    return sent, received
+
+
+def test_a_body_without_content_length_is_cut_off_at_the_cap(store):
+    """Straight through ASGI: chunks with no Content-Length stop being read at the cap."""
+    sent, received = post_endless_body(
+        Settings(max_body_bytes=10_000),
+        "/v1/jobs",
+        b"[" * 4096,
+        [(b"authorization", ALICE["Authorization"].encode())],
+    )
     assert sent[0]["status"] == 413
     assert json.loads(sent[1]["body"]) == {
         "detail": "request body exceeds the limit of 10000 bytes"
@@ -277,29 +290,7 @@ def test_one_owner_leaves_a_builder_to_the_others():
 def test_a_body_without_a_token_is_refused_unread_on_every_path(store, path):
     """Straight through ASGI: no path (a public one, one that only starts like it, one that
     does not exist) reads a byte of a body before its token is checked."""
-    import anyio
-
-    from api.main import create_app
-    from worker.settings import Settings
-
-    app = create_app(Settings())
-    received, sent = 0, []
-
-    async def receive():
-        nonlocal received
-        received += 1
-        return {"type": "http.request", "body": b"x" * 4096, "more_body": True}
-
-    async def send(message):
-        sent.append(message)
-
-    scope = {
-        "type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": "POST",
-        "scheme": "http", "path": path, "raw_path": path.encode(), "query_string": b"",
-        "root_path": "", "client": ("127.0.0.1", 1), "server": None,
-        "headers": [(b"content-type", b"application/json")],
-    }  # fmt: skip
-    anyio.run(app, scope, receive, send)
+    sent, received = post_endless_body(Settings(), path, b"x" * 4096)
     assert (sent[0]["status"], received) == (401, 0)
     assert json.loads(sent[1]["body"]) == {"detail": "missing or invalid API token"}
     assert (b"x-content-type-options", b"nosniff") in sent[0]["headers"]

@@ -483,25 +483,25 @@ def test_nan_and_inf_in_yaml_and_json_files(tmp_path):
     assert "robot.joints: Field required" in text
 
 
-def test_bad_files(tmp_path):
+@pytest.mark.parametrize(
+    ("name", "text", "message"),
+    [
+        ("bad.yaml", "workspace: {points: [[0, 0, 1]]\nrobot: [", "invalid YAML"),
+        ("bad.json", '{"workspace": ', "invalid JSON at line 1"),
+        ("empty.yaml", "# nothing\n", "is empty"),
+        ("list.yaml", "- a\n- b\n", "must hold a mapping"),
+    ],
+)
+def test_bad_files(tmp_path, name, text, message):
+    bad = tmp_path / name
+    bad.write_text(text)
+    with pytest.raises(ValueError, match=message):
+        load_spec(bad)
+
+
+def test_a_missing_file_and_an_unknown_suffix(tmp_path):
     with pytest.raises(ValueError, match="problem file not found"):
         load_spec(tmp_path / "missing.yaml")
-    bad = tmp_path / "bad.yaml"
-    bad.write_text("workspace: {points: [[0, 0, 1]]\nrobot: [")
-    with pytest.raises(ValueError, match="invalid YAML"):
-        load_spec(bad)
-    bad_json = tmp_path / "bad.json"
-    bad_json.write_text('{"workspace": ')
-    with pytest.raises(ValueError, match="invalid JSON at line 1"):
-        load_spec(bad_json)
-    empty = tmp_path / "empty.yaml"
-    empty.write_text("# nothing\n")
-    with pytest.raises(ValueError, match="is empty"):
-        load_spec(empty)
-    listing = tmp_path / "list.yaml"
-    listing.write_text("- a\n- b\n")
-    with pytest.raises(ValueError, match="must hold a mapping"):
-        load_spec(listing)
     other = tmp_path / "spec.txt"  # unknown suffix: read as YAML (JSON is YAML too)
     other.write_text(json.dumps(valid()))
     assert load_spec(other).robot is not None
