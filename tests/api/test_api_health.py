@@ -113,6 +113,14 @@ def test_the_module_app_and_its_docs(client):
     assert "JobCreate" in schema["components"]["schemas"]
 
 
+def assert_scraped(client, samples):
+    """/metrics's lines (a set), after checking that each sample is one of them."""
+    lines = set(client.get("/metrics").text.splitlines())
+    for sample in samples:
+        assert sample in lines, sample
+    return lines
+
+
 def test_metrics_count_http_requests_by_route_template_and_status(client):
     """Per-process HTTP figures after known traffic, by route template (a job's id is not
     a label), with the process collector's figures next to them."""
@@ -123,21 +131,22 @@ def test_metrics_count_http_requests_by_route_template_and_status(client):
     assert client.get(f"/v1/jobs/{jid}", headers=ALICE).status_code == 200
     assert client.get(f"/v1/jobs/{'0' * 32}", headers=ALICE).status_code == 404
     assert client.get("/no/such/path").status_code == 404
-    lines = set(client.get("/metrics").text.splitlines())
-    for sample in [
-        'crdesign_http_requests_total{method="GET",route="/healthz",status="200"} 3.0',
-        'crdesign_http_requests_total{method="GET",route="/v1/jobs",status="401"} 1.0',
-        'crdesign_http_requests_total{method="POST",route="/v1/jobs",status="202"} 1.0',
-        'crdesign_http_requests_total{method="GET",route="/v1/jobs/{job_id}",status="200"} 1.0',
-        'crdesign_http_requests_total{method="GET",route="/v1/jobs/{job_id}",status="404"} 1.0',
-        'crdesign_http_requests_total{method="GET",route="unmatched",status="404"} 1.0',
-        'crdesign_http_request_duration_seconds_count{method="GET",route="/healthz"} 3.0',
-        'crdesign_http_request_duration_seconds_bucket{le="+Inf",method="GET",route="/healthz"} '
-        "3.0",
-        "# TYPE process_resident_memory_bytes gauge",
-        "# TYPE python_gc_collections_total counter",
-    ]:
-        assert sample in lines, sample
+    lines = assert_scraped(
+        client,
+        [
+            'crdesign_http_requests_total{method="GET",route="/healthz",status="200"} 3.0',
+            'crdesign_http_requests_total{method="GET",route="/v1/jobs",status="401"} 1.0',
+            'crdesign_http_requests_total{method="POST",route="/v1/jobs",status="202"} 1.0',
+            'crdesign_http_requests_total{method="GET",route="/v1/jobs/{job_id}",status="200"} 1.0',
+            'crdesign_http_requests_total{method="GET",route="/v1/jobs/{job_id}",status="404"} 1.0',
+            'crdesign_http_requests_total{method="GET",route="unmatched",status="404"} 1.0',
+            'crdesign_http_request_duration_seconds_count{method="GET",route="/healthz"} 3.0',
+            'crdesign_http_request_duration_seconds_bucket{le="+Inf",method="GET",'
+            'route="/healthz"} 3.0',
+            "# TYPE process_resident_memory_bytes gauge",
+            "# TYPE python_gc_collections_total counter",
+        ],
+    )
     assert not any(jid in line for line in lines)
 
 
@@ -154,29 +163,30 @@ def test_metrics_queue_depth_and_latency_histograms(client, store):
         store.r.hincrby("crd:metrics", "evaluations", 1)
         store.r.hincrbyfloat("crd:metrics", "eval_seconds", seconds)
     metrics.job_started(store, store.job(jobs[0]), store.job(jobs[0])["created_at"] + 4.0)
-    lines = set(client.get("/metrics").text.splitlines())
-    for sample in [
-        'crdesign_queue_messages{queue="crdesign"} 2.0',
-        "crdesign_pending_messages 0.0",
-        "crdesign_leased_messages 0.0",
-        "crdesign_workers 0.0",
-        'crdesign_evaluation_duration_seconds_bucket{le="0.01"} 0.0',
-        'crdesign_evaluation_duration_seconds_bucket{le="0.025"} 1.0',
-        'crdesign_evaluation_duration_seconds_bucket{le="0.5"} 2.0',
-        'crdesign_evaluation_duration_seconds_bucket{le="5"} 2.0',
-        'crdesign_evaluation_duration_seconds_bucket{le="10"} 3.0',
-        'crdesign_evaluation_duration_seconds_bucket{le="+Inf"} 3.0',
-        "crdesign_evaluation_duration_seconds_count 3.0",
-        "crdesign_evaluation_duration_seconds_sum 7.32",
-        'crdesign_job_queue_seconds_bucket{le="2"} 0.0',
-        'crdesign_job_queue_seconds_bucket{le="5"} 1.0',
-        "crdesign_job_queue_seconds_count 1.0",
-        "crdesign_job_queue_seconds_sum 4.0",
-        'crdesign_job_run_seconds_count{state="cancelled"} 0.0',
-        'crdesign_job_run_seconds_count{state="succeeded"} 0.0',
-        "# TYPE crdesign_job_run_seconds histogram",
-    ]:
-        assert sample in lines, sample
+    assert_scraped(
+        client,
+        [
+            'crdesign_queue_messages{queue="crdesign"} 2.0',
+            "crdesign_pending_messages 0.0",
+            "crdesign_leased_messages 0.0",
+            "crdesign_workers 0.0",
+            'crdesign_evaluation_duration_seconds_bucket{le="0.01"} 0.0',
+            'crdesign_evaluation_duration_seconds_bucket{le="0.025"} 1.0',
+            'crdesign_evaluation_duration_seconds_bucket{le="0.5"} 2.0',
+            'crdesign_evaluation_duration_seconds_bucket{le="5"} 2.0',
+            'crdesign_evaluation_duration_seconds_bucket{le="10"} 3.0',
+            'crdesign_evaluation_duration_seconds_bucket{le="+Inf"} 3.0',
+            "crdesign_evaluation_duration_seconds_count 3.0",
+            "crdesign_evaluation_duration_seconds_sum 7.32",
+            'crdesign_job_queue_seconds_bucket{le="2"} 0.0',
+            'crdesign_job_queue_seconds_bucket{le="5"} 1.0',
+            "crdesign_job_queue_seconds_count 1.0",
+            "crdesign_job_queue_seconds_sum 4.0",
+            'crdesign_job_run_seconds_count{state="cancelled"} 0.0',
+            'crdesign_job_run_seconds_count{state="succeeded"} 0.0',
+            "# TYPE crdesign_job_run_seconds histogram",
+        ],
+    )
 
 
 @pytest.mark.parametrize(

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.kinematics import check_lengths
+from core.kinematics import base_frame, check_lengths, forward
 from core.reachability import ConstrainedTask, Reachability, estimate
 from core.torque.statics import (
     DEFAULT_GRAVITY,
@@ -17,6 +17,32 @@ from core.torque.statics import (
     tip_and_torques,
     tip_torques_jac_kernel,
 )
+
+# the three-joint arm of the constraint tests, its base at the origin along +y
+CONSTRAINT_LENGTHS = np.array([[10.0, 25.0, 0.0], [10.0, 20.0, 0.0], [10.0, 20.0, 45.0]])
+CONSTRAINT_FRAME = base_frame([0.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0])
+
+
+def box_at(lo, hi):
+    """An axis-aligned box mesh from corner lo to corner hi."""
+    import trimesh
+
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    mesh = trimesh.creation.box(extents=hi - lo)
+    mesh.apply_translation((lo + hi) / 2)
+    return mesh
+
+
+def tips_of(lengths, k, t, frame=CONSTRAINT_FRAME):
+    """Tips (N, 3) of configurations k, t on the base frame (4, 3)."""
+    return forward(
+        lengths=lengths,
+        kappa=k,
+        theta=t,
+        base_position=frame[0],
+        base_tangent=frame[1],
+        base_normal=frame[2],
+    )
 
 
 def estimate_constrained(lengths, r_min, frame0, ws, constraints, **kw) -> Reachability:

@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 import trimesh
-from helpers import estimate_constrained
+from helpers import CONSTRAINT_FRAME, CONSTRAINT_LENGTHS, box_at, estimate_constrained, tips_of
 from scipy.spatial import cKDTree
 
 from core.constraints import (
@@ -18,29 +18,15 @@ from core.constraints import (
     tip_tangents,
 )
 from core.ik import constrained_ik
-from core.kinematics import base_frame, forward, samples
+from core.kinematics import base_frame, samples
 from core.problem import Problem, Robot
 from core.reachability import MODES, in_target
 from core.workspace import Workspace
 
 R_MIN = (10.22, 8.3, 8.3)
-LENGTHS = np.array([[10.0, 25.0, 0.0], [10.0, 20.0, 0.0], [10.0, 20.0, 45.0]])
-FRAME = base_frame([0.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0])
+LENGTHS = CONSTRAINT_LENGTHS
+FRAME = CONSTRAINT_FRAME
 UP = base_frame([0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0])
-
-
-def box_at(lo, hi):
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    mesh = trimesh.creation.box(extents=hi - lo)
-    mesh.apply_translation((lo + hi) / 2)
-    return mesh
-
-
-def tips_of(lengths, k, t, frame=FRAME):
-    return forward(
-        lengths=lengths, kappa=k, theta=t, base_position=frame[0], base_tangent=frame[1],
-        base_normal=frame[2],
-    )  # fmt: skip
 
 
 def brute_clear(obs, lengths, k, t, frame):

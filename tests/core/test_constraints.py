@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 import trimesh
+from helpers import CONSTRAINT_FRAME, CONSTRAINT_LENGTHS, box_at, tips_of
 
 from core.constraints import (
     Approach,
@@ -17,31 +18,17 @@ from core.constraints import (
     tip_tangents,
 )
 from core.ik import tip_tangent_jacobian_into
-from core.kinematics import base_frame, forward, tips_block
+from core.kinematics import base_frame, tips_block
 
 R_MIN = np.array([10.22, 8.3, 8.3])
-LENGTHS = np.array([[10.0, 25.0, 0.0], [10.0, 20.0, 0.0], [10.0, 20.0, 45.0]])
-FRAME = base_frame([0.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0])
+LENGTHS = CONSTRAINT_LENGTHS
+FRAME = CONSTRAINT_FRAME
 
 
 def configs(n, seed=0, signed=False):
     rng = np.random.default_rng(seed)
     lo = -1.0 if signed else 0.0
     return rng.uniform(lo, 1.0, (n, 3)) / R_MIN, rng.uniform(0.0, 2 * np.pi, (n, 3))
-
-
-def tips_of(lengths, k, t):
-    return forward(
-        lengths=lengths, kappa=k, theta=t, base_position=FRAME[0], base_tangent=FRAME[1],
-        base_normal=FRAME[2],
-    )  # fmt: skip
-
-
-def box_at(lo, hi):
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    mesh = trimesh.creation.box(extents=hi - lo)
-    mesh.apply_translation((lo + hi) / 2)
-    return mesh
 
 
 # ----------------------------------------------------------------------------- tangents
