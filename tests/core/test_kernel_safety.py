@@ -48,6 +48,20 @@ def _clean(fn: Callable[[], object]) -> object | None:
         return None
 
 
+def _poke_each(
+    call: Callable[..., object], arrays: dict[str, np.ndarray], extreme: tuple[str, ...] = ()
+) -> None:
+    """call with one keyword argument changed at a time: to each poked copy (_poked) of
+    arrays[name], then to each extreme value for each name in extreme (_clean: a ValueError
+    is a fine answer, anything else fails)."""
+    for name, base in arrays.items():
+        for _, v in _poked(base):
+            _clean(lambda name=name, v=v: call(**{name: v}))
+    for name in extreme:
+        for v in EXTREMES:
+            _clean(lambda name=name, v=v: call(**{name: v}))
+
+
 # ----------------------------------------------------------------------------- cases
 
 
@@ -236,18 +250,8 @@ def case_position_ik() -> None:
         ok = sol.success
         assert np.all(np.isfinite(sol.tip[ok])) and np.all(np.isfinite(sol.kappa[ok]))
 
-    for _, v in _poked(targets):
-        _clean(lambda v=v: ik(tg=v))
-    for _, v in _poked(sk):
-        _clean(lambda v=v: ik(k=v))
-        _clean(lambda v=v: ik(t=v))
-    for _, v in _poked(LENGTHS):
-        _clean(lambda v=v: ik(lengths=v))
-    for _, v in _poked(np.asarray(R_MIN)):
-        _clean(lambda v=v: ik(r_min=v))
-    for v in EXTREMES:
-        _clean(lambda v=v: ik(eps=v))
-        _clean(lambda v=v: ik(box=v))
+    arrays = {"tg": targets, "k": sk, "t": st, "lengths": LENGTHS, "r_min": np.asarray(R_MIN)}
+    _poke_each(ik, arrays, ("eps", "box"))
     for it in (0, -5):
         _clean(lambda it=it: ik(it=it))
     _clean(lambda: ik(tg=np.zeros((0, 3)), k=np.zeros((0, 3, 3)), t=np.zeros((0, 3, 3))))
@@ -323,16 +327,9 @@ def case_torque_ik() -> None:
         )
         assert res.success.shape == (len(np.atleast_2d(tg)),)
 
-    for _, v in _poked(targets):
-        _clean(lambda v=v: solve(tg=v))
-    for _, v in _poked(LENGTHS):
-        _clean(lambda v=v: solve(lengths=v))
-    for _, v in _poked(np.asarray(R_MIN)):
-        _clean(lambda v=v: solve(r_min=v))
-    for _, v in _poked(np.zeros((2, 2, 6))):
-        _clean(lambda v=v: solve(seeds=v))
+    arrays = {"tg": targets, "lengths": LENGTHS, "r_min": np.asarray(R_MIN)}
+    _poke_each(solve, {**arrays, "seeds": np.zeros((2, 2, 6))}, ("payload",))
     for v in EXTREMES:
-        _clean(lambda v=v: solve(payload=v))
         _clean(lambda v=v: solve(g=(0.0, 0.0, v)))
     _clean(lambda: solve(tg=np.zeros((0, 3))))
     _clean(lambda: solve(seeds=np.zeros((2, 0, 6))))
@@ -426,19 +423,8 @@ def case_constrained_ik() -> None:
         )  # fmt: skip
         assert sol.success.shape == (len(tg),)
 
-    for _, v in _poked(targets):
-        _clean(lambda v=v: ik(tg=v))
-    for _, v in _poked(sk):
-        _clean(lambda v=v: ik(k=v))
-        _clean(lambda v=v: ik(t=v))
-    for _, v in _poked(dirs):
-        _clean(lambda v=v: ik(d=v))
-    for _, v in _poked(LENGTHS):
-        _clean(lambda v=v: ik(lengths=v))
-    for v in EXTREMES:
-        _clean(lambda v=v: ik(angle=v))
-        _clean(lambda v=v: ik(eps=v))
-        _clean(lambda v=v: ik(box=v))
+    arrays = {"tg": targets, "k": sk, "t": st, "d": dirs, "lengths": LENGTHS}
+    _poke_each(ik, arrays, ("angle", "eps", "box"))
     _clean(lambda: ik(tg=np.zeros((0, 3)), k=np.zeros((0, 3, 3)), t=np.zeros((0, 3, 3)), d=None))
     _clean(lambda: ik(k=np.zeros((2, 0, 3)), t=np.zeros((2, 0, 3))))
 
