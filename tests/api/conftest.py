@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 from api_helpers import TOKENS
 from fastapi.testclient import TestClient
-from support import RedisServer
+from support import RedisServer, running
 
 from worker.settings import Settings, get_settings
 from worker.store import JobStore
@@ -17,10 +17,8 @@ from worker.store import JobStore
 
 @pytest.fixture(scope="session")
 def redis_url(tmp_path_factory) -> Iterator[str]:
-    server = RedisServer(tmp_path_factory.mktemp("redis"), appendonly=False)
-    server.start()
-    yield server.url
-    server.stop()
+    for server in running(RedisServer(tmp_path_factory.mktemp("redis"), appendonly=False)):
+        yield server.url
 
 
 @pytest.fixture()

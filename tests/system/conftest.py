@@ -6,13 +6,11 @@ from collections.abc import Iterator
 
 import pytest
 from service_harness import make_service
+from support import running
 
 from api.local import Service
 
 
 @pytest.fixture(scope="module")
 def service(tmp_path_factory) -> Iterator[Service]:
-    svc = make_service(tmp_path_factory.mktemp("service"))
-    svc.start()
-    yield svc
-    svc.stop()
+    yield from running(make_service(tmp_path_factory.mktemp("service")))

@@ -18,6 +18,7 @@ from pathlib import Path
 import httpx
 import pytest
 from service_harness import ALICE, ENV, TOKENS
+from support import running
 
 from api.local import Service, free_port
 
@@ -35,12 +36,7 @@ PROBES = {
 
 @pytest.fixture(scope="module")
 def api_only(tmp_path_factory) -> Iterator[Service]:
-    svc = Service(tmp_path_factory.mktemp("outage"), 0, tokens=TOKENS, extra_env=ENV)
-    try:
-        svc.start()
-        yield svc
-    finally:
-        svc.stop()
+    yield from running(Service(tmp_path_factory.mktemp("outage"), 0, tokens=TOKENS, extra_env=ENV))
 
 
 def timed(url: str) -> dict[str, tuple[int, float, dict | str]]:
@@ -125,13 +121,19 @@ def stop(proc: subprocess.Popen[bytes]) -> None:
     proc.wait(20)
 
 
+def assert_down_twice(url: str, what: str) -> None:
+    """Every probe answers as assert_down says, in each of two rounds one after the other
+    (each reported under what)."""
+    for _ in range(2):
+        answers = timed(url)
+        report(what, answers)
+        assert_down(answers)
+
+
 def test_503_within_the_deadline_when_the_host_is_unresolvable(tmp_path):
     proc, url = start_api(tmp_path, "redis://redis.invalid:6379/0")
     try:
-        for _ in range(2):
-            answers = timed(url)
-            report("Redis host unresolvable (NXDOMAIN)", answers)
-            assert_down(answers)
+        assert_down_twice(url, "Redis host unresolvable (NXDOMAIN)")
     finally:
         stop(proc)
 
@@ -155,10 +157,7 @@ def test_503_within_the_deadline_when_the_resolver_never_answers(tmp_path):
             f'mount --bind "{conf}" /etc/resolv.conf && exec "$0" "$@"']  # fmt: skip
     proc, url = start_api(tmp_path, "redis://redis.crdesign-test:6379/0", wrap)
     try:
-        for _ in range(2):
-            answers = timed(url)
-            report("resolver never answers", answers)
-            assert_down(answers)
+        assert_down_twice(url, "resolver never answers")
     finally:
         stop(proc)
         sink.close()

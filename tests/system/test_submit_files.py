@@ -29,6 +29,20 @@ def crdesign(*args: str) -> subprocess.CompletedProcess:
                           text=True, timeout=300)  # fmt: skip
 
 
+def submitted(service, problem_file: Path, *options: str) -> tuple[str, dict, dict]:
+    """crdesign submit problem_file with options, watched to its end: (job id, the job as the
+    API shows it, which succeeded, the spec the store holds)."""
+    auth = ["--server", service.url, "--token", TOKEN]
+    p = crdesign("submit", str(problem_file), *options, "--watch", "--quiet", *auth)
+    assert p.returncode == 0, p.stderr
+    jid = p.stdout.strip().splitlines()[0]
+    job = httpx.get(f"{service.url}/v1/jobs/{jid}", headers=ALICE, timeout=30).json()
+    assert job["state"] == "succeeded"
+    stored = JobStore.from_url(service.redis.url).spec(jid)
+    assert stored is not None
+    return jid, job, stored
+
+
 def test_submit_uploads_the_files_a_problem_file_names(service, tmp_path: Path) -> None:
     shutil.copy(DATA / "bracket_mm.stl", tmp_path / "bracket_mm.stl")
     # a post beside the robot, in mm, placed by its own block
@@ -41,15 +55,10 @@ def test_submit_uploads_the_files_a_problem_file_names(service, tmp_path: Path) 
     problem_file = tmp_path / "problem.yaml"
     problem_file.write_text(yaml.safe_dump(spec))
 
-    auth = ["--server", service.url, "--token", TOKEN]
-    p = crdesign("submit", str(problem_file), "--population", "6", "--generations", "2",
-                 "--seed", "4", "--algorithm", "eda", "--watch", "--quiet", *auth)  # fmt: skip
-    assert p.returncode == 0, p.stderr
-    jid = p.stdout.strip().splitlines()[0]
-    job = httpx.get(f"{service.url}/v1/jobs/{jid}", headers=ALICE, timeout=30).json()
-    assert job["state"] == "succeeded"
-    stored = JobStore.from_url(service.redis.url).spec(jid)
-    assert stored is not None
+    jid, job, stored = submitted(
+        service, problem_file, "--population", "6", "--generations", "2", "--seed", "4",
+        "--algorithm", "eda",
+    )  # fmt: skip
     ws = stored["problem"]["workspace"]
     assert ws["file"] is None and len(ws["id"]) == 32
     assert (ws["units"], ws["pitch"], ws["translation"]) == ("mm", 3.0, [60.0, 5.0, -9.0])
@@ -95,15 +104,7 @@ def test_submit_of_a_thin_step_plate_as_surface_targets(service, tmp_path: Path)
     }  # fmt: skip
     problem_file = tmp_path / "plate.yaml"
     problem_file.write_text(yaml.safe_dump(spec))
-    auth = ["--server", service.url, "--token", TOKEN]
-    p = crdesign("submit", str(problem_file), "--population", "6", "--generations", "2",
-                 "--watch", "--quiet", *auth)  # fmt: skip
-    assert p.returncode == 0, p.stderr
-    jid = p.stdout.strip().splitlines()[0]
-    job = httpx.get(f"{service.url}/v1/jobs/{jid}", headers=ALICE, timeout=30).json()
-    assert job["state"] == "succeeded"
-    stored = JobStore.from_url(service.redis.url).spec(jid)
-    assert stored is not None
+    _, job, stored = submitted(service, problem_file, "--population", "6", "--generations", "2")
     ws = stored["problem"]["workspace"]
     assert ws["file"] is None and ws["surface"]["faces"]["normal"] == [0, 0, -1]
     local = load_spec(problem_file).to_problem()
