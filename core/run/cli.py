@@ -48,6 +48,20 @@ def _fail(msg: str) -> int:
     return 2
 
 
+def run_settings(spec, args: argparse.Namespace):
+    """The run's Settings for spec from the run options (add_run_options) given."""
+    from core.run.runner import Settings
+
+    return Settings.for_problem(
+        spec,
+        algorithm=args.algorithm,
+        population=args.population,
+        generations=args.generations,
+        seed=args.seed,
+        mode=args.mode,
+    )
+
+
 def cmd_optimize(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -74,18 +88,11 @@ def _optimise(spec, args: argparse.Namespace, out, quiet_summary: bool = False) 
 
     from core.problem import check_feasible, objective_kind
     from core.run.report import write_report
-    from core.run.runner import LocalEvaluator, Run, Settings, run_local
+    from core.run.runner import LocalEvaluator, Run, run_local
     from core.run.study import fingerprint
 
     try:
-        settings = Settings.for_problem(
-            spec,
-            algorithm=args.algorithm,
-            population=args.population,
-            generations=args.generations,
-            seed=args.seed,
-            mode=args.mode,
-        )
+        settings = run_settings(spec, args)
         problem = spec.to_problem()
         if not args.allow_infeasible:
             check_feasible(problem, "--allow-infeasible")
@@ -154,17 +161,9 @@ def _optimise_front(spec, args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from core.run.front import parse_objectives, run_front, write_front
-    from core.run.runner import Settings
 
     names = parse_objectives(args.objectives)
-    settings = Settings.for_problem(
-        spec,
-        algorithm=args.algorithm,
-        population=args.population,
-        generations=args.generations,
-        seed=args.seed,
-        mode=args.mode,
-    )
+    settings = run_settings(spec, args)
     problem = spec.to_problem()
     if args.alpha is not None:
         problem = replace(problem, alpha=float(args.alpha))
