@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
+
+import httpx
 
 from api.local import Service
 
@@ -18,3 +21,17 @@ ENV = {
 
 def make_service(workdir: Path, n_workers: int = 2) -> Service:
     return Service(workdir, n_workers, tokens=TOKENS, extra_env=ENV)
+
+
+def healthz_times(url: str, n: int, timeout: float = 30, pause: float = 0.0) -> list[float]:
+    """Seconds each of n GET /healthz took (each a 200), over one connection, so that they
+    time the server and not the client's set-up; pause seconds after each."""
+    times = []
+    with httpx.Client(timeout=timeout) as c:
+        for _ in range(n):
+            t = time.perf_counter()
+            assert c.get(f"{url}/healthz").status_code == 200
+            times.append(time.perf_counter() - t)
+            if pause:
+                time.sleep(pause)
+    return times

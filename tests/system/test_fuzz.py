@@ -26,7 +26,8 @@ from schemathesis.specs.openapi.checks import (
     response_schema_conformance,
     status_code_conformance,
 )
-from service_harness import ALICE, TOKENS
+from service_harness import ALICE, TOKENS, healthz_times
+from support import running
 
 from api.local import Service
 
@@ -42,29 +43,13 @@ ENV = {"CRDESIGN_MAX_POPULATION": "20", "CRDESIGN_MAX_GENERATIONS": "5",
 
 @pytest.fixture(scope="module")
 def service(tmp_path_factory) -> Iterator[Service]:
-    svc = Service(tmp_path_factory.mktemp("fuzz"), 2, tokens=TOKENS, extra_env=ENV)
-    svc.start()
-    yield svc
-    svc.stop()
-
-
-def healthz(service, n: int = 20) -> list[float]:
-    """n /healthz latencies, s, over one connection (the server's time, not the client's
-    set-up)."""
-    latencies = []
-    with httpx.Client(timeout=10) as c:
-        for _ in range(n):
-            t = time.perf_counter()
-            assert c.get(f"{service.url}/healthz").status_code == 200
-            latencies.append(time.perf_counter() - t)
-            time.sleep(0.05)
-    return latencies
+    yield from running(Service(tmp_path_factory.mktemp("fuzz"), 2, tokens=TOKENS, extra_env=ENV))
 
 
 def test_the_whole_schema_fuzzed(service):
     schema = schemathesis.openapi.from_url(f"{service.url}/openapi.json")
     statuses: Counter[str] = Counter()
-    before = healthz(service)
+    before = healthz_times(service.url, 20, timeout=10, pause=0.05)
     unbreakable: list[str] = []
     t0 = time.monotonic()
     operations = [result.ok() for result in schema.get_all_operations()]
@@ -95,7 +80,7 @@ def test_the_whole_schema_fuzzed(service):
     # afterwards: every worker alive, /healthz fast, a valid job runs
     assert all(p.poll() is None for p in service.workers.values())
     assert service.api is not None and service.api.poll() is None
-    after = healthz(service)
+    after = healthz_times(service.url, 20, timeout=10, pause=0.05)
     print(f"/healthz before: median {statistics.median(before) * 1e3:.1f} ms, after: median "
           f"{statistics.median(after) * 1e3:.1f} ms, max {max(after) * 1e3:.1f} ms")  # fmt: skip
     assert statistics.median(after) < 5 * statistics.median(before)  # a ratio, not a time

@@ -13,6 +13,7 @@ from typing import Any
 import httpx
 import pytest
 from service_harness import ALICE, ENV, TOKENS
+from support import running
 
 from api.local import Service
 
@@ -24,12 +25,7 @@ JOB = {"problem": {"workspace": {"builtin": "mobile_platform"}}, "population": 6
 @pytest.fixture(scope="module")
 def service(tmp_path_factory) -> Iterator[Service]:
     env = {**ENV, "CRDESIGN_LOG_FORMAT": "json", "CRDESIGN_FORWARDED_ALLOW_IPS": "127.0.0.1"}
-    svc = Service(tmp_path_factory.mktemp("obs"), 1, tokens=TOKENS, extra_env=env)
-    try:
-        svc.start()
-        yield svc
-    finally:
-        svc.stop()
+    yield from running(Service(tmp_path_factory.mktemp("obs"), 1, tokens=TOKENS, extra_env=env))
 
 
 def json_lines(svc: Service, log: str) -> list[dict[str, Any]]:

@@ -12,6 +12,7 @@ import pytest
 import redis
 import trimesh
 from service_harness import ALICE, BOB, make_service
+from support import running
 from test_service import assert_matches_in_process, in_process, job_body, strip, submit, wait
 
 from api.local import RedisServer, Service
@@ -32,9 +33,7 @@ def small_redis(tmp_path_factory) -> Iterator[Service]:
     """The service on a redis-server started with a 24 MB maxmemory and noeviction."""
     svc = make_service(tmp_path_factory.mktemp("full"), n_workers=1)
     svc.redis = RedisServer(svc.dir / "redis", maxmemory="24mb")
-    svc.start()
-    yield svc
-    svc.stop()
+    yield from running(svc)
 
 
 def fill(r: redis.Redis, size: int, tag: str) -> list[str]:
@@ -139,10 +138,7 @@ def test_workers_survive_a_full_redis_and_the_job_ends_as_in_process(small_redis
 
 @pytest.fixture(scope="module")
 def service(tmp_path_factory) -> Iterator[Service]:
-    svc = make_service(tmp_path_factory.mktemp("fair"))
-    svc.start()
-    yield svc
-    svc.stop()
+    yield from running(make_service(tmp_path_factory.mktemp("fair")))
 
 
 def duration(svc: Service, jid: str) -> float:

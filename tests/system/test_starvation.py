@@ -17,7 +17,8 @@ from pathlib import Path
 import httpx
 import pytest
 import trimesh
-from service_harness import ALICE, BOB, ENV, TOKENS
+from service_harness import ALICE, BOB, ENV, TOKENS, healthz_times
+from support import running
 
 from api.local import Service
 
@@ -34,10 +35,7 @@ def api_only(tmp_path_factory) -> Iterator[Service]:
     """redis-server and the API, no workers: jobs stay queued, their streams stay quiet."""
     env = {**ENV, "CRDESIGN_MAX_STREAMS_PER_OWNER": str(STREAMS),
            "CRDESIGN_BUILD_TIME_LIMIT": str(BUILD_LIMIT)}  # fmt: skip
-    svc = Service(tmp_path_factory.mktemp("starve"), 0, tokens=TOKENS, extra_env=env)
-    svc.start()
-    yield svc
-    svc.stop()
+    yield from running(Service(tmp_path_factory.mktemp("starve"), 0, tokens=TOKENS, extra_env=env))
 
 
 def memory_kib(pid: int) -> dict[str, int]:
@@ -49,16 +47,6 @@ def memory_kib(pid: int) -> dict[str, int]:
 
 def p99(samples: list[float]) -> float:
     return sorted(samples)[max(0, round(0.99 * len(samples)) - 1)]
-
-
-def healthz_times(url: str, n: int = 50) -> list[float]:
-    times = []
-    with httpx.Client(timeout=30) as c:
-        for _ in range(n):
-            t = time.perf_counter()
-            assert c.get(f"{url}/healthz").status_code == 200
-            times.append(time.perf_counter() - t)
-    return times
 
 
 def _send_body(port: int, path: str, size: int, statuses: list[str]) -> None:

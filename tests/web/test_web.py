@@ -14,6 +14,7 @@ from pathlib import Path
 
 import httpx
 import pytest
+from support import running
 
 from api.local import Service
 from core.optim import ALGORITHMS, DEFAULT_ALGORITHM
@@ -59,12 +60,9 @@ def service(tmp_path_factory) -> Iterator[Service]:
     # compile (or load) the kernels here first: with an empty numba cache the workers would
     # compile them while the first job's page waits (about a minute on a loaded 2-core machine)
     warm_up()
-    svc = Service(tmp_path_factory.mktemp("web-service"), 2, tokens=TOKENS, extra_env=ENV)
-    try:
-        svc.start()
-        yield svc
-    finally:
-        svc.stop()
+    yield from running(
+        Service(tmp_path_factory.mktemp("web-service"), 2, tokens=TOKENS, extra_env=ENV)
+    )
 
 
 @pytest.fixture(scope="module")
