@@ -229,6 +229,9 @@ class JobPublic(BaseModel):
         default=None, description="A count's job: the range job it belongs to."
     )
     joints: int | None = Field(default=None, description="A count's job: its joint count.")
+    resumed_from: str | None = Field(
+        default=None, description="A resumed run: the job whose saved run it continues."
+    )
 
 
 class ObjectivePublic(BaseModel):
@@ -396,4 +399,17 @@ class ErrorPublic(BaseModel):
     detail: str | list[dict[str, Any]] = Field(
         description="The reason; for a malformed request a list of {loc, msg, type, input} "
         "(input an excerpt of at most 100 characters)."
+    )
+
+
+class ResumeCreate(BaseModel):
+    """How far a resumed run goes: its total generations, counting those already done."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    generations: int | None = Field(
+        default=None,
+        ge=1,
+        description="The run's total generations (default: a cancelled run's own; a "
+        "succeeded run, to run longer, needs more than it has done).",
     )

@@ -186,20 +186,23 @@ def start(store: JobStore, jid: str, dispatch: Dispatch, settings: ServiceSettin
         return
     try:
         problem = job_problem(store, jid, job["spec"])
-        run = Run(problem, job_settings(job["spec"]))
+        run = _first_run(store, jid, job, problem)
         X = run.ask()
     except ValueError as exc:  # the API validates jobs; this catches what it could not see
         _fail(store, jid, _describe(exc))
         return
     t = time.time()
     now = repr(t)
+    g = run.generation  # 0, or where the run it resumes stopped
     if store.commit(
-        jid, job["owner"], ("state", "queued"), populations={0: X},
+        jid, job["owner"], ("state", "queued"), populations={g: X},
         run=run.to_state(evaluations=False),
-        fields={"state": "running", "generation": 0, "generation_started": now,
-                "progress_at": now, "started_at": now},
-        events=[("state", {"state": "running", "generation": 0})],
-        messages=_messages(store, 0, list(range(len(X)))),
+        fields={"state": "running", "generation": g, "generation_started": now,
+                "progress_at": now, "started_at": now, "evaluations_done": len(run.evaluations)},
+        # a resumed run's earlier generations first, so that its stream shows the whole run
+        events=[*(("generation", asdict(h)) for h in run.history),
+                ("state", {"state": "running", "generation": g})],
+        messages=_messages(store, g, list(range(len(X)))),
     ):  # fmt: skip
         waited = metrics.job_started(store, job, t)
         s = job["spec"]
@@ -209,6 +212,23 @@ def start(store: JobStore, jid: str, dispatch: Dispatch, settings: ServiceSettin
             "population": s.get("population"), "generations": s.get("generations"),
         })  # fmt: skip
         release(store, dispatch, settings)
+
+
+def _first_run(store: JobStore, jid: str, job: dict[str, Any], problem: Problem) -> Run:
+    """A new job's Run: a fresh one, or, for a resume (info resumed_from), the saved run it
+    continues with this job's generations, its earlier evaluations recorded as this job's.
+    ValueError if that saved run has expired."""
+    settings = job_settings(job["spec"])
+    source = job["info"].get("resumed_from")
+    if not source:
+        return Run(problem, settings)
+    saved = store.saved_run(source)
+    if saved is None:
+        raise ValueError(f"the saved state of job {source}, which this job resumes, has expired")
+    run = Run.from_state(problem, saved)
+    run.settings.generations = settings.generations
+    store.seed_results(jid, saved["evaluations"])
+    return run
 
 
 # a job's spec and a generation's designs never change once written: each worker process
@@ -350,6 +370,7 @@ def finalize(
             "lengths": dict(zip(problem.robot.names, best.x, strict=True)),
         }  # fmt: skip
         if run.done:
+            store.save_run(jid, run.to_state())  # for a run longer (POST .../resume)
             if store.transition(
                 jid, [("generation", asdict(h)), ("state", {"state": "succeeded"})],
                 # the sensitivity table and fingerprint follow (report_extras), unlocked
@@ -388,9 +409,10 @@ def finalize(
 
 
 def report_extras(store: JobStore, jid: str) -> bool:
-    """Add to a succeeded job's stored result what the in-process report has beside it: the
-    best design's sensitivity table and the evaluator's fingerprint (2 n_free + 7 more
-    evaluations, run after the finalise lock is released so that nothing waits for them).
+    """Add to a job's stored result (succeeded, or a cancelled run's best so far) what the
+    in-process report has beside it: the best design's sensitivity table and the evaluator's
+    fingerprint (2 n_free + 7 more evaluations, run after the finalise lock is released so
+    that nothing waits for them).
     Whether they were added; a failure is logged and leaves the result as it was (the job has
     succeeded: its report then says the table and fingerprint were not recorded)."""
     from core.handoff.sensitivity import sensitivity
@@ -411,6 +433,37 @@ def report_extras(store: JobStore, jid: str) -> bool:
     except Exception:  # the job stays succeeded with the result it has
         log.exception("job %s: the sensitivity table and fingerprint were not added", jid)
         return False
+
+
+def settle_cancelled(store: JobStore, jid: str) -> bool:
+    """A cancelled run's best so far, certified as a finished run's best is (the same
+    result, of the design evaluated afresh, with its sensitivity table and fingerprint),
+    and its whole state saved for a resume; then the run state and per-generation records
+    it was made from are deleted. Whether this call did it (once per job: a second call, or
+    one for a job cancelled before it started, finds nothing to do)."""
+    token = store.lock(f"settle:{jid}", ttl=120.0)
+    if token is None:
+        return False  # another process is at it
+    try:
+        job = store.job(jid)
+        if job is None or job["state"] != "cancelled":
+            return False
+        if job_kind(job["spec"], job["info"]) != "run":
+            return False
+        state = store.load_run(jid)
+        if state is None:
+            return False  # settled already, or cancelled before it started
+        if not state["history"]:  # cancelled during its first generation: no best so far
+            store.settle_cancelled(jid, None, None)
+            return True
+        run = Run.from_state(job_problem(store, jid, job["spec"]), state)
+        placement = job_placement(job["spec"])
+        result = result_dict(run, best_evaluation(run), placement, with_sensitivity=False)
+        store.settle_cancelled(jid, result, run.to_state())
+    finally:
+        store.unlock(f"settle:{jid}", token)
+    report_extras(store, jid)
+    return True
 
 
 def stall_limit(job: dict[str, Any], designs: int, settings: ServiceSettings) -> float:

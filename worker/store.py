@@ -8,7 +8,8 @@ Keys (prefix crd:):
   job:{id}:history, job:{id}:pop:{g} (generation g's designs), job:{id}:res:{g} (index ->
   evaluation; written with HSETNX so a duplicate task cannot count twice), job:{id}:pending
   (evaluation messages not yet handed to the broker), job:{id}:events (a stream; its ids are
-  the SSE event ids), job:{id}:result
+  the SSE event ids), job:{id}:result, job:{id}:saved (a finished run's whole state,
+  compressed, for a resume)
 - owner:{o}:jobs (all of an owner's jobs), owner:{o}:active (queued or running ones),
   idem:{o}:{key}, jobs:all, jobs:active, jobs:expiry (when a finished job's index entries go)
 - leases (message id -> its lease: the job, generation and indices, who runs it since when,
@@ -20,8 +21,9 @@ Keys (prefix crd:):
 The atomic steps are Lua scripts in worker/lua/ (one file each, read once at import).
 
 When a job finishes, its per-generation keys, run state and pending messages are deleted
-and the rest (status, history, events, result) expires after the retention time; an upload
-expires the retention time after the last live job that uses it has finished.
+(a cancelled run's once its best so far is certified and saved) and the rest (status,
+history, events, result, saved state) expires after the retention time; an upload expires
+the retention time after the last live job that uses it has finished.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ import io
 import json
 import time
 import uuid
+import zlib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -388,23 +391,73 @@ class JobStore:
         events: Sequence[tuple[str, dict[str, Any]]] = (),
         result: dict[str, Any] | None = None,
         history: list[dict[str, Any]] | None = None,
+        keep: bool = False,
         **fields: Any,
     ) -> bool:
         """End the job (fields hold its final state) unless it has ended already, in one
-        atomic step with its events, result and final history; see _FINISH. Returns whether
-        it happened."""
+        atomic step with its events, result and final history; see _FINISH. keep: its run
+        state and recorded generations stay (to expire) instead of being deleted. Returns
+        whether it happened."""
         args = {"fields": self._fields(fields), "events": [[k, _j(d)] for k, d in events],
                 "result": "" if result is None else _j(result),
                 "history": "" if history is None else _j(history), "retention": self.retention,
-                "prefix": P, "jid": jid, "now": time.time()}  # fmt: skip
+                "prefix": P, "jid": jid, "now": time.time(), "keep": keep}  # fmt: skip
         keys = [f"{P}job:{jid}", f"{P}job:{jid}:events", f"{P}job:{jid}:result"]
         return bool(self._finish(keys=keys, args=[_j(args)]))
 
     def cancel(self, jid: str) -> bool:
-        """Cancel a queued or running job; False if it has already finished."""
-        return self.transition(
-            jid, [("state", {"state": "cancelled"})], state="cancelled", cancel_requested="1"
-        )
+        """Cancel a queued or running job; False if it has already finished. Its run state
+        and recorded generations stay for settle_cancelled (its best so far)."""
+        events = [("state", {"state": "cancelled"})]
+        return self.transition(jid, events, keep=True, state="cancelled", cancel_requested="1")
+
+    # ------------------------------------------------- saved runs: best so far, resume
+    def save_run(self, jid: str, state: dict[str, Any]) -> None:
+        """Keep a finished run's whole state (its evaluations too) for a resume or a run
+        longer, compressed, for the retention time."""
+        packed = zlib.compress(_j(state).encode(), 6)
+        self.r.set(f"{P}job:{jid}:saved", packed, ex=int(self.retention) or None)
+
+    def saved_run(self, jid: str) -> dict[str, Any] | None:
+        raw = self.r.get(f"{P}job:{jid}:saved")
+        return None if raw is None else json.loads(zlib.decompress(raw))
+
+    def settle_cancelled(
+        self, jid: str, result: dict[str, Any] | None, state: dict[str, Any] | None
+    ) -> None:
+        """A cancelled run's best-so-far result and saved state stored (living as long as
+        the job), and the run state and per-generation records it was made from deleted."""
+        job = f"{P}job:{jid}"
+        ttl = self.r.pttl(job)
+        if state is not None:
+            self.save_run(jid, state)
+        pipe = self.r.pipeline()
+        if result is not None:
+            pipe.set(f"{job}:result", _j(result), px=ttl if ttl > 0 else None, nx=True)
+        if state is not None and ttl > 0:
+            pipe.pexpire(f"{job}:saved", ttl)
+        generations = 0 if state is None else len(state["history"])
+        per_generation = [f"{job}:{k}:{g}" for g in range(generations + 1) for k in ("pop", "res")]
+        pipe.delete(f"{job}:run", *per_generation)
+        pipe.execute()
+
+    def unsettled(self, jid: str) -> bool:
+        """Whether a cancelled run still waits for settle_cancelled (its run state is kept)."""
+        return bool(self.r.exists(f"{P}job:{jid}:run"))
+
+    def seed_results(self, jid: str, evaluations: Sequence[dict[str, Any]]) -> None:
+        """The evaluations of a resumed run's earlier generations, as its own recorded ones
+        (load_run reads them back); they expire with the retention time if the job never
+        starts, and go with its other per-generation records when it ends."""
+        by_g: dict[int, dict[str, str]] = {}
+        for e in evaluations:
+            by_g.setdefault(int(e["generation"]), {})[str(e["index"])] = _j(e)
+        pipe = self.r.pipeline()
+        for g, records in by_g.items():
+            pipe.hset(f"{P}job:{jid}:res:{g}", mapping=records)
+            if self.retention:
+                pipe.expire(f"{P}job:{jid}:res:{g}", int(self.retention))
+        pipe.execute()
 
     def spec(self, jid: str) -> dict[str, Any] | None:
         raw = self.r.hget(f"{P}job:{jid}", "spec")

@@ -89,6 +89,14 @@ def run_front(jid: str) -> None:
     front.run_front_job(s, jid, lambda j, spec: engine.job_problem(s, j, spec))
 
 
+@app.task(name="crdesign.settle_cancelled", **RETRY)
+def settle_cancelled(jid: str) -> None:
+    """A cancelled run's best so far certified and its state saved (sent by the API's
+    cancel; sent again by a read of the result that finds it missing)."""
+    logs.begin(job_id=jid)
+    engine.settle_cancelled(store(), jid)
+
+
 @app.task(name="crdesign.evaluate_some", bind=True)
 def evaluate_some(self, jid: str, g: int, indices: list[int]) -> int:
     """Evaluations of one generation, each recorded as it finishes; returns how many."""

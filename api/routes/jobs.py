@@ -1,4 +1,4 @@
-"""Jobs: submit, poll, follow (Server-Sent Events), cancel, fetch the result."""
+"""Jobs: submit, poll, follow (Server-Sent Events), cancel, resume, fetch the result."""
 
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ from api.deps import (
     is_id,
     over_quota,
 )
-from api.schemas import CountPublic, JobCreate, JobPublic, JobsPublic
+from api.schemas import CountPublic, JobCreate, JobPublic, JobsPublic, ResumeCreate
 from api.streams import SlotStreamingResponse
 from core.spec import ProblemSpec
 from core.workspace import Placement, Workspace
@@ -43,6 +43,7 @@ log = logging.getLogger("crdesign.api")
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 NOT_FOUND: dict[int | str, dict[str, Any]] = {404: {"description": "No such job of the caller's"}}
 START_TASK = "crdesign.start_job"
+SETTLE_TASK = "crdesign.settle_cancelled"
 STREAM_ID = r"^\d+(-\d+)?$"
 U64 = 2**64 - 1  # a Redis stream id is two unsigned 64-bit numbers, milliseconds-sequence
 
@@ -178,16 +179,27 @@ def _cause(exc: BaseException, kind: type[BaseException]) -> BaseException | Non
     return seen
 
 
-def _start(settings: Settings, job_id: str) -> None:
+def _send(settings: Settings, job_id: str, task: str = START_TASK) -> None:
     # a connection to this app's Redis: worker.celery_app took its broker from the
     # environment at import time; within the API's Redis timeout, as the store's writes
     options = {**celery.conf.broker_transport_options, "socket_timeout": settings.redis_timeout,
                "socket_connect_timeout": settings.redis_timeout}  # fmt: skip
-    # the submission's request id goes with it: the worker's start line carries it
+    # the request's id goes with it: the worker's lines about the job carry it
     rid = (logs.CONTEXT.get() or {}).get("request_id")
     with celery.connection_for_write(settings.redis_url, transport_options=options) as conn:
-        celery.send_task(START_TASK, args=[job_id], connection=conn,
+        celery.send_task(task, args=[job_id], connection=conn,
                          headers={"request_id": rid} if rid else None)  # fmt: skip
+
+
+def _settle(settings: Settings, store: JobStore, job_id: str) -> None:
+    """Ask a worker to certify a cancelled run's best so far (at most once in 10 s per job:
+    each read of a result still missing asks again, in case the first message was lost)."""
+    if store.lock(f"settle-sent:{job_id}", ttl=10.0) is None:
+        return
+    try:
+        _send(settings, job_id, SETTLE_TASK)
+    except Exception as exc:  # the broker's own errors: the next read of the result asks again
+        log.warning("job %s: the best so far could not be queued: %s", job_id, exc)
 
 
 @router.post(
@@ -327,7 +339,7 @@ def _create(
         raise _unprocessable("this Idempotency-Key was used for a different job spec")
     if created:
         try:
-            _start(settings, jid)
+            _send(settings, jid)
         except Exception as exc:  # the broker's own errors, whatever its client calls them
             store.delete_job(jid)  # a job nobody will start is not left behind
             full = _cause(exc, redis.OutOfMemoryError)
@@ -358,18 +370,118 @@ def read_job(job_id: JobId, owner: Owner, store: StoreDep) -> JobPublic:
 
 @router.get(
     "/{job_id}/result",
-    responses={**NOT_FOUND, 409: {"description": "The job has not succeeded"}},
+    responses={
+        **NOT_FOUND,
+        409: {
+            "description": "The job has not succeeded (a cancelled run's best so far: not yet "
+            "certified, with Retry-After, or there is none)"
+        },
+    },
 )
-def read_result(job_id: JobId, owner: Owner, store: StoreDep) -> dict[str, Any]:
-    """The result of a succeeded job: problem, settings, best design, history."""
+def read_result(
+    job_id: JobId, owner: Owner, store: StoreDep, settings: SettingsDep
+) -> dict[str, Any]:
+    """The result of a succeeded job: problem, settings, best design, history. A cancelled
+    run's result is its best so far, certified as a finished run's best (generations_done
+    says how far it got)."""
     job = _owned(store, owner, job_id)
-    result = store.result(job_id) if job["state"] == "succeeded" else None
-    if result is None:
+    state = job["state"]
+    partial = state == "cancelled" and jobs.job_kind(job["spec"], job["info"]) == "run"
+    result = store.result(job_id) if state == "succeeded" or partial else None
+    if result is not None:
+        return result
+    if partial and store.unsettled(job_id):
+        _settle(settings, store, job_id)
         raise HTTPException(
             status.HTTP_409_CONFLICT,
-            f"job is {job['state']}; the result is ready when it has succeeded",
+            "job is cancelled; its best so far is being certified: retry in a few seconds",
+            headers={"Retry-After": "2"},
         )
-    return result
+    if partial:
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            "job is cancelled; it was cancelled before its first generation was recorded, so "
+            "it has no best so far",
+        )
+    raise HTTPException(
+        status.HTTP_409_CONFLICT, f"job is {state}; the result is ready when it has succeeded"
+    )
+
+
+@router.post(
+    "/{job_id}/resume",
+    status_code=status.HTTP_202_ACCEPTED,
+    responses={
+        **NOT_FOUND,
+        409: {
+            "description": "The job cannot be resumed (its kind or state, or its saved run "
+            "is not ready or has expired)"
+        },
+        422: {"description": "generations missing or not more than the run has done"},
+        429: {"description": "The caller has as many queued or running jobs as allowed"},
+    },
+)
+def resume_job(
+    job_id: JobId,
+    owner: Owner,
+    store: StoreDep,
+    settings: SettingsDep,
+    response: Response,
+    body: ResumeCreate | None = None,
+    idempotency_key: Annotated[
+        str | None,
+        Header(max_length=200, description="Retries with the same key return the same job."),
+    ] = None,
+) -> JobPublic:
+    """Continue a cancelled run from its last recorded generation, or run a succeeded one
+    longer: a new job (resumed_from names this one) that takes the saved run (optimiser
+    state, history, evaluations) on to `generations` in all. Its result is the one an
+    uninterrupted run of that many generations gives."""
+    job = _owned(store, owner, job_id)
+    kind, state = jobs.job_kind(job["spec"], job["info"]), job["state"]
+    if kind != "run":
+        raise HTTPException(
+            status.HTTP_409_CONFLICT, f"a {kind} job cannot be resumed, only a single run"
+        )
+    if state not in ("cancelled", "succeeded"):
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            f"job is {state}; only a cancelled or succeeded run can be resumed",
+        )
+    saved = store.saved_run(job_id)
+    if saved is None and state == "cancelled" and store.unsettled(job_id):
+        _settle(settings, store, job_id)
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            "job is cancelled; its run is being saved: retry in a few seconds",
+            headers={"Retry-After": "2"},
+        )
+    if saved is None and not (state == "cancelled" and job["generation"] == 0):
+        days = settings.retention_days
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            f"the saved run of job {job_id} has expired (runs are kept {days:g} days); "
+            "submit the problem again",
+        )
+    done = 0 if saved is None else len(saved["history"])
+    wanted = None if body is None else body.generations
+    if wanted is None and state == "succeeded":
+        raise _unprocessable(f"give generations, the run's total: more than the {done} it has done")
+    total = wanted or job["spec"]["generations"]
+    if total <= done:
+        raise _unprocessable(f"generations ({total}) must exceed the {done} this run has done")
+    if total > settings.max_generations:
+        raise _unprocessable(
+            f"generations ({total}) is over this service's limit of {settings.max_generations}"
+        )
+    spec = {**job["spec"], "generations": total}
+    info = {k: v for k, v in job["info"].items() if k not in ("parent", "joints", "children")}
+    if saved is not None:  # else it was cancelled before it started: it starts afresh
+        info["resumed_from"] = job_id
+    new = _create(spec, info, owner, store, settings, idempotency_key)
+    logs.note(job_id=new["id"])
+    response.headers["Location"] = f"/v1/jobs/{new['id']}"
+    return _public(new)
 
 
 @router.post(
@@ -377,15 +489,20 @@ def read_result(job_id: JobId, owner: Owner, store: StoreDep) -> dict[str, Any]:
     status_code=status.HTTP_202_ACCEPTED,
     responses={**NOT_FOUND, 409: {"description": "The job has already finished"}},
 )
-def cancel_job(job_id: JobId, owner: Owner, store: StoreDep) -> JobPublic:
+def cancel_job(job_id: JobId, owner: Owner, store: StoreDep, settings: SettingsDep) -> JobPublic:
     """Stop a queued or running job; evaluations in flight finish but count for nothing.
+    A run keeps its best so far (GET .../result, once a worker has certified it) and can be
+    resumed (POST .../resume).
     Cancelling a range job cancels its counts' jobs; cancelling one count's job leaves the
     others running (the range job's summary then leaves that count out)."""
     job = _owned(store, owner, job_id)
     cancelled = store.cancel(job_id)
     if cancelled:
-        for cid in counts.children(job).values():
-            store.cancel(cid)
+        runs = [cid for cid in counts.children(job).values() if store.cancel(cid)]
+        if jobs.job_kind(job["spec"], job["info"]) == "run":
+            runs.append(job_id)
+        for jid in runs:  # each run's best so far, certified by a worker
+            _settle(settings, store, jid)
         if job["info"].get("parent"):
             counts.settle(store, job["info"]["parent"])
     if not cancelled:  # atomic: the job may finish at this very moment

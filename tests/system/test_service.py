@@ -198,6 +198,46 @@ def test_cancel_stops_the_job(service):
     assert j["evaluations_done"] <= 2 * 12
 
 
+def best_so_far(service, jid, headers=ALICE, timeout=120) -> dict:
+    """The result of a cancelled job, once a worker has certified its best so far."""
+    deadline = time.monotonic() + timeout
+    while True:
+        r = httpx.get(f"{service.url}/v1/jobs/{jid}/result", headers=headers, timeout=10)
+        if r.status_code == 200:
+            return r.json()
+        assert (r.status_code, r.headers.get("retry-after")) == (409, "2"), r.text
+        assert time.monotonic() < deadline, "the best so far was never certified"
+        time.sleep(0.2)
+
+
+def resume(service, jid, body=None, headers=ALICE) -> dict:
+    r = httpx.post(f"{service.url}/v1/jobs/{jid}/resume", json=body, headers=headers, timeout=30)
+    assert r.status_code == 202, r.text
+    return r.json()
+
+
+def test_a_cancelled_job_keeps_its_best_so_far_and_resumes_to_the_uninterrupted_result(service):
+    body = job_body(population=10, generations=8, seed=9)
+    job = submit(service, body)
+    wait(service, job["id"], predicate=lambda j: j["generation"] >= 2)
+    r = httpx.post(f"{service.url}/v1/jobs/{job['id']}/cancel", headers=ALICE, timeout=10)
+    assert r.status_code == 202, r.text
+    partial = best_so_far(service, job["id"])
+    k = partial["generations_done"]
+    assert 2 <= k < 8 and partial["settings"]["generations"] == 8
+    ref = in_process(body)
+    # the first k generations of the uninterrupted run, its best then, certified
+    assert strip(partial["history"]) == strip(ref["history"][:k])
+    assert partial["best"]["x"] == ref["history"][k - 1]["best_x"]
+    assert len(partial["best"]["reached"]) == service_targets()
+    resumed = resume(service, job["id"])
+    assert (resumed["resumed_from"], resumed["generations"]) == (job["id"], 8)
+    assert_matches_in_process(service, resumed["id"], body)
+    # and a succeeded run runs longer: the result of a run of that many generations
+    longer = resume(service, resumed["id"], {"generations": 10})
+    assert_matches_in_process(service, longer["id"], {**body, "generations": 10})
+
+
 def read_sse(service, jid, last_id=None, timeout=120):
     headers = dict(ALICE)
     if last_id:

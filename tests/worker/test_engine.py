@@ -12,6 +12,7 @@ import re
 import numpy as np
 import pytest
 import redis
+from engine_loop import ALIVE, SETTINGS, QueueDispatch, deliver, drain
 
 from core.handoff.sensitivity import sensitivity
 from core.problem.builtins import builtin
@@ -32,35 +33,6 @@ SPEC = {
     "seed": 4,
     "mode": "fast",
 }
-SETTINGS = Settings(max_attempts=3, dispatch_slack=2)
-ALIVE = {"worker": "w@test", "instance": "i-alive", "pid": 1}
-
-
-class QueueDispatch:
-    def __init__(self):
-        self.queue: list[tuple] = []
-
-    def send(self, messages):
-        self.queue += [("msg", *m) for m in messages]
-
-    def start(self, jid):
-        self.queue.append(("start", jid))
-
-
-def deliver(store, d, task, settings=SETTINGS):
-    if task[0] == "start":
-        engine.start(store, task[1], d, settings)
-    else:
-        engine.run_message(store, *task[1:], d, ALIVE, settings)
-
-
-def drain(store, d, rng, duplicate=True, settings=SETTINGS):
-    while d.queue:
-        rng.shuffle(d.queue)
-        task = d.queue.pop()
-        deliver(store, d, task, settings)
-        if duplicate:
-            deliver(store, d, task, settings)
 
 
 def in_process():
@@ -129,7 +101,9 @@ def test_a_finished_job_keeps_its_status_history_events_and_result_for_the_reten
     drain(store, d, random.Random(5), duplicate=False)
     keys = sorted(k.decode() for k in store.r.scan_iter(f"{P}job:{jid}*"))
     base = f"{P}job:{jid}"
-    assert keys == [base, f"{base}:events", f"{base}:history", f"{base}:result"]
+    # and its whole run state, saved for a run longer
+    saved = f"{base}:saved"
+    assert keys == [base, f"{base}:events", f"{base}:history", f"{base}:result", saved]
     assert all(3590 < store.r.ttl(k) <= 3600 for k in keys)
     assert store.leases() == {} and store.r.llen(f"{P}sched:owners") == 0
     assert store.active_jobs() == [] and store.r.scard(f"{P}owner:alice:active") == 0
@@ -288,6 +262,10 @@ def test_cancel_stops_the_job_and_frees_its_messages(store):
     assert store.job(jid)["evaluations_done"] == 0 and store.population(jid, 1) is None
     assert store.r.exists(f"{P}job:{jid}:res:0") == 0
     assert engine.sweep(store, d, SETTINGS) == []
+    # nothing was recorded: settling it leaves no best so far and no run state behind
+    assert engine.settle_cancelled(store, jid) and store.result(jid) is None
+    left = sorted(k.decode() for k in store.r.scan_iter(f"{P}job:{jid}:*"))
+    assert left == [f"{P}job:{jid}:events", f"{P}job:{jid}:history"]
 
 
 def test_a_job_that_cannot_run_fails_with_its_reason(store):

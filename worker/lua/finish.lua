@@ -1,7 +1,7 @@
 -- a job's end: final status and events, its result, the per-generation records and pending
--- work deleted, its leases and holds released, expiry set; one atomic step, so a cancel
--- racing the last generation has exactly one winner and a reader never sees a final state
--- without the events and result that go with it
+-- work deleted (with a.keep, a cancelled run's kept to expire), its leases and holds released,
+-- expiry set; one atomic step, so a cancel racing the last generation has exactly one winner
+-- and a reader never sees a final state without the events and result that go with it
 local a = cjson.decode(ARGV[1])
 local job = KEYS[1]
 if final(redis.call('HGET', job, 'state')) then return 0 end
@@ -13,8 +13,21 @@ if a.result ~= '' then redis.call('SET', KEYS[3], a.result) end
 local base = a.prefix .. 'job:' .. a.jid
 if a.history ~= '' then redis.call('SET', base .. ':history', a.history) end
 local g = 0
-while redis.call('DEL', base .. ':pop:' .. g, base .. ':res:' .. g) > 0 do g = g + 1 end
-redis.call('DEL', base .. ':run', base .. ':pending')
+if a.keep then
+  -- a cancelled run: its state and recorded results stay, for a worker to certify its best
+  -- so far and save it for a resume (engine.settle_cancelled); they expire in any case
+  while redis.call('EXISTS', base .. ':pop:' .. g, base .. ':res:' .. g) > 0 do
+    for _, k in ipairs({base .. ':pop:' .. g, base .. ':res:' .. g}) do
+      if a.retention > 0 then redis.call('EXPIRE', k, a.retention) end
+    end
+    g = g + 1
+  end
+  if a.retention > 0 then redis.call('EXPIRE', base .. ':run', a.retention) end
+  redis.call('DEL', base .. ':pending')
+else
+  while redis.call('DEL', base .. ':pop:' .. g, base .. ':res:' .. g) > 0 do g = g + 1 end
+  redis.call('DEL', base .. ':run', base .. ':pending')
+end
 local rotation = a.prefix .. 'sched:owner:' .. owner
 redis.call('LREM', rotation, 0, a.jid)
 if redis.call('LLEN', rotation) == 0 then
