@@ -123,6 +123,33 @@ def cmd_status(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_cancel(args: argparse.Namespace) -> int:
+    try:
+        job = _client(args).call("POST", f"/v1/jobs/{args.job}/cancel")
+    except RuntimeError as exc:
+        return _fail(str(exc))
+    _print_job(job)
+    return 0
+
+
+def cmd_resume(args: argparse.Namespace) -> int:
+    body = {} if args.generations is None else {"generations": args.generations}
+    try:
+        client = _client(args)
+        job = client.call("POST", f"/v1/jobs/{args.job}/resume", json=body)
+    except RuntimeError as exc:
+        return _fail(str(exc))
+    print(job["id"])
+    if not args.watch:
+        return 0
+    try:
+        job = watch(client, job["id"], quiet=args.quiet)
+    except RuntimeError as exc:
+        return _fail(str(exc))
+    _print_job(job)
+    return 0 if job["state"] == "succeeded" else 1
+
+
 def cmd_result(args: argparse.Namespace) -> int:
     from core.run import write_report_files
 
@@ -294,7 +321,30 @@ def build_parser() -> argparse.ArgumentParser:
     client_args(st)
     st.set_defaults(func=cmd_status)
 
-    r = sub.add_parser("result", help="download a finished job's report")
+    ca = sub.add_parser("cancel", help="stop a job (a run keeps its best so far)")
+    ca.add_argument("job")
+    client_args(ca)
+    ca.set_defaults(func=cmd_cancel)
+
+    rs = sub.add_parser(
+        "resume",
+        help="continue a cancelled run, or run a succeeded one longer (prints the new job's id)",
+    )
+    rs.add_argument("job")
+    rs.add_argument(
+        "--generations",
+        type=int,
+        help="the run's total generations (default: a cancelled run's own; needed to run a "
+        "succeeded one longer)",
+    )
+    rs.add_argument("--watch", action="store_true", help="follow the new job to its end")
+    rs.add_argument("--quiet", action="store_true", help="no progress bar")
+    client_args(rs)
+    rs.set_defaults(func=cmd_resume)
+
+    r = sub.add_parser(
+        "result", help="download a finished job's report (a cancelled run's: its best so far)"
+    )
     r.add_argument("job")
     r.add_argument("--out", help="report folder (default runs/job-ID)")
     client_args(r)

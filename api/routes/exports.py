@@ -1,5 +1,5 @@
-"""A succeeded job's design handed on: the robot as CAD, the pose table, report.html, and
-succeeded jobs side by side (compare)."""
+"""A job's design handed on (a succeeded job's, or a cancelled run's best so far): the robot
+as CAD, the pose table, report.html, and runs side by side (compare)."""
 
 from __future__ import annotations
 
@@ -9,13 +9,16 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Query, Response, status
 
-from api.deps import JobId, Owner, StoreDep, is_id
+from api.deps import JobId, Owner, SettingsDep, StoreDep, is_id
+from api.results import job_result
 from api.schemas import ComparePublic
 from core.handoff import write_poses_csv
 from core.handoff.compare import comparison
 from core.handoff.export import DEFAULT_FORMAT, DEFAULT_UNITS, FORMATS, HOME, Design, export_design
 from core.run.report import write_report_files
 from worker.jobs import job_kind
+from worker.settings import Settings
+from worker.store import JobStore
 
 router = APIRouter(prefix="/v1/jobs", tags=["exports"])
 compare_router = APIRouter(prefix="/v1/compare", tags=["exports"])
@@ -23,11 +26,15 @@ MAX_COMPARED = 8
 MEDIA = {"step": "model/step", "stl": "model/stl", "glb": "model/gltf-binary", "obj": "model/obj"}
 RESPONSES: dict[int | str, dict[str, Any]] = {
     404: {"description": "No such job of the caller's"},
-    409: {"description": "The job has not succeeded"},
+    409: {
+        "description": "The job has no result (not succeeded, nor a cancelled run's best so far)"
+    },
 }
 
 
-def _result(store: StoreDep, owner: str, job_id: str, runs_only: bool = False) -> dict[str, Any]:
+def _result(
+    store: JobStore, settings: Settings, owner: str, job_id: str, runs_only: bool = False
+) -> dict[str, Any]:
     job = store.owned_job(owner, job_id) if is_id(job_id) else None
     if job is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, "job not found")
@@ -37,13 +44,7 @@ def _result(store: StoreDep, owner: str, job_id: str, runs_only: bool = False) -
             f"job {job_id} is a {job_kind(job['spec'], job['info'])} job; only runs (one best "
             "design each) compare: compare a range's count jobs",
         )
-    result = store.result(job_id) if job["state"] == "succeeded" else None
-    if result is None:
-        raise HTTPException(
-            status.HTTP_409_CONFLICT,
-            f"job is {job['state']}; the result is ready when it has succeeded",
-        )
-    return result
+    return job_result(store, settings, job)
 
 
 @router.get("/{job_id}/export", responses=RESPONSES, response_class=Response)
@@ -51,6 +52,7 @@ def export_job(
     job_id: JobId,
     owner: Owner,
     store: StoreDep,
+    settings: SettingsDep,
     format: Annotated[str, Query(pattern="^(" + "|".join(FORMATS) + ")$")] = DEFAULT_FORMAT,
     units: Annotated[str, Query(pattern="^(mm|cm|m|in)$")] = DEFAULT_UNITS,
     pose: Annotated[str, Query(max_length=20, description="home or a target id")] = HOME,
@@ -58,7 +60,7 @@ def export_job(
 ) -> Response:
     """The best design as a solid tube in one pose (as crdesign export writes it), in the
     frame of the workspace's own file, numbers in units."""
-    result = _result(store, owner, job_id)
+    result = _result(store, settings, owner, job_id)
     try:
         design = Design.from_result(result, f"job {job_id}'s result")
         with tempfile.TemporaryDirectory() as tmp:
@@ -74,9 +76,9 @@ def export_job(
 
 
 @router.get("/{job_id}/poses.csv", responses=RESPONSES, response_class=Response)
-def job_poses(job_id: JobId, owner: Owner, store: StoreDep) -> Response:
+def job_poses(job_id: JobId, owner: Owner, store: StoreDep, settings: SettingsDep) -> Response:
     """The pose table of the best design (result's best.poses) as poses.csv."""
-    result = _result(store, owner, job_id)
+    result = _result(store, settings, owner, job_id)
     best = result.get("best") or result.get("best_infeasible") or {}
     if not best.get("poses"):
         raise HTTPException(status.HTTP_409_CONFLICT, "this job's result has no pose table")
@@ -87,10 +89,10 @@ def job_poses(job_id: JobId, owner: Owner, store: StoreDep) -> Response:
 
 
 @router.get("/{job_id}/report.html", responses=RESPONSES, response_class=Response)
-def job_report(job_id: JobId, owner: Owner, store: StoreDep) -> Response:
+def job_report(job_id: JobId, owner: Owner, store: StoreDep, settings: SettingsDep) -> Response:
     """The run's report.html (self-contained: pictures inlined), as crdesign optimize writes
     it, drawn from the job's result."""
-    result = _result(store, owner, job_id)
+    result = _result(store, settings, owner, job_id)
     with tempfile.TemporaryDirectory() as tmp:
         body = (write_report_files(result, tmp) / "report.html").read_bytes()
     disposition = f'attachment; filename="job-{job_id}-report.html"'
@@ -104,6 +106,7 @@ def job_report(job_id: JobId, owner: Owner, store: StoreDep) -> Response:
 def compare_jobs(
     owner: Owner,
     store: StoreDep,
+    settings: SettingsDep,
     job: Annotated[list[str], Query(description="2 to 8 of the caller's succeeded run jobs")],
 ) -> ComparePublic:
     """Succeeded jobs side by side, as ``crdesign compare`` tables run directories: the
@@ -114,7 +117,7 @@ def compare_jobs(
             status.HTTP_422_UNPROCESSABLE_CONTENT,
             f"give 2 to {MAX_COMPARED} different jobs (job=ID&job=ID...), got {len(job)}",
         )
-    runs = [(jid, _result(store, owner, jid, runs_only=True)) for jid in job]
+    runs = [(jid, _result(store, settings, owner, jid, runs_only=True)) for jid in job]
     table = comparison(runs)
     curves = {
         jid: [(h["generation"], h["best_objective"]) for h in r["history"]] for jid, r in runs

@@ -15,6 +15,7 @@ from fastapi import APIRouter, Header, HTTPException, Query, Response, status
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
+from api import results
 from api.builds import BuildPool
 from api.deps import (
     BuildsDep,
@@ -32,7 +33,6 @@ from api.streams import SlotStreamingResponse
 from core.spec import ProblemSpec
 from core.workspace import Placement, Workspace
 from worker import counts, jobs, logs, metrics
-from worker.celery_app import app as celery
 from worker.errors import QuotaExceeded, WorkspaceGone
 from worker.settings import Settings
 from worker.states import FINAL
@@ -42,8 +42,6 @@ from worker.streams import StreamReader
 log = logging.getLogger("crdesign.api")
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 NOT_FOUND: dict[int | str, dict[str, Any]] = {404: {"description": "No such job of the caller's"}}
-START_TASK = "crdesign.start_job"
-SETTLE_TASK = "crdesign.settle_cancelled"
 STREAM_ID = r"^\d+(-\d+)?$"
 U64 = 2**64 - 1  # a Redis stream id is two unsigned 64-bit numbers, milliseconds-sequence
 
@@ -177,29 +175,6 @@ def _cause(exc: BaseException, kind: type[BaseException]) -> BaseException | Non
     while seen is not None and not isinstance(seen, kind):
         seen = seen.__cause__ or seen.__context__
     return seen
-
-
-def _send(settings: Settings, job_id: str, task: str = START_TASK) -> None:
-    # a connection to this app's Redis: worker.celery_app took its broker from the
-    # environment at import time; within the API's Redis timeout, as the store's writes
-    options = {**celery.conf.broker_transport_options, "socket_timeout": settings.redis_timeout,
-               "socket_connect_timeout": settings.redis_timeout}  # fmt: skip
-    # the request's id goes with it: the worker's lines about the job carry it
-    rid = (logs.CONTEXT.get() or {}).get("request_id")
-    with celery.connection_for_write(settings.redis_url, transport_options=options) as conn:
-        celery.send_task(task, args=[job_id], connection=conn,
-                         headers={"request_id": rid} if rid else None)  # fmt: skip
-
-
-def _settle(settings: Settings, store: JobStore, job_id: str) -> None:
-    """Ask a worker to certify a cancelled run's best so far (at most once in 10 s per job:
-    each read of a result still missing asks again, in case the first message was lost)."""
-    if store.lock(f"settle-sent:{job_id}", ttl=10.0) is None:
-        return
-    try:
-        _send(settings, job_id, SETTLE_TASK)
-    except Exception as exc:  # the broker's own errors: the next read of the result asks again
-        log.warning("job %s: the best so far could not be queued: %s", job_id, exc)
 
 
 @router.post(
@@ -339,7 +314,7 @@ def _create(
         raise _unprocessable("this Idempotency-Key was used for a different job spec")
     if created:
         try:
-            _send(settings, jid)
+            results.send(settings, jid)
         except Exception as exc:  # the broker's own errors, whatever its client calls them
             store.delete_job(jid)  # a job nobody will start is not left behind
             full = _cause(exc, redis.OutOfMemoryError)
@@ -384,28 +359,7 @@ def read_result(
     """The result of a succeeded job: problem, settings, best design, history. A cancelled
     run's result is its best so far, certified as a finished run's best (generations_done
     says how far it got)."""
-    job = _owned(store, owner, job_id)
-    state = job["state"]
-    partial = state == "cancelled" and jobs.job_kind(job["spec"], job["info"]) == "run"
-    result = store.result(job_id) if state == "succeeded" or partial else None
-    if result is not None:
-        return result
-    if partial and store.unsettled(job_id):
-        _settle(settings, store, job_id)
-        raise HTTPException(
-            status.HTTP_409_CONFLICT,
-            "job is cancelled; its best so far is being certified: retry in a few seconds",
-            headers={"Retry-After": "2"},
-        )
-    if partial:
-        raise HTTPException(
-            status.HTTP_409_CONFLICT,
-            "job is cancelled; it was cancelled before its first generation was recorded, so "
-            "it has no best so far",
-        )
-    raise HTTPException(
-        status.HTTP_409_CONFLICT, f"job is {state}; the result is ready when it has succeeded"
-    )
+    return results.job_result(store, settings, _owned(store, owner, job_id))
 
 
 @router.post(
@@ -450,7 +404,7 @@ def resume_job(
         )
     saved = store.saved_run(job_id)
     if saved is None and state == "cancelled" and store.unsettled(job_id):
-        _settle(settings, store, job_id)
+        results.settle_soon(settings, store, job_id)
         raise HTTPException(
             status.HTTP_409_CONFLICT,
             "job is cancelled; its run is being saved: retry in a few seconds",
@@ -501,8 +455,9 @@ def cancel_job(job_id: JobId, owner: Owner, store: StoreDep, settings: SettingsD
         runs = [cid for cid in counts.children(job).values() if store.cancel(cid)]
         if jobs.job_kind(job["spec"], job["info"]) == "run":
             runs.append(job_id)
-        for jid in runs:  # each run's best so far, certified by a worker
-            _settle(settings, store, jid)
+        for jid in runs:  # each started run's best so far, certified by a worker
+            if store.unsettled(jid):
+                results.settle_soon(settings, store, jid)
         if job["info"].get("parent"):
             counts.settle(store, job["info"]["parent"])
     if not cancelled:  # atomic: the job may finish at this very moment

@@ -355,6 +355,19 @@ def test_cli_submit_watch_status_and_result(service, tmp_path):
     assert strip(res["history"]) == strip(in_process(body)["history"])
     bad = crdesign("status", jid, "--server", service.url, "--token", "wrong")
     assert bad.returncode == 2 and "401" in bad.stderr
+    # run longer from the command line: the result of a 4-generation run
+    more = crdesign("resume", jid, "--generations", "4", "--watch", "--quiet", *auth)
+    assert more.returncode == 0, more.stderr
+    assert "succeeded, generation 4/4, evaluations 32/32" in more.stderr
+    longer = json.loads(crdesign("status", more.stdout.split()[0], "--json", *auth).stdout)
+    assert longer["resumed_from"] == jid
+    assert strip(longer["history"]) == strip(in_process({**body, "generations": 4})["history"])
+    again = crdesign("resume", jid, *auth)
+    assert again.returncode == 2
+    assert "give generations, the run's total: more than the 2 it has done" in again.stderr
+    done = crdesign("cancel", jid, *auth)
+    assert done.returncode == 2
+    assert "job is succeeded; only queued or running jobs can be cancelled" in done.stderr
 
 
 @pytest.mark.parametrize("name", ["through_hatch", "spot_welding_oriented"])

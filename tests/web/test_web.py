@@ -556,7 +556,9 @@ def test_cancel_stops_a_running_job(page: Page, service: Service) -> None:
     expect(page.locator("#cancel-btn")).to_be_disabled()
     row = page.locator(f'#jobs-table tbody tr[data-job-id="{job_id}"]')
     expect(row).to_contain_text("cancelled")
-    expect(page.locator("#view-note")).to_contain_text("cancelled")
+    # its best so far, certified, or why there is none (cancelled in its first generation)
+    said = page.locator("#view-note, #lengths-note").filter(has_text="cancelled")
+    expect(said).to_have_count(1)
     store = JobStore.from_url(service.redis.url)
     deadline = time.monotonic() + TIMEOUT_MS / 1000
     while any(ls["jid"] == job_id for ls in store.leases().values()) or store.pending(job_id):
@@ -568,6 +570,51 @@ def test_cancel_stops_a_running_job(page: Page, service: Service) -> None:
     assert job["state"] == "cancelled", job
     assert job["evaluations_done"] < 12 * 30 and job["generation"] < 30, job
     assert int(page.locator("#gen-count").inner_text()) <= job["generation"]
+
+
+def test_a_cancelled_job_shows_its_best_so_far_and_resumes_then_runs_longer(
+    page: Page, service: Service
+) -> None:
+    """Cancelled after two generations, the page shows the certified best so far (3D view,
+    lengths, downloads); Resume opens a new job that goes on to the run's generations and
+    ends as the server's result says; Run longer offers more generations of that one."""
+    signed_in(page)
+    fill_job(page, population=8, generations=40, mode="fast")
+    page.click("#submit-job")
+    job_id = opened_job_id(page)
+    expect(page.locator("#resume-box")).to_be_hidden()
+    two = "() => Number(document.querySelector('#gen-count').textContent) >= 2"
+    page.wait_for_function(two, timeout=TIMEOUT_MS)
+    page.click("#cancel-btn")
+    expect(page.locator("#job-state")).to_have_text("cancelled")
+    note = page.locator("#lengths-note")
+    expect(note).to_contain_text("best so far, certified: cancelled after", timeout=TIMEOUT_MS)
+    partial = result_of(service, job_id)
+    k = partial["generations_done"]
+    expect(note).to_have_text(f"(best so far, certified: cancelled after {k} of 40 generations)")
+    expect(page.locator("#view3d")).to_be_visible()
+    expect(page.locator("#legend-reached")).to_have_text(str(sum(partial["view"]["reached"])))
+    expect(page.locator("#lengths-table tbody tr")).to_have_count(len(partial["best"]["x"]))
+    for sel in ("#download-json", "#download-report", "#download-poses", "#download-stl"):
+        expect(page.locator(sel)).to_be_enabled()
+    expect(page.locator("#resume-btn")).to_have_text("Resume")
+    expect(page.locator("#resume-gens")).to_have_value("40")
+    # resumed to fewer generations: ends sooner, at the 40-generation run's generation 12
+    page.fill("#resume-gens", "12")
+    page.click("#resume-btn")
+    expect(page.locator("#job-id")).not_to_have_text(job_id)
+    resumed_id = page.locator("#job-id").inner_text()
+    expect(page.locator("#gen-total")).to_have_text("12")
+    expect(page.locator("#job-state")).to_have_text("succeeded", timeout=3 * TIMEOUT_MS)
+    final = result_of(service, resumed_id)
+    assert final["history"][:k] == partial["history"]
+    assert final["generations_done"] == 12
+    expect(page.locator("#best-objective")).to_contain_text(shown(final["best"]["objective"]))
+    expect(page.locator("#lengths-note")).to_have_text("")
+    expect(page.locator("#resume-btn")).to_have_text("Run longer")
+    expect(page.locator("#resume-gens")).to_have_value("18")
+    row = page.locator(f'#jobs-table tbody tr[data-job-id="{resumed_id}"]')
+    expect(row).to_contain_text("succeeded")
 
 
 def test_the_3d_view_draws_obstacles_and_approach_arrows(page: Page) -> None:

@@ -104,6 +104,8 @@ export async function api(path, { method = "GET", json, form, token, signal, hea
       data,
       detailMessage(data, `${res.status} ${res.statusText || "error"}`),
     );
+    // seconds to wait before asking again (a result still being certified), or null
+    err.retryAfter = Number(res.headers.get("Retry-After")) || null;
     if (res.status === 401 && useStored) unauthorized(err);
     throw err;
   }
