@@ -336,6 +336,7 @@ class WorkspacePublic(BaseModel):
 
 
 MAX_PREVIEW_POINTS = 20_000
+MAX_PREVIEW_FACES = 20_000
 
 
 class WorkspacePreview(PlacementSpec):
@@ -362,6 +363,11 @@ class WorkspacePreview(PlacementSpec):
         le=MAX_PREVIEW_POINTS,
         description="How many targets to return for a view (evenly spread over them).",
     )
+    mesh: bool = Field(
+        default=False,
+        description=f"Return the placed mesh's triangles (a mesh file; its convex hull's "
+        f"beyond {MAX_PREVIEW_FACES:,} triangles): an uploaded obstacle's outline for a view.",
+    )
 
 
 class BasePublic(BaseModel):
@@ -372,12 +378,27 @@ class BasePublic(BaseModel):
     beyond_reach: int = Field(description="Targets no design can reach.")
 
 
+class PreviewMesh(BaseModel):
+    vertices: list[list[float]] = Field(description="cm, robot frame.")
+    faces: list[list[int]] = Field(description="Triangles: three indices into vertices.")
+
+
 class WorkspacePreviewPublic(WorkspacePublic):
     base: BasePublic | None = Field(default=None, description="Given a robot: its base and reach.")
     points: list[list[float]] = Field(description="Up to the requested number of targets, cm.")
     normals: list[list[float]] | None = Field(
         default=None,
         description="Surface targets: the outward unit normal of each target in points.",
+    )
+    directions: list[list[float]] | None = Field(
+        default=None,
+        description="A point file with columns nx, ny, nz: the approach direction (unit, "
+        "robot frame) of each target in points.",
+    )
+    mesh: PreviewMesh | None = Field(
+        default=None,
+        description="Asked for with mesh: the placed mesh, robot frame, cm (none for a point "
+        "file, or over the limit even as a hull).",
     )
 
 

@@ -14,6 +14,7 @@ from fastapi.exceptions import RequestValidationError
 
 from api.deps import BuildsDep, Owner, SettingsDep, StoreDep, WorkspaceId, is_id, over_quota
 from api.schemas import (
+    MAX_PREVIEW_FACES,
     UploadQuotaPublic,
     WorkspacePreview,
     WorkspacePreviewPublic,
@@ -82,8 +83,12 @@ def _summary_and_file(
     return summary, store.workspace_file(wid) if summary is not None else None
 
 
+# what a preview adds for a view, never stored with an upload
+VIEW_ONLY = ("base", "points", "normals", "directions", "mesh")
+
+
 def _public(summary: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in summary.items() if k not in ("base", "points", "normals")}
+    return {k: v for k, v in summary.items() if k not in VIEW_ONLY}
 
 
 ROTATION_HELP = (
@@ -217,6 +222,7 @@ async def preview_workspace(
             max_voxels=settings.max_targets, max_points=settings.max_targets, robot=robot,
             epsilon=body.epsilon, alpha=body.alpha, points=body.points,
             surface=None if block.surface is None else surface_arguments(block.surface),
+            mesh=MAX_PREVIEW_FACES if body.mesh else 0,
         )  # fmt: skip
     except ValueError as exc:
         raise _unprocessable(exc) from exc

@@ -247,6 +247,7 @@ def place_file(
     alpha: float | None = None,
     points: int = 0,
     surface: dict[str, Any] | None = None,
+    mesh: int = 0,
 ) -> tuple[Workspace, np.ndarray | None, dict[str, Any]]:
     """A file's bytes placed, voxelised and summarised in one plain call (what the service
     runs for an upload, a preview and a job on an uploaded file): the workspace, the (K, 3)
@@ -256,8 +257,11 @@ def place_file(
     surface : the keyword arguments of core.workspace.from_surface (spacing, normal,
     max_angle, box, seed) for targets on the mesh's surface; the directions are then
     their outward normals, and the summary adds "normals", those of the targets under
-    "points". Raises ValueError with a user-facing message for a bad file or
-    placement."""
+    "points"; a point file's own directions are added as "directions" likewise.
+    mesh : with a mesh file, add its placed triangles under "mesh" ({vertices, faces},
+    robot frame, cm) when it has at most this many, else its convex hull's (a view's
+    outline of an obstacle); 0: none. Raises ValueError with a user-facing message for a
+    bad file or placement."""
     from core.workspace import from_surface
 
     geometry = read_file(data, placement, name=name)
@@ -270,9 +274,26 @@ def place_file(
         ws = from_geometry(geometry, pitch, max_voxels, max_points, label=name)
     info = summary(ws, geometry, robot=robot, epsilon=epsilon, alpha=alpha)
     info["points"] = sample(ws, points)
-    if surface is not None and directions is not None:
-        # the outward normals of the same targets, for a view's approach arrows
+    if directions is not None:
+        # the outward normals (or a point file's directions) of the same targets, for a
+        # view's approach arrows
         k, n = ws.n_targets, points
         pick = np.arange(k) if k <= n else np.linspace(0, k - 1, max(n, 0)).round()
-        info["normals"] = directions[pick.astype(np.int64)].tolist() if n > 0 else []
+        picked = directions[pick.astype(np.int64)].tolist() if n > 0 else []
+        info["normals" if surface is not None else "directions"] = picked
+    if mesh > 0 and geometry.faces is not None:
+        info["mesh"] = view_mesh(geometry, mesh)
     return ws, directions, info
+
+
+def view_mesh(geometry: Geometry, max_faces: int) -> dict[str, list[list[float]]] | None:
+    """A mesh file's placed triangles for a view, {vertices, faces}; its convex hull's when
+    it has more than max_faces (an outline), None when even that has more."""
+    assert geometry.faces is not None
+    vertices, faces = geometry.vertices, geometry.faces
+    if len(faces) > max_faces:
+        hull = geometry.mesh.convex_hull
+        vertices, faces = np.asarray(hull.vertices), np.asarray(hull.faces)
+        if len(faces) > max_faces:
+            return None
+    return {"vertices": vertices.tolist(), "faces": faces.tolist()}

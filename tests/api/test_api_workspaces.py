@@ -421,3 +421,29 @@ def test_a_thin_step_part_uploads_previews_and_runs_as_surface_targets(client, s
     r = client.post("/v1/jobs", json={"problem": {"workspace": block, "robot": robot}},
                     headers=ALICE)  # fmt: skip
     assert r.status_code == 422 and "approach.from_normals" in r.text
+
+
+def test_a_preview_gives_a_point_files_directions_and_a_meshs_triangles(client):
+    """What a view draws: a CSV's per-point approach directions (turned by the rotation as
+    the points are) and, asked with mesh, the placed mesh's triangles (an obstacle's)."""
+    csv = b"x,y,z,nx,ny,nz\n0,0,0,0,0,2\n10,0,0,1,0,0\n0,10,0,0,-1,0\n"
+    r = client.post("/v1/workspaces", files={"file": ("pts.csv", csv)}, headers=ALICE)
+    assert r.status_code == 201, r.text
+    assert "directions" not in r.json()
+    r = client.post(f"/v1/workspaces/{r.json()['id']}/preview",
+                    json={"rotation": [0, 0, 90], "points": 10}, headers=ALICE)  # fmt: skip
+    assert r.status_code == 200, r.text
+    view = r.json()
+    np.testing.assert_allclose(view["points"], [[0, 0, 0], [0, 10, 0], [-10, 0, 0]], atol=1e-9)
+    np.testing.assert_allclose(view["directions"], [[0, 0, 1], [0, 1, 0], [1, 0, 0]], atol=1e-9)
+    assert view["mesh"] is None and view["normals"] is None
+    wid = upload(client, BOX).json()["id"]
+    r = client.post(f"/v1/workspaces/{wid}/preview",
+                    json={"translation": [100, 0, 0], "mesh": True, "points": 0},
+                    headers=ALICE)  # fmt: skip
+    mesh = r.json()["mesh"]
+    assert len(mesh["faces"]) == 12 and len(mesh["vertices"]) == 8  # the box's, merged
+    np.testing.assert_allclose(np.min(mesh["vertices"], axis=0), [85, -15, -15])
+    np.testing.assert_allclose(np.max(mesh["vertices"], axis=0), [115, 15, 15])
+    r = client.post(f"/v1/workspaces/{wid}/preview", json={}, headers=ALICE)
+    assert r.json()["mesh"] is None and r.json()["directions"] is None
