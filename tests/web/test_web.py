@@ -1,173 +1,41 @@
 """The web client (api/static) against the real local service, in headless Chromium.
 
-A module-scoped api.local.Service (redis-server, uvicorn, 2 Celery workers) serves the page
-at /; Playwright drives Debian's /usr/bin/chromium (never a downloaded browser). The finished
-job view is saved to tests/web/output/job-view.png for a person to look at.
+The service, the browser and the page are conftest.py's fixtures (web_support.py the steps
+the tests share). The finished job view is saved to tests/web/output/job-view.png for a
+person to look at.
 """
 
 from __future__ import annotations
 
 import re
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
 import pytest
+from web_support import (
+    OUTPUT,
+    TIMEOUT_MS,
+    TOKEN,
+    csp_violations,
+    fill_job,
+    non_background_pixels,
+    opened_job_id,
+    require_browser,
+    result_of,
+    sign_in,
+    signed_in,
+    watch_text,
+)
 
 from api.local import Service
 from core.optim import ALGORITHMS, DEFAULT_ALGORITHM
-from core.run import warm_up
 
-CHROMIUM = Path("/usr/bin/chromium")
-if not CHROMIUM.exists():
-    pytest.skip(
-        "the web tests need Debian's Chromium at /usr/bin/chromium (apt-get install chromium)",
-        allow_module_level=True,
-    )
-sync_api = pytest.importorskip("playwright.sync_api", reason="the playwright package is missing")
+sync_api = require_browser()
 expect = sync_api.expect
 Page = sync_api.Page
 
-TOKEN = "tok-web-0123456789"
-TOKENS = {TOKEN: "web"}
-# as tests/system/service_harness.py: a deployment's watchdog and stall settings (a 4 s stall
-# limit here re-sent evaluations that had only waited in a loaded machine's queue)
-ENV = {
-    "CRDESIGN_SSE_HEARTBEAT": "1",
-    "CRDESIGN_MAX_POPULATION": "200",
-}
-ARGS = [
-    "--no-sandbox",
-    "--headless",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
-OUTPUT = Path(__file__).parent / "output"
 MOBILE_PLATFORM_TARGETS = 1758
-TIMEOUT_MS = 60_000
-# every expect waits as long as a page action: on a loaded machine a worker's first job
-# (its kernels compiling) takes longer than playwright's default of 5 s
-expect.set_options(timeout=TIMEOUT_MS)
-
-
-@pytest.fixture(scope="module")
-def service(tmp_path_factory) -> Iterator[Service]:
-    # compile (or load) the kernels here first: with an empty numba cache the workers would
-    # compile them while the first job's page waits (about a minute on a loaded 2-core machine)
-    warm_up()
-    svc = Service(tmp_path_factory.mktemp("web-service"), 2, tokens=TOKENS, extra_env=ENV)
-    try:
-        svc.start()
-        yield svc
-    finally:
-        svc.stop()
-
-
-@pytest.fixture(scope="module")
-def browser() -> Iterator[sync_api.Browser]:
-    with sync_api.sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=str(CHROMIUM), args=ARGS, headless=True)
-        yield b
-        b.close()
-
-
-@pytest.fixture()
-def page(browser, service) -> Iterator[Page]:
-    context = browser.new_context(viewport={"width": 1500, "height": 1000}, accept_downloads=True)
-    pg = context.new_page()
-    errors: list[str] = []
-    pg.on("pageerror", lambda exc: errors.append(str(exc)))
-    blocked = csp_violations(pg)
-    pg.set_default_timeout(TIMEOUT_MS)
-    r = pg.goto(service.url + "/")
-    assert r is not None and "script-src 'self';" in r.headers["content-security-policy"]
-    yield pg
-    context.close()
-    assert not errors, f"uncaught errors in the page: {errors}"
-    assert not blocked, f"the Content-Security-Policy blocked: {blocked}"
-
-
-def csp_violations(pg: Page) -> list[str]:
-    """What the page's Content-Security-Policy refused, as Chromium reports it."""
-    seen: list[str] = []
-    pg.on("console", lambda m: seen.append(m.text) if "Content Security Policy" in m.text else None)
-    return seen
-
-
-def result_of(service: Service, job_id: str) -> dict:
-    """GET /v1/jobs/{id}/result, waiting for the answer as long as a page action may take
-    (httpx's own default of 5 s gives up while a loaded machine keeps the API waiting)."""
-    r = httpx.get(
-        f"{service.url}/v1/jobs/{job_id}/result",
-        headers={"Authorization": f"Bearer {TOKEN}"},
-        timeout=TIMEOUT_MS / 1000,
-    )
-    assert r.status_code == 200, r.text
-    return r.json()
-
-
-def sign_in(page: Page, key: str = TOKEN) -> None:
-    page.fill("#api-key", key)
-    page.click("#login-btn")
-
-
-def signed_in(page: Page) -> None:
-    sign_in(page)
-    expect(page.locator("#jobs-table")).to_be_visible()
-    # the form is pre-filled from the first built-in problem
-    expect(page.locator("#joints-table tbody tr")).to_have_count(3)
-
-
-def fill_job(page: Page, population: int, generations: int, mode: str) -> None:
-    page.select_option("#ws-source", "mobile_platform")
-    page.fill("#population", str(population))
-    page.fill("#generations", str(generations))
-    page.select_option("#mode", mode)
-
-
-def opened_job_id(page: Page) -> str:
-    expect(page.locator("#job-view")).to_be_visible()
-    expect(page.locator("#job-id")).not_to_be_empty()
-    return page.locator("#job-id").inner_text()
-
-
-def watch_text(page: Page, selector: str) -> None:
-    """Record every text #selector shows, in window.__seen (a MutationObserver catches
-    updates faster than polling could)."""
-    page.evaluate(
-        """sel => {
-            const el = document.querySelector(sel);
-            window.__seen = [el.textContent];
-            new MutationObserver(recs => {
-                for (const r of recs) {
-                    for (const n of r.addedNodes) window.__seen.push(n.textContent);
-                    if (r.type === "characterData") window.__seen.push(r.target.data);
-                }
-            }).observe(el, {childList: true, characterData: true, subtree: true});
-        }""",
-        selector,
-    )
-
-
-def non_background_pixels(page: Page, selector: str) -> int:
-    return page.evaluate(
-        """sel => {
-            const c = document.querySelector(sel);
-            const d = c.getContext("2d").getImageData(0, 0, c.width, c.height).data;
-            const bg = [d[0], d[1], d[2]];  // the corner is background
-            let n = 0;
-            for (let i = 0; i < d.length; i += 4) {
-                if (Math.abs(d[i] - bg[0]) + Math.abs(d[i + 1] - bg[1])
-                    + Math.abs(d[i + 2] - bg[2]) > 30) n++;
-            }
-            return n;
-        }""",
-        selector,
-    )
 
 
 def test_sign_in_refuses_a_bad_key_and_accepts_the_good_one(page: Page) -> None:
