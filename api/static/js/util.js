@@ -74,3 +74,19 @@ export function download(filename, text, type) {
   a.remove();
   setTimeout(() => URL.revokeObjectURL(url), 10_000);
 }
+
+/** A table cell with a × button that removes row tr, then calls after(). */
+export function removeCell(tr, title, after) {
+  const td = document.createElement("td");
+  const btn = document.createElement("button");
+  btn.type = "button";
+  btn.className = "secondary small";
+  btn.textContent = "×";
+  btn.title = title;
+  btn.addEventListener("click", () => {
+    tr.remove();
+    after();
+  });
+  td.append(btn);
+  return td;
+}
