@@ -988,3 +988,27 @@ def test_a_step_part_says_the_unit_its_file_states():
     info = summary(from_geometry(geometry, 3.0), geometry)
     assert (info["format"], info["units"], info["stated_units"]) == ("step", "m", "mm")
     assert info["extent"] == pytest.approx([10.0, 10.0, 10.0])
+
+
+def test_a_views_mesh_is_the_placed_one_or_its_hull_beyond_the_limit():
+    """place_file's mesh for a view: the placed triangles up to the limit, then the convex
+    hull's (an outline with fewer), and none when even the hull has more."""
+    from core.problem.preview import view_mesh
+    from core.workspace import Placement, read_file
+
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=10.0)  # 1280 triangles
+    data = sphere.export(file_type="stl")
+    geometry = read_file(data, Placement(translation=(0.0, 0.0, 50.0)), name="ball.stl")
+    full = view_mesh(geometry, 2000)
+    assert full is not None and len(full["faces"]) == 1280
+    np.testing.assert_allclose(np.min(full["vertices"], axis=0), [-10, -10, 40], atol=1e-6)
+    # a convex part's hull has every one of its faces: over the cap, nothing to draw
+    assert view_mesh(geometry, 1000) is None
+    # two boxes apart (24 triangles) over a cap of 20: their hull's 12, spanning both
+    cube = trimesh.creation.box(extents=(4, 4, 4))
+    pair = trimesh.util.concatenate([cube, cube.copy().apply_translation((10.0, 0.0, 0.0))])
+    two = read_file(pair.export(file_type="stl"), Placement(), name="pair.stl")
+    assert len(two.faces) == 24
+    outline = view_mesh(two, 20)
+    assert outline is not None and len(outline["faces"]) == 12
+    np.testing.assert_allclose(np.max(outline["vertices"], axis=0), [12, 2, 2], atol=1e-9)
