@@ -5,7 +5,7 @@ preview draws (its canvas's counts and bounds) and what the service stored and b
 the submitted job (the spec and the worker's Problem).
 
 The service, the browser and the page are conftest.py's fixtures; the jobs are small and
-only the last test waits for one to run."""
+only the last test, a user's whole session, waits for one to run."""
 
 from __future__ import annotations
 
@@ -202,7 +202,8 @@ def test_a_step_part_in_mm_with_an_obstacle_and_the_approach_from_its_normals(
     the workspace (the file's own apply) and set back to the file's; an obstacle from a
     second file (an STL in mm) is placed beside it; the top face's targets are approached
     from their normals; the preview shows the obstacle and one arrow per target; the job is
-    submitted and runs."""
+    submitted and runs; cancelled, it shows its best so far, is resumed to the end, and its
+    result is downloaded."""
     part = tmp_path / "bracket.step"
     part.write_text(step_text(trimesh.creation.box(extents=(120.0, 80.0, 40.0)), "mm"))
     clamp = box_stl(tmp_path / "clamp.stl", (30, 30, 100))  # mm
@@ -255,7 +256,7 @@ def test_a_step_part_in_mm_with_an_obstacle_and_the_approach_from_its_normals(
     page.locator("#new-job fieldset").first.screenshot(path=OUTPUT / "task-form-preview.png")
 
     page.fill("#population", "8")
-    page.fill("#generations", "3")
+    page.fill("#generations", "40")
     page.click("#submit-job")
     job_id = opened_job_id(page)
     watch_text(page, "#job-state")
@@ -275,3 +276,34 @@ def test_a_step_part_in_mm_with_an_obstacle_and_the_approach_from_its_normals(
     np.testing.assert_allclose(ap.directions, np.tile([0, 0, -1.0], (top, 1)), atol=1e-9)
     (built,) = problem.constraints.obstacles.items
     np.testing.assert_allclose(built.mesh.bounds, [[-13.5, 43.5, -5], [-10.5, 46.5, 5]])
+
+    # the user watches it, cancels it, sees the best so far, resumes it and downloads it
+    page.wait_for_function(
+        "() => Number(document.querySelector('#gen-count').textContent) >= 1", timeout=120_000
+    )
+    page.click("#cancel-btn")
+    expect(state).to_have_text("cancelled")
+    expect(page.locator("#view3d")).to_be_visible(timeout=60_000)
+    partial = result_json(page)
+    k = partial["generations_done"]
+    assert 1 <= k < 40 and partial["settings"]["generations"] == 40
+    reached = sum(partial["view"]["reached"])
+    expect(page.locator("#legend-reached")).to_have_text(str(reached))
+    expect(page.locator("#resume-btn")).to_have_text("Resume")
+    page.fill("#resume-gens", str(k + 2))
+    page.click("#resume-btn")
+    expect(page.locator("#job-id")).not_to_have_text(job_id)
+    expect(state).to_have_text("succeeded", timeout=180_000)
+    final = result_json(page)
+    assert final["generations_done"] == k + 2 and final["history"][:k] == partial["history"]
+    assert final["problem"]["name"] == "bracket top"
+    expect(page.locator("#resume-btn")).to_have_text("Run longer")
+
+
+def result_json(page: Page) -> dict:
+    """result.json as the job view's download button saves it."""
+    button = page.locator("#download-json")
+    expect(button).to_be_enabled(timeout=60_000)
+    with page.expect_download() as download:
+        button.click()
+    return json.loads(Path(download.value.path()).read_text())
