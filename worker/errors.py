@@ -14,6 +14,18 @@ class QuotaExceeded(Exception):
         self.active, self.limit = active, limit
 
 
+class BudgetExceeded(Exception):
+    """The owner's queued and running jobs would together ask for more work than allowed."""
+
+    def __init__(self, used: int, work: int, limit: int):
+        super().__init__(
+            f"your queued and running jobs ask for {used:,} target evaluations (population x "
+            f"generations x targets) and this one for {work:,}: together over your budget of "
+            f"{limit:,}; submit again when some have finished, or make this one smaller"
+        )
+        self.used, self.work, self.limit = used, work, limit
+
+
 class UploadQuotaExceeded(Exception):
     """The owner's stored uploads are at their count or size limit."""
 

@@ -70,6 +70,7 @@ def prepare(
         built = replace(built, objective=front_objective(objectives))
         if given.get("alpha") is not None:
             built = replace(built, alpha=float(given["alpha"]))
+    check_work(run.population, run.generations, built.workspace.n_targets, limits)
     if not given.get("allow_infeasible"):
         check_feasible(built, "allow_infeasible: true")
     lo, hi = built.robot.bounds
@@ -87,6 +88,23 @@ def prepare(
     if objectives:
         info.update(kind="front", objectives=list(objectives), alpha=built.alpha)
     return asdict(run), info
+
+
+def job_work(spec: dict[str, Any], info: dict[str, Any]) -> int:
+    """A job's work, what it holds of its owner's compute budget: population x generations x
+    targets (target evaluations)."""
+    return int(spec["population"]) * int(spec["generations"]) * int(info.get("n_targets", 0))
+
+
+def check_work(population: int, generations: int, targets: int, limits: ServiceSettings) -> None:
+    """ValueError (a 422) for a job asking for more work than one job may."""
+    work = population * generations * targets
+    if limits.max_job_work and work > limits.max_job_work:
+        raise ValueError(
+            f"this job asks for {work:,} target evaluations (population {population} x "
+            f"generations {generations} x {targets} targets), over the {limits.max_job_work:,} "
+            "one job may: use a smaller population, fewer generations or a coarser pitch"
+        )
 
 
 def job_settings(spec: dict[str, Any]) -> Settings:

@@ -81,6 +81,11 @@ class Settings(BaseSettings):
     # turns for them), and the queued + running jobs an owner may have (0: no limit)
     dispatch_slack: int = Field(2, ge=1)
     max_jobs_per_owner: int = Field(20, ge=0)
+    # compute: a job's work is population x generations x targets (target evaluations); one
+    # job may ask for at most max_job_work, and one owner's queued and running jobs together
+    # for at most max_owner_work (0: no limit)
+    max_job_work: int = Field(500_000_000, ge=0)
+    max_owner_work: int = Field(1_000_000_000, ge=0)
     quota_retry_after: int = Field(30, gt=0)
     # finished jobs and unused uploads are deleted this long after they finished (0: kept)
     retention_days: float = Field(30.0, ge=0)

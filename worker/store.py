@@ -11,6 +11,7 @@ Keys (prefix crd:):
   the SSE event ids), job:{id}:result, job:{id}:saved (a finished run's whole state,
   compressed, for a resume)
 - owner:{o}:jobs (all of an owner's jobs), owner:{o}:active (queued or running ones),
+  owner:{o}:work (job -> the target evaluations it holds of the owner's compute budget),
   idem:{o}:{key}, jobs:all, jobs:active, jobs:expiry (when a finished job's index entries go)
 - leases (message id -> its lease: the job, generation and indices, who runs it since when,
   how often it was started); sched:owners and sched:owner:{o} (round-robin rotations of the
@@ -44,7 +45,13 @@ from redis.retry import Retry
 
 from core.workspace import Workspace
 from worker.deadline import BoundedConnection, DeadlineRetry
-from worker.errors import QuotaExceeded, UploadQuotaExceeded, WorkspaceGone, WorkspaceInUse
+from worker.errors import (
+    BudgetExceeded,
+    QuotaExceeded,
+    UploadQuotaExceeded,
+    WorkspaceGone,
+    WorkspaceInUse,
+)
 from worker.states import FINAL, STATES
 
 P = "crd:"
@@ -245,12 +252,16 @@ class JobStore:
         info: dict[str, Any] | None = None,
         max_active: int = 0,
         counted: bool = True,
+        work: int = 0,
+        max_work: int = 0,
     ) -> tuple[str, bool]:
         """(job id, created). The same idempotency key of one owner gives the same job.
         info: what clients show of the job besides its spec (objective, unit, variables).
         counted: whether the job takes one of its owner's active-job slots (a joint-count
-        range's parent does not: its children do). Raises QuotaExceeded when the owner has
-        max_active queued or running jobs (0: no limit) and WorkspaceGone when an upload the
+        range's parent does not: its children do). work: its target evaluations, held from
+        its owner's budget until it ends. Raises QuotaExceeded when the owner has max_active
+        queued or running jobs (0: no limit), BudgetExceeded when their work and this one's
+        would pass max_work (0: no limit), and WorkspaceGone when an upload the
         spec uses (its workspace, an obstacle's file) no longer exists; the job holds its
         uploads until it ends."""
         jid = uuid.uuid4().hex
@@ -272,13 +283,18 @@ class JobStore:
         deadline = now + self.timeout if self.timeout else 0
         args = {"mapping": mapping, "jid": jid, "now": now, "max_active": max_active,
                 "idem": bool(idem), "uploads": uploads, "prefix": P,
-                "deadline": deadline, "counted": counted}  # fmt: skip
-        keys = [f"{P}job:{jid}", f"{P}owner:{owner}:jobs", f"{P}jobs:all", f"{P}jobs:active",
-                f"{P}owner:{owner}:active", idem or f"{P}idem:-"]  # fmt: skip
+                "deadline": deadline, "counted": counted, "work": int(work),
+                "max_work": max_work}  # fmt: skip
+        keys = [
+            f"{P}job:{jid}", f"{P}owner:{owner}:jobs", f"{P}jobs:all", f"{P}jobs:active",
+            f"{P}owner:{owner}:active", idem or f"{P}idem:-", f"{P}owner:{owner}:work",
+        ]  # fmt: skip
         kind, value = self._create(keys=keys, args=[_j(args)])
         kind = kind.decode()
         if kind == "quota":
             raise QuotaExceeded(int(value), max_active)
+        if kind == "budget":
+            raise BudgetExceeded(int(value), int(work), max_work)
         if kind == "late":
             raise redis.TimeoutError("Redis ran the job's creation after its deadline")
         if kind == "upload":
@@ -327,6 +343,10 @@ class JobStore:
         """One field of a job's status hash, or None."""
         v = self.r.hget(f"{P}job:{jid}", name)
         return None if v is None else v.decode()
+
+    def owner_work(self, owner: str) -> int:
+        """The target evaluations the owner's queued and running jobs hold of its budget."""
+        return sum(int(w) for w in self.r.hvals(f"{P}owner:{owner}:work"))
 
     def active_count(self, owner: str) -> int:
         """The owner's queued or running jobs that take a slot of its quota."""

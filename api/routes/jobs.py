@@ -33,7 +33,7 @@ from api.streams import SlotStreamingResponse
 from core.spec import ProblemSpec
 from core.workspace import Placement, Workspace
 from worker import counts, jobs, logs, metrics
-from worker.errors import QuotaExceeded, WorkspaceGone
+from worker.errors import BudgetExceeded, QuotaExceeded, WorkspaceGone
 from worker.settings import Settings
 from worker.states import FINAL
 from worker.store import JobStore
@@ -182,7 +182,10 @@ def _cause(exc: BaseException, kind: type[BaseException]) -> BaseException | Non
     status_code=status.HTTP_202_ACCEPTED,
     responses={
         409: {"description": "The Idempotency-Key names a job that has expired"},
-        429: {"description": "The caller has as many queued or running jobs as allowed"},
+        429: {
+            "description": "The caller has as many queued or running jobs as allowed, or "
+            "they use its compute budget"
+        },
         503: {"description": "The job store is full or unreachable; nothing was created"},
     },
 )
@@ -299,8 +302,9 @@ def _create(
         jid, created = store.create_job(
             owner, spec_json, total=spec_json["population"] * spec_json["generations"],
             idempotency_key=idempotency_key, info=info, max_active=settings.max_jobs_per_owner,
+            work=jobs.job_work(spec_json, info), max_work=settings.max_owner_work,
         )  # fmt: skip
-    except QuotaExceeded as exc:
+    except (QuotaExceeded, BudgetExceeded) as exc:
         raise over_quota(settings, str(exc)) from exc
     except WorkspaceGone as exc:
         raise _unprocessable(str(exc)) from exc
@@ -372,7 +376,10 @@ def read_result(
             "is not ready or has expired)"
         },
         422: {"description": "generations missing or not more than the run has done"},
-        429: {"description": "The caller has as many queued or running jobs as allowed"},
+        429: {
+            "description": "The caller has as many queued or running jobs as allowed, or "
+            "they use its compute budget"
+        },
     },
 )
 def resume_job(
@@ -428,6 +435,10 @@ def resume_job(
         raise _unprocessable(
             f"generations ({total}) is over this service's limit of {settings.max_generations}"
         )
+    try:
+        jobs.check_work(job["spec"]["population"], total, job["info"]["n_targets"], settings)
+    except ValueError as exc:
+        raise _unprocessable(str(exc)) from exc
     spec = {**job["spec"], "generations": total}
     info = {k: v for k, v in job["info"].items() if k not in ("parent", "joints", "children")}
     if saved is not None:  # else it was cancelled before it started: it starts afresh

@@ -1,4 +1,4 @@
--- a job, its owner's indexes, its idempotency key and its holds on uploads in one step:
+-- a job, its owner's indexes and work, its idempotency key and its holds on uploads in one step:
 -- nothing half-written whatever fails (a full Redis refuses the script's first write)
 local a = cjson.decode(ARGV[1])
 if a.deadline > 0 then
@@ -12,6 +12,11 @@ end
 if a.max_active > 0 and redis.call('SCARD', KEYS[5]) >= a.max_active then
   return {'quota', tostring(redis.call('SCARD', KEYS[5]))}
 end
+if a.counted and a.max_work > 0 then  -- the owner's compute budget (worker/settings.py)
+  local used = 0
+  for _, w in ipairs(redis.call('HVALS', KEYS[7])) do used = used + tonumber(w) end
+  if used + a.work > a.max_work then return {'budget', tostring(used)} end
+end
 for _, u in ipairs(a.uploads) do
   if redis.call('EXISTS', a.prefix .. 'ws:' .. u) == 0 then return {'upload', u} end
 end
@@ -20,6 +25,7 @@ redis.call('ZADD', KEYS[2], a.now, a.jid)
 redis.call('SADD', KEYS[3], a.jid)
 redis.call('SADD', KEYS[4], a.jid)
 if a.counted then redis.call('SADD', KEYS[5], a.jid) end
+if a.counted and a.work > 0 then redis.call('HSET', KEYS[7], a.jid, a.work) end
 if a.idem then redis.call('SET', KEYS[6], a.jid) end
 for _, u in ipairs(a.uploads) do
   redis.call('PERSIST', a.prefix .. 'ws:' .. u)

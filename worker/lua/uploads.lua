@@ -1,6 +1,7 @@
--- the uploads a job holds (its workspace and obstacle files; a job stored before obstacles
--- could be uploads names its workspace alone), and their release: an upload no live job
--- holds any more expires after the retention time
+-- what a live job holds: its uploads (its workspace and obstacle files; a job stored before
+-- obstacles could be uploads names its workspace alone) and its share of its owner's compute
+-- budget; and their release: an upload no live job holds any more expires after the
+-- retention time
 local function uploads(job)
   local raw = redis.call('HGET', job, 'uploads')
   if raw then return cjson.decode(raw) end
@@ -9,6 +10,8 @@ local function uploads(job)
   return {}
 end
 local function let_go(p, job, jid, retention)
+  -- the job's work goes back to its owner's compute budget (a deletion: runs out of memory)
+  redis.call('HDEL', p .. 'owner:' .. redis.call('HGET', job, 'owner') .. ':work', jid)
   for _, u in ipairs(uploads(job)) do
     local users = p .. 'ws:' .. u .. ':jobs'
     redis.call('SREM', users, jid)
