@@ -224,6 +224,15 @@ def cmd_local(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_soak(args: argparse.Namespace) -> int:
+    from api.soak import soak
+
+    result = soak(args.minutes, args.workers, args.fault_every, args.seed)
+    print(json.dumps(result, indent=2))
+    ok = result["identical_results"] and result["all_alive_at_the_end"]
+    return 0 if ok else 1
+
+
 def cmd_bench_service(args: argparse.Namespace) -> int:
     from api.bench_service import memory, run
 
@@ -264,6 +273,17 @@ def build_parser() -> argparse.ArgumentParser:
         "noeviction: a full Redis refuses writes with 503)",
     )  # fmt: skip
     lo.set_defaults(func=cmd_local)
+
+    so = sub.add_parser(
+        "soak",
+        help="the service here under mixed load from three owners, a fault every few minutes "
+        "(prints JSON; exit 1 unless every job ended with its in-process result)",
+    )
+    so.add_argument("--minutes", type=float, default=30.0)
+    so.add_argument("--workers", type=int, default=2)
+    so.add_argument("--fault-every", type=float, default=180.0, help="seconds (default 180)")
+    so.add_argument("--seed", type=int, default=0)
+    so.set_defaults(func=cmd_soak)
 
     bs = sub.add_parser("bench-service", help="service vs in-process wall time, 2 vs 1 worker")
     bs.add_argument("--population", type=int, default=100)
