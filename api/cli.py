@@ -123,6 +123,33 @@ def cmd_status(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_cancel(args: argparse.Namespace) -> int:
+    try:
+        job = _client(args).call("POST", f"/v1/jobs/{args.job}/cancel")
+    except RuntimeError as exc:
+        return _fail(str(exc))
+    _print_job(job)
+    return 0
+
+
+def cmd_resume(args: argparse.Namespace) -> int:
+    body = {} if args.generations is None else {"generations": args.generations}
+    try:
+        client = _client(args)
+        job = client.call("POST", f"/v1/jobs/{args.job}/resume", json=body)
+    except RuntimeError as exc:
+        return _fail(str(exc))
+    print(job["id"])
+    if not args.watch:
+        return 0
+    try:
+        job = watch(client, job["id"], quiet=args.quiet)
+    except RuntimeError as exc:
+        return _fail(str(exc))
+    _print_job(job)
+    return 0 if job["state"] == "succeeded" else 1
+
+
 def cmd_result(args: argparse.Namespace) -> int:
     from core.run import write_report_files
 
@@ -197,6 +224,15 @@ def cmd_local(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_soak(args: argparse.Namespace) -> int:
+    from api.soak import soak
+
+    result = soak(args.minutes, args.workers, args.fault_every, args.seed)
+    print(json.dumps(result, indent=2))
+    ok = result["identical_results"] and result["all_alive_at_the_end"]
+    return 0 if ok else 1
+
+
 def cmd_bench_service(args: argparse.Namespace) -> int:
     from api.bench_service import memory, run
 
@@ -237,6 +273,17 @@ def build_parser() -> argparse.ArgumentParser:
         "noeviction: a full Redis refuses writes with 503)",
     )  # fmt: skip
     lo.set_defaults(func=cmd_local)
+
+    so = sub.add_parser(
+        "soak",
+        help="the service here under mixed load from three owners, a fault every few minutes "
+        "(prints JSON; exit 1 unless every job ended with its in-process result)",
+    )
+    so.add_argument("--minutes", type=float, default=30.0)
+    so.add_argument("--workers", type=int, default=2)
+    so.add_argument("--fault-every", type=float, default=180.0, help="seconds (default 180)")
+    so.add_argument("--seed", type=int, default=0)
+    so.set_defaults(func=cmd_soak)
 
     bs = sub.add_parser("bench-service", help="service vs in-process wall time, 2 vs 1 worker")
     bs.add_argument("--population", type=int, default=100)
@@ -294,7 +341,30 @@ def build_parser() -> argparse.ArgumentParser:
     client_args(st)
     st.set_defaults(func=cmd_status)
 
-    r = sub.add_parser("result", help="download a finished job's report")
+    ca = sub.add_parser("cancel", help="stop a job (a run keeps its best so far)")
+    ca.add_argument("job")
+    client_args(ca)
+    ca.set_defaults(func=cmd_cancel)
+
+    rs = sub.add_parser(
+        "resume",
+        help="continue a cancelled run, or run a succeeded one longer (prints the new job's id)",
+    )
+    rs.add_argument("job")
+    rs.add_argument(
+        "--generations",
+        type=int,
+        help="the run's total generations (default: a cancelled run's own; needed to run a "
+        "succeeded one longer)",
+    )
+    rs.add_argument("--watch", action="store_true", help="follow the new job to its end")
+    rs.add_argument("--quiet", action="store_true", help="no progress bar")
+    client_args(rs)
+    rs.set_defaults(func=cmd_resume)
+
+    r = sub.add_parser(
+        "result", help="download a finished job's report (a cancelled run's: its best so far)"
+    )
     r.add_argument("job")
     r.add_argument("--out", help="report folder (default runs/job-ID)")
     client_args(r)

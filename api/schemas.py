@@ -230,6 +230,9 @@ class JobPublic(BaseModel):
         default=None, description="A count's job: the range job it belongs to."
     )
     joints: int | None = Field(default=None, description="A count's job: its joint count.")
+    resumed_from: str | None = Field(
+        default=None, description="A resumed run: the job whose saved run it continues."
+    )
 
 
 class ObjectivePublic(BaseModel):
@@ -337,6 +340,7 @@ class WorkspacePublic(BaseModel):
 
 
 MAX_PREVIEW_POINTS = 20_000
+MAX_PREVIEW_FACES = 20_000
 
 
 class WorkspacePreview(PlacementSpec):
@@ -363,6 +367,11 @@ class WorkspacePreview(PlacementSpec):
         le=MAX_PREVIEW_POINTS,
         description="How many targets to return for a view (evenly spread over them).",
     )
+    mesh: bool = Field(
+        default=False,
+        description=f"Return the placed mesh's triangles (a mesh file; its convex hull's "
+        f"beyond {MAX_PREVIEW_FACES:,} triangles): an uploaded obstacle's outline for a view.",
+    )
 
 
 class BasePublic(BaseModel):
@@ -373,12 +382,27 @@ class BasePublic(BaseModel):
     beyond_reach: int = Field(description="Targets no design can reach.")
 
 
+class PreviewMesh(BaseModel):
+    vertices: list[list[float]] = Field(description="cm, robot frame.")
+    faces: list[list[int]] = Field(description="Triangles: three indices into vertices.")
+
+
 class WorkspacePreviewPublic(WorkspacePublic):
     base: BasePublic | None = Field(default=None, description="Given a robot: its base and reach.")
     points: list[list[float]] = Field(description="Up to the requested number of targets, cm.")
     normals: list[list[float]] | None = Field(
         default=None,
         description="Surface targets: the outward unit normal of each target in points.",
+    )
+    directions: list[list[float]] | None = Field(
+        default=None,
+        description="A point file with columns nx, ny, nz: the approach direction (unit, "
+        "robot frame) of each target in points.",
+    )
+    mesh: PreviewMesh | None = Field(
+        default=None,
+        description="Asked for with mesh: the placed mesh, robot frame, cm (none for a point "
+        "file, or over the limit even as a hull).",
     )
 
 
@@ -397,4 +421,17 @@ class ErrorPublic(BaseModel):
     detail: str | list[dict[str, Any]] = Field(
         description="The reason; for a malformed request a list of {loc, msg, type, input} "
         "(input an excerpt of at most 100 characters)."
+    )
+
+
+class ResumeCreate(BaseModel):
+    """How far a resumed run goes: its total generations, counting those already done."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    generations: int | None = Field(
+        default=None,
+        ge=1,
+        description="The run's total generations (default: a cancelled run's own; a "
+        "succeeded run, to run longer, needs more than it has done).",
     )

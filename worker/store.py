@@ -8,8 +8,10 @@ Keys (prefix crd:):
   job:{id}:history, job:{id}:pop:{g} (generation g's designs), job:{id}:res:{g} (index ->
   evaluation; written with HSETNX so a duplicate task cannot count twice), job:{id}:pending
   (evaluation messages not yet handed to the broker), job:{id}:events (a stream; its ids are
-  the SSE event ids), job:{id}:result
+  the SSE event ids), job:{id}:result, job:{id}:saved (a finished run's whole state,
+  compressed, for a resume)
 - owner:{o}:jobs (all of an owner's jobs), owner:{o}:active (queued or running ones),
+  owner:{o}:work (job -> the target evaluations it holds of the owner's compute budget),
   idem:{o}:{key}, jobs:all, jobs:active, jobs:expiry (when a finished job's index entries go)
 - leases (message id -> its lease: the job, generation and indices, who runs it since when,
   how often it was started); sched:owners and sched:owner:{o} (round-robin rotations of the
@@ -21,8 +23,9 @@ The atomic steps are Lua scripts in worker/lua/ (one file each, read once at imp
 uploads' methods are in worker.uploads, the prefix and the JSON encoding in worker.keys.
 
 When a job finishes, its per-generation keys, run state and pending messages are deleted
-and the rest (status, history, events, result) expires after the retention time; an upload
-expires the retention time after the last live job that uses it has finished.
+(a cancelled run's once its best so far is certified and saved) and the rest (status,
+history, events, result, saved state) expires after the retention time; an upload expires
+the retention time after the last live job that uses it has finished.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from __future__ import annotations
 import json
 import time
 import uuid
+import zlib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -40,7 +44,7 @@ from redis.backoff import ConstantBackoff
 from redis.retry import Retry
 
 from worker.deadline import BoundedConnection, DeadlineRetry
-from worker.errors import QuotaExceeded, WorkspaceGone
+from worker.errors import BudgetExceeded, QuotaExceeded, WorkspaceGone
 from worker.keys import P
 from worker.keys import dumps as _j
 from worker.states import FINAL, STATES
@@ -151,12 +155,16 @@ class JobStore(Uploads):
         info: dict[str, Any] | None = None,
         max_active: int = 0,
         counted: bool = True,
+        work: int = 0,
+        max_work: int = 0,
     ) -> tuple[str, bool]:
         """(job id, created). The same idempotency key of one owner gives the same job.
         info: what clients show of the job besides its spec (objective, unit, variables).
         counted: whether the job takes one of its owner's active-job slots (a joint-count
-        range's parent does not: its children do). Raises QuotaExceeded when the owner has
-        max_active queued or running jobs (0: no limit) and WorkspaceGone when an upload the
+        range's parent does not: its children do). work: its target evaluations, held from
+        its owner's budget until it ends. Raises QuotaExceeded when the owner has max_active
+        queued or running jobs (0: no limit), BudgetExceeded when their work and this one's
+        would pass max_work (0: no limit), and WorkspaceGone when an upload the
         spec uses (its workspace, an obstacle's file) no longer exists; the job holds its
         uploads until it ends."""
         jid = uuid.uuid4().hex
@@ -178,13 +186,18 @@ class JobStore(Uploads):
         deadline = now + self.timeout if self.timeout else 0
         args = {"mapping": mapping, "jid": jid, "now": now, "max_active": max_active,
                 "idem": bool(idem), "uploads": uploads, "prefix": P,
-                "deadline": deadline, "counted": counted}  # fmt: skip
-        keys = [f"{P}job:{jid}", f"{P}owner:{owner}:jobs", f"{P}jobs:all", f"{P}jobs:active",
-                f"{P}owner:{owner}:active", idem or f"{P}idem:-"]  # fmt: skip
+                "deadline": deadline, "counted": counted, "work": int(work),
+                "max_work": max_work}  # fmt: skip
+        keys = [
+            f"{P}job:{jid}", f"{P}owner:{owner}:jobs", f"{P}jobs:all", f"{P}jobs:active",
+            f"{P}owner:{owner}:active", idem or f"{P}idem:-", f"{P}owner:{owner}:work",
+        ]  # fmt: skip
         kind, value = self._create(keys=keys, args=[_j(args)])
         kind = kind.decode()
         if kind == "quota":
             raise QuotaExceeded(int(value), max_active)
+        if kind == "budget":
+            raise BudgetExceeded(int(value), int(work), max_work)
         if kind == "late":
             raise redis.TimeoutError("Redis ran the job's creation after its deadline")
         if kind == "upload":
@@ -233,6 +246,10 @@ class JobStore(Uploads):
         """One field of a job's status hash, or None."""
         v = self.r.hget(f"{P}job:{jid}", name)
         return None if v is None else v.decode()
+
+    def owner_work(self, owner: str) -> int:
+        """The target evaluations the owner's queued and running jobs hold of its budget."""
+        return sum(int(w) for w in self.r.hvals(f"{P}owner:{owner}:work"))
 
     def active_count(self, owner: str) -> int:
         """The owner's queued or running jobs that take a slot of its quota."""
@@ -297,23 +314,73 @@ class JobStore(Uploads):
         events: Sequence[tuple[str, dict[str, Any]]] = (),
         result: dict[str, Any] | None = None,
         history: list[dict[str, Any]] | None = None,
+        keep: bool = False,
         **fields: Any,
     ) -> bool:
         """End the job (fields hold its final state) unless it has ended already, in one
-        atomic step with its events, result and final history; see _FINISH. Returns whether
-        it happened."""
+        atomic step with its events, result and final history; see _FINISH. keep: its run
+        state and recorded generations stay (to expire) instead of being deleted. Returns
+        whether it happened."""
         args = {"fields": self._fields(fields), "events": [[k, _j(d)] for k, d in events],
                 "result": "" if result is None else _j(result),
                 "history": "" if history is None else _j(history), "retention": self.retention,
-                "prefix": P, "jid": jid, "now": time.time()}  # fmt: skip
+                "prefix": P, "jid": jid, "now": time.time(), "keep": keep}  # fmt: skip
         keys = [f"{P}job:{jid}", f"{P}job:{jid}:events", f"{P}job:{jid}:result"]
         return bool(self._finish(keys=keys, args=[_j(args)]))
 
     def cancel(self, jid: str) -> bool:
-        """Cancel a queued or running job; False if it has already finished."""
-        return self.transition(
-            jid, [("state", {"state": "cancelled"})], state="cancelled", cancel_requested="1"
-        )
+        """Cancel a queued or running job; False if it has already finished. Its run state
+        and recorded generations stay for settle_cancelled (its best so far)."""
+        events = [("state", {"state": "cancelled"})]
+        return self.transition(jid, events, keep=True, state="cancelled", cancel_requested="1")
+
+    # ------------------------------------------------- saved runs: best so far, resume
+    def save_run(self, jid: str, state: dict[str, Any]) -> None:
+        """Keep a finished run's whole state (its evaluations too) for a resume or a run
+        longer, compressed, for the retention time."""
+        packed = zlib.compress(_j(state).encode(), 6)
+        self.r.set(f"{P}job:{jid}:saved", packed, ex=int(self.retention) or None)
+
+    def saved_run(self, jid: str) -> dict[str, Any] | None:
+        raw = self.r.get(f"{P}job:{jid}:saved")
+        return None if raw is None else json.loads(zlib.decompress(raw))
+
+    def settle_cancelled(
+        self, jid: str, result: dict[str, Any] | None, state: dict[str, Any] | None
+    ) -> None:
+        """A cancelled run's best-so-far result and saved state stored (living as long as
+        the job), and the run state and per-generation records it was made from deleted."""
+        job = f"{P}job:{jid}"
+        ttl = self.r.pttl(job)
+        if state is not None:
+            self.save_run(jid, state)
+        pipe = self.r.pipeline()
+        if result is not None:
+            pipe.set(f"{job}:result", _j(result), px=ttl if ttl > 0 else None, nx=True)
+        if state is not None and ttl > 0:
+            pipe.pexpire(f"{job}:saved", ttl)
+        generations = 0 if state is None else len(state["history"])
+        per_generation = [f"{job}:{k}:{g}" for g in range(generations + 1) for k in ("pop", "res")]
+        pipe.delete(f"{job}:run", *per_generation)
+        pipe.execute()
+
+    def unsettled(self, jid: str) -> bool:
+        """Whether a cancelled run still waits for settle_cancelled (its run state is kept)."""
+        return bool(self.r.exists(f"{P}job:{jid}:run"))
+
+    def seed_results(self, jid: str, evaluations: Sequence[dict[str, Any]]) -> None:
+        """The evaluations of a resumed run's earlier generations, as its own recorded ones
+        (load_run reads them back); they expire with the retention time if the job never
+        starts, and go with its other per-generation records when it ends."""
+        by_g: dict[int, dict[str, str]] = {}
+        for e in evaluations:
+            by_g.setdefault(int(e["generation"]), {})[str(e["index"])] = _j(e)
+        pipe = self.r.pipeline()
+        for g, records in by_g.items():
+            pipe.hset(f"{P}job:{jid}:res:{g}", mapping=records)
+            if self.retention:
+                pipe.expire(f"{P}job:{jid}:res:{g}", int(self.retention))
+        pipe.execute()
 
     def spec(self, jid: str) -> dict[str, Any] | None:
         raw = self.r.hget(f"{P}job:{jid}", "spec")

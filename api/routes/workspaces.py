@@ -15,6 +15,7 @@ from fastapi.exceptions import RequestValidationError
 from api.builds import BuildPool
 from api.deps import BuildsDep, Owner, SettingsDep, StoreDep, WorkspaceId, is_id, over_quota
 from api.schemas import (
+    MAX_PREVIEW_FACES,
     UploadQuotaPublic,
     WorkspacePreview,
     WorkspacePreviewPublic,
@@ -112,8 +113,12 @@ async def _place(
         raise _unprocessable(exc) from exc
 
 
+# what a preview adds for a view, never stored with an upload
+VIEW_ONLY = ("base", "points", "normals", "directions", "mesh")
+
+
 def _public(summary: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in summary.items() if k not in ("base", "points", "normals")}
+    return {k: v for k, v in summary.items() if k not in VIEW_ONLY}
 
 
 ROTATION_HELP = (
@@ -250,6 +255,7 @@ async def preview_workspace(
         epsilon=body.epsilon,
         alpha=body.alpha,
         points=body.points,
+        mesh=MAX_PREVIEW_FACES if body.mesh else 0,
     )
     return WorkspacePreviewPublic(id=workspace_id, **info)
 

@@ -1,171 +1,41 @@
 """The web client (api/static) against the real local service, in headless Chromium.
 
-A module-scoped api.local.Service (redis-server, uvicorn, 2 Celery workers) serves the page
-at /; Playwright drives Debian's /usr/bin/chromium (never a downloaded browser). The finished
-job view is saved to tests/web/output/job-view.png for a person to look at.
+The service, the browser and the page are conftest.py's fixtures (web_support.py the steps
+the tests share). The finished job view is saved to tests/web/output/job-view.png for a
+person to look at.
 """
 
 from __future__ import annotations
 
 import re
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
 import pytest
-from support import running
+from web_support import (
+    OUTPUT,
+    TIMEOUT_MS,
+    TOKEN,
+    csp_violations,
+    fill_job,
+    non_background_pixels,
+    opened_job_id,
+    require_browser,
+    result_of,
+    sign_in,
+    signed_in,
+    watch_text,
+)
 
 from api.local import Service
 from core.optim import ALGORITHMS, DEFAULT_ALGORITHM
-from core.run import warm_up
 
-CHROMIUM = Path("/usr/bin/chromium")
-if not CHROMIUM.exists():
-    pytest.skip(
-        "the web tests need Debian's Chromium at /usr/bin/chromium (apt-get install chromium)",
-        allow_module_level=True,
-    )
-sync_api = pytest.importorskip("playwright.sync_api", reason="the playwright package is missing")
+sync_api = require_browser()
 expect = sync_api.expect
 Page = sync_api.Page
 
-TOKEN = "tok-web-0123456789"
-TOKENS = {TOKEN: "web"}
-# as tests/system/service_harness.py: a deployment's watchdog and stall settings (a 4 s stall
-# limit here re-sent evaluations that had only waited in a loaded machine's queue)
-ENV = {
-    "CRDESIGN_SSE_HEARTBEAT": "1",
-    "CRDESIGN_MAX_POPULATION": "200",
-}
-ARGS = [
-    "--no-sandbox",
-    "--headless",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
-OUTPUT = Path(__file__).parent / "output"
 MOBILE_PLATFORM_TARGETS = 1758
-TIMEOUT_MS = 60_000
-# every expect waits as long as a page action: on a loaded machine a worker's first job
-# (its kernels compiling) takes longer than playwright's default of 5 s
-expect.set_options(timeout=TIMEOUT_MS)
-
-
-@pytest.fixture(scope="module")
-def service(tmp_path_factory) -> Iterator[Service]:
-    # compile (or load) the kernels here first: with an empty numba cache the workers would
-    # compile them while the first job's page waits (about a minute on a loaded 2-core machine)
-    warm_up()
-    yield from running(
-        Service(tmp_path_factory.mktemp("web-service"), 2, tokens=TOKENS, extra_env=ENV)
-    )
-
-
-@pytest.fixture(scope="module")
-def browser() -> Iterator[sync_api.Browser]:
-    with sync_api.sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=str(CHROMIUM), args=ARGS, headless=True)
-        yield b
-        b.close()
-
-
-@pytest.fixture()
-def page(browser, service) -> Iterator[Page]:
-    context = browser.new_context(viewport={"width": 1500, "height": 1000}, accept_downloads=True)
-    pg = context.new_page()
-    errors: list[str] = []
-    pg.on("pageerror", lambda exc: errors.append(str(exc)))
-    blocked = csp_violations(pg)
-    pg.set_default_timeout(TIMEOUT_MS)
-    r = pg.goto(service.url + "/")
-    assert r is not None and "script-src 'self';" in r.headers["content-security-policy"]
-    yield pg
-    context.close()
-    assert not errors, f"uncaught errors in the page: {errors}"
-    assert not blocked, f"the Content-Security-Policy blocked: {blocked}"
-
-
-def csp_violations(pg: Page) -> list[str]:
-    """What the page's Content-Security-Policy refused, as Chromium reports it."""
-    seen: list[str] = []
-    pg.on("console", lambda m: seen.append(m.text) if "Content Security Policy" in m.text else None)
-    return seen
-
-
-def result_of(service: Service, job_id: str) -> dict:
-    """GET /v1/jobs/{id}/result, waiting for the answer as long as a page action may take
-    (httpx's own default of 5 s gives up while a loaded machine keeps the API waiting)."""
-    r = httpx.get(
-        f"{service.url}/v1/jobs/{job_id}/result",
-        headers={"Authorization": f"Bearer {TOKEN}"},
-        timeout=TIMEOUT_MS / 1000,
-    )
-    assert r.status_code == 200, r.text
-    return r.json()
-
-
-def sign_in(page: Page, key: str = TOKEN) -> None:
-    page.fill("#api-key", key)
-    page.click("#login-btn")
-
-
-def signed_in(page: Page) -> None:
-    sign_in(page)
-    expect(page.locator("#jobs-table")).to_be_visible()
-    # the form is pre-filled from the first built-in problem
-    expect(page.locator("#joints-table tbody tr")).to_have_count(3)
-
-
-def fill_job(page: Page, population: int, generations: int, mode: str) -> None:
-    page.select_option("#ws-source", "mobile_platform")
-    page.fill("#population", str(population))
-    page.fill("#generations", str(generations))
-    page.select_option("#mode", mode)
-
-
-def opened_job_id(page: Page) -> str:
-    expect(page.locator("#job-view")).to_be_visible()
-    expect(page.locator("#job-id")).not_to_be_empty()
-    return page.locator("#job-id").inner_text()
-
-
-def watch_text(page: Page, selector: str) -> None:
-    """Record every text #selector shows, in window.__seen (a MutationObserver catches
-    updates faster than polling could)."""
-    page.evaluate(
-        """sel => {
-            const el = document.querySelector(sel);
-            window.__seen = [el.textContent];
-            new MutationObserver(recs => {
-                for (const r of recs) {
-                    for (const n of r.addedNodes) window.__seen.push(n.textContent);
-                    if (r.type === "characterData") window.__seen.push(r.target.data);
-                }
-            }).observe(el, {childList: true, characterData: true, subtree: true});
-        }""",
-        selector,
-    )
-
-
-def non_background_pixels(page: Page, selector: str) -> int:
-    return page.evaluate(
-        """sel => {
-            const c = document.querySelector(sel);
-            const d = c.getContext("2d").getImageData(0, 0, c.width, c.height).data;
-            const bg = [d[0], d[1], d[2]];  // the corner is background
-            let n = 0;
-            for (let i = 0; i < d.length; i += 4) {
-                if (Math.abs(d[i] - bg[0]) + Math.abs(d[i + 1] - bg[1])
-                    + Math.abs(d[i + 2] - bg[2]) > 30) n++;
-            }
-            return n;
-        }""",
-        selector,
-    )
 
 
 def test_sign_in_refuses_a_bad_key_and_accepts_the_good_one(page: Page) -> None:
@@ -554,7 +424,9 @@ def test_cancel_stops_a_running_job(page: Page, service: Service) -> None:
     expect(page.locator("#cancel-btn")).to_be_disabled()
     row = page.locator(f'#jobs-table tbody tr[data-job-id="{job_id}"]')
     expect(row).to_contain_text("cancelled")
-    expect(page.locator("#view-note")).to_contain_text("cancelled")
+    # its best so far, certified, or why there is none (cancelled in its first generation)
+    said = page.locator("#view-note, #lengths-note").filter(has_text="cancelled")
+    expect(said).to_have_count(1)
     store = JobStore.from_url(service.redis.url)
     deadline = time.monotonic() + TIMEOUT_MS / 1000
     while any(ls["jid"] == job_id for ls in store.leases().values()) or store.pending(job_id):
@@ -566,6 +438,51 @@ def test_cancel_stops_a_running_job(page: Page, service: Service) -> None:
     assert job["state"] == "cancelled", job
     assert job["evaluations_done"] < 12 * 30 and job["generation"] < 30, job
     assert int(page.locator("#gen-count").inner_text()) <= job["generation"]
+
+
+def test_a_cancelled_job_shows_its_best_so_far_and_resumes_then_runs_longer(
+    page: Page, service: Service
+) -> None:
+    """Cancelled after two generations, the page shows the certified best so far (3D view,
+    lengths, downloads); Resume opens a new job that goes on to the run's generations and
+    ends as the server's result says; Run longer offers more generations of that one."""
+    signed_in(page)
+    fill_job(page, population=8, generations=40, mode="fast")
+    page.click("#submit-job")
+    job_id = opened_job_id(page)
+    expect(page.locator("#resume-box")).to_be_hidden()
+    two = "() => Number(document.querySelector('#gen-count').textContent) >= 2"
+    page.wait_for_function(two, timeout=TIMEOUT_MS)
+    page.click("#cancel-btn")
+    expect(page.locator("#job-state")).to_have_text("cancelled")
+    note = page.locator("#lengths-note")
+    expect(note).to_contain_text("best so far, certified: cancelled after", timeout=TIMEOUT_MS)
+    partial = result_of(service, job_id)
+    k = partial["generations_done"]
+    expect(note).to_have_text(f"(best so far, certified: cancelled after {k} of 40 generations)")
+    expect(page.locator("#view3d")).to_be_visible()
+    expect(page.locator("#legend-reached")).to_have_text(str(sum(partial["view"]["reached"])))
+    expect(page.locator("#lengths-table tbody tr")).to_have_count(len(partial["best"]["x"]))
+    for sel in ("#download-json", "#download-report", "#download-poses", "#download-stl"):
+        expect(page.locator(sel)).to_be_enabled()
+    expect(page.locator("#resume-btn")).to_have_text("Resume")
+    expect(page.locator("#resume-gens")).to_have_value("40")
+    # resumed to fewer generations: ends sooner, at the 40-generation run's generation 12
+    page.fill("#resume-gens", "12")
+    page.click("#resume-btn")
+    expect(page.locator("#job-id")).not_to_have_text(job_id)
+    resumed_id = page.locator("#job-id").inner_text()
+    expect(page.locator("#gen-total")).to_have_text("12")
+    expect(page.locator("#job-state")).to_have_text("succeeded", timeout=3 * TIMEOUT_MS)
+    final = result_of(service, resumed_id)
+    assert final["history"][:k] == partial["history"]
+    assert final["generations_done"] == 12
+    expect(page.locator("#best-objective")).to_contain_text(shown(final["best"]["objective"]))
+    expect(page.locator("#lengths-note")).to_have_text("")
+    expect(page.locator("#resume-btn")).to_have_text("Run longer")
+    expect(page.locator("#resume-gens")).to_have_value("18")
+    row = page.locator(f'#jobs-table tbody tr[data-job-id="{resumed_id}"]')
+    expect(row).to_contain_text("succeeded")
 
 
 def test_the_3d_view_draws_obstacles_and_approach_arrows(page: Page) -> None:
