@@ -20,7 +20,8 @@ Keys (prefix crd:):
 - metrics, lock:{name}
 
 The atomic steps are Lua scripts in worker/lua/ (one file each, read once at import). The
-uploads' methods are in worker.uploads, the prefix and the JSON encoding in worker.keys.
+uploads' methods are in worker.uploads, the saved runs' in worker.saved, the prefix and the
+JSON encoding in worker.keys.
 
 When a job finishes, its per-generation keys, run state and pending messages are deleted
 (a cancelled run's once its best so far is certified and saved) and the rest (status,
@@ -33,7 +34,6 @@ from __future__ import annotations
 import json
 import time
 import uuid
-import zlib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -47,6 +47,7 @@ from worker.deadline import BoundedConnection, DeadlineRetry
 from worker.errors import BudgetExceeded, QuotaExceeded, WorkspaceGone
 from worker.keys import P
 from worker.keys import dumps as _j
+from worker.saved import SavedRuns
 from worker.states import FINAL, STATES
 from worker.uploads import Uploads
 
@@ -91,7 +92,7 @@ def decode_events(raw: Any) -> list[tuple[str, str, dict[str, Any]]]:
     return out
 
 
-class JobStore(Uploads):
+class JobStore(Uploads, SavedRuns):
     def __init__(self, client: redis.Redis, retention: float = 0.0):
         """retention: seconds a finished job (and an unused upload) is kept; 0 keeps them."""
         # redis-py's response types are unions of every reply type: typed loosely here, the
@@ -333,54 +334,6 @@ class JobStore(Uploads):
         and recorded generations stay for settle_cancelled (its best so far)."""
         events = [("state", {"state": "cancelled"})]
         return self.transition(jid, events, keep=True, state="cancelled", cancel_requested="1")
-
-    # ------------------------------------------------- saved runs: best so far, resume
-    def save_run(self, jid: str, state: dict[str, Any]) -> None:
-        """Keep a finished run's whole state (its evaluations too) for a resume or a run
-        longer, compressed, for the retention time."""
-        packed = zlib.compress(_j(state).encode(), 6)
-        self.r.set(f"{P}job:{jid}:saved", packed, ex=int(self.retention) or None)
-
-    def saved_run(self, jid: str) -> dict[str, Any] | None:
-        raw = self.r.get(f"{P}job:{jid}:saved")
-        return None if raw is None else json.loads(zlib.decompress(raw))
-
-    def settle_cancelled(
-        self, jid: str, result: dict[str, Any] | None, state: dict[str, Any] | None
-    ) -> None:
-        """A cancelled run's best-so-far result and saved state stored (living as long as
-        the job), and the run state and per-generation records it was made from deleted."""
-        job = f"{P}job:{jid}"
-        ttl = self.r.pttl(job)
-        if state is not None:
-            self.save_run(jid, state)
-        pipe = self.r.pipeline()
-        if result is not None:
-            pipe.set(f"{job}:result", _j(result), px=ttl if ttl > 0 else None, nx=True)
-        if state is not None and ttl > 0:
-            pipe.pexpire(f"{job}:saved", ttl)
-        generations = 0 if state is None else len(state["history"])
-        per_generation = [f"{job}:{k}:{g}" for g in range(generations + 1) for k in ("pop", "res")]
-        pipe.delete(f"{job}:run", *per_generation)
-        pipe.execute()
-
-    def unsettled(self, jid: str) -> bool:
-        """Whether a cancelled run still waits for settle_cancelled (its run state is kept)."""
-        return bool(self.r.exists(f"{P}job:{jid}:run"))
-
-    def seed_results(self, jid: str, evaluations: Sequence[dict[str, Any]]) -> None:
-        """The evaluations of a resumed run's earlier generations, as its own recorded ones
-        (load_run reads them back); they expire with the retention time if the job never
-        starts, and go with its other per-generation records when it ends."""
-        by_g: dict[int, dict[str, str]] = {}
-        for e in evaluations:
-            by_g.setdefault(int(e["generation"]), {})[str(e["index"])] = _j(e)
-        pipe = self.r.pipeline()
-        for g, records in by_g.items():
-            pipe.hset(f"{P}job:{jid}:res:{g}", mapping=records)
-            if self.retention:
-                pipe.expire(f"{P}job:{jid}:res:{g}", int(self.retention))
-        pipe.execute()
 
     def spec(self, jid: str) -> dict[str, Any] | None:
         raw = self.r.hget(f"{P}job:{jid}", "spec")
