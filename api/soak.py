@@ -14,8 +14,9 @@ ended with its spec's in-process result (after a resume too), how long each faul
 recover from (until the next generation was recorded anywhere; for the API, that includes
 its start: the soak waits for it to answer), whether any process exited for good, the
 submissions' latency (each answered attempt's own time), and the memory each minute: the
-API and the workers with their child processes (RSS), and Redis's used memory (which grows
-with the finished jobs it keeps for the retention time).
+API and the workers with their child processes (RSS), and Redis's used memory (finished jobs
+are kept 5 minutes here, so it stays flat if their expiry keeps up). Each job is judged as
+it ends, before it expires.
 """
 
 from __future__ import annotations
@@ -160,6 +161,7 @@ class Soak:
                 self.cancel_and_resume(job)
             else:
                 self.follow(job)
+            self.check(job)
 
     def cancel_and_resume(self, job: dict[str, Any]) -> None:
         deadline = time.monotonic() + 300
@@ -172,6 +174,7 @@ class Soak:
         if r.status_code != 202:  # it finished first: nothing to resume
             return
         job["cancelled"] = True
+        self.check(job)
         for _ in range(120):
             r = self.call("POST", f"/v1/jobs/{job['id']}/resume", job["headers"])
             if r.status_code == 202:
@@ -184,6 +187,7 @@ class Soak:
                 with self.lock:
                     self.jobs.append(again)
                 self.follow(again)
+                self.check(again)
                 return
             time.sleep(1)  # 409 while its best so far is being certified
         self.errors.append(f"resume of {job['id']} never accepted: {r.text[:200]}")
@@ -298,25 +302,35 @@ class Soak:
             t.join(600)
         return self.verdict(memory)
 
+    def check(self, job: dict[str, Any]) -> None:
+        """Wait for the job to end and judge it (its state, and a succeeded job's history
+        against its spec's in-process run), while it is still kept: a finished job expires
+        after the retention time, which the soak sets short so that Redis's memory stays
+        flat."""
+        deadline = time.monotonic() + 300
+        while True:
+            r = self.call("GET", f"/v1/jobs/{job['id']}", job["headers"])
+            j: dict[str, Any] = (
+                r.json() if r.status_code == 200 else {"state": "expired before it was judged"}
+            )
+            if j["state"] not in ("queued", "running") or time.monotonic() > deadline:
+                break
+            time.sleep(0.5)
+        job["state"] = j["state"]
+        if job["state"] == "succeeded":
+            job["ok"] = [_timeless(h) for h in j["history"]] == self.references[job["spec"]]
+        else:  # a cancel's is the soak's own doing; any other end is wrong
+            job["ok"] = job["state"] == "cancelled" and bool(job.get("cancelled"))
+
     def verdict(self, memory: list[dict[str, Any]]) -> dict[str, Any]:
-        ended: dict[str, int] = {}
-        mismatched, unfinished = [], []
         for job in self.jobs:
-            deadline = time.monotonic() + 300
-            while True:
-                j = self.call("GET", f"/v1/jobs/{job['id']}", job["headers"]).json()
-                if j["state"] in FINAL or time.monotonic() > deadline:
-                    break
-                time.sleep(0.5)
-            ended[j["state"]] = ended.get(j["state"], 0) + 1
-            if j["state"] not in FINAL:
-                unfinished.append(job["id"])
-            elif j["state"] == "succeeded":
-                got = [_timeless(h) for h in j["history"]]
-                if got != self.references[job["spec"]]:
-                    mismatched.append(job["id"])
-            elif j["state"] == "cancelled" and not job.get("cancelled"):
-                mismatched.append(job["id"])  # nobody cancelled it
+            if "state" not in job:
+                self.check(job)
+        ended: dict[str, int] = {}
+        for job in self.jobs:
+            ended[job["state"]] = ended.get(job["state"], 0) + 1
+        unfinished = [j["id"] for j in self.jobs if j["state"] not in FINAL]
+        mismatched = [j["id"] for j in self.jobs if j["state"] in FINAL and not j["ok"]]
         alive = {name: p.poll() is None for name, p in self.svc.workers.items()}
         alive["api"] = self.svc.api is not None and self.svc.api.poll() is None
         alive["redis"] = self.svc.redis.proc is not None and self.svc.redis.proc.poll() is None
@@ -353,7 +367,9 @@ def soak(
     with tempfile.TemporaryDirectory() as tmp:
         tokens = Path(tmp) / "tokens.json"
         tokens.write_text(json.dumps(OWNERS))
-        limits = {"CRDESIGN_MAX_JOBS_PER_OWNER": "10"}
+        # finished jobs kept 5 minutes: Redis holds what the soak's last minutes made, and its
+        # memory stays flat if expiry keeps up
+        limits = {"CRDESIGN_MAX_JOBS_PER_OWNER": "10", "CRDESIGN_RETENTION_DAYS": str(300 / 86400)}
         svc = Service(Path(tmp), workers, tokens_file=tokens, extra_env=limits)
         _log("starting redis-server, the API and the workers")
         svc.start()
