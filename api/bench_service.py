@@ -85,9 +85,12 @@ def run(
         raise ValueError("rounds must be at least 1")
     body = {
         "problem": ProblemSpec.builtin("mobile_platform").model_dump(mode="json"),
-        "algorithm": algorithm, "population": population, "generations": generations,
-        "seed": seed, "mode": "fast",
-    }  # fmt: skip
+        "algorithm": algorithm,
+        "population": population,
+        "generations": generations,
+        "seed": seed,
+        "mode": "fast",
+    }
     per_round = []
     for r in range(rounds):
         t_in = in_process_run(population, generations, seed, algorithm)
@@ -151,9 +154,12 @@ def memory(
     """
     body = {
         "problem": ProblemSpec.builtin("mobile_platform").model_dump(mode="json"),
-        "algorithm": "eda", "population": population, "generations": generations,
-        "seed": seed, "mode": "fast",
-    }  # fmt: skip
+        "algorithm": "eda",
+        "population": population,
+        "generations": generations,
+        "seed": seed,
+        "mode": "fast",
+    }
     with tempfile.TemporaryDirectory() as tmp:
         svc = Service(Path(tmp), workers, tokens={TOKEN: "bench"})
         svc.start()

@@ -132,9 +132,15 @@ class BuildPool:
     is done, refused or timed out. Used from the event loop only: it needs no lock."""
 
     def __init__(
-        self, workers: int, time_limit: float, memory_mb: int, *, queue: int = 16,
-        per_owner: int = 4, running_per_owner: int = 1,
-    ):  # fmt: skip
+        self,
+        workers: int,
+        time_limit: float,
+        memory_mb: int,
+        *,
+        queue: int = 16,
+        per_owner: int = 4,
+        running_per_owner: int = 1,
+    ):
         self.time_limit = time_limit
         self.memory_mb = memory_mb
         self.queue, self.per_owner = queue, per_owner
@@ -162,13 +168,14 @@ class BuildPool:
         if self._held[owner] >= self.per_owner:
             raise BuildQuota(
                 f"you have {self._held[owner]} workspace builds running or waiting, the "
-                "limit; retry when one has finished", self.retry_after,
-            )  # fmt: skip
+                "limit; retry when one has finished",
+                self.retry_after,
+            )
         if sum(len(q) for q in self._waiting.values()) >= self.queue:
             raise BuildBusy(
-                f"{self.queue} workspace builds are waiting for a builder, the limit; "
-                "retry later", self.retry_after,
-            )  # fmt: skip
+                f"{self.queue} workspace builds are waiting for a builder, the limit; retry later",
+                self.retry_after,
+            )
         self._held[owner] += 1
         try:
             slot = await self._turn(owner)

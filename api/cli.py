@@ -31,19 +31,34 @@ def cmd_serve(args: argparse.Namespace) -> int:
     # open event streams must not hold a restart forever; the access log in the service's
     # format; the client a trusted proxy names, only when proxies are configured
     uvicorn.run(
-        "api.main:app", host=args.host, port=args.port, log_level=args.log_level,
-        timeout_graceful_shutdown=5, log_config=logs.config(settings.json_logs, args.log_level),
-        proxy_headers=proxies is not None, forwarded_allow_ips=proxies,
-    )  # fmt: skip
+        "api.main:app",
+        host=args.host,
+        port=args.port,
+        log_level=args.log_level,
+        timeout_graceful_shutdown=5,
+        log_config=logs.config(settings.json_logs, args.log_level),
+        proxy_headers=proxies is not None,
+        forwarded_allow_ips=proxies,
+    )
     return 0
 
 
 def cmd_worker(args: argparse.Namespace) -> int:
     from worker.celery_app import app, settings
 
-    argv = ["worker", "--concurrency", str(args.concurrency), "-Q", "crdesign",
-            "--loglevel", args.log_level, "--pool", args.pool,
-            "--without-gossip", "--without-mingle"]  # fmt: skip
+    argv = [
+        "worker",
+        "--concurrency",
+        str(args.concurrency),
+        "-Q",
+        "crdesign",
+        "--loglevel",
+        args.log_level,
+        "--pool",
+        args.pool,
+        "--without-gossip",
+        "--without-mingle",
+    ]
     if settings.json_logs:
         argv.insert(0, "--quiet")  # no start-up banner: every line of the log is JSON
     if args.name:
@@ -60,12 +75,17 @@ def _job_request(args: argparse.Namespace, client: Client) -> dict[str, Any]:
     from core.run.front import parse_objectives
 
     return job_request(
-        args.problem, client, algorithm=args.algorithm, seed=args.seed, mode=args.mode,
-        population=args.population, generations=args.generations,
+        args.problem,
+        client,
+        algorithm=args.algorithm,
+        seed=args.seed,
+        mode=args.mode,
+        population=args.population,
+        generations=args.generations,
         allow_infeasible=args.allow_infeasible,
         objectives=parse_objectives(args.objectives) if args.objectives else None,
         alpha=args.alpha,
-    )  # fmt: skip
+    )
 
 
 def cmd_submit(args: argparse.Namespace) -> int:
@@ -87,9 +107,12 @@ def cmd_submit(args: argparse.Namespace) -> int:
 
 
 def _print_job(job: dict[str, Any]) -> None:
-    print(f"job {job['id']}: {job['state']}, generation {job['generation']}/"
-          f"{job['generations']}, evaluations {job['evaluations_done']}/"
-          f"{job['evaluations_total']}", file=sys.stderr)  # fmt: skip
+    print(
+        f"job {job['id']}: {job['state']}, generation {job['generation']}/"
+        f"{job['generations']}, evaluations {job['evaluations_done']}/"
+        f"{job['evaluations_total']}",
+        file=sys.stderr,
+    )
     for c in job.get("counts") or []:  # a range job: one line per joint count
         b = c.get("best")
         value = (
@@ -99,12 +122,18 @@ def _print_job(job: dict[str, Any]) -> None:
         )
         print(f"  {c['joints']} joints: {c['state']}, {value} (job {c['id']})", file=sys.stderr)
     if job.get("front_size") is not None:
-        print(f"front: {job['front_size']} non-dominated feasible designs over "
-              f"{', '.join(job['objectives'])}", file=sys.stderr)  # fmt: skip
+        print(
+            f"front: {job['front_size']} non-dominated feasible designs over "
+            f"{', '.join(job['objectives'])}",
+            file=sys.stderr,
+        )
     best = job.get("best")
     if best:
-        print(f"best feasible: {best['objective']:.3f}, reachability "
-              f"{100 * best['reachability']:.2f} %", file=sys.stderr)  # fmt: skip
+        print(
+            f"best feasible: {best['objective']:.3f}, reachability "
+            f"{100 * best['reachability']:.2f} %",
+            file=sys.stderr,
+        )
         for name, v in best["lengths"].items():
             print(f"  {name:<6} {v:8.3f} cm", file=sys.stderr)
     if job.get("error"):
@@ -199,18 +228,24 @@ def cmd_local(args: argparse.Namespace) -> int:
     for sig in signals:
         signal.signal(sig, stop)
     svc = Service(
-        Path(args.dir), args.workers, tokens=tokens, tokens_file=tokens_file,
+        Path(args.dir),
+        args.workers,
+        tokens=tokens,
+        tokens_file=tokens_file,
         maxmemory=args.redis_maxmemory or MAXMEMORY,
-    )  # fmt: skip
+    )
     svc.api_port = args.port
     try:
         svc.start()
         owners = ", ".join(sorted(set(tokens.values())))
         sign_in = f"token {next(iter(tokens))}" if len(tokens) == 1 else f"owners {owners}"
-        print(f"crdesign is up: the web page is at {svc.url}/ (sign in with a token; API "
-              f"docs at {svc.url}/docs); {sign_in}; {args.workers} workers, Redis on "
-              f"{svc.redis.url}, logs in {svc.logs}. Ctrl-C or SIGTERM stops it.",
-              file=sys.stderr, flush=True)  # fmt: skip
+        print(
+            f"crdesign is up: the web page is at {svc.url}/ (sign in with a token; API "
+            f"docs at {svc.url}/docs); {sign_in}; {args.workers} workers, Redis on "
+            f"{svc.redis.url}, logs in {svc.logs}. Ctrl-C or SIGTERM stops it.",
+            file=sys.stderr,
+            flush=True,
+        )
         while True:
             for line in svc.supervise():
                 print(f"crdesign local: {line}", file=sys.stderr, flush=True)
@@ -263,15 +298,16 @@ def build_parser() -> argparse.ArgumentParser:
     lo.add_argument("--port", type=int, default=8000)
     lo.add_argument("--token", help="one API token, for owner 'local' (default change-me-local)")
     lo.add_argument(
-        "--tokens", metavar="JSON_OR_FILE",
+        "--tokens",
+        metavar="JSON_OR_FILE",
         help='tokens -> owners as a JSON object (\'{"tok-a": "alice"}\') or a JSON file of one',
-    )  # fmt: skip
+    )
     lo.add_argument("--dir", default="runs/local", help="Redis data and logs")
     lo.add_argument(
         "--redis-maxmemory",
         help="redis-server's maxmemory, e.g. 2gb (default 1gb, as docker-compose.yml; "
         "noeviction: a full Redis refuses writes with 503)",
-    )  # fmt: skip
+    )
     lo.set_defaults(func=cmd_local)
 
     so = sub.add_parser(
@@ -292,9 +328,10 @@ def build_parser() -> argparse.ArgumentParser:
     bs.add_argument("--rounds", type=int, default=1, help="repeat and report medians")
     bs.add_argument("--algorithm", choices=list(ALGORITHMS), default=DEFAULT_ALGORITHM)
     bs.add_argument(
-        "--memory", action="store_true",
+        "--memory",
+        action="store_true",
         help="instead: Redis bytes per finished job, before and after its compaction",
-    )  # fmt: skip
+    )
     bs.set_defaults(func=cmd_bench_service)
 
     s = sub.add_parser("serve", help="run the HTTP API (uvicorn)")
@@ -307,9 +344,11 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--concurrency", type=int, default=1)
     w.add_argument("--name", help="worker host name (default: celery's)")
     w.add_argument(
-        "--pool", choices=("prefork", "solo"), default="prefork",
+        "--pool",
+        choices=("prefork", "solo"),
+        default="prefork",
         help="prefork enforces the evaluation time limit; solo runs tasks in this process",
-    )  # fmt: skip
+    )
     w.add_argument("--log-level", default="info")
     w.set_defaults(func=cmd_worker)
 
@@ -327,10 +366,11 @@ def build_parser() -> argparse.ArgumentParser:
         "reach (e.g. total_length,reach), searched with NSGA-II",
     )
     sb.add_argument(
-        "--alpha", type=float,
+        "--alpha",
+        type=float,
         help="with --objectives: the lowest reachability on the front, percent (default the "
         "problem's)",
-    )  # fmt: skip
+    )
     sb.add_argument("--watch", action="store_true", help="follow the job's progress to its end")
     sb.add_argument("--quiet", action="store_true", help="no progress bar")
     sb.set_defaults(func=cmd_submit)

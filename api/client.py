@@ -139,9 +139,11 @@ def upload(
         raise ValueError(f"cannot read {path}: {exc.strerror}") from exc
     with fh:
         answer = client.call(
-            "POST", "/v1/workspaces", files={"file": (path.name, fh, "application/octet-stream")},
+            "POST",
+            "/v1/workspaces",
+            files={"file": (path.name, fh, "application/octet-stream")},
             data=data,
-        )  # fmt: skip
+        )
     return str(answer["id"])
 
 
@@ -152,9 +154,12 @@ def watch(client: Client, jid: str, quiet: bool = False) -> dict[str, Any]:
 
     job = client.call("GET", f"/v1/jobs/{jid}")
     per_count = job.get("counts")  # a range job: its counts' jobs end one by one
-    bar = tqdm(total=job["generations"] if per_count is None else len(per_count),
-               unit="gen" if per_count is None else "count", file=sys.stderr,
-               disable=quiet)  # fmt: skip
+    bar = tqdm(
+        total=job["generations"] if per_count is None else len(per_count),
+        unit="gen" if per_count is None else "count",
+        file=sys.stderr,
+        disable=quiet,
+    )
     last_id = None
     t0 = time.time()
     failures = 0
@@ -162,8 +167,12 @@ def watch(client: Client, jid: str, quiet: bool = False) -> dict[str, Any]:
     while state not in FINAL:
         headers: dict[str, str] = {"Last-Event-ID": last_id} if last_id else {}
         try:
-            with client.http.stream("GET", f"/v1/jobs/{jid}/events", headers=headers,
-                                    timeout=httpx.Timeout(60, read=120)) as r:  # fmt: skip
+            with client.http.stream(
+                "GET",
+                f"/v1/jobs/{jid}/events",
+                headers=headers,
+                timeout=httpx.Timeout(60, read=120),
+            ) as r:
                 r.raise_for_status()
                 event: dict[str, str] = {}
                 for line in r.iter_lines():

@@ -52,9 +52,13 @@ get_slots = _app_state("stream_slots", StreamSlots)
 def new_builds(s: Settings) -> BuildPool:
     """The build processes and their queue, as the settings say."""
     return BuildPool(
-        s.build_workers, s.build_time_limit, s.build_memory_mb, queue=s.build_queue,
-        per_owner=s.build_queue_per_owner, running_per_owner=s.build_running_per_owner,
-    )  # fmt: skip
+        s.build_workers,
+        s.build_time_limit,
+        s.build_memory_mb,
+        queue=s.build_queue,
+        per_owner=s.build_queue_per_owner,
+        running_per_owner=s.build_running_per_owner,
+    )
 
 
 async def get_builds(request: Request) -> BuildPool:
@@ -120,9 +124,10 @@ def over_quota(settings: Settings, detail: str) -> HTTPException:
     """The 429 of an owner at one of its quotas (jobs, uploads, event streams): what to do
     in detail, and when to retry in Retry-After (CRDESIGN_QUOTA_RETRY_AFTER)."""
     return HTTPException(
-        status.HTTP_429_TOO_MANY_REQUESTS, detail,
+        status.HTTP_429_TOO_MANY_REQUESTS,
+        detail,
         headers={"Retry-After": str(settings.quota_retry_after)},
-    )  # fmt: skip
+    )
 
 
 def is_id(value: str) -> bool:

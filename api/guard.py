@@ -49,8 +49,11 @@ def _json(
 ) -> list[Message]:
     # as FastAPI renders an HTTPException
     body = json.dumps({"detail": detail}, separators=(",", ":")).encode()
-    headers = [(b"content-type", b"application/json"),
-               (b"content-length", str(len(body)).encode()), *(extra or [])]  # fmt: skip
+    headers = [
+        (b"content-type", b"application/json"),
+        (b"content-length", str(len(body)).encode()),
+        *(extra or []),
+    ]
     return [
         {"type": "http.response.start", "status": status, "headers": headers},
         {"type": "http.response.body", "body": body},
@@ -81,8 +84,9 @@ class RequestGuard:
         if path not in PUBLIC:
             given = headers.get(b"authorization", b"").decode("latin-1")
             if owner_for(self.settings, given) is None:
-                for m in _json(401, "missing or invalid API token",
-                               [(b"www-authenticate", b"Bearer")]):  # fmt: skip
+                for m in _json(
+                    401, "missing or invalid API token", [(b"www-authenticate", b"Bearer")]
+                ):
                     await send(m)
                 return
         cap, why = self.cap(scope)
@@ -134,9 +138,13 @@ class SecurityHeaders:
         async def with_headers(message: Message) -> None:
             if message["type"] == "http.response.start":
                 have = {k.lower() for k, _ in message.get("headers", [])}
-                message = {**message, "headers": [
-                    *message.get("headers", []), *((k, v) for k, v in extra if k not in have)
-                ]}  # fmt: skip
+                message = {
+                    **message,
+                    "headers": [
+                        *message.get("headers", []),
+                        *((k, v) for k, v in extra if k not in have),
+                    ],
+                }
             await send(message)
 
         await self.app(scope, receive, with_headers)

@@ -51,10 +51,22 @@ class RedisServer:
         """redis-server's argv: docker-compose.yml's persistence options (tests check them
         against the compose file) on a private loopback port and directory."""
         exe = shutil.which("redis-server") or "/usr/bin/redis-server"
-        return [exe, "--port", str(self.port), "--bind", "127.0.0.1", "--dir", str(self.dir),
-                "--save", "", "--appendonly", "yes" if self.appendonly else "no",
-                "--maxmemory-policy", "noeviction",
-                *(["--maxmemory", self.maxmemory] if self.maxmemory else [])]  # fmt: skip
+        return [
+            exe,
+            "--port",
+            str(self.port),
+            "--bind",
+            "127.0.0.1",
+            "--dir",
+            str(self.dir),
+            "--save",
+            "",
+            "--appendonly",
+            "yes" if self.appendonly else "no",
+            "--maxmemory-policy",
+            "noeviction",
+            *(["--maxmemory", self.maxmemory] if self.maxmemory else []),
+        ]
 
     def start(self) -> None:
         self.proc = subprocess.Popen(
@@ -99,8 +111,9 @@ def read_tokens(tokens: str | None, token: str | None) -> tuple[dict[str, str], 
         mapping = json.loads(tokens if path is None else path.read_text())
     except (OSError, ValueError) as exc:
         raise ValueError(f"--tokens: {exc}") from exc
-    if not (isinstance(mapping, dict) and mapping
-            and all(isinstance(v, str) for v in mapping.values())):  # fmt: skip
+    if not (
+        isinstance(mapping, dict) and mapping and all(isinstance(v, str) for v in mapping.values())
+    ):
         raise ValueError('--tokens must be a JSON object of tokens to owners, {"tok": "alice"}')
     return mapping, path
 
@@ -158,9 +171,13 @@ class Service:
         # stops the children in order
         with open(self.logs / log, "ab") as fh:
             return subprocess.Popen(
-                [*CRDESIGN, *args], env=self.env(), stdout=fh, stderr=subprocess.STDOUT,
-                cwd=Path(__file__).parents[1], start_new_session=True,
-            )  # fmt: skip
+                [*CRDESIGN, *args],
+                env=self.env(),
+                stdout=fh,
+                stderr=subprocess.STDOUT,
+                cwd=Path(__file__).parents[1],
+                start_new_session=True,
+            )
 
     def start_worker(self, name: str) -> None:
         pool = ["--pool", self.pool] if self.pool != "prefork" else []

@@ -18,7 +18,7 @@ from fastapi.responses import JSONResponse
 from api import guard
 from api.builds import BuildBusy, BuildQuota
 from api.deps import new_builds
-from api.routes import docs, exports, health, jobs, meta, web, workspaces
+from api.routes import docs, events, exports, health, jobs, meta, web, workspaces
 from api.schemas import ErrorPublic
 from api.streams import StreamSlots
 from api.telemetry import Telemetry, process_registry
@@ -39,18 +39,32 @@ EXCERPT = 100  # characters of an offending input a 422 shows
 MSG = 500  # characters of a message
 MAX_ERRORS = 20  # errors a 422 lists
 Responses = dict[int | str, dict[str, Any]]
-UNPARSABLE: Responses = {400: {"model": ErrorPublic, "description": "A body that cannot be "
-                              "parsed (not UTF-8, nested too deep)"}}  # fmt: skip
+UNPARSABLE: Responses = {
+    400: {
+        "model": ErrorPublic,
+        "description": "A body that cannot be parsed (not UTF-8, nested too deep)",
+    }
+}
 UNAUTHORIZED: Responses = {401: {"model": ErrorPublic, "description": "No known bearer token"}}
 TOO_LARGE: Responses = {413: {"model": ErrorPublic, "description": "The body is over its limit"}}
-REFUSED: Responses = {422: {"model": ErrorPublic, "description": "Refused: malformed, out of "
-                            "range, or a workspace that cannot be built"}}  # fmt: skip
+REFUSED: Responses = {
+    422: {
+        "model": ErrorPublic,
+        "description": "Refused: malformed, out of range, or a workspace that cannot be built",
+    }
+}
 BUSY: Responses = {
-    429: {"model": ErrorPublic, "description": "The caller has as many workspace builds "
-          "running or waiting as allowed (or as many jobs, or event streams)"},
-    503: {"model": ErrorPublic, "description": "The queue of workspace builds is full, or "
-          "the job store is unavailable; nothing was created"},
-}  # fmt: skip
+    429: {
+        "model": ErrorPublic,
+        "description": "The caller has as many workspace builds "
+        "running or waiting as allowed (or as many jobs, or event streams)",
+    },
+    503: {
+        "model": ErrorPublic,
+        "description": "The queue of workspace builds is full, or "
+        "the job store is unavailable; nothing was created",
+    },
+}
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -58,9 +72,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # a hung, paused or unresolvable Redis: 503 within redis_timeout (a refused connection,
     # as in a restart, is retried that long)
     store = JobStore.from_url(
-        settings.redis_url, retention=settings.retention_seconds,
-        patience=settings.redis_timeout, timeout=settings.redis_timeout,
-    )  # fmt: skip
+        settings.redis_url,
+        retention=settings.retention_seconds,
+        patience=settings.redis_timeout,
+        timeout=settings.redis_timeout,
+    )
     # a stream's blocking read waits up to a heartbeat; readiness answers within redis_timeout
     # (each waiting stream holds a connection: as many as Redis's default maxclients)
     stream_reader = StreamReader.from_url(
@@ -83,9 +99,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 app.state.builds = None
 
     app = FastAPI(
-        title="crdesign", description=DESCRIPTION, version="0.1.0", lifespan=lifespan,
-        docs_url=None, redoc_url=None,  # served by api.routes.docs, from this package
-    )  # fmt: skip
+        title="crdesign",
+        description=DESCRIPTION,
+        version="0.1.0",
+        lifespan=lifespan,
+        docs_url=None,
+        redoc_url=None,  # served by api.routes.docs, from this package
+    )
     app.state.settings = settings
     app.state.store = store
     app.state.stream_reader = stream_reader
@@ -106,6 +126,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(meta.router, responses=UNAUTHORIZED)
     app.include_router(workspaces.router, responses=refusals)
     app.include_router(jobs.router, responses=refusals)
+    app.include_router(events.router, responses=refusals)
     app.include_router(exports.router, responses=refusals)
     app.include_router(exports.compare_router, responses=refusals)
     app.include_router(web.router)
@@ -117,9 +138,17 @@ async def _validation_error(request: Request, exc: Exception) -> JSONResponse:
     # (a client's megabytes are not echoed back), and inputs such as NaN (which Python's
     # JSON parser accepts) as strings: JSON has no NaN and the default would fail with a 500
     assert isinstance(exc, RequestValidationError)
-    errors = [{**e, **{k: _excerpt(e[k], MSG if k == "msg" else EXCERPT)
-                       for k in ("input", "msg", "ctx") if k in e}}
-              for e in exc.errors()[:MAX_ERRORS]]  # fmt: skip
+    errors = [
+        {
+            **e,
+            **{
+                k: _excerpt(e[k], MSG if k == "msg" else EXCERPT)
+                for k in ("input", "msg", "ctx")
+                if k in e
+            },
+        }
+        for e in exc.errors()[:MAX_ERRORS]
+    ]
     detail = _encodable(jsonable_encoder(errors))
     return JSONResponse({"detail": detail}, status_code=422)
 

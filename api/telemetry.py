@@ -40,15 +40,19 @@ class Telemetry:
     def __init__(self, app: ASGIApp, registry: CollectorRegistry):
         self.app = app
         self.requests = Counter(
-            "crdesign_http_requests", "HTTP requests answered by this API process.",
-            ["method", "route", "status"], registry=registry,
-        )  # fmt: skip
+            "crdesign_http_requests",
+            "HTTP requests answered by this API process.",
+            ["method", "route", "status"],
+            registry=registry,
+        )
         self.seconds = Histogram(
             "crdesign_http_request_duration_seconds",
             "Seconds from a request's arrival to its response's end, by this API process "
             "(an event stream: its whole life).",
-            ["method", "route"], registry=registry, buckets=BUCKETS,
-        )  # fmt: skip
+            ["method", "route"],
+            registry=registry,
+            buckets=BUCKETS,
+        )
         # each label set's children, looked up once (labels() takes a lock and validates)
         self._children: dict[tuple[str, str, int], tuple[Any, Any]] = {}
 
@@ -78,8 +82,10 @@ class Telemetry:
             key = (method, route, status)
             children = self._children.get(key)
             if children is None:
-                children = (self.requests.labels(method, route, str(status)),
-                            self.seconds.labels(method, route))  # fmt: skip
+                children = (
+                    self.requests.labels(method, route, str(status)),
+                    self.seconds.labels(method, route),
+                )
                 self._children[key] = children
             children[0].inc()
             children[1].observe(time.perf_counter() - t0)

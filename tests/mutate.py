@@ -130,9 +130,8 @@ BREAKS = (
     Break(
         "api-retention-not-passed",
         "api/main.py builds its store without the retention setting",
-        "        settings.redis_url, retention=settings.retention_seconds,\n"
+        "        retention=settings.retention_seconds,\n        patience=settings.redis_timeout,",
         "        patience=settings.redis_timeout,",
-        "        settings.redis_url,\n        patience=settings.redis_timeout,",
         (RETAIN_API,),
     ),
     Break(

@@ -35,8 +35,9 @@ def default_name() -> str:
 def check(url: str, name: str, timeout: float = TIMEOUT) -> tuple[int, str]:
     """(exit code, what was found) for the worker `name` on the Redis at `url`."""
     # one try: the probe's own timeout must not be spent on retries
-    client = redis.Redis.from_url(url, socket_timeout=timeout, socket_connect_timeout=timeout,
-                                  retry=Retry(NoBackoff(), 0))  # fmt: skip
+    client = redis.Redis.from_url(
+        url, socket_timeout=timeout, socket_connect_timeout=timeout, retry=Retry(NoBackoff(), 0)
+    )
     try:
         ttl_ms = client.pttl(HEARTBEAT_KEY.format(name=name))
     except redis.AuthenticationError as exc:

@@ -80,9 +80,17 @@ def settle(store: JobStore, pid: str) -> bool:
             if n in told or (child is not None and state not in FINAL):
                 continue
             best = (child or {}).get("best") or None
-            events.append(("count", {"joints": n, "job": kids[n], "state": state,
-                                     "best_objective": None if best is None
-                                     else best["objective"]}))  # fmt: skip
+            events.append(
+                (
+                    "count",
+                    {
+                        "joints": n,
+                        "job": kids[n],
+                        "state": state,
+                        "best_objective": None if best is None else best["objective"],
+                    },
+                )
+            )
             told.add(n)
         started = any(c is not None and c["state"] != "queued" for c in states.values())
         done = sum(c["evaluations_done"] for c in states.values() if c is not None)
@@ -92,8 +100,9 @@ def settle(store: JobStore, pid: str) -> bool:
                 fields["state"] = "running"
                 events.insert(0, ("state", {"state": "running"}))
             if events or fields.get("state"):
-                store.commit(pid, job["owner"], ("state", job["state"]), fields=fields,
-                             events=events)  # fmt: skip
+                store.commit(
+                    pid, job["owner"], ("state", job["state"]), fields=fields, events=events
+                )
             return False
         s = range_summary(store, job)
         if s is None:
@@ -102,17 +111,23 @@ def settle(store: JobStore, pid: str) -> bool:
                 for n, c in sorted(states.items())
             )
             events.append(("state", {"state": "failed", "error": error}))
-            store.transition(pid, events, state="failed", error=error, told=sorted(told),
-                             evaluations_done=done)  # fmt: skip
+            store.transition(
+                pid, events, state="failed", error=error, told=sorted(told), evaluations_done=done
+            )
         else:
             best = s["best"]
             events.append(("state", {"state": "succeeded"}))
             store.transition(
-                pid, events, result=s, state="succeeded", told=sorted(told),
-                evaluations_done=done, best={} if best is None else {
-                    k: best[k] for k in ("x", "objective", "reachability", "lengths")
-                },
-            )  # fmt: skip
+                pid,
+                events,
+                result=s,
+                state="succeeded",
+                told=sorted(told),
+                evaluations_done=done,
+                best={}
+                if best is None
+                else {k: best[k] for k in ("x", "objective", "reachability", "lengths")},
+            )
         return True
     finally:
         store.unlock(f"settle:{pid}", token)

@@ -29,9 +29,12 @@ class DeadlineRetry(Retry):
         self.step, self.budget = step, budget
 
     def call_with_retry(
-        self, do: Callable[[], T], fail: Callable[..., Any], is_retryable: Any = None,
+        self,
+        do: Callable[[], T],
+        fail: Callable[..., Any],
+        is_retryable: Any = None,
         with_failure_count: bool = False,
-    ) -> T:  # fmt: skip
+    ) -> T:
         end = time.monotonic() + self.budget
         failures = 0
         while True:

@@ -11,7 +11,7 @@ Messages wait in the store until they get a turn at the broker (``release``): ow
 waiting work take turns, then their jobs, and only a few messages per worker process are
 handed out at a time, so one owner's many jobs do not starve another's one. Each handed-out
 message has a lease (job, generation, indices, the worker process running it, since when,
-how many starts). The watchdog (``sweep``) sends a message again when its worker's
+how many starts). The watchdog (worker.watchdog.sweep) sends a message again when its worker's
 heartbeat has expired, or when it ran or waited much longer than the job's own evaluations
 take; a message started ``max_attempts`` times without finishing (its worker died each time,
 or its evaluation raised) fails its job with the reason. The functions take a ``Dispatch``
@@ -34,11 +34,11 @@ from core.problem import Problem
 from core.run import EvalRecord, Run, best_evaluation, evaluate_design, result_dict
 from core.spec import ProblemSpec
 from core.workspace import Placement, Workspace
-from worker import counts, front, metrics
+from worker import counts, metrics
 from worker.jobs import job_kind, job_settings, stored_workspace, uploaded_file
 from worker.settings import Settings as ServiceSettings
 from worker.states import FINAL
-from worker.store import RUNNING, UNSENT, JobStore
+from worker.store import JobStore
 
 log = logging.getLogger("crdesign.engine")
 
@@ -151,11 +151,18 @@ def ended(store: JobStore, jid: str, state: str) -> None:
     ran = metrics.job_ended(store, jid, state)
     job = store.job(jid) or {}
     best = job.get("best") or {}
-    log.info("job ended", extra={
-        "job_id": jid, "owner": job.get("owner"), "state": state,
-        "best_objective": best.get("objective"), "evaluations": job.get("evaluations_done"),
-        "generations": job.get("generation"), "seconds": None if ran is None else round(ran, 3),
-    })  # fmt: skip
+    log.info(
+        "job ended",
+        extra={
+            "job_id": jid,
+            "owner": job.get("owner"),
+            "state": state,
+            "best_objective": best.get("objective"),
+            "evaluations": job.get("evaluations_done"),
+            "generations": job.get("generation"),
+            "seconds": None if ran is None else round(ran, 3),
+        },
+    )
     parent = (job.get("info") or {}).get("parent")
     if parent:
         counts.settle(store, parent)
@@ -195,22 +202,40 @@ def start(store: JobStore, jid: str, dispatch: Dispatch, settings: ServiceSettin
     now = repr(t)
     g = run.generation  # 0, or where the run it resumes stopped
     if store.commit(
-        jid, job["owner"], ("state", "queued"), populations={g: X},
+        jid,
+        job["owner"],
+        ("state", "queued"),
+        populations={g: X},
         run=run.to_state(evaluations=False),
-        fields={"state": "running", "generation": g, "generation_started": now,
-                "progress_at": now, "started_at": now, "evaluations_done": len(run.evaluations)},
+        fields={
+            "state": "running",
+            "generation": g,
+            "generation_started": now,
+            "progress_at": now,
+            "started_at": now,
+            "evaluations_done": len(run.evaluations),
+        },
         # a resumed run's earlier generations first, so that its stream shows the whole run
-        events=[*(("generation", asdict(h)) for h in run.history),
-                ("state", {"state": "running", "generation": g})],
+        events=[
+            *(("generation", asdict(h)) for h in run.history),
+            ("state", {"state": "running", "generation": g}),
+        ],
         messages=_messages(store, g, list(range(len(X)))),
-    ):  # fmt: skip
+    ):
         waited = metrics.job_started(store, job, t)
         s = job["spec"]
-        log.info("job started", extra={
-            "job_id": jid, "owner": job["owner"], "state": "running",
-            "queued_seconds": round(waited, 3), "algorithm": s.get("algorithm"),
-            "population": s.get("population"), "generations": s.get("generations"),
-        })  # fmt: skip
+        log.info(
+            "job started",
+            extra={
+                "job_id": jid,
+                "owner": job["owner"],
+                "state": "running",
+                "queued_seconds": round(waited, 3),
+                "algorithm": s.get("algorithm"),
+                "population": s.get("population"),
+                "generations": s.get("generations"),
+            },
+        )
         release(store, dispatch, settings)
 
 
@@ -295,9 +320,13 @@ def run_message(
     kind, todo, lease = store.take(mid, jid, g, indices, holder, settings.max_attempts)
     if kind == "poison":
         n = lease["attempts"]
-        _fail(store, jid, f"generation {g}, design {todo[0]}: the worker process evaluating it "
-              f"was lost in each of {n} attempts (the last on {lease.get('worker')}); it is not "
-              "tried again")  # fmt: skip
+        _fail(
+            store,
+            jid,
+            f"generation {g}, design {todo[0]}: the worker process evaluating it "
+            f"was lost in each of {n} attempts (the last on {lease.get('worker')}); it is not "
+            "tried again",
+        )
     if kind != "run":
         release(store, dispatch, settings)
         return 0
@@ -334,9 +363,13 @@ FINALIZE_LOCK_TTL = 10.0
 
 
 def finalize(
-    store: JobStore, jid: str, g: int, dispatch: Dispatch, settings: ServiceSettings,
+    store: JobStore,
+    jid: str,
+    g: int,
+    dispatch: Dispatch,
+    settings: ServiceSettings,
     wait: float = 2.0,
-) -> bool:  # fmt: skip
+) -> bool:
     """Record generation g and queue g + 1 (or finish); whether this call did. Safe to call
     any number of times; waits up to `wait` s while another process holds the job's lock."""
     token = store.lock(f"finalize:{jid}", ttl=FINALIZE_LOCK_TTL)
@@ -365,33 +398,51 @@ def finalize(
         run.wall_seconds += took  # as run_local counts it: the generations' wall time
         h = run.history[-1]
         best = run.best_so_far()
-        best_d = None if best is None else {
-            "x": best.x, "objective": best.objective, "reachability": best.reachability,
-            "lengths": dict(zip(problem.robot.names, best.x, strict=True)),
-        }  # fmt: skip
+        best_d = (
+            None
+            if best is None
+            else {
+                "x": best.x,
+                "objective": best.objective,
+                "reachability": best.reachability,
+                "lengths": dict(zip(problem.robot.names, best.x, strict=True)),
+            }
+        )
         if run.done:
             store.save_run(jid, run.to_state())  # for a run longer (POST .../resume)
             if store.transition(
-                jid, [("generation", asdict(h)), ("state", {"state": "succeeded"})],
+                jid,
+                [("generation", asdict(h)), ("state", {"state": "succeeded"})],
                 # the sensitivity table and fingerprint follow (report_extras), unlocked
-                result=result_dict(run, best_evaluation(run), job_placement(job["spec"]),
-                                   with_sensitivity=False),
+                result=result_dict(
+                    run, best_evaluation(run), job_placement(job["spec"]), with_sensitivity=False
+                ),
                 history=run.to_state()["history"],
-                generation=run.generation, best=best_d or {}, state="succeeded",
-            ):  # fmt: skip
+                generation=run.generation,
+                best=best_d or {},
+                state="succeeded",
+            ):
                 ended(store, jid, "succeeded")
                 succeeded = True
             return True
         X_next = run.ask()
         now = repr(time.time())
         if store.commit(
-            jid, job["owner"], ("generation", str(g)), populations={run.generation: X_next},
+            jid,
+            job["owner"],
+            ("generation", str(g)),
+            populations={run.generation: X_next},
             run=run.to_state(evaluations=False),
-            fields={"generation": run.generation, "best": best_d or {},
-                    "generation_started": now, "progress_at": now},
+            fields={
+                "generation": run.generation,
+                "best": best_d or {},
+                "generation_started": now,
+                "progress_at": now,
+            },
             events=[("generation", asdict(h))],
-            messages=_messages(store, run.generation, list(range(len(X_next)))), done=g,
-        ):  # fmt: skip
+            messages=_messages(store, run.generation, list(range(len(X_next)))),
+            done=g,
+        ):
             release(store, dispatch, settings)
         return True
     except redis.RedisError:
@@ -464,104 +515,3 @@ def settle_cancelled(store: JobStore, jid: str) -> bool:
         store.unlock(f"settle:{jid}", token)
     report_extras(store, jid)
     return True
-
-
-def stall_limit(job: dict[str, Any], designs: int, settings: ServiceSettings) -> float:
-    """Seconds after which a message of `designs` evaluations of this job that is still
-    running or waiting counts as lost: a multiple of the job's longest evaluation so far."""
-    if job["eval_max"] <= 0:
-        return settings.stall_seconds
-    limit = settings.stall_factor * job["eval_max"] * designs
-    return min(settings.stall_seconds, max(settings.stall_floor, limit))
-
-
-def sweep(
-    store: JobStore, dispatch: Dispatch, settings: ServiceSettings, leases: bool = True
-) -> list[str]:
-    """One watchdog pass; returns what it did (for logs and tests).
-
-    With leases, messages are sent again whose worker is gone (its heartbeat expired, or it
-    restarted as a new process) or that ran or waited past the stall limit. Then for each
-    active job: a generation whose results are all in is finalised, evaluations that no
-    message covers (lost with a Redis that restarted without its last writes) are queued
-    again, a queued job that never started is started. Finally waiting messages are handed
-    to the broker and expired jobs leave the indexes.
-    """
-    did: list[str] = []
-    now = time.time()
-    jobs: dict[str, dict[str, Any] | None] = {}
-
-    def job(jid: str) -> dict[str, Any] | None:
-        if jid not in jobs:
-            jobs[jid] = store.job(jid)
-        return jobs[jid]
-
-    if leases:
-        live = store.live_workers()
-        for mid, lease in store.leases().items():
-            j = job(lease["jid"])
-            if j is None or j["state"] in FINAL or lease["g"] < j["generation"]:
-                store.drop_lease(mid)  # its job or generation is over
-                continue
-            age = now - lease["at"]
-            limit = stall_limit(j, len(lease["indices"]), settings)
-            if lease["state"] == RUNNING:
-                w = live.get(lease.get("worker", ""))
-                if w is None or w["instance"] != lease.get("instance"):
-                    why = f"its worker {lease.get('worker')} is gone"
-                elif age > limit:
-                    why = f"running for {age:.0f} s (limit {limit:.0f} s)"
-                else:
-                    continue
-            elif lease["state"] == UNSENT:
-                why = "the broker refused it"
-            elif age > limit:
-                why = f"waiting for {age:.0f} s (limit {limit:.0f} s)"
-            else:
-                continue
-            store.requeue_lease(mid, lease)
-            send(store, dispatch, [(mid, lease["jid"], lease["g"], lease["indices"])])
-            did.append(f"{mid}: sent again, {why}")
-    for jid in store.active_jobs():
-        j = job(jid)
-        if j is None or j["state"] in FINAL:
-            continue
-        kind = job_kind(j["spec"], j["info"])
-        if kind == "counts":  # runs nothing itself: follows its children
-            if counts.settle(store, jid):
-                did.append(f"{jid}: range job settled")
-            continue
-        if kind == "front" and front.restart_lost(store, j, settings):
-            dispatch.start(jid)
-            did.append(f"{jid}: front job restarted, no progress for {settings.stall_seconds:g} s")
-            continue
-        if j["state"] == "queued":
-            if now - max(j["created_at"], store.progress_at(jid)) > settings.stall_floor:
-                dispatch.start(jid)
-                store.touch(jid)
-                did.append(f"{jid}: start sent again")
-            continue
-        g = j["generation"]
-        X = _cached(_POPULATIONS, (jid, g), lambda jid=jid, g=g: store.population(jid, g))
-        if X is None:
-            continue
-        # read in this order, a message moving from pending to leased to recorded while we
-        # read is seen at least once: nothing is queued twice by mistake
-        waiting = {i for pg, ix in store.pending(jid) if pg == g for i in ix}
-        leased = {i for ls in store.leases().values() if ls["jid"] == jid and ls["g"] == g
-                  for i in ls["indices"]}  # fmt: skip
-        missing = set(range(len(X))) - store.recorded(jid, g)
-        if not missing:
-            # the process that recorded the last result is finalising (it holds the lock),
-            # or it died doing so
-            if finalize(store, jid, g, dispatch, settings, wait=0.0):
-                did.append(f"{jid}: finalize {g}")
-            continue
-        lost = sorted(missing - waiting - leased)
-        if lost and store.commit(
-            jid, j["owner"], ("generation", str(g)), messages=_messages(store, g, lost)
-        ):
-            did.append(f"{jid}: {len(lost)} evaluations of generation {g} queued again")
-    release(store, dispatch, settings)
-    store.prune_expired()
-    return did

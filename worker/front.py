@@ -45,11 +45,14 @@ def front_so_far(r: FrontRun) -> list[dict[str, Any]]:
     the final one."""
     first, names = r.objectives[0], r.problem.robot.names
     return [
-        {"objectives": r.values[i], "x": r.records[i].x,
-         "lengths": dict(zip(names, r.records[i].x, strict=True)),
-         "reachability": r.records[i].reachability}
+        {
+            "objectives": r.values[i],
+            "x": r.records[i].x,
+            "lengths": dict(zip(names, r.records[i].x, strict=True)),
+            "reachability": r.records[i].reachability,
+        }
         for i in sorted(r.front, key=lambda i: r.values[i][first])
-    ]  # fmt: skip
+    ]
 
 
 def run_front_job(store: JobStore, jid: str, problem_of: Any) -> None:
@@ -63,41 +66,70 @@ def run_front_job(store: JobStore, jid: str, problem_of: Any) -> None:
     token = uuid.uuid4().hex
     now = repr(time.time())
     if not store.commit(
-        jid, job["owner"], ("state", "queued"),
-        fields={"state": "running", "generation": 0, "generation_started": now,
-                "progress_at": now, "front_run": token, "front_size": 0,
-                "evaluations_done": 0},
+        jid,
+        job["owner"],
+        ("state", "queued"),
+        fields={
+            "state": "running",
+            "generation": 0,
+            "generation_started": now,
+            "progress_at": now,
+            "front_run": token,
+            "front_size": 0,
+            "evaluations_done": 0,
+        },
         events=[("state", {"state": "running", "generation": 0})],
-    ):  # fmt: skip
+    ):
         return
     spec = job["spec"]
     settings = job_settings(spec)
-    meta = [{"name": n, "unit": FRONT_OBJECTIVES[n][0],
-             "sense": "max" if FRONT_OBJECTIVES[n][1] < 0 else "min"}
-            for n in spec["objectives"]]  # fmt: skip
+    meta = [
+        {
+            "name": n,
+            "unit": FRONT_OBJECTIVES[n][0],
+            "sense": "max" if FRONT_OBJECTIVES[n][1] < 0 else "min",
+        }
+        for n in spec["objectives"]
+    ]
     try:
         problem = front_problem(problem_of(jid, spec), spec)
 
         def on_generation(r: FrontRun) -> None:
             g = len(r.history) - 1
-            event = {"generation": g, "front_size": len(r.front),
-                     "evaluations_done": len(r.records), "objectives": meta,
-                     "front": front_so_far(r)}  # fmt: skip
+            event = {
+                "generation": g,
+                "front_size": len(r.front),
+                "evaluations_done": len(r.records),
+                "objectives": meta,
+                "front": front_so_far(r),
+            }
             at = repr(time.time())
             ok = store.commit(
-                jid, job["owner"], ("front_run", token),
-                fields={"generation": g + 1, "evaluations_done": len(r.records),
-                        "front_size": len(r.front), "progress_at": at, "generation_started": at},
+                jid,
+                job["owner"],
+                ("front_run", token),
+                fields={
+                    "generation": g + 1,
+                    "evaluations_done": len(r.records),
+                    "front_size": len(r.front),
+                    "progress_at": at,
+                    "generation_started": at,
+                },
                 events=[("generation", event)],
-            )  # fmt: skip
+            )
             if not ok:  # cancelled (a final state), or restarted elsewhere
                 raise _Stopped
 
         result = run_front(
-            problem, list(spec["objectives"]), population=settings.population,
-            generations=settings.generations, seed=settings.seed, mode=settings.mode,
-            workers=1, on_generation=on_generation,
-        )  # fmt: skip
+            problem,
+            list(spec["objectives"]),
+            population=settings.population,
+            generations=settings.generations,
+            seed=settings.seed,
+            mode=settings.mode,
+            workers=1,
+            on_generation=on_generation,
+        )
         d = front_dict(result)
     except _Stopped:
         log.info("front job %s stopped (%s)", jid, store.state(jid))
@@ -108,15 +140,20 @@ def run_front_job(store: JobStore, jid: str, problem_of: Any) -> None:
         log.exception("front job %s failed", jid)
         if store.field(jid, "front_run") == token:
             error = f"{type(exc).__name__}: {exc}"
-            store.transition(jid, [("state", {"state": "failed", "error": error})],
-                             state="failed", error=error)  # fmt: skip
+            store.transition(
+                jid, [("state", {"state": "failed", "error": error})], state="failed", error=error
+            )
         return
     if store.field(jid, "front_run") != token:
         return  # restarted elsewhere meanwhile: that run ends the job
     store.transition(
-        jid, [("state", {"state": "succeeded", "front_size": len(d["front"])})], result=d,
-        state="succeeded", generation=settings.generations, front_size=len(d["front"]),
-    )  # fmt: skip
+        jid,
+        [("state", {"state": "succeeded", "front_size": len(d["front"])})],
+        result=d,
+        state="succeeded",
+        generation=settings.generations,
+        front_size=len(d["front"]),
+    )
 
 
 def restart_lost(store: JobStore, job: dict[str, Any], settings: ServiceSettings) -> bool:

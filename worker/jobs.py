@@ -156,10 +156,13 @@ def stored_workspace(
         return ws, None
     cap = max_targets
     ws, directions, _ = place_file(
-        data, ws.source, float(pitch), placement,
+        data,
+        ws.source,
+        float(pitch),
+        placement,
         max_voxels=MAX_VOXELS if cap is None else cap,
         max_points=MAX_POINTS if cap is None else cap,
-    )  # fmt: skip
+    )
     return ws, directions
 
 

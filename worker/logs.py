@@ -24,8 +24,10 @@ CONTEXT_FIELDS = ("request_id", "owner", "job_id")
 # what a LogRecord has of its own: anything else on it came from `extra`
 # (and uvicorn's copy of its message with terminal colours)
 _STANDARD = set(vars(logging.LogRecord("", 0, "", 0, "", None, None))) | {
-    "message", "asctime", "color_message",
-}  # fmt: skip
+    "message",
+    "asctime",
+    "color_message",
+}
 _ACCESS = ("client", "method", "path", "http_version", "status")
 
 
@@ -72,8 +74,10 @@ class TextFormatter(logging.Formatter):
 
     def format(self, record: logging.LogRecord) -> str:
         line = super().format(record)
-        fields = {**(CONTEXT.get() or {}),
-                  **{k: v for k, v in vars(record).items() if k not in _STANDARD}}  # fmt: skip
+        fields = {
+            **(CONTEXT.get() or {}),
+            **{k: v for k, v in vars(record).items() if k not in _STANDARD},
+        }
         if fields:
             line += " " + " ".join(f"{k}={v}" for k, v in fields.items())
         return line

@@ -62,9 +62,12 @@ def job_ended(store: JobStore, jid: str, state: str) -> float | None:
 
 
 def histogram(
-    raw: dict[str, float], name: str, buckets: Sequence[float], sum_key: str | None = None,
+    raw: dict[str, float],
+    name: str,
+    buckets: Sequence[float],
+    sum_key: str | None = None,
     count_key: str | None = None,
-) -> tuple[list[tuple[str, float]], float, float]:  # fmt: skip
+) -> tuple[list[tuple[str, float]], float, float]:
     """(cumulative buckets as prometheus_client wants them, sum, count) from the hash."""
     out, total = [], 0.0
     for b in [*map(float, buckets), math.inf]:

@@ -112,8 +112,9 @@ class Settings(BaseSettings):
             if not isinstance(tokens, dict) or not all(
                 isinstance(k, str) and isinstance(v, str) for k, v in tokens.items()
             ):
-                raise ValueError(f"api_tokens_file {self.api_tokens_file}: not a JSON object "
-                                 "of tokens to owners")  # fmt: skip
+                raise ValueError(
+                    f"api_tokens_file {self.api_tokens_file}: not a JSON object of tokens to owners"
+                )
             given = self.api_tokens if "api_tokens" in self.model_fields_set else {}
             self.api_tokens = {**given, **tokens}
         if self.environment == "production":

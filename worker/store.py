@@ -20,8 +20,8 @@ Keys (prefix crd:):
 - metrics, lock:{name}
 
 The atomic steps are Lua scripts in worker/lua/ (one file each, read once at import). The
-uploads' methods are in worker.uploads, the saved runs' in worker.saved, the prefix and the
-JSON encoding in worker.keys.
+uploads' methods are in worker.uploads, the saved runs' in worker.saved, the heartbeats' and
+metrics' in worker.workers, the prefix and the JSON encoding in worker.keys.
 
 When a job finishes, its per-generation keys, run state and pending messages are deleted
 (a cancelled run's once its best so far is certified and saved) and the rest (status,
@@ -50,6 +50,7 @@ from worker.keys import dumps as _j
 from worker.saved import SavedRuns
 from worker.states import FINAL, STATES
 from worker.uploads import Uploads
+from worker.workers import Workers
 
 # lease states: handed to the broker, taken by a worker
 QUEUED, RUNNING, UNSENT = "queued", "running", "unsent"
@@ -92,7 +93,7 @@ def decode_events(raw: Any) -> list[tuple[str, str, dict[str, Any]]]:
     return out
 
 
-class JobStore(Uploads, SavedRuns):
+class JobStore(Uploads, SavedRuns, Workers):
     def __init__(self, client: redis.Redis, retention: float = 0.0):
         """retention: seconds a finished job (and an unused upload) is kept; 0 keeps them."""
         # redis-py's response types are unions of every reply type: typed loosely here, the
@@ -114,9 +115,12 @@ class JobStore(Uploads, SavedRuns):
 
     @classmethod
     def from_url(
-        cls, url: str, retention: float = 0.0, patience: float = 0.0,
+        cls,
+        url: str,
+        retention: float = 0.0,
+        patience: float = 0.0,
         timeout: float | None = None,
-    ) -> JobStore:  # fmt: skip
+    ) -> JobStore:
         """patience: seconds a command keeps retrying while Redis is unreachable or loading
         (a restart), before it raises. timeout: seconds one command (or a connection) may
         take, after which it raises TimeoutError at once, without retrying (a hung or
@@ -133,9 +137,13 @@ class JobStore(Uploads, SavedRuns):
             retry = DeadlineRetry(step, min(patience, timeout), tuple(retried))
             bounded = {"connection_class": BoundedConnection} if url.startswith("redis:") else {}
         client = redis.Redis.from_url(
-            url, socket_timeout=timeout or 10, socket_connect_timeout=timeout or 5,
-            retry=retry, retry_on_error=retried, **bounded,
-        )  # fmt: skip
+            url,
+            socket_timeout=timeout or 10,
+            socket_connect_timeout=timeout or 5,
+            retry=retry,
+            retry_on_error=retried,
+            **bounded,
+        )
         store = cls(client, retention)
         store.timeout = timeout
         return store
@@ -173,26 +181,52 @@ class JobStore(Uploads, SavedRuns):
         problem = spec.get("problem", {})
         wid = problem.get("workspace", {}).get("id")
         # every upload the job reads: its workspace and its obstacles' files
-        uploads = list(dict.fromkeys(
-            u for u in [wid, *(o.get("id") for o in problem.get("obstacles") or [])] if u
-        ))  # fmt: skip
+        uploads = list(
+            dict.fromkeys(
+                u for u in [wid, *(o.get("id") for o in problem.get("obstacles") or [])] if u
+            )
+        )
         idem = f"{P}idem:{owner}:{idempotency_key}" if idempotency_key else ""
-        mapping = {"id": jid, "owner": owner, "state": "queued", "spec": _j(spec),
-                   "created_at": repr(now), "updated_at": repr(now), "generation": "0",
-                   "evaluations_done": "0", "evaluations_total": str(total),
-                   "info": _j(info or {}), "workspace": wid or "", "uploads": _j(uploads),
-                   "idem": idem}  # fmt: skip
+        mapping = {
+            "id": jid,
+            "owner": owner,
+            "state": "queued",
+            "spec": _j(spec),
+            "created_at": repr(now),
+            "updated_at": repr(now),
+            "generation": "0",
+            "evaluations_done": "0",
+            "evaluations_total": str(total),
+            "info": _j(info or {}),
+            "workspace": wid or "",
+            "uploads": _j(uploads),
+            "idem": idem,
+        }
         # a client that gives up after `timeout` was told nothing was created: a script that
         # only runs later (Redis was paused) creates nothing either
         deadline = now + self.timeout if self.timeout else 0
-        args = {"mapping": mapping, "jid": jid, "now": now, "max_active": max_active,
-                "idem": bool(idem), "uploads": uploads, "prefix": P,
-                "deadline": deadline, "counted": counted, "work": int(work),
-                "max_work": max_work}  # fmt: skip
+        args = {
+            "mapping": mapping,
+            "jid": jid,
+            "now": now,
+            "max_active": max_active,
+            "idem": bool(idem),
+            "uploads": uploads,
+            "prefix": P,
+            "deadline": deadline,
+            "counted": counted,
+            "work": int(work),
+            "max_work": max_work,
+        }
         keys = [
-            f"{P}job:{jid}", f"{P}owner:{owner}:jobs", f"{P}jobs:all", f"{P}jobs:active",
-            f"{P}owner:{owner}:active", idem or f"{P}idem:-", f"{P}owner:{owner}:work",
-        ]  # fmt: skip
+            f"{P}job:{jid}",
+            f"{P}owner:{owner}:jobs",
+            f"{P}jobs:all",
+            f"{P}jobs:active",
+            f"{P}owner:{owner}:active",
+            idem or f"{P}idem:-",
+            f"{P}owner:{owner}:work",
+        ]
         kind, value = self._create(keys=keys, args=[_j(args)])
         kind = kind.decode()
         if kind == "quota":
@@ -301,12 +335,24 @@ class JobStore(Uploads, SavedRuns):
         if run is not None:
             sets[f"{P}job:{jid}:run"] = _j({k: v for k, v in run.items() if k != "evaluations"})
             sets[f"{P}job:{jid}:history"] = _j(run["history"])
-        args = {"guard": list(guard), "set": sets, "hset": self._fields(fields or {}),
-                "events": [[k, _j(d)] for k, d in events],
-                "messages": [_j([g, list(ix)]) for g, ix in messages],
-                "jid": jid, "owner": owner, "done": done}  # fmt: skip
-        keys = [f"{P}job:{jid}", f"{P}job:{jid}:events", f"{P}job:{jid}:pending",
-                f"{P}sched:owners", f"{P}sched:owner:{owner}", f"{P}leases"]  # fmt: skip
+        args = {
+            "guard": list(guard),
+            "set": sets,
+            "hset": self._fields(fields or {}),
+            "events": [[k, _j(d)] for k, d in events],
+            "messages": [_j([g, list(ix)]) for g, ix in messages],
+            "jid": jid,
+            "owner": owner,
+            "done": done,
+        }
+        keys = [
+            f"{P}job:{jid}",
+            f"{P}job:{jid}:events",
+            f"{P}job:{jid}:pending",
+            f"{P}sched:owners",
+            f"{P}sched:owner:{owner}",
+            f"{P}leases",
+        ]
         return bool(self._commit(keys=keys, args=[_j(args)]))
 
     def transition(
@@ -322,10 +368,17 @@ class JobStore(Uploads, SavedRuns):
         atomic step with its events, result and final history; see _FINISH. keep: its run
         state and recorded generations stay (to expire) instead of being deleted. Returns
         whether it happened."""
-        args = {"fields": self._fields(fields), "events": [[k, _j(d)] for k, d in events],
-                "result": "" if result is None else _j(result),
-                "history": "" if history is None else _j(history), "retention": self.retention,
-                "prefix": P, "jid": jid, "now": time.time(), "keep": keep}  # fmt: skip
+        args = {
+            "fields": self._fields(fields),
+            "events": [[k, _j(d)] for k, d in events],
+            "result": "" if result is None else _j(result),
+            "history": "" if history is None else _j(history),
+            "retention": self.retention,
+            "prefix": P,
+            "jid": jid,
+            "now": time.time(),
+            "keep": keep,
+        }
         keys = [f"{P}job:{jid}", f"{P}job:{jid}:events", f"{P}job:{jid}:result"]
         return bool(self._finish(keys=keys, args=[_j(args)]))
 
@@ -465,15 +518,27 @@ class JobStore(Uploads, SavedRuns):
         return msgs
 
     def take(
-        self, mid: str, jid: str, g: int, indices: list[int], holder: dict[str, Any],
+        self,
+        mid: str,
+        jid: str,
+        g: int,
+        indices: list[int],
+        holder: dict[str, Any],
         max_attempts: int,
-    ) -> tuple[str, list[int], dict[str, Any]]:  # fmt: skip
+    ) -> tuple[str, list[int], dict[str, Any]]:
         """A worker takes message mid: ('run', indices left to do, lease) with the lease now
         held by `holder` (worker, instance, pid) and one more attempt; ('skip', [], {}) if
         nothing is left to do or the job has ended; ('poison', left, lease) if the message
         was started max_attempts times already."""
-        args = {"mid": mid, "jid": jid, "g": g, "indices": indices, "now": time.time(),
-                "max_attempts": max_attempts, **holder}  # fmt: skip
+        args = {
+            "mid": mid,
+            "jid": jid,
+            "g": g,
+            "indices": indices,
+            "now": time.time(),
+            "max_attempts": max_attempts,
+            **holder,
+        }
         keys = [f"{P}leases", f"{P}job:{jid}", f"{P}job:{jid}:res:{g}"]
         kind, todo, lease = self._take(keys=keys, args=[_j(args)])
         return kind.decode(), json.loads(todo), json.loads(lease)
@@ -529,38 +594,3 @@ class JobStore(Uploads, SavedRuns):
             got = self.r.xread({key: after}, count=count, block=block_ms)
             raw = got[0][1] if got else []
         return decode_events(raw)
-
-    # ---------------------------------------------------------------- workers, metrics
-    def heartbeat(self, name: str, ttl: float, instance: str = "", concurrency: int = 1) -> None:
-        """Worker `name` (the process `instance`, running `concurrency` tasks at a time) is
-        alive for the next ttl seconds."""
-        pipe = self.r.pipeline(transaction=False)
-        pipe.set(f"{P}worker:{name}", _j({"instance": instance, "concurrency": concurrency}),
-                 px=int(ttl * 1000))  # fmt: skip
-        pipe.sadd(f"{P}workers", name)
-        pipe.execute()
-
-    def forget_worker(self, name: str, instance: str) -> None:
-        """A worker stopping cleanly: its leases count as abandoned at once."""
-        raw = self.r.get(f"{P}worker:{name}")
-        if raw is not None and json.loads(raw)["instance"] == instance:
-            self.r.delete(f"{P}worker:{name}")
-
-    def live_workers(self) -> dict[str, dict[str, Any]]:
-        """name -> {instance, concurrency} of the workers whose heartbeat has not expired
-        (the names of expired ones are dropped)."""
-        names = sorted(n.decode() for n in self.r.smembers(f"{P}workers"))
-        if not names:
-            return {}
-        values = self.r.mget([f"{P}worker:{n}" for n in names])
-        gone = [n for n, v in zip(names, values, strict=True) if v is None]
-        if gone:
-            self.r.srem(f"{P}workers", *gone)
-        return {n: json.loads(v) for n, v in zip(names, values, strict=True) if v is not None}
-
-    def workers(self) -> list[str]:
-        return sorted(self.live_workers())
-
-    def metrics(self) -> dict[str, float]:
-        raw = self.r.hgetall(f"{P}metrics")
-        return {k.decode(): float(v) for k, v in raw.items()}

@@ -26,9 +26,12 @@ class StreamReader:
         connections: how many may be open at once (each waiting stream holds one)."""
         # no retries: a stream that fails ends (its client resumes), readiness says no
         client = redis.asyncio.Redis.from_url(
-            url, socket_timeout=timeout, socket_connect_timeout=timeout,
-            max_connections=connections, retry=redis.asyncio.retry.Retry(NoBackoff(), 0),
-        )  # fmt: skip
+            url,
+            socket_timeout=timeout,
+            socket_connect_timeout=timeout,
+            max_connections=connections,
+            retry=redis.asyncio.retry.Retry(NoBackoff(), 0),
+        )
         return cls(client)
 
     async def owner(self, jid: str) -> str | None:

@@ -15,7 +15,7 @@ from celery.exceptions import SoftTimeLimitExceeded
 from celery.signals import worker_process_init, worker_ready, worker_shutdown
 from kombu.exceptions import OperationalError
 
-from worker import counts, engine, front, logs
+from worker import counts, engine, front, logs, watchdog
 from worker.celery_app import app, settings
 from worker.jobs import job_kind
 from worker.store import JobStore
@@ -80,9 +80,12 @@ def start_job(self, jid: str) -> None:
 # acknowledged when it starts: the broker would send a day-long task again after its
 # visibility timeout; a lost one is restarted by the watchdog (front.restart_lost)
 @app.task(
-    name="crdesign.run_front", acks_late=False, soft_time_limit=FRONT_TIME_LIMIT,
-    time_limit=FRONT_TIME_LIMIT + 15, **RETRY,
-)  # fmt: skip
+    name="crdesign.run_front",
+    acks_late=False,
+    soft_time_limit=FRONT_TIME_LIMIT,
+    time_limit=FRONT_TIME_LIMIT + 15,
+    **RETRY,
+)
 def run_front(jid: str) -> None:
     s = store()
     logs.begin(job_id=jid)
@@ -103,9 +106,16 @@ def evaluate_some(self, jid: str, g: int, indices: list[int]) -> int:
     logs.begin(job_id=jid, generation=g)
     holder = {"worker": self.request.hostname, "instance": INSTANCE, "pid": os.getpid()}
     return engine.run_message(
-        store(), self.request.id, jid, g, indices, DISPATCH, holder, settings,
+        store(),
+        self.request.id,
+        jid,
+        g,
+        indices,
+        DISPATCH,
+        holder,
+        settings,
         timeouts=(SoftTimeLimitExceeded,),
-    )  # fmt: skip
+    )
 
 
 @worker_process_init.connect
@@ -142,7 +152,7 @@ def _watch() -> None:
             if token is None:
                 continue  # another worker sweeps this round
             trusted = time.monotonic() - healthy_since >= settings.heartbeat_ttl
-            for line in engine.sweep(s, DISPATCH, settings, leases=trusted):
+            for line in watchdog.sweep(s, DISPATCH, settings, leases=trusted):
                 log.warning("watchdog: %s", line)
         # Redis restarting or full (the broker's client wraps its errors): next round
         except (redis.RedisError, OperationalError) as exc:

@@ -49,21 +49,39 @@ class Uploads:
             arrays["index"] = ws.index
         np.savez(buf, allow_pickle=False, **arrays)
         summary = {"id": wid, **(summary if summary is not None else ws.to_dict())}
-        meta = {"pitch": ws.pitch, "kind": ws.kind, "source": ws.source, "bodies": ws.bodies,
-                "volume": ws.volume}  # fmt: skip
+        meta = {
+            "pitch": ws.pitch,
+            "kind": ws.kind,
+            "source": ws.source,
+            "bodies": ws.bodies,
+            "volume": ws.volume,
+        }
         packed = buf.getvalue()
         size = len(packed) + len(file or b"")
-        args = {"owner": owner, "summary": _j(summary), "meta": _j(meta), "wid": wid,
-                "size": size, "has_file": file is not None, "retention": self.retention,
-                "max_count": max_count, "max_bytes": max_bytes, "prefix": P}  # fmt: skip
+        args = {
+            "owner": owner,
+            "summary": _j(summary),
+            "meta": _j(meta),
+            "wid": wid,
+            "size": size,
+            "has_file": file is not None,
+            "retention": self.retention,
+            "max_count": max_count,
+            "max_bytes": max_bytes,
+            "prefix": P,
+        }
         kind, count, used = self._put_upload(
             keys=[f"{P}ws:{wid}", f"{P}owner:{owner}:uploads"],
             args=[_j(args), packed, file or b""],
         )
         if kind == b"quota":
             raise UploadQuotaExceeded(int(count), int(used), size, max_count, max_bytes)
-        quota = {"uploads": int(count), "max_uploads": max_count, "bytes": int(used),
-                 "max_bytes": max_bytes}  # fmt: skip
+        quota = {
+            "uploads": int(count),
+            "max_uploads": max_count,
+            "bytes": int(used),
+            "max_bytes": max_bytes,
+        }
         return {**summary, "quota": quota}
 
     def upload_use(self, owner: str) -> tuple[int, int]:
@@ -117,6 +135,9 @@ class Uploads:
             return None
         a = np.load(io.BytesIO(raw), allow_pickle=False)
         return Workspace(
-            points=a["points"], origin=a["origin"], shape=tuple(a["shape"].tolist()),
-            index=a["index"] if "index" in a.files else None, **json.loads(meta),
-        )  # fmt: skip
+            points=a["points"],
+            origin=a["origin"],
+            shape=tuple(a["shape"].tolist()),
+            index=a["index"] if "index" in a.files else None,
+            **json.loads(meta),
+        )

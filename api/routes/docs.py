@@ -36,11 +36,22 @@ def _page(
 
 @router.get("/docs")
 def swagger_ui(request: Request) -> HTMLResponse:
-    return _page(request, get_swagger_ui_html, "Swagger UI", swagger_js_url="swagger-ui-bundle.js",
-                 swagger_css_url="swagger-ui.css", swagger_favicon_url="favicon.png")  # fmt: skip
+    return _page(
+        request,
+        get_swagger_ui_html,
+        "Swagger UI",
+        swagger_js_url="swagger-ui-bundle.js",
+        swagger_css_url="swagger-ui.css",
+        swagger_favicon_url="favicon.png",
+    )
 
 
 @router.get("/redoc")
 def redoc(request: Request) -> HTMLResponse:
-    return _page(request, partial(get_redoc_html, with_google_fonts=False), "ReDoc",
-                 redoc_js_url="redoc.standalone.js", redoc_favicon_url="favicon.png")  # fmt: skip
+    return _page(
+        request,
+        partial(get_redoc_html, with_google_fonts=False),
+        "ReDoc",
+        redoc_js_url="redoc.standalone.js",
+        redoc_favicon_url="favicon.png",
+    )

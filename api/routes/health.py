@@ -123,9 +123,10 @@ class _StoreCollector:
         yield from self._latencies(totals)
         broker, pending, leased = metrics.queue_depths(self.store, [QUEUE])
         depth = GaugeMetricFamily(
-            "crdesign_queue_messages", "Messages in the broker's queue (Celery's list in "
-            "Redis), by queue.", labels=["queue"],
-        )  # fmt: skip
+            "crdesign_queue_messages",
+            "Messages in the broker's queue (Celery's list in Redis), by queue.",
+            labels=["queue"],
+        )
         for q, n in broker.items():
             depth.add_metric([q], n)
         yield depth
@@ -196,9 +197,11 @@ async def get_process_registry(request: Request) -> CollectorRegistry:
 
 @router.get("/metrics", response_class=Response, responses={200: {"content": {"text/plain": {}}}})
 def metrics_endpoint(
-    store: StoreDep, settings: SettingsDep, full: Operator,
+    store: StoreDep,
+    settings: SettingsDep,
+    full: Operator,
     process: Annotated[CollectorRegistry, Depends(get_process_registry)],
-) -> Response:  # fmt: skip
+) -> Response:
     """Prometheus text format. From the store (every API process the same): jobs by state,
     queue depths, live workers, job queue-wait and run-time histograms, evaluation totals
     and their histogram; with the metrics token also the active jobs of each owner and the
@@ -206,8 +209,9 @@ def metrics_endpoint(
     and status, and their durations; CPU, memory, open files, garbage collection."""
     registry = CollectorRegistry(auto_describe=False)
     registry.register(_StoreCollector(store, _owners(settings) if full else None))
-    return Response(generate_latest(registry) + generate_latest(process),
-                    media_type=CONTENT_TYPE_LATEST)  # fmt: skip
+    return Response(
+        generate_latest(registry) + generate_latest(process), media_type=CONTENT_TYPE_LATEST
+    )
 
 
 def _owners(settings: Settings) -> list[str]:

@@ -1,19 +1,16 @@
-"""Jobs: submit, poll, follow (Server-Sent Events), cancel, resume, fetch the result."""
+"""Jobs: submit, poll, cancel, resume, fetch the result (their events: api/routes/events.py)."""
 
 from __future__ import annotations
 
-import json
 import logging
-from collections.abc import AsyncIterator
 from datetime import UTC, datetime
 from typing import Annotated, Any
 
 import numpy as np
 import pydantic
 import redis
-from fastapi import APIRouter, Header, HTTPException, Query, Response, status
+from fastapi import APIRouter, Header, HTTPException, Response, status
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import StreamingResponse
 
 from api import results
 from api.builds import BuildPool
@@ -21,29 +18,22 @@ from api.deps import (
     BuildsDep,
     JobId,
     Owner,
-    ReaderDep,
     SettingsDep,
-    SlotsDep,
     StoreDep,
     is_id,
     over_quota,
 )
 from api.schemas import CountPublic, JobCreate, JobPublic, JobsPublic, ResumeCreate
-from api.streams import SlotStreamingResponse
 from core.spec import ProblemSpec
 from core.workspace import Placement, Workspace
 from worker import counts, jobs, logs, metrics
 from worker.errors import BudgetExceeded, QuotaExceeded, WorkspaceGone
 from worker.settings import Settings
-from worker.states import FINAL
 from worker.store import JobStore
-from worker.streams import StreamReader
 
 log = logging.getLogger("crdesign.api")
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 NOT_FOUND: dict[int | str, dict[str, Any]] = {404: {"description": "No such job of the caller's"}}
-STREAM_ID = r"^\d+(-\d+)?$"
-U64 = 2**64 - 1  # a Redis stream id is two unsigned 64-bit numbers, milliseconds-sequence
 
 
 def _owned(store: JobStore, owner: str, job_id: str) -> dict[str, Any]:
@@ -58,9 +48,10 @@ INFO_ONLY = ("children", "name")  # a range job's info that is no field of JobPu
 
 
 def _public(
-    job: dict[str, Any], history: list[dict[str, Any]] | None = None,
+    job: dict[str, Any],
+    history: list[dict[str, Any]] | None = None,
     store: JobStore | None = None,
-) -> JobPublic:  # fmt: skip
+) -> JobPublic:
     """What clients see of a job; a range job's counts (and its progress, summed over
     them) are read from its children in the store."""
     spec = job["spec"]
@@ -94,29 +85,29 @@ def _public(
 def _count(store: JobStore, joints: int, cid: str) -> CountPublic:
     child = store.job(cid)
     if child is None:  # expired before its parent
-        return CountPublic(joints=joints, id=cid, state=None, generation=0, generations=0,
-                           evaluations_done=0, evaluations_total=0)  # fmt: skip
+        return CountPublic(
+            joints=joints,
+            id=cid,
+            state=None,
+            generation=0,
+            generations=0,
+            evaluations_done=0,
+            evaluations_total=0,
+        )
     return CountPublic(
-        joints=joints, id=cid, state=child["state"], generation=child["generation"],
-        generations=child["spec"]["generations"], evaluations_done=child["evaluations_done"],
-        evaluations_total=child["evaluations_total"], best=child["best"] or None,
-    )  # fmt: skip
+        joints=joints,
+        id=cid,
+        state=child["state"],
+        generation=child["generation"],
+        generations=child["spec"]["generations"],
+        evaluations_done=child["evaluations_done"],
+        evaluations_total=child["evaluations_total"],
+        best=child["best"] or None,
+    )
 
 
 def _unprocessable(message: str) -> HTTPException:
     return HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, message)
-
-
-def _event_id(value: str) -> str:
-    """An event id (matching STREAM_ID) that Redis accepts as a stream id to read after:
-    both parts within 64 bits, and not the largest id (nothing can come after it)."""
-    ms, _, seq = value.partition("-")
-    if int(ms) > U64 or int(seq or 0) > U64 or (int(ms), int(seq or 0)) == (U64, U64):
-        raise _unprocessable(
-            f"event id {value[:50]!r} is out of range: an event id is two numbers below "
-            f"2**64, MILLISECONDS-SEQUENCE, as the id of an event this stream sent"
-        )
-    return value
 
 
 async def _validated(
@@ -161,9 +152,12 @@ def _prepare(
 
     try:
         return jobs.prepare(
-            problem, given, owned_workspace, settings,
+            problem,
+            given,
+            owned_workspace,
+            settings,
             files=lambda wid: jobs.uploaded_file(store, wid, owner),
-        )  # fmt: skip
+        )
     finally:
         store.r.close()
 
@@ -218,9 +212,13 @@ async def create_job(
 
 
 async def _create_range(
-    spec: JobCreate, owner: str, store: JobStore, settings: Settings, builds: BuildPool,
+    spec: JobCreate,
+    owner: str,
+    store: JobStore,
+    settings: Settings,
+    builds: BuildPool,
     idempotency_key: str | None,
-) -> dict[str, Any]:  # fmt: skip
+) -> dict[str, Any]:
     """A range job and its children, one per joint count, each validated and built as any
     job is before anything is created; all or nothing."""
     per_count = spec.counts or {}
@@ -239,9 +237,13 @@ async def _create_range(
 
 
 def _create_children(
-    spec: JobCreate, validated: dict[int, tuple[dict[str, Any], dict[str, Any]]], owner: str,
-    store: JobStore, settings: Settings, idempotency_key: str | None,
-) -> dict[str, Any]:  # fmt: skip
+    spec: JobCreate,
+    validated: dict[int, tuple[dict[str, Any], dict[str, Any]]],
+    owner: str,
+    store: JobStore,
+    settings: Settings,
+    idempotency_key: str | None,
+) -> dict[str, Any]:
     limit = settings.max_jobs_per_owner
     need = len(validated)
     first_spec, first_info = validated[min(validated)]
@@ -249,10 +251,15 @@ def _create_children(
     parent_spec = {**first_spec, "problem": spec.range_problem}
     warnings = list(dict.fromkeys(w for _, info in validated.values() for w in info["warnings"]))
     parent_info = {
-        "kind": "counts", "name": name, "children": [],
-        "objective": first_info["objective"], "unit": first_info["unit"], "variables": [],
-        "n_targets": first_info["n_targets"], "warnings": warnings,
-    }  # fmt: skip
+        "kind": "counts",
+        "name": name,
+        "children": [],
+        "objective": first_info["objective"],
+        "unit": first_info["unit"],
+        "variables": [],
+        "n_targets": first_info["n_targets"],
+        "warnings": warnings,
+    }
     if idempotency_key is not None:  # a retry: the range job made the first time
         old = store.idempotent_job(owner, idempotency_key)
         if old is not None:
@@ -269,9 +276,13 @@ def _create_children(
         )
     total = sum(s["population"] * s["generations"] for s, _ in validated.values())
     pid, created = store.create_job(
-        owner, parent_spec, total=total, idempotency_key=idempotency_key, info=parent_info,
+        owner,
+        parent_spec,
+        total=total,
+        idempotency_key=idempotency_key,
+        info=parent_info,
         counted=False,
-    )  # fmt: skip
+    )
     parent = store.job(pid)
     if parent is None:
         raise HTTPException(status.HTTP_409_CONFLICT, "the range job has expired; use a new key")
@@ -280,8 +291,9 @@ def _create_children(
     made: list[dict[str, Any]] = []
     try:
         for n, (one_spec, info) in sorted(validated.items()):
-            child = _create(one_spec, {**info, "parent": pid, "joints": n}, owner, store,
-                            settings, None)  # fmt: skip
+            child = _create(
+                one_spec, {**info, "parent": pid, "joints": n}, owner, store, settings, None
+            )
             made.append({"joints": n, "id": child["id"]})
     except BaseException:
         for c in made:  # all or nothing: a count refused takes the others with it
@@ -294,16 +306,25 @@ def _create_children(
 
 
 def _create(
-    spec_json: dict[str, Any], info: dict[str, Any], owner: str, store: JobStore,
-    settings: Settings, idempotency_key: str | None,
-) -> dict[str, Any]:  # fmt: skip
+    spec_json: dict[str, Any],
+    info: dict[str, Any],
+    owner: str,
+    store: JobStore,
+    settings: Settings,
+    idempotency_key: str | None,
+) -> dict[str, Any]:
     """The validated job created (or the one of its idempotency key) and its start queued."""
     try:
         jid, created = store.create_job(
-            owner, spec_json, total=spec_json["population"] * spec_json["generations"],
-            idempotency_key=idempotency_key, info=info, max_active=settings.max_jobs_per_owner,
-            work=jobs.job_work(spec_json, info), max_work=settings.max_owner_work,
-        )  # fmt: skip
+            owner,
+            spec_json,
+            total=spec_json["population"] * spec_json["generations"],
+            idempotency_key=idempotency_key,
+            info=info,
+            max_active=settings.max_jobs_per_owner,
+            work=jobs.job_work(spec_json, info),
+            max_work=settings.max_owner_work,
+        )
     except (QuotaExceeded, BudgetExceeded) as exc:
         raise over_quota(settings, str(exc)) from exc
     except WorkspaceGone as exc:
@@ -493,73 +514,3 @@ def cancel_job(job_id: JobId, owner: Owner, store: StoreDep, settings: SettingsD
 
 def _best(job: JobPublic) -> float | None:
     return None if job.best is None else job.best.objective
-
-
-@router.get(
-    "/{job_id}/events",
-    response_class=StreamingResponse,
-    responses={
-        **NOT_FOUND,
-        200: {
-            "description": "Server-Sent Events: `generation` and `state` events; the stream "
-            "ends after the state event of a finished job",
-            "content": {"text/event-stream": {"schema": {"type": "string"}}},
-        },
-        429: {"description": "The caller has as many event streams open as allowed"},
-    },
-)
-async def job_events(
-    job_id: JobId,
-    owner: Owner,
-    reader: ReaderDep,
-    slots: SlotsDep,
-    settings: SettingsDep,
-    last_event_id: Annotated[str | None, Header(alias="Last-Event-ID", pattern=STREAM_ID)] = None,
-    after: Annotated[
-        str | None,
-        Query(alias="last_event_id", pattern=STREAM_ID, description="As Last-Event-ID."),
-    ] = None,
-) -> StreamingResponse:
-    """The job's events from the start, or after the given event id."""
-    start = _event_id(last_event_id or after or "0-0")
-    if not is_id(job_id) or await reader.owner(job_id) != owner:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, "job not found")
-    logs.note(job_id=job_id)
-    if not slots.take(owner):
-        raise over_quota(
-            settings,
-            f"you have {slots.limit} event streams open, the limit; close one (or poll "
-            "GET /v1/jobs/{id}) and retry",
-        )
-    return SlotStreamingResponse(
-        _event_stream(reader, job_id, start, settings.sse_heartbeat),
-        slots=slots,
-        owner=owner,
-        media_type="text/event-stream",
-        headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
-    )
-
-
-async def _event_stream(
-    reader: StreamReader, job_id: str, after: str, heartbeat: float
-) -> AsyncIterator[str]:
-    # one blocking read of up to a heartbeat at a time, over the async client: a quiet
-    # stream holds a socket, not a thread; Starlette cancels it when its client goes away
-    block_ms = max(1, round(heartbeat * 1000))
-    try:
-        while True:
-            batch = await reader.events(job_id, after)
-            if not batch:
-                if await reader.state(job_id) in FINAL:
-                    return  # a finished job's history has been replayed: nothing more comes
-                batch = await reader.events(job_id, after, block_ms=block_ms)
-                if not batch:
-                    yield ": ping\n\n"
-                    continue
-            for eid, kind, data in batch:
-                yield f"id: {eid}\nevent: {kind}\ndata: {json.dumps(data)}\n\n"
-                after = eid
-                if kind == "state" and data.get("state") in FINAL:
-                    return
-    except redis.RedisError as exc:  # the store went away: the client resumes from `after`
-        log.warning("event stream of %s ended: %s", job_id, exc)

@@ -20,7 +20,7 @@ from api.schemas import (
     WorkspacePreview,
     WorkspacePreviewPublic,
     WorkspacePublic,
-)  # fmt: skip
+)
 from core.problem import place_file
 from core.spec import PLACEMENT_FIELDS, PlacementSpec, SurfaceSpec, WorkspaceSpec
 from core.spec.workspace import surface_arguments
@@ -68,9 +68,14 @@ def _form_list(name: str, text: str | None) -> Any:
         return json.loads(t if t.startswith("[") else f"[{t}]")
     except ValueError:
         raise RequestValidationError(
-            [{"type": "json_invalid", "loc": ("body", name),
-              "msg": f"{name} must be a JSON list of numbers, e.g. [0, 0, 90]"}]
-        ) from None  # fmt: skip
+            [
+                {
+                    "type": "json_invalid",
+                    "loc": ("body", name),
+                    "msg": f"{name} must be a JSON list of numbers, e.g. [0, 0, 90]",
+                }
+            ]
+        ) from None
 
 
 def _unprocessable(exc: ValueError) -> HTTPException:
@@ -191,10 +196,16 @@ async def create_workspace(
     ws, _, summary = await _place(builds, settings, owner, data, label, pitch, placement, sampling)
     try:
         stored = await run_in_threadpool(
-            partial(store.put_workspace, owner, ws, _public(summary), file=data,
-                    max_count=settings.max_uploads_per_owner,
-                    max_bytes=settings.max_upload_bytes_per_owner)
-        )  # fmt: skip
+            partial(
+                store.put_workspace,
+                owner,
+                ws,
+                _public(summary),
+                file=data,
+                max_count=settings.max_uploads_per_owner,
+                max_bytes=settings.max_upload_bytes_per_owner,
+            )
+        )
     except UploadQuotaExceeded as exc:
         raise over_quota(settings, str(exc)) from exc
     return WorkspacePublic(**stored)
@@ -293,6 +304,8 @@ def delete_workspace(workspace_id: WorkspaceId, owner: Owner, store: StoreDep) -
 def _quota(store: JobStore, owner: str, settings: Settings) -> UploadQuotaPublic:
     uploads, used = store.upload_use(owner)
     return UploadQuotaPublic(
-        uploads=uploads, max_uploads=settings.max_uploads_per_owner, bytes=used,
+        uploads=uploads,
+        max_uploads=settings.max_uploads_per_owner,
+        bytes=used,
         max_bytes=settings.max_upload_bytes_per_owner,
-    )  # fmt: skip
+    )

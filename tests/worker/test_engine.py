@@ -19,7 +19,7 @@ from core.problem.builtins import builtin
 from core.run import LocalEvaluator, Run, run_local
 from core.run.study import fingerprint
 from core.spec import ProblemSpec
-from worker import engine
+from worker import engine, watchdog
 from worker.errors import QuotaExceeded, WorkspaceGone
 from worker.jobs import job_settings
 from worker.settings import Settings
@@ -156,7 +156,7 @@ def test_a_message_whose_worker_died_is_sent_again_at_once(store):
     assert store.take(*task[1:], dead, 3)[0] == "run"  # ... and its worker is SIGKILLed
     drain(store, d, random.Random(1), duplicate=False)
     assert store.job(jid)["state"] == "running" and store.job(jid)["generation"] == 0
-    assert engine.sweep(store, d, SETTINGS) == [f"{task[1]}: sent again, its worker gone@test "
+    assert watchdog.sweep(store, d, SETTINGS) == [f"{task[1]}: sent again, its worker gone@test "
                                                 "is gone"]  # fmt: skip
     drain(store, d, random.Random(2))
     assert_equals_in_process(store, jid)
@@ -166,7 +166,7 @@ def test_a_worker_restarted_under_its_name_does_not_keep_its_old_leases(store):
     _, d, task = started_with_a_message_out(store)
     store.take(*task[1:], ALIVE, 3)
     store.heartbeat("w@test", 60, "i-restarted", concurrency=2)
-    assert engine.sweep(store, d, SETTINGS)[0].endswith("its worker w@test is gone")
+    assert watchdog.sweep(store, d, SETTINGS)[0].endswith("its worker w@test is gone")
 
 
 def test_a_stalled_message_is_sent_again_after_a_multiple_of_its_evaluation_time(store):
@@ -175,13 +175,13 @@ def test_a_stalled_message_is_sent_again_after_a_multiple_of_its_evaluation_time
     drain(store, d, random.Random(3), duplicate=False)  # 7 of 8 recorded; the 8th hangs
     job = store.job(jid)
     assert 0 < job["eval_max"] < 5
-    assert engine.stall_limit(job, 1, SETTINGS) == SETTINGS.stall_floor  # 30 s
-    assert engine.stall_limit(job, 1, Settings(stall_floor=0.0)) == pytest.approx(
+    assert watchdog.stall_limit(job, 1, SETTINGS) == SETTINGS.stall_floor  # 30 s
+    assert watchdog.stall_limit(job, 1, Settings(stall_floor=0.0)) == pytest.approx(
         10 * job["eval_max"]
     )
-    assert engine.sweep(store, d, SETTINGS) == []  # alive and within its limit
+    assert watchdog.sweep(store, d, SETTINGS) == []  # alive and within its limit
     quick = Settings(stall_floor=0.0, stall_factor=1e-6)
-    (line,) = engine.sweep(store, d, quick)
+    (line,) = watchdog.sweep(store, d, quick)
     assert re.fullmatch(rf"{task[1]}: sent again, running for \d+ s \(limit 0 s\)", line)
     drain(store, d, random.Random(4))
     assert_equals_in_process(store, jid)
@@ -228,9 +228,9 @@ def test_evaluations_no_message_covers_are_queued_again(store):
     # Redis came back without its last writes: no message, lease or pending work is left
     d.queue.clear()
     store.r.delete(f"{P}leases", f"{P}job:{jid}:pending")
-    assert engine.sweep(store, d, SETTINGS) == [f"{jid}: 8 evaluations of generation 0 queued "
+    assert watchdog.sweep(store, d, SETTINGS) == [f"{jid}: 8 evaluations of generation 0 queued "
                                                 "again"]  # fmt: skip
-    assert engine.sweep(store, d, SETTINGS) == []  # now they are covered
+    assert watchdog.sweep(store, d, SETTINGS) == []  # now they are covered
     drain(store, d, random.Random(7))
     assert_equals_in_process(store, jid)
 
@@ -244,7 +244,7 @@ def test_watchdog_finishes_a_generation_whose_finaliser_died(store):
         rec = engine.evaluate_design(problem, 0, i, store.population(jid, 0)[i], "fast")
         store.record_result(jid, 0, i, rec.__dict__)
     d.queue.clear()
-    assert engine.sweep(store, d, SETTINGS) == [f"{jid}: finalize 0"]
+    assert watchdog.sweep(store, d, SETTINGS) == [f"{jid}: finalize 0"]
     assert store.job(jid)["generation"] == 1 and len(d.queue) == 4
     assert {ls["g"] for ls in store.leases().values()} == {1}  # generation 0's are dropped
 
@@ -258,7 +258,7 @@ def test_cancel_stops_the_job_and_frees_its_messages(store):
     drain(store, d, random.Random(3))
     assert store.job(jid)["evaluations_done"] == 0 and store.population(jid, 1) is None
     assert store.r.exists(f"{P}job:{jid}:res:0") == 0
-    assert engine.sweep(store, d, SETTINGS) == []
+    assert watchdog.sweep(store, d, SETTINGS) == []
     # nothing was recorded: settling it leaves no best so far and no run state behind
     assert engine.settle_cancelled(store, jid) and store.result(jid) is None
     left = sorted(k.decode() for k in store.r.scan_iter(f"{P}job:{jid}:*"))
@@ -404,10 +404,10 @@ def test_a_broker_refusing_a_generations_messages_does_not_fail_the_job(store):
     # the budget (dispatch_slack 2 x 2 processes) leased 4 of the 8; those 4 were refused
     assert len(leases) == 4 and {v["state"] for v in leases.values()} == {"unsent"}
     with pytest.raises(OperationalError):  # still full: still unsent, nothing lost
-        engine.sweep(store, full, SETTINGS)
+        watchdog.sweep(store, full, SETTINGS)
     assert {v["state"] for v in store.leases().values()} == {"unsent"}
     full.refuse = False
-    did = engine.sweep(store, full, SETTINGS)  # at once: SETTINGS' stall limit is 30 s
+    did = watchdog.sweep(store, full, SETTINGS)  # at once: SETTINGS' stall limit is 30 s
     assert len(did) == 4 and all(d.endswith(": sent again, the broker refused it") for d in did)
     assert {v["state"] for v in store.leases().values()} == {"queued"}
     assert len(full.queue) == 4, "the watchdog sent the refused messages again"

@@ -9,7 +9,7 @@ from dataclasses import replace
 
 from core.run.front import front_dict, run_front
 from core.spec import ProblemSpec
-from worker import counts, engine, front
+from worker import counts, engine, front, watchdog
 from worker.settings import Settings
 
 SPEC = {
@@ -76,9 +76,9 @@ def test_the_watchdog_restarts_a_front_job_whose_process_was_lost(store):
     lost = {"state": "running", "front_run": "lost", "progress_at": time.time()}
     store.commit(jid, "alice", ("state", "queued"), fields=lost)
     d = Starts()
-    assert not any("restarted" in line for line in engine.sweep(store, d, settings))
+    assert not any("restarted" in line for line in watchdog.sweep(store, d, settings))
     time.sleep(0.6)
-    did = engine.sweep(store, d, settings)
+    did = watchdog.sweep(store, d, settings)
     assert f"{jid}: front job restarted, no progress for 0.5 s" in did and d.started == [jid]
     assert store.job(jid)["state"] == "queued"
     front.run_front_job(store, jid, problem_of(store))  # the start sent again runs it whole
