@@ -34,14 +34,14 @@ class SavedRuns:
         """A cancelled run's best-so-far result and saved state stored (living as long as
         the job), and the run state and per-generation records it was made from deleted."""
         job = f"{P}job:{jid}"
-        ttl = self.r.pttl(job)
+        at = self.r.pexpiretime(job)  # when the job expires (ms since the epoch; < 0: never)
         if state is not None:
             self.save_run(jid, state)
         pipe = self.r.pipeline()
         if result is not None:
-            pipe.set(f"{job}:result", _j(result), px=ttl if ttl > 0 else None, nx=True)
-        if state is not None and ttl > 0:
-            pipe.pexpire(f"{job}:saved", ttl)
+            pipe.set(f"{job}:result", _j(result), pxat=at if at > 0 else None, nx=True)
+        if state is not None and at > 0:
+            pipe.pexpireat(f"{job}:saved", at)
         generations = 0 if state is None else len(state["history"])
         per_generation = [f"{job}:{k}:{g}" for g in range(generations + 1) for k in ("pop", "res")]
         pipe.delete(f"{job}:run", *per_generation)

@@ -93,9 +93,9 @@ def test_a_cancelled_run_keeps_its_certified_best_so_far(store):
     table = sensitivity(ref.problem, best.x, "fast")
     assert result["best"]["sensitivity"] == json.loads(json.dumps(table))
     # the result and the saved run live as long as the job
-    job_ttl = store.r.ttl(f"{P}job:{jid}")
+    expires = store.r.pexpiretime(f"{P}job:{jid}")
     for suffix in ("result", "saved"):
-        assert 0 < store.r.ttl(f"{P}job:{jid}:{suffix}") <= job_ttl
+        assert store.r.pexpiretime(f"{P}job:{jid}:{suffix}") == expires > 0
     assert len(store.saved_run(jid)["evaluations"]) == 16
 
 
