@@ -95,6 +95,11 @@ def cmd_submit(args: argparse.Namespace) -> int:
         job = client.call("POST", "/v1/jobs", json=req)
     except (RuntimeError, ValueError, OSError) as exc:
         return _fail(str(exc))
+    return _created(args, client, job)
+
+
+def _created(args: argparse.Namespace, client: Client, job: dict[str, Any]) -> int:
+    """A new job's id printed; with --watch, followed to its end (exit 0 if it succeeded)."""
     print(job["id"])
     if not args.watch:
         return 0
@@ -168,15 +173,7 @@ def cmd_resume(args: argparse.Namespace) -> int:
         job = client.call("POST", f"/v1/jobs/{args.job}/resume", json=body)
     except RuntimeError as exc:
         return _fail(str(exc))
-    print(job["id"])
-    if not args.watch:
-        return 0
-    try:
-        job = watch(client, job["id"], quiet=args.quiet)
-    except RuntimeError as exc:
-        return _fail(str(exc))
-    _print_job(job)
-    return 0 if job["state"] == "succeeded" else 1
+    return _created(args, client, job)
 
 
 def cmd_result(args: argparse.Namespace) -> int:
