@@ -1,8 +1,9 @@
 """A front job: several objectives, one front (core.run.front), run whole by one worker
 process, generation after generation, with progress written to the store as it goes.
 
-Not spread over the pool like a single-objective job: NSGA-II's state (pymoo's) is not kept
-in the store, so one process asks and tells every generation. The job's progress, events
+Not spread over the pool like a single-objective job: the front algorithm's state (pymoo's
+NSGA-II, jobs.FRONT_ALGORITHM) is not kept in the store, so one process asks and tells every
+generation. The job's progress, events
 and cancellation work as for any job (the front's size in each generation's event). The run
 is deterministic in its seed, so a front job whose process was lost is run again from its
 first generation (the watchdog's ``restart_lost``), with the same front as a result.
@@ -20,7 +21,7 @@ import redis
 
 from core.problem import Problem
 from core.run.front import FRONT_OBJECTIVES, FrontRun, front_dict, run_front
-from worker.jobs import job_settings
+from worker.jobs import FRONT_ALGORITHM, job_settings
 from worker.settings import Settings as ServiceSettings
 from worker.states import FINAL
 from worker.store import JobStore
@@ -96,7 +97,7 @@ def run_front_job(store: JobStore, jid: str, problem_of: Any) -> None:
         result = run_front(
             problem, list(spec["objectives"]), population=settings.population,
             generations=settings.generations, seed=settings.seed, mode=settings.mode,
-            workers=1, on_generation=on_generation,
+            workers=1, on_generation=on_generation, algorithm=FRONT_ALGORITHM,
         )  # fmt: skip
         d = front_dict(result)
     except _Stopped:

@@ -10,6 +10,7 @@ import numpy as np
 
 from core.problem import check_feasible, hints, objective_kind, place_file
 from core.run import Settings
+from core.run.front import DEFAULT_FRONT_ALGORITHM
 from core.spec import (
     PLACEMENT_FIELDS,
     FileResolver,
@@ -22,7 +23,8 @@ from worker.settings import Settings as ServiceSettings
 from worker.store import JobStore
 
 RUN_FIELDS = ("algorithm", "population", "generations", "seed", "mode")
-FRONT_ALGORITHM = "nsga2"  # what a front job runs (core.run.front), shown as its algorithm
+# what a front job runs (core.run.front's default), shown as its algorithm
+FRONT_ALGORITHM = DEFAULT_FRONT_ALGORITHM
 
 
 def job_kind(spec: dict[str, Any], info: dict[str, Any] | None = None) -> str:

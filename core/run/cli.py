@@ -146,10 +146,11 @@ def _optimise_front(spec, args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from core.run.front import parse_objectives, run_front, write_front
+    from core.run.front import front_algorithm, parse_objectives, run_front, write_front
     from core.run.runner import Settings
 
     names = parse_objectives(args.objectives)
+    search = front_algorithm(args.front_algorithm)
     settings = Settings.for_problem(
         spec, algorithm=args.algorithm, population=args.population,
         generations=args.generations, seed=args.seed, mode=args.mode,
@@ -159,7 +160,7 @@ def _optimise_front(spec, args: argparse.Namespace) -> int:
         problem = replace(problem, alpha=float(args.alpha))
     out = Path(args.out or f"runs/{problem.name}-front-s{settings.seed}")
     print(f"front of {problem.name} over {', '.join(names)} (reachability >= {problem.alpha:g} "
-          f"%): NSGA-II, population {settings.population}, {settings.generations} "
+          f"%): {search.name}, population {settings.population}, {settings.generations} "
           f"generations, seed {settings.seed}, mode {settings.mode}", file=sys.stderr)  # fmt: skip
     bar = tqdm(total=settings.generations, unit="gen", file=sys.stderr, disable=args.quiet)
 
@@ -171,6 +172,7 @@ def _optimise_front(spec, args: argparse.Namespace) -> int:
     result = run_front(
         problem, names, population=settings.population, generations=settings.generations,
         seed=settings.seed, mode=settings.mode, workers=args.workers, on_generation=on_generation,
+        algorithm=search.name,
     )  # fmt: skip
     bar.close()
     d = write_front(result, out)
@@ -330,11 +332,14 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def cmd_study(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from core.optim import ALGORITHMS
+    from core.optim import ALGORITHMS, STUDY_ALGORITHMS
     from core.run.runner import Settings
     from core.run.study import study
 
-    algorithms = [a.strip() for a in args.algorithms.split(",") if a.strip()]
+    if args.objectives:
+        return _front_study(args)
+    algorithms = [a.strip() for a in (args.algorithms or "").split(",") if a.strip()]
+    algorithms = algorithms or list(STUDY_ALGORITHMS)
     bad = [a for a in algorithms if a not in ALGORITHMS]
     if bad or not algorithms:
         return _fail(f"--algorithms takes a comma-separated subset of {', '.join(ALGORITHMS)}")
@@ -359,6 +364,48 @@ def cmd_study(args: argparse.Namespace) -> int:
         return _fail(str(exc))
     print((out / "study.md").read_text())
     print(f"study written to {out}/ ({len(summary['table'])} algorithms)")
+    return 0
+
+
+def _front_study(args: argparse.Namespace) -> int:
+    """study --objectives: repeated seeded front searches per front algorithm, scored by
+    hypervolume (core.run.front_study)."""
+    from dataclasses import replace
+    from pathlib import Path
+
+    from core.run.front import (
+        DEFAULT_FRONT_ALGORITHM,
+        FRONT_ALGORITHMS,
+        REFERENCE_FRONT_ALGORITHM,
+        parse_objectives,
+    )
+    from core.run.front_study import front_study
+    from core.run.runner import Settings
+
+    default = f"{REFERENCE_FRONT_ALGORITHM},{DEFAULT_FRONT_ALGORITHM}"
+    algorithms = [a.strip() for a in (args.algorithms or default).split(",") if a.strip()]
+    bad = [a for a in algorithms if a not in FRONT_ALGORITHMS]
+    if bad or not algorithms:
+        return _fail("with --objectives, --algorithms takes a comma-separated subset of "
+                     f"{', '.join(FRONT_ALGORITHMS)}")  # fmt: skip
+    if args.runs < 2:
+        return _fail("--seeds must be at least 2 for the statistics")
+    try:
+        names = parse_objectives(args.objectives)
+        spec = _spec(args.problem)
+        s = Settings.for_problem(spec, population=args.population,
+                                 generations=args.generations, mode=args.mode)  # fmt: skip
+        problem = spec.to_problem()
+        if args.alpha is not None:
+            problem = replace(problem, alpha=float(args.alpha))
+        out = Path(args.out or f"runs/front-study-{problem.name}")
+        _load_kernels(quiet=True)
+        front_study(problem, names, algorithms, args.runs, out, population=s.population,
+                    generations=s.generations, mode=args.mode, seed=args.seed)  # fmt: skip
+    except ValueError as exc:
+        return _fail(str(exc))
+    print((out / "study.md").read_text())
+    print(f"study written to {out}/ (box plot {out}/study.png)")
     return 0
 
 
@@ -432,6 +479,7 @@ def add_commands(sub) -> None:
     from core.optim import ALGORITHMS, STUDY_ALGORITHMS
     from core.reachability import DEFAULT_MODE, MODES
     from core.run.cli_workspace import cmd_workspace
+    from core.run.front import DEFAULT_FRONT_ALGORITHM, FRONT_ALGORITHMS
 
     o = sub.add_parser("optimize", help="optimise a design in-process and write a report")
     o.add_argument("problem", help="built-in problem name or problem spec file (YAML/JSON)")
@@ -443,8 +491,13 @@ def add_commands(sub) -> None:
     o.add_argument(
         "--objectives",
         help="a front instead of one best: two or three of total_length, total_min_torque, "
-        "reach (e.g. total_length,reach), searched with NSGA-II",
+        "reach (e.g. total_length,reach), searched with --front-algorithm",
     )
+    o.add_argument(
+        "--front-algorithm", choices=list(FRONT_ALGORITHMS), default=DEFAULT_FRONT_ALGORITHM,
+        help=f"with --objectives: the front search (default {DEFAULT_FRONT_ALGORITHM}; nsga2: "
+        "pymoo's NSGA-II at its library defaults)",
+    )  # fmt: skip
     o.add_argument(
         "--alpha", type=float,
         help="with --objectives: the lowest reachability on the front, percent (default the "
@@ -454,19 +507,32 @@ def add_commands(sub) -> None:
 
     st = sub.add_parser("study", help="repeated seeded runs per algorithm, with statistics")
     st.add_argument("problem", help="built-in problem name or problem spec file (YAML/JSON)")
-    st.add_argument("--runs", type=int, default=20)
+    st.add_argument("--runs", "--seeds", dest="runs", type=int, default=20,
+                    help="runs per algorithm, seeds SEED.. (default 20)")  # fmt: skip
     st.add_argument(
-        "--algorithms", default=",".join(STUDY_ALGORITHMS),
+        "--algorithms",
         help=f"comma-separated, any of {', '.join(ALGORITHMS)} (default: the default, the "
-        "paper's two and the outside peers)",
+        f"paper's two and the outside peers: {','.join(STUDY_ALGORITHMS)}); with --objectives "
+        f"any of {', '.join(FRONT_ALGORITHMS)} (default nsga2,{DEFAULT_FRONT_ALGORITHM})",
     )  # fmt: skip
+    st.add_argument(
+        "--objectives",
+        help="a front study: two or three of total_length, total_min_torque, reach, each "
+        "run's front scored by hypervolume against one reference point",
+    )
+    st.add_argument("--alpha", type=float,
+                    help="with --objectives: the front's lowest reachability, percent")  # fmt: skip
     st.add_argument("--population", type=int)
     st.add_argument("--generations", type=int)
     st.add_argument("--seed", type=int, default=0, help="seed of run 0 (run r: seed + r)")
     st.add_argument("--mode", choices=sorted(MODES), default=DEFAULT_MODE,
                     help=f"default {DEFAULT_MODE}")  # fmt: skip
     st.add_argument("--workers", type=int, help="parallel runs (default: one per core)")
-    st.add_argument("--out", help="study folder (default runs/study-PROBLEM)")
+    st.add_argument(
+        "--out",
+        help="study folder (default runs/study-PROBLEM; with --objectives "
+        "runs/front-study-PROBLEM)",
+    )
     st.set_defaults(func=cmd_study)
 
     e = sub.add_parser("evaluate", help="evaluate one design's reachability and objective")

@@ -1,5 +1,7 @@
 """Several objectives, one front: the trade-off between total length, total minimum torque
-and reach (the fraction of targets reached, maximised), searched with pymoo's NSGA-II
+and reach (the fraction of targets reached, maximised), searched with one of pymoo's
+algorithms (FRONT_ALGORITHMS; by default NSGA-II with Latin hypercube sampling and wider
+variation than pymoo's defaults, chosen by ``crdesign study --objectives``, docs/RESULTS.md)
 through its ask/tell interface, every design evaluated by the same engine as a single
 objective run.
 
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import csv
 import json
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -31,6 +34,60 @@ FRONT_OBJECTIVES = {
     "total_min_torque": ("N m", 1.0),
     "reach": ("%", -1.0),
 }
+
+
+@dataclass(frozen=True)
+class FrontAlgorithm:
+    """A front search: its name, what it is, and its pymoo algorithm for a population."""
+
+    name: str
+    description: str
+    make: Callable[[int], Any]
+
+
+def _nsga2(population: int) -> Any:
+    from pymoo.algorithms.moo.nsga2 import NSGA2
+
+    return NSGA2(pop_size=population)
+
+
+def _nsga2_lhs(population: int) -> Any:
+    from pymoo.algorithms.moo.nsga2 import NSGA2
+    from pymoo.operators.crossover.sbx import SBX
+    from pymoo.operators.mutation.pm import PM
+    from pymoo.operators.sampling.lhs import LHS
+
+    # a Latin hypercube first generation spreads the designs over the bounds; SBX with a
+    # low distribution index (eta 5, pymoo's default 15) and polynomial mutation with eta 10
+    # (default 20) take larger steps, which a budget of a few hundred evaluations needs
+    return NSGA2(
+        pop_size=population,
+        sampling=LHS(),
+        crossover=SBX(prob=0.9, eta=5),
+        mutation=PM(eta=10),
+    )
+
+
+FRONT_ALGORITHMS = {
+    a.name: a
+    for a in (
+        FrontAlgorithm("nsga2", "pymoo's NSGA-II, its library defaults but pop_size", _nsga2),
+        FrontAlgorithm(
+            "nsga2-lhs",
+            "pymoo's NSGA-II with LHS sampling, SBX(prob=0.9, eta=5) and PM(eta=10)",
+            _nsga2_lhs,
+        ),
+    )
+}
+REFERENCE_FRONT_ALGORITHM = "nsga2"  # what a front study tests the others against
+DEFAULT_FRONT_ALGORITHM = "nsga2-lhs"  # chosen by the study in docs/RESULTS.md
+
+
+def front_algorithm(name: str) -> FrontAlgorithm:
+    """The registered front algorithm of that name; ValueError naming the choices."""
+    if name not in FRONT_ALGORITHMS:
+        raise ValueError(f"unknown front algorithm {name!r}: one of {', '.join(FRONT_ALGORITHMS)}")
+    return FRONT_ALGORITHMS[name]
 
 
 def parse_objectives(text: str) -> list[str]:
@@ -52,6 +109,7 @@ class FrontRun:
     problem: Problem
     objectives: list[str]
     mode: str = "fast"
+    algorithm: str = DEFAULT_FRONT_ALGORITHM
     records: list[EvalRecord] = field(default_factory=list)
     values: list[dict[str, float]] = field(default_factory=list)
     front: list[int] = field(default_factory=list)
@@ -102,13 +160,13 @@ def run_front(
     mode: str = "fast",
     workers: int | None = None,
     on_generation=None,
+    algorithm: str = DEFAULT_FRONT_ALGORITHM,
 ) -> FrontRun:
-    """NSGA-II (pymoo's, its defaults but pop_size) over the problem's design bounds, with
-    the constraint reachability >= alpha; the same seed gives the same run, serially or in
-    a pool."""
+    """The front algorithm of that name (FRONT_ALGORITHMS) over the problem's design bounds,
+    with the constraint reachability >= alpha; the same seed gives the same run, serially or
+    in a pool."""
     import time
 
-    from pymoo.algorithms.moo.nsga2 import NSGA2
     from pymoo.core.evaluator import Evaluator
     from pymoo.core.problem import Problem as PymooProblem
     from pymoo.core.termination import NoTermination
@@ -119,14 +177,14 @@ def run_front(
         problem = replace(problem, objective=engine)
     lo, hi = (np.asarray(b, dtype=float) for b in problem.robot.bounds)
     space = PymooProblem(n_var=len(lo), n_obj=len(objectives), n_ieq_constr=1, xl=lo, xu=hi)
-    algorithm = NSGA2(pop_size=population)
-    algorithm.setup(space, termination=NoTermination(), seed=seed)
+    search = front_algorithm(algorithm).make(population)
+    search.setup(space, termination=NoTermination(), seed=seed)
     sense = np.array([FRONT_OBJECTIVES[n][1] for n in objectives])
-    result = FrontRun(problem, list(objectives), mode)
+    result = FrontRun(problem, list(objectives), mode, algorithm)
     t0 = time.perf_counter()
     with LocalEvaluator(problem, mode=mode, workers=workers) as ev:
         for g in range(generations):
-            pop = algorithm.ask()
+            pop = search.ask()
             X = np.clip(pop.get("X"), lo, hi)
             recs = ev.map(g, X)
             vals = [_values(problem, objectives, r) for r in recs]
@@ -135,7 +193,7 @@ def run_front(
             F = np.where(np.isfinite(F), F, 1e12)
             G = np.array([[problem.alpha - 100.0 * r.reachability] for r in recs])
             Evaluator().eval(StaticProblem(space, F=F, G=G), pop)
-            algorithm.tell(infills=pop)
+            search.tell(infills=pop)
             result.records += recs
             result.values += vals
             result.front = _front(result, sense)
@@ -192,6 +250,7 @@ def front_dict(result: FrontRun, certify: bool = True) -> dict[str, Any]:
             }
             for n in result.objectives
         ],
+        "algorithm": result.algorithm,
         "evaluations_done": len(result.records),
         "wall_seconds": result.wall_seconds,
         "history": result.history,

@@ -177,7 +177,7 @@ def test_a_bad_count_of_a_range_is_refused_naming_the_count(client, store):
 def test_a_front_job_says_what_it_searches(client, store):
     job = submit(client, FRONT)
     assert (job["kind"], job["algorithm"], job["objectives"], job["alpha"]) == (
-        "front", "nsga2", ["total_length", "reach"], 80.0,
+        "front", "nsga2-lhs", ["total_length", "reach"], 80.0,
     )  # fmt: skip
     assert (job["objective"], job["unit"], job["evaluations_total"]) == ("total_length", "cm", 16)
     assert job["front_size"] is None and job["counts"] is None

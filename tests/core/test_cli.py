@@ -50,6 +50,14 @@ def test_evaluate_text_reports_the_design():
         (["optimize", "mobile_platform", "--population", "1"], "population must be at least 2"),
         (["optimize", "spot_welding", "--algorithm", "eda-select"], "select generation needs"),
         (["study", "mobile_platform", "--algorithms", "eda,pso"], "--algorithms takes"),
+        (
+            "study mobile_platform --objectives total_length,reach --algorithms nsga2,eda".split(),
+            "with --objectives, --algorithms takes a comma-separated subset of nsga2, nsga2-lhs",
+        ),
+        (
+            "optimize mobile_platform --objectives length,reach --front-algorithm nope".split(),
+            "argument --front-algorithm: invalid choice: 'nope'",
+        ),
     ],
 )
 def test_bad_input_exits_2_with_a_message(args, message):

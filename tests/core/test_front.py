@@ -12,7 +12,15 @@ import pytest
 
 from core.handoff.sizing import motor_sizing
 from core.problem.builtins import builtin
-from core.run.front import non_dominated, parse_objectives, run_front
+from core.run.front import (
+    DEFAULT_FRONT_ALGORITHM,
+    FRONT_ALGORITHMS,
+    REFERENCE_FRONT_ALGORITHM,
+    front_algorithm,
+    non_dominated,
+    parse_objectives,
+    run_front,
+)
 
 OBJECTIVES = ["total_length", "reach"]
 
@@ -77,6 +85,26 @@ def test_the_same_seed_gives_the_same_front_serially_and_in_a_pool(front_run):
     assert [rec.x for rec in other.records] != [rec.x for rec in front_run.records]
 
 
+def test_the_default_is_seeded_like_the_reference_and_differs_from_it(front_run):
+    """The default front search is not pymoo's NSGA-II at its defaults (the reference a
+    front study measures it against), and, like it, one seed gives one front."""
+    assert front_run.algorithm == DEFAULT_FRONT_ALGORITHM != REFERENCE_FRONT_ALGORITHM
+    assert set(FRONT_ALGORITHMS) >= {DEFAULT_FRONT_ALGORITHM, REFERENCE_FRONT_ALGORITHM}
+    problem = front_run.problem
+    again = run_front(problem, OBJECTIVES, population=12, generations=3, seed=5, workers=1)
+    assert [rec.x for rec in again.records] == [rec.x for rec in front_run.records]
+    kw = {"population": 12, "generations": 3, "seed": 5, "workers": 1}
+    ref = run_front(problem, OBJECTIVES, algorithm=REFERENCE_FRONT_ALGORITHM, **kw)
+    ref_again = run_front(problem, OBJECTIVES, algorithm=REFERENCE_FRONT_ALGORITHM, **kw)
+    assert ref.algorithm == REFERENCE_FRONT_ALGORITHM
+    assert [rec.x for rec in ref_again.records] == [rec.x for rec in ref.records]
+    # the first generation already differs (Latin hypercube against uniform sampling)
+    first = slice(0, 12)
+    assert [rec.x for rec in ref.records[first]] != [rec.x for rec in front_run.records[first]]
+    with pytest.raises(ValueError, match="unknown front algorithm 'nope': one of nsga2"):
+        front_algorithm("nope")
+
+
 def test_optimize_writes_the_front(tmp_path, capsys):
     from api.cli import main
 
@@ -89,6 +117,7 @@ def test_optimize_writes_the_front(tmp_path, capsys):
     d = json.loads((out / "result.json").read_text())
     assert [o["name"] for o in d["objectives"]] == OBJECTIVES
     assert [o["sense"] for o in d["objectives"]] == ["min", "max"]
+    assert d["algorithm"] == DEFAULT_FRONT_ALGORITHM
     lengths = [p["objectives"]["total_length"] for p in d["front"]]
     assert lengths == sorted(lengths)
     for p in d["front"]:

@@ -95,7 +95,7 @@ def test_a_front_job_equals_the_in_process_front(service):
     assert res["history"] == ref["history"]
     assert res["objectives"] == ref["objectives"]
     assert res["evaluations_done"] == 24 and snap["evaluations_done"] == 24
-    assert snap["front_size"] == len(ref["front"]) and snap["algorithm"] == "nsga2"
+    assert snap["front_size"] == len(ref["front"]) and snap["algorithm"] == "nsga2-lhs"
     # every front point is certified: its reached mask counts its reachability exactly
     for pt in res["front"]:
         assert sum(pt["reached"]) == round(pt["reachability"] * len(pt["reached"]))

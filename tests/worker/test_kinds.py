@@ -7,9 +7,9 @@ from __future__ import annotations
 import time
 from dataclasses import replace
 
-from core.run.front import front_dict, run_front
+from core.run.front import DEFAULT_FRONT_ALGORITHM, front_dict, run_front
 from core.spec import ProblemSpec
-from worker import counts, engine, front
+from worker import counts, engine, front, jobs
 from worker.settings import Settings
 
 SPEC = {
@@ -50,6 +50,8 @@ def test_a_front_job_runs_to_the_in_process_front_once(store):
                                seed=5, workers=1))  # fmt: skip
     res = store.result(jid)
     assert res["front"] == ref["front"] and job["front_size"] == len(ref["front"])
+    # the service runs the in-process default, and says so
+    assert res["algorithm"] == ref["algorithm"] == jobs.FRONT_ALGORITHM == DEFAULT_FRONT_ALGORITHM
     kinds = [(k, d.get("generation")) for _, k, d in store.events(jid)]
     assert kinds == [("state", 0), ("generation", 0), ("generation", 1), ("state", None)]
     front.run_front_job(store, jid, problem_of(store))  # a second delivery: nothing happens
