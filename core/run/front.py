@@ -68,6 +68,23 @@ def _nsga2_lhs(population: int) -> Any:
     )
 
 
+def _smsemoa_lhs(population: int) -> Any:
+    from pymoo.algorithms.moo.sms import SMSEMOA
+    from pymoo.operators.crossover.sbx import SBX
+    from pymoo.operators.mutation.pm import PM
+    from pymoo.operators.sampling.lhs import LHS
+
+    # the same sampling and variation as nsga2-lhs, a whole population of offspring per
+    # generation, and survival by least hypervolume contribution instead of crowding
+    return SMSEMOA(
+        pop_size=population,
+        n_offsprings=population,
+        sampling=LHS(),
+        crossover=SBX(prob=0.9, eta=5),
+        mutation=PM(eta=10),
+    )
+
+
 FRONT_ALGORITHMS = {
     a.name: a
     for a in (
@@ -76,6 +93,11 @@ FRONT_ALGORITHMS = {
             "nsga2-lhs",
             "pymoo's NSGA-II with LHS sampling, SBX(prob=0.9, eta=5) and PM(eta=10)",
             _nsga2_lhs,
+        ),
+        FrontAlgorithm(
+            "smsemoa-lhs",
+            "pymoo's SMS-EMOA with nsga2-lhs's sampling and variation, n_offsprings = pop_size",
+            _smsemoa_lhs,
         ),
     )
 }
