@@ -10,7 +10,7 @@ import numpy as np
 
 from core.problem import check_feasible, hints, objective_kind, place_file
 from core.run import Settings
-from core.run.front import DEFAULT_FRONT_ALGORITHM
+from core.run.front_algorithms import DEFAULT_FRONT_ALGORITHM
 from core.spec import (
     PLACEMENT_FIELDS,
     FileResolver,

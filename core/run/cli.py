@@ -373,11 +373,11 @@ def _front_study(args: argparse.Namespace) -> int:
     from dataclasses import replace
     from pathlib import Path
 
-    from core.run.front import (
+    from core.run.front import parse_objectives
+    from core.run.front_algorithms import (
         DEFAULT_FRONT_ALGORITHM,
         FRONT_ALGORITHMS,
         REFERENCE_FRONT_ALGORITHM,
-        parse_objectives,
     )
     from core.run.front_study import front_study
     from core.run.runner import Settings
@@ -479,7 +479,7 @@ def add_commands(sub) -> None:
     from core.optim import ALGORITHMS, STUDY_ALGORITHMS
     from core.reachability import DEFAULT_MODE, MODES
     from core.run.cli_workspace import cmd_workspace
-    from core.run.front import DEFAULT_FRONT_ALGORITHM, FRONT_ALGORITHMS
+    from core.run.front_algorithms import DEFAULT_FRONT_ALGORITHM, FRONT_ALGORITHMS
 
     o = sub.add_parser("optimize", help="optimise a design in-process and write a report")
     o.add_argument("problem", help="built-in problem name or problem spec file (YAML/JSON)")

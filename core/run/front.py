@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import csv
 import json
-from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -25,6 +24,11 @@ import numpy as np
 from core.handoff.html import front_report_html
 from core.handoff.sizing import motor_sizing
 from core.problem import Problem, objective_kind
+from core.run.front_algorithms import DEFAULT_FRONT_ALGORITHM as DEFAULT_FRONT_ALGORITHM
+from core.run.front_algorithms import FRONT_ALGORITHMS as FRONT_ALGORITHMS
+from core.run.front_algorithms import REFERENCE_FRONT_ALGORITHM as REFERENCE_FRONT_ALGORITHM
+from core.run.front_algorithms import FrontAlgorithm as FrontAlgorithm
+from core.run.front_algorithms import front_algorithm as front_algorithm
 from core.run.report import design_view, plot_design, pyplot
 from core.run.runner import EvalRecord, LocalEvaluator
 
@@ -34,82 +38,6 @@ FRONT_OBJECTIVES = {
     "total_min_torque": ("N m", 1.0),
     "reach": ("%", -1.0),
 }
-
-
-@dataclass(frozen=True)
-class FrontAlgorithm:
-    """A front search: its name, what it is, and its pymoo algorithm for a population."""
-
-    name: str
-    description: str
-    make: Callable[[int], Any]
-
-
-def _nsga2(population: int) -> Any:
-    from pymoo.algorithms.moo.nsga2 import NSGA2
-
-    return NSGA2(pop_size=population)
-
-
-def _nsga2_lhs(population: int) -> Any:
-    from pymoo.algorithms.moo.nsga2 import NSGA2
-    from pymoo.operators.crossover.sbx import SBX
-    from pymoo.operators.mutation.pm import PM
-    from pymoo.operators.sampling.lhs import LHS
-
-    # a Latin hypercube first generation spreads the designs over the bounds; SBX with a
-    # low distribution index (eta 5, pymoo's default 15) and polynomial mutation with eta 10
-    # (default 20) take larger steps, which a budget of a few hundred evaluations needs
-    return NSGA2(
-        pop_size=population,
-        sampling=LHS(),
-        crossover=SBX(prob=0.9, eta=5),
-        mutation=PM(eta=10),
-    )
-
-
-def _smsemoa_lhs(population: int) -> Any:
-    from pymoo.algorithms.moo.sms import SMSEMOA
-    from pymoo.operators.crossover.sbx import SBX
-    from pymoo.operators.mutation.pm import PM
-    from pymoo.operators.sampling.lhs import LHS
-
-    # the same sampling and variation as nsga2-lhs, a whole population of offspring per
-    # generation, and survival by least hypervolume contribution instead of crowding
-    return SMSEMOA(
-        pop_size=population,
-        n_offsprings=population,
-        sampling=LHS(),
-        crossover=SBX(prob=0.9, eta=5),
-        mutation=PM(eta=10),
-    )
-
-
-FRONT_ALGORITHMS = {
-    a.name: a
-    for a in (
-        FrontAlgorithm("nsga2", "pymoo's NSGA-II, its library defaults but pop_size", _nsga2),
-        FrontAlgorithm(
-            "nsga2-lhs",
-            "pymoo's NSGA-II with LHS sampling, SBX(prob=0.9, eta=5) and PM(eta=10)",
-            _nsga2_lhs,
-        ),
-        FrontAlgorithm(
-            "smsemoa-lhs",
-            "pymoo's SMS-EMOA with nsga2-lhs's sampling and variation, n_offsprings = pop_size",
-            _smsemoa_lhs,
-        ),
-    )
-}
-REFERENCE_FRONT_ALGORITHM = "nsga2"  # what a front study tests the others against
-DEFAULT_FRONT_ALGORITHM = "nsga2-lhs"  # chosen by the study in docs/RESULTS.md
-
-
-def front_algorithm(name: str) -> FrontAlgorithm:
-    """The registered front algorithm of that name; ValueError naming the choices."""
-    if name not in FRONT_ALGORITHMS:
-        raise ValueError(f"unknown front algorithm {name!r}: one of {', '.join(FRONT_ALGORITHMS)}")
-    return FRONT_ALGORITHMS[name]
 
 
 def parse_objectives(text: str) -> list[str]:
