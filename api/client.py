@@ -16,7 +16,8 @@ from worker.states import FINAL
 
 class Client:
     """A bearer-token session with one server; call() raises RuntimeError with the server's
-    status and detail for any 4xx or 5xx answer."""
+    status and detail for any 4xx or 5xx answer, and names the server when it cannot be
+    reached."""
 
     def __init__(self, server: str, token: str):
         import httpx
@@ -27,7 +28,12 @@ class Client:
         )
 
     def call(self, method: str, path: str, **kw: Any) -> Any:
-        r = self.http.request(method, path, **kw)
+        import httpx
+
+        try:
+            r = self.http.request(method, path, **kw)
+        except httpx.HTTPError as exc:
+            raise RuntimeError(f"cannot reach {self.base}: {exc}") from None
         if r.status_code >= 400:
             try:
                 detail = r.json().get("detail", r.text)

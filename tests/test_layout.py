@@ -128,7 +128,7 @@ def test_every_module_imports():
 # the numerical libraries the engine loads; the command line must start without them
 HEAVY = ("numpy", "scipy", "numba", "trimesh", "matplotlib", "pydantic", "httpx", "celery")
 LIGHT = ("core.optim.registry", "core.reachability.modes", "core.workspace.units",
-         "core.handoff.formats")  # fmt: skip
+         "core.handoff.formats", "core.run.front_algorithms")  # fmt: skip
 
 
 def _loaded_after(code: str) -> list[str]:

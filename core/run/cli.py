@@ -7,19 +7,7 @@ import argparse
 import json
 import sys
 
-
-def _problem(arg: str):
-    """A built-in problem by name, or a problem spec file (YAML or JSON)."""
-    from core.spec import problem_from_arg
-
-    return problem_from_arg(arg)
-
-
-def _spec(arg: str):
-    from core.spec import spec_from_arg
-
-    return spec_from_arg(arg)
-
+from core.run.cli_common import fail, load_kernels, problem_arg, spec_arg
 
 # options whose value is a comma-separated vector that may start with a minus sign
 VECTOR_OPTIONS = ("--translate", "--rotate", "--rotation-matrix", "--x", "--surface-normal")
@@ -41,11 +29,6 @@ def glue_vectors(argv: list[str]) -> list[str]:
         out.append(arg)
         i += 1
     return out
-
-
-def _fail(msg: str) -> int:
-    print(f"error: {msg}", file=sys.stderr)
-    return 2
 
 
 def run_settings(spec, args: argparse.Namespace):
@@ -71,11 +54,11 @@ def cmd_optimize(args: argparse.Namespace) -> int:
         counts = count_specs(args.problem)
         if counts is not None:
             return _optimise_counts(counts, args)
-        spec = _spec(args.problem)
+        spec = spec_arg(args.problem)
         if args.objectives:
             return _optimise_front(spec, args)
     except ValueError as exc:
-        return _fail(str(exc))
+        return fail(str(exc))
     return _optimise(spec, args, Path(args.out) if args.out else None)
 
 
@@ -105,7 +88,7 @@ def _optimise(spec, args: argparse.Namespace, out, quiet_summary: bool = False) 
         else:
             run = Run(problem, settings)
     except ValueError as exc:
-        return _fail(str(exc))
+        return fail(str(exc))
     out.mkdir(parents=True, exist_ok=True)
     s = run.settings
     print(
@@ -130,7 +113,7 @@ def _optimise(spec, args: argparse.Namespace, out, quiet_summary: bool = False) 
         bar.set_postfix_str(f"{rate:.0f} evals/s, best feasible {best}")
         bar.update(1)
 
-    _load_kernels(quiet=args.quiet)
+    load_kernels(quiet=args.quiet)
     with LocalEvaluator(problem, mode=s.mode, workers=args.workers) as ev:
         run_local(run, ev, on_generation)
     bar.close()
@@ -160,9 +143,10 @@ def _optimise_front(spec, args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from core.run.front import parse_objectives, run_front, write_front
+    from core.run.front import front_algorithm, parse_objectives, run_front, write_front
 
     names = parse_objectives(args.objectives)
+    search = front_algorithm(args.front_algorithm)
     settings = run_settings(spec, args)
     problem = spec.to_problem()
     if args.alpha is not None:
@@ -170,7 +154,7 @@ def _optimise_front(spec, args: argparse.Namespace) -> int:
     out = Path(args.out or f"runs/{problem.name}-front-s{settings.seed}")
     print(
         f"front of {problem.name} over {', '.join(names)} (reachability >= {problem.alpha:g} "
-        f"%): NSGA-II, population {settings.population}, {settings.generations} "
+        f"%): {search.name}, population {settings.population}, {settings.generations} "
         f"generations, seed {settings.seed}, mode {settings.mode}",
         file=sys.stderr,
     )
@@ -180,7 +164,7 @@ def _optimise_front(spec, args: argparse.Namespace) -> int:
         bar.set_postfix_str(f"front {len(r.front)} designs")
         bar.update(1)
 
-    _load_kernels(quiet=args.quiet)
+    load_kernels(quiet=args.quiet)
     result = run_front(
         problem,
         names,
@@ -190,6 +174,7 @@ def _optimise_front(spec, args: argparse.Namespace) -> int:
         mode=settings.mode,
         workers=args.workers,
         on_generation=on_generation,
+        algorithm=search.name,
     )
     bar.close()
     d = write_front(result, out)
@@ -227,7 +212,7 @@ def _optimise_counts(counts: dict, args: argparse.Namespace) -> int:
             continue
         results[n] = json.loads((folder / "result.json").read_text())
     if not results:
-        return _fail("no joint count could be run")
+        return fail("no joint count could be run")
     s = write_summary(name, results, out)
     unit = s["problem"]["unit"]
     print(f"{'joints':>6}  {'best':>12}  reachability", file=sys.stderr)
@@ -244,36 +229,6 @@ def _optimise_counts(counts: dict, args: argparse.Namespace) -> int:
     print(f"best: {best['joints']} joints, {best['objective']:.3f} {unit}", file=sys.stderr)
     print(f"summary written to {out}/ (each count's report in {out}/joints-N/)")
     return 0
-
-
-COMPILE_NOTICE_S = 1.5  # a kernel load slower than this is a compilation: say so
-
-
-def _load_kernels(quiet: bool) -> None:
-    """Load the compiled kernels here before the pool forks (its workers inherit them), and
-    say so when that means compiling them: a first run on a machine does it once, for tens of
-    seconds, and would otherwise sit at 0 % without a word."""
-    import threading
-    import time
-
-    from core.run.runner import warm_up
-
-    def notice() -> None:
-        text = (
-            "compiling the engine's kernels: the first run on this machine does it once "
-            "(about half a minute); later runs load them in a second"
-        )
-        print(text, file=sys.stderr)
-
-    timer = threading.Timer(COMPILE_NOTICE_S, notice)
-    if not quiet:
-        timer.start()
-    t0 = time.perf_counter()
-    warm_up()
-    timer.cancel()
-    took = time.perf_counter() - t0
-    if not quiet and took > COMPILE_NOTICE_S:
-        print(f"kernels ready in {took:.0f} s", file=sys.stderr)
 
 
 def _print_sizing(out) -> None:
@@ -314,9 +269,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from core.problem import objective_kind
 
     try:
-        problem = _problem(args.problem)
+        problem = problem_arg(args.problem)
     except ValueError as exc:
-        return _fail(str(exc))
+        return fail(str(exc))
     if args.x:
         try:
             x = np.array([float(v) for v in args.x.split(",")])
@@ -354,52 +309,6 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_study(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from core.optim import ALGORITHMS
-    from core.run.runner import Settings
-    from core.run.study import study
-
-    algorithms = [a.strip() for a in args.algorithms.split(",") if a.strip()]
-    bad = [a for a in algorithms if a not in ALGORITHMS]
-    if bad or not algorithms:
-        return _fail(f"--algorithms takes a comma-separated subset of {', '.join(ALGORITHMS)}")
-    if args.runs < 2:
-        return _fail("--runs must be at least 2 for the statistics")
-    try:
-        spec = _spec(args.problem)
-        # one run's settings per algorithm: validates each against the problem's objective
-        runs = [
-            Settings.for_problem(
-                spec,
-                algorithm=a,
-                population=args.population,
-                generations=args.generations,
-                mode=args.mode,
-            )
-            for a in algorithms
-        ]
-        problem = spec.to_problem()
-        out = Path(args.out or f"runs/study-{problem.name}")
-        summary = study(
-            problem,
-            algorithms,
-            args.runs,
-            out,
-            population=runs[0].population,
-            generations=runs[0].generations,
-            mode=args.mode,
-            seed=args.seed,
-            workers=args.workers,
-        )
-    except ValueError as exc:
-        return _fail(str(exc))
-    print((out / "study.md").read_text())
-    print(f"study written to {out}/ ({len(summary['table'])} algorithms)")
-    return 0
-
-
 def cmd_bench(args: argparse.Namespace) -> int:
     from core.run.bench import run
 
@@ -414,7 +323,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     try:
         files = export_run(args.run_dir, args.format, args.units, args.diameter, poses, args.out)
     except (ValueError, RuntimeError) as exc:  # RuntimeError: the STEP kernel is not installed
-        return _fail(str(exc))
+        return fail(str(exc))
     if args.json:
         print(json.dumps(files, indent=1))
         return 0
@@ -435,7 +344,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     try:
         runs = load_runs(args.run_dirs)
     except ValueError as exc:
-        return _fail(str(exc))
+        return fail(str(exc))
     table = comparison(runs)
     if args.json:
         print(json.dumps(table, indent=1))
@@ -471,9 +380,10 @@ def add_run_options(o: argparse.ArgumentParser) -> None:
 
 def add_commands(sub) -> None:
     """The in-process commands (the service adds its own next to them)."""
-    from core.optim import ALGORITHMS, STUDY_ALGORITHMS
     from core.reachability import DEFAULT_MODE, MODES
+    from core.run.cli_study import add_study_command
     from core.run.cli_workspace import add_workspace_command
+    from core.run.front_algorithms import DEFAULT_FRONT_ALGORITHM, FRONT_ALGORITHMS
 
     o = sub.add_parser("optimize", help="optimise a design in-process and write a report")
     o.add_argument("problem", help="built-in problem name or problem spec file (YAML/JSON)")
@@ -485,7 +395,14 @@ def add_commands(sub) -> None:
     o.add_argument(
         "--objectives",
         help="a front instead of one best: two or three of total_length, total_min_torque, "
-        "reach (e.g. total_length,reach), searched with NSGA-II",
+        "reach (e.g. total_length,reach), searched with --front-algorithm",
+    )
+    o.add_argument(
+        "--front-algorithm",
+        choices=list(FRONT_ALGORITHMS),
+        default=DEFAULT_FRONT_ALGORITHM,
+        help=f"with --objectives: the front search (default {DEFAULT_FRONT_ALGORITHM}; nsga2: "
+        "pymoo's NSGA-II at its library defaults)",
     )
     o.add_argument(
         "--alpha",
@@ -495,24 +412,7 @@ def add_commands(sub) -> None:
     )
     o.set_defaults(func=cmd_optimize)
 
-    st = sub.add_parser("study", help="repeated seeded runs per algorithm, with statistics")
-    st.add_argument("problem", help="built-in problem name or problem spec file (YAML/JSON)")
-    st.add_argument("--runs", type=int, default=20)
-    st.add_argument(
-        "--algorithms",
-        default=",".join(STUDY_ALGORITHMS),
-        help=f"comma-separated, any of {', '.join(ALGORITHMS)} (default: the default, the "
-        "paper's two and the outside peers)",
-    )
-    st.add_argument("--population", type=int)
-    st.add_argument("--generations", type=int)
-    st.add_argument("--seed", type=int, default=0, help="seed of run 0 (run r: seed + r)")
-    st.add_argument(
-        "--mode", choices=sorted(MODES), default=DEFAULT_MODE, help=f"default {DEFAULT_MODE}"
-    )
-    st.add_argument("--workers", type=int, help="parallel runs (default: one per core)")
-    st.add_argument("--out", help="study folder (default runs/study-PROBLEM)")
-    st.set_defaults(func=cmd_study)
+    add_study_command(sub)
 
     e = sub.add_parser("evaluate", help="evaluate one design's reachability and objective")
     e.add_argument("problem", help="built-in problem name or problem spec file (YAML/JSON)")

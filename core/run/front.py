@@ -1,5 +1,7 @@
 """Several objectives, one front: the trade-off between total length, total minimum torque
-and reach (the fraction of targets reached, maximised), searched with pymoo's NSGA-II
+and reach (the fraction of targets reached, maximised), searched with one of pymoo's
+algorithms (FRONT_ALGORITHMS; by default NSGA-II with Latin hypercube sampling and wider
+variation than pymoo's defaults, chosen by ``crdesign study --objectives``, docs/RESULTS.md)
 through its ask/tell interface, every design evaluated by the same engine as a single
 objective run.
 
@@ -22,6 +24,11 @@ import numpy as np
 from core.handoff.html import front_report_html
 from core.handoff.sizing import motor_sizing
 from core.problem import Problem, objective_kind
+from core.run.front_algorithms import DEFAULT_FRONT_ALGORITHM as DEFAULT_FRONT_ALGORITHM
+from core.run.front_algorithms import FRONT_ALGORITHMS as FRONT_ALGORITHMS
+from core.run.front_algorithms import REFERENCE_FRONT_ALGORITHM as REFERENCE_FRONT_ALGORITHM
+from core.run.front_algorithms import FrontAlgorithm as FrontAlgorithm
+from core.run.front_algorithms import front_algorithm as front_algorithm
 from core.run.report import design_view, plot_design, pyplot
 from core.run.runner import EvalRecord, LocalEvaluator
 
@@ -52,6 +59,7 @@ class FrontRun:
     problem: Problem
     objectives: list[str]
     mode: str = "fast"
+    algorithm: str = DEFAULT_FRONT_ALGORITHM
     records: list[EvalRecord] = field(default_factory=list)
     values: list[dict[str, float]] = field(default_factory=list)
     front: list[int] = field(default_factory=list)
@@ -102,13 +110,13 @@ def run_front(
     mode: str = "fast",
     workers: int | None = None,
     on_generation=None,
+    algorithm: str = DEFAULT_FRONT_ALGORITHM,
 ) -> FrontRun:
-    """NSGA-II (pymoo's, its defaults but pop_size) over the problem's design bounds, with
-    the constraint reachability >= alpha; the same seed gives the same run, serially or in
-    a pool."""
+    """The front algorithm of that name (FRONT_ALGORITHMS) over the problem's design bounds,
+    with the constraint reachability >= alpha; the same seed gives the same run, serially or
+    in a pool."""
     import time
 
-    from pymoo.algorithms.moo.nsga2 import NSGA2
     from pymoo.core.evaluator import Evaluator
     from pymoo.core.problem import Problem as PymooProblem
     from pymoo.core.termination import NoTermination
@@ -119,14 +127,14 @@ def run_front(
         problem = replace(problem, objective=engine)
     lo, hi = (np.asarray(b, dtype=float) for b in problem.robot.bounds)
     space = PymooProblem(n_var=len(lo), n_obj=len(objectives), n_ieq_constr=1, xl=lo, xu=hi)
-    algorithm = NSGA2(pop_size=population)
-    algorithm.setup(space, termination=NoTermination(), seed=seed)
+    search = front_algorithm(algorithm).make(population)
+    search.setup(space, termination=NoTermination(), seed=seed)
     sense = np.array([FRONT_OBJECTIVES[n][1] for n in objectives])
-    result = FrontRun(problem, list(objectives), mode)
+    result = FrontRun(problem, list(objectives), mode, algorithm)
     t0 = time.perf_counter()
     with LocalEvaluator(problem, mode=mode, workers=workers) as ev:
         for g in range(generations):
-            pop = algorithm.ask()
+            pop = search.ask()
             X = np.clip(pop.get("X"), lo, hi)
             recs = ev.map(g, X)
             vals = [_values(problem, objectives, r) for r in recs]
@@ -135,7 +143,7 @@ def run_front(
             F = np.where(np.isfinite(F), F, 1e12)
             G = np.array([[problem.alpha - 100.0 * r.reachability] for r in recs])
             Evaluator().eval(StaticProblem(space, F=F, G=G), pop)
-            algorithm.tell(infills=pop)
+            search.tell(infills=pop)
             result.records += recs
             result.values += vals
             result.front = _front(result, sense)
@@ -192,6 +200,7 @@ def front_dict(result: FrontRun, certify: bool = True) -> dict[str, Any]:
             }
             for n in result.objectives
         ],
+        "algorithm": result.algorithm,
         "evaluations_done": len(result.records),
         "wall_seconds": result.wall_seconds,
         "history": result.history,

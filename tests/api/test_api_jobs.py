@@ -322,3 +322,15 @@ def test_meta_gives_the_names_clients_share(client):
             "max_pitch": 100.0,
         },
     }  # fmt: skip
+
+
+@pytest.mark.parametrize("command", [["status", "j1"], ["cancel", "j1"], ["resume", "j1"]])
+def test_the_client_names_a_server_it_cannot_reach(command, capsys):
+    from api.cli import main
+    from api.local import free_port
+
+    server = f"http://127.0.0.1:{free_port()}"  # nothing listens there
+    assert main([*command, "--server", server, "--token", "t"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: cannot reach {server}: ")
+    assert "Traceback" not in err

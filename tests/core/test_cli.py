@@ -50,6 +50,14 @@ def test_evaluate_text_reports_the_design():
         (["optimize", "mobile_platform", "--population", "1"], "population must be at least 2"),
         (["optimize", "spot_welding", "--algorithm", "eda-select"], "select generation needs"),
         (["study", "mobile_platform", "--algorithms", "eda,pso"], "--algorithms takes"),
+        (
+            "study mobile_platform --objectives total_length,reach --algorithms nsga2,eda".split(),
+            "with --objectives, --algorithms takes a comma-separated subset of nsga2, nsga2-lhs",
+        ),
+        (
+            "optimize mobile_platform --objectives length,reach --front-algorithm nope".split(),
+            "argument --front-algorithm: invalid choice: 'nope'",
+        ),
     ],
 )
 def test_bad_input_exits_2_with_a_message(args, message):
@@ -316,15 +324,15 @@ def test_a_slow_kernel_load_is_announced_as_a_compilation(monkeypatch, capsys):
     import time
 
     import core.run.runner
-    from core.run.cli import COMPILE_NOTICE_S, _load_kernels
+    from core.run.cli_common import COMPILE_NOTICE_S, load_kernels
 
     monkeypatch.setattr(core.run.runner, "warm_up", lambda: time.sleep(COMPILE_NOTICE_S + 0.5))
-    _load_kernels(quiet=False)
+    load_kernels(quiet=False)
     err = capsys.readouterr().err
     assert err.startswith("compiling the engine's kernels: the first run on this machine")
     assert "kernels ready in 2 s" in err
     monkeypatch.setattr(core.run.runner, "warm_up", lambda: None)
-    _load_kernels(quiet=False)
+    load_kernels(quiet=False)
     assert capsys.readouterr().err == ""
 
 

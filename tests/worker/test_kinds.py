@@ -7,9 +7,9 @@ from __future__ import annotations
 import time
 from dataclasses import replace
 
-from core.run.front import front_dict, run_front
+from core.run.front import DEFAULT_FRONT_ALGORITHM, front_dict, run_front
 from core.spec import ProblemSpec
-from worker import counts, engine, front, watchdog
+from worker import counts, engine, front, jobs, watchdog
 from worker.settings import Settings
 
 SPEC = {
@@ -46,10 +46,13 @@ def test_a_front_job_runs_to_the_in_process_front_once(store):
     job = store.job(jid)
     assert (job["state"], job["generation"], job["evaluations_done"]) == ("succeeded", 2, 16)
     problem = replace(ProblemSpec.model_validate(SPEC["problem"]).to_problem(), alpha=80.0)
-    ref = front_dict(run_front(problem, SPEC["objectives"], population=8, generations=2,
-                               seed=5, workers=1))  # fmt: skip
+    ref = front_dict(
+        run_front(problem, SPEC["objectives"], population=8, generations=2, seed=5, workers=1)
+    )
     res = store.result(jid)
     assert res["front"] == ref["front"] and job["front_size"] == len(ref["front"])
+    # the service runs the in-process default, and says so
+    assert res["algorithm"] == ref["algorithm"] == jobs.FRONT_ALGORITHM == DEFAULT_FRONT_ALGORITHM
     kinds = [(k, d.get("generation")) for _, k, d in store.events(jid)]
     assert kinds == [("state", 0), ("generation", 0), ("generation", 1), ("state", None)]
     front.run_front_job(store, jid, problem_of(store))  # a second delivery: nothing happens
@@ -86,8 +89,13 @@ def test_the_watchdog_restarts_a_front_job_whose_process_was_lost(store):
 
 
 def test_a_range_job_whose_counts_all_failed_fails_saying_so(store):
-    pid, _ = store.create_job("alice", {"problem": {}}, total=0, counted=False,
-                              info={"kind": "counts", "name": "r", "children": []})  # fmt: skip
+    pid, _ = store.create_job(
+        "alice",
+        {"problem": {}},
+        total=0,
+        counted=False,
+        info={"kind": "counts", "name": "r", "children": []},
+    )
     assert counts.settle(store, pid) is False  # no counts yet (being created): not ended
     kids = []
     for n in (2, 3):
