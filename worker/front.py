@@ -1,12 +1,16 @@
 """A front job: several objectives, one front (core.run.front), run whole by one worker
 process, generation after generation, with progress written to the store as it goes.
 
-Not spread over the pool like a single-objective job: the front algorithm's state (pymoo's
-NSGA-II, jobs.FRONT_ALGORITHM) is not kept in the store, so one process asks and tells every
-generation. The job's progress, events
-and cancellation work as for any job (the front's size in each generation's event). The run
-is deterministic in its seed, so a front job whose process was lost is run again from its
-first generation (the watchdog's ``restart_lost``), with the same front as a result.
+Not spread over the pool like a single-objective job: the front algorithm (pymoo's, jobs.
+FRONT_ALGORITHM) lives in the process that runs the job. The job's progress, events and
+cancellation work as for any job (the front's size and hypervolume in each generation's
+event). After every generation the run's state (core.run.front.front_state: its
+evaluations and history, JSON) is saved in the store as a single run's is: a front job
+whose process was lost (the watchdog's ``restart_lost``) goes on from its last saved
+generation, and a cancelled or succeeded front job can be resumed or run longer
+(POST /v1/jobs/{id}/resume: a new job whose info names it in resumed_from). pymoo's search
+is replayed over the saved evaluations, so each ends with the front of one uninterrupted
+run of the same seed.
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ from typing import Any
 import redis
 
 from core.problem import Problem
-from core.run.front import FRONT_OBJECTIVES, FrontRun, front_dict, run_front
+from core.run.front import FRONT_OBJECTIVES, FrontRun, front_dict, front_state, run_front
 from worker.jobs import FRONT_ALGORITHM, job_settings
 from worker.settings import Settings as ServiceSettings
 from worker.states import FINAL
@@ -94,12 +98,20 @@ def run_front_job(store: JobStore, jid: str, problem_of: Any) -> None:
     ]
     try:
         problem = front_problem(problem_of(jid, spec), spec)
+        # its own saved run (its process was lost), else the one it resumes, else none
+        source = job["info"].get("resumed_from")
+        saved = store.saved_run(jid) or (store.saved_run(source) if source else None)
+        if saved is None and source:
+            raise ValueError(
+                f"the saved state of job {source}, which this job resumes, has expired"
+            )
 
         def on_generation(r: FrontRun) -> None:
             g = len(r.history) - 1
             event = {
                 "generation": g,
                 "front_size": len(r.front),
+                "hypervolume": r.history[-1]["hypervolume"],
                 "evaluations_done": len(r.records),
                 "objectives": meta,
                 "front": front_so_far(r),
@@ -120,6 +132,7 @@ def run_front_job(store: JobStore, jid: str, problem_of: Any) -> None:
             )
             if not ok:  # cancelled (a final state), or restarted elsewhere
                 raise _Stopped
+            store.save_run(jid, front_state(r))
 
         result = run_front(
             problem,
@@ -131,6 +144,7 @@ def run_front_job(store: JobStore, jid: str, problem_of: Any) -> None:
             workers=1,
             on_generation=on_generation,
             algorithm=FRONT_ALGORITHM,
+            saved=saved,
         )
         d = front_dict(result)
     except _Stopped:
@@ -161,7 +175,7 @@ def run_front_job(store: JobStore, jid: str, problem_of: Any) -> None:
 def restart_lost(store: JobStore, job: dict[str, Any], settings: ServiceSettings) -> bool:
     """A running front job without progress for stall_seconds (its process was lost: its
     message is acknowledged when it starts, so the broker does not send it again) is put
-    back in the queue to run again from its first generation; whether it was."""
+    back in the queue to go on from its last saved generation; whether it was."""
     if job["state"] in FINAL or job["state"] == "queued":
         return False
     if time.time() - store.progress_at(job["id"]) <= settings.stall_seconds:

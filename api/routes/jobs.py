@@ -415,20 +415,21 @@ def resume_job(
         Header(max_length=200, description="Retries with the same key return the same job."),
     ] = None,
 ) -> JobPublic:
-    """Continue a cancelled run from its last recorded generation, or run a succeeded one
-    longer: a new job (resumed_from names this one) that takes the saved run (optimiser
-    state, history, evaluations) on to `generations` in all. Its result is the one an
-    uninterrupted run of that many generations gives."""
+    """Continue a cancelled run or front from its last recorded generation, or run a
+    succeeded one longer: a new job (resumed_from names this one) that takes the saved run
+    (optimiser state or front search, history, evaluations) on to `generations` in all. Its
+    result is the one an uninterrupted run of that many generations gives."""
     job = _owned(store, owner, job_id)
     kind, state = jobs.job_kind(job["spec"], job["info"]), job["state"]
-    if kind != "run":
+    if kind not in ("run", "front"):
         raise HTTPException(
-            status.HTTP_409_CONFLICT, f"a {kind} job cannot be resumed, only a single run"
+            status.HTTP_409_CONFLICT,
+            f"a {kind} job cannot be resumed, only a single run or a front",
         )
     if state not in ("cancelled", "succeeded"):
         raise HTTPException(
             status.HTTP_409_CONFLICT,
-            f"job is {state}; only a cancelled or succeeded run can be resumed",
+            f"job is {state}; only a cancelled or succeeded {kind} can be resumed",
         )
     saved = store.saved_run(job_id)
     if saved is None and state == "cancelled" and store.unsettled(job_id):

@@ -143,7 +143,13 @@ def _optimise_front(spec, args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from core.run.front import front_algorithm, parse_objectives, run_front, write_front
+    from core.run.front import (
+        front_algorithm,
+        front_state,
+        parse_objectives,
+        run_front,
+        write_front,
+    )
 
     names = parse_objectives(args.objectives)
     search = front_algorithm(args.front_algorithm)
@@ -160,34 +166,52 @@ def _optimise_front(spec, args: argparse.Namespace) -> int:
     )
     bar = tqdm(total=settings.generations, unit="gen", file=sys.stderr, disable=args.quiet)
 
+    state_file = out / "front-state.json"
+
     def on_generation(r) -> None:
-        bar.set_postfix_str(f"front {len(r.front)} designs")
-        bar.update(1)
+        # saved after every generation: an interrupted run resumes from here (--resume)
+        tmp = state_file.with_suffix(".tmp")
+        tmp.write_text(json.dumps(front_state(r)))
+        tmp.replace(state_file)
+        hv = r.history[-1]["hypervolume"]
+        bar.set_postfix_str(f"front {len(r.front)} designs, hypervolume {hv or 0:.6g}")
+        bar.n = len(r.history)
+        bar.refresh()
 
     load_kernels(quiet=args.quiet)
-    result = run_front(
-        problem,
-        names,
-        population=settings.population,
-        generations=settings.generations,
-        seed=settings.seed,
-        mode=settings.mode,
-        workers=args.workers,
-        on_generation=on_generation,
-        algorithm=search.name,
-    )
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        result = run_front(
+            problem,
+            names,
+            population=settings.population,
+            generations=settings.generations,
+            seed=settings.seed,
+            mode=settings.mode,
+            workers=args.workers,
+            on_generation=on_generation,
+            algorithm=search.name,
+            saved=json.loads(state_file.read_text())
+            if args.resume and state_file.exists()
+            else None,
+        )
+    except ValueError as exc:
+        return fail(f"{state_file}: {exc}; leave out --resume or give another --out")
     bar.close()
     d = write_front(result, out)
     units = {o["name"]: o["unit"] for o in d["objectives"]}
-    print("  ".join(f"{n} ({units[n]})" for n in names), file=sys.stderr)
-    for pt in d["front"]:
+    print("     " + "  ".join(f"{n} ({units[n]})" for n in names), file=sys.stderr)
+    for k, pt in enumerate(d["front"]):
+        row = "  ".join(f"{pt['objectives'][n]:>{len(n) + len(units[n]) + 3}.3f}" for n in names)
+        print(f"{k + 1:>3}{'*' if k == d['knee'] else ' '} {row}", file=sys.stderr)
+    if d["knee"] is not None:
         print(
-            "  ".join(f"{pt['objectives'][n]:>{len(n) + len(units[n]) + 3}.3f}" for n in names),
-            file=sys.stderr,
+            "* the knee (nearest the ideal, each objective scaled over the front)", file=sys.stderr
         )
+    hv = d["hypervolume"]
     print(
-        f"{len(d['front'])} non-dominated feasible designs; wall time "
-        f"{result.wall_seconds:.1f} s; front written to {out}/"
+        f"{len(d['front'])} non-dominated feasible designs, hypervolume {hv or 0:.6g}; wall "
+        f"time {result.wall_seconds:.1f} s; front written to {out}/"
     )
     return 0 if d["front"] else 1
 

@@ -9,13 +9,21 @@ The front holds only feasible designs (reachability >= alpha, so every point's c
 exact and carries its certificates) that no other feasible design evaluated in the run
 dominates. With ``reach`` among the objectives, alpha is the lowest reachability the front
 goes down to.
+
+Each generation's front is scored by its hypervolume against one reference point fixed for
+the run (front_reference): the design bounds' longest total length, the lowest reach a
+feasible design may have (alpha), and for the torque, which has no bound, the worst feasible
+torque of the first generation that has a feasible design plus 10 %. The knee of a front
+(knee) is its point nearest the ideal once every objective is scaled to [0, 1] over the
+front. A run resumes from its front_state() (JSON: its evaluations and history) by
+replaying pymoo's seeded search over the saved evaluations, to the same front.
 """
 
 from __future__ import annotations
 
 import csv
 import json
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -65,6 +73,8 @@ class FrontRun:
     front: list[int] = field(default_factory=list)
     history: list[dict[str, Any]] = field(default_factory=list)
     wall_seconds: float = 0.0
+    reference: list[float] | None = None  # minimised, in the objectives' order
+    key: dict[str, Any] = field(default_factory=dict)  # problem, objectives, settings
 
 
 def _values(problem: Problem, names: list[str], rec: EvalRecord) -> dict[str, float]:
@@ -100,6 +110,80 @@ def hypervolume(F: np.ndarray, ref: np.ndarray) -> float:
     return 0.0 if len(F) == 0 else float(HV(ref_point=ref)(F))
 
 
+def front_reference(result: FrontRun, sense: np.ndarray) -> list[float] | None:
+    """The run's hypervolume reference point (minimised; module docstring), once the run has
+    a feasible design."""
+    hi = result.problem.robot.bounds[1]
+    feasible = [v for r, v in zip(result.records, result.values, strict=True) if r.feasible]
+    if not feasible:
+        return None
+    ref = []
+    for k, n in enumerate(result.objectives):
+        if n == "total_length":
+            ref.append(float(np.sum(hi)))
+        elif n == "reach":
+            ref.append(-float(result.problem.alpha))
+        else:
+            worst = max(v[n] for v in feasible) * sense[k]
+            ref.append(float(worst + 0.1 * abs(worst)))
+    return ref
+
+
+def front_hypervolume(result: FrontRun, sense: np.ndarray) -> float | None:
+    """The hypervolume of the run's front so far against its reference point (points beyond
+    the reference count nothing); None before a feasible design."""
+    if result.reference is None:
+        return None
+    F = np.array([[result.values[i][n] for n in result.objectives] for i in result.front])
+    F = F.reshape(-1, len(result.objectives)) * sense
+    ref = np.asarray(result.reference)
+    return hypervolume(F[np.all(F < ref, axis=1)], ref)
+
+
+def knee(F: np.ndarray) -> int | None:
+    """The row of the minimised front F (n, m) nearest the ideal point once each objective is
+    scaled to [0, 1] over F (an objective equal on every row counts nothing)."""
+    if len(F) == 0:
+        return None
+    span = F.max(axis=0) - F.min(axis=0)
+    scaled = (F - F.min(axis=0)) / np.where(span > 0, span, 1.0)
+    return int(np.argmin(np.linalg.norm(scaled, axis=1)))
+
+
+def _json_number(v: float) -> float | None:
+    return float(v) if np.isfinite(v) else None  # JSON has no infinity: a missed torque
+
+
+def front_state(result: FrontRun) -> dict[str, Any]:
+    """What a resume needs, as JSON: the run's key (problem, objectives, settings), its
+    evaluations and its history; run_front(saved=...) replays pymoo's search over them."""
+    records = []
+    for r in result.records:
+        d = asdict(r)
+        d["objective"], d["fitness"] = _json_number(r.objective), _json_number(r.fitness)
+        records.append(d)
+    values = [{n: _json_number(v) for n, v in vals.items()} for vals in result.values]
+    return {
+        "key": result.key,
+        "records": records,
+        "values": values,
+        "history": result.history,
+        "wall_seconds": result.wall_seconds,
+        "reference": result.reference,
+    }
+
+
+def _restore(saved: dict[str, Any]) -> tuple[list[EvalRecord], list[dict[str, float]]]:
+    inf = float("inf")
+    unbounded = {k: inf for k in ("objective", "fitness")}
+    records = [
+        EvalRecord(**{**d, **{k: v for k, v in unbounded.items() if d[k] is None}})
+        for d in saved["records"]
+    ]
+    values = [{n: inf if v is None else v for n, v in vals.items()} for vals in saved["values"]]
+    return records, values
+
+
 def run_front(
     problem: Problem,
     objectives: list[str],
@@ -111,10 +195,17 @@ def run_front(
     workers: int | None = None,
     on_generation=None,
     algorithm: str = DEFAULT_FRONT_ALGORITHM,
+    saved: dict[str, Any] | None = None,
 ) -> FrontRun:
     """The front algorithm of that name (FRONT_ALGORITHMS) over the problem's design bounds,
     with the constraint reachability >= alpha; the same seed gives the same run, serially or
-    in a pool."""
+    in a pool.
+
+    saved: a front_state() of an earlier run of the same problem, objectives and settings
+    (ValueError naming what differs), which goes on to ``generations`` (more than it had:
+    run longer): pymoo's search is replayed over the saved generations, each asked design
+    checked against the saved one and told the saved evaluation (none is evaluated again),
+    and the run ends with the front of one uninterrupted run."""
     import time
 
     from pymoo.core.evaluator import Evaluator
@@ -131,23 +222,68 @@ def run_front(
     search.setup(space, termination=NoTermination(), seed=seed)
     sense = np.array([FRONT_OBJECTIVES[n][1] for n in objectives])
     result = FrontRun(problem, list(objectives), mode, algorithm)
-    t0 = time.perf_counter()
+    key = {
+        "problem": problem.name,
+        "targets": problem.workspace.n_targets,
+        "alpha": problem.alpha,
+        "objectives": list(objectives),
+        "algorithm": algorithm,
+        "population": population,
+        "seed": seed,
+        "mode": mode,
+    }
+    result.key = key
+
+    def tell(pop, recs: list[EvalRecord], vals: list[dict[str, float]]) -> None:
+        F = np.array([[v[n] for n in objectives] for v in vals]) * sense
+        # the torque of a design that misses a target is infinite: rank it last
+        F = np.where(np.isfinite(F), F, 1e12)
+        G = np.array([[problem.alpha - 100.0 * r.reachability] for r in recs])
+        Evaluator().eval(StaticProblem(space, F=F, G=G), pop)
+        search.tell(infills=pop)
+
+    if saved is not None:
+        if saved["key"] != key:
+            theirs = ", ".join(f"{k} {v}" for k, v in saved["key"].items() if key.get(k) != v)
+            raise ValueError(f"the saved run is another one ({theirs})")
+        records, values = _restore(saved)
+        done = 0
+        for g in range(len(saved["history"])):
+            pop = search.ask()
+            X = np.clip(pop.get("X"), lo, hi)
+            recs, vals = records[done : done + len(X)], values[done : done + len(X)]
+            if [r.x for r in recs] != X.tolist() or any(r.generation != g for r in recs):
+                raise ValueError(
+                    f"the saved run does not replay at generation {g} (saved by another "
+                    "version of the search?): start it afresh"
+                )
+            tell(pop, recs, vals)
+            done += len(X)
+        result.records, result.values = records, values
+        result.history = list(saved["history"])
+        result.reference, result.wall_seconds = saved["reference"], saved["wall_seconds"]
+        result.front = _front(result, sense)
+    t0 = time.perf_counter() - result.wall_seconds
     with LocalEvaluator(problem, mode=mode, workers=workers) as ev:
-        for g in range(generations):
+        for g in range(len(result.history), generations):
             pop = search.ask()
             X = np.clip(pop.get("X"), lo, hi)
             recs = ev.map(g, X)
             vals = [_values(problem, objectives, r) for r in recs]
-            F = np.array([[v[n] for n in objectives] for v in vals]) * sense
-            # the torque of a design that misses a target is infinite: rank it last
-            F = np.where(np.isfinite(F), F, 1e12)
-            G = np.array([[problem.alpha - 100.0 * r.reachability] for r in recs])
-            Evaluator().eval(StaticProblem(space, F=F, G=G), pop)
-            search.tell(infills=pop)
+            tell(pop, recs, vals)
             result.records += recs
             result.values += vals
             result.front = _front(result, sense)
-            result.history.append({"generation": g, "front_size": len(result.front)})
+            if result.reference is None:
+                result.reference = front_reference(result, sense)
+            result.history.append(
+                {
+                    "generation": g,
+                    "front_size": len(result.front),
+                    "hypervolume": front_hypervolume(result, sense),
+                }
+            )
+            result.wall_seconds = time.perf_counter() - t0
             if on_generation is not None:
                 on_generation(result)
     result.wall_seconds = time.perf_counter() - t0
@@ -162,13 +298,30 @@ def _front(result: FrontRun, sense: np.ndarray) -> list[int]:
     return [feasible[k] for k in non_dominated(F)]
 
 
+# the keys of a design's view (core.run.report.design_view) that are each front point's own
+POINT_VIEW = ("objective", "reachability", "reached", "poses")
+
+
+def point_view(d: dict[str, Any], k: int) -> dict[str, Any]:
+    """The design view of point k of a front's result.json dict: its shared ``view`` with the
+    point's reached mask, poses and reachability."""
+    pt = d["front"][k]
+    names = [o["name"] for o in d["objectives"]]
+    engine = "total_min_torque" if "total_min_torque" in names else "total_length"
+    own = {"reached": pt["reached"], "poses": pt["poses"], "reachability": pt["reachability"]}
+    return {**d["view"], **own, "objective": pt["objectives"][engine]}
+
+
 def front_dict(result: FrontRun, certify: bool = True) -> dict[str, Any]:
     """The result.json of a front: the problem, the objectives with units, and the front
-    (sorted by its first objective), each point re-evaluated for its reached mask and its
-    motor sizing (core.handoff.sizing, as a single best has it)."""
+    (sorted by its first objective), each point re-evaluated for its reached mask, a few of
+    its reaching poses and its motor sizing (core.handoff.sizing, as a single best has it),
+    with ``view``, what the points' pictures share (point_view puts one together)."""
     p = result.problem
     names = p.robot.names
+    sense = np.array([FRONT_OBJECTIVES[n][1] for n in result.objectives])
     points = []
+    shared: dict[str, Any] | None = None
     for i in sorted(result.front, key=lambda i: result.values[i][result.objectives[0]]):
         rec = result.records[i]
         point: dict[str, Any] = {
@@ -184,7 +337,12 @@ def front_dict(result: FrontRun, certify: bool = True) -> dict[str, Any]:
             ev = p.evaluate(np.asarray(rec.x), mode=result.mode)
             point["reached"] = ev.reached.astype(int).tolist()
             point["motor_sizing"] = motor_sizing(p, ev)
+            view = design_view(p, ev)
+            point["poses"] = view["poses"]
+            if shared is None:  # what every point's picture shares: targets, base, obstacles
+                shared = {k: v for k, v in view.items() if k not in POINT_VIEW}
         points.append(point)
+    F = np.array([[pt["objectives"][n] for n in result.objectives] for pt in points])
     return {
         "problem": {
             "name": p.name,
@@ -204,7 +362,11 @@ def front_dict(result: FrontRun, certify: bool = True) -> dict[str, Any]:
         "evaluations_done": len(result.records),
         "wall_seconds": result.wall_seconds,
         "history": result.history,
+        "reference": result.reference,
+        "hypervolume": front_hypervolume(result, sense),
+        "knee": knee(F.reshape(-1, len(result.objectives)) * sense),
         "front": points,
+        "view": shared,
     }
 
 
@@ -217,9 +379,7 @@ def write_front(result: FrontRun, out: Path) -> dict[str, Any]:
     write_front_csv(d, out / "front.csv")
     plot_front(d, out / "front.png")
     if d["front"]:
-        first = d["front"][0]
-        ev = result.problem.evaluate(np.asarray(first["x"]), mode=result.mode)
-        plot_design(design_view(result.problem, ev), out / "design.png")
+        plot_design(point_view(d, 0), out / "design.png")
     (out / "report.html").write_text(front_report_html(d, out))
     return d
 
@@ -245,7 +405,8 @@ def write_front_files(d: dict[str, Any], out: Path) -> None:
 
 
 def plot_front(d: dict[str, Any], path: Path) -> None:
-    """The front on its first two objectives (a third as the colour), with every point."""
+    """The front on its first two objectives (a third as the colour), with every point and
+    its knee marked."""
     plt = pyplot()
     objs = d["objectives"]
     pts = d["front"]
@@ -259,6 +420,11 @@ def plot_front(d: dict[str, Any], path: Path) -> None:
             fig.colorbar(sc, label=f"{objs[2]['name']} ({objs[2]['unit']})")
         else:
             ax.plot(a, b, marker="o", color="tab:blue", zorder=3)
+        k = d.get("knee")
+        if k is not None:
+            star = {"s": 220, "marker": "*", "color": "tab:orange", "edgecolor": "black"}
+            ax.scatter([a[k]], [b[k]], zorder=4, label=f"knee (point {k + 1})", **star)
+            ax.legend(loc="best")
     ax.set_xlabel(f"{objs[0]['name']} ({objs[0]['unit']}, {objs[0]['sense']})")
     ax.set_ylabel(f"{objs[1]['name']} ({objs[1]['unit']}, {objs[1]['sense']})")
     ax.set_title(f"{d['problem']['name']}: {len(pts)} non-dominated feasible designs")

@@ -10,7 +10,7 @@ from typing import Any
 
 from api_helpers import ALICE, QUEUE, submit
 
-from worker import counts
+from worker import counts, engine
 
 RANGE_ROBOT = {
     "base_position": [0, 0, 0],
@@ -202,3 +202,31 @@ def test_front_settings_that_make_no_sense_are_refused(client):
         r = client.post("/v1/jobs", json=body, headers=ALICE)
         assert r.status_code == 422 and needle in r.text, (body, r.text)
     assert client.get("/v1/jobs", headers=ALICE).json()["count"] == 0
+
+
+def test_a_front_job_resumes_from_its_saved_run_and_a_range_does_not(client, store):
+    from worker import front
+
+    job = submit(client, FRONT)
+    jid = job["id"]
+    front.run_front_job(store, jid, lambda j, spec: engine.job_problem(store, j, spec))
+    assert store.job(jid)["state"] == "succeeded"
+    assert len(store.saved_run(jid)["history"]) == 2  # saved after each generation
+    r = client.post(f"/v1/jobs/{jid}/resume", json={"generations": 2}, headers=ALICE)
+    assert (r.status_code, r.json()) == (
+        422,
+        {"detail": "generations (2) must exceed the 2 this run has done"},
+    )
+    longer = client.post(f"/v1/jobs/{jid}/resume", json={"generations": 3}, headers=ALICE)
+    assert longer.status_code == 202, longer.text
+    new = longer.json()
+    assert (new["kind"], new["resumed_from"], new["generations"]) == ("front", jid, 3)
+    assert (new["objectives"], new["alpha"], new["evaluations_total"]) == (
+        ["total_length", "reach"], 80.0, 24,
+    )  # fmt: skip
+    rng = submit(client, RANGE)
+    r = client.post(f"/v1/jobs/{rng['id']}/resume", json={"generations": 3}, headers=ALICE)
+    assert (r.status_code, r.json()) == (
+        409,
+        {"detail": "a counts job cannot be resumed, only a single run or a front"},
+    )

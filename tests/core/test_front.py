@@ -4,6 +4,7 @@ for the same seed serially and in a pool."""
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 from dataclasses import replace
 
@@ -17,10 +18,15 @@ from core.run.front import (
     FRONT_ALGORITHMS,
     REFERENCE_FRONT_ALGORITHM,
     front_algorithm,
+    front_dict,
+    front_state,
+    knee,
     non_dominated,
     parse_objectives,
+    point_view,
     run_front,
 )
+from core.run.report import design_view
 
 OBJECTIVES = ["total_length", "reach"]
 
@@ -105,6 +111,82 @@ def test_the_default_is_seeded_like_the_reference_and_differs_from_it(front_run)
         front_algorithm("nope")
 
 
+def _hv2(F, ref):
+    """The 2-D hypervolume of minimised points by the staircase's rectangles."""
+    F = sorted(tuple(f) for f in F if f[0] < ref[0] and f[1] < ref[1])
+    area, top = 0.0, ref[1]
+    for a, b in F:
+        if b < top:
+            area += (ref[0] - a) * (top - b)
+            top = b
+    return area
+
+
+def test_each_generation_scores_its_front_against_one_reference(front_run):
+    r = front_run
+    hi = r.problem.robot.bounds[1]
+    assert r.reference == [float(np.sum(hi)), -80.0]  # longest robot, lowest feasible reach
+    hvs = [h["hypervolume"] for h in r.history]
+    assert all(b >= a for a, b in itertools.pairwise(hvs))  # the front only improves
+    F = [(r.values[i]["total_length"], -r.values[i]["reach"]) for i in r.front]
+    assert hvs[-1] == pytest.approx(_hv2(F, r.reference), rel=1e-12)
+    d = front_dict(r, certify=False)
+    assert d["hypervolume"] == hvs[-1] and d["reference"] == r.reference
+    pts = np.array(
+        [[p["objectives"]["total_length"], -p["objectives"]["reach"]] for p in d["front"]]
+    )
+    assert d["knee"] == knee(pts)
+
+
+def test_the_knee_is_nearest_the_ideal_of_the_scaled_front():
+    assert knee(np.array([[0.0, 10.0], [4.0, 4.0], [10.0, 0.0]])) == 1
+    # scaled per objective: (2, 90) is 0.2 / 0.9 of the way, (9, 5) 0.9 / 0.05
+    assert knee(np.array([[0.0, 100.0], [2.0, 90.0], [9.0, 5.0], [10.0, 0.0]])) == 2
+    assert knee(np.array([[1.0, 3.0], [2.0, 3.0]])) == 0  # an equal objective counts nothing
+    assert knee(np.zeros((0, 2))) is None
+
+
+def test_a_saved_front_resumes_to_the_front_of_one_run(front_run):
+    """Two generations saved as JSON, then replayed and run on to three: the records, the
+    front and the history of one three-generation run, with no design evaluated twice."""
+    problem = front_run.problem
+    kw = {"population": 12, "seed": 5, "workers": 1}
+    first = run_front(problem, OBJECTIVES, generations=2, **kw)
+    saved = json.loads(json.dumps(front_state(first), allow_nan=False))
+    assert len(saved["history"]) == 2 and len(saved["records"]) == 24
+    whole = run_front(problem, OBJECTIVES, generations=3, saved=saved, **kw)
+    assert [rec.x for rec in whole.records] == [rec.x for rec in front_run.records]
+    assert whole.records[:24] == first.records  # replayed, not evaluated again
+    assert whole.front == front_run.front and whole.history == front_run.history
+    assert whole.reference == front_run.reference
+    with pytest.raises(ValueError, match=r"the saved run is another one \(seed 5\)"):
+        run_front(problem, OBJECTIVES, generations=3, saved=saved, population=12, seed=6)
+    saved["records"][13]["x"][0] += 1e-9  # a design the seeded search does not ask for
+    with pytest.raises(ValueError, match="does not replay at generation 1"):
+        run_front(problem, OBJECTIVES, generations=3, saved=saved, **kw)
+
+
+def test_a_torque_front_saves_its_missed_torques_and_resumes(tmp_path, capsys):
+    """spot_welding's length and torque (a design that misses a target has an infinite
+    torque, JSON's null in the saved run): optimize --resume after 2 of 3 generations
+    writes the front a 3-generation run writes."""
+    from api.cli import main
+
+    args = ["optimize", "spot_welding", "--objectives", "total_length,total_min_torque",
+            "--population", "8", "--seed", "3", "--workers", "1", "--quiet"]  # fmt: skip
+    assert main([*args, "--generations", "3", "--out", str(tmp_path / "whole")]) == 0
+    part = tmp_path / "part"
+    assert main([*args, "--generations", "2", "--out", str(part)]) == 0
+    assert main([*args, "--generations", "3", "--out", str(part), "--resume"]) == 0
+    capsys.readouterr()
+    a, b = (json.loads((tmp_path / d / "result.json").read_text()) for d in ("whole", "part"))
+    for d in (a, b):
+        d.pop("wall_seconds")
+    assert a == b and len(a["history"]) == 3
+    assert main([*args, "--generations", "4", "--seed", "4", "--out", str(part), "--resume"]) == 2
+    assert "is another one (seed 3); leave out --resume" in capsys.readouterr().err
+
+
 def test_optimize_writes_the_front(tmp_path, capsys):
     from api.cli import main
 
@@ -128,6 +210,9 @@ def test_optimize_writes_the_front(tmp_path, capsys):
         ev = problem.evaluate(np.asarray(p["x"]), mode="fast")
         assert p["motor_sizing"] == json.loads(json.dumps(motor_sizing(problem, ev)))
         assert len(p["motor_sizing"]["rating"]) == 3
+        # its picture: the shared view with its own mask and poses, as a single best's is
+        k = d["front"].index(p)
+        assert point_view(d, k) == json.loads(json.dumps(design_view(problem, ev)))
     page = (out / "report.html").read_text()
     # the problem table (a head, 4 rows), the front table (a head, one row per point)
     assert page.count("<tr>") == 1 + 4 + 1 + len(d["front"])
@@ -141,3 +226,7 @@ def test_optimize_writes_the_front(tmp_path, capsys):
     assert (out / "front.png").stat().st_size > 0 and (out / "design.png").stat().st_size > 0
     assert f"{len(lengths)} non-dominated feasible designs" in said.out
     assert said.err.count("\n") >= len(lengths) + 2  # the heading and one row per design
+    # the knee's row is starred, and front.png marks it
+    rows = [line for line in said.err.splitlines() if line[:3].strip().isdigit()]
+    assert [r[3] for r in rows] == ["*" if k == d["knee"] else " " for k in range(len(rows))]
+    assert d["hypervolume"] == d["history"][-1]["hypervolume"] > 0

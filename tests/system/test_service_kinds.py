@@ -110,6 +110,50 @@ def test_a_front_job_equals_the_in_process_front(service):
           f"{len(res['front'])} designs on the front")  # fmt: skip
 
 
+def test_a_front_job_cancelled_and_resumed_ends_with_the_uninterrupted_front(service):
+    """Cancelled once it has recorded a generation, resumed by POST .../resume, then run
+    longer: each end is the in-process front of that many generations."""
+    body = {**FRONT, "generations": 6}
+    jid = submit(service, body)["id"]
+    t0 = time.time()
+    while (
+        httpx.get(f"{service.url}/v1/jobs/{jid}", headers=ALICE, timeout=10).json()["generation"]
+        < 1
+    ):
+        assert time.time() - t0 < 300
+        time.sleep(0.05)
+    r = httpx.post(f"{service.url}/v1/jobs/{jid}/cancel", headers=ALICE, timeout=30)
+    assert r.status_code == 202, r.text
+    cancelled, _ = wait(service, jid)
+    r = httpx.post(f"{service.url}/v1/jobs/{jid}/resume", headers=ALICE, timeout=30)
+    assert r.status_code == 202, r.text
+    resumed = r.json()
+    assert resumed["resumed_from"] == jid and resumed["generations"] == 6
+    done, _ = wait(service, resumed["id"])
+    assert done["state"] == "succeeded", done
+    problem = replace(ProblemSpec.model_validate(FRONT["problem"]).to_problem(), alpha=80.0)
+
+    def in_process(generations: int) -> dict:
+        kw = {"population": 8, "seed": 4, "mode": "fast", "workers": 1}
+        d = front_dict(run_front(problem, FRONT["objectives"], generations=generations, **kw))
+        d.pop("wall_seconds")
+        return d
+
+    res = result(service, resumed["id"])
+    res.pop("wall_seconds")
+    assert res == in_process(6)
+    r = httpx.post(f"{service.url}/v1/jobs/{resumed['id']}/resume", json={"generations": 8},
+                   headers=ALICE, timeout=30)  # fmt: skip
+    assert r.status_code == 202, r.text
+    longer, _ = wait(service, r.json()["id"])
+    assert longer["state"] == "succeeded", longer
+    res = result(service, longer["id"])
+    res.pop("wall_seconds")
+    assert res == in_process(8)
+    print(f"\nfront job cancelled at generation {cancelled['generation']} of 6, resumed to 6 "
+          f"and run on to 8: both the in-process front")  # fmt: skip
+
+
 def in_process_best(spec: ProblemSpec, body: dict) -> dict | None:
     problem = spec.to_problem()
     with LocalEvaluator(problem, "fast", workers=1) as ev:

@@ -732,7 +732,8 @@ def test_a_joint_count_range_from_the_form_shows_one_row_per_count(
 
 def test_a_front_from_the_form_is_drawn_and_tabled(page: Page, service: Service) -> None:
     """objectives total_length,reach down to 80 %: the front's designs in a table and an SVG
-    scatter, as the API's result has them; a picked point shows its lengths."""
+    scatter, as the API's result has them, its knee ringed and shown first; a picked point
+    shows its lengths and its design in the 3D view."""
     signed_in(page)
     fill_job(page, population=8, generations=3, mode="fast")
     page.fill("#alpha", "80")
@@ -773,8 +774,23 @@ def test_a_front_from_the_form_is_drawn_and_tabled(page: Page, service: Service)
     expect(page.locator("#front-note")).to_contain_text(
         f"{len(front)} non-dominated feasible designs · total_length vs reach · reachability ≥ 80 %"
     )
+    # the certified front's knee is ringed and picked first: its design in the 3D view
+    knee = result["knee"]
+    expect(page.locator("#front-note")).to_contain_text(
+        f"· hypervolume {shown(result['hypervolume'], digits=5)}"
+    )
+    expect(page.locator("#front-plot circle.front-knee")).to_have_count(1)
+    expect(page.locator("#resume-btn")).to_have_text("Run longer")  # a front runs on too
+    expect(page.locator("#resume-gens")).to_have_value(str(3 + 5))
+    expect(rows.nth(knee)).to_have_class(re.compile("selected"))
+    view = page.locator("#view3d")
+    expect(view).to_be_visible()
+    expect(view).to_have_attribute("data-reached", str(sum(front[knee]["reached"])))
+    expect(view).to_have_attribute("data-poses", str(len(front[knee]["poses"])))
     page.locator("#front-plot circle.front-point").last.click()
     last = front[-1]
+    expect(view).to_have_attribute("data-reached", str(sum(last["reached"])))
+    expect(view).to_have_attribute("data-targets", str(len(result["view"]["targets"])))
     expect(rows.last).to_have_class(re.compile("selected"))
     expect(page.locator("#lengths-table tbody tr")).to_have_count(len(last["lengths"]))
     expect(page.locator("#best-objective")).to_have_text(

@@ -7,7 +7,7 @@ from __future__ import annotations
 import time
 from dataclasses import replace
 
-from core.run.front import DEFAULT_FRONT_ALGORITHM, front_dict, run_front
+from core.run.front import DEFAULT_FRONT_ALGORITHM, front_dict, front_state, run_front
 from core.spec import ProblemSpec
 from worker import counts, engine, front, jobs, watchdog
 from worker.settings import Settings
@@ -110,3 +110,46 @@ def test_a_range_job_whose_counts_all_failed_fails_saying_so(store):
     job = store.job(pid)
     assert job["state"] == "failed"
     assert job["error"] == "no joint count succeeded: 2 joints failed, 3 joints cancelled"
+
+
+def _in_process_front(generations: int, **kw):
+    problem = replace(ProblemSpec.model_validate(SPEC["problem"]).to_problem(), alpha=80.0)
+    run = run_front(
+        problem, SPEC["objectives"], population=8, generations=generations, seed=5, workers=1, **kw
+    )
+    return run
+
+
+def test_a_lost_front_job_goes_on_from_its_last_saved_generation(store):
+    """Its process saved generation 0 and was lost: the run sent again replays it and
+    evaluates generations 1 and 2 only, to the front of one 3-generation run."""
+    jid, _ = store.create_job("alice", {**SPEC, "generations": 3}, total=24, info=INFO)
+    store.save_run(jid, front_state(_in_process_front(1)))
+    front.run_front_job(store, jid, problem_of(store))
+    assert store.job(jid)["state"] == "succeeded"
+    gens = [d["generation"] for _, k, d in store.events(jid) if k == "generation"]
+    assert gens == [1, 2]
+    assert store.result(jid)["front"] == front_dict(_in_process_front(3))["front"]
+
+
+def test_a_resumed_front_job_ends_with_the_uninterrupted_front(store):
+    first, _ = store.create_job("alice", SPEC, total=16, info=INFO)
+    front.run_front_job(store, first, problem_of(store))
+    info = {**INFO, "resumed_from": first}
+    jid, _ = store.create_job("alice", {**SPEC, "generations": 4}, total=32, info=info)
+    front.run_front_job(store, jid, problem_of(store))
+    job = store.job(jid)
+    assert (job["state"], job["generation"], job["evaluations_done"]) == ("succeeded", 4, 32)
+    whole = front_dict(_in_process_front(4))
+    res = store.result(jid)
+    for d in (res, whole):
+        d.pop("wall_seconds")
+    assert res == whole
+    # the saved run it resumes has expired: the job fails saying so
+    store.r.delete(f"crd:job:{first}:saved")
+    late, _ = store.create_job("alice", {**SPEC, "generations": 4}, total=32, info=info)
+    front.run_front_job(store, late, problem_of(store))
+    assert store.job(late)["state"] == "failed"
+    assert store.job(late)["error"] == (
+        f"ValueError: the saved state of job {first}, which this job resumes, has expired"
+    )

@@ -2,7 +2,7 @@
 // far, its result (3D view, lengths, motor sizing, downloads), cancel, resume, run longer.
 
 import { api, ApiError, auth, FINAL, streamEvents } from "./api.js";
-import { frontNote, renderCounts, renderFront } from "./kinds.js";
+import { frontNote, pointView, renderCounts, renderFront } from "./kinds.js";
 import { drawPlot } from "./plot.js";
 import { $, download, fmt, historyCsv, pct, setText, sleep } from "./util.js";
 import { View3D } from "./view3d.js";
@@ -177,12 +177,14 @@ export class JobView {
     const partial = job.state === "cancelled" && run;
     if (job.state !== "succeeded" && !partial) {
       this._show3d(false, `No design to show: the job ${job.state}.`);
+      if (job.kind === "front" && job.state === "cancelled") this._offerResume(job, { generations_done: job.generation });
       return;
     }
     setText($("#view-note"), partial ? "certifying the best so far…" : "loading the result…");
     const result = await this._result(id, signal);
     if (!this.alive(id, signal)) return;
     if (run) this._offerResume(job, result);
+    if (job.kind === "front") this._offerResume(job, { generations_done: result.history.length });
     if (result === null) {
       this._show3d(false, "No design to show: the job was cancelled before its first generation was recorded.");
       return;
@@ -277,24 +279,28 @@ export class JobView {
     }
   }
 
-  /** A front job's end: the front as a table and a scatter; a picked point's lengths. */
+  /** A front job's end: the front as a table and a scatter, its knee picked first. */
   _finishFront(job, result) {
     $("#front-view").hidden = false;
-    this.job.front_size = result.front.length;
+    Object.assign(this.job, { front_size: result.front.length, hypervolume: result.hypervolume });
     frontNote($("#front-note"), this.job);
     this._show3d(false, "A front: pick a design in its table or plot for its lengths.");
-    this._drawFront(result);
+    const pick = this._drawFront(result);
+    if (result.knee != null) pick(result.knee);
   }
 
-  /** A front (a result's, or the one so far) in the table and the scatter. */
+  /** A front (a result's, or the one so far) in the table and the scatter; a picked point's
+   * lengths, and its design in the 3D view once the front is certified. Returns the pick. */
   _drawFront(result) {
     $("#front-view").hidden = false;
     const first = result.objectives[0];
-    renderFront($("#front-plot"), $("#front-table"), result, (pt) => {
+    return renderFront($("#front-plot"), $("#front-table"), result, (pt) => {
       this.best = { objective: pt.objectives[first.name], reachability: pt.reachability,
         x: pt.x, lengths: pt.lengths }; // prettier-ignore
       this.unit = first.unit;
       this.renderNumbers();
+      if (result.view && pt.poses) this._show3d(true);
+      if (result.view && pt.poses) this.view3d.setView(pointView(result, pt));
     });
   }
 
@@ -355,7 +361,7 @@ export class JobView {
       if (this.job) {
         this.job.generation = Math.max(this.job.generation || 0, ev.data.generation + 1);
         this.job.evaluations_done = ev.data.evaluations_done;
-        this.job.front_size = ev.data.front_size;
+        Object.assign(this.job, { front_size: ev.data.front_size, hypervolume: ev.data.hypervolume });
         if (this.job.state === "queued") this._state("running");
       }
       this.renderNumbers();

@@ -49,7 +49,8 @@ function svgEl(name, attrs, text) {
 }
 
 /** A front result (result.front, result.objectives) as a table and an SVG scatter of its
- * first two objectives; onPick(point) when a row or a point is clicked. */
+ * first two objectives, its knee (result.knee) ringed; onPick(point) when a row or a point
+ * is clicked. Returns pick(i), which selects point i as a click does. */
 export function renderFront(svg, table, result, onPick) {
   const objs = result.objectives;
   const pts = result.front;
@@ -110,6 +111,13 @@ export function renderFront(svg, table, result, onPick) {
     c.addEventListener("click", () => pick(i));
     return c;
   });
+  const k = result.knee;
+  if (k != null && pts[k]) {
+    const ring = svgEl("circle", { cx: sx(xs[k]).toFixed(1), cy: sy(ys[k]).toFixed(1), r: 9,
+      fill: "none", stroke: "#e07b00", "stroke-width": 2, class: "front-knee" }); // prettier-ignore
+    ring.append(svgEl("title", {}, `the knee: point ${k + 1}, nearest the ideal`));
+    parts.push(ring);
+  }
   svg.replaceChildren(...parts, ...dots);
   svg.dataset.points = String(pts.length);
 
@@ -118,11 +126,19 @@ export function renderFront(svg, table, result, onPick) {
     dots.forEach((c, k) => c.setAttribute("fill", k === i ? "#e07b00" : "#2a6fdb"));
     onPick(pts[i]);
   }
+  return pick;
+}
+
+/** The design view of front point pt: the result's shared view with the point's own mask,
+ * poses and reachability (core.run.front.point_view). */
+export function pointView(result, pt) {
+  return { ...result.view, reached: pt.reached, poses: pt.poses, reachability: pt.reachability };
 }
 
 /** The note over a front: its size so far and what it trades. */
 export function frontNote(el, job) {
   const n = job.front_size ?? 0;
   const what = (job.objectives || []).join(" vs ");
-  setText(el, `${n} non-dominated feasible design${n === 1 ? "" : "s"} · ${what} · reachability ≥ ${fmt(job.alpha)} %`);
+  const hv = job.hypervolume == null ? "" : ` · hypervolume ${fmt(job.hypervolume, 5)}`;
+  setText(el, `${n} non-dominated feasible design${n === 1 ? "" : "s"} · ${what} · reachability ≥ ${fmt(job.alpha)} %${hv}`);
 }
