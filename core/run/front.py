@@ -300,6 +300,9 @@ def _front(result: FrontRun, sense: np.ndarray) -> list[int]:
 
 # the keys of a design's view (core.run.report.design_view) that are each front point's own
 POINT_VIEW = ("objective", "reachability", "reached", "poses")
+# reaching poses drawn per front point (a single best has 4): a front of 200 points carries
+# 200 of them in its result
+FRONT_POSES = 2
 
 
 def point_view(d: dict[str, Any], k: int) -> dict[str, Any]:
@@ -337,7 +340,7 @@ def front_dict(result: FrontRun, certify: bool = True) -> dict[str, Any]:
             ev = p.evaluate(np.asarray(rec.x), mode=result.mode)
             point["reached"] = ev.reached.astype(int).tolist()
             point["motor_sizing"] = motor_sizing(p, ev)
-            view = design_view(p, ev)
+            view = design_view(p, ev, n_poses=FRONT_POSES)
             point["poses"] = view["poses"]
             if shared is None:  # what every point's picture shares: targets, base, obstacles
                 shared = {k: v for k, v in view.items() if k not in POINT_VIEW}

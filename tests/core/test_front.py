@@ -212,7 +212,7 @@ def test_optimize_writes_the_front(tmp_path, capsys):
         assert len(p["motor_sizing"]["rating"]) == 3
         # its picture: the shared view with its own mask and poses, as a single best's is
         k = d["front"].index(p)
-        assert point_view(d, k) == json.loads(json.dumps(design_view(problem, ev)))
+        assert point_view(d, k) == json.loads(json.dumps(design_view(problem, ev, n_poses=2)))
     page = (out / "report.html").read_text()
     # the problem table (a head, 4 rows), the front table (a head, one row per point)
     assert page.count("<tr>") == 1 + 4 + 1 + len(d["front"])
