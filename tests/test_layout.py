@@ -149,6 +149,21 @@ def test_the_command_line_starts_without_the_engine():
     assert "numpy" in _loaded_after("import core.optim\ncore.optim.ALGORITHMS['eda'].cls")
 
 
+def test_the_api_starts_without_the_statistics_and_the_optimisers():
+    """The HTTP API's start (a restarted API's downtime) imports no scipy.stats (a second
+    of it on a loaded machine), no optimiser library and no plotting; the probe sees them
+    once a sampling run needs them."""
+    probe = "import api.main\nimport sys\nprint([m for m in {mods!r} if m in sys.modules])"
+    mods = ("scipy.stats", "pymoo", "cma", "matplotlib")
+    proc = subprocess.run([sys.executable, "-c", probe.format(mods=mods)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120, check=True)  # fmt: skip
+    assert ast.literal_eval(proc.stdout.strip().splitlines()[-1]) == []
+    sampled = "import core.kinematics.sampling as s\ns._unit_sobol(0, 2, 8)\n" + probe
+    proc = subprocess.run([sys.executable, "-c", sampled.format(mods=mods)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120, check=True)  # fmt: skip
+    assert ast.literal_eval(proc.stdout.strip().splitlines()[-1]) == ["scipy.stats"]
+
+
 def test_the_light_registry_names_the_classes_it_makes():
     from core.optim import ALGORITHMS, EDA, GA, ScreenedCMA
 

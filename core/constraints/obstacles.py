@@ -5,14 +5,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
 from numba import njit
 
 from core.kinematics import (
     check_lengths,
 )
+
+if TYPE_CHECKING:  # trimesh takes most of a second to import: the API's start does not need it
+    import trimesh
 
 from .distance import (
     FIELD_CELLS_PER_CLEARANCE,

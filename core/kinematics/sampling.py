@@ -16,7 +16,6 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy.stats import qmc
 
 CHUNK = 1_000_000
 SAMPLERS = ("uniform", "sobol")
@@ -55,6 +54,8 @@ def _unit_uniform_chunk(seed: int, m: int, chunk: int) -> tuple[np.ndarray, np.n
 
 
 def _unit_sobol(seed: int, m: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    from scipy.stats import qmc  # scipy.stats takes a second to import: only when sampling
+
     exp = int(np.ceil(np.log2(max(n, 2))))
     pts = qmc.Sobol(
         d=2 * m, scramble=True, seed=np.random.default_rng([seed, m, 7919])
