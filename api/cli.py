@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -64,7 +63,6 @@ def cmd_worker(args: argparse.Namespace) -> int:
         argv.insert(0, "--quiet")  # no start-up banner: every line of the log is JSON
     if args.name:
         argv += ["--hostname", args.name]
-    os.nice(settings.worker_nice)  # its pool processes inherit it
     app.worker_main(argv)
     return 0
 

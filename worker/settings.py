@@ -73,9 +73,6 @@ class Settings(BaseSettings):
     stall_seconds: float = Field(600.0, gt=0)
     stall_floor: float = Field(30.0, ge=0)
     stall_factor: float = Field(10.0, gt=0)
-    # a worker process's scheduling niceness (os.nice): evaluations yield the CPU to an API
-    # or a Redis on the same host, so that a request does not wait behind a generation
-    worker_nice: int = Field(10, ge=0, le=19)
     max_attempts: int = Field(3, ge=1)
     redis_patience: float = Field(30.0, ge=0, description="s a worker rides out a Redis outage")
     # s the API waits for one Redis command before it answers 503 (a hung or paused Redis)

@@ -272,19 +272,6 @@ def test_sse_delivers_generations_in_order_and_resumes(service):
     assert resumed == live[2:]
 
 
-def test_workers_yield_the_cpu_to_the_api(service):
-    """Each worker process, its pool's too, runs CRDESIGN_WORKER_NICE (10) nicer than the
-    API, so that requests do not wait behind evaluations on a shared host."""
-    import psutil
-
-    api = psutil.Process(service.api.pid).nice()
-    for proc in service.workers.values():
-        main = psutil.Process(proc.pid)
-        pool = main.children()
-        assert pool, "a prefork worker has its pool process"
-        assert {p.nice() for p in [main, *pool]} == {min(19, api + 10)}
-
-
 def test_owners_are_isolated(service):
     job = submit(service, job_body(generations=1, seed=7))
     for method, path in [("GET", ""), ("GET", "/result"), ("POST", "/cancel"), ("GET", "/events")]:
