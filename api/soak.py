@@ -11,12 +11,12 @@ Celery workers), restarted as compose would restart them when they exit. The loa
 Faults, in turn: a worker's whole process group SIGKILLed, Redis restarted, the API
 restarted. After the load stops, every job is waited for; the figures are whether every job
 ended with its spec's in-process result (after a resume too), how long each fault took to
-recover from (until the next generation was recorded anywhere; for the API, that includes
-its start: the soak waits for it to answer), whether any process exited for good, the
-submissions' latency (each answered attempt's own time), and the memory each minute: the
-API and the workers with their child processes (RSS), and Redis's used memory (finished jobs
-are kept 5 minutes here, so it stays flat if their expiry keeps up). Each job is judged as
-it ends, before it expires.
+recover from (until the next evaluation was recorded anywhere, read from the workers'
+counter; for the API, that includes its start: the soak waits for it to answer), whether any
+process exited for good, the submissions' latency (each answered attempt's own time), and
+the memory each minute: the API and the workers with their child processes (RSS), and
+Redis's used memory (finished jobs are kept 5 minutes here, so it stays flat if their expiry
+keeps up). Each job is judged as it ends, before it expires.
 """
 
 from __future__ import annotations
@@ -38,6 +38,7 @@ from api.local import Service
 from core.run import LocalEvaluator, Run, run_local
 from core.spec import ProblemSpec
 from worker.jobs import job_settings
+from worker.metrics import KEY
 from worker.states import FINAL
 
 OWNERS = {
@@ -219,7 +220,7 @@ class Soak:
 
     def inject(self, kind: str) -> None:
         t = time.monotonic()
-        before = self.generations()
+        before = self.evaluations()
         if kind == "worker killed":  # and started again, as compose restarts it
             name = self.rng.choice(sorted(self.svc.workers))
             self.svc.kill_worker(name)
@@ -233,21 +234,20 @@ class Soak:
         recovered = None
         while time.monotonic() - t < 300:
             self.restarts += self.svc.supervise()
-            if self.generations() > before:
+            now = self.evaluations()  # more than before, or any after a Redis that lost them
+            if now > before or 0 < now < before:
                 recovered = time.monotonic() - t
                 break
             time.sleep(0.2)
         took = None if recovered is None else round(recovered, 2)
         self.faults.append({"fault": kind, "at_s": round(t - self.t0, 1), "recovered_s": took})
 
-    def generations(self) -> int:
-        """Generation events recorded in the store so far, over every job."""
+    def evaluations(self) -> int:
+        """Evaluations recorded in the store so far, over every job (the workers' counter
+        in the metrics hash: one read, however many jobs the store holds; -1 while Redis
+        does not answer)."""
         try:
-            r = self.svc_redis()
-            return sum(
-                sum(1 for _ in r.xrange(k, count=10_000) if _[1].get(b"event") == b"generation")
-                for k in r.scan_iter("crd:job:*:events")
-            )
+            return int(self.svc_redis().hget(KEY, "evaluations") or 0)
         except Exception:
             return -1
 
