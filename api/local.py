@@ -205,10 +205,21 @@ class Service:
         raise RuntimeError("the API did not come up:\n" + (self.logs / "api.log").read_text())
 
     def stop_api(self) -> None:
+        """SIGTERM to the API process alone, as `docker stop` sends it to a container's
+        first process: it finishes its requests, their workspace builds too (a SIGTERM to
+        its whole group would kill a build under a request), and stops its builders; then
+        SIGKILL to whatever of its group is left."""
         if self.api is not None:
-            os.killpg(self.api.pid, signal.SIGTERM)
-            self.api.wait(20)
-            self.api = None
+            self.api.send_signal(signal.SIGTERM)
+            try:
+                self.api.wait(20)
+            finally:
+                try:
+                    os.killpg(self.api.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                self.api.wait(10)
+                self.api = None
 
     def wait_ready(self, workers: int, timeout: float = 60) -> None:
         deadline = time.time() + timeout
