@@ -4,13 +4,13 @@ process, generation after generation, with progress written to the store as it g
 Not spread over the pool like a single-objective job: the front algorithm (pymoo's, jobs.
 FRONT_ALGORITHM) lives in the process that runs the job. The job's progress, events and
 cancellation work as for any job (the front's size and hypervolume in each generation's
-event). After every generation the run's state (core.run.front.front_state: its
-evaluations and history, JSON) is saved in the store as a single run's is: a front job
-whose process was lost (the watchdog's ``restart_lost``) goes on from its last saved
-generation, and a cancelled or succeeded front job can be resumed or run longer
-(POST /v1/jobs/{id}/resume: a new job whose info names it in resumed_from). pymoo's search
-is replayed over the saved evaluations, so each ends with the front of one uninterrupted
-run of the same seed.
+event). The run's state (core.run.front.front_state: its evaluations and history, JSON) is
+saved in the store as a single run's is, after its first and last generations and every few
+seconds between (core.run.front.StateSaver): a front job whose process was lost (the
+watchdog's ``restart_lost``) goes on from its last saved generation, and a cancelled or
+succeeded front job can be resumed or run longer (POST /v1/jobs/{id}/resume: a new job whose
+info names it in resumed_from). pymoo's search is replayed over the saved evaluations, so
+each ends with the front of one uninterrupted run of the same seed.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from typing import Any
 import redis
 
 from core.problem import Problem
-from core.run.front import FRONT_OBJECTIVES, FrontRun, front_dict, front_state, run_front
+from core.run.front import FrontRun, StateSaver, front_dict, objectives_meta, run_front
 from worker.jobs import FRONT_ALGORITHM, job_settings
 from worker.settings import Settings as ServiceSettings
 from worker.states import FINAL
@@ -88,14 +88,7 @@ def run_front_job(store: JobStore, jid: str, problem_of: Any) -> None:
         return
     spec = job["spec"]
     settings = job_settings(spec)
-    meta = [
-        {
-            "name": n,
-            "unit": FRONT_OBJECTIVES[n][0],
-            "sense": "max" if FRONT_OBJECTIVES[n][1] < 0 else "min",
-        }
-        for n in spec["objectives"]
-    ]
+    meta = objectives_meta(spec["objectives"])
     try:
         problem = front_problem(problem_of(jid, spec), spec)
         # its own saved run (its process was lost), else the one it resumes, else none
@@ -105,6 +98,8 @@ def run_front_job(store: JobStore, jid: str, problem_of: Any) -> None:
             raise ValueError(
                 f"the saved state of job {source}, which this job resumes, has expired"
             )
+
+        save = StateSaver(lambda state: store.save_run(jid, state), settings.generations)
 
         def on_generation(r: FrontRun) -> None:
             g = len(r.history) - 1
@@ -132,7 +127,7 @@ def run_front_job(store: JobStore, jid: str, problem_of: Any) -> None:
             )
             if not ok:  # cancelled (a final state), or restarted elsewhere
                 raise _Stopped
-            store.save_run(jid, front_state(r))
+            save(r)
 
         result = run_front(
             problem,

@@ -10,7 +10,7 @@ import numpy as np
 
 from core.problem import check_feasible, hints, objective_kind, place_file
 from core.run import Settings
-from core.run.front_algorithms import DEFAULT_FRONT_ALGORITHM
+from core.run.front_algorithms import DEFAULT_FRONT_ALGORITHM, engine_objective
 from core.spec import (
     PLACEMENT_FIELDS,
     FileResolver,
@@ -32,12 +32,6 @@ def job_kind(spec: dict[str, Any], info: dict[str, Any] | None = None) -> str:
     if (info or {}).get("kind") == "counts":
         return "counts"
     return "front" if spec.get("objectives") else "run"
-
-
-def front_objective(objectives: list[str]) -> str:
-    """The engine objective of a front over these objectives (core.run.front.run_front):
-    the torque when the front asks for it, else the length."""
-    return "total_min_torque" if "total_min_torque" in objectives else "total_length"
 
 
 def prepare(
@@ -69,7 +63,7 @@ def prepare(
     objectives = given.get("objectives")
     if objectives:
         # as run_front runs it: its engine objective, and the front's lowest reachability
-        built = replace(built, objective=front_objective(objectives))
+        built = replace(built, objective=engine_objective(objectives))
         if given.get("alpha") is not None:
             built = replace(built, alpha=float(given["alpha"]))
     check_work(run.population, run.generations, built.workspace.n_targets, limits)

@@ -144,8 +144,8 @@ def _optimise_front(spec, args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from core.run.front import (
+        StateSaver,
         front_algorithm,
-        front_state,
         parse_objectives,
         run_front,
         write_front,
@@ -168,11 +168,16 @@ def _optimise_front(spec, args: argparse.Namespace) -> int:
 
     state_file = out / "front-state.json"
 
-    def on_generation(r) -> None:
-        # saved after every generation: an interrupted run resumes from here (--resume)
+    def write_state(state: dict) -> None:
         tmp = state_file.with_suffix(".tmp")
-        tmp.write_text(json.dumps(front_state(r)))
+        tmp.write_text(json.dumps(state))
         tmp.replace(state_file)
+
+    # an interrupted run resumes from its last saved generation (--resume)
+    save = StateSaver(write_state, settings.generations)
+
+    def on_generation(r) -> None:
+        save(r)
         hv = r.history[-1]["hypervolume"]
         bar.set_postfix_str(f"front {len(r.front)} designs, hypervolume {hv or 0:.6g}")
         bar.n = len(r.history)

@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import csv
 import json
+import math
+import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -36,7 +38,7 @@ from core.run.front_algorithms import DEFAULT_FRONT_ALGORITHM as DEFAULT_FRONT_A
 from core.run.front_algorithms import FRONT_ALGORITHMS as FRONT_ALGORITHMS
 from core.run.front_algorithms import REFERENCE_FRONT_ALGORITHM as REFERENCE_FRONT_ALGORITHM
 from core.run.front_algorithms import FrontAlgorithm as FrontAlgorithm
-from core.run.front_algorithms import front_algorithm as front_algorithm
+from core.run.front_algorithms import engine_objective, front_algorithm
 from core.run.report import design_view, plot_design, pyplot
 from core.run.runner import EvalRecord, LocalEvaluator
 
@@ -46,6 +48,23 @@ FRONT_OBJECTIVES = {
     "total_min_torque": ("N m", 1.0),
     "reach": ("%", -1.0),
 }
+
+
+def senses(names: list[str]) -> np.ndarray:
+    """+1 for each objective minimised, -1 for each maximised: F * senses(names) minimises."""
+    return np.array([FRONT_OBJECTIVES[n][1] for n in names])
+
+
+def objectives_meta(names: list[str]) -> list[dict[str, str]]:
+    """The objectives as a result and the service's events give them: name, unit, sense."""
+    return [
+        {
+            "name": n,
+            "unit": FRONT_OBJECTIVES[n][0],
+            "sense": "max" if FRONT_OBJECTIVES[n][1] < 0 else "min",
+        }
+        for n in names
+    ]
 
 
 def parse_objectives(text: str) -> list[str]:
@@ -173,6 +192,25 @@ def front_state(result: FrontRun) -> dict[str, Any]:
     }
 
 
+SAVE_EVERY_S = 10.0  # a front run's state saved at most this often (first and last always)
+
+
+class StateSaver:
+    """on_generation's saving of a front run's state: after its first generation, after its
+    last, and at most every SAVE_EVERY_S seconds between. The state holds every evaluation,
+    so saving it whole each generation would cost the square of the run's length; a resume
+    from an older save replays and evaluates the generations since, to the same front."""
+
+    def __init__(self, save: Any, generations: int):
+        self.save, self.generations, self.last = save, generations, -math.inf
+
+    def __call__(self, result: FrontRun) -> None:
+        now = time.monotonic()
+        if len(result.history) >= self.generations or now - self.last >= SAVE_EVERY_S:
+            self.save(front_state(result))
+            self.last = now
+
+
 def _restore(saved: dict[str, Any]) -> tuple[list[EvalRecord], list[dict[str, float]]]:
     inf = float("inf")
     unbounded = {k: inf for k in ("objective", "fitness")}
@@ -206,21 +244,20 @@ def run_front(
     run longer): pymoo's search is replayed over the saved generations, each asked design
     checked against the saved one and told the saved evaluation (none is evaluated again),
     and the run ends with the front of one uninterrupted run."""
-    import time
 
     from pymoo.core.evaluator import Evaluator
     from pymoo.core.problem import Problem as PymooProblem
     from pymoo.core.termination import NoTermination
     from pymoo.problems.static import StaticProblem
 
-    engine = "total_min_torque" if "total_min_torque" in objectives else "total_length"
+    engine = engine_objective(objectives)
     if objective_kind(problem.objective).name != engine:
         problem = replace(problem, objective=engine)
     lo, hi = (np.asarray(b, dtype=float) for b in problem.robot.bounds)
     space = PymooProblem(n_var=len(lo), n_obj=len(objectives), n_ieq_constr=1, xl=lo, xu=hi)
     search = front_algorithm(algorithm).make(population)
     search.setup(space, termination=NoTermination(), seed=seed)
-    sense = np.array([FRONT_OBJECTIVES[n][1] for n in objectives])
+    sense = senses(objectives)
     result = FrontRun(problem, list(objectives), mode, algorithm)
     key = {
         "problem": problem.name,
@@ -309,8 +346,7 @@ def point_view(d: dict[str, Any], k: int) -> dict[str, Any]:
     """The design view of point k of a front's result.json dict: its shared ``view`` with the
     point's reached mask, poses and reachability."""
     pt = d["front"][k]
-    names = [o["name"] for o in d["objectives"]]
-    engine = "total_min_torque" if "total_min_torque" in names else "total_length"
+    engine = engine_objective([o["name"] for o in d["objectives"]])
     own = {"reached": pt["reached"], "poses": pt["poses"], "reachability": pt["reachability"]}
     return {**d["view"], **own, "objective": pt["objectives"][engine]}
 
@@ -322,7 +358,7 @@ def front_dict(result: FrontRun, certify: bool = True) -> dict[str, Any]:
     with ``view``, what the points' pictures share (point_view puts one together)."""
     p = result.problem
     names = p.robot.names
-    sense = np.array([FRONT_OBJECTIVES[n][1] for n in result.objectives])
+    sense = senses(result.objectives)
     points = []
     shared: dict[str, Any] | None = None
     for i in sorted(result.front, key=lambda i: result.values[i][result.objectives[0]]):
@@ -353,20 +389,13 @@ def front_dict(result: FrontRun, certify: bool = True) -> dict[str, Any]:
             "design_variables": names,
             "workspace": p.workspace.to_dict(),
         },
-        "objectives": [
-            {
-                "name": n,
-                "unit": FRONT_OBJECTIVES[n][0],
-                "sense": "max" if FRONT_OBJECTIVES[n][1] < 0 else "min",
-            }
-            for n in result.objectives
-        ],
+        "objectives": objectives_meta(result.objectives),
         "algorithm": result.algorithm,
         "evaluations_done": len(result.records),
         "wall_seconds": result.wall_seconds,
         "history": result.history,
         "reference": result.reference,
-        "hypervolume": front_hypervolume(result, sense),
+        "hypervolume": result.history[-1]["hypervolume"] if result.history else None,
         "knee": knee(F.reshape(-1, len(result.objectives)) * sense),
         "front": points,
         "view": shared,

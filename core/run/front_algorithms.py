@@ -83,3 +83,9 @@ def front_algorithm(name: str) -> FrontAlgorithm:
     if name not in FRONT_ALGORITHMS:
         raise ValueError(f"unknown front algorithm {name!r}: one of {', '.join(FRONT_ALGORITHMS)}")
     return FRONT_ALGORITHMS[name]
+
+
+def engine_objective(objectives: list[str]) -> str:
+    """The objective the engine evaluates for a front over these objectives: the torque when
+    the front asks for it (its reachability is then exact too), else the length."""
+    return "total_min_torque" if "total_min_torque" in objectives else "total_length"

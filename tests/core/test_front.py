@@ -230,3 +230,19 @@ def test_optimize_writes_the_front(tmp_path, capsys):
     rows = [line for line in said.err.splitlines() if line[:3].strip().isdigit()]
     assert [r[3] for r in rows] == ["*" if k == d["knee"] else " " for k in range(len(rows))]
     assert d["hypervolume"] == d["history"][-1]["hypervolume"] > 0
+
+
+def test_a_front_state_is_saved_first_last_and_every_few_seconds(front_run, monkeypatch):
+    """Five quick generations, SAVE_EVERY_S passing before the third: saved after the
+    first, the third and the last."""
+    import core.run.front as front
+
+    saved: list[int] = []
+    save = front.StateSaver(lambda state: saved.append(len(state["history"])), 5)
+    clock = [100.0]
+    monkeypatch.setattr(front.time, "monotonic", lambda: clock[0])
+    for g in range(1, 6):
+        if g == 3:
+            clock[0] += front.SAVE_EVERY_S
+        save(replace(front_run, history=front_run.history[:1] * g))
+    assert saved == [1, 3, 5]
