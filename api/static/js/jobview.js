@@ -299,8 +299,9 @@ export class JobView {
         x: pt.x, lengths: pt.lengths }; // prettier-ignore
       this.unit = first.unit;
       this.renderNumbers();
-      if (result.view && pt.poses) this._show3d(true);
-      if (result.view && pt.poses) this.view3d.setView(pointView(result, pt));
+      if (!result.view || !pt.poses) return; // the front so far: no pictures yet
+      this._show3d(true);
+      this.view3d.setView(pointView(result, pt));
     });
   }
 
