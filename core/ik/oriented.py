@@ -41,9 +41,7 @@ from core.ik.position import (
     scratch,
     seeds_to_try,
 )
-from core.kinematics import (
-    tip_and_jacobian_into,
-)
+from core.kinematics import copy_mat, copy_vec, tip_and_jacobian_into
 
 WEIGHT = 10.0  # cm of position residual per radian of direction residual
 AIM = 0.9  # the solver aims at this share of max_angle, so a replay lands inside the cone
@@ -207,8 +205,8 @@ def constrained_dls_batch(
                 if done:
                     break
                 iters += 1
-                jac_ok[:, :] = jac
-                tan_ok[:] = tan
+                copy_mat(jac_ok, jac)
+                copy_vec(tan_ok, tan)
                 if oriented:  # drop the turn about t: it does not move the tangent
                     for c in range(n_dof):
                         w = jac[3, c] * tan[0] + jac[4, c] * tan[1] + jac[5, c] * tan[2]
@@ -242,16 +240,16 @@ def constrained_dls_batch(
                 )
                 accepted = err2 < err
                 if accepted:
-                    k[:] = k2
-                    th[:] = th2
-                    e[:] = e2
+                    copy_vec(k, k2)
+                    copy_vec(th, th2)
+                    copy_vec(e, e2)
                     err = err2
                     done = _done(tip, px, py, pz, box_ok, stop_tol) and (
                         not oriented or tan[0] * dx + tan[1] * dy + tan[2] * dz >= cos_done
                     )
                 else:
-                    jac[:, :] = jac_ok
-                    tan[:] = tan_ok
+                    copy_mat(jac, jac_ok)
+                    copy_vec(tan, tan_ok)
                 lam2, quit_seed = damp(lam2, accepted)
                 if quit_seed:
                     break

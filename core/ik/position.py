@@ -29,6 +29,8 @@ from core.kinematics import (
     canonical,
     check_lengths,
     check_r_min,
+    copy_mat,
+    copy_vec,
     forward_from,
     tip_and_jacobian_into,
 )
@@ -227,7 +229,7 @@ def _dls_batch(
                 if done:
                     break
                 iters += 1
-                jac_ok[:, :] = jac
+                copy_mat(jac_ok, jac)
                 # scale kappa columns by kmax: the solver moves u = kappa / kmax in [-1, 1]
                 for i in range(m):
                     for r in range(3):
@@ -280,12 +282,12 @@ def _dls_batch(
                 fx, fy, fz, err2 = _box_gap(tip[0], tip[1], tip[2], px, py, pz, box_aim)
                 accepted = err2 < err
                 if accepted:
-                    k[:] = k2
-                    th[:] = th2
+                    copy_vec(k, k2)
+                    copy_vec(th, th2)
                     ex, ey, ez, err = fx, fy, fz, err2
                     done = _done(tip, px, py, pz, box_ok, stop_tol)
                 else:
-                    jac[:, :] = jac_ok  # back to the accepted point's (unscaled) Jacobian
+                    copy_mat(jac, jac_ok)  # back to the accepted point's (unscaled) Jacobian
                 lam2, quit_seed = damp(lam2, accepted)
                 if quit_seed:
                     break

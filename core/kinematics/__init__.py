@@ -1,6 +1,8 @@
 """The robot's geometry: forward kinematics of the constant-curvature chain (fk) and the
-common-random-number configuration samples every design shares (sampling)."""
+common-random-number configuration samples every design shares (sampling), and the
+kernels' array copies (arrays)."""
 
+from .arrays import copy_mat, copy_vec
 from .fk import (
     BLOCK,
     SERIES_PHI,
@@ -39,6 +41,8 @@ __all__ = [
     "centerline",
     "check_lengths",
     "check_r_min",
+    "copy_mat",
+    "copy_vec",
     "forward",
     "forward_from",
     "frame_state",

@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from core.kinematics import copy_mat, copy_vec
 from core.torque.statics import WS_COLS, tip_torques_kernel
 
 from .linalg import norm3
@@ -356,12 +357,12 @@ def _descend(
         polished = convex and scale == 1.0 and alpha == 1.0 and dec <= POLISH_REL * (1.0 + h)
         for j in range(n):
             polished = polished and fixed_t[j] == fixed[j]
-        q[:] = qt
-        fixed[:] = fixed_t
+        copy_vec(q, qt)
+        copy_vec(fixed, fixed_t)
         h = h_t
-        tip[:] = tip_t
-        jac[:, :] = jac_t
-        grad[:] = grad_t
+        copy_vec(tip, tip_t)
+        copy_mat(jac, jac_t)
+        copy_vec(grad, grad_t)
     res = norm3(tip[0] - target[0], tip[1] - target[1], tip[2] - target[2])
     return h, res, it
 
@@ -424,7 +425,7 @@ def solve_batch_kernel(
         best_res = np.inf
         iters = 0
         for s in range(ns):
-            q[:] = seeds[p, s]
+            copy_vec(q, seeds[p, s])
             fixed[:] = False
             clip_bounds(q, kmax, fixed, False)
             res, it1 = reach_target(

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from core.kinematics import copy_vec
 from core.torque.statics import tip_torques_jac_kernel
 
 from .linalg import householder_qr, sym_eig
@@ -174,7 +175,7 @@ def _reduced_hessian(
     for j in range(q.shape[0]):
         g0[j] = grad[j] + jac[0, j] * lam[0] + jac[1, j] * lam[1] + jac[2, j] * lam[2]
     for b in range(nz):
-        qp[:] = q
+        copy_vec(qp, q)
         for a in range(nf):
             j = free[a]
             qp[j] = q[j] + FD_STEP * dscale[j] * u[a, rank + b]

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from core.kinematics import tip_and_jacobian_into
+from core.kinematics import copy_mat, copy_vec, tip_and_jacobian_into
 
 from .linalg import chol_solve3, norm3
 from .tuning import BOUND_REL, LM_DECREASE, LM_INCREASE, LM_MAX, LM_MIN, LM_RESTART
@@ -150,9 +150,9 @@ def reach_target(
                 for i in range(m):
                     if abs(qt[2 * i]) >= kmax[i]:
                         fixed[2 * i] = True
-            q[:] = qt
-            tip[:] = tipt
-            jac[:, :] = jact
+            copy_vec(q, qt)
+            copy_vec(tip, tipt)
+            copy_mat(jac, jact)
             c0, c1, c2, f = t0, t1, t2, ft
             lam = max(lam * LM_DECREASE, LM_MIN)
         else:
