@@ -11,4 +11,4 @@ from .runner import Run as Run
 from .runner import Settings as Settings
 from .runner import evaluate_design as evaluate_design
 from .runner import run_local as run_local
-from .runner import warm_up as warm_up
+from .warm import warm_up as warm_up

@@ -213,7 +213,8 @@ def run_figures(
     estimate, where the objective allows it: the torque objective never is), the best
     design's objective (run_<key>_<best>) and whether its evaluation is exact."""
     from core.run.report import best_evaluation
-    from core.run.runner import LocalEvaluator, Run, Settings, run_local, warm_up
+    from core.run.runner import LocalEvaluator, Run, Settings, run_local
+    from core.run.warm import warm_up
 
     p = builtin(problem) if isinstance(problem, str) else problem
     name = p.name

@@ -98,6 +98,7 @@ def _optimise(spec, args: argparse.Namespace, out, quiet_summary: bool = False) 
         file=sys.stderr,
     )
     unit = objective_kind(problem.objective).unit
+    load_kernels(args.quiet, [problem.objective])  # its notice goes before the bar
     bar = tqdm(
         total=s.generations, initial=run.generation, unit="gen", file=sys.stderr, disable=args.quiet
     )
@@ -113,7 +114,6 @@ def _optimise(spec, args: argparse.Namespace, out, quiet_summary: bool = False) 
         bar.set_postfix_str(f"{rate:.0f} evals/s, best feasible {best}")
         bar.update(1)
 
-    load_kernels(quiet=args.quiet)
     with LocalEvaluator(problem, mode=s.mode, workers=args.workers) as ev:
         run_local(run, ev, on_generation)
     bar.close()
@@ -145,6 +145,7 @@ def _optimise_front(spec, args: argparse.Namespace) -> int:
 
     from core.run.front import (
         StateSaver,
+        engine_objective,
         front_algorithm,
         parse_objectives,
         run_front,
@@ -164,6 +165,7 @@ def _optimise_front(spec, args: argparse.Namespace) -> int:
         f"generations, seed {settings.seed}, mode {settings.mode}",
         file=sys.stderr,
     )
+    load_kernels(args.quiet, [engine_objective(names)])  # its notice goes before the bar
     bar = tqdm(total=settings.generations, unit="gen", file=sys.stderr, disable=args.quiet)
 
     state_file = out / "front-state.json"
@@ -183,7 +185,6 @@ def _optimise_front(spec, args: argparse.Namespace) -> int:
         bar.n = len(r.history)
         bar.refresh()
 
-    load_kernels(quiet=args.quiet)
     out.mkdir(parents=True, exist_ok=True)
     try:
         result = run_front(

@@ -27,28 +27,24 @@ def fail(msg: str) -> int:
 COMPILE_NOTICE_S = 1.5  # a kernel load slower than this is a compilation: say so
 
 
-def load_kernels(quiet: bool) -> None:
-    """Load the compiled kernels here before the pool forks (its workers inherit them), and
-    say so when that means compiling them: a first run on a machine does it once, for tens of
-    seconds, and would otherwise sit at 0 % without a word."""
-    import threading
+def load_kernels(quiet: bool, objectives: list[str]) -> None:
+    """Load the compiled kernels a run of these objectives uses here, before the pool forks
+    (its workers inherit them). A first run on a machine compiles them, for tens of seconds:
+    it says so at once, naming the parts, instead of sitting at 0 % without a word."""
     import time
 
-    from core.run.runner import warm_up
+    from core.run.warm import warm_up
 
-    def notice() -> None:
-        text = (
-            "compiling the engine's kernels: the first run on this machine does it once "
-            "(about half a minute); later runs load them in a second"
-        )
-        print(text, file=sys.stderr)
+    def notice(parts: list[str]) -> None:
+        if not quiet:
+            print(
+                f"compiling the engine's kernels ({', '.join(parts)}; side by side): the first "
+                "run on this machine does it once, later runs load them in a second",
+                file=sys.stderr,
+            )
 
-    timer = threading.Timer(COMPILE_NOTICE_S, notice)
-    if not quiet:
-        timer.start()
     t0 = time.perf_counter()
-    warm_up()
-    timer.cancel()
+    warm_up(objectives, on_compile=notice)
     took = time.perf_counter() - t0
     if not quiet and took > COMPILE_NOTICE_S:
         print(f"kernels ready in {took:.0f} s", file=sys.stderr)

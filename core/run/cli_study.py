@@ -69,6 +69,7 @@ def _front_study(args: argparse.Namespace) -> int:
         DEFAULT_FRONT_ALGORITHM,
         FRONT_ALGORITHMS,
         REFERENCE_FRONT_ALGORITHM,
+        engine_objective,
     )
     from core.run.front_study import front_study
     from core.run.runner import Settings
@@ -93,7 +94,7 @@ def _front_study(args: argparse.Namespace) -> int:
         if args.alpha is not None:
             problem = replace(problem, alpha=float(args.alpha))
         out = Path(args.out or f"runs/front-study-{problem.name}")
-        load_kernels(quiet=True)
+        load_kernels(True, [engine_objective(names)])
         front_study(
             problem,
             names,

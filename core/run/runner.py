@@ -351,25 +351,3 @@ def run_local(
         if on_generation is not None:
             on_generation(run)
     return run
-
-
-def warm_up() -> float:
-    """Load the compiled kernels of a 3-joint evaluation (length and torque objectives) into
-    this process, so that a fresh worker's first real evaluation is not slower. Seconds."""
-    from core.problem import Robot
-    from core.workspace import Workspace
-
-    t0 = time.perf_counter()
-    robot = Robot(
-        lengths=((5.0, 10.0, 0.0),) * 3,
-        free=((0, 0),),
-        lower=(1.0,),
-        upper=(10.0,),
-        r_min=(10.0, 8.0, 8.0),
-        base_tangent=(0.0, 1.0, 0.0),
-        base_normal=(0.0, 0.0, 1.0),
-    )
-    ws = Workspace.from_points([[0.0, 40.0, 5.0], [0.0, 30.0, 20.0]])
-    for objective in OBJECTIVES:
-        Problem("warm-up", robot, ws, objective, alpha=50.0).evaluate([5.0], mode="fast")
-    return time.perf_counter() - t0

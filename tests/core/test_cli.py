@@ -319,20 +319,31 @@ def test_a_run_that_ends_infeasible_exits_1_with_its_best_infeasible_design(tmp_
 
 
 def test_a_slow_kernel_load_is_announced_as_a_compilation(monkeypatch, capsys):
-    """A first run compiles the kernels for tens of seconds: it says so instead of sitting
-    at 0 %; a cached load (well under the notice's delay) says nothing."""
+    """A first run compiles the kernels for tens of seconds: it says so at once, naming the
+    parts it compiles, instead of sitting at 0 %; a cached load says nothing."""
     import time
 
-    import core.run.runner
+    import core.run.warm
     from core.run.cli_common import COMPILE_NOTICE_S, load_kernels
 
-    monkeypatch.setattr(core.run.runner, "warm_up", lambda: time.sleep(COMPILE_NOTICE_S + 0.5))
-    load_kernels(quiet=False)
+    asked = []
+
+    def cold(objectives, on_compile):
+        asked.append(objectives)
+        on_compile(["reach", "statics"])
+        time.sleep(COMPILE_NOTICE_S + 0.5)
+
+    monkeypatch.setattr(core.run.warm, "warm_up", cold)
+    load_kernels(False, ["total_length"])
     err = capsys.readouterr().err
-    assert err.startswith("compiling the engine's kernels: the first run on this machine")
-    assert "kernels ready in 2 s" in err
-    monkeypatch.setattr(core.run.runner, "warm_up", lambda: None)
-    load_kernels(quiet=False)
+    assert err.startswith(
+        "compiling the engine's kernels (reach, statics; side by side): the first run on this "
+        "machine does it once"
+    )
+    assert err.endswith("kernels ready in 2 s\n")
+    assert asked == [["total_length"]]
+    monkeypatch.setattr(core.run.warm, "warm_up", lambda objectives, on_compile: None)
+    load_kernels(False, ["total_length"])
     assert capsys.readouterr().err == ""
 
 
