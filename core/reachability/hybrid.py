@@ -471,9 +471,6 @@ def estimate(
             # a distance that overflows is no neighbour (index n): any seed will do there
             return np.minimum(np.asarray(nn).reshape(targets.size, k), cand_k.shape[0] - 1)
 
-        # every miss needs its first seeds; only the few the retry pass tries need the rest
-        # (the query's cost grows with k)
-        first_seeds = nearest(missed, n_first)
         box_half = 0.5 * float(ws.pitch) if ws.index is not None else 0.0
         residual = np.full(k_targets, np.inf)  # cm, each tried target's best tip distance
 
@@ -498,19 +495,24 @@ def estimate(
             cert_t[got] = sol.theta[sol.success]
             return int(sol.success.sum())
 
+        def solve_first(targets: np.ndarray) -> int:
+            """The first pass on these misses, from their nearest seeds: queried here, for
+            the misses it tries only (a design found far below alpha tries a sample), and
+            only the first ones (the few the retry pass tries query the rest)."""
+            return solve(targets, nearest(targets, n_first))
+
         if n_first:
             if cfg.estimate_far and allow_estimate:
                 n_ik, n_ik_tried, estimate_of = _sampled_first_pass(
-                    solve,
+                    solve_first,
                     missed,
-                    first_seeds,
                     k_targets,
                     n_fk,
                     alpha - cfg.retry_band,
                     seed,
                 )
             else:
-                n_ik, n_ik_tried = solve(missed, first_seeds), missed.size
+                n_ik, n_ik_tried = solve_first(missed), missed.size
         if n_all > n_first > 0 and estimate_of is None:
             # the retry pass only where accuracy can still change the verdict
             if reached.sum() / k_targets >= alpha - cfg.retry_band:
@@ -544,9 +546,8 @@ def estimate(
 
 
 def _sampled_first_pass(
-    solve: Callable[[np.ndarray, np.ndarray], int],
+    solve: Callable[[np.ndarray], int],
     missed: np.ndarray,
-    seeds: np.ndarray,
     k_targets: int,
     n_fk: int,
     cut: float,
@@ -570,7 +571,7 @@ def _sampled_first_pass(
     while not (k_targets - fails_needed) / k_targets < cut:
         fails_needed += 1
     if fails_needed > n:
-        return solve(missed, seeds), n, None  # the failures can never prove it: exact
+        return solve(missed), n, None  # the failures can never prove it: exact
     order = np.random.default_rng([seed, SAMPLE_STREAM]).permutation(n)
     done = ok = 0
     while done < n:
@@ -580,7 +581,7 @@ def _sampled_first_pass(
         # enough misses for the failures still needed at the failure rate seen so far
         batch = min(rest, max(MIN_BATCH, math.ceil(need / max(rate, 1.0 / 16.0))))
         sel = order[done : done + batch]
-        ok += solve(missed[sel], seeds[sel])
+        ok += solve(missed[sel])
         done += batch
         if done - ok >= fails_needed:
             break

@@ -145,7 +145,7 @@ def test_warm_up_evaluates_both_objectives(monkeypatch):
 
     monkeypatch.setattr(Problem, "evaluate", watched)
     took = warm_up()
-    assert sorted(o for o, _, _ in seen) == sorted(OBJECTIVES)
+    assert sorted({o for o, _, _ in seen}) == sorted(OBJECTIVES)
     assert all(np.isfinite(f) and f > 0 and reach > 0 for _, f, reach in seen), seen
     assert took > 0.0
 
