@@ -16,6 +16,12 @@ spec:
       labels:
         app.kubernetes.io/name: crdesign-api
         app.kubernetes.io/part-of: crdesign
+      # For a Prometheus that discovers pods by these annotations (its usual kubernetes-pods
+      # job): the worker autoscaler's queue metric comes from /metrics (docs/DEPLOY.md).
+      annotations:
+        prometheus.io/scrape: "true"
+        prometheus.io/port: "8000"
+        prometheus.io/path: /metrics
     spec:
       # the Pod Security "restricted" profile; the image's user is numeric (10001)
       securityContext:

@@ -1,5 +1,6 @@
 # Celery workers: one evaluation process per pod, scaled by the HorizontalPodAutoscaler below
-# (CPU; the Deployment sets no replicas so that `kubectl apply` does not undo its scaling).
+# (CPU and waiting work; the Deployment sets no replicas so that `kubectl apply` does not undo
+# its scaling).
 # Stateless: acks_late and the watchdog make a lost pod cost only a re-run evaluation.
 apiVersion: apps/v1
 kind: Deployment
@@ -117,9 +118,14 @@ spec:
           emptyDir:
             sizeLimit: 512Mi
 ---
-# Workers scale on CPU: a busy worker uses its whole 1-CPU request, an idle one almost none.
-# Needs the cluster's metrics server. Scale-down is slow and one pod at a time: each
-# stopping worker first finishes its evaluation (the grace period above).
+# Workers scale on CPU and on waiting work, whichever asks for more pods. CPU: a busy worker
+# uses its whole 1-CPU request, an idle one almost none (needs the cluster's metrics server).
+# Waiting work: crdesign_pending_messages, the evaluation messages no worker can take yet (each
+# already holds its CRDESIGN_DISPATCH_SLACK share), from the API's /metrics through Prometheus
+# and a metrics adapter (examples/prometheus-adapter.yaml). Without the adapter this HPA still
+# scales up on CPU but never down (docs/DEPLOY.md, "Autoscaling the workers"). Scale-down is
+# slow and one pod at a time: each stopping worker first finishes its evaluation (the grace
+# period above).
 apiVersion: autoscaling/v2
 kind: HorizontalPodAutoscaler
 metadata:
@@ -141,6 +147,16 @@ spec:
         target:
           type: Utilization
           averageUtilization: 70
+    # A generation is cut into about four messages per worker and each holds two (the slack), so
+    # one job leaves at most about two waiting per worker: above four, two or more jobs are
+    # waiting for the same workers.
+    - type: External
+      external:
+        metric:
+          name: crdesign_pending_messages
+        target:
+          type: AverageValue
+          averageValue: "4"
   behavior:
     scaleDown:
       stabilizationWindowSeconds: 300

@@ -655,12 +655,183 @@ def test_k8s_disruption_budgets_and_autoscaler(manifests):
     # the autoscaler owns the replica count: `kubectl apply` must not reset it
     assert "replicas" not in deployment["spec"]
     assert 1 < hpa["minReplicas"] < hpa["maxReplicas"]
-    (metric,) = hpa["metrics"]
-    assert metric["resource"]["name"] == "cpu"
-    assert 0 < metric["resource"]["target"]["averageUtilization"] <= 100
+    cpu, queue = hpa["metrics"]
+    assert (cpu["type"], cpu["resource"]["name"]) == ("Resource", "cpu")
+    assert cpu["resource"]["target"]["type"] == "Utilization"
+    assert 0 < cpu["resource"]["target"]["averageUtilization"] <= 100
     assert "cpu" in container(deployment)["resources"]["requests"], "utilisation needs a request"
-    (down,) = hpa["behavior"]["scaleDown"]["policies"]
-    assert (down["type"], down["value"]) == ("Pods", 1)
+    # the waiting work, averaged over the workers (the names: test_k8s_queue_metric_names_agree)
+    assert queue["type"] == "External" and set(queue) == {"type", "external"}
+    assert queue["external"]["target"]["type"] == "AverageValue"
+    assert quantity(queue["external"]["target"]["averageValue"]) > 0
+    assert "selector" not in queue["external"]["metric"], "the API's series has no labels"
+    # scale-down waits out the metrics' dips and lets one worker go at a time
+    down = hpa["behavior"]["scaleDown"]
+    assert down["stabilizationWindowSeconds"] >= 300
+    (policy,) = down["policies"]
+    assert (policy["type"], policy["value"]) == ("Pods", 1)
+    assert policy["periodSeconds"] > 0
+
+
+ADAPTER = K8S / "examples" / "prometheus-adapter.yaml"
+
+
+def api_scrape(manifests) -> dict[str, str]:
+    """The API pods' prometheus.io annotations."""
+    pod = find(manifests, "Deployment", "crdesign-api")["spec"]["template"]
+    return {
+        k: v for k, v in pod["metadata"]["annotations"].items() if k.startswith("prometheus.io/")
+    }
+
+
+def adapter_rules(manifests) -> list[dict]:
+    """The external rules of the prometheus-adapter example's config."""
+    config = find(manifests, "ConfigMap", "crdesign-prometheus-adapter")
+    (path,) = [p for p, d in manifests if d is config]
+    assert path == ADAPTER, "an example, applied in the adapter's namespace"
+    rules = yaml.safe_load(config["data"]["config.yaml"])
+    assert set(rules) == {"externalRules"}, "only the rule crdesign needs"
+    return rules["externalRules"]
+
+
+def series_of(query: str) -> str:
+    """The metric name a Prometheus series selector picks: name{...} or {__name__="name"}."""
+    m = re.fullmatch(r"([a-zA-Z_:][a-zA-Z0-9_:]*)(\{.*\})?", query.strip())
+    if m:
+        return m.group(1)
+    m = re.search(r'__name__="([a-zA-Z_:][a-zA-Z0-9_:]*)"', query)
+    assert m, f"the selector names no one metric: {query!r}"
+    return m.group(1)
+
+
+def exposed_as(rule: dict, series: str) -> str | None:
+    """The name prometheus-adapter gives a series under a rule (None: the rule skips it):
+    name.as with $n groups of name.matches; without `as`, $0, or $1 for one group."""
+    name = rule.get("name", {})
+    m = re.search(name.get("matches", ".*"), series)
+    if not m:
+        return None
+    default = "$1" if m.re.groups == 1 else "$0"
+    return re.sub(r"\$\{?(\d+)\}?", lambda g: m.group(int(g.group(1))), name.get("as") or default)
+
+
+def queue_metric_problems(hpa: dict, rules: list[dict], emitted: dict[str, str]) -> list[str]:
+    """Where the HPA's external metric, the adapter rule serving it and the series the API
+    emits (`emitted`: name -> type) disagree (empty: they agree)."""
+    wanted = [m["external"]["metric"]["name"] for m in hpa["spec"]["metrics"]
+              if m["type"] == "External"]  # fmt: skip
+    if len(wanted) != 1:
+        return [f"the HPA has {len(wanted)} external metrics, not one"]
+    (name,) = wanted
+    serving = [r for r in rules if exposed_as(r, series_of(r["seriesQuery"])) == name]
+    if len(serving) != 1:
+        return [f"{len(serving)} adapter rules expose {name}, not one"]
+    (rule,) = serving
+    out = []
+    series = series_of(rule["seriesQuery"])
+    if series not in emitted:
+        out.append(f"the API emits no {series}")
+    elif emitted[series] != "gauge":
+        out.append(f"{series} is a {emitted[series]}, not a gauge")
+    if name != series:
+        out.append(f"the HPA asks for {name}, the API emits {series}")
+    if (
+        "<<.Series>>" not in rule["metricsQuery"]
+        or "<<.LabelMatchers>>" not in rule["metricsQuery"]
+    ):
+        out.append("the query does not keep to the rule's series and the HPA's namespace")
+    # every API pod reports the one number in Redis: a sum counts it once per replica
+    if not re.match(r"\s*max\s*(by\s*\(\s*\)\s*)?\(", rule["metricsQuery"]):
+        out.append("the pods' copies of the number are not taken once (max)")
+    overrides = rule.get("resources", {}).get("overrides", {})
+    if {"resource": "namespace"} not in overrides.values():
+        out.append("the rule does not map a label of the series to the HPA's namespace")
+    return out
+
+
+@pytest.fixture(scope="module")
+def scraped(redis_server, manifests) -> dict[str, float | str]:
+    """A real API app scraped where the API pods' annotations tell Prometheus to, with three
+    evaluation messages waiting in the store: {name: type} of every metric family, and
+    "pending" the value of the waiting messages."""
+    from fastapi.testclient import TestClient
+    from prometheus_client.parser import text_string_to_metric_families
+
+    from api.main import create_app
+    from worker.keys import P
+    from worker.settings import get_settings
+
+    r = redis.Redis.from_url(redis_server.url)
+    r.flushdb()
+    r.sadd(f"{P}jobs:active", "j1")
+    r.rpush(f"{P}job:j1:pending", *(json.dumps([0, [i]]) for i in range(3)))
+    env = {"CRDESIGN_REDIS_URL": redis_server.url,
+           "CRDESIGN_API_TOKENS": json.dumps({"tok-" + "a" * 28: "alice"})}  # fmt: skip
+    with pytest.MonkeyPatch.context() as mp:
+        for k, v in env.items():
+            mp.setenv(k, v)
+        get_settings.cache_clear()
+        try:
+            with TestClient(create_app()) as client:
+                response = client.get(api_scrape(manifests)["prometheus.io/path"])
+        finally:
+            get_settings.cache_clear()
+            r.flushdb()
+    assert response.status_code == 200
+    families = list(text_string_to_metric_families(response.text))
+    out: dict[str, float | str] = {f.name: f.type for f in families}
+    (sample,) = [s for f in families if f.name == "crdesign_pending_messages" for s in f.samples]
+    out["pending"] = sample.value
+    return out
+
+
+def test_k8s_queue_metric_names_agree(manifests, scraped):
+    """The HPA's external metric is the name the adapter's rule exposes, and the series that
+    rule reads is one the API's /metrics really emits: the waiting evaluation messages."""
+    hpa = find(manifests, "HorizontalPodAutoscaler", "crdesign-worker")
+    rules = adapter_rules(manifests)
+    emitted = {k: str(v) for k, v in scraped.items() if k != "pending"}
+    assert queue_metric_problems(hpa, rules, emitted) == []
+    (queue,) = [m for m in hpa["spec"]["metrics"] if m["type"] == "External"]
+    assert queue["external"]["metric"]["name"] == "crdesign_pending_messages"
+    assert scraped["pending"] == 3.0, "the series counts the messages waiting in the store"
+
+
+def test_k8s_queue_metric_check_finds_each_drift(manifests, scraped):
+    """The check above fails when any one of the three names, or the query, drifts."""
+    hpa = find(manifests, "HorizontalPodAutoscaler", "crdesign-worker")
+    rules = adapter_rules(manifests)
+    emitted = {k: str(v) for k, v in scraped.items() if k != "pending"}
+
+    def external(h: dict) -> dict:
+        (m,) = [m for m in h["spec"]["metrics"] if m["type"] == "External"]
+        return m["external"]["metric"]
+
+    renamed_hpa = copy.deepcopy(hpa)
+    external(renamed_hpa)["name"] = "crdesign_queue_depth"
+    assert queue_metric_problems(renamed_hpa, rules, emitted)
+    for key, value in [
+        ("seriesQuery", 'crdesign_pending_msgs{namespace!=""}'),
+        ("name", {"matches": "^crdesign_(.*)$", "as": "crdesign_waiting_${1}"}),
+        ("metricsQuery", "sum(<<.Series>>{<<.LabelMatchers>>})"),
+        ("metricsQuery", "max(crdesign_pending_messages)"),
+        ("resources", {"namespaced": False}),
+    ]:
+        broken = copy.deepcopy(rules)
+        broken[0][key] = value
+        assert queue_metric_problems(hpa, broken, emitted), (key, value)
+    assert queue_metric_problems(hpa, rules, {**emitted, "crdesign_pending_messages": "counter"})
+    gone = {k: v for k, v in emitted.items() if k != "crdesign_pending_messages"}
+    assert queue_metric_problems(hpa, rules, gone)
+
+
+def test_k8s_api_pods_are_scraped_at_their_port(manifests):
+    """The prometheus.io annotations point at the API container's port (the path: the
+    `scraped` fixture reads the metrics there)."""
+    notes = api_scrape(manifests)
+    assert notes["prometheus.io/scrape"] == "true"
+    api = container(find(manifests, "Deployment", "crdesign-api"))
+    assert int(notes["prometheus.io/port"]) in {p["containerPort"] for p in api["ports"]}
 
 
 class Net:
