@@ -1362,5 +1362,10 @@ def test_deploy_doc_covers_the_settings_and_commands(services, manifests):
     runbooks = [f"deploy/runbooks/{p.name}" for p in ROOT.glob("deploy/runbooks/*.sh")]
     for snippet in ["--scale worker=", "kubectl apply -f deploy/k8s/", *commands, *runbooks]:
         assert snippet in text, snippet
+    # the worker autoscaler's queue metric: what to install for it, by the HPA's name for it
+    hpa = find(manifests, "HorizontalPodAutoscaler", "crdesign-worker")["spec"]
+    (queue,) = [m["external"]["metric"]["name"] for m in hpa["metrics"] if m["type"] == "External"]
+    for snippet in [f"`{queue}`", "examples/prometheus-adapter.yaml", "FailedGetExternalMetric"]:
+        assert snippet in text, snippet
     # both Compose 1.29 and 2: the commands go through one variable naming either
     assert 'compose="docker compose"' in text and "compose=docker-compose" in text
