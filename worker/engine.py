@@ -30,6 +30,7 @@ from typing import Any, Protocol
 import numpy as np
 import redis
 
+from core.optim.base import Optimizer
 from core.problem import Problem
 from core.run import EvalRecord, Run, best_evaluation, evaluate_design, result_dict
 from core.spec import ProblemSpec
@@ -123,6 +124,14 @@ def send(store: JobStore, dispatch: Dispatch, messages: list[Message]) -> None:
         raise
 
 
+# the optimiser of the last generation this process recorded of each job: the job's next
+# record here takes it over (Run.from_state's live) instead of rebuilding it from the saved
+# state, which for a library optimiser replays every generation so far; a process that has
+# not recorded the generation before (another one did, or it has restarted) replays only
+# what its optimiser lacks, or everything
+_OPTIMIZERS: OrderedDict[str, Optimizer] = OrderedDict()
+
+
 def _load(store: JobStore, jid: str) -> tuple[dict[str, Any], Problem, Run] | None:
     job = store.job(jid)
     if job is None:
@@ -132,8 +141,17 @@ def _load(store: JobStore, jid: str) -> tuple[dict[str, Any], Problem, Run] | No
     if state is None:
         run = Run(problem, job_settings(job["spec"]))
     else:
-        run = Run.from_state(problem, state)
+        run = Run.from_state(problem, state, live=_OPTIMIZERS.get(jid))
     return job, problem, run
+
+
+def _keep_optimizer(jid: str, run: Run | None) -> None:
+    """Keep run's optimiser for job jid's next generation (None: the job needs none)."""
+    _OPTIMIZERS.pop(jid, None)
+    if run is not None:
+        _OPTIMIZERS[jid] = run.optimizer
+        while len(_OPTIMIZERS) > _CACHE_SIZE:
+            _OPTIMIZERS.popitem(last=False)
 
 
 def _fail(store: JobStore, jid: str, error: str) -> None:
@@ -409,6 +427,7 @@ def finalize(
             }
         )
         if run.done:
+            _keep_optimizer(jid, None)
             store.save_run(jid, run.to_state())  # for a run longer (POST .../resume)
             if store.transition(
                 jid,
@@ -427,7 +446,7 @@ def finalize(
             return True
         X_next = run.ask()
         now = repr(time.time())
-        if store.commit(
+        committed = store.commit(
             jid,
             job["owner"],
             ("generation", str(g)),
@@ -442,7 +461,9 @@ def finalize(
             events=[("generation", asdict(h))],
             messages=_messages(store, run.generation, list(range(len(X_next)))),
             done=g,
-        ):
+        )
+        _keep_optimizer(jid, run if committed else None)
+        if committed:
             release(store, dispatch, settings)
         return True
     except redis.RedisError:

@@ -360,8 +360,14 @@ class Optimizer:
         return None
 
     @classmethod
-    def from_state(cls, state: dict[str, Any]) -> Optimizer:
-        """Rebuild an optimiser from state(); Optimizer.from_state dispatches on the algorithm."""
+    def from_state(cls, state: dict[str, Any], live: Optimizer | None = None) -> Optimizer:
+        """Rebuild an optimiser from state(); Optimizer.from_state dispatches on the algorithm.
+
+        live : an optimiser of the same run that has been told a prefix of state's
+        generations (the one a process kept from the run's previous generation): what it has
+        built is taken over instead of being rebuilt (a library optimiser's object, which a
+        rebuild replays from the seed), and it must not be used afterwards. Anything else is
+        ignored, and the result is the same either way."""
         if state.get("version") != STATE_VERSION:
             raise ValueError(f"unsupported optimiser state version {state.get('version')!r}")
         algorithm = state["algorithm"]
@@ -395,4 +401,10 @@ class Optimizer:
             opt.elite_fitness = _dec(state["elite_fitness"])
             opt._fit(opt.elite)
         opt._load_extra(state.get("extra"))
+        if live is not None:
+            opt._adopt(live)
         return opt
+
+    def _adopt(self, live: Optimizer) -> None:
+        """Take over what live has built for this run (from_state's live); here nothing: a
+        plain optimiser's state is its whole model."""

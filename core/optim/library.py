@@ -147,21 +147,25 @@ class LibraryOptimizer(Optimizer):
         }
 
     def _sync(self) -> Any:
-        """The library object with every told generation fed to it (replayed if needed)."""
+        """The library object with every told generation fed to it: replayed from the seed,
+        or from where an adopted object (_adopt) stopped."""
         if self._free.size == 0:
             return None
         if self._lib is not None and self._lib_told == len(self._told):
             return self._lib
-        self._lib, self._lib_told, self._np_state, self._py_state = None, 0, None, None
+        if self._lib is None:
+            self._lib_told, self._np_state, self._py_state, self._pending = 0, None, None, None
         with self._own_random():
-            for k in range(len(self._told)):
+            for k in range(self._lib_told, len(self._told)):
                 if k == 0:
                     X = self.initial_population()
                     if _digest(X) != self._told[0]["digest"]:
                         raise ValueError("state does not replay: generation 0 differs")
                     self._lib = self._start(self._to_lib(X), self._values(0))
                 else:
-                    U = self._ask(self._lib)
+                    # the library's ask of generation k: an adopted object may have made it
+                    U = self._ask(self._lib) if self._pending is None else self._pending
+                    self._pending = None
                     chosen = self._told[k].get("chosen")
                     idx = np.arange(U.shape[0]) if chosen is None else np.array(chosen, int)
                     if _digest(self._from_lib(U[idx])) != self._told[k]["digest"]:
@@ -232,6 +236,27 @@ class LibraryOptimizer(Optimizer):
     def _load_extra(self, extra: dict[str, Any] | None) -> None:
         self._told = [] if extra is None else list(extra["told"])
         self._lib, self._lib_told, self._pending = None, 0, None
+
+    def _adopt(self, live: Optimizer) -> None:
+        """Take over live's library object, its random states and its pending ask if live is
+        this run's optimiser told a prefix of this one's generations; _sync then replays only
+        the generations live lacks. live loses them (it would rebuild if used again)."""
+        if (
+            type(live) is not type(self)
+            or not isinstance(live, LibraryOptimizer)
+            or live._lib is None
+            or live._lib_told != len(live._told)
+            or live._told != self._told[: len(live._told)]
+            or (live.seed, live.population, live._params())
+            != (self.seed, self.population, self._params())
+            or not (
+                np.array_equal(live.lower, self.lower) and np.array_equal(live.upper, self.upper)
+            )
+        ):
+            return
+        self._lib, self._lib_told, self._pending = live._lib, live._lib_told, live._pending
+        self._np_state, self._py_state = live._np_state, live._py_state
+        live._lib, live._lib_told, live._pending = None, 0, None
 
 
 def linquad_rows(tf: Any, Y: np.ndarray) -> np.ndarray:

@@ -228,6 +228,9 @@ class Run:
     _live: tuple[dict[str, Any] | None, Optimizer] | None = field(
         default=None, init=False, repr=False, compare=False
     )
+    # an optimiser of this run from an earlier generation, whose library object the first
+    # rebuild from optimizer_state takes over (Optimizer.from_state's live)
+    _adopt: Optimizer | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         self.settings.check_objective(self.problem.objective)
@@ -236,13 +239,19 @@ class Run:
         if self._live is not None and self._live[0] is self.optimizer_state:
             return self._live[1]
         if self.optimizer_state is not None:
-            opt = Optimizer.from_state(self.optimizer_state)
+            opt = Optimizer.from_state(self.optimizer_state, live=self._adopt)
+            self._adopt = None
         else:
             s = self.settings
             lo, hi = self.problem.robot.bounds
             opt = make_optimizer(s.algorithm, lo, hi, population=s.population, seed=s.seed)
         self._live = (self.optimizer_state, opt)
         return opt
+
+    @property
+    def optimizer(self) -> Optimizer:
+        """The optimiser of the run as it stands (after the last ask or record)."""
+        return self._optimizer()
 
     @property
     def generation(self) -> int:
@@ -324,8 +333,13 @@ class Run:
         return state
 
     @classmethod
-    def from_state(cls, problem: Problem, state: dict[str, Any]) -> Run:
-        return cls(
+    def from_state(
+        cls, problem: Problem, state: dict[str, Any], live: Optimizer | None = None
+    ) -> Run:
+        """The run saved as state. live : the optimiser a process kept from an earlier
+        generation of this run (Run.optimizer), taken over so that its work is not redone;
+        the run is the same with or without it."""
+        run = cls(
             problem=problem,
             settings=Settings(**state["settings"]),
             optimizer_state=state["optimizer_state"],
@@ -333,6 +347,8 @@ class Run:
             evaluations=[EvalRecord(**e) for e in state["evaluations"]],
             wall_seconds=float(state.get("wall_seconds", 0.0)),
         )
+        run._adopt = live
+        return run
 
 
 def run_local(

@@ -112,6 +112,58 @@ def test_a_state_that_does_not_replay_is_refused():
         fresh.tell(1, X, sphere(X), sphere(X), np.ones(10, dtype=bool))
 
 
+LIBRARY = ["cma-feasible", "cma-screen", *PEERS]
+
+
+def chained(name: str, gens: int, lag: int | None, seed: int = 4) -> tuple[list, int]:
+    """A run as the service records it: generation g's tell and g + 1's ask on an optimiser
+    rebuilt from the state after g - 1, taking over the one left lag generations before
+    (lag 1: the same process recorded the previous generation; None: a fresh process each
+    time). Returns (the asks, how many rebuilds took a library object over)."""
+    opt = make(name, LO, HI, population=12, seed=seed)
+    X, out, left, adopted, state = opt.ask(0), [], {}, 0, {}
+    for g in range(gens):
+        out.append(X)
+        if g > 0:
+            live = None if lag is None else left.get(g - lag)
+            lib = getattr(live, "_lib", None)
+            opt = Optimizer.from_state(state, live=live)
+            adopted += lib is not None and opt._lib is lib
+        opt.tell(g, X, sphere(X), sphere(X), np.ones(12, dtype=bool))
+        state = json.loads(json.dumps(opt.state()))  # as saved, before the next ask
+        X = opt.ask(g + 1, objective=sphere)
+        left[g] = opt
+    return out, adopted
+
+
+@pytest.mark.parametrize("name", LIBRARY)
+def test_a_rebuild_that_takes_over_a_live_optimiser_equals_a_rebuild_and_the_whole_run(name):
+    ref = make(name, LO, HI, population=12, seed=4)
+    want = []
+    for g in range(6):
+        X = ref.ask(g, objective=sphere)
+        ref.tell(g, X, sphere(X), sphere(X), np.ones(12, dtype=bool))
+        want.append(X)
+    for lag, takes in ((1, 5), (2, 4), (None, 0)):
+        got, adopted = chained(name, 6, lag)
+        assert adopted == takes, lag  # lag 2: the first rebuild has nothing to take over
+        for x, y in zip(want, got, strict=True):
+            np.testing.assert_array_equal(x, y)
+
+
+def test_an_optimiser_of_another_run_is_not_taken_over():
+    mine = make("cma-screen", LO, HI, population=12, seed=4)
+    other = make("cma-screen", LO, HI, population=12, seed=5)
+    for opt in (mine, other):
+        X = opt.ask(0)
+        opt.tell(0, X, sphere(X), sphere(X), np.ones(12, dtype=bool))
+        opt.ask(1, objective=sphere)
+    lib = other._lib
+    back = Optimizer.from_state(json.loads(json.dumps(mine.state())), live=other)
+    assert other._lib is lib and back._lib is None  # nothing taken: rebuilt from the seed
+    np.testing.assert_array_equal(back.ask(1, objective=sphere), mine.ask(1, objective=sphere))
+
+
 def test_peers_have_no_select_generation():
     for name in PEERS:
         with pytest.raises(ValueError, match="no select generation"):

@@ -175,8 +175,12 @@ def test_run_keeps_its_optimiser_and_states_stay_as_recorded(problem, monkeypatc
 
     rebuilt = []
     real = Optimizer.from_state.__func__
-    monkeypatch.setattr(Optimizer, "from_state",
-                        classmethod(lambda cls, s: rebuilt.append(1) or real(cls, s)))  # fmt: skip
+
+    def counted(cls, state, **kw):
+        rebuilt.append(1)
+        return real(cls, state, **kw)
+
+    monkeypatch.setattr(Optimizer, "from_state", classmethod(counted))
     run = Run(problem, small(algorithm="cma-screen", generations=4, population=8))
     states = []
     with LocalEvaluator(problem, "fast", 1) as ev:
