@@ -294,27 +294,28 @@ def _cached(cache: OrderedDict, key: Any, load: Any) -> Any:
 
 def evaluate(
     store: JobStore, jid: str, g: int, i: int, dispatch: Dispatch, settings: ServiceSettings
-) -> bool:
-    """Evaluate design i of generation g once; finalise the generation if it was the last.
+) -> tuple[bool, bool]:
+    """Evaluate design i of generation g, one that store.take found still to do, and record
+    it once; finalise the generation if it was the last.
 
-    Returns whether this call stored the result (a duplicate delivery stores nothing).
+    Returns (whether this call stored the result: a duplicate delivery stores nothing,
+    whether the job still runs: once it has ended, the rest of its message is left undone).
+    Nothing is asked of the store before the evaluation: take checked the message's designs,
+    and each record says whether the job has ended since (a round trip per design less).
     """
-    runnable, done, count = store.before_evaluation(jid, g, i)
-    if not runnable:
-        return False
     spec = _cached(_SPECS, jid, lambda: store.spec(jid))
     X = _cached(_POPULATIONS, (jid, g), lambda: store.population(jid, g))
     if spec is None or X is None or i >= len(X):
-        return False
-    stored = False
-    if not done:
-        problem = job_problem(store, jid, spec)
-        rec = evaluate_design(problem, g, i, X[i], job_settings(spec).mode)
-        bucket = f"{metrics.EVAL}:le:{metrics.bound(rec.seconds, metrics.EVAL_BUCKETS)}"
-        stored, count = store.record_result(jid, g, i, asdict(rec), bucket)
+        return False, False
+    problem = job_problem(store, jid, spec)
+    rec = evaluate_design(problem, g, i, X[i], job_settings(spec).mode)
+    bucket = f"{metrics.EVAL}:le:{metrics.bound(rec.seconds, metrics.EVAL_BUCKETS)}"
+    stored, count = store.record_result(jid, g, i, asdict(rec), bucket)
+    if count == 0:  # the job has ended: nothing was recorded
+        return False, False
     if count >= len(X):
         finalize(store, jid, g, dispatch, settings)
-    return stored
+    return stored, True
 
 
 def run_message(
@@ -351,7 +352,10 @@ def run_message(
     stored = 0
     for k, i in enumerate(todo):
         try:
-            stored += evaluate(store, jid, g, i, dispatch, settings)
+            done, running = evaluate(store, jid, g, i, dispatch, settings)
+            stored += done
+            if not running:
+                break
         except redis.RedisError:
             raise
         except Exception as exc:

@@ -459,24 +459,13 @@ class JobStore(Uploads, SavedRuns, Workers):
         """Store evaluation (g, i) once and mark progress. Returns (stored now, results
         recorded for g); one atomic script and one round trip, so exactly one writer sees
         the last result arrive and the counters (and the metrics field `bucket`, if given)
-        count each evaluation once. Nothing is stored once the job has ended."""
+        count each evaluation once. Nothing is stored once the job has ended: (False, 0)."""
         seconds = repr(float(record.get("seconds", 0)))
         new, count = self._record(
             keys=[f"{P}job:{jid}", f"{P}job:{jid}:res:{g}", f"{P}metrics"],
             args=[str(i), _j(record), repr(time.time()), seconds, bucket],
         )
         return bool(new), int(count)
-
-    def before_evaluation(self, jid: str, g: int, i: int) -> tuple[bool, bool, int]:
-        """(runnable, evaluation (g, i) already stored, results recorded for g): what a
-        worker checks before evaluating, in one round trip."""
-        pipe = self.r.pipeline(transaction=False)
-        pipe.hmget(f"{P}job:{jid}", ["state", "cancel_requested"])
-        pipe.hexists(f"{P}job:{jid}:res:{g}", str(i))
-        pipe.hlen(f"{P}job:{jid}:res:{g}")
-        (state, cancel), done, count = pipe.execute()
-        runnable = state is not None and state.decode() not in FINAL and cancel != b"1"
-        return runnable, bool(done), int(count)
 
     def results(self, jid: str, g: int) -> dict[int, dict[str, Any]]:
         raw = self.r.hgetall(f"{P}job:{jid}:res:{g}")

@@ -413,3 +413,24 @@ def test_a_broker_refusing_a_generations_messages_does_not_fail_the_job(store):
     assert len(full.queue) == 4, "the watchdog sent the refused messages again"
     drain(store, full, random.Random(1))
     assert_equals_in_process(store, jid)
+
+
+def test_a_message_stops_at_the_design_during_which_its_job_was_cancelled(store, monkeypatch):
+    jid, _ = store.create_job("alice", SPEC, total=8 * 3)
+    d = QueueDispatch()
+    engine.start(store, jid, d, SETTINGS)
+    evaluated = []
+    real = engine.evaluate_design
+
+    def cancelled_meanwhile(problem, g, i, x, mode):
+        evaluated.append(i)
+        if len(evaluated) == 2:
+            assert store.cancel(jid)
+        return real(problem, g, i, x, mode)
+
+    monkeypatch.setattr(engine, "evaluate_design", cancelled_meanwhile)
+    # one message of four designs: no store round trip before each, the record after the
+    # second finds the job cancelled, and the last two are not evaluated
+    assert engine.run_message(store, f"{jid}:0:big", jid, 0, [0, 1, 2, 3], d, ALIVE, SETTINGS) == 1
+    assert evaluated == [0, 1] and store.recorded(jid, 0) == {0}
+    assert store.job(jid)["state"] == "cancelled"
