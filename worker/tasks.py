@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import logging
 import os
 import socket
@@ -120,10 +121,15 @@ def evaluate_some(self, jid: str, g: int, indices: list[int]) -> int:
 
 @worker_process_init.connect
 def _warm_up(**_: object) -> None:
-    # each pool process loads the compiled kernels before it takes its first task
+    # each pool process loads the compiled kernels before it takes its first task, and the
+    # default optimiser's library, which a job's first generation record would import
+    # (0.5-2 s, while no evaluation runs)
     from core.run import warm_up
 
-    log.info("kernels loaded in %.2f s", warm_up())
+    kernels = warm_up()
+    t0 = time.perf_counter()
+    importlib.import_module("cma")
+    log.info("kernels loaded in %.2f s, cma in %.2f s", kernels, time.perf_counter() - t0)
 
 
 # ----------------------------------------------------------------- heartbeat and watchdog
