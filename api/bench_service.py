@@ -3,7 +3,8 @@
 Prints one JSON object: wall time of the mobile_platform fast run (population 100, 20
 generations, the default algorithm unless --algorithm says otherwise) in-process with a
 2-process pool, through the service with 2 workers and with
-1 worker (from POST to succeeded), the ratio service/in-process (target <= 1.25) and the
+1 worker (from POST to succeeded; each warmed by a small job first, as the in-process pool is
+warmed by a small run), the ratio service/in-process (target <= 1.25) and the
 throughput ratio of 2 workers over 1 (target >= 1.7). All on this machine; with --rounds R
 the medians of R rounds, each round's figures under "per_round".
 
@@ -49,6 +50,10 @@ def service_run(workdir: Path, workers: int, body: dict[str, Any], pool: str) ->
         # the client waits on the job's event stream as `crdesign submit --watch` does:
         # polling would take CPU from the workers on a 2-core machine
         client = Client(svc.url, TOKEN)
+        # warm, as the in-process run's pool is: a worker says it is ready before its pool
+        # process has loaded its kernels, so a small job first
+        warm = {**body, "algorithm": "eda", "population": 4, "generations": 1}
+        watch(client, client.call("POST", "/v1/jobs", json=warm)["id"], quiet=True)
         t0 = time.perf_counter()
         jid = client.call("POST", "/v1/jobs", json=body)["id"]
         job = watch(client, jid, quiet=True)
