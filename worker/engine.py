@@ -30,7 +30,6 @@ from typing import Any, Protocol
 import numpy as np
 import redis
 
-from core.optim.base import Optimizer
 from core.problem import Problem
 from core.run import EvalRecord, Run, best_evaluation, evaluate_design, result_dict
 from core.spec import ProblemSpec
@@ -124,12 +123,12 @@ def send(store: JobStore, dispatch: Dispatch, messages: list[Message]) -> None:
         raise
 
 
-# the optimiser of the last generation this process recorded of each job: the job's next
-# record here takes it over (Run.from_state's live) instead of rebuilding it from the saved
-# state, which for a library optimiser replays every generation so far; a process that has
-# not recorded the generation before (another one did, or it has restarted) replays only
-# what its optimiser lacks, or everything
-_OPTIMIZERS: OrderedDict[str, Optimizer] = OrderedDict()
+# the Run of each job as this process last recorded it: the job's next record here takes
+# over its optimiser (Run.from_state's live), which a rebuild from the saved state replays
+# from the seed for a library optimiser, and its evaluations, which the store would send and
+# parse whole; a process that did not record the generation before (another one did, or it
+# restarted) reads and replays only what its Run lacks, or everything
+_RUNS: OrderedDict[str, Run] = OrderedDict()
 
 
 def _load(store: JobStore, jid: str) -> tuple[dict[str, Any], Problem, Run] | None:
@@ -137,21 +136,26 @@ def _load(store: JobStore, jid: str) -> tuple[dict[str, Any], Problem, Run] | No
     if job is None:
         return None
     problem = job_problem(store, jid, job["spec"])
-    state = store.load_run(jid)
+    kept = _RUNS.get(jid)
+    state = store.load_run(jid, since=0 if kept is None else kept.generation)
+    if kept is not None and state is not None and kept.generation > len(state["history"]):
+        kept, state = None, store.load_run(jid)  # the store lost its last writes
     if state is None:
         run = Run(problem, job_settings(job["spec"]))
     else:
-        run = Run.from_state(problem, state, live=_OPTIMIZERS.get(jid))
+        run = Run.from_state(problem, state, live=None if kept is None else kept.optimizer)
+        if kept is not None:
+            run.evaluations[:0] = kept.evaluations
     return job, problem, run
 
 
-def _keep_optimizer(jid: str, run: Run | None) -> None:
-    """Keep run's optimiser for job jid's next generation (None: the job needs none)."""
-    _OPTIMIZERS.pop(jid, None)
+def _keep(jid: str, run: Run | None) -> None:
+    """Keep run for job jid's next generation (None: the job needs none)."""
+    _RUNS.pop(jid, None)
     if run is not None:
-        _OPTIMIZERS[jid] = run.optimizer
-        while len(_OPTIMIZERS) > _CACHE_SIZE:
-            _OPTIMIZERS.popitem(last=False)
+        _RUNS[jid] = run
+        while len(_RUNS) > _CACHE_SIZE:
+            _RUNS.popitem(last=False)
 
 
 def _fail(store: JobStore, jid: str, error: str) -> None:
@@ -431,7 +435,7 @@ def finalize(
             }
         )
         if run.done:
-            _keep_optimizer(jid, None)
+            _keep(jid, None)
             store.save_run(jid, run.to_state())  # for a run longer (POST .../resume)
             if store.transition(
                 jid,
@@ -466,7 +470,7 @@ def finalize(
             messages=_messages(store, run.generation, list(range(len(X_next)))),
             done=g,
         )
-        _keep_optimizer(jid, run if committed else None)
+        _keep(jid, run if committed else None)
         if committed:
             release(store, dispatch, settings)
         return True

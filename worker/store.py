@@ -432,17 +432,18 @@ class JobStore(Uploads, SavedRuns, Workers):
         raw = self.r.get(f"{P}job:{jid}:history")
         return [] if raw is None else json.loads(raw)
 
-    def load_run(self, jid: str, evaluations: bool = True) -> dict[str, Any] | None:
-        """The Run state saved last, with the results of its recorded generations as its
-        evaluations (in generation and index order) unless evaluations is False. A finished
-        job has none (its run state is deleted with its per-generation records)."""
+    def load_run(self, jid: str, evaluations: bool = True, since: int = 0) -> dict[str, Any] | None:
+        """The Run state saved last, with the results of its recorded generations (from
+        generation `since` on) as its evaluations, in generation and index order, unless
+        evaluations is False. A finished job has none (its run state is deleted with its
+        per-generation records)."""
         raw = self.r.get(f"{P}job:{jid}:run")
         if raw is None:
             return None
         state = json.loads(raw)
         if evaluations:
             pipe = self.r.pipeline(transaction=False)
-            for g in range(len(state["history"])):
+            for g in range(since, len(state["history"])):
                 pipe.hgetall(f"{P}job:{jid}:res:{g}")
             state["evaluations"] = [
                 json.loads(res[k]) for res in pipe.execute() for k in sorted(res, key=int)

@@ -1,7 +1,8 @@
-"""The optimiser a worker process keeps between a job's generations: the generation it
-records next takes it over instead of replaying the run from the seed, and a process that
-has not kept it (another one recorded the generation before, or it restarted) rebuilds it.
-Either way the job ends exactly where the in-process run ends."""
+"""The Run a worker process keeps between a job's generations: the generation it records
+next takes over its optimiser instead of replaying the run from the seed, and its
+evaluations instead of reading them all back; a process that has not kept it (another one
+recorded the generation before, or it restarted) catches up or rebuilds it. Either way the
+job ends exactly where the in-process run ends."""
 
 import random
 
@@ -56,7 +57,7 @@ def run_job(store, monkeypatch, process_of):
     rng = random.Random(0)
     while d.queue:
         rng.shuffle(d.queue)
-        monkeypatch.setattr(engine, "_OPTIMIZERS", processes.setdefault(process_of(rng), {}))
+        monkeypatch.setattr(engine, "_RUNS", processes.setdefault(process_of(rng), {}))
         deliver(store, d, d.queue.pop())
     return jid, processes
 
@@ -72,9 +73,18 @@ def assert_as_in_process(store, jid, ref):
 def test_one_process_records_every_generation_on_its_live_optimiser(
     store, monkeypatch, in_process, starts
 ):
+    read = []  # the first generation whose evaluations each record reads back
+    load_run = store.load_run
+
+    def reading(jid, since=0):
+        read.append(since)
+        return load_run(jid, since=since)
+
+    monkeypatch.setattr(store, "load_run", reading)
     jid, processes = run_job(store, monkeypatch, lambda rng: "w1")
     assert_as_in_process(store, jid, in_process)
     assert starts == [0]  # built by generation 0's tell, then taken over 3 times
+    assert read == [0, 1, 2, 3]  # none: it kept those of the generations it recorded
     assert processes == {"w1": {}}  # and let go when the job ended
 
 
@@ -95,3 +105,20 @@ def test_two_processes_take_over_what_their_own_optimiser_lacks(
     assert_as_in_process(store, jid, in_process)
     # at most once from the seed per process: after that each catches up from its own
     assert starts[0] == 0 and len(starts) <= 2
+
+
+def test_a_kept_run_ahead_of_the_store_is_not_used(store, monkeypatch, in_process):
+    """Redis came back without its last writes: the store's run is behind the kept one."""
+    jid, _ = store.create_job("alice", SPEC, total=8 * 4)
+    d = QueueDispatch()
+    d.start(jid)
+    monkeypatch.setattr(engine, "_RUNS", {})
+    while store.job(jid).get("generation") != 1:
+        deliver(store, d, d.queue.pop(0))
+    lib = in_process.optimizer._lib
+    engine._RUNS[jid] = in_process  # 4 generations recorded; the store has 1
+    _, _, run = engine._load(store, jid)
+    full = Run.from_state(builtin("mobile_platform"), store.load_run(jid))
+    assert run.generation == 1 and run.evaluations == full.evaluations
+    assert run.optimizer.state() == full.optimizer.state()
+    assert in_process.optimizer._lib is lib  # not taken over
