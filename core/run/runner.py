@@ -329,7 +329,9 @@ class Run:
             "wall_seconds": self.wall_seconds,
         }
         if evaluations:
-            state["evaluations"] = [asdict(e) for e in self.evaluations]
+            # a record's fields are numbers and a list of numbers: dataclasses.asdict's deep
+            # copy of them cost 0.15 s per save at 2,000 records, between generations
+            state["evaluations"] = [{**vars(e), "x": list(e.x)} for e in self.evaluations]
         return state
 
     @classmethod
