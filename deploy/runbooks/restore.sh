@@ -17,11 +17,11 @@ compose_args=("$@")
 was_running=$(for s in api worker flower redis; do running "$s"; done)
 writers=$(for s in api worker flower; do running "$s"; done)
 [ -n "$writers" ] && docker stop $writers >/dev/null
-c=$(dc ps -q redis)
+c=$(dc ps -a -q redis)  # -a: Compose 2 lists running containers only without it
 [ -n "$c" ] && docker stop "$c" >/dev/null
 if [ -z "$c" ]; then
     dc up --no-start --no-deps redis >/dev/null 2>&1
-    c=$(dc ps -q redis)
+    c=$(dc ps -a -q redis)
     was_running=$c
 fi
 volume=$(docker inspect -f '{{range .Mounts}}{{if eq .Destination "/data"}}{{.Name}}{{end}}{{end}}' "$c")
