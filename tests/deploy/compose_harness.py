@@ -8,6 +8,7 @@ network, volume and image it made can all be removed afterwards.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import secrets
@@ -48,19 +49,37 @@ def docker_answers() -> bool:
         return False
 
 
+@functools.cache
 def compose_command() -> list[str]:
-    """`docker compose` (v2) where the plugin is there, else Debian's docker-compose (1.x)."""
-    probe = subprocess.run(["docker", "compose", "version"], capture_output=True, timeout=30)
+    """The compose command: COMPOSE when set (as for the runbooks: `docker compose`,
+    `docker-compose`, or a path to either version's binary), else `docker compose` (v2) where
+    the plugin is there, else Debian's docker-compose (1.29). A command that exits 0 on an
+    unknown option is refused: every failure of compose would pass for success."""
+    chosen = os.environ.get("COMPOSE", "").split()
+    if chosen:
+        cmd = chosen
+    elif subprocess.run(["docker", "compose", "version"], capture_output=True,
+                        timeout=30).returncode == 0:  # fmt: skip
+        cmd = ["docker", "compose"]
+    elif shutil.which("docker-compose"):
+        cmd = ["docker-compose"]
+    else:
+        raise RuntimeError("neither `docker compose` nor docker-compose is installed")
+    probe = subprocess.run([*cmd, "--no-such-option"], capture_output=True, timeout=30)
     if probe.returncode == 0:
-        return ["docker", "compose"]
-    if shutil.which("docker-compose"):
-        return ["docker-compose"]
-    raise RuntimeError("neither `docker compose` nor docker-compose is installed")
+        raise RuntimeError(f"{' '.join(cmd)} exits 0 on an unknown option: it hides failures")
+    return cmd
+
+
+def compose_version() -> str:
+    """What the compose command says its version is, for the test's report."""
+    out = run([*compose_command(), "version"], timeout=30).strip().splitlines()
+    return out[0] if out else "no version"
 
 
 def missing_packages() -> list[str]:
     wanted = {pkg for cmd, pkg in PACKAGES.items() if shutil.which(cmd) is None}
-    if shutil.which("docker-compose") is None:
+    if not os.environ.get("COMPOSE", "").split() and shutil.which("docker-compose") is None:
         try:
             compose_command()
         except (RuntimeError, FileNotFoundError):
@@ -155,8 +174,9 @@ class Stack:
         self.compose("up", "-d", "--no-build", "--scale", f"worker={workers}")
 
     def containers(self, service: str) -> list[str]:
-        """Ids of the service's containers, running or not."""
-        return self.compose("ps", "-q", service).split()
+        """Ids of the service's containers, running or not (Compose 2's `ps` lists the
+        running ones only, without -a)."""
+        return self.compose("ps", "-a", "-q", service).split()
 
     def inspect(self, container: str) -> dict:
         return dict(json.loads(run(["docker", "inspect", container], timeout=60))[0])
