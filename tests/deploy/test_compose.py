@@ -34,6 +34,7 @@ from compose_harness import (
     STANDIN_SCRIPT,
     Engine,
     Stack,
+    compose_version,
     docker_answers,
     install_packages,
     missing_packages,
@@ -108,6 +109,7 @@ def stack(tmp_path_factory, figures) -> Iterator[Stack]:
         unavailable("no Docker engine answers, and starting dockerd needs root")
     engine = Engine(tmp_path_factory.mktemp("dockerd"))
     engine.start()
+    figures.lines.append(f"compose: {compose_version()}")
     stack = None
     try:
         t0 = time.monotonic()
@@ -287,6 +289,10 @@ def test_flower_answers_on_loopback(stack):
 def test_scale_to_three_workers_mid_job(stack, reference, figures):
     before = set(stack.containers("worker"))
     assert len(before) == 2
+    # The third container is created before the job and started mid-job: creating it copies
+    # the image's files (tens of seconds with dockerd's vfs storage driver), and a job of 8 s
+    # on a quiet machine can end before a container created mid-job has started.
+    stack.compose("up", "--no-start", "--no-build", "--no-deps", "--scale", "worker=3", "worker")
     jid = submit(stack)
     wait(stack, jid, until=lambda job: job["generation"] >= 1)
     stack.up(workers=3)
