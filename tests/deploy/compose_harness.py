@@ -158,6 +158,9 @@ class Stack:
             CRDESIGN_FLOWER_PORT=str(flower_port),
             CRDESIGN_API_TOKENS=json.dumps({self.token: "alice"}),
             CRDESIGN_REDIS_PASSWORD=self.redis_password,
+            # Compose 1.29 gives up on an engine request after 60 s; creating 4 containers at
+            # once with dockerd's vfs storage driver (each a copy of the image) takes longer.
+            COMPOSE_HTTP_TIMEOUT="600",
         )
         self.env = env
         self.files = ["-f", "docker-compose.yml", "-f", str(OVERRIDE.relative_to(ROOT))]
