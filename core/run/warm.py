@@ -119,14 +119,15 @@ def warm_up(
     cold = [p for p in parts if not compiled(p)]
     if cold and on_compile is not None:
         on_compile(cold)
-    # the others compile in one process beside this one, which compiles the first
+    # the last part (the torque solver's, the longest, when there is one) compiles in a
+    # process beside this one, which compiles the others
     helper = None
     if len(cold) > 1:
-        cmd = [sys.executable, "-m", "core.run.warm", *cold[1:]]
+        cmd = [sys.executable, "-m", "core.run.warm", cold[-1]]
         helper = subprocess.Popen(cmd, stdout=subprocess.DEVNULL)
     try:
-        if cold:
-            WARM[cold[0]]()
+        for part in cold[: -1 if helper else None]:
+            WARM[part]()
     finally:
         if helper is not None:
             helper.wait()
