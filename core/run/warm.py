@@ -5,8 +5,8 @@ process loads it in well under a second. The kernels fall into three parts, each
 one small call: ``reach`` (forward kinematics, the sample hits and position IK: a fast
 evaluation), ``statics`` (the joint torques of given poses: motor sizing and the pose table)
 and ``torque`` (torque-minimising IK, the torque objective). A first run compiles the parts it
-needs side by side, one process each, as the parts share no compiled kernel that takes long;
-then this process loads them all from disk, before the run's pool forks.
+needs side by side, the longest in a second process, as the parts share no compiled kernel
+that takes long; then this process loads the rest from disk, before the run's pool forks.
 
 ``python -m core.run.warm PART...`` compiles parts in a process of its own.
 """
@@ -125,14 +125,16 @@ def warm_up(
     if len(cold) > 1:
         cmd = [sys.executable, "-m", "core.run.warm", cold[-1]]
         helper = subprocess.Popen(cmd, stdout=subprocess.DEVNULL)
+    here = cold[:-1] if helper else cold
     try:
-        for part in cold[: -1 if helper else None]:
+        for part in here:
             WARM[part]()
     finally:
         if helper is not None:
             helper.wait()
     for part in parts:
-        WARM[part]()
+        if part not in here:
+            WARM[part]()
     for objective in objectives:
         _evaluate(objective)
     return time.perf_counter() - t0
