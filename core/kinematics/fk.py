@@ -478,20 +478,32 @@ def canonical(kappa, theta) -> tuple[np.ndarray, np.ndarray]:
     k = np.array(kappa, dtype=float, copy=True)
     th = np.array(theta, dtype=float, copy=True)
     squeeze = k.ndim == 1
-    k = np.atleast_2d(k)
-    th = np.atleast_2d(th)
-    m = k.shape[1]
-    for i in range(m):
-        neg = k[:, i] < 0
-        k[neg, i] = -k[neg, i]
-        th[neg, i] += np.pi
-        if i + 1 < m:
-            th[neg, i + 1] += np.pi
-    th = np.mod(th, 2 * np.pi)
-    th[th >= 2 * np.pi] = 0.0  # mod rounds tiny negative angles up to exactly 2 pi
+    k = np.ascontiguousarray(np.atleast_2d(k))
+    th = np.ascontiguousarray(np.atleast_2d(th))
+    if k.ndim != 2 or th.shape != k.shape:
+        raise ValueError(f"kappa {k.shape} and theta {th.shape} must have one (N, m) shape")
+    _canonical_rows(k, th)
     if squeeze:
         return k[0], th[0]
     return k, th
+
+
+@njit(cache=True)
+def _canonical_rows(k, th):  # pragma: no cover - numba
+    """canonical in place on (N, m) rows; NaN stays NaN."""
+    two_pi = 2.0 * np.pi
+    m = k.shape[1]
+    for p in range(k.shape[0]):
+        for i in range(m):
+            if k[p, i] < 0.0:
+                k[p, i] = -k[p, i]
+                th[p, i] += np.pi
+                if i + 1 < m:
+                    th[p, i + 1] += np.pi
+        for i in range(m):
+            a = np.mod(th[p, i], two_pi)
+            # mod rounds tiny negative angles up to exactly 2 pi
+            th[p, i] = 0.0 if a >= two_pi else a
 
 
 @dataclass
