@@ -43,6 +43,8 @@ class ConstrainedTask(PositionTask):
         self.constraints = constraints
         ap, obs = constraints.approach, constraints.obstacles
         self.oriented = ap is not None
+        # seeds nearest in direction too need the KD tree (core.reachability.seeds)
+        self.cell_seeds = not self.oriented
         self.dirs = ap.directions if ap is not None else np.zeros((ws.n_targets, 3))
         self.max_angle = ap.max_angle if ap is not None else None
         self.obstacles = obs

@@ -28,7 +28,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit
-from scipy.spatial import cKDTree
 
 from core.constraints import config_clear, no_geometry
 from core.ik import DEFAULT_EPSILON, position_ik
@@ -44,6 +43,7 @@ from core.kinematics import (
 from core.workspace import GRID_MARGIN
 
 from .modes import DEFAULT_ALPHA, DEFAULT_IK_BAND_LOW, MODES, PAPER_MODE, ModeSettings
+from .seeds import Seeds
 
 if TYPE_CHECKING:
     from core.workspace import Workspace
@@ -309,6 +309,7 @@ class PositionTask:
     same methods for approach directions and obstacles."""
 
     kernel_args = PLAIN  # fk_hits's task arguments
+    cell_seeds = True  # IK seeds may come from the FK table's cells (core.reachability.seeds)
 
     def cell_table(self, lut: np.ndarray) -> np.ndarray:
         """The table of each cell's first sample (-1: none yet) the FK pass fills."""
@@ -402,9 +403,11 @@ def estimate(
     inv_pitch = 1.0 / pitch
 
     # FK pass; configurations of new certificates and seed cells are copied out per chunk so
-    # that the reference mode never holds all of its samples at once
+    # that the reference mode never holds all of its samples at once (a mode that keeps its
+    # samples keeps the seed cells' sample indices: most designs never read them)
     seed_k: list[np.ndarray] = []
     seed_t: list[np.ndarray] = []
+    seed_idx: list[np.ndarray] = []
     pool: tuple[np.ndarray, np.ndarray] | None = None
     chunks = (
         [samples(seed, r_min_t, cfg.n_samples, cfg.sampler)]
@@ -412,6 +415,7 @@ def estimate(
         else iter_samples(seed, r_min_t, cfg.n_samples, cfg.sampler)
     )
     seen_cells = 0
+    whole = None  # the samples, when the mode keeps them all (one chunk)
     for chunk in chunks:
         task.fk(lengths, chunk, frame0, origin, inv_pitch, lut, first_hit, cell_sample)
         lo, hi = chunk.start, chunk.start + chunk.n
@@ -421,12 +425,16 @@ def estimate(
         flat = cell_sample.ravel()
         fresh = np.flatnonzero((flat >= lo) & (flat < hi))
         seen_cells += fresh.size
-        if fresh.size:
+        if fresh.size and cfg.cached:
+            seed_idx.append(flat[fresh])
+        elif fresh.size:
             kk, tt = chunk.config(flat[fresh] - lo)
             seed_k.append(kk)
             seed_t.append(tt)
         if pool is None:
             pool = chunk.config(np.arange(min(POOL, chunk.n)))
+        if cfg.cached:
+            whole = chunk
         del chunk  # a streamed chunk must be freed before the next one is generated
     t_fk = time.perf_counter()
 
@@ -452,38 +460,38 @@ def estimate(
     if run_ik and missed.size:
         assert pool is not None
         pk, pt = pool
-        cand_k = np.concatenate([*seed_k, pk])
-        cand_t = np.concatenate([*seed_t, pt])
-        keys = task.seed_keys(lengths, cand_k, cand_t, frame0)
-        # a tip that overflowed cannot seed anything (and a KD tree cannot hold it)
-        finite = np.all(np.isfinite(keys), axis=1)
-        if not finite.all():
-            cand_k, cand_t, keys = cand_k[finite], cand_t[finite], keys[finite]
-        n_first = min(cfg.ik_seeds, cand_k.shape[0])
-        n_all = min(cfg.ik_seeds + cfg.ik_retry_seeds, cand_k.shape[0])
-        tree = cKDTree(keys) if n_all else None
 
-        def nearest(targets: np.ndarray, k: int) -> np.ndarray:
-            """(len(targets), k) indices of each target's k nearest seed candidates."""
-            if tree is None or k == 0:
-                return np.zeros((targets.size, k), dtype=np.int64)
-            _, nn = tree.query(task.queries(ws, targets), k=k)
-            # a distance that overflows is no neighbour (index n): any seed will do there
-            return np.minimum(np.asarray(nn).reshape(targets.size, k), cand_k.shape[0] - 1)
+        def candidates() -> tuple[np.ndarray, np.ndarray]:
+            """(kappa, theta) (C, m) of every seed candidate: the cells' samples, the pool."""
+            if seed_idx:
+                assert whole is not None
+                kk, tt = whole.config(np.concatenate(seed_idx) - whole.start)
+                seed_k.append(kk)
+                seed_t.append(tt)
+                seed_idx.clear()
+            return np.concatenate([*seed_k, pk]), np.concatenate([*seed_t, pt])
 
+        n_cand = sum(a.shape[0] for a in (*seed_k, *seed_idx)) + pk.shape[0]
+        seeds = Seeds(
+            task, ws, lengths, frame0, candidates, n_cand, cell_sample, whole, cfg.cell_seeds
+        )
+        n_first = min(cfg.ik_seeds, len(seeds))
+        n_all = min(cfg.ik_seeds + cfg.ik_retry_seeds, len(seeds))
         box_half = 0.5 * float(ws.pitch) if ws.index is not None else 0.0
         residual = np.full(k_targets, np.inf)  # cm, each tried target's best tip distance
 
-        def solve(targets: np.ndarray, seeds: np.ndarray) -> int:
-            """IK on these targets from these candidate seeds; returns how many it reached."""
+        def solve(targets: np.ndarray, first: int, last: int) -> int:
+            """IK on these targets from their seeds first .. last - 1; returns how many it
+            reached."""
+            sk, st = seeds.take(targets, first, last)
             sol = task.solve(
                 lengths,
                 r_min_t,
                 frame0,
                 ws,
                 targets,
-                cand_k[seeds],
-                cand_t[seeds],
+                sk,
+                st,
                 eps=eps,
                 cfg=cfg,
                 box_half=box_half,
@@ -499,7 +507,7 @@ def estimate(
             """The first pass on these misses, from their nearest seeds: queried here, for
             the misses it tries only (a design found far below alpha tries a sample), and
             only the first ones (the few the retry pass tries query the rest)."""
-            return solve(targets, nearest(targets, n_first))
+            return solve(targets, 0, n_first)
 
         if n_first:
             if cfg.estimate_far and allow_estimate:
@@ -519,7 +527,7 @@ def estimate(
                 keep = ~reached[missed]
                 keep &= residual[missed] <= cfg.retry_within * max(box_half, eps)
                 if keep.any():
-                    n_ik += solve(missed[keep], nearest(missed[keep], n_all)[:, n_first:])
+                    n_ik += solve(missed[keep], n_first, n_all)
     t_ik = time.perf_counter()
     n_reached = float(reached.sum()) if estimate_of is None else estimate_of
     return Reachability(

@@ -35,6 +35,9 @@ class ModeSettings:
     # within one pass, a target tries its next seed only while its best tip so far lies
     # within this many half-widths of the target
     next_seed_within: float = math.inf
+    # IK seeds from the FK pass's nearest cells where they serve (core.reachability.seeds),
+    # else from a KD tree of every candidate
+    cell_seeds: bool = True
 
 
 PAPER_MODE = "paper"  # the paper's own setting: what an evaluation runs unless told
@@ -53,7 +56,15 @@ MODES: dict[str, ModeSettings] = {
         next_seed_within=6.0,
     ),
     "reference": ModeSettings(
-        30_000_000, "uniform", True, 12, 80, ik_retry_seeds=20, cached=False, ik_give_up=0.0
+        30_000_000,
+        "uniform",
+        True,
+        12,
+        80,
+        ik_retry_seeds=20,
+        cached=False,
+        ik_give_up=0.0,
+        cell_seeds=False,
     ),
 }
 
