@@ -54,14 +54,29 @@ def fingerprint(problem: Problem, mode: str) -> str:
     """A 16-hex-digit fingerprint of what the evaluator computes for this problem: a hash of
     the problem's name, objective, alpha, sigma, bounds and target count, the mode, and the
     exact results of evaluating four probe designs (the default design, both bounds and their
-    middle). It does not depend on git: any change to the problem or to the evaluator's
-    results (a new sampling, a changed kernel) changes it; a change of speed alone does not."""
+    middle): objective, reachability, feasibility, and each target's certificate (rounded
+    to 1e-9, so that a last-bit difference between machines does not count). It does not
+    depend on git: any change to the problem or to the evaluator's results (a new sampling, a
+    changed kernel, other IK seeds) changes it; a change of speed alone does not. The
+    certificates count as well as the fractions: an evaluator that starts IK elsewhere
+    reaches the probes' targets with other configurations, and other designs differently."""
     lo, hi = problem.robot.bounds
     probes = [problem.default_design, lo, hi, (np.asarray(lo) + np.asarray(hi)) / 2]
     results = []
     for x in probes:
         e = problem.evaluate(np.asarray(x, dtype=float), mode=mode)
-        results.append([repr(float(e.objective)), repr(float(e.reachability)), bool(e.feasible)])
+        certs = hashlib.sha256()
+        if e.detail is not None:
+            for a in (e.detail.kappa, e.detail.theta):
+                certs.update(np.nan_to_num(np.round(a, 9), nan=-1.0).tobytes())
+        results.append(
+            [
+                repr(float(e.objective)),
+                repr(float(e.reachability)),
+                bool(e.feasible),
+                certs.hexdigest()[:16],
+            ]
+        )
     data = {
         "problem": problem.name,
         "objective": problem.objective,

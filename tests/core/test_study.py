@@ -3,6 +3,7 @@ against the default, the evaluator fingerprint, resuming saved runs."""
 
 import dataclasses
 import json
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -10,6 +11,7 @@ from scipy import stats
 
 from core.optim import DEFAULT_ALGORITHM, STUDY_ALGORITHMS
 from core.problem.builtins import builtin
+from core.reachability import MODES
 from core.run.study import fingerprint, study
 
 ALGS = ["eda", DEFAULT_ALGORITHM, "pymoo-de"]
@@ -89,6 +91,11 @@ def test_the_fingerprint_tells_evaluators_apart_and_their_runs_are_not_mixed(sma
     assert fingerprint(p, "paper") != fp
     other = dataclasses.replace(p, sigma=0.5)
     assert fingerprint(other, "fast") != fp
+    # IK seeds from a KD tree instead of the FK cells: the probes' fractions and reached
+    # targets stay the same, their certificates do not, and the runs would differ
+    kd = dataclasses.replace(MODES["fast"], cell_seeds=False)
+    with mock.patch.dict(MODES, {"fast": kd}):
+        assert fingerprint(p, "fast") != fp
     # a saved run of another evaluator is run again, not reused
     f = out / "runs" / "eda-00.json"
     st = json.loads(f.read_text())
