@@ -87,6 +87,20 @@ BREAKS = (
         ("tests/core/test_constraints.py::test_clearance_kernels_against_the_reference",),
     ),
     Break(
+        "seed-cells-unordered",
+        "a target's seed cells are taken in scan order, not nearest centre first",
+        "    order = np.lexsort((o[:, 2], o[:, 1], o[:, 0], (o**2).sum(axis=1)))\n",
+        "    order = np.lexsort((o[:, 2], o[:, 1], o[:, 0]))\n",
+        ("tests/core/test_seeds.py::test_ring_offsets_run_outwards_by_centre_distance",),
+    ),
+    Break(
+        "seed-no-fallback",
+        "a target with too few seed cells keeps the cells' unset seeds instead of the KD tree's",
+        "            sk[few], st[few] = self.nearest(targets[few], first, last)\n",
+        "            pass\n",
+        ("tests/core/test_seeds.py",),
+    ),
+    Break(
         "penalty",
         "the penalty rewards reachability above alpha instead of punishing the shortfall",
         "    shortfall = np.maximum(0.0, np.asarray(alpha_pct, dtype=float) - theta_pct)\n",

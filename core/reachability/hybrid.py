@@ -4,8 +4,8 @@ One compiled pass pushes the problem's common samples through the chain and bins
 a tip inside a target's cube reaches that target (its sample is the target's certificate),
 and the first sample to land in every cell of a padded grid around the workspace is kept
 as an IK seed. Every certificate is replayed through ``kinematics.forward`` before it counts.
-IK then tries the targets FK missed, seeded from the nearest recorded tips, and counts a
-target reached when the replayed tip is within epsilon of the target's centre.
+IK then tries the targets FK missed, seeded from the nearest recorded tips (.seeds), and
+counts a target reached when the replayed tip is in its cube or within epsilon of its centre.
 
 Modes:
 - ``paper``: 3,000,000 uniform samples; IK only when the FK fraction lies in
