@@ -315,18 +315,21 @@ def test_worker_container_killed_mid_job(stack, reference, figures):
     workers = stack.containers("worker")
     assert len(workers) == 3
     jid = submit(stack)
-    # A quarter into the last generation: every worker still holds an evaluation message, and
-    # so little work is left that the time from the kill to the job's end is the recovery.
+    # A quarter into the fifth generation from the end: every worker still holds an evaluation
+    # message, and so little work is left that the time from the kill to the job's end is the
+    # recovery. (A quarter into the last one, the job could end between two polls, before the
+    # kill: a generation takes about 0.25 s with 3 workers on a quiet machine.)
     p, g = BODY["population"], BODY["generations"]
-    at = (g - 1) * p + p // 4
-    wait(stack, jid, until=lambda j: j["evaluations_done"] >= at)
+    at = (g - 5) * p + p // 4
+    before = wait(stack, jid, until=lambda j: j["evaluations_done"] >= at)
+    assert before["state"] == "running", f"the job ended before the kill: {before}"
     victim = workers[0]
     run(["docker", "kill", victim], timeout=60)  # what `docker compose kill` sends, to one
     t_kill = time.monotonic()
     job = wait(stack, jid)
     seconds = time.monotonic() - t_kill
-    figures.add(f"SIGKILL of one of 3 worker containers at evaluation {at} of {TOTAL} to the "
-                "job's end", seconds)  # fmt: skip
+    figures.add(f"SIGKILL of one of 3 worker containers at evaluation {before['evaluations_done']}"
+                f" of {TOTAL} to the job's end", seconds)  # fmt: skip
     assert job["state"] == "succeeded", job
     assert seconds < RECOVERY_BOUND
     assert_in_process_result(stack, jid, reference)
